@@ -29,7 +29,9 @@ set(DSM_PYTHON "${CMAKE_SOURCE_DIR}/.venv/bin/python" CACHE FILEPATH "Python wit
 
 enable_testing()
 
-add_subdirectory(firmware)
+if(EXISTS "${CMAKE_SOURCE_DIR}/firmware/CMakeLists.txt")
+  add_subdirectory(firmware)
+endif()
 
 if(DSM_BUILD_SIM AND NOT CMAKE_CROSSCOMPILING)
   add_subdirectory(lcm_types)
