@@ -1,0 +1,643 @@
+/* dsm_node.c - the desktop "board": the dsmod runtime behind LCM.
+ *
+ * Loads a parameter blob, subscribes the joint state and the goal, and publishes the joint command and the
+ * controller status at a fixed tick with absolute deadlines (clock_nanosleep TIMER_ABSTIME on
+ * CLOCK_MONOTONIC). In --lockstep mode it answers every accepted joint state with one command instead (no
+ * timer): the pair joint server + node then runs deterministically, as fast as it can.
+ *
+ * Safety: every message is validated (joint count = the model's n, finite values, utime going forward) and
+ * a rejected one is only counted. An exact repeat of the newest state (same utime, same positions: a
+ * lockstep server republishes its state until it gets a command) only proves the source alive; before a
+ * movement a state with the same utime but new positions (a scene reset) replaces the newest one. After a
+ * timeout the next valid state is accepted whatever its utime (the source may have restarted). Nothing is commanded before a valid joint state AND a goal with start = 1
+ * have arrived; the controller is then reset and the first command is computed from the measured state.
+ * When joint state goes missing for longer than --timeout-ms the node holds (publishes the last valid
+ * command, state HOLDING) and resumes when joint state comes back. A command that is not finite or not
+ * within the joint limits is never published: the last valid one is published instead.
+ *
+ * Threads (real-time mode): one receives LCM messages into a latest-only inbox under a mutex; the main
+ * thread sleeps to each absolute deadline and runs the tick. Lockstep mode runs everything in one thread. */
+#define _POSIX_C_SOURCE 200809L
+
+#include <errno.h>
+#include <getopt.h>
+#include <math.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include <lcm/lcm.h>
+
+#include "dsm/dsm.h"
+#include "dsm_controller_status_t.h"
+#include "dsm_goal_t.h"
+#include "dsm_joint_command_t.h"
+#include "dsm_joint_state_t.h"
+
+#define NODE_MAX_BLOB (1u << 20)
+#define NS_PER_S 1000000000LL
+#define NS_PER_MS 1000000LL
+
+/* ---- options --------------------------------------------------------------------------------------- */
+
+typedef struct node_options {
+    const char *blob_path;
+    const char *lcm_url;
+    const char *ch_state, *ch_goal, *ch_command, *ch_status;
+    double period_ms;   /* 0 = the blob's tick */
+    double timeout_ms;
+    double gamma0;      /* < 0 = the blob's */
+    int modulation;     /* -1 = the blob's; 0 velocity, 1 acceleration */
+    long max_ticks;     /* 0 = unlimited: controller steps after start */
+    int lockstep;
+    int quiet;
+} node_options;
+
+static void usage(FILE *f) {
+    fputs("usage: dsm_node --blob PARAMS.bin [options]\n"
+          "  --lcm-url URL          LCM provider (default: LCM's default / $LCM_DEFAULT_URL)\n"
+          "  --channel-state CH     joint state in      (DSM_JOINT_STATE)\n"
+          "  --channel-goal CH      goal in             (DSM_GOAL)\n"
+          "  --channel-command CH   joint command out   (DSM_JOINT_COMMAND)\n"
+          "  --channel-status CH    controller status   (DSM_CONTROLLER_STATUS)\n"
+          "  --period-ms P          tick period (default: the blob's tick)\n"
+          "  --timeout-ms T         joint state missing longer than T -> HOLDING (default 100)\n"
+          "  --gamma0 G             modulation gain (0 = no modulation; default: the blob's)\n"
+          "  --modulation M         velocity | acceleration (default: the blob's)\n"
+          "  --max-ticks N          exit after N controller ticks (default: run until SIGINT/SIGTERM)\n"
+          "  --lockstep             one command per received joint state, no timer\n"
+          "  --quiet                no messages on stderr except errors\n",
+          f);
+}
+
+static int parse_double(const char *s, double *out) {
+    char *end = NULL;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (errno != 0 || end == s || *end != '\0' || !isfinite(v)) return -1;
+    *out = v;
+    return 0;
+}
+
+static int parse_options(int argc, char **argv, node_options *o) {
+    enum { O_BLOB = 1, O_URL, O_CST, O_CGO, O_CCM, O_CSS, O_PER, O_TMO, O_GAM, O_MOD, O_MAX, O_LCK, O_QUI, O_HLP };
+    static const struct option longopts[] = {
+        {"blob", required_argument, NULL, O_BLOB},          {"lcm-url", required_argument, NULL, O_URL},
+        {"channel-state", required_argument, NULL, O_CST},  {"channel-goal", required_argument, NULL, O_CGO},
+        {"channel-command", required_argument, NULL, O_CCM}, {"channel-status", required_argument, NULL, O_CSS},
+        {"period-ms", required_argument, NULL, O_PER},      {"timeout-ms", required_argument, NULL, O_TMO},
+        {"gamma0", required_argument, NULL, O_GAM},         {"modulation", required_argument, NULL, O_MOD},
+        {"max-ticks", required_argument, NULL, O_MAX},      {"lockstep", no_argument, NULL, O_LCK},
+        {"quiet", no_argument, NULL, O_QUI},                {"help", no_argument, NULL, O_HLP},
+        {NULL, 0, NULL, 0}};
+    *o = (node_options){.blob_path = NULL, .lcm_url = NULL, .ch_state = "DSM_JOINT_STATE",
+                        .ch_goal = "DSM_GOAL", .ch_command = "DSM_JOINT_COMMAND",
+                        .ch_status = "DSM_CONTROLLER_STATUS", .period_ms = 0.0, .timeout_ms = 100.0,
+                        .gamma0 = -1.0, .modulation = -1, .max_ticks = 0, .lockstep = 0, .quiet = 0};
+    int c;
+    while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+        switch (c) {
+        case O_BLOB: o->blob_path = optarg; break;
+        case O_URL: o->lcm_url = optarg; break;
+        case O_CST: o->ch_state = optarg; break;
+        case O_CGO: o->ch_goal = optarg; break;
+        case O_CCM: o->ch_command = optarg; break;
+        case O_CSS: o->ch_status = optarg; break;
+        case O_PER:
+            if (parse_double(optarg, &o->period_ms) != 0 || o->period_ms <= 0.0) {
+                fprintf(stderr, "dsm_node: --period-ms must be a positive number, got '%s'\n", optarg);
+                return -1;
+            }
+            break;
+        case O_TMO:
+            if (parse_double(optarg, &o->timeout_ms) != 0 || o->timeout_ms <= 0.0) {
+                fprintf(stderr, "dsm_node: --timeout-ms must be a positive number, got '%s'\n", optarg);
+                return -1;
+            }
+            break;
+        case O_GAM:
+            if (parse_double(optarg, &o->gamma0) != 0 || o->gamma0 < 0.0) {
+                fprintf(stderr, "dsm_node: --gamma0 must be a number >= 0, got '%s'\n", optarg);
+                return -1;
+            }
+            break;
+        case O_MOD:
+            if (strcmp(optarg, "velocity") == 0 || strcmp(optarg, "0") == 0) {
+                o->modulation = DSM_MODULATION_VELOCITY;
+            } else if (strcmp(optarg, "acceleration") == 0 || strcmp(optarg, "1") == 0) {
+                o->modulation = DSM_MODULATION_ACCELERATION;
+            } else {
+                fprintf(stderr, "dsm_node: --modulation must be velocity or acceleration, got '%s'\n", optarg);
+                return -1;
+            }
+            break;
+        case O_MAX: {
+            char *end = NULL;
+            errno = 0;
+            long v = strtol(optarg, &end, 10);
+            if (errno != 0 || end == optarg || *end != '\0' || v < 0) {
+                fprintf(stderr, "dsm_node: --max-ticks must be an integer >= 0, got '%s'\n", optarg);
+                return -1;
+            }
+            o->max_ticks = v;
+            break;
+        }
+        case O_LCK: o->lockstep = 1; break;
+        case O_QUI: o->quiet = 1; break;
+        case 'h':
+        case O_HLP: usage(stdout); exit(0);
+        default: usage(stderr); return -1;
+        }
+    }
+    if (optind < argc) {
+        fprintf(stderr, "dsm_node: unexpected argument '%s'\n", argv[optind]);
+        return -1;
+    }
+    if (o->blob_path == NULL) {
+        fprintf(stderr, "dsm_node: --blob PARAMS.bin is required\n");
+        return -1;
+    }
+    return 0;
+}
+
+/* ---- clocks ---------------------------------------------------------------------------------------- */
+
+static int64_t mono_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * NS_PER_S + (int64_t)ts.tv_nsec;
+}
+
+static int64_t wall_us(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (int64_t)ts.tv_sec * 1000000LL + (int64_t)ts.tv_nsec / 1000;
+}
+
+static struct timespec ns_to_timespec(int64_t ns) {
+    struct timespec ts;
+    ts.tv_sec = (time_t)(ns / NS_PER_S);
+    ts.tv_nsec = (long)(ns % NS_PER_S);
+    return ts;
+}
+
+/* ---- signals --------------------------------------------------------------------------------------- */
+
+static volatile sig_atomic_t g_stop = 0;
+
+static void on_signal(int sig) {
+    (void)sig;
+    g_stop = 1;
+}
+
+static void install_signals(void) {
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = 0; /* no SA_RESTART: clock_nanosleep and poll return EINTR */
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+}
+
+/* ---- the inbox: latest-only joint state, latest goal, counters (shared with the receiver thread) ----- */
+
+typedef struct inbox {
+    pthread_mutex_t mutex;
+    int32_t n, m;              /* the model's sizes, for validation */
+    /* joint state */
+    int have_state;            /* a valid state was ever accepted */
+    uint64_t state_seq;        /* incremented per accepted state */
+    int64_t state_utime;       /* utime of the newest accepted state */
+    int64_t state_rx_ns;       /* monotonic time it arrived */
+    double position[DSM_MAX_JOINTS];
+    int resync;                /* accept the next state whatever its utime (source restarted) */
+    int strict;                /* a movement runs: a same-utime state must be an exact repeat */
+    int32_t rejected_states;
+    /* goal */
+    int goal_pending;
+    int goal_start;            /* a pending goal asked for a (re)start */
+    dsm_goal_t goal;
+    int32_t rejected_goals;
+} inbox;
+
+static int all_finite(const double *v, int count) {
+    for (int i = 0; i < count; ++i) {
+        if (!isfinite(v[i])) return 0;
+    }
+    return 1;
+}
+
+static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_joint_state_t *msg, void *user) {
+    (void)rbuf;
+    (void)channel;
+    inbox *ib = (inbox *)user;
+    int64_t now = mono_ns();
+    pthread_mutex_lock(&ib->mutex);
+    int ok = msg->num_joints == ib->n && all_finite(msg->position, ib->n) && all_finite(msg->velocity, ib->n);
+    if (ok && ib->have_state && !ib->resync && msg->utime <= ib->state_utime) {
+        if (msg->utime < ib->state_utime) {
+            ok = 0; /* time going back */
+        } else if (memcmp(msg->position, ib->position, sizeof(double) * (size_t)ib->n) == 0) {
+            /* the same state again (a lockstep server republishes it until it gets a command): proof of
+             * life, nothing new to answer */
+            ib->state_rx_ns = now;
+            pthread_mutex_unlock(&ib->mutex);
+            return;
+        } else if (ib->strict) {
+            ok = 0; /* a different state with the same time, during a movement */
+        }
+        /* else: before a movement, a state re-published with the same time after a scene reset
+         * replaces the previous one */
+    }
+    if (!ok) {
+        ib->rejected_states++;
+    } else {
+        memcpy(ib->position, msg->position, sizeof(double) * (size_t)ib->n);
+        ib->state_utime = msg->utime;
+        ib->state_rx_ns = now;
+        ib->state_seq++;
+        ib->have_state = 1;
+        ib->resync = 0;
+    }
+    pthread_mutex_unlock(&ib->mutex);
+}
+
+static void on_goal(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_goal_t *msg, void *user) {
+    (void)rbuf;
+    (void)channel;
+    inbox *ib = (inbox *)user;
+    pthread_mutex_lock(&ib->mutex);
+    int ok = 1;
+    if (msg->has_x && (ib->m == 0 || msg->num_x != ib->m || !all_finite(msg->x, ib->m))) ok = 0;
+    if (msg->has_theta && (msg->num_joints != ib->n || !all_finite(msg->theta, ib->n))) ok = 0;
+    if (!ok) {
+        ib->rejected_goals++;
+    } else {
+        ib->goal = *msg;
+        ib->goal_pending = 1;
+        if (msg->start) ib->goal_start = 1; /* a start is never lost to a later target switch */
+    }
+    pthread_mutex_unlock(&ib->mutex);
+}
+
+/* ---- the node --------------------------------------------------------------------------------------- */
+
+typedef struct node {
+    node_options opt;
+    lcm_t *lcm;
+    inbox ib;
+    dsm_model model;
+    dsm_controller ctrl;
+    int64_t period_ns, timeout_ns;
+    int8_t state;                       /* dsm_controller_status_t STATE_* */
+    int started;                        /* a movement was started (RUNNING, HOLDING or FAULT) */
+    uint64_t stepped_seq;               /* state_seq of the state last answered */
+    int64_t answered_utime;             /* its utime */
+    int32_t goal_id;
+    int32_t last_status;
+    int32_t timeouts, deadline_misses;
+    double max_abs_error;
+    double last_cmd[DSM_MAX_JOINTS];    /* last valid command: finite and within the limits */
+    double last_vel[DSM_MAX_JOINTS];    /* rad/s of that command */
+    long steps;                         /* controller steps since the first start */
+    int64_t last_hold_pub_ns;           /* lockstep: when the hold command was last published */
+    int64_t last_step_pub_ns;           /* when the last computed command was published */
+} node;
+
+static int load_blob(const char *path, dsm_model *model) {
+    static uint8_t buf[NODE_MAX_BLOB];
+    FILE *f = fopen(path, "rb");
+    if (f == NULL) {
+        fprintf(stderr, "dsm_node: cannot open blob '%s': %s\n", path, strerror(errno));
+        return -1;
+    }
+    size_t len = fread(buf, 1, sizeof buf, f);
+    int too_big = !feof(f);
+    fclose(f);
+    if (too_big) {
+        fprintf(stderr, "dsm_node: blob '%s' is larger than %u bytes\n", path, NODE_MAX_BLOB);
+        return -1;
+    }
+    dsm_status st = dsm_model_load(model, buf, len);
+    if (st != DSM_OK) {
+        fprintf(stderr, "dsm_node: blob '%s' rejected: %s (status %d)\n", path, dsm_status_name(st), (int)st);
+        return -1;
+    }
+    return 0;
+}
+
+static void publish_status(node *nd) {
+    dsm_controller_status_t s;
+    memset(&s, 0, sizeof s);
+    pthread_mutex_lock(&nd->ib.mutex);
+    s.rejected_states = nd->ib.rejected_states;
+    s.rejected_goals = nd->ib.rejected_goals;
+    s.last_state_utime = nd->ib.state_utime;
+    pthread_mutex_unlock(&nd->ib.mutex);
+    s.utime = wall_us();
+    s.state = nd->state;
+    s.tick = nd->ctrl.k;
+    s.goal_id = nd->goal_id;
+    s.gamma = (double)nd->ctrl.gamma;
+    s.last_status = nd->last_status;
+    s.timeouts = nd->timeouts;
+    s.deadline_misses = nd->deadline_misses;
+    s.max_abs_error = nd->max_abs_error;
+    dsm_controller_status_t_publish(nd->lcm, nd->opt.ch_status, &s);
+}
+
+static void publish_command(node *nd, int64_t state_utime) {
+    dsm_joint_command_t cmd;
+    memset(&cmd, 0, sizeof cmd);
+    cmd.utime = wall_us();
+    cmd.state_utime = state_utime;
+    cmd.num_joints = (int16_t)nd->model.n;
+    memcpy(cmd.position, nd->last_cmd, sizeof(double) * (size_t)nd->model.n);
+    memcpy(cmd.velocity, nd->last_vel, sizeof(double) * (size_t)nd->model.n);
+    dsm_joint_command_t_publish(nd->lcm, nd->opt.ch_command, &cmd);
+}
+
+/* 1 if cmd is finite and within [lower + margin, upper - margin] (the controller's own clamp). */
+static int command_safe(const dsm_model *m, const dsm_real *cmd) {
+    for (int32_t i = 0; i < m->n; ++i) {
+        dsm_real lo = m->lower[i] + m->limit_margin, hi = m->upper[i] - m->limit_margin;
+        if (!isfinite(cmd[i]) || cmd[i] < lo || cmd[i] > hi) return 0;
+    }
+    return 1;
+}
+
+static void apply_goal(node *nd, const dsm_goal_t *g) {
+    dsm_real x[DSM_MAX_TASK], th[DSM_MAX_JOINTS];
+    for (int32_t i = 0; i < nd->model.m && g->has_x; ++i) x[i] = (dsm_real)g->x[i];
+    for (int32_t i = 0; i < nd->model.n && g->has_theta; ++i) th[i] = (dsm_real)g->theta[i];
+    dsm_status st = dsm_controller_set_goal(&nd->ctrl, (g->has_x && nd->model.m > 0) ? x : NULL,
+                                            g->has_theta ? th : NULL);
+    nd->last_status = (int32_t)st;
+    nd->goal_id = g->goal_id;
+    if (st != DSM_OK && st != DSM_E_WORKSPACE && !nd->opt.quiet) {
+        fprintf(stderr, "dsm_node: goal %d not applied: %s\n", (int)g->goal_id, dsm_status_name(st));
+    }
+}
+
+static void update_error(node *nd) {
+    const dsm_model *m = &nd->model;
+    double e = 0.0;
+    int32_t lo = 0, hi = m->m > 0 ? m->m : m->d; /* x error, or the joint error of a joint-only model */
+    for (int32_t i = lo; i < hi; ++i) {
+        double v = fabs((double)(nd->ctrl.xi_meas[i] - nd->ctrl.g2[i]));
+        if (v > e) e = v;
+    }
+    nd->max_abs_error = e;
+}
+
+/* One tick. lockstep: called after every lcm_handle (returns 1 if a command was published). */
+static int node_tick(node *nd, int64_t now) {
+    const int32_t n = nd->model.n;
+    inbox *ib = &nd->ib;
+    int have_state, goal_pending, goal_start;
+    uint64_t seq;
+    int64_t utime, rx_ns;
+    double pos[DSM_MAX_JOINTS];
+    dsm_goal_t goal;
+    pthread_mutex_lock(&ib->mutex);
+    have_state = ib->have_state;
+    seq = ib->state_seq;
+    utime = ib->state_utime;
+    rx_ns = ib->state_rx_ns;
+    memcpy(pos, ib->position, sizeof pos);
+    goal_pending = ib->goal_pending;
+    goal_start = ib->goal_start;
+    goal = ib->goal;
+    ib->goal_pending = 0;
+    ib->goal_start = 0;
+    pthread_mutex_unlock(&ib->mutex);
+
+    /* Real time: joint state is fresh when it arrived within the timeout. Lockstep: the server answers
+     * commands, so the clock of the timeout starts at the later of the last state and the last command;
+     * a start needs only a state (the server waits for the first command). */
+    int64_t since = rx_ns;
+    if (nd->opt.lockstep && nd->last_step_pub_ns > since) since = nd->last_step_pub_ns;
+    int fresh = have_state && (now - since) <= nd->timeout_ns;
+    int startable = nd->opt.lockstep ? have_state : fresh;
+
+    if (goal_pending && goal_start) {
+        if (startable) {
+            dsm_controller_reset(&nd->ctrl);
+            apply_goal(nd, &goal);
+            if (nd->last_status == DSM_OK || nd->last_status == DSM_E_WORKSPACE) {
+                dsm_real th[DSM_MAX_JOINTS], cl[DSM_MAX_JOINTS];
+                for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)pos[i];
+                dsm_clamp_joints(&nd->model, th, cl);
+                for (int32_t i = 0; i < n; ++i) {
+                    nd->last_cmd[i] = (double)cl[i];
+                    nd->last_vel[i] = 0.0;
+                }
+                nd->started = 1;
+                pthread_mutex_lock(&ib->mutex);
+                ib->strict = 1;
+                pthread_mutex_unlock(&ib->mutex);
+                nd->state = DSM_CONTROLLER_STATUS_T_STATE_RUNNING;
+                nd->stepped_seq = seq - 1; /* the measured state is answered by the first tick */
+                fresh = 1;
+                if (!nd->opt.quiet) fprintf(stderr, "dsm_node: goal %d: start\n", (int)goal.goal_id);
+            }
+        } else {
+            /* keep the start request until a valid, fresh state arrives */
+            pthread_mutex_lock(&ib->mutex);
+            if (!ib->goal_pending) ib->goal = goal;
+            ib->goal_pending = 1;
+            ib->goal_start = 1;
+            pthread_mutex_unlock(&ib->mutex);
+        }
+    } else if (goal_pending && nd->started) {
+        apply_goal(nd, &goal); /* target switch: tick counter and states go on */
+    }
+
+    if (!nd->started) {
+        nd->state = DSM_CONTROLLER_STATUS_T_STATE_WAITING;
+        if (!nd->opt.lockstep || seq != nd->stepped_seq) {
+            nd->stepped_seq = seq;
+            publish_status(nd);
+        }
+        return 0;
+    }
+
+    if (!fresh) {
+        if (nd->state != DSM_CONTROLLER_STATUS_T_STATE_HOLDING) {
+            nd->state = DSM_CONTROLLER_STATUS_T_STATE_HOLDING;
+            nd->timeouts++;
+            pthread_mutex_lock(&ib->mutex);
+            ib->resync = 1; /* the source may come back with a restarted clock */
+            pthread_mutex_unlock(&ib->mutex);
+            for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
+            if (!nd->opt.quiet) fprintf(stderr, "dsm_node: joint state missing: HOLDING\n");
+        } else if (nd->opt.lockstep && now - nd->last_hold_pub_ns < nd->timeout_ns) {
+            return 0; /* lockstep: the hold command is repeated once per timeout */
+        }
+        nd->last_hold_pub_ns = now;
+        publish_command(nd, nd->answered_utime);
+        publish_status(nd);
+        return 1;
+    }
+
+    if (seq == nd->stepped_seq) {
+        if (nd->opt.lockstep) return 0; /* nothing new to answer */
+        publish_command(nd, nd->answered_utime); /* real time: no new state this tick, repeat */
+        publish_status(nd);
+        return 1;
+    }
+
+    if (nd->state == DSM_CONTROLLER_STATUS_T_STATE_HOLDING && !nd->opt.quiet) {
+        fprintf(stderr, "dsm_node: joint state back: RUNNING\n");
+    }
+    dsm_real th[DSM_MAX_JOINTS], cmd[DSM_MAX_JOINTS], dth[DSM_MAX_JOINTS];
+    for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)pos[i];
+    dsm_status st = dsm_controller_step(&nd->ctrl, th, cmd, dth);
+    nd->last_status = (int32_t)st;
+    nd->stepped_seq = seq;
+    nd->answered_utime = utime;
+    nd->steps++;
+    if (st == DSM_OK && command_safe(&nd->model, cmd)) {
+        double tick_s = (double)nd->model.tick;
+        for (int32_t i = 0; i < n; ++i) {
+            nd->last_cmd[i] = (double)cmd[i];
+            nd->last_vel[i] = (double)dth[i] / tick_s;
+        }
+        nd->state = DSM_CONTROLLER_STATUS_T_STATE_RUNNING;
+        update_error(nd);
+    } else {
+        if (st == DSM_OK) nd->last_status = (int32_t)DSM_E_NONFINITE; /* unsafe output */
+        for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
+        nd->state = DSM_CONTROLLER_STATUS_T_STATE_FAULT;
+    }
+    publish_command(nd, utime);
+    nd->last_step_pub_ns = now;
+    publish_status(nd);
+    return 1;
+}
+
+static void *receiver(void *arg) {
+    node *nd = (node *)arg;
+    while (!g_stop) {
+        if (lcm_handle_timeout(nd->lcm, 20) < 0) {
+            fprintf(stderr, "dsm_node: lcm_handle failed\n");
+            g_stop = 1;
+        }
+    }
+    return NULL;
+}
+
+static int done(const node *nd) { return nd->opt.max_ticks > 0 && nd->steps >= nd->opt.max_ticks; }
+
+static void run_realtime(node *nd) {
+    pthread_t th;
+    if (pthread_create(&th, NULL, receiver, nd) != 0) {
+        fprintf(stderr, "dsm_node: cannot start the receiver thread\n");
+        return;
+    }
+    int64_t deadline = mono_ns() + nd->period_ns;
+    while (!g_stop && !done(nd)) {
+        struct timespec ts = ns_to_timespec(deadline);
+        int rc = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
+        if (rc == EINTR) continue; /* a signal: g_stop is checked, the same deadline is kept */
+        int64_t now = mono_ns();
+        if (now - deadline > nd->period_ns) {
+            nd->deadline_misses++;
+            /* skip the missed deadlines instead of bursting to catch up */
+            int64_t behind = (now - deadline) / nd->period_ns;
+            deadline += behind * nd->period_ns;
+        }
+        node_tick(nd, now);
+        deadline += nd->period_ns;
+    }
+    g_stop = 1;
+    pthread_join(th, NULL);
+}
+
+static void run_lockstep(node *nd) {
+    int wait_ms = (int)(nd->timeout_ns / NS_PER_MS / 4);
+    if (wait_ms < 1) wait_ms = 1;
+    if (wait_ms > 20) wait_ms = 20;
+    while (!g_stop && !done(nd)) {
+        int rc = lcm_handle_timeout(nd->lcm, wait_ms);
+        if (rc < 0) {
+            if (g_stop) break;
+            fprintf(stderr, "dsm_node: lcm_handle failed\n");
+            break;
+        }
+        node_tick(nd, mono_ns());
+    }
+}
+
+int main(int argc, char **argv) {
+    static node nd; /* large: keep it off the stack */
+    if (parse_options(argc, argv, &nd.opt) != 0) return 2;
+    if (load_blob(nd.opt.blob_path, &nd.model) != 0) return 1;
+
+    dsm_controller_config cfg;
+    dsm_controller_config_default(&nd.model, &cfg);
+    if (nd.opt.gamma0 >= 0.0) cfg.gamma0 = (dsm_real)nd.opt.gamma0;
+    if (nd.opt.modulation >= 0) cfg.modulation = nd.opt.modulation;
+    dsm_status st = dsm_controller_init(&nd.ctrl, &nd.model, &cfg);
+    if (st != DSM_OK) {
+        fprintf(stderr, "dsm_node: controller init failed: %s\n", dsm_status_name(st));
+        return 1;
+    }
+
+    double period_ms = nd.opt.period_ms > 0.0 ? nd.opt.period_ms : 1000.0 * (double)nd.model.tick;
+    nd.period_ns = (int64_t)llround(period_ms * 1e6);
+    nd.timeout_ns = (int64_t)llround(nd.opt.timeout_ms * 1e6);
+    if (nd.period_ns <= 0) {
+        fprintf(stderr, "dsm_node: tick period must be positive\n");
+        return 1;
+    }
+
+    pthread_mutex_init(&nd.ib.mutex, NULL);
+    nd.ib.n = nd.model.n;
+    nd.ib.m = nd.model.m;
+    nd.state = DSM_CONTROLLER_STATUS_T_STATE_WAITING;
+    for (int32_t i = 0; i < nd.model.n; ++i) nd.last_cmd[i] = (double)nd.ctrl.last_cmd[i];
+
+    install_signals();
+    nd.lcm = lcm_create(nd.opt.lcm_url);
+    if (nd.lcm == NULL) {
+        fprintf(stderr, "dsm_node: cannot open LCM '%s'\n", nd.opt.lcm_url ? nd.opt.lcm_url : "(default)");
+        return 1;
+    }
+    dsm_joint_state_t_subscription_t *sub_state =
+        dsm_joint_state_t_subscribe(nd.lcm, nd.opt.ch_state, on_state, &nd.ib);
+    dsm_goal_t_subscription_t *sub_goal = dsm_goal_t_subscribe(nd.lcm, nd.opt.ch_goal, on_goal, &nd.ib);
+    if (sub_state == NULL || sub_goal == NULL) {
+        fprintf(stderr, "dsm_node: cannot subscribe\n");
+        lcm_destroy(nd.lcm);
+        return 1;
+    }
+    if (!nd.opt.quiet) {
+        fprintf(stderr, "dsm_node: model K=%d n=%d m=%d T=%d, gamma0=%g, %s, period %.3f ms, timeout %.1f ms\n",
+                (int)nd.model.K, (int)nd.model.n, (int)nd.model.m, (int)nd.model.T, (double)cfg.gamma0,
+                nd.opt.lockstep ? "lockstep" : "real time", period_ms, nd.opt.timeout_ms);
+    }
+
+    if (nd.opt.lockstep) {
+        run_lockstep(&nd);
+    } else {
+        run_realtime(&nd);
+    }
+
+    if (!nd.opt.quiet) {
+        fprintf(stderr,
+                "dsm_node: exit after %ld ticks: rejected states %d, rejected goals %d, timeouts %d, "
+                "deadline misses %d\n",
+                nd.steps, (int)nd.ib.rejected_states, (int)nd.ib.rejected_goals, (int)nd.timeouts,
+                (int)nd.deadline_misses);
+    }
+    dsm_joint_state_t_unsubscribe(nd.lcm, sub_state);
+    dsm_goal_t_unsubscribe(nd.lcm, sub_goal);
+    lcm_destroy(nd.lcm);
+    pthread_mutex_destroy(&nd.ib.mutex);
+    return 0;
+}

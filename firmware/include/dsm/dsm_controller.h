@@ -1,0 +1,104 @@
+/* dsm_controller.h - the controller tick of docs/numerics.md §5: GMR, the modulated dynamics (s1, s2, γ),
+ * FK/Jacobian, Eq. 21 and the safety clamps; plus the fixed-cost goal IK.
+ *
+ * Usage: dsm_model_load(); dsm_controller_init(); [dsm_controller_set_goal()]; then once per tick
+ * dsm_controller_step(θ*_k) → θ_cmd, θ̇*. Cost per tick is fixed by K, n, E (no data-dependent loops).
+ *
+ * Errors and the safe output (documented contract):
+ *  - dsm_controller_step() with a non-finite measured joint (DSM_E_NONFINITE), a normal matrix of Eq. 21
+ *    that is not positive definite (DSM_E_NOT_SPD), or any non-finite intermediate (DSM_E_NONFINITE):
+ *    the state (k, s1, s2, acceleration path) is NOT advanced, θ_cmd = the last valid command (held,
+ *    always finite and within the limits with margin) and θ̇* = 0. The intermediates of the failed tick
+ *    stay readable in the struct; error_count is incremented and last_status records the code.
+ *  - dsm_controller_set_goal() with a non-finite goal: DSM_E_NONFINITE, the goal is unchanged.
+ *    With an x goal whose IK residual ‖g_x − FK(IK(g_x))‖₂ exceeds DSM_IK_RESIDUAL_MAX (a goal outside
+ *    the workspace): the goal IS applied (g2 = [g_x; IK posture], as the Python reference does, so the
+ *    arm moves to the closest reachable posture found, within limits) and DSM_E_WORKSPACE is returned so
+ *    the caller knows; ik_residual holds the residual.
+ *  - NULL pointers or a controller that was not initialised: DSM_E_ARG / DSM_E_NOT_INIT, nothing done.
+ */
+#ifndef DSM_CONTROLLER_H
+#define DSM_CONTROLLER_H
+
+#include "dsm/dsm_model.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* IK residual [m] above which set_goal reports DSM_E_WORKSPACE (1 cm). */
+#ifndef DSM_IK_RESIDUAL_MAX
+#define DSM_IK_RESIDUAL_MAX DSM_R(0.01)
+#endif
+
+typedef enum dsm_modulation { DSM_MODULATION_VELOCITY = 0, DSM_MODULATION_ACCELERATION = 1 } dsm_modulation;
+
+/* Unscaled gains (per tick for a movement of t_ref ticks: the controller uses gain · t_ref / T). */
+typedef struct dsm_controller_config {
+    dsm_real alpha, beta, gamma0;
+    int32_t modulation; /* dsm_modulation */
+} dsm_controller_config;
+
+/* Caller-owned controller state. Every field is readable; write none of them. */
+typedef struct dsm_controller {
+    const dsm_model *model;
+    dsm_controller_config cfg;
+    uint32_t initialised;    /* DSM_CONTROLLER_INIT after init */
+    int32_t k;               /* tick counter (ticks done) */
+    dsm_real alpha, beta;    /* scaled per-tick gains: cfg.alpha·t_ref/T, cfg.beta·t_ref/T */
+    dsm_real gamma;          /* γ of the last tick (0 in acceleration mode) */
+    dsm_real g1[DSM_MAX_OUT]; /* ξ̄_T */
+    dsm_real g2[DSM_MAX_OUT]; /* current goal [x; θ] */
+    dsm_real s1_xi[DSM_MAX_OUT], s1_v[DSM_MAX_OUT]; /* unmodulated replay (velocity mode) */
+    dsm_real s2_v[DSM_MAX_OUT];                     /* reaching DS velocity */
+    dsm_real path_xi[DSM_MAX_OUT];      /* ξ^o (acceleration mode) */
+    dsm_real path_v_prev[DSM_MAX_OUT];  /* ξ̇^o_prev (acceleration mode) */
+    dsm_real last_cmd[DSM_MAX_JOINTS];  /* last valid θ_cmd (reset: clamp(θ̄_0)) */
+    dsm_real ik_residual;               /* of the last set_goal with an x goal, else 0 */
+    int32_t last_status;                /* status of the last step */
+    uint32_t error_count;               /* failed steps */
+    /* intermediates of the last tick (also of a failed one, as far as it got) */
+    dsm_real tau;                       /* min(k, T) */
+    dsm_real h[DSM_MAX_COMPONENTS];     /* GMR responsibilities */
+    dsm_real xi_dot_o[DSM_MAX_OUT];     /* GMR mean ξ̇^o */
+    dsm_real var[DSM_MAX_OUT];          /* GMR variance */
+    dsm_real w[DSM_MAX_OUT];            /* normalised weights [W_x; W_θ] */
+    dsm_real e[DSM_MAX_OUT];            /* modulation term e */
+    dsm_real xi_meas[DSM_MAX_OUT];      /* ξ*_k = [FK(θ*_k); θ*_k] */
+    dsm_real jac[DSM_MAX_TASK * DSM_MAX_JOINTS]; /* J(θ*_k), m×n row-major */
+    dsm_real xi_dot_d[DSM_MAX_OUT];     /* ξ̇^d */
+    dsm_real dtheta_raw[DSM_MAX_JOINTS]; /* Eq. 21 solution before the velocity clamp */
+    dsm_real dtheta[DSM_MAX_JOINTS];    /* clamped θ̇* (0 after a failed tick) */
+    dsm_real theta_cmd[DSM_MAX_JOINTS]; /* output of the last tick (= last_cmd after a failed tick) */
+} dsm_controller;
+
+#define DSM_CONTROLLER_INIT 0x4354524Cu /* "CTRL" */
+
+/* cfg from the blob: alpha, beta, gamma0 scalars and the modulation flag. */
+dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg);
+
+/* Bind to a loaded model (kept by pointer: it must outlive the controller), check cfg (NULL = default;
+ * alpha, beta > 0, gamma0 >= 0, all finite, modulation 0/1, else DSM_E_ARG), reset, goal g2 = g1. */
+dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg);
+
+/* k = 0, s1 = ξ̄_0, v1 = v2 = 0, ξ^o = ξ̄_0, ξ̇^o_prev = 0, last command = clamp(θ̄_0). The goal is kept. */
+dsm_status dsm_controller_reset(dsm_controller *c);
+
+/* g1 = ξ̄_T always; g2: both given → as given; θ only → x = FK(θ); x only → θ = IK(x); none → g1.
+ * x has m values, theta n values. m = 0: x is ignored. Tick counter and states go on (target switch). */
+dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
+
+/* One tick with the measured joints θ*_k (n values): θ_cmd (n) and θ̇* (n, rad per tick) out. Either
+ * output pointer may be NULL (then read c->theta_cmd / c->dtheta). See the error contract above. */
+dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
+                               dsm_real *dtheta);
+
+/* The goal IK of docs/numerics.md §5 (fixed cost: model->ik_iters damped Gauss-Newton steps seeded at θ̄_T).
+ * theta_out (n); residual (may be NULL) = ‖g_x − FK(θ)‖₂ at the result. m = 0 → DSM_E_ARG. */
+dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out, dsm_real *residual);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DSM_CONTROLLER_H */

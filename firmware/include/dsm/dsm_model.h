@@ -1,0 +1,92 @@
+/* dsm_model.h - the model: every table of a parameter blob (docs/blob-format.md), loaded into a
+ * caller-owned fixed-size struct. */
+#ifndef DSM_MODEL_H
+#define DSM_MODEL_H
+
+#include "dsm/dsm_types.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define DSM_BLOB_MAGIC "DSMB"
+#define DSM_BLOB_VERSION 1u
+#define DSM_BLOB_HEADER_SIZE 64u
+#define DSM_BLOB_MAX_IK_ITERS 1000u
+#define DSM_FLAG_ACCELERATION 0x1u /* bit 0: modulation 0 velocity, 1 acceleration */
+#define DSM_FLAG_MOMENT 0x2u       /* bit 1: variance 0 paper, 1 moment */
+
+/* Variance form of GMR (docs/numerics.md §3). */
+typedef enum dsm_variance { DSM_VARIANCE_PAPER = 0, DSM_VARIANCE_MOMENT = 1 } dsm_variance;
+
+/* A loaded model. All fields are filled by dsm_model_load(); treat them as read-only. Arrays are sized
+ * by the compile-time maxima; only the first K / n / E / m / d entries are meaningful. Per-component
+ * output tables are component-major: mu_out[k][i], i < d, outputs ordered [x; θ]. */
+typedef struct dsm_model {
+    uint32_t loaded;   /* DSM_MODEL_LOADED after a successful load, else anything */
+    uint32_t flags;    /* blob flags */
+    int32_t K;         /* components */
+    int32_t n;         /* joints */
+    int32_t E;         /* end-effectors */
+    int32_t m;         /* task dims, 3E */
+    int32_t d;         /* outputs m + n */
+    int32_t T;         /* ticks of the movement */
+    int32_t ik_iters;  /* damped Gauss-Newton steps of the goal IK */
+    int32_t modulation; /* dsm_modulation of the blob flags */
+    int32_t variance;   /* dsm_variance of the blob flags */
+    /* scalars, in blob order */
+    dsm_real tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, limit_margin;
+    /* kinematics (docs/numerics.md §4) */
+    int32_t parent[DSM_MAX_JOINTS];
+    int32_t eff_joint[DSM_MAX_EFFECTORS];
+    uint8_t eff_ancestor[DSM_MAX_EFFECTORS][DSM_MAX_JOINTS]; /* 1 if joint i is eff_joint[e] or above it */
+    dsm_real trans[DSM_MAX_JOINTS][3];
+    dsm_real axis[DSM_MAX_JOINTS][3]; /* normalised at load */
+    dsm_real lower[DSM_MAX_JOINTS];
+    dsm_real upper[DSM_MAX_JOINTS];
+    dsm_real vmax[DSM_MAX_JOINTS];    /* rad/s */
+    dsm_real tip[DSM_MAX_EFFECTORS][3];
+    /* demonstrations */
+    dsm_real start[DSM_MAX_OUT];      /* ξ̄_0 */
+    dsm_real end[DSM_MAX_OUT];        /* ξ̄_T */
+    dsm_real var_floor[DSM_MAX_OUT];  /* eps_rel · var_data */
+    /* GMR tables (docs/numerics.md §3) */
+    dsm_real prior[DSM_MAX_COMPONENTS];
+    dsm_real mu_t[DSM_MAX_COMPONENTS];
+    dsm_real var_t[DSM_MAX_COMPONENTS];
+    dsm_real mu_out[DSM_MAX_COMPONENTS][DSM_MAX_OUT];
+    dsm_real slope[DSM_MAX_COMPONENTS][DSM_MAX_OUT];
+    dsm_real sighat[DSM_MAX_COMPONENTS][DSM_MAX_OUT];
+    /* precomputed at load: log(prior_k) − ½·log(2π·var_t_k) */
+    dsm_real lw0[DSM_MAX_COMPONENTS];
+} dsm_model;
+
+#define DSM_MODEL_LOADED 0x4D4F444Cu /* "MODL" */
+
+/* Length in bytes of a version-1 blob of these dimensions for this build's real size (CRC included). */
+size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
+
+/* Parse and check a parameter blob (docs/blob-format.md, every rule, in the order stated there):
+ *   len < 64                         DSM_E_SIZE
+ *   magic                            DSM_E_MAGIC
+ *   version != 1                     DSM_E_VERSION
+ *   real size != sizeof(dsm_real)    DSM_E_REAL
+ *   K, n, E out of range             DSM_E_DIMENSION
+ *   total length != computed or > len DSM_E_SIZE
+ *   CRC-32                           DSM_E_CRC
+ *   flags, T, ik_iters, reserved     DSM_E_FORMAT   (header fields, checked after the CRC)
+ *   parents, effector joints, pad    DSM_E_FORMAT
+ *   any real non-finite              DSM_E_NONFINITE
+ *   scalars, axes, limits, vmax      DSM_E_FORMAT
+ *   variance floor <= 0              DSM_E_VARIANCE
+ *   prior <= 0 or sum off            DSM_E_WEIGHTS
+ *   var_t <= 0, sighat < 0           DSM_E_VARIANCE
+ * Never reads outside blob[0, len). On failure *model is left marked not loaded. The blob may be
+ * unaligned. Reals are read as little-endian IEEE-754 (the host byte order of x86 and Cortex-M). */
+dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DSM_MODEL_H */

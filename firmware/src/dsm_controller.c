@@ -1,0 +1,355 @@
+/* dsm_controller.c - the controller tick, goal setting and the goal IK (docs/numerics.md §5). */
+#include "dsm/dsm_controller.h"
+#include "dsm/dsm_dynamics.h"
+#include "dsm/dsm_gmr.h"
+#include "dsm/dsm_kinematics.h"
+#include "dsm/dsm_linalg.h"
+#include "dsm_math.h"
+
+_Static_assert(DSM_MAX_OUT == DSM_MAX_TASK + DSM_MAX_JOINTS, "DSM_MAX_OUT must be m + n");
+
+static int all_finite(const dsm_real *v, int32_t count)
+{
+    for (int32_t i = 0; i < count; ++i) {
+        if (!DSM_ISFINITE(v[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static void copy_r(dsm_real *dst, const dsm_real *src, int32_t count)
+{
+    for (int32_t i = 0; i < count; ++i) {
+        dst[i] = src[i];
+    }
+}
+
+static void zero_r(dsm_real *dst, int32_t count)
+{
+    for (int32_t i = 0; i < count; ++i) {
+        dst[i] = 0;
+    }
+}
+
+static int cfg_valid(const dsm_controller_config *cfg)
+{
+    return DSM_ISFINITE(cfg->alpha) && DSM_ISFINITE(cfg->beta) && DSM_ISFINITE(cfg->gamma0) && cfg->alpha > 0 &&
+           cfg->beta > 0 && cfg->gamma0 >= 0 &&
+           (cfg->modulation == DSM_MODULATION_VELOCITY || cfg->modulation == DSM_MODULATION_ACCELERATION);
+}
+
+dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg)
+{
+    if (model == NULL || cfg == NULL) {
+        return DSM_E_ARG;
+    }
+    if (model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    cfg->alpha = model->alpha;
+    cfg->beta = model->beta;
+    cfg->gamma0 = model->gamma0;
+    cfg->modulation = model->modulation;
+    return DSM_OK;
+}
+
+dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg)
+{
+    if (c == NULL || model == NULL) {
+        return DSM_E_ARG;
+    }
+    c->initialised = 0u;
+    if (model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    dsm_controller_config use;
+    if (cfg == NULL) {
+        (void)dsm_controller_config_default(model, &use);
+    } else {
+        use = *cfg;
+    }
+    if (!cfg_valid(&use)) {
+        return DSM_E_ARG;
+    }
+    c->model = model;
+    c->cfg = use;
+    c->alpha = dsm_scale_gain(use.alpha, model->t_ref, model->T);
+    c->beta = dsm_scale_gain(use.beta, model->t_ref, model->T);
+    copy_r(c->g1, model->end, model->d);
+    copy_r(c->g2, model->end, model->d);
+    c->ik_residual = 0;
+    c->error_count = 0u;
+    c->initialised = DSM_CONTROLLER_INIT;
+    return dsm_controller_reset(c);
+}
+
+dsm_status dsm_controller_reset(dsm_controller *c)
+{
+    if (c == NULL) {
+        return DSM_E_ARG;
+    }
+    if (c->initialised != DSM_CONTROLLER_INIT || c->model == NULL || c->model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    const dsm_model *md = c->model;
+    const int32_t d = md->d, n = md->n, m = md->m, K = md->K;
+    c->k = 0;
+    c->gamma = 0;
+    c->tau = 0;
+    copy_r(c->s1_xi, md->start, d);
+    zero_r(c->s1_v, d);
+    zero_r(c->s2_v, d);
+    copy_r(c->path_xi, md->start, d);
+    zero_r(c->path_v_prev, d);
+    (void)dsm_clamp_joints(md, md->start + m, c->last_cmd);
+    copy_r(c->theta_cmd, c->last_cmd, n);
+    zero_r(c->dtheta, n);
+    zero_r(c->dtheta_raw, n);
+    zero_r(c->h, K);
+    zero_r(c->xi_dot_o, d);
+    zero_r(c->var, d);
+    zero_r(c->w, d);
+    zero_r(c->e, d);
+    zero_r(c->xi_meas, d);
+    zero_r(c->jac, m * n);
+    zero_r(c->xi_dot_d, d);
+    c->last_status = DSM_OK;
+    return DSM_OK;
+}
+
+dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out, dsm_real *residual)
+{
+    if (model == NULL || x_goal == NULL || theta_out == NULL) {
+        return DSM_E_ARG;
+    }
+    if (model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    const int32_t n = model->n, m = model->m;
+    if (m == 0) {
+        return DSM_E_ARG;
+    }
+    if (!all_finite(x_goal, m)) {
+        return DSM_E_NONFINITE;
+    }
+    const dsm_real *theta0 = model->end + m;
+    const dsm_real lam = model->ik_mu + model->ik_damping;
+    dsm_real th[DSM_MAX_JOINTS], x[DSM_MAX_TASK], r[DSM_MAX_TASK], J[DSM_MAX_TASK * DSM_MAX_JOINTS];
+    dsm_real a[DSM_MAX_JOINTS * DSM_MAX_JOINTS], b[DSM_MAX_JOINTS], step[DSM_MAX_JOINTS];
+    copy_r(th, theta0, n);
+    for (int32_t it = 0; it < model->ik_iters; ++it) {
+        (void)dsm_fk_jacobian(model, th, x, J);
+        for (int32_t i = 0; i < m; ++i) {
+            r[i] = x_goal[i] - x[i];
+        }
+        for (int32_t i = 0; i < n; ++i) {
+            for (int32_t j = 0; j <= i; ++j) {
+                dsm_real s = 0;
+                for (int32_t q = 0; q < m; ++q) {
+                    s += J[q * n + i] * J[q * n + j];
+                }
+                a[i * n + j] = s + (i == j ? lam : DSM_R(0.0));
+                a[j * n + i] = a[i * n + j];
+            }
+            dsm_real t = 0;
+            for (int32_t q = 0; q < m; ++q) {
+                t += J[q * n + i] * r[q];
+            }
+            b[i] = t - model->ik_mu * (th[i] - theta0[i]);
+        }
+        dsm_status st = dsm_chol_factor(a, n);
+        if (st == DSM_OK) {
+            st = dsm_chol_solve(a, n, b, step);
+        }
+        if (st != DSM_OK) {
+            return st;
+        }
+        for (int32_t i = 0; i < n; ++i) {
+            th[i] = th[i] + step[i];
+        }
+        (void)dsm_clamp_joints(model, th, th);
+        if (!all_finite(th, n)) {
+            return DSM_E_NONFINITE;
+        }
+    }
+    (void)dsm_fk(model, th, x);
+    dsm_real rr = 0;
+    for (int32_t i = 0; i < m; ++i) {
+        const dsm_real di = x_goal[i] - x[i];
+        rr += di * di;
+    }
+    copy_r(theta_out, th, n);
+    if (residual != NULL) {
+        *residual = DSM_SQRT(rr);
+    }
+    return DSM_OK;
+}
+
+dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta)
+{
+    if (c == NULL) {
+        return DSM_E_ARG;
+    }
+    if (c->initialised != DSM_CONTROLLER_INIT || c->model == NULL || c->model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    const dsm_model *md = c->model;
+    const int32_t m = md->m, n = md->n, d = md->d;
+    const dsm_real *gx = m > 0 ? x : NULL;
+    if ((gx != NULL && !all_finite(gx, m)) || (theta != NULL && !all_finite(theta, n))) {
+        return DSM_E_NONFINITE;
+    }
+    dsm_real g[DSM_MAX_OUT];
+    dsm_status st = DSM_OK;
+    dsm_real resid = 0;
+    if (gx != NULL && theta != NULL) {
+        copy_r(g, gx, m);
+        copy_r(g + m, theta, n);
+    } else if (theta != NULL) {
+        (void)dsm_fk(md, theta, g);
+        copy_r(g + m, theta, n);
+    } else if (gx != NULL) {
+        copy_r(g, gx, m);
+        st = dsm_ik(md, gx, g + m, &resid);
+        if (st != DSM_OK) {
+            return st;
+        }
+        if (!(resid <= DSM_IK_RESIDUAL_MAX)) {
+            st = DSM_E_WORKSPACE;
+        }
+    } else {
+        copy_r(g, c->g1, d);
+    }
+    if (!all_finite(g, d)) {
+        return DSM_E_NONFINITE;
+    }
+    copy_r(c->g2, g, d);
+    c->ik_residual = resid;
+    return st;
+}
+
+static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cmd, dsm_real *dtheta)
+{
+    const int32_t n = c->model->n;
+    copy_r(c->theta_cmd, c->last_cmd, n);
+    zero_r(c->dtheta, n);
+    if (theta_cmd != NULL) {
+        copy_r(theta_cmd, c->last_cmd, n);
+    }
+    if (dtheta != NULL) {
+        zero_r(dtheta, n);
+    }
+    c->last_status = st;
+    c->error_count += 1u;
+    return st;
+}
+
+dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
+                               dsm_real *dtheta)
+{
+    if (c == NULL) {
+        return DSM_E_ARG;
+    }
+    if (c->initialised != DSM_CONTROLLER_INIT || c->model == NULL || c->model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    if (theta_measured == NULL) {
+        return step_fail(c, DSM_E_ARG, theta_cmd, dtheta);
+    }
+    const dsm_model *md = c->model;
+    const int32_t n = md->n, m = md->m, d = md->d, T = md->T, k = c->k;
+    const dsm_real a = c->alpha, b = c->beta;
+    if (!all_finite(theta_measured, n)) {
+        return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
+    }
+    /* 1. GMR at τ = min(k, T) */
+    c->tau = (dsm_real)(k < T ? k : T);
+    dsm_status st = dsm_gmr(md, c->tau, md->variance, c->h, c->xi_dot_o, c->var);
+    if (st == DSM_OK) {
+        st = dsm_gmr_weights(md, c->var, c->w);
+    }
+    if (st != DSM_OK) {
+        return step_fail(c, st, theta_cmd, dtheta);
+    }
+    /* measured state ξ*_k = [FK(θ*); θ*] and J(θ*) */
+    (void)dsm_fk_jacobian(md, theta_measured, c->xi_meas, c->jac);
+    copy_r(c->xi_meas + m, theta_measured, n);
+    /* next states, committed only on success */
+    dsm_real s1_xi[DSM_MAX_OUT], s1_v[DSM_MAX_OUT], s2_v[DSM_MAX_OUT], path_xi[DSM_MAX_OUT], path_v[DSM_MAX_OUT];
+    copy_r(s1_xi, c->s1_xi, d);
+    copy_r(s1_v, c->s1_v, d);
+    copy_r(s2_v, c->s2_v, d);
+    copy_r(path_xi, c->path_xi, d);
+    copy_r(path_v, c->path_v_prev, d);
+    if (c->cfg.modulation == DSM_MODULATION_VELOCITY) {
+        /* 2. e = ξ̇^o − v^s1; s1 update */
+        for (int32_t i = 0; i < d; ++i) {
+            c->e[i] = c->xi_dot_o[i] - s1_v[i];
+        }
+        (void)dsm_ds_update(d, a, b, c->g1, s1_xi, s1_v);
+        for (int32_t i = 0; i < d; ++i) {
+            s1_xi[i] = s1_xi[i] + s1_v[i];
+        }
+        /* 3. reaching DS from the measured state */
+        (void)dsm_ds_update(d, a, b, c->g2, c->xi_meas, s2_v);
+        /* 4., 5. */
+        c->gamma = dsm_gamma(c->cfg.gamma0, k, T);
+        for (int32_t i = 0; i < d; ++i) {
+            c->xi_dot_d[i] = s2_v[i] + c->gamma * c->e[i];
+        }
+    } else {
+        if (k < T) {
+            for (int32_t i = 0; i < d; ++i) {
+                c->e[i] = (c->xi_dot_o[i] - path_v[i]) - a * (-path_v[i] + b * (c->g1[i] - path_xi[i]));
+            }
+            for (int32_t i = 0; i < d; ++i) {
+                path_xi[i] = path_xi[i] + c->xi_dot_o[i];
+                path_v[i] = c->xi_dot_o[i];
+            }
+        } else {
+            zero_r(c->e, d);
+        }
+        (void)dsm_ds_update(d, a, b, c->g2, c->xi_meas, s2_v);
+        for (int32_t i = 0; i < d; ++i) {
+            s2_v[i] = s2_v[i] + c->e[i];
+        }
+        c->gamma = 0;
+        copy_r(c->xi_dot_d, s2_v, d);
+    }
+    /* 6. Eq. 21 */
+    st = dsm_eq21_solve(m, n, c->jac, c->w, c->w + m, c->xi_dot_d, c->xi_dot_d + m, c->dtheta_raw);
+    if (st != DSM_OK) {
+        return step_fail(c, st, theta_cmd, dtheta);
+    }
+    /* 7. safety clamps */
+    dsm_real cmd[DSM_MAX_JOINTS], dth[DSM_MAX_JOINTS];
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real vlim = md->vmax[i] * md->tick;
+        dth[i] = dsm_clip_r(c->dtheta_raw[i], -vlim, vlim);
+        cmd[i] = theta_measured[i] + dth[i];
+    }
+    (void)dsm_clamp_joints(md, cmd, cmd);
+    if (!all_finite(dth, n) || !all_finite(cmd, n) || !all_finite(s1_xi, d) || !all_finite(s1_v, d) ||
+        !all_finite(s2_v, d) || !all_finite(path_xi, d) || !all_finite(path_v, d)) {
+        return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
+    }
+    /* commit */
+    copy_r(c->s1_xi, s1_xi, d);
+    copy_r(c->s1_v, s1_v, d);
+    copy_r(c->s2_v, s2_v, d);
+    copy_r(c->path_xi, path_xi, d);
+    copy_r(c->path_v_prev, path_v, d);
+    copy_r(c->dtheta, dth, n);
+    copy_r(c->theta_cmd, cmd, n);
+    copy_r(c->last_cmd, cmd, n);
+    if (theta_cmd != NULL) {
+        copy_r(theta_cmd, cmd, n);
+    }
+    if (dtheta != NULL) {
+        copy_r(dtheta, dth, n);
+    }
+    c->k = k < INT32_MAX ? k + 1 : k;
+    c->last_status = DSM_OK;
+    return DSM_OK;
+}

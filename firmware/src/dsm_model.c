@@ -1,0 +1,258 @@
+/* dsm_model.c - the parameter blob loader (docs/blob-format.md, version 1). */
+#include <string.h>
+
+#include "dsm/dsm_crc32.h"
+#include "dsm/dsm_model.h"
+#include "dsm_math.h"
+
+#if defined(__BYTE_ORDER__) && (__BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__)
+#error "dsm_model.c reads reals as little-endian IEEE-754: port rd_real() for this target"
+#endif
+
+#ifdef DSM_REAL_FLOAT
+#define DSM_WEIGHT_TOL DSM_R(1e-4)
+#else
+#define DSM_WEIGHT_TOL DSM_R(1e-9)
+#endif
+#define DSM_AXIS_TOL DSM_R(1e-3)
+
+static uint32_t rd_u32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+static int32_t rd_i32(const uint8_t *p)
+{
+    uint32_t u = rd_u32(p);
+    int32_t v;
+    memcpy(&v, &u, sizeof v);
+    return v;
+}
+
+static dsm_real rd_real(const uint8_t *p)
+{
+    dsm_real v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+
+/* Offset of the real tables: header + int tables, padded to a multiple of 8. */
+static size_t real_offset(int32_t n, int32_t E)
+{
+    size_t off = DSM_BLOB_HEADER_SIZE + 4u * ((size_t)n + (size_t)E);
+    return (off + 7u) & ~(size_t)7u;
+}
+
+static size_t real_count(int32_t K, int32_t n, int32_t E)
+{
+    size_t d = 3u * (size_t)E + (size_t)n;
+    return 8u + 9u * (size_t)n + 3u * (size_t)E + 3u * d + 3u * (size_t)K + 3u * (size_t)K * d;
+}
+
+size_t dsm_blob_length(int32_t K, int32_t n, int32_t E)
+{
+    if (K < 0 || n < 0 || E < 0) {
+        return 0;
+    }
+    return real_offset(n, E) + sizeof(dsm_real) * real_count(K, n, E) + 4u;
+}
+
+/* Read `count` reals from *cur into dst, advancing *cur. */
+static void rd_reals(const uint8_t **cur, dsm_real *dst, int32_t count)
+{
+    for (int32_t i = 0; i < count; ++i) {
+        dst[i] = rd_real(*cur);
+        *cur += sizeof(dsm_real);
+    }
+}
+
+dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
+{
+    if (model == NULL || blob == NULL) {
+        return DSM_E_ARG;
+    }
+    model->loaded = 0u;
+    if (len < DSM_BLOB_HEADER_SIZE) {
+        return DSM_E_SIZE;
+    }
+    if (memcmp(blob, DSM_BLOB_MAGIC, 4) != 0) {
+        return DSM_E_MAGIC;
+    }
+    if (rd_u32(blob + 4) != DSM_BLOB_VERSION) {
+        return DSM_E_VERSION;
+    }
+    if (rd_u32(blob + 8) != (uint32_t)sizeof(dsm_real)) {
+        return DSM_E_REAL;
+    }
+    const uint32_t flags = rd_u32(blob + 12);
+    const uint32_t uK = rd_u32(blob + 16);
+    const uint32_t un = rd_u32(blob + 20);
+    const uint32_t uE = rd_u32(blob + 24);
+    const uint32_t uT = rd_u32(blob + 28);
+    const uint32_t uik = rd_u32(blob + 32);
+    const uint32_t total = rd_u32(blob + 36);
+    if (uK < 1u || uK > (uint32_t)DSM_MAX_COMPONENTS || un < 1u || un > (uint32_t)DSM_MAX_JOINTS ||
+        uE > (uint32_t)DSM_MAX_EFFECTORS) {
+        return DSM_E_DIMENSION;
+    }
+    const int32_t K = (int32_t)uK, n = (int32_t)un, E = (int32_t)uE;
+    const int32_t m = 3 * E, d = m + n;
+    const size_t want = dsm_blob_length(K, n, E);
+    if ((size_t)total != want || want > len) {
+        return DSM_E_SIZE;
+    }
+    if (dsm_crc32(blob, want - 4u) != rd_u32(blob + want - 4u)) {
+        return DSM_E_CRC;
+    }
+    /* header fields whose rule is DSM_E_FORMAT */
+    if ((flags & ~(DSM_FLAG_ACCELERATION | DSM_FLAG_MOMENT)) != 0u || uT < 1u || uT > (uint32_t)INT32_MAX ||
+        uik > DSM_BLOB_MAX_IK_ITERS) {
+        return DSM_E_FORMAT;
+    }
+    for (size_t i = 40; i < DSM_BLOB_HEADER_SIZE; ++i) {
+        if (blob[i] != 0u) {
+            return DSM_E_FORMAT;
+        }
+    }
+    /* integer tables */
+    const uint8_t *cur = blob + DSM_BLOB_HEADER_SIZE;
+    for (int32_t i = 0; i < n; ++i, cur += 4) {
+        const int32_t p = rd_i32(cur);
+        if (p < -1 || p >= i) {
+            return DSM_E_FORMAT;
+        }
+        model->parent[i] = p;
+    }
+    for (int32_t e = 0; e < E; ++e, cur += 4) {
+        const int32_t j = rd_i32(cur);
+        if (j < 0 || j >= n) {
+            return DSM_E_FORMAT;
+        }
+        model->eff_joint[e] = j;
+    }
+    const uint8_t *real_start = blob + real_offset(n, E);
+    for (; cur < real_start; ++cur) {
+        if (*cur != 0u) {
+            return DSM_E_FORMAT;
+        }
+    }
+    /* every real finite, before any value rule */
+    const size_t nreal = real_count(K, n, E);
+    for (size_t i = 0; i < nreal; ++i) {
+        const dsm_real v = rd_real(real_start + i * sizeof(dsm_real));
+        if (!DSM_ISFINITE(v)) {
+            return DSM_E_NONFINITE;
+        }
+    }
+    cur = real_start;
+    dsm_real sc[8];
+    rd_reals(&cur, sc, 8);
+    model->tick = sc[0];
+    model->alpha = sc[1];
+    model->beta = sc[2];
+    model->t_ref = sc[3];
+    model->gamma0 = sc[4];
+    model->ik_mu = sc[5];
+    model->ik_damping = sc[6];
+    model->limit_margin = sc[7];
+    if (!(model->tick > 0) || !(model->alpha > 0) || !(model->beta > 0) || !(model->t_ref > 0) ||
+        !(model->gamma0 >= 0) || !(model->ik_mu >= 0) || !(model->ik_damping > 0) ||
+        !(model->limit_margin >= 0)) {
+        return DSM_E_FORMAT;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        rd_reals(&cur, model->trans[i], 3);
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        rd_reals(&cur, model->axis[i], 3);
+        const dsm_real *a = model->axis[i];
+        const dsm_real norm = DSM_SQRT(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+        if (!(DSM_FABS(norm - DSM_R(1.0)) <= DSM_AXIS_TOL)) {
+            return DSM_E_FORMAT;
+        }
+        for (int32_t j = 0; j < 3; ++j) {
+            model->axis[i][j] = model->axis[i][j] / norm;
+        }
+    }
+    rd_reals(&cur, model->lower, n);
+    rd_reals(&cur, model->upper, n);
+    rd_reals(&cur, model->vmax, n);
+    for (int32_t i = 0; i < n; ++i) {
+        if (!(model->upper[i] - model->lower[i] > DSM_R(2.0) * model->limit_margin) || !(model->vmax[i] > 0)) {
+            return DSM_E_FORMAT;
+        }
+    }
+    for (int32_t e = 0; e < E; ++e) {
+        rd_reals(&cur, model->tip[e], 3);
+    }
+    rd_reals(&cur, model->start, d);
+    rd_reals(&cur, model->end, d);
+    rd_reals(&cur, model->var_floor, d);
+    for (int32_t i = 0; i < d; ++i) {
+        if (!(model->var_floor[i] > 0)) {
+            return DSM_E_VARIANCE;
+        }
+    }
+    rd_reals(&cur, model->prior, K);
+    dsm_real psum = 0;
+    for (int32_t k = 0; k < K; ++k) {
+        if (!(model->prior[k] > 0)) {
+            return DSM_E_WEIGHTS;
+        }
+        psum += model->prior[k];
+    }
+    if (!(DSM_FABS(psum - DSM_R(1.0)) <= DSM_WEIGHT_TOL)) {
+        return DSM_E_WEIGHTS;
+    }
+    rd_reals(&cur, model->mu_t, K);
+    rd_reals(&cur, model->var_t, K);
+    for (int32_t k = 0; k < K; ++k) {
+        if (!(model->var_t[k] > 0)) {
+            return DSM_E_VARIANCE;
+        }
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        rd_reals(&cur, model->mu_out[k], d);
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        rd_reals(&cur, model->slope[k], d);
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        rd_reals(&cur, model->sighat[k], d);
+        for (int32_t i = 0; i < d; ++i) {
+            if (!(model->sighat[k][i] >= 0)) {
+                return DSM_E_VARIANCE;
+            }
+        }
+    }
+    /* derived */
+    model->flags = flags;
+    model->K = K;
+    model->n = n;
+    model->E = E;
+    model->m = m;
+    model->d = d;
+    model->T = (int32_t)uT;
+    model->ik_iters = (int32_t)uik;
+    model->modulation = (flags & DSM_FLAG_ACCELERATION) != 0u ? 1 : 0;
+    model->variance = (flags & DSM_FLAG_MOMENT) != 0u ? 1 : 0;
+    for (int32_t e = 0; e < E; ++e) {
+        for (int32_t i = 0; i < n; ++i) {
+            model->eff_ancestor[e][i] = 0u;
+        }
+        /* parent < own index: the chain from the effector's joint to the base has at most n steps */
+        int32_t j = model->eff_joint[e];
+        for (int32_t step = 0; step < n && j >= 0; ++step) {
+            model->eff_ancestor[e][j] = 1u;
+            j = model->parent[j];
+        }
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        model->lw0[k] = DSM_LOG(model->prior[k]) - DSM_R(0.5) * DSM_LOG(DSM_R(2.0) * DSM_PI * model->var_t[k]);
+        if (!DSM_ISFINITE(model->lw0[k])) {
+            return DSM_E_VARIANCE;
+        }
+    }
+    model->loaded = DSM_MODEL_LOADED;
+    return DSM_OK;
+}

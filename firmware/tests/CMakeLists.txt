@@ -1,0 +1,10 @@
+# C unit tests of the runtime (host builds only; also run under the asan presets).
+add_library(dsm_testutil STATIC dsm_test.c)
+target_link_libraries(dsm_testutil PUBLIC dsm)
+target_compile_options(dsm_testutil PRIVATE -Wall -Wextra -Werror -Wshadow -Wvla -Wconversion)
+foreach(_t test_loader test_stages test_controller)
+  add_executable(${_t} ${_t}.c)
+  target_link_libraries(${_t} PRIVATE dsm_testutil dsm m)
+  target_compile_options(${_t} PRIVATE -Wall -Wextra -Werror -Wshadow -Wvla)
+  add_test(NAME c_${_t} COMMAND ${_t})
+endforeach()

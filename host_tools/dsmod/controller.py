@@ -1,0 +1,464 @@
+"""The reference controller: GMR-modulated dynamical systems, one tick at a time (docs/numerics.md §5).
+
+This module is the oracle the C runtime is held to. Every formula, the order of operations, the initial
+values and the clamp of τ follow docs/numerics.md §5 literally; the individual stages are exposed as
+plain functions (:func:`ds_update`, :func:`gamma`, :func:`solve_eq21`, :func:`ik`) so that tests and the
+C parity tests can check each of them, and :attr:`Controller.last` records every intermediate of the
+last tick.
+
+Status codes are those of ``firmware/include/dsm/dsm_types.h`` (``STATUS_OK`` = ``DSM_OK`` and so on).
+
+Joint-only models (m = 0) need no robot. Without one there are no joint limits: the clamps of step 7 use
+lower = −inf, upper = +inf, margin = 0 and vmax = +inf, so they are the identity (the arithmetic stays
+NaN-free: no inf − inf or 0·inf is ever formed). A blob cannot hold infinities; an exporter that writes
+any finite limits much larger than the state (e.g. ±1e30) gives the C runtime the same numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from .gmr import weights
+from .model import MODULATIONS, Model
+from .robot import Robot
+
+__all__ = [
+    "Controller",
+    "ControllerError",
+    "TickRecord",
+    "ds_update",
+    "gamma",
+    "ik",
+    "solve_eq21",
+    "STATUS_OK",
+    "STATUS_ARG",
+    "STATUS_NONFINITE",
+    "STATUS_NOT_SPD",
+    "STATUS_WORKSPACE",
+]
+
+# The firmware's dsm_status values for the failures the controller can report.
+STATUS_OK = 0  # DSM_OK
+STATUS_ARG = 1  # DSM_E_ARG: wrong number of joint angles
+STATUS_NONFINITE = 9  # DSM_E_NONFINITE: NaN or infinity in a measurement, a goal or a result
+STATUS_NOT_SPD = 12  # DSM_E_NOT_SPD: Cholesky of Eq. 21 failed
+STATUS_WORKSPACE = 14  # DSM_E_WORKSPACE: IK residual above the requested tolerance
+
+
+class ControllerError(ValueError):
+    """A tick or a goal the controller cannot process; ``status`` is the firmware's dsm_status code."""
+
+    def __init__(self, message: str, status: int = STATUS_ARG) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+# ---- stages ----------------------------------------------------------------------------------------
+def ds_update(v: ArrayLike, xi: ArrayLike, goal: ArrayLike, alpha: float, beta: float) -> NDArray[np.float64]:
+    """One tick of the point-attractor DS (Eq. 9, 12, 14, 16): ``v + α(−v + β(goal − ξ))``."""
+    v = np.asarray(v, dtype=float)
+    return v + alpha * (-v + beta * (np.asarray(goal, dtype=float) - np.asarray(xi, dtype=float)))
+
+
+def gamma(k: int, T: int, gamma0: float = 2.0) -> float:
+    """Modulation factor γ_k = γ0 · (max(T − k, 0) / T)² (the seed's misprinted formula, corrected)."""
+    r = max(T - k, 0) / T
+    return float(gamma0 * (r * r))
+
+
+def solve_eq21(
+    W_theta: ArrayLike, W_x: ArrayLike, J: ArrayLike, theta_dot_d: ArrayLike, x_dot_d: ArrayLike
+) -> NDArray[np.float64]:
+    """Eq. 21: θ̇* = (W_θ + Jᵀ W_x J)⁻¹ (W_θ θ̇^d + Jᵀ W_x ẋ^d) by Cholesky. ``W_theta`` (n,) and ``W_x`` (m,)
+    are the diagonals. m = 0 (empty ``W_x``) gives θ̇^d. Raises ``numpy.linalg.LinAlgError`` if the matrix
+    is not positive definite."""
+    wt = np.asarray(W_theta, dtype=float)
+    td = np.asarray(theta_dot_d, dtype=float)
+    wx = np.asarray(W_x, dtype=float)
+    if wx.size == 0:
+        return td.copy()
+    j = np.asarray(J, dtype=float)
+    jtw = j.T * wx[None, :]  # Jᵀ W_x, (n, m)
+    a = np.diag(wt) + jtw @ j
+    b = wt * td + jtw @ np.asarray(x_dot_d, dtype=float)
+    return scipy.linalg.cho_solve(scipy.linalg.cho_factor(a, lower=True, check_finite=True), b)
+
+
+def ik(
+    robot: Robot,
+    g_x: ArrayLike,
+    theta_seed: ArrayLike,
+    iters: int = 40,
+    mu: float = 1e-4,
+    damping: float = 1e-3,
+) -> NDArray[np.float64]:
+    """Joint goal for the task goal ``g_x`` by a fixed number of damped Gauss-Newton steps on
+    ‖FK(θ) − g_x‖² + μ‖θ − θ_seed‖², seeded (and regularised) at ``theta_seed`` (the controller passes the
+    mean demonstrated final posture θ̄_T), clamped to the joint limits with margin after every step:
+
+        θ ← θ_seed; repeat iters: r = g_x − FK(θ); J = J(θ); A = JᵀJ + (μ + damping)·I;
+        b = Jᵀr − μ(θ − θ_seed); θ ← clamp(θ + chol_solve(A, b)).
+    """
+    gx = np.asarray(g_x, dtype=float)
+    seed = np.asarray(theta_seed, dtype=float)
+    if gx.shape != (robot.m,) or seed.shape != (robot.n_joints,):
+        raise ControllerError(
+            f"ik: robot {robot.name!r} needs a goal of {robot.m} and a seed of {robot.n_joints} values",
+            STATUS_ARG,
+        )
+    if not (np.all(np.isfinite(gx)) and np.all(np.isfinite(seed))):
+        raise ControllerError("ik: non-finite goal or seed", STATUS_NONFINITE)
+    reg = (mu + damping) * np.eye(robot.n_joints)
+    th = seed.copy()
+    for _ in range(int(iters)):
+        r = gx - robot.fk(th)
+        j = robot.jacobian(th)
+        a = j.T @ j + reg
+        b = j.T @ r - mu * (th - seed)
+        th = robot.clamp(th + scipy.linalg.cho_solve(scipy.linalg.cho_factor(a, lower=True), b))
+    return th
+
+
+# ---- the controller --------------------------------------------------------------------------------
+def _nan(*shape: int) -> NDArray[np.float64]:
+    return np.full(shape, np.nan)
+
+
+@dataclass
+class TickRecord:
+    """Every intermediate of one tick (docs/numerics.md §5 step numbers in brackets).
+
+    Vectors over the outputs have d = m + n entries ([x; θ] order). States (``v_s1``, ``xi_s1``,
+    ``v_s2``, ``xi_o``) are the values *after* the tick's update. On a failed tick every intermediate is
+    NaN, ``theta_cmd`` is the held command, ``dtheta`` is zero and ``status`` is the error code.
+    """
+
+    k: int  # tick index of this tick (before the k ← k + 1)
+    tau: float  # min(k, T)
+    theta: NDArray[np.float64]  # (n,) measured θ*_k
+    x: NDArray[np.float64]  # (m,) FK(θ*_k)
+    mean: NDArray[np.float64]  # (d,) [1] GMR mean ξ̇^o(τ)
+    var: NDArray[np.float64]  # (d,) [1] GMR variance
+    W_x: NDArray[np.float64]  # (m,) [1] normalised weights
+    W_theta: NDArray[np.float64]  # (n,)
+    e: NDArray[np.float64]  # (d,) [2] or the acceleration-mode residual
+    v_s1: NDArray[np.float64]  # (d,) [2]
+    xi_s1: NDArray[np.float64]  # (d,) [2]
+    v_s2: NDArray[np.float64]  # (d,) [3]
+    xi_o: NDArray[np.float64]  # (d,) integrated generalised path (acceleration mode; ξ̄_0 otherwise)
+    gamma: float  # [4] (0 in acceleration mode)
+    xi_dot_d: NDArray[np.float64]  # (d,) [5]
+    J: NDArray[np.float64]  # (m, n) [6] J(θ*_k)
+    dtheta_raw: NDArray[np.float64]  # (n,) [6] θ̇* before the velocity clamp
+    dtheta: NDArray[np.float64]  # (n,) [7] clamped θ̇* (rad per tick)
+    theta_cmd: NDArray[np.float64]  # (n,) [7]
+    status: int = STATUS_OK
+    message: str = field(default="", compare=False)
+
+    @classmethod
+    def failed(
+        cls, k: int, T: int, m: int, n: int, held: NDArray[np.float64], status: int, message: str
+    ) -> TickRecord:
+        d = m + n
+        return cls(
+            k=k,
+            tau=float(min(k, T)),
+            theta=_nan(n),
+            x=_nan(m),
+            mean=_nan(d),
+            var=_nan(d),
+            W_x=_nan(m),
+            W_theta=_nan(n),
+            e=_nan(d),
+            v_s1=_nan(d),
+            xi_s1=_nan(d),
+            v_s2=_nan(d),
+            xi_o=_nan(d),
+            gamma=np.nan,
+            xi_dot_d=_nan(d),
+            J=_nan(m, n),
+            dtheta_raw=_nan(n),
+            dtheta=np.zeros(n),
+            theta_cmd=held.copy(),
+            status=status,
+            message=message,
+        )
+
+
+class Controller:
+    """The reference controller of docs/numerics.md §5 for a trained :class:`~dsmod.Model`.
+
+    Gains are scaled to the model's T: α = alpha·t_ref/T, β = beta·t_ref/T. ``modulation`` is
+    ``"velocity"`` (the seed's) or ``"acceleration"``; None takes the model's. The robot comes from
+    ``model.robot`` unless given; joint-only models (m = 0) need none, and then there are no joint or
+    velocity limits (see the module docstring). ``ik_tol``, when given, makes :meth:`set_goal` raise for a
+    task goal whose IK residual ‖FK(g2_θ) − g2_x‖ exceeds it (status ``STATUS_WORKSPACE``) *after* applying
+    the goal, as the C runtime does with DSM_IK_RESIDUAL_MAX; by default the residual is only reported in
+    :attr:`ik_residual`.
+
+    Use: ``c = Controller(model); c.set_goal(x=...); cmd, dtheta = c.step(theta_measured)`` once per tick.
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        robot: Robot | None = None,
+        alpha: float = 0.08,
+        beta: float = 0.02,
+        gamma0: float = 2.0,
+        modulation: str | None = None,
+        t_ref: float = 100,
+        ik_iters: int = 40,
+        ik_mu: float = 1e-4,
+        ik_damping: float = 1e-3,
+        ik_tol: float | None = None,
+    ) -> None:
+        self.model = model
+        self.robot = robot if robot is not None else model.robot
+        if model.m > 0 and self.robot is None:
+            raise ControllerError(
+                f"model has m={model.m} task dimensions but no robot: give robot=", STATUS_ARG
+            )
+        if self.robot is not None and (self.robot.m != model.m or self.robot.n_joints != model.n):
+            raise ControllerError(
+                f"robot {self.robot.name!r} has m={self.robot.m}, n={self.robot.n_joints}; "
+                f"model has m={model.m}, n={model.n}",
+                STATUS_ARG,
+            )
+        mod = model.modulation if modulation is None else modulation
+        if mod not in MODULATIONS:
+            raise ControllerError(f"modulation must be one of {MODULATIONS}, got {mod!r}", STATUS_ARG)
+        if not (alpha > 0 and beta > 0 and t_ref > 0 and gamma0 >= 0 and model.n_steps >= 1):
+            raise ControllerError(
+                "alpha, beta, t_ref must be > 0, gamma0 >= 0 and the model's T >= 1", STATUS_ARG
+            )
+        self.modulation: str = mod
+        self.alpha, self.beta, self.gamma0, self.t_ref = (
+            float(alpha),
+            float(beta),
+            float(gamma0),
+            float(t_ref),
+        )
+        self.ik_iters, self.ik_mu, self.ik_damping = int(ik_iters), float(ik_mu), float(ik_damping)
+        self.ik_tol = ik_tol
+        self.T = int(model.n_steps)
+        self.m, self.n, self.d = model.m, model.n, model.d
+        if self.robot is not None:
+            self.lower = self.robot.lower + self.robot.limit_margin
+            self.upper = self.robot.upper - self.robot.limit_margin
+            self.vstep = self.robot.vmax * model.tick
+        else:
+            self.lower = np.full(self.n, -np.inf)
+            self.upper = np.full(self.n, np.inf)
+            self.vstep = np.full(self.n, np.inf)
+        self.floor = model.var_floor
+        self._g1 = model.end.copy()
+        self._g2 = model.end.copy()
+        self.ik_residual = 0.0
+        self.last: TickRecord | None = None
+        self.reset()
+
+    # ---- parameters and state ----------------------------------------------------------------------
+    @property
+    def alpha_eff(self) -> float:
+        """α = alpha · t_ref / T (per tick)."""
+        return self.alpha * self.t_ref / self.T
+
+    @property
+    def beta_eff(self) -> float:
+        """β = beta · t_ref / T (per tick)."""
+        return self.beta * self.t_ref / self.T
+
+    @property
+    def k(self) -> int:
+        """Index of the next tick."""
+        return self._k
+
+    @property
+    def g1(self) -> NDArray[np.float64]:
+        """Goal of the unmodulated replay: the mean demonstrated end ξ̄_T."""
+        return self._g1.copy()
+
+    @property
+    def g2(self) -> NDArray[np.float64]:
+        """Current goal [g2_x; g2_θ] of the reaching DS."""
+        return self._g2.copy()
+
+    @property
+    def last_command(self) -> NDArray[np.float64]:
+        return self._last_cmd.copy()
+
+    def clamp(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Joint limits shrunk by the margin (identity without a robot)."""
+        return np.clip(np.asarray(theta, dtype=float), self.lower, self.upper)
+
+    def fk(self, theta: ArrayLike) -> NDArray[np.float64]:
+        if self.m == 0:
+            return np.zeros(0)
+        return self.robot.fk(theta)  # type: ignore[union-attr]
+
+    def state(self) -> dict[str, NDArray[np.float64] | int]:
+        """A copy of the controller state (for parity checks)."""
+        return {
+            "k": self._k,
+            "xi_s1": self._xi_s1.copy(),
+            "v_s1": self._v_s1.copy(),
+            "v_s2": self._v_s2.copy(),
+            "xi_o": self._xi_o.copy(),
+            "xdot_o_prev": self._xdo_prev.copy(),
+            "last_cmd": self._last_cmd.copy(),
+            "g1": self._g1.copy(),
+            "g2": self._g2.copy(),
+        }
+
+    def reset(self) -> None:
+        """k = 0, ξ^s1 = ξ̄_0, v^s1 = v^s2 = 0, ξ^o = ξ̄_0, ξ̇^o_prev = 0, last command = clamp(θ̄_0).
+        The goal is kept."""
+        start = self.model.start
+        self._k = 0
+        self._xi_s1 = start.copy()
+        self._v_s1 = np.zeros(self.d)
+        self._v_s2 = np.zeros(self.d)
+        self._xi_o = start.copy()
+        self._xdo_prev = np.zeros(self.d)
+        self._last_cmd = self.clamp(start[self.m :])
+        self.last = None
+
+    def set_goal(self, x: ArrayLike | None = None, theta: ArrayLike | None = None) -> None:
+        """Set g2 (g1 is always ξ̄_T): both given → as given; θ only → g2_x = FK(θ); x only → g2_θ = IK(x)
+        seeded at θ̄_T; none → g2 = g1. During a movement this is a target switch: tick and states go on."""
+        m, n = self.m, self.n
+        gx = None if x is None else np.asarray(x, dtype=float).reshape(-1)
+        gt = None if theta is None else np.asarray(theta, dtype=float).reshape(-1)
+        if gx is not None:
+            if m == 0:
+                raise ControllerError("goal x given but the model is joint-only (m = 0)", STATUS_ARG)
+            if gx.shape != (m,):
+                raise ControllerError(f"goal x needs {m} values, got {gx.size}", STATUS_ARG)
+            if not np.all(np.isfinite(gx)):
+                raise ControllerError("goal x is not finite", STATUS_NONFINITE)
+        if gt is not None:
+            if gt.shape != (n,):
+                raise ControllerError(f"goal theta needs {n} values, got {gt.size}", STATUS_ARG)
+            if not np.all(np.isfinite(gt)):
+                raise ControllerError("goal theta is not finite", STATUS_NONFINITE)
+        residual = 0.0
+        if gx is None and gt is None:
+            g2 = self._g1.copy()
+        elif gx is not None and gt is not None:
+            g2 = np.concatenate([gx, gt])
+        elif gt is not None:
+            g2 = np.concatenate([self.fk(gt), gt])
+        else:
+            assert gx is not None and self.robot is not None
+            th = ik(self.robot, gx, self.model.end[m:], self.ik_iters, self.ik_mu, self.ik_damping)
+            residual = float(np.linalg.norm(self.robot.fk(th) - gx))
+            g2 = np.concatenate([gx, th])
+        self.ik_residual = residual
+        self._g2 = g2
+        if self.ik_tol is not None and residual > self.ik_tol:
+            # as the C runtime: the goal IS applied (closest posture found), and the caller is told
+            raise ControllerError(
+                f"goal x out of reach: IK residual {residual:.3g} m > {self.ik_tol:.3g} m (goal applied)",
+                STATUS_WORKSPACE,
+            )
+
+    # ---- the tick ----------------------------------------------------------------------------------
+    def _fail(self, status: int, message: str, hold: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        self.last = TickRecord.failed(self._k, self.T, self.m, self.n, self._last_cmd, status, message)
+        if not hold:
+            raise ControllerError(message, status)
+        return self._last_cmd.copy(), np.zeros(self.n)
+
+    def step(
+        self, theta_measured: ArrayLike, hold_on_error: bool = False
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One tick with the measured joints θ*_k → (θ_cmd, θ̇*) (rad, rad per tick).
+
+        On invalid input (wrong size, non-finite) or a failed solve the state is not advanced; raises
+        :class:`ControllerError`, or with ``hold_on_error=True`` returns the last valid command and zero
+        velocity (``last.status`` tells which)."""
+        m, n, T, k = self.m, self.n, self.T, self._k
+        th = np.asarray(theta_measured, dtype=float)
+        if th.shape != (n,):
+            return self._fail(
+                STATUS_ARG, f"measurement needs {n} joint angles, got shape {th.shape}", hold_on_error
+            )
+        if not np.all(np.isfinite(th)):
+            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite joint measurement", hold_on_error)
+        a, b = self.alpha_eff, self.beta_eff
+        tau = float(min(k, T))
+        x = self.fk(th)
+        xi = np.concatenate([x, th])
+        # 1. GMR
+        g = self.model.gmr(tau)
+        mean, var = g.mean[0], g.var[0]
+        w = weights(var, self.floor)
+        if not np.all(np.isfinite(w)):
+            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite GMR weights", hold_on_error)
+        # 2-5.
+        v_s1, xi_s1, xi_o, xdo_prev = self._v_s1, self._xi_s1, self._xi_o, self._xdo_prev
+        if self.modulation == "velocity":
+            e = mean - v_s1
+            v_s1 = ds_update(v_s1, xi_s1, self._g1, a, b)
+            xi_s1 = xi_s1 + v_s1
+            v_s2 = ds_update(self._v_s2, xi, self._g2, a, b)
+            gam = gamma(k, T, self.gamma0)
+            xdd = v_s2 + gam * e
+        else:
+            if k < T:
+                e = (mean - xdo_prev) - a * (-xdo_prev + b * (self._g1 - xi_o))
+                xi_o = xi_o + mean
+                xdo_prev = mean.copy()
+            else:
+                e = np.zeros(self.d)
+            v_s2 = ds_update(self._v_s2, xi, self._g2, a, b) + e
+            gam = 0.0
+            xdd = v_s2
+        # 6. Eq. 21
+        if m > 0:
+            jac = self.robot.jacobian(th)  # type: ignore[union-attr]
+            try:
+                dth_raw = solve_eq21(w[m:], w[:m], jac, xdd[m:], xdd[:m])
+            except (np.linalg.LinAlgError, ValueError):
+                return self._fail(
+                    STATUS_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite", hold_on_error
+                )
+        else:
+            jac = np.zeros((0, n))
+            dth_raw = xdd.copy()
+        if not np.all(np.isfinite(dth_raw)):
+            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
+        # 7. safety
+        dth = np.clip(dth_raw, -self.vstep, self.vstep)
+        cmd = np.clip(th + dth, self.lower, self.upper)
+        # commit
+        self._v_s1, self._xi_s1, self._v_s2, self._xi_o, self._xdo_prev = v_s1, xi_s1, v_s2, xi_o, xdo_prev
+        self._last_cmd = cmd
+        self.last = TickRecord(
+            k=k,
+            tau=tau,
+            theta=th.copy(),
+            x=x,
+            mean=mean.copy(),
+            var=var.copy(),
+            W_x=w[:m].copy(),
+            W_theta=w[m:].copy(),
+            e=np.asarray(e, dtype=float),
+            v_s1=v_s1.copy(),
+            xi_s1=xi_s1.copy(),
+            v_s2=v_s2.copy(),
+            xi_o=xi_o.copy(),
+            gamma=gam,
+            xi_dot_d=xdd.copy(),
+            J=jac,
+            dtheta_raw=dth_raw,
+            dtheta=dth,
+            theta_cmd=cmd.copy(),
+        )
+        self._k = k + 1
+        return cmd.copy(), dth.copy()

@@ -1,0 +1,633 @@
+"""The C runtime (``firmware/``) from Python through cffi in API mode, against the CMake-built ``libdsm.so``.
+
+``load(real)`` compiles, on first use, a small extension module against the library of the CMake build
+(``build/host`` for ``"f64"``, ``build/host-float`` for ``"f32"``; another build directory with
+``build_dir=`` or the environment variable ``DSM_CRUNTIME_BUILD_F64`` / ``DSM_CRUNTIME_BUILD_F32``) into a
+cache directory ``build/cffi-<build name>/`` with the library's directory as rpath. The module is rebuilt
+when the headers or the build facts (``<build>/firmware/dsm_build.json``) change. Builds with
+``DSM_SANITIZE=ON`` give a module compiled with ``-fsanitize=address,undefined``: the Python process must
+then run with the ASan runtime preloaded (``LD_PRELOAD=$(gcc -print-file-name=libasan.so)``).
+
+:class:`CController` mirrors :class:`dsmod.Controller` (``set_goal``, ``step``, ``last``, ``g2``, ``k``), so
+``dsmod.reproduce(..., engine="c")`` (or ``"c-f32"``) runs an exported model through the firmware; the
+stages of the tick are methods of :class:`CRuntime` so each can be checked alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import hashlib
+import importlib.util
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .controller import ControllerError, TickRecord
+from .export import STATUS_CODES, to_blob
+from .model import Model
+from .robot import Robot
+
+__all__ = [
+    "CRuntime",
+    "CModel",
+    "CController",
+    "CRuntimeError",
+    "load",
+    "reproduce_c",
+    "STATUS_NAMES",
+    "REPO",
+]
+
+REPO = Path(__file__).resolve().parents[2]
+STATUS_NAMES = {v: k for k, v in STATUS_CODES.items()}
+_DEFAULT_BUILD = {"f64": "host", "f32": "host-float"}
+_HEADERS = ("dsm_types.h", "dsm_model.h", "dsm_gmr.h", "dsm_dynamics.h", "dsm_kinematics.h", "dsm_linalg.h",
+            "dsm_controller.h", "dsm_crc32.h", "dsm_info.h", "dsm.h")
+
+
+class CRuntimeError(RuntimeError):
+    """The C runtime cannot be used: library not built, or the binding does not match it."""
+
+
+# ---- the cdef: every public declaration, with the maxima of the build substituted -------------------
+_CDEF = """
+typedef {real} dsm_real;
+typedef enum dsm_status {{
+    DSM_OK = 0, DSM_E_ARG = 1, DSM_E_MAGIC = 2, DSM_E_VERSION = 3, DSM_E_REAL = 4, DSM_E_SIZE = 5,
+    DSM_E_CRC = 6, DSM_E_DIMENSION = 7, DSM_E_FORMAT = 8, DSM_E_NONFINITE = 9, DSM_E_VARIANCE = 10,
+    DSM_E_WEIGHTS = 11, DSM_E_NOT_SPD = 12, DSM_E_NOT_INIT = 13, DSM_E_WORKSPACE = 14
+}} dsm_status;
+
+typedef struct dsm_model {{
+    uint32_t loaded; uint32_t flags;
+    int32_t K; int32_t n; int32_t E; int32_t m; int32_t d; int32_t T; int32_t ik_iters;
+    int32_t modulation; int32_t variance;
+    dsm_real tick; dsm_real alpha; dsm_real beta; dsm_real t_ref; dsm_real gamma0; dsm_real ik_mu;
+    dsm_real ik_damping; dsm_real limit_margin;
+    int32_t parent[{J}];
+    int32_t eff_joint[{E}];
+    uint8_t eff_ancestor[{E}][{J}];
+    dsm_real trans[{J}][3];
+    dsm_real axis[{J}][3];
+    dsm_real lower[{J}];
+    dsm_real upper[{J}];
+    dsm_real vmax[{J}];
+    dsm_real tip[{E}][3];
+    dsm_real start[{D}];
+    dsm_real end[{D}];
+    dsm_real var_floor[{D}];
+    dsm_real prior[{K}];
+    dsm_real mu_t[{K}];
+    dsm_real var_t[{K}];
+    dsm_real mu_out[{K}][{D}];
+    dsm_real slope[{K}][{D}];
+    dsm_real sighat[{K}][{D}];
+    dsm_real lw0[{K}];
+}} dsm_model;
+
+typedef struct dsm_controller_config {{ dsm_real alpha; dsm_real beta; dsm_real gamma0; int32_t modulation; }}
+    dsm_controller_config;
+
+typedef struct dsm_controller {{
+    const dsm_model *model;
+    dsm_controller_config cfg;
+    uint32_t initialised;
+    int32_t k;
+    dsm_real alpha; dsm_real beta;
+    dsm_real gamma;
+    dsm_real g1[{D}]; dsm_real g2[{D}];
+    dsm_real s1_xi[{D}]; dsm_real s1_v[{D}];
+    dsm_real s2_v[{D}];
+    dsm_real path_xi[{D}];
+    dsm_real path_v_prev[{D}];
+    dsm_real last_cmd[{J}];
+    dsm_real ik_residual;
+    int32_t last_status;
+    uint32_t error_count;
+    dsm_real tau;
+    dsm_real h[{K}];
+    dsm_real xi_dot_o[{D}];
+    dsm_real var[{D}];
+    dsm_real w[{D}];
+    dsm_real e[{D}];
+    dsm_real xi_meas[{D}];
+    dsm_real jac[{TJ}];
+    dsm_real xi_dot_d[{D}];
+    dsm_real dtheta_raw[{J}];
+    dsm_real dtheta[{J}];
+    dsm_real theta_cmd[{J}];
+}} dsm_controller;
+
+uint32_t dsm_crc32(const uint8_t *data, size_t len);
+uint32_t dsm_crc32_update(uint32_t crc, const uint8_t *data, size_t len);
+size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
+dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len);
+dsm_status dsm_chol_factor(dsm_real *a, int32_t n);
+dsm_status dsm_chol_solve(const dsm_real *l, int32_t n, const dsm_real *b, dsm_real *x);
+dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x,
+                          const dsm_real *w_theta, const dsm_real *xd_x, const dsm_real *xd_theta,
+                          dsm_real *dtheta);
+dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *x, dsm_real *J);
+dsm_status dsm_fk(const dsm_model *model, const dsm_real *theta, dsm_real *x);
+dsm_status dsm_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *J);
+dsm_status dsm_clamp_joints(const dsm_model *model, const dsm_real *theta, dsm_real *out);
+dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_real *h, dsm_real *mean,
+                   dsm_real *var);
+dsm_status dsm_gmr_weights(const dsm_model *model, const dsm_real *var, dsm_real *w);
+dsm_status dsm_ds_update(int32_t d, dsm_real alpha, dsm_real beta, const dsm_real *goal, const dsm_real *xi,
+                         dsm_real *v);
+dsm_real dsm_gamma(dsm_real gamma0, int32_t k, int32_t T);
+dsm_real dsm_scale_gain(dsm_real gain, dsm_real t_ref, int32_t T);
+dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg);
+dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg);
+dsm_status dsm_controller_reset(dsm_controller *c);
+dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
+dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
+                               dsm_real *dtheta);
+dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out, dsm_real *residual);
+uint32_t dsm_info_real_size(void);
+uint32_t dsm_info_max_components(void);
+uint32_t dsm_info_max_joints(void);
+uint32_t dsm_info_max_effectors(void);
+size_t dsm_info_sizeof_model(void);
+size_t dsm_info_sizeof_controller(void);
+const char *dsm_status_name(dsm_status status);
+"""
+
+
+def _build_dir(real: str, build_dir: str | Path | None) -> Path:
+    if real not in _DEFAULT_BUILD:
+        raise ValueError(f"real must be 'f64' or 'f32', got {real!r}")
+    if build_dir is None:
+        env = os.environ.get(f"DSM_CRUNTIME_BUILD_{real.upper()}")
+        build_dir = env if env else REPO / "build" / _DEFAULT_BUILD[real]
+    return Path(build_dir).resolve()
+
+
+def _import_from(path: Path, name: str) -> Any:
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise CRuntimeError(f"{path}: cannot import the compiled cffi module")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _compile(build: Path, info: dict[str, Any]) -> Any:
+    """Compile (once per content hash) and import the cffi module for the library of ``build``."""
+    import cffi
+
+    real = info["real"]
+    ctype = "float" if real == "f32" else "double"
+    j, e, k = int(info["max_joints"]), int(info["max_effectors"]), int(info["max_components"])
+    cdef = _CDEF.format(real=ctype, J=j, E=e, K=k, D=3 * e + j, TJ=3 * e * j)
+    include = Path(info["include"])
+    lib_path = Path(info["library"])
+    h = hashlib.sha256()
+    h.update(cdef.encode())
+    h.update(json.dumps(info, sort_keys=True).encode())
+    for name in _HEADERS:
+        h.update((include / "dsm" / name).read_bytes())
+    tag = h.hexdigest()[:12]
+    modname = f"_dsm_cffi_{real}_{tag}"
+    cache = REPO / "build" / f"cffi-{build.name}"
+    cache.mkdir(parents=True, exist_ok=True)
+    existing = sorted(cache.glob(f"{modname}*.so"))
+    if existing and existing[0].stat().st_mtime >= lib_path.stat().st_mtime:
+        return _import_from(existing[0], modname)
+    defines = [("DSM_MAX_COMPONENTS", str(k)), ("DSM_MAX_JOINTS", str(j)), ("DSM_MAX_EFFECTORS", str(e))]
+    if real == "f32":
+        defines.append(("DSM_REAL_FLOAT", "1"))
+    extra_c = ["-O1", "-std=c11"]
+    extra_l: list[str] = []
+    if info.get("sanitize"):
+        extra_c += ["-fsanitize=address,undefined", "-fno-omit-frame-pointer"]
+        extra_l += ["-fsanitize=address,undefined"]
+    ffi = cffi.FFI()
+    ffi.cdef(cdef)
+    ffi.set_source(
+        modname,
+        '#include "dsm/dsm.h"\n',
+        include_dirs=[str(include)],
+        library_dirs=[str(lib_path.parent)],
+        runtime_library_dirs=[str(lib_path.parent)],
+        libraries=[lib_path.name[3:].split(".so")[0]],
+        define_macros=defines,
+        extra_compile_args=extra_c,
+        extra_link_args=extra_l,
+    )
+    with open(cache / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            out = ffi.compile(tmpdir=str(cache), verbose=False)
+        except Exception as exc:  # distutils/setuptools raise several types
+            raise CRuntimeError(f"compiling the cffi module against {lib_path} failed: {exc}") from None
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return _import_from(Path(out), modname)
+
+
+_RUNTIMES: dict[Path, CRuntime] = {}
+
+
+def load(real: str = "f64", build_dir: str | Path | None = None) -> CRuntime:
+    """The C runtime of precision ``real`` ("f64" or "f32") from the CMake build (see module docstring)."""
+    build = _build_dir(real, build_dir)
+    if build in _RUNTIMES:
+        return _RUNTIMES[build]
+    facts = build / "firmware" / "dsm_build.json"
+    if not facts.is_file():
+        preset = _DEFAULT_BUILD[real]
+        raise CRuntimeError(
+            f"{build}: the C runtime is not built ({facts.name} missing); run "
+            f"`cmake --preset {preset} && cmake --build --preset {preset}` (or scripts/setup.sh)"
+        )
+    info = json.loads(facts.read_text())
+    if info["real"] != real:
+        raise CRuntimeError(f"{build} is a {info['real']} build, {real} was asked for")
+    if not Path(info["library"]).is_file():
+        raise CRuntimeError(f"{info['library']}: libdsm.so not built; run `cmake --build {build}`")
+    mod = _compile(build, info)
+    rt = CRuntime(mod.ffi, mod.lib, real, build, info)
+    _RUNTIMES[build] = rt
+    return rt
+
+
+# ---- the runtime -------------------------------------------------------------------------------------
+class CRuntime:
+    """One loaded libdsm (one precision). Array arguments are numpy arrays; results are float64 copies."""
+
+    def __init__(self, ffi: Any, lib: Any, real: str, build: Path, info: dict[str, Any]) -> None:
+        self.ffi, self.lib, self.real, self.build, self.info = ffi, lib, real, build, info
+        self.dtype = np.dtype(np.float32 if real == "f32" else np.float64)
+        self.ctype = "float" if real == "f32" else "double"
+        if lib.dsm_info_real_size() != self.dtype.itemsize:
+            raise CRuntimeError(f"{build}: library real size {lib.dsm_info_real_size()} != {real}")
+        for name in ("model", "controller"):
+            ours = ffi.sizeof(f"dsm_{name}")
+            theirs = getattr(lib, f"dsm_info_sizeof_{name}")()
+            if ours != theirs:
+                raise CRuntimeError(f"{build}: sizeof(dsm_{name}) is {theirs} in the library, {ours} here")
+        self.max_components = int(lib.dsm_info_max_components())
+        self.max_joints = int(lib.dsm_info_max_joints())
+        self.max_effectors = int(lib.dsm_info_max_effectors())
+
+    # helpers
+    def _in(self, a: ArrayLike, size: int | None = None) -> tuple[Any, NDArray]:
+        arr = np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1), dtype=self.dtype)
+        if size is not None and arr.size != size:
+            raise ValueError(f"expected {size} values, got {arr.size}")
+        if arr.size == 0:  # a valid pointer for zero-length inputs
+            arr = np.zeros(1, dtype=self.dtype)
+        return self.ffi.cast(f"{self.ctype} *", self.ffi.from_buffer(arr)), arr
+
+    def _out(self, size: int) -> tuple[Any, NDArray]:
+        arr = np.zeros(max(size, 1), dtype=self.dtype)
+        return self.ffi.cast(f"{self.ctype} *", self.ffi.from_buffer(arr)), arr
+
+    def r(self, v: float) -> float:
+        """``v`` rounded to this build's dsm_real."""
+        return float(self.dtype.type(v))
+
+    @staticmethod
+    def status_name(status: int) -> str:
+        return STATUS_NAMES.get(int(status), f"status {int(status)}")
+
+    # stages
+    def crc32(self, data: bytes) -> int:
+        return int(self.lib.dsm_crc32(data, len(data)))
+
+    def load_status(self, blob: bytes) -> int:
+        """The status of dsm_model_load on ``blob`` (the bytes are copied into a buffer of exactly
+        their length, so a read past the end is a read past the allocation)."""
+        buf = self.ffi.new("uint8_t[]", max(len(blob), 1))
+        self.ffi.memmove(buf, blob, len(blob))
+        model = self.ffi.new("dsm_model *")
+        return int(self.lib.dsm_model_load(model, buf, len(blob)))
+
+    def model(self, blob: bytes) -> CModel:
+        return CModel(self, blob)
+
+    def chol_factor(self, a: ArrayLike) -> tuple[int, NDArray[np.float64]]:
+        a = np.asarray(a, dtype=float)
+        n = a.shape[0]
+        p, arr = self._in(a, n * n)
+        st = int(self.lib.dsm_chol_factor(p, n))
+        return st, arr[: n * n].astype(float).reshape(n, n)
+
+    def chol_solve(self, lower: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+        lower = np.asarray(lower, dtype=float)
+        n = lower.shape[0]
+        lp, _la = self._in(lower, n * n)
+        bp, _ba = self._in(b, n)
+        xp, xa = self._out(n)
+        self._check(self.lib.dsm_chol_solve(lp, n, bp, xp), "dsm_chol_solve")
+        return xa[:n].astype(float)
+
+    def eq21(self, W_theta: ArrayLike, W_x: ArrayLike, J: ArrayLike, theta_dot_d: ArrayLike,
+             x_dot_d: ArrayLike) -> tuple[int, NDArray[np.float64]]:
+        wt = np.asarray(W_theta, dtype=float).reshape(-1)
+        wx = np.asarray(W_x, dtype=float).reshape(-1)
+        n, m = wt.size, wx.size
+        jp, _j = self._in(np.asarray(J, dtype=float).reshape(-1), m * n)
+        wxp, _a = self._in(wx, m)
+        wtp, _b = self._in(wt, n)
+        xdp, _c = self._in(x_dot_d, m)
+        tdp, _d = self._in(theta_dot_d, n)
+        op, oa = self._out(n)
+        st = int(self.lib.dsm_eq21_solve(m, n, jp, wxp, wtp, xdp, tdp, op))
+        return st, oa[:n].astype(float)
+
+    def ds_update(self, v: ArrayLike, xi: ArrayLike, goal: ArrayLike, alpha: float, beta: float
+                  ) -> NDArray[np.float64]:
+        v = np.asarray(v, dtype=float).reshape(-1)
+        d = v.size
+        vp, va = self._in(v, d)
+        xp, _x = self._in(xi, d)
+        gp, _g = self._in(goal, d)
+        self._check(self.lib.dsm_ds_update(d, alpha, beta, gp, xp, vp), "dsm_ds_update")
+        return va[:d].astype(float)
+
+    def gamma(self, k: int, T: int, gamma0: float = 2.0) -> float:
+        return float(self.lib.dsm_gamma(gamma0, k, T))
+
+    def _check(self, status: int, what: str) -> None:
+        if status != 0:
+            raise ControllerError(f"{what}: {self.status_name(status)}", int(status))
+
+
+class CModel:
+    """A dsm_model loaded from blob bytes (raises :class:`dsmod.export.BlobError`-like ValueError)."""
+
+    def __init__(self, rt: CRuntime, blob: bytes) -> None:
+        self.rt = rt
+        self.blob = bytes(blob)
+        self._buf = rt.ffi.new("uint8_t[]", self.blob)
+        self.ptr = rt.ffi.new("dsm_model *")
+        st = int(rt.lib.dsm_model_load(self.ptr, self._buf, len(self.blob)))
+        self.status = st
+        if st != 0:
+            raise ValueError(f"dsm_model_load: {rt.status_name(st)}")
+        s = self.ptr
+        self.K, self.n, self.E, self.m, self.d, self.T = s.K, s.n, s.E, s.m, s.d, s.T
+
+    def gmr(self, tau: float, variance: str | int | None = None
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """(h, mean, var) at τ."""
+        rt = self.rt
+        if variance is None:
+            var_mode = int(self.ptr.variance)
+        elif isinstance(variance, str):
+            var_mode = {"paper": 0, "moment": 1}[variance]
+        else:
+            var_mode = int(variance)
+        hp, ha = rt._out(self.K)
+        mp, ma = rt._out(self.d)
+        vp, va = rt._out(self.d)
+        rt._check(rt.lib.dsm_gmr(self.ptr, tau, var_mode, hp, mp, vp), "dsm_gmr")
+        return ha[: self.K].astype(float), ma[: self.d].astype(float), va[: self.d].astype(float)
+
+    def weights(self, var: ArrayLike) -> NDArray[np.float64]:
+        rt = self.rt
+        vp, _v = rt._in(var, self.d)
+        wp, wa = rt._out(self.d)
+        rt._check(rt.lib.dsm_gmr_weights(self.ptr, vp, wp), "dsm_gmr_weights")
+        return wa[: self.d].astype(float)
+
+    def fk_jacobian(self, theta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        rt = self.rt
+        tp, _t = rt._in(theta, self.n)
+        xp, xa = rt._out(self.m)
+        jp, ja = rt._out(self.m * self.n)
+        rt._check(rt.lib.dsm_fk_jacobian(self.ptr, tp, xp, jp), "dsm_fk_jacobian")
+        return xa[: self.m].astype(float), ja[: self.m * self.n].astype(float).reshape(self.m, self.n)
+
+    def clamp(self, theta: ArrayLike) -> NDArray[np.float64]:
+        rt = self.rt
+        tp, _t = rt._in(theta, self.n)
+        op, oa = rt._out(self.n)
+        rt._check(rt.lib.dsm_clamp_joints(self.ptr, tp, op), "dsm_clamp_joints")
+        return oa[: self.n].astype(float)
+
+    def ik(self, x_goal: ArrayLike) -> tuple[NDArray[np.float64], float]:
+        rt = self.rt
+        gp, _g = rt._in(x_goal, self.m)
+        op, oa = rt._out(self.n)
+        res = rt.ffi.new(f"{rt.ctype} *")
+        rt._check(rt.lib.dsm_ik(self.ptr, gp, op, res), "dsm_ik")
+        return oa[: self.n].astype(float), float(res[0])
+
+
+class CController:
+    """The firmware controller (dsm_controller) with the interface of :class:`dsmod.Controller`.
+
+    ``source`` is blob bytes or a :class:`CModel`. alpha/beta/gamma0/modulation None → the blob's.
+    ``set_goal`` raises :class:`ControllerError` on a bad goal; an out-of-workspace goal (DSM_E_WORKSPACE)
+    is applied and only reported in ``goal_status`` / ``ik_residual``, as the Python reference does by
+    default. ``step`` raises on failure unless ``hold_on_error=True``.
+    """
+
+    def __init__(self, source: bytes | CModel, real: str = "f64", alpha: float | None = None,
+                 beta: float | None = None, gamma0: float | None = None, modulation: str | int | None = None,
+                 runtime: CRuntime | None = None, build_dir: str | Path | None = None) -> None:
+        if isinstance(source, CModel):
+            self.cmodel = source
+            rt = source.rt
+        else:
+            rt = runtime if runtime is not None else load(real, build_dir)
+            self.cmodel = CModel(rt, source)
+        self.rt = rt
+        ffi, lib = rt.ffi, rt.lib
+        cfg = ffi.new("dsm_controller_config *")
+        rt._check(lib.dsm_controller_config_default(self.cmodel.ptr, cfg), "dsm_controller_config_default")
+        if alpha is not None:
+            cfg.alpha = alpha
+        if beta is not None:
+            cfg.beta = beta
+        if gamma0 is not None:
+            cfg.gamma0 = gamma0
+        if modulation is not None:
+            cfg.modulation = {"velocity": 0, "acceleration": 1}.get(modulation, modulation)  # type: ignore[arg-type]
+        self.ptr = ffi.new("dsm_controller *")
+        rt._check(lib.dsm_controller_init(self.ptr, self.cmodel.ptr, cfg), "dsm_controller_init")
+        self.m, self.n, self.d, self.T = self.cmodel.m, self.cmodel.n, self.cmodel.d, self.cmodel.T
+        self.modulation = "acceleration" if int(self.ptr.cfg.modulation) == 1 else "velocity"
+        self.goal_status = 0
+        self.last: TickRecord | None = None
+
+    def _vec(self, cdata: Any, count: int) -> NDArray[np.float64]:
+        return np.frombuffer(self.rt.ffi.buffer(cdata, count * self.rt.dtype.itemsize),
+                             dtype=self.rt.dtype, count=count).astype(float)
+
+    # state
+    @property
+    def k(self) -> int:
+        return int(self.ptr.k)
+
+    @property
+    def g1(self) -> NDArray[np.float64]:
+        return self._vec(self.ptr.g1, self.d)
+
+    @property
+    def g2(self) -> NDArray[np.float64]:
+        return self._vec(self.ptr.g2, self.d)
+
+    @property
+    def gamma(self) -> float:
+        return float(self.ptr.gamma)
+
+    @property
+    def last_command(self) -> NDArray[np.float64]:
+        return self._vec(self.ptr.last_cmd, self.n)
+
+    @property
+    def ik_residual(self) -> float:
+        return float(self.ptr.ik_residual)
+
+    @property
+    def alpha_eff(self) -> float:
+        return float(self.ptr.alpha)
+
+    @property
+    def beta_eff(self) -> float:
+        return float(self.ptr.beta)
+
+    @property
+    def error_count(self) -> int:
+        return int(self.ptr.error_count)
+
+    def state(self) -> dict[str, Any]:
+        p, d = self.ptr, self.d
+        return {
+            "k": int(p.k),
+            "xi_s1": self._vec(p.s1_xi, d),
+            "v_s1": self._vec(p.s1_v, d),
+            "v_s2": self._vec(p.s2_v, d),
+            "xi_o": self._vec(p.path_xi, d),
+            "xdot_o_prev": self._vec(p.path_v_prev, d),
+            "last_cmd": self.last_command,
+            "g1": self.g1,
+            "g2": self.g2,
+        }
+
+    def reset(self) -> None:
+        self.rt._check(self.rt.lib.dsm_controller_reset(self.ptr), "dsm_controller_reset")
+        self.last = None
+
+    def set_goal(self, x: ArrayLike | None = None, theta: ArrayLike | None = None) -> int:
+        """dsm_controller_set_goal; returns the status (0, or DSM_E_WORKSPACE = 14 for a goal out of reach,
+        which is applied); raises ControllerError on any other failure."""
+        rt = self.rt
+        ffi = rt.ffi
+        if x is not None and self.m == 0:
+            raise ControllerError("goal x given but the model is joint-only (m = 0)", 1)
+        xp, _xa = (ffi.NULL, None) if x is None else rt._in(x, self.m)
+        tp, _ta = (ffi.NULL, None) if theta is None else rt._in(theta, self.n)
+        st = int(rt.lib.dsm_controller_set_goal(self.ptr, xp, tp))
+        self.goal_status = st
+        if st not in (0, STATUS_CODES["DSM_E_WORKSPACE"]):
+            raise ControllerError(f"dsm_controller_set_goal: {rt.status_name(st)}", st)
+        return st
+
+    def step(self, theta_measured: ArrayLike, hold_on_error: bool = False
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        rt = self.rt
+        th = np.asarray(theta_measured, dtype=float).reshape(-1)
+        if th.size != self.n:
+            raise ControllerError(f"measurement needs {self.n} joint angles, got {th.size}", 1)
+        tp, _ta = rt._in(th, self.n)
+        cp, ca = rt._out(self.n)
+        dp, da = rt._out(self.n)
+        k = self.k
+        st = int(rt.lib.dsm_controller_step(self.ptr, tp, cp, dp))
+        cmd, dth = ca[: self.n].astype(float), da[: self.n].astype(float)
+        if st != 0:
+            self.last = TickRecord.failed(k, self.T, self.m, self.n, cmd, st, rt.status_name(st))
+            if not hold_on_error:
+                raise ControllerError(f"tick {k}: {rt.status_name(st)}", st)
+            return cmd, dth
+        self.last = self._record(k, th)
+        return cmd, dth
+
+    def _record(self, k: int, th: NDArray[np.float64]) -> TickRecord:
+        p, m, n, d = self.ptr, self.m, self.n, self.d
+        w = self._vec(p.w, d)
+        return TickRecord(
+            k=k,
+            tau=float(p.tau),
+            theta=self._vec(p.xi_meas, d)[m:],
+            x=self._vec(p.xi_meas, d)[:m],
+            mean=self._vec(p.xi_dot_o, d),
+            var=self._vec(p.var, d),
+            W_x=w[:m],
+            W_theta=w[m:],
+            e=self._vec(p.e, d),
+            v_s1=self._vec(p.s1_v, d),
+            xi_s1=self._vec(p.s1_xi, d),
+            v_s2=self._vec(p.s2_v, d),
+            xi_o=self._vec(p.path_xi, d),
+            gamma=float(p.gamma),
+            xi_dot_d=self._vec(p.xi_dot_d, d),
+            J=self._vec(p.jac, m * n).reshape(m, n),
+            dtheta_raw=self._vec(p.dtheta_raw, n),
+            dtheta=self._vec(p.dtheta, n),
+            theta_cmd=self._vec(p.theta_cmd, n),
+        )
+
+
+# ---- reproduce hook ----------------------------------------------------------------------------------
+def _model_blob(model: Model, robot: Robot | None, real: str, gamma0: float, modulation: str | None) -> bytes:
+    if robot is not None and robot is not model.robot:
+        model = dataclasses.replace(model, robot=robot)
+    return to_blob(model, real=real, gamma0=gamma0, modulation=modulation)  # type: ignore[arg-type]
+
+
+def _factory(real: str) -> Any:
+    def factory(model: Model, robot: Robot | None = None, gamma0: float = 2.0,
+                modulation: str | None = None) -> CController:
+        blob = _model_blob(model, robot, real, gamma0, modulation)
+        return CController(blob, real=real)
+
+    factory.__name__ = f"c_engine_{real}"
+    return factory
+
+
+def reproduce_c(model: Model, *args: Any, real: str = "f64", **kwargs: Any) -> Any:
+    """``dsmod.reproduce`` through the C runtime (``real`` "f64" → build/host, "f32" → build/host-float)."""
+    from .reproduce import reproduce
+
+    kwargs.pop("engine", None)
+    traj = reproduce(model, *args, controller_factory=_factory(real), **kwargs)
+    traj.engine = "c" if real == "f64" else "c-f32"
+    return traj
+
+
+def _register() -> None:
+    try:
+        from .reproduce import register_engine
+    except ImportError:  # pragma: no cover - reproduce.py not present
+        return
+    register_engine("c", _factory("f64"))
+    register_engine("c-f32", _factory("f32"))
+
+
+_register()
+
+
+def _main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - debugging aid
+    real = (list(argv) if argv is not None else sys.argv[1:] or ["f64"])[0]
+    rt = load(real)
+    print(f"libdsm {rt.real} from {rt.build}: maxima K={rt.max_components} n={rt.max_joints} "
+          f"E={rt.max_effectors}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(_main())

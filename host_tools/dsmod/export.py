@@ -1,0 +1,485 @@
+"""The parameter blob of docs/blob-format.md (version 1): writer, checking parser, C header, description.
+
+``to_blob`` is deterministic (same model and options → same bytes, no timestamps) and checks its own output
+with ``parse_blob``. ``parse_blob`` applies every rule of blob-format.md in the same order as the C loader
+(``firmware/src/dsm_model.c``): buffer ≥ 64 bytes, magic, version, real size, dimensions, total length, CRC,
+the FORMAT header fields (flags, T, ik_iters, reserved bytes), the integer tables and their padding, every
+real finite, then the value rules table by table. A broken rule raises :class:`BlobError` whose ``code`` is
+the name of the C status (``"DSM_E_CRC"`` ...).
+
+Models without a robot (joint-only, m = 0) are exported with a neutral kinematic description: n joints with
+parent −1, zero translations, axis (0, 0, 1), limits ±1e30, velocity limits 1e30 rad/s and limit margin 0.
+The Python controller uses ±inf (no clamp at all) in that case; ±1e30 is finite (a blob holds no
+infinities), representable in float, and so far outside any state that the clamps of step 7 are the
+identity in C as well (1e30 · tick stays finite in float). Limits derived from the data range were
+rejected: they would make the C runtime clamp where the Python reference does not.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .model import MODULATIONS, Model
+
+__all__ = [
+    "Blob",
+    "BlobError",
+    "STATUS_CODES",
+    "to_blob",
+    "parse_blob",
+    "load_blob",
+    "write_header",
+    "describe_blob",
+    "blob_length",
+    "is_blob",
+    "MAGIC",
+    "VERSION",
+    "HEADER_SIZE",
+    "UNBOUNDED",
+]
+
+MAGIC = b"DSMB"
+VERSION = 1
+HEADER_SIZE = 64
+MAX_IK_ITERS = 1000
+FLAG_ACCELERATION = 0x1
+FLAG_MOMENT = 0x2
+UNBOUNDED = 1e30  # limits and velocity limit of robotless (joint-only) models
+MAX_COMPONENTS, MAX_JOINTS, MAX_EFFECTORS = 16, 16, 2  # firmware/include/dsm/dsm_types.h defaults
+
+STATUS_CODES = {
+    "DSM_OK": 0, "DSM_E_ARG": 1, "DSM_E_MAGIC": 2, "DSM_E_VERSION": 3, "DSM_E_REAL": 4, "DSM_E_SIZE": 5,
+    "DSM_E_CRC": 6, "DSM_E_DIMENSION": 7, "DSM_E_FORMAT": 8, "DSM_E_NONFINITE": 9, "DSM_E_VARIANCE": 10,
+    "DSM_E_WEIGHTS": 11, "DSM_E_NOT_SPD": 12, "DSM_E_NOT_INIT": 13, "DSM_E_WORKSPACE": 14,
+}
+
+Real = Literal["f32", "f64"]
+_REAL_SIZE = {"f32": 4, "f64": 8}
+_DTYPE = {4: np.dtype("<f4"), 8: np.dtype("<f8")}
+
+
+class BlobError(ValueError):
+    """A blob breaks a rule of docs/blob-format.md; ``code`` names the C status (e.g. ``"DSM_E_CRC"``)."""
+
+    def __init__(self, code: str, message: str) -> None:
+        if code not in STATUS_CODES:
+            raise KeyError(code)
+        super().__init__(f"{code}: {message}")
+        self.code = code
+        self.message = message
+
+    @property
+    def status(self) -> int:
+        """The numeric dsm_status."""
+        return STATUS_CODES[self.code]
+
+
+@dataclass(frozen=True, eq=False)
+class Blob:
+    """Every field of a parsed blob (arrays as float64 copies of the stored reals)."""
+
+    version: int
+    real_size: int
+    flags: int
+    K: int
+    n: int
+    E: int
+    T: int
+    ik_iters: int
+    length: int
+    crc: int
+    parents: NDArray[np.int64]
+    effector_joints: NDArray[np.int64]
+    tick: float
+    alpha: float
+    beta: float
+    t_ref: float
+    gamma0: float
+    ik_mu: float
+    ik_damping: float
+    limit_margin: float
+    translations: NDArray[np.float64]  # (n, 3)
+    axes: NDArray[np.float64]  # (n, 3) as stored (the loader normalises them)
+    lower: NDArray[np.float64]
+    upper: NDArray[np.float64]
+    vmax: NDArray[np.float64]
+    tips: NDArray[np.float64]  # (E, 3)
+    start: NDArray[np.float64]  # (d,)
+    end: NDArray[np.float64]
+    var_floor: NDArray[np.float64]
+    priors: NDArray[np.float64]  # (K,)
+    mu_t: NDArray[np.float64]
+    var_t: NDArray[np.float64]
+    mu_out: NDArray[np.float64]  # (K, d)
+    slope: NDArray[np.float64]
+    sighat: NDArray[np.float64]
+
+    @property
+    def m(self) -> int:
+        return 3 * self.E
+
+    @property
+    def d(self) -> int:
+        return 3 * self.E + self.n
+
+    @property
+    def real(self) -> Real:
+        return "f32" if self.real_size == 4 else "f64"
+
+    @property
+    def modulation(self) -> str:
+        return MODULATIONS[self.flags & FLAG_ACCELERATION]
+
+    @property
+    def variance(self) -> str:
+        return "moment" if self.flags & FLAG_MOMENT else "paper"
+
+
+# ---- layout ------------------------------------------------------------------------------------------
+def _real_offset(n: int, e: int) -> int:
+    off = HEADER_SIZE + 4 * (n + e)
+    return (off + 7) & ~7
+
+
+def _real_count(k: int, n: int, e: int) -> int:
+    d = 3 * e + n
+    return 8 + 9 * n + 3 * e + 3 * d + 3 * k + 3 * k * d
+
+
+def blob_length(k: int, n: int, e: int, real_size: int) -> int:
+    """Total length in bytes, CRC included."""
+    return _real_offset(n, e) + real_size * _real_count(k, n, e) + 4
+
+
+def is_blob(data: bytes) -> bool:
+    return data[:4] == MAGIC
+
+
+# ---- writer ------------------------------------------------------------------------------------------
+def _real_arg(real: str) -> int:
+    if real not in _REAL_SIZE:
+        raise ValueError(f"real must be 'f32' or 'f64', got {real!r}")
+    return _REAL_SIZE[real]
+
+
+def to_blob(
+    model: Model,
+    real: Real = "f64",
+    alpha: float = 0.08,
+    beta: float = 0.02,
+    t_ref: float = 100,
+    gamma0: float = 2.0,
+    ik_iters: int = 40,
+    ik_mu: float = 1e-4,
+    ik_damping: float = 1e-3,
+    modulation: str | None = None,
+    variance: str | None = None,
+) -> bytes:
+    """The blob of ``model`` (modulation / variance default to the model's). Raises ValueError (BlobError
+    with the loader's code) if the model cannot be represented, e.g. K over DSM_MAX_COMPONENTS, or a value
+    that turns to 0 or inf in float."""
+    rsize = _real_arg(real)
+    modulation = model.modulation if modulation is None else modulation
+    variance = model.variance if variance is None else variance
+    if modulation not in MODULATIONS:
+        raise ValueError(f"modulation must be one of {MODULATIONS}, got {modulation!r}")
+    if variance not in ("paper", "moment"):
+        raise ValueError(f"variance must be 'paper' or 'moment', got {variance!r}")
+    k, n, m = model.n_components, model.n, model.m
+    if m % 3:
+        raise ValueError(f"task dimension m={m} is not 3 per end-effector")
+    e = m // 3
+    if not (1 <= k <= MAX_COMPONENTS and 1 <= n <= MAX_JOINTS and 0 <= e <= MAX_EFFECTORS):
+        raise BlobError("DSM_E_DIMENSION", f"K={k}, n={n}, E={e} outside 1..{MAX_COMPONENTS}, "
+                                           f"1..{MAX_JOINTS}, 0..{MAX_EFFECTORS}")
+    if not 0 <= int(ik_iters) <= MAX_IK_ITERS:
+        raise ValueError(f"ik_iters must be in 0..{MAX_IK_ITERS}, got {ik_iters}")
+    rob = model.robot
+    if rob is None:
+        if m:
+            raise ValueError("a model with task dimensions (m > 0) needs its robot to be exported")
+        parents = np.full(n, -1, dtype=np.int64)
+        eff = np.zeros(0, dtype=np.int64)
+        trans = np.zeros((n, 3))
+        axes = np.tile([0.0, 0.0, 1.0], (n, 1))
+        lower, upper, vmax = np.full(n, -UNBOUNDED), np.full(n, UNBOUNDED), np.full(n, UNBOUNDED)
+        tips = np.zeros((0, 3))
+        margin = 0.0
+    else:
+        parents, eff = rob.parents, rob.effector_joints
+        trans, axes, tips = rob.translations, rob.axes, rob.tips
+        lower, upper, vmax = rob.lower, rob.upper, rob.vmax
+        margin = rob.limit_margin
+    tab = model.tables
+    flags = (FLAG_ACCELERATION if modulation == "acceleration" else 0) | (
+        FLAG_MOMENT if variance == "moment" else 0)
+    length = blob_length(k, n, e, rsize)
+    header = struct.pack("<4s9I24x", MAGIC, VERSION, rsize, flags, k, n, e, int(model.n_steps), int(ik_iters),
+                         length)
+    ints = np.concatenate([parents, eff]).astype("<i4").tobytes()
+    pad = b"\0" * (_real_offset(n, e) - HEADER_SIZE - len(ints))
+    scalars = [model.tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin]
+    parts = [
+        np.asarray(scalars, dtype=float), trans, axes, lower, upper, vmax, tips,
+        model.start, model.end, model.var_floor,
+        tab.prior, tab.mu_t, tab.var_t, tab.mu_out, tab.slope, tab.sighat,
+    ]
+    flat = np.concatenate([np.asarray(p, dtype=float).reshape(-1) for p in parts])
+    if not np.all(np.isfinite(flat)):
+        raise BlobError("DSM_E_NONFINITE", "the model holds a NaN or infinite number")
+    with np.errstate(over="ignore"):
+        reals = flat.astype(_DTYPE[rsize]).tobytes()
+    body = header + ints + pad + reals
+    out = body + struct.pack("<I", zlib.crc32(body))
+    assert len(out) == length
+    parse_blob(out, real=real)  # the exporter never writes a blob the loader rejects
+    return out
+
+
+# ---- parser ------------------------------------------------------------------------------------------
+def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_COMPONENTS,
+               max_joints: int = MAX_JOINTS, max_effectors: int = MAX_EFFECTORS) -> Blob:
+    """Check every rule of blob-format.md in the loader's order and return the fields.
+
+    ``real`` is the runtime's dsm_real (``"f32"``/``"f64"``); None accepts either size. The maxima default
+    to the firmware's compile-time maxima."""
+    buf = bytes(data)
+    if len(buf) < HEADER_SIZE:
+        raise BlobError("DSM_E_SIZE", f"{len(buf)} bytes, shorter than the 64-byte header")
+    if buf[:4] != MAGIC:
+        raise BlobError("DSM_E_MAGIC", f"magic {buf[:4]!r}, expected {MAGIC!r}")
+    version, rsize, flags, k, n, e, t_steps, ik_iters, total = struct.unpack_from("<9I", buf, 4)
+    if version != VERSION:
+        raise BlobError("DSM_E_VERSION", f"format version {version}, this reader knows {VERSION}")
+    want_size = None if real is None else _real_arg(real)
+    if rsize not in (4, 8) or (want_size is not None and rsize != want_size):
+        expected = "4 or 8" if want_size is None else str(want_size)
+        raise BlobError("DSM_E_REAL", f"real size {rsize}, expected {expected}")
+    if not (1 <= k <= max_components and 1 <= n <= max_joints and e <= max_effectors):
+        raise BlobError("DSM_E_DIMENSION", f"K={k}, n={n}, E={e} outside 1..{max_components}, "
+                                           f"1..{max_joints}, 0..{max_effectors}")
+    length = blob_length(k, n, e, rsize)
+    if total != length or length > len(buf):
+        raise BlobError("DSM_E_SIZE", f"length field {total}, dimensions need {length}, "
+                                      f"buffer holds {len(buf)}")
+    stored = struct.unpack_from("<I", buf, length - 4)[0]
+    computed = zlib.crc32(buf[: length - 4])
+    if stored != computed:
+        raise BlobError("DSM_E_CRC", f"CRC-32 mismatch (stored 0x{stored:08x}, computed 0x{computed:08x})")
+    if flags & ~(FLAG_ACCELERATION | FLAG_MOMENT):
+        raise BlobError("DSM_E_FORMAT", f"unknown flag bits 0x{flags:08x}")
+    if not 1 <= t_steps <= 0x7FFFFFFF:
+        raise BlobError("DSM_E_FORMAT", f"T={t_steps} ticks (must be at least 1)")
+    if ik_iters > MAX_IK_ITERS:
+        raise BlobError("DSM_E_FORMAT", f"ik_iters={ik_iters} over {MAX_IK_ITERS}")
+    if any(buf[40:HEADER_SIZE]):
+        raise BlobError("DSM_E_FORMAT", "reserved header bytes are not zero")
+    ints = np.frombuffer(buf, dtype="<i4", count=n + e, offset=HEADER_SIZE).astype(np.int64)
+    parents, eff = ints[:n], ints[n:]
+    for i, p in enumerate(parents):
+        if not -1 <= p < i:
+            raise BlobError("DSM_E_FORMAT", f"joint {i} has parent {p} (must be -1 <= parent < {i})")
+    for j, q in enumerate(eff):
+        if not 0 <= q < n:
+            raise BlobError("DSM_E_FORMAT", f"end-effector {j} hangs from joint {q} (n={n})")
+    roff = _real_offset(n, e)
+    if any(buf[HEADER_SIZE + 4 * (n + e) : roff]):
+        raise BlobError("DSM_E_FORMAT", "padding after the integer tables is not zero")
+    vals = np.frombuffer(buf, dtype=_DTYPE[rsize], count=_real_count(k, n, e), offset=roff)
+    if not np.all(np.isfinite(vals)):
+        bad = int(np.flatnonzero(~np.isfinite(vals))[0])
+        raise BlobError("DSM_E_NONFINITE", f"non-finite real at index {bad} of the real tables")
+    d = 3 * e + n
+    sizes = [("scalars", 8), ("translations", 3 * n), ("axes", 3 * n), ("lower", n), ("upper", n),
+             ("vmax", n), ("tips", 3 * e), ("start", d), ("end", d), ("var_floor", d), ("priors", k),
+             ("mu_t", k), ("var_t", k), ("mu_out", k * d), ("slope", k * d), ("sighat", k * d)]
+    tables: dict[str, NDArray] = {}
+    pos = 0
+    for name, count in sizes:
+        tables[name] = vals[pos : pos + count]
+        pos += count
+    sc = tables["scalars"]
+    tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin = (float(v) for v in sc)
+    if not (sc[0] > 0 and sc[1] > 0 and sc[2] > 0 and sc[3] > 0 and sc[4] >= 0 and sc[5] >= 0
+            and sc[6] > 0 and sc[7] >= 0):
+        raise BlobError("DSM_E_FORMAT", "scalar out of range (need tick, alpha, beta, t_ref, ik_damping > 0; "
+                                        "gamma0, ik_mu, limit_margin >= 0)")
+    axes = tables["axes"].reshape(n, 3)
+    norms = np.sqrt(np.sum(axes * axes, axis=1, dtype=_DTYPE[rsize]), dtype=_DTYPE[rsize])
+    for i, nv in enumerate(norms):
+        if not abs(nv - 1) <= 1e-3:
+            raise BlobError("DSM_E_FORMAT", f"axis of joint {i} has length {float(nv):.6g}, not 1")
+    lower, upper, vmax = tables["lower"], tables["upper"], tables["vmax"]
+    for i in range(n):
+        if not (upper[i] - lower[i] > 2 * sc[7]) or not vmax[i] > 0:
+            raise BlobError("DSM_E_FORMAT", f"joint {i}: limits [{float(lower[i]):g}, {float(upper[i]):g}] "
+                                            f"with margin {float(sc[7]):g}, vmax {float(vmax[i]):g}")
+    floor = tables["var_floor"]
+    if not np.all(floor > 0):
+        raise BlobError("DSM_E_VARIANCE", f"variance floor of output {int(np.flatnonzero(~(floor > 0))[0])} "
+                                          "is not positive")
+    priors = tables["priors"]
+    if not np.all(priors > 0):
+        raise BlobError("DSM_E_WEIGHTS", f"prior of component {int(np.flatnonzero(~(priors > 0))[0])} "
+                                         "is not positive")
+    psum = math.fsum(float(p) for p in priors)
+    tol = 1e-4 if rsize == 4 else 1e-9
+    if not abs(psum - 1.0) <= tol:
+        raise BlobError("DSM_E_WEIGHTS", f"priors sum to {psum:.12g}, not 1 (tolerance {tol:g})")
+    var_t = tables["var_t"]
+    if not np.all(var_t > 0):
+        raise BlobError("DSM_E_VARIANCE", f"var_t of component {int(np.flatnonzero(~(var_t > 0))[0])} "
+                                          "is not positive")
+    sighat = tables["sighat"]
+    if not np.all(sighat >= 0):
+        bad = int(np.flatnonzero(~(sighat >= 0))[0])
+        raise BlobError("DSM_E_VARIANCE", f"sighat of component {bad // d}, output {bad % d} is negative")
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        dt = _DTYPE[rsize].type
+        lw0 = np.log(priors) - dt(0.5) * np.log(dt(2.0 * np.pi) * var_t)
+    if not np.all(np.isfinite(lw0)):
+        raise BlobError("DSM_E_VARIANCE", "log(prior) - log(2 pi var_t)/2 overflows")
+
+    def f64(name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        return tables[name].astype(float).reshape(shape)
+
+    return Blob(
+        version=version, real_size=rsize, flags=flags, K=k, n=n, E=e, T=t_steps, ik_iters=ik_iters,
+        length=length, crc=stored, parents=parents.copy(), effector_joints=eff.copy(),
+        tick=tick, alpha=alpha, beta=beta, t_ref=t_ref, gamma0=gamma0, ik_mu=ik_mu, ik_damping=ik_damping,
+        limit_margin=margin,
+        translations=f64("translations", (n, 3)), axes=f64("axes", (n, 3)), lower=f64("lower", (n,)),
+        upper=f64("upper", (n,)), vmax=f64("vmax", (n,)), tips=f64("tips", (e, 3)),
+        start=f64("start", (d,)), end=f64("end", (d,)), var_floor=f64("var_floor", (d,)),
+        priors=f64("priors", (k,)), mu_t=f64("mu_t", (k,)), var_t=f64("var_t", (k,)),
+        mu_out=f64("mu_out", (k, d)), slope=f64("slope", (k, d)), sighat=f64("sighat", (k, d)),
+    )
+
+
+def load_blob(path: str | Path, real: Real | None = None) -> Blob:
+    """Read and parse a blob file (BlobError messages gain the file name)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no such file") from None
+    try:
+        return parse_blob(data, real=real)
+    except BlobError as exc:
+        raise BlobError(exc.code, f"{p}: {exc.message}") from None
+
+
+# ---- C header ----------------------------------------------------------------------------------------
+def _c_real(v: float, rsize: int) -> str:
+    s = f"{v:.9g}" if rsize == 4 else f"{v:.17g}"
+    if not any(c in s for c in ".e"):
+        s += ".0"
+    return s + ("f" if rsize == 4 else "")
+
+
+def _c_array(ctype: str, name: str, values: list[str], per_line: int) -> list[str]:
+    lines = [f"static const {ctype} {name}[{len(values)}] DSM_PARAMS_UNUSED = {{"]
+    for i in range(0, len(values), per_line):
+        lines.append("    " + ", ".join(values[i : i + per_line]) + ",")
+    lines.append("};")
+    return lines
+
+
+def write_header(blob_bytes: bytes, path: str | Path, real: Real | None = None) -> None:
+    """Write the C header of blob-format.md: the blob as ``dsm_params_blob[]`` (aligned to 8) with
+    ``DSM_PARAMS_BLOB_LEN``, and the tables as ``static const`` arrays of the blob's real type for reading.
+    Deterministic: the output depends only on the bytes (and the file name, for the include guard)."""
+    blob = parse_blob(blob_bytes, real=real)
+    rsize = blob.real_size
+    ctype = "float" if rsize == 4 else "double"
+    p = Path(path)
+    guard = "".join(c if c.isalnum() else "_" for c in p.name.upper())
+    guard = guard if guard[0].isalpha() else "DSM_" + guard
+    out = [
+        f"/* {p.name} - dsmod parameter blob (docs/blob-format.md, format version {blob.version}), generated",
+        " * by `dsmod export`: do not edit. The loader parses dsm_params_blob exactly as it parses a file;",
+        " * the tables below repeat its numbers for reading. */",
+        f"#ifndef {guard}",
+        f"#define {guard}",
+        "",
+        "#if defined(__cplusplus)",
+        "#define DSM_PARAMS_ALIGN alignas(8)",
+        "#else",
+        "#define DSM_PARAMS_ALIGN _Alignas(8)",
+        "#endif",
+        "#if defined(__GNUC__) || defined(__clang__)",
+        "#define DSM_PARAMS_UNUSED __attribute__((unused))",
+        "#else",
+        "#define DSM_PARAMS_UNUSED",
+        "#endif",
+        "",
+        f"#define DSM_PARAMS_BLOB_LEN {blob.length}u",
+        f"#define DSM_PARAMS_REAL_SIZE {rsize}u",
+        f"#define DSM_PARAMS_K {blob.K}",
+        f"#define DSM_PARAMS_N {blob.n}",
+        f"#define DSM_PARAMS_E {blob.E}",
+        f"#define DSM_PARAMS_D {blob.d}",
+        f"#define DSM_PARAMS_T {blob.T}",
+        f"#define DSM_PARAMS_FLAGS {blob.flags}u",
+        f"#define DSM_PARAMS_CRC32 0x{blob.crc:08x}u",
+        "",
+        "DSM_PARAMS_ALIGN static const unsigned char dsm_params_blob[DSM_PARAMS_BLOB_LEN] DSM_PARAMS_UNUSED",
+        "= {",
+    ]
+    data = bytes(blob_bytes[: blob.length])
+    for i in range(0, len(data), 16):
+        out.append("    " + ", ".join(f"0x{b:02x}" for b in data[i : i + 16]) + ",")
+    out.append("};")
+    out.append("")
+    out += _c_array("int", "dsm_params_parent", [str(int(v)) for v in blob.parents], 16)
+    if blob.E:
+        out += _c_array("int", "dsm_params_eff_joint", [str(int(v)) for v in blob.effector_joints], 16)
+    scalars = [blob.tick, blob.alpha, blob.beta, blob.t_ref, blob.gamma0, blob.ik_mu, blob.ik_damping,
+               blob.limit_margin]
+    out.append("/* tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, limit_margin */")
+    tables: list[tuple[str, NDArray[np.float64] | list[float]]] = [
+        ("scalars", scalars), ("trans", blob.translations), ("axis", blob.axes), ("lower", blob.lower),
+        ("upper", blob.upper), ("vmax", blob.vmax), ("tip", blob.tips), ("start", blob.start),
+        ("end", blob.end), ("var_floor", blob.var_floor), ("prior", blob.priors), ("mu_t", blob.mu_t),
+        ("var_t", blob.var_t), ("mu_out", blob.mu_out), ("slope", blob.slope), ("sighat", blob.sighat),
+    ]
+    for name, arr in tables:
+        flat = np.asarray(arr, dtype=float).reshape(-1)
+        if flat.size == 0:
+            continue
+        out += _c_array(ctype, f"dsm_params_{name}", [_c_real(float(v), rsize) for v in flat], 4)
+    out += ["", f"#endif /* {guard} */", ""]
+    p.write_text("\n".join(out))
+
+
+# ---- description -------------------------------------------------------------------------------------
+def describe_blob(blob: Blob) -> str:
+    """A few human-readable lines about a parsed blob."""
+    kind = "joint-only" if blob.E == 0 else f"{blob.E} end-effector(s)"
+    unbounded = blob.E == 0 and bool(np.all(blob.upper >= UNBOUNDED))
+    lines = [
+        f"dsmod parameter blob v{blob.version}: {blob.length} bytes, {blob.real} reals, "
+        f"CRC-32 0x{blob.crc:08x}",
+        f"  K={blob.K} components, n={blob.n} joints, E={blob.E} ({kind}, m={blob.m}), T={blob.T} ticks of "
+        f"{blob.tick * 1e3:g} ms",
+        f"  modulation: {blob.modulation}; variance: {blob.variance}",
+        f"  gains: alpha={blob.alpha:g}, beta={blob.beta:g} at t_ref={blob.t_ref:g}, gamma0={blob.gamma0:g}; "
+        f"IK: {blob.ik_iters} iterations, mu={blob.ik_mu:g}, damping={blob.ik_damping:g}",
+        "  joints: unbounded (no robot)" if unbounded else
+        f"  joints: parents {blob.parents.tolist()}, limit margin {blob.limit_margin:g} rad",
+        f"  priors: {np.array2string(blob.priors, precision=4, separator=', ')}",
+    ]
+    return "\n".join(lines)
+
+
+def blob_fields() -> list[str]:
+    """Names of the Blob fields (for tests and tooling)."""
+    return [f.name for f in fields(Blob)]

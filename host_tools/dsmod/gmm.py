@@ -1,0 +1,315 @@
+"""Gaussian mixture models by MAP-EM, exactly as docs/numerics.md §2.
+
+The covariance floor enters as a prior on each covariance: ``Σ_k = (scatter_k + Ψ) / N_k`` with
+``Ψ = reg · diag(var(data))``. EM then maximises the objective
+
+    L = Σ_n log Σ_k π_k N(v_n; μ_k, Σ_k) − ½ Σ_k tr(Ψ Σ_k⁻¹)
+
+which never decreases from one iteration to the next (``GmmFit.objective`` holds it per iteration, the
+first entry being the initialisation). The E-step is in the log domain (``scipy.special.logsumexp``), the
+log-density comes from a Cholesky factor (LAPACK potrf/trtri through scipy.linalg.lapack: scipy's
+solve_triangular wrapper costs ~0.3 ms per call, more than the whole E-step).
+
+Degenerate data: a dimension whose variance is (numerically) zero — a joint that never moves — would make
+Ψ singular there, so each entry of ``diag(var)`` is floored at ``min_var`` (default 1e-12 in data units,
+i.e. a velocity spread of 1e-6 per tick) before it is scaled by ``reg``. A component that loses its data
+(``N_k < 1e-8 N``) or a K larger than the data supports ends in :class:`GmmError` naming K, never in a NaN
+model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import dpotrf, dtrtri
+from scipy.special import logsumexp
+
+__all__ = ["GmmFit", "GmmError", "fit_gmm", "select_k", "log_densities", "n_parameters", "MIN_VAR"]
+
+MIN_VAR = 1e-12
+_EMPTY = 1e-8  # N_k below _EMPTY · N: the component cannot be estimated
+_LOG2PI = float(np.log(2.0 * np.pi))
+
+Init = Literal["slices", "kmeans++"]
+Progress = Callable[[str], None]
+
+
+class GmmError(ValueError):
+    """EM cannot fit this K to this data (empty component, too few distinct rows, singular covariance)."""
+
+    def __init__(self, k: int, message: str) -> None:
+        super().__init__(f"K={k}: {message}")
+        self.k = k
+
+
+@dataclass
+class GmmFit:
+    """Result of :func:`fit_gmm`. ``log_likelihood`` is the bare total log-likelihood of the data at the
+    returned parameters; ``objective`` the MAP objective after initialisation and after every EM
+    iteration (``objective[-1]`` belongs to the returned parameters)."""
+
+    priors: NDArray[np.float64]  # (K,)
+    means: NDArray[np.float64]  # (K, D)
+    covs: NDArray[np.float64]  # (K, D, D)
+    objective: NDArray[np.float64]  # (n_iter + 1,)
+    log_likelihood: float
+    bic: float
+    n_iter: int
+    converged: bool
+    psi: NDArray[np.float64]  # (D,) diagonal of the prior Ψ
+    n_samples: int
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_components(self) -> int:
+        return int(self.priors.shape[0])
+
+
+def n_parameters(k: int, dim: int) -> int:
+    """Free parameters of a full-covariance GMM: (K − 1) + K·D + K·D(D+1)/2."""
+    return (k - 1) + k * dim + k * dim * (dim + 1) // 2
+
+
+def _factor(covs: NDArray[np.float64], k_total: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lower Cholesky factors L_k of Σ_k (LAPACK potrf), their inverses (trtri) and log det Σ_k."""
+    kk, dim, _ = covs.shape
+    linv = np.empty_like(covs)
+    logdet = np.empty(kk)
+    for k in range(kk):
+        if not np.all(np.isfinite(covs[k])):
+            raise GmmError(k_total, f"covariance of component {k} is not finite")
+        lk, info = dpotrf(covs[k], lower=1, clean=1)
+        if info != 0:
+            raise GmmError(k_total, f"covariance of component {k} is not positive definite")
+        li, info = dtrtri(lk, lower=1)
+        if info != 0:
+            raise GmmError(k_total, f"covariance of component {k} is singular")
+        linv[k] = li
+        logdet[k] = 2.0 * np.sum(np.log(np.diag(lk)))
+    return linv, logdet
+
+
+def _log_densities(data: NDArray[np.float64], means: NDArray[np.float64], linv: NDArray[np.float64],
+                   logdet: NDArray[np.float64]) -> NDArray[np.float64]:
+    dim = data.shape[1]
+    z = np.matmul(data[None, :, :] - means[:, None, :], np.transpose(linv, (0, 2, 1)))  # (K, N, D)
+    maha = np.einsum("knd,knd->nk", z, z)
+    return -0.5 * (dim * _LOG2PI + logdet[None, :] + maha)
+
+
+def log_densities(data: ArrayLike, means: ArrayLike, covs: ArrayLike) -> NDArray[np.float64]:
+    """log N(v_n; μ_k, Σ_k) for every row n and component k → (N, K), from Cholesky factors."""
+    c = np.asarray(covs, dtype=float)
+    linv, logdet = _factor(c, c.shape[0])
+    return _log_densities(np.asarray(data, dtype=float), np.asarray(means, dtype=float), linv, logdet)
+
+
+def _prior_term(psi: NDArray[np.float64], linv: NDArray[np.float64]) -> float:
+    """−½ Σ_k tr(Ψ Σ_k⁻¹) with Ψ diagonal: Σ⁻¹ = L⁻ᵀL⁻¹, so diag(Σ⁻¹)_j = Σ_i (L⁻¹)_ij²."""
+    return -0.5 * float(np.sum(psi[None, :] * np.sum(linv**2, axis=1)))
+
+
+def _statistics(
+    data: NDArray[np.float64], resp: NDArray[np.float64], psi: NDArray[np.float64], k_total: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """M-step: π, μ, Σ = (scatter + Ψ)/N_k from responsibilities (N, K)."""
+    n = data.shape[0]
+    nk = resp.sum(axis=0)
+    small = np.flatnonzero(nk < _EMPTY * n)
+    if small.size:
+        raise GmmError(
+            k_total,
+            f"component {int(small[0])} has no data (N_k = {nk[small[0]]:.3g} of {n} rows): "
+            "K is larger than the data supports",
+        )
+    priors = nk / n
+    means = (resp.T @ data) / nk[:, None]
+    covs = np.empty((resp.shape[1], data.shape[1], data.shape[1]))
+    for k in range(resp.shape[1]):
+        diff = data - means[k]
+        covs[k] = (diff.T * resp[:, k]) @ diff
+        covs[k] = 0.5 * (covs[k] + covs[k].T)
+        covs[k][np.diag_indices_from(covs[k])] += psi
+        covs[k] /= nk[k]
+    return priors, means, covs
+
+
+def _init_slices(data: NDArray[np.float64], k: int) -> NDArray[np.float64]:
+    """Hard responsibilities of K equal slices of column 0 (t): [t0 + jΔ, t0 + (j+1)Δ), the last closed."""
+    t = data[:, 0]
+    t0, t1 = float(t.min()), float(t.max())
+    if not t1 > t0:
+        raise GmmError(k, "the time column is constant: equal-time-slice initialisation impossible")
+    edges = t0 + (t1 - t0) * np.arange(k + 1) / k
+    idx = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, k - 1)
+    counts = np.bincount(idx, minlength=k)
+    if np.any(counts == 0):
+        raise GmmError(k, f"time slice {int(np.flatnonzero(counts == 0)[0])} is empty: "
+                          "K is larger than the data supports")
+    resp = np.zeros((data.shape[0], k))
+    resp[np.arange(data.shape[0]), idx] = 1.0
+    return resp
+
+
+def _init_kmeanspp(data: NDArray[np.float64], k: int, seed: int, psi: NDArray[np.float64],
+                   lloyd_iters: int = 100) -> NDArray[np.float64]:
+    """Greedy k-means++ seeds, then Lloyd iterations on unit-spread columns → hard responsibilities."""
+    rng = np.random.default_rng(seed)
+    scale = np.sqrt(np.maximum(np.var(data, axis=0), psi))
+    z = data / scale
+    n = z.shape[0]
+    centers = np.empty((k, z.shape[1]))
+    centers[0] = z[rng.integers(n)]
+    d2 = np.sum((z - centers[0]) ** 2, axis=1)
+    trials = 2 + int(np.log(k))  # greedy k-means++ (Arthur & Vassilvitskii; as scikit-learn does)
+    for j in range(1, k):
+        total = d2.sum()
+        if not total > 0:
+            raise GmmError(k, f"only {j} distinct rows: K is larger than the data supports")
+        cand = rng.choice(n, size=trials, p=d2 / total)
+        cand_d2 = np.minimum(d2[None, :], np.sum((z[None, :, :] - z[cand][:, None, :]) ** 2, axis=2))
+        best = int(np.argmin(cand_d2.sum(axis=1)))
+        centers[j] = z[cand[best]]
+        d2 = cand_d2[best]
+    labels = np.full(n, -1)
+    for _ in range(lloyd_iters):
+        dist = np.sum(z**2, axis=1)[:, None] - 2.0 * z @ centers.T + np.sum(centers**2, axis=1)[None, :]
+        new = np.argmin(dist, axis=1)
+        if np.array_equal(new, labels):
+            break
+        labels = new
+        counts = np.bincount(labels, minlength=k)
+        sums = np.zeros_like(centers)
+        np.add.at(sums, labels, z)
+        keep = counts > 0
+        centers[keep] = sums[keep] / counts[keep, None]
+    counts = np.bincount(labels, minlength=k)
+    if np.any(counts == 0):
+        raise GmmError(k, "k-means++ left a cluster empty: K is larger than the data supports")
+    resp = np.zeros((n, k))
+    resp[np.arange(n), labels] = 1.0
+    return resp
+
+
+def prior_psi(data: ArrayLike, reg: float = 1e-3, min_var: float = MIN_VAR) -> NDArray[np.float64]:
+    """Ψ = reg · diag(max(var(v_j), min_var)) (population variance over the rows)."""
+    return reg * np.maximum(np.var(np.asarray(data, dtype=float), axis=0), min_var)
+
+
+def fit_gmm(
+    data: ArrayLike,
+    n_components: int,
+    reg: float = 1e-3,
+    tol: float = 1e-8,
+    max_iter: int = 500,
+    init: Init = "slices",
+    seed: int = 0,
+    progress: Progress | None = None,
+    min_var: float = MIN_VAR,
+    progress_every: int = 25,
+) -> GmmFit:
+    """Fit a K-component full-covariance GMM to ``data`` (N, D) by MAP-EM (numerics.md §2).
+
+    ``init="slices"`` (default, deterministic) cuts the first column into K equal slices;
+    ``init="kmeans++"`` uses k-means++ seeds (numpy Generator seeded with ``seed``) and Lloyd iterations on
+    the standardised columns. ``progress`` receives one-line messages (every ``progress_every`` iterations
+    and at the end). Raises :class:`GmmError` (a ValueError) when K cannot be estimated from the data.
+    """
+    x = np.asarray(data, dtype=float)
+    k = int(n_components)
+    if x.ndim != 2 or x.shape[0] == 0:
+        raise ValueError(f"GMM data must be a non-empty (N, D) matrix, got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("GMM data contains NaN or infinite values")
+    n, dim = x.shape
+    if k < 1:
+        raise ValueError(f"K must be at least 1, got {k}")
+    if k > n:
+        raise GmmError(k, f"more components than the {n} data rows")
+    if not reg > 0:
+        raise ValueError(f"reg must be positive, got {reg}")
+    if init not in ("slices", "kmeans++"):
+        raise ValueError(f"init must be 'slices' or 'kmeans++', got {init!r}")
+    psi = prior_psi(x, reg, min_var)
+    resp = _init_slices(x, k) if init == "slices" else _init_kmeanspp(x, k, seed, psi)
+    priors, means, covs = _statistics(x, resp, psi, k)
+
+    history: list[float] = []
+    converged = False
+    n_iter = 0
+    while True:
+        linv, logdet = _factor(covs, k)
+        logp = _log_densities(x, means, linv, logdet) + np.log(priors)[None, :]
+        lse = logsumexp(logp, axis=1)
+        ll = float(np.sum(lse))
+        obj = ll + _prior_term(psi, linv)
+        if not np.isfinite(obj):
+            raise GmmError(k, "EM objective is not finite")
+        history.append(obj)
+        if len(history) >= 2 and abs(history[-1] - history[-2]) <= tol * abs(history[-1]):
+            converged = True
+            break
+        if n_iter >= max_iter:
+            break
+        if progress is not None and n_iter > 0 and n_iter % progress_every == 0:
+            progress(f"K={k}: EM iteration {n_iter}, objective {obj:.6g}, log-likelihood {ll:.6g}")
+        resp = np.exp(logp - lse[:, None])
+        priors, means, covs = _statistics(x, resp, psi, k)
+        n_iter += 1
+
+    bic = -2.0 * ll + n_parameters(k, dim) * np.log(n)
+    if progress is not None:
+        progress(f"K={k}: {n_iter} EM iterations{'' if converged else ' (max_iter reached)'}, "
+                 f"log-likelihood {ll:.6g} ({ll / n:.4f} per row), BIC {bic:.6g}")
+    return GmmFit(
+        priors=priors, means=means, covs=covs, objective=np.asarray(history), log_likelihood=ll,
+        bic=float(bic), n_iter=n_iter, converged=converged, psi=psi, n_samples=n,
+        info={"init": init, "seed": int(seed), "reg": float(reg)},
+    )
+
+
+def select_k(
+    data: ArrayLike,
+    k_range: Iterable[int] | tuple[int, int] = (2, 10),
+    progress: Progress | None = None,
+    **kwargs: object,
+) -> tuple[GmmFit, dict[int, float | None]]:
+    """Fit every K of ``k_range`` and keep the lowest BIC.
+
+    ``k_range`` is either a pair ``(lo, hi)`` (inclusive) or an iterable of K values. A K that cannot be
+    estimated is skipped with a message (its entry in the returned dict is None); returns the best fit and
+    ``{K: BIC}``. Raises ValueError if no K could be fitted. Ties keep the smaller K.
+    """
+    if isinstance(k_range, tuple) and len(k_range) == 2:
+        lo, hi = int(k_range[0]), int(k_range[1])
+        if lo < 1 or hi < lo:
+            raise ValueError(f"bad K range {lo}:{hi}")
+        ks = list(range(lo, hi + 1))
+    else:
+        ks = sorted({int(v) for v in k_range})  # type: ignore[union-attr]
+    if not ks:
+        raise ValueError("empty K range")
+    best: GmmFit | None = None
+    table: dict[int, float | None] = {}
+    reasons = []
+    for k in ks:
+        try:
+            fit = fit_gmm(data, k, progress=progress, **kwargs)  # type: ignore[arg-type]
+        except GmmError as exc:
+            table[k] = None
+            reasons.append(str(exc))
+            if progress is not None:
+                progress(f"skipping {exc}")
+            continue
+        table[k] = fit.bic
+        if best is None or fit.bic < best.bic:
+            best = fit
+    if best is None:
+        raise ValueError("no K in the range could be fitted (" + "; ".join(reasons) + ")")
+    if progress is not None:
+        progress(f"BIC selects K={best.n_components}")
+    return best, table

@@ -1,0 +1,472 @@
+"""Offline reproduction against the ideal plant (docs/numerics.md §6) and the ``dsmod reproduce`` command.
+
+θ*_0 = start; each tick θ*_{k+1} = θ_cmd,k. A perturbation at tick k adds Δθ to θ*_k before the tick; a
+goal switch at tick k calls ``set_goal`` before the tick (switches first, then perturbations). With
+``n_ticks=None`` it runs at least T + 1 ticks and stops after the first tick k ≥ T with
+max|θ̇*| < 1e-7 rad/tick, or after 20·T ticks, with two additions to numerics.md §6 (which only this loop
+uses, whatever the engine): the tick must also satisfy max|θ̇*_k − θ̇*_{k−1}| < 1e-9 rad/tick², so that a
+velocity passing through zero on its way back to the goal (seen in acceleration mode, where the integrated
+path ends a little off ξ̄_T) is not taken for rest, and it must come after the last scheduled perturbation
+or goal switch.
+
+Engines. ``engine="python"`` runs :class:`dsmod.Controller`. Another engine (the C runtime through cffi)
+plugs in with :func:`register_engine` (``from dsmod.reproduce import register_engine``); an engine named
+in ``_ENGINE_MODULES`` is imported on first use, and that module registers itself. ``reproduce`` also
+takes any ``controller_factory`` directly. A factory is called as
+``factory(model, robot=..., gamma0=..., modulation=...)`` and returns an object with
+``set_goal(x=None, theta=None)`` and ``step(theta) -> (theta_cmd, dtheta)``; if it also has ``last``
+(a :class:`~dsmod.controller.TickRecord`-like record) and ``g2``, the trajectory records γ, e, W, the GMR
+mean and ξ̇^d, and the goal, else NaN.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .controller import Controller
+from .model import Model
+from .robot import Robot, load_robot
+
+__all__ = [
+    "Trajectory",
+    "reproduce",
+    "register_engine",
+    "add_reproduce_parser",
+    "run_reproduce",
+    "SETTLE_DTHETA",
+]
+
+SETTLE_DTHETA = 1e-7  # rad per tick: the stop rule of numerics.md §6
+SETTLE_DDTHETA = 1e-9  # rad per tick²: no zero crossing (addition to §6, see the module docstring)
+MAX_TICKS_FACTOR = 20
+
+
+class ControllerLike(Protocol):
+    def set_goal(self, x: ArrayLike | None = None, theta: ArrayLike | None = None) -> None: ...
+
+    def step(self, theta_measured: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+
+
+ControllerFactory = Callable[..., ControllerLike]
+
+
+def _python_engine(
+    model: Model, robot: Robot | None = None, gamma0: float = 2.0, modulation: str | None = None
+) -> Controller:
+    return Controller(model, robot=robot, gamma0=gamma0, modulation=modulation)
+
+
+_ENGINES: dict[str, ControllerFactory] = {"python": _python_engine}
+# Engines provided elsewhere: imported on first use; the module calls register_engine(name, factory).
+_ENGINE_MODULES: dict[str, str] = {"c": "dsmod.cruntime"}
+
+
+def register_engine(name: str, factory: ControllerFactory) -> None:
+    """Make ``reproduce(..., engine=name)`` (and ``dsmod reproduce --engine name``) use ``factory``."""
+    _ENGINES[name] = factory
+
+
+def _engine(name: str) -> ControllerFactory:
+    if name not in _ENGINES and name in _ENGINE_MODULES:
+        try:
+            importlib.import_module(_ENGINE_MODULES[name])
+        except ImportError as exc:
+            raise ValueError(f"engine {name!r} is not available ({exc})") from None
+    if name not in _ENGINES:
+        raise ValueError(
+            f"unknown engine {name!r}; available: {', '.join(sorted(set(_ENGINES) | set(_ENGINE_MODULES)))}"
+        )
+    return _ENGINES[name]
+
+
+@dataclass
+class Trajectory:
+    """A reproduction of N ticks: states at ticks 0..N, per-tick quantities for ticks 0..N−1.
+
+    ``theta`` (N+1, n) is the measured θ*_k the controller saw (after any perturbation of that tick; the
+    last row is the final state), ``x`` (N+1, m) = FK(theta); per tick (N rows): ``dtheta`` θ̇* (rad/tick),
+    ``gamma``, ``goal`` g2 (d), ``e``, ``W`` ([W_x; W_θ]), ``mean`` (GMR ξ̇^o), ``xi_dot_d`` (d each).
+    """
+
+    ticks: NDArray[np.int64]
+    theta: NDArray[np.float64]
+    x: NDArray[np.float64]
+    dtheta: NDArray[np.float64]
+    gamma: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    e: NDArray[np.float64]
+    W: NDArray[np.float64]
+    mean: NDArray[np.float64]
+    xi_dot_d: NDArray[np.float64]
+    m: int
+    n: int
+    n_steps: int  # the model's T
+    tick: float = 0.01
+    modulation: str = "velocity"
+    engine: str = "python"
+    events: list[str] = field(default_factory=list)
+
+    @property
+    def n_ticks(self) -> int:
+        return int(self.dtheta.shape[0])
+
+    @property
+    def xi(self) -> NDArray[np.float64]:
+        """States [x; θ] at ticks 0..N, (N+1, d)."""
+        return np.concatenate([self.x, self.theta], axis=1)
+
+    @property
+    def final_goal(self) -> NDArray[np.float64]:
+        return self.goal[-1]
+
+    @property
+    def final_error(self) -> float:
+        """Distance of the final state to the final goal: in task space (m > 0, metres) or joint space."""
+        g = self.final_goal
+        if self.m > 0:
+            return float(np.linalg.norm(self.x[-1] - g[: self.m]))
+        return float(np.linalg.norm(self.theta[-1] - g[self.m :]))
+
+    @property
+    def max_dtheta(self) -> float:
+        """max |θ̇*| over ticks and joints (rad per tick)."""
+        return float(np.max(np.abs(self.dtheta))) if self.dtheta.size else 0.0
+
+    def summary(self) -> str:
+        unit = "m" if self.m > 0 else "rad"
+        return (
+            f"{self.n_ticks} ticks ({self.engine}, {self.modulation}): final error to the goal "
+            f"{self.final_error:.3g} {unit}, max |dtheta| {self.max_dtheta:.3g} rad/tick "
+            f"({self.max_dtheta / self.tick:.3g} rad/s)"
+        )
+
+    # ---- output ----------------------------------------------------------------------------------
+    def columns(self) -> list[str]:
+        m, n, d = self.m, self.n, self.m + self.n
+        cols = ["tick"] + [f"theta{i}" for i in range(n)] + [f"x{i}" for i in range(m)]
+        cols += [f"dtheta{i}" for i in range(n)] + ["gamma"] + [f"goal{i}" for i in range(d)]
+        cols += [f"e{i}" for i in range(d)] + [f"w{i}" for i in range(d)]
+        cols += [f"mean{i}" for i in range(d)] + [f"xdd{i}" for i in range(d)]
+        return cols
+
+    def save(self, path: str | Path) -> None:
+        """CSV, one header line then one row per tick k = 0..N:
+
+        ``tick, theta0..theta{n-1}, x0..x{m-1}`` — the state θ*_k (after a perturbation at k) and FK;
+        ``dtheta0..`` θ̇* (rad/tick), ``gamma``, ``goal0..goal{d-1}`` g2 = [x; θ], ``e0..`` the modulation
+        term, ``w0..`` the weights [W_x; W_θ], ``mean0..`` the GMR mean ξ̇^o, ``xdd0..`` ξ̇^d — all of tick k,
+        and ``nan`` on the last row (the final state has no tick). Numbers in ``%.17g``.
+        """
+        nrow = self.n_ticks + 1
+        per = np.concatenate(
+            [self.dtheta, self.gamma[:, None], self.goal, self.e, self.W, self.mean, self.xi_dot_d], axis=1
+        )
+        per = np.vstack([per, np.full((1, per.shape[1]), np.nan)])
+        data = np.concatenate([self.ticks[:nrow, None].astype(float), self.theta, self.x, per], axis=1)
+        try:
+            np.savetxt(path, data, delimiter=",", header=",".join(self.columns()), comments="", fmt="%.17g")
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot write trajectory ({exc.strerror or exc})") from None
+
+    def plot(self, path: str | Path, reference: NDArray[np.float64] | None = None) -> None:
+        """PNG (or any matplotlib format) with joint trajectories, the task trajectory (x over ticks for
+        m > 0; the planar path for a 2-D joint-only state) and γ with |θ̇*|. ``reference`` (T+1, d), e.g. the
+        generalised demonstration, is drawn dashed."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        m, n = self.m, self.n
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+        k = self.ticks
+        ax = axes[0]
+        for i in range(n):
+            (line,) = ax.plot(k, self.theta[:, i], label=f"θ{i}")
+            ax.plot(k[:-1], self.goal[:, m + i], ":", color=line.get_color())
+            if reference is not None:
+                ax.plot(
+                    np.arange(reference.shape[0]), reference[:, m + i], "--", color=line.get_color(), lw=0.8
+                )
+        ax.set(xlabel="tick", ylabel="rad", title="joints (goal dotted)")
+        ax.legend(fontsize=7)
+        ax = axes[1]
+        if m > 0:
+            for i in range(m):
+                (line,) = ax.plot(k, self.x[:, i], label=f"x{i}")
+                ax.plot(k[:-1], self.goal[:, i], ":", color=line.get_color())
+                if reference is not None:
+                    ax.plot(
+                        np.arange(reference.shape[0]), reference[:, i], "--", color=line.get_color(), lw=0.8
+                    )
+            ax.set(xlabel="tick", ylabel="m", title="end-effector (goal dotted)")
+            ax.legend(fontsize=7)
+        elif n == 2:
+            ax.plot(self.theta[:, 0], self.theta[:, 1], label="reproduction")
+            ax.plot(self.goal[-1, 0], self.goal[-1, 1], "k*", label="goal")
+            if reference is not None:
+                ax.plot(reference[:, 0], reference[:, 1], "--", label="generalised demo")
+            ax.set(xlabel="q0", ylabel="q1", title="path", aspect="equal")
+            ax.legend(fontsize=7)
+        else:
+            ax.plot(k[:-1], self.dtheta)
+            ax.set(xlabel="tick", ylabel="rad/tick", title="θ̇*")
+        ax = axes[2]
+        ax.plot(k[:-1], self.gamma, label="γ")
+        ax.set(xlabel="tick", title="modulation γ and |θ̇*|")
+        ax2 = ax.twinx()
+        ax2.plot(
+            k[:-1], np.max(np.abs(self.dtheta), axis=1) if n else k[:-1] * 0, "r", lw=0.8, label="max|θ̇*|"
+        )
+        ax2.set_ylabel("rad/tick")
+        ax.legend(loc="upper right", fontsize=7)
+        fig.tight_layout()
+        try:
+            fig.savefig(path, dpi=110)
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot write plot ({exc.strerror or exc})") from None
+        finally:
+            plt.close(fig)
+
+
+def _events(spec: Any, kind: str) -> list[tuple[int, Any]]:
+    """(tick, payload) or a list of them → sorted list."""
+    if spec is None:
+        return []
+    if isinstance(spec, tuple) and len(spec) == 2 and np.isscalar(spec[0]):
+        spec = [spec]
+    out = []
+    for item in spec:
+        try:
+            tick, payload = item
+            tick = int(tick)
+        except (TypeError, ValueError):
+            raise ValueError(f"{kind} must be (tick, value) or a list of them, got {item!r}") from None
+        if tick < 0:
+            raise ValueError(f"{kind} at negative tick {tick}")
+        out.append((tick, payload))
+    return sorted(out, key=lambda e: e[0])
+
+
+def _vector(v: ArrayLike, size: int, what: str) -> NDArray[np.float64]:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.size != size:
+        raise ValueError(f"{what} needs {size} values, got {a.size}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} is not finite")
+    return a
+
+
+def reproduce(
+    model: Model,
+    start_theta: ArrayLike | None = None,
+    goal_x: ArrayLike | None = None,
+    goal_theta: ArrayLike | None = None,
+    robot: Robot | None = None,
+    gamma0: float = 2.0,
+    modulation: str | None = None,
+    n_ticks: int | None = None,
+    perturb: Any = None,
+    goal_switch: Any = None,
+    engine: str = "python",
+    controller_factory: ControllerFactory | None = None,
+) -> Trajectory:
+    """Run the controller against the ideal plant (numerics.md §6) and return the :class:`Trajectory`.
+
+    ``start_theta`` defaults to the mean demonstrated start θ̄_0; without a goal it reaches for the mean
+    demonstrated end. ``perturb`` = (tick, Δθ) or a list of them; ``goal_switch`` = (tick, {"x": ...,
+    "theta": ...}) or a list of them. ``modulation`` None takes the model's. ``controller_factory``
+    overrides ``engine``.
+    """
+    n, m, T = model.n, model.m, model.n_steps
+    factory = controller_factory if controller_factory is not None else _engine(engine)
+    if robot is None:
+        robot = model.robot
+    ctrl = factory(model, robot=robot, gamma0=gamma0, modulation=modulation)
+    mod = getattr(ctrl, "modulation", modulation or model.modulation)
+    theta = model.start[m:].copy() if start_theta is None else _vector(start_theta, n, "start theta")
+    ctrl.set_goal(x=goal_x, theta=goal_theta)
+    perts = _events(perturb, "perturbation")
+    for _, dv in perts:
+        _vector(dv, n, "perturbation")
+    switches = _events(goal_switch, "goal switch")
+    for _, g in switches:
+        if not isinstance(g, dict) or not set(g) <= {"x", "theta"}:
+            raise ValueError(f"goal switch must be a dict with keys 'x' and/or 'theta', got {g!r}")
+    if n_ticks is not None and n_ticks < 0:
+        raise ValueError(f"n_ticks must be >= 0, got {n_ticks}")
+    last_event = max([e[0] for e in perts] + [e[0] for e in switches] + [0]) + 1
+    limit = int(n_ticks) if n_ticks is not None else MAX_TICKS_FACTOR * T
+    fk = (lambda th: np.zeros(0)) if m == 0 else robot.fk  # type: ignore[union-attr]
+
+    d = m + n
+    th_rows, dth_rows, gam, goal, e_rows, w_rows, mean_rows, xdd_rows = [], [], [], [], [], [], [], []
+    events: list[str] = []
+    ip = isw = 0
+    nan_d = np.full(d, np.nan)
+    for k in range(limit):
+        while isw < len(switches) and switches[isw][0] == k:
+            g = switches[isw][1]
+            ctrl.set_goal(x=g.get("x"), theta=g.get("theta"))
+            events.append(f"goal switch at tick {k}")
+            isw += 1
+        while ip < len(perts) and perts[ip][0] == k:
+            theta = theta + _vector(perts[ip][1], n, "perturbation")
+            events.append(f"perturbation at tick {k}")
+            ip += 1
+        th_rows.append(theta)
+        goal.append(np.asarray(getattr(ctrl, "g2", nan_d), dtype=float).copy())
+        cmd, dth = ctrl.step(theta)
+        rec = getattr(ctrl, "last", None)
+        dth_rows.append(np.asarray(dth, dtype=float))
+        if rec is not None:
+            gam.append(float(rec.gamma))
+            e_rows.append(np.asarray(rec.e, dtype=float))
+            w_rows.append(np.concatenate([rec.W_x, rec.W_theta]))
+            mean_rows.append(np.asarray(rec.mean, dtype=float))
+            xdd_rows.append(np.asarray(rec.xi_dot_d, dtype=float))
+        else:
+            gam.append(np.nan)
+            e_rows += [nan_d]
+            w_rows += [nan_d]
+            mean_rows += [nan_d]
+            xdd_rows += [nan_d]
+        theta = np.asarray(cmd, dtype=float).copy()
+        if (
+            n_ticks is None
+            and k >= max(T, last_event)
+            and np.max(np.abs(dth_rows[-1])) < SETTLE_DTHETA
+            and np.max(np.abs(dth_rows[-1] - dth_rows[-2])) < SETTLE_DDTHETA
+        ):
+            break
+    th_rows.append(theta)
+    thetas = np.array(th_rows).reshape(-1, n)
+    ntk = len(dth_rows)
+
+    def stack(rows: Sequence[NDArray[np.float64]], width: int) -> NDArray[np.float64]:
+        return np.array(rows, dtype=float).reshape(ntk, width)
+
+    return Trajectory(
+        ticks=np.arange(ntk + 1),
+        theta=thetas,
+        x=np.asarray(fk(thetas), dtype=float).reshape(ntk + 1, m),
+        dtheta=stack(dth_rows, n),
+        gamma=np.array(gam, dtype=float),
+        goal=stack(goal, d),
+        e=stack(e_rows, d),
+        W=stack(w_rows, d),
+        mean=stack(mean_rows, d),
+        xi_dot_d=stack(xdd_rows, d),
+        m=m,
+        n=n,
+        n_steps=T,
+        tick=model.tick,
+        modulation=str(mod),
+        engine=engine if controller_factory is None else getattr(controller_factory, "__name__", "custom"),
+        events=events,
+    )
+
+
+# ---- CLI ---------------------------------------------------------------------------------------------
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip() != ""]
+    except ValueError:
+        raise ValueError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise ValueError(f"{what}: no numbers in {text!r}")
+    return vals
+
+
+def _tick_prefix(text: str, what: str) -> tuple[int, str]:
+    tick, sep, rest = text.partition(":")
+    if not sep:
+        raise ValueError(f"{what}: expected TICK:..., got {text!r}")
+    try:
+        k = int(tick)
+    except ValueError:
+        raise ValueError(f"{what}: tick must be an integer, got {tick!r}") from None
+    return k, rest
+
+
+def _parse_perturb(text: str) -> tuple[int, list[float]]:
+    k, rest = _tick_prefix(text, "--perturb")
+    return k, _floats(rest, "--perturb")
+
+
+def _parse_switch(text: str) -> tuple[int, dict[str, list[float]]]:
+    k, rest = _tick_prefix(text, "--switch")
+    goal: dict[str, list[float]] = {}
+    for part in rest.split(":"):
+        key, sep, val = part.partition("=")
+        key = key.strip()
+        if not sep or key not in ("x", "theta"):
+            raise ValueError(f"--switch: expected TICK:x=a,b,c and/or :theta=a,b,..., got {text!r}")
+        goal[key] = _floats(val, f"--switch {key}")
+    return k, goal
+
+
+def add_reproduce_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``dsmod reproduce`` on an argparse subparsers object; the handler is ``args.func(args)``
+    (returns the exit status; raises ValueError with one line on bad input)."""
+    p = subparsers.add_parser(
+        "reproduce",
+        help="run the reference controller against an ideal plant",
+        description="Reproduce a trained model from a start posture to a goal against the ideal plant "
+        "(theta*_{k+1} = theta_cmd,k) and write the trajectory as CSV.",
+    )
+    p.add_argument("model", help="model file (.npz from dsmod train)")
+    p.add_argument(
+        "--start-theta", metavar="A,B,...", help="start posture [rad]; default the mean demonstrated start"
+    )
+    p.add_argument("--goal-x", metavar="X,Y,Z,...", help="end-effector goal [m] (joint goal by IK)")
+    p.add_argument("--goal-theta", metavar="A,B,...", help="joint goal [rad]")
+    p.add_argument("--robot", help="robot description (name or FILE.json:NAME); default the model's")
+    p.add_argument("--gamma0", type=float, default=2.0, help="modulation gain gamma0 (default 2)")
+    p.add_argument("--modulation", choices=("velocity", "acceleration"), help="default: the model's")
+    p.add_argument("--ticks", type=int, help="number of ticks (default: until settled, at most 20 T)")
+    p.add_argument(
+        "--perturb", action="append", metavar="TICK:D0,D1,...", help="add dtheta at TICK (repeatable)"
+    )
+    p.add_argument(
+        "--switch", action="append", metavar="TICK:x=..|theta=..", help="new goal at TICK (repeatable)"
+    )
+    p.add_argument("--engine", default="python", help="python (reference) or c (the C runtime via cffi)")
+    p.add_argument("-o", "--output", required=True, help="trajectory CSV to write")
+    p.add_argument("--plot", metavar="PNG", help="also write a plot")
+    p.set_defaults(func=run_reproduce)
+    return p
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    """Handler of ``dsmod reproduce``: prints a one-line summary."""
+    from .shape import generalised_path
+
+    model = Model.load(args.model)
+    robot = load_robot(args.robot) if args.robot else None
+    traj = reproduce(
+        model,
+        start_theta=None if args.start_theta is None else _floats(args.start_theta, "--start-theta"),
+        goal_x=None if args.goal_x is None else _floats(args.goal_x, "--goal-x"),
+        goal_theta=None if args.goal_theta is None else _floats(args.goal_theta, "--goal-theta"),
+        robot=robot,
+        gamma0=args.gamma0,
+        modulation=args.modulation,
+        n_ticks=args.ticks,
+        perturb=[_parse_perturb(s) for s in args.perturb or []] or None,
+        goal_switch=[_parse_switch(s) for s in args.switch or []] or None,
+        engine=args.engine,
+    )
+    traj.save(args.output)
+    if args.plot:
+        traj.plot(args.plot, reference=generalised_path(model))
+    print(f"reproduced {traj.summary()} -> {args.output}")
+    return 0

@@ -1,0 +1,993 @@
+"""``dsmod sim``: the LCM simulation loop in one command, and its Python API :func:`run_sim`.
+
+The orchestrator starts the Hoap2 joint server (``hoap2_sim``), the controller node (``dsm_node``) and, with
+``log``, ``lcm-logger`` as child processes, sets the bucket scene, sends the goal (the bucket handle as the
+grasp target), waits for the outcome (grasp, convergence or the tick limit), stops every child, and returns a
+:class:`SimResult`. Everything runs inside one private network namespace of its own by default
+(:mod:`dsmod.netns`): the orchestrator re-executes itself there (``python -m dsmod.sim --inside SPEC``), so
+LCM's ``udpm`` never leaves the machine. ``network="real"`` uses the real network (a real robot): then only
+the node is started unless ``with_sim``.
+
+Lockstep (the default). The joint server advances one tick per joint command and the node answers every
+joint state with one command, so the pair runs as fast as it can and the run is deterministic. The node
+publishes its commands on a gate channel (``DSM_NODE_COMMAND``) and the orchestrator forwards each to the
+joint server: before forwarding the command of tick k it sends what is scheduled for tick k + 1 (target
+switches to the node, pushes to the joint server), so that both take effect exactly before tick k + 1 —
+on loopback multicast a message is queued at its receivers when it is sent, and the next joint state only
+exists after the forwarded command. In real time (``lockstep=False``) the node runs on its own timer and
+events are sent when the controller status reports the tick: the same, give or take a tick.
+
+Stopping: every child runs in its own process group with a parent-death signal; on exit, Ctrl-C, SIGTERM
+or an exception, each gets SIGTERM, then SIGKILL after a grace period.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import netns
+from .robot import Robot, load_robot
+
+__all__ = [
+    "CHANNELS",
+    "DEFAULT_DEMOS",
+    "DEFAULT_HANDLE",
+    "DEFAULT_HANDLE_SHIFT",
+    "Perturbation",
+    "SimError",
+    "SimResult",
+    "Switch",
+    "Children",
+    "add_sim_parser",
+    "find_binary",
+    "parse_perturb",
+    "parse_switch",
+    "parse_vector",
+    "run_sim",
+    "run_sim_cli",
+]
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_DEMOS = REPO / "data" / "bucket" / "demos.lcmlog"
+DEMONSTRATED_HANDLE = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.teacher.HANDLE)
+DEFAULT_HANDLE_SHIFT = (0.0, 0.03, 0.0)  # "a position moved from the demonstrated one"
+DEFAULT_HANDLE = tuple(float(a + b) for a, b in zip(DEMONSTRATED_HANDLE, DEFAULT_HANDLE_SHIFT, strict=True))
+
+CHANNELS: dict[str, str] = {
+    "state": "DSM_JOINT_STATE",
+    "command": "DSM_JOINT_COMMAND",
+    "goal": "DSM_GOAL",
+    "status": "DSM_CONTROLLER_STATUS",
+    "task": "DSM_TASK_STATUS",
+    "control": "DSM_SIM_CONTROL",
+    "perturbation": "DSM_PERTURBATION",
+    "teach": "DSM_TEACH",
+    "marker": "DSM_DEMO_MARKER",
+    "gate": "DSM_NODE_COMMAND",  # lockstep: node → orchestrator → joint server
+}
+
+DEFAULT_BUCKET_YAW = math.pi / 2  # the handle bar along y (hoap2_sim's default)
+CONVERGED_DTHETA = 1e-6  # rad per tick: the loop has come to rest
+DEFAULT_MAX_TICKS_FACTOR = 4  # tick limit = factor · T
+BOOT_TIMEOUT_S = 20.0
+STALL_TIMEOUT_S = 10.0  # lockstep: no progress for this long is a failure
+
+
+class SimError(RuntimeError):
+    """The loop could not run (a child failed to start or died, nothing answered)."""
+
+
+# ---- schedules ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Perturbation:
+    """A push at controller tick ``tick``: joint offsets (rad), added once (``duration_s`` = 0) or held
+    as an offset for ``duration_s`` (the joint server's perturbation semantics)."""
+
+    tick: int
+    offsets: dict[int, float]
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Switch:
+    """A target switch at controller tick ``tick``: the new handle position (goal x)."""
+
+    tick: int
+    x: tuple[float, ...]
+
+
+def parse_vector(text: str, size: int | None = None, what: str = "vector") -> tuple[float, ...]:
+    """'a,b,c' → (a, b, c); ValueError with the problem otherwise."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if size is not None and len(vals) != size:
+        raise ValueError(f"{what}: expected {size} numbers, got {len(vals)} in {text!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{what}: numbers must be finite, got {text!r}")
+    return vals
+
+
+def _split_tick(text: str, what: str) -> tuple[int, str]:
+    head, sep, rest = text.partition(":")
+    if not sep or not rest:
+        raise ValueError(f"{what}: expected TICK:..., got {text!r}")
+    try:
+        tick = int(head)
+    except ValueError:
+        raise ValueError(f"{what}: tick must be an integer, got {head!r}") from None
+    if tick < 1:
+        raise ValueError(f"{what}: tick must be >= 1, got {tick}")
+    return tick, rest
+
+
+def parse_perturb(text: str, robot: Robot | None = None) -> Perturbation:
+    """'TICK:joint=delta,...[@DURATION]' (joint = index or name, delta in rad) → :class:`Perturbation`."""
+    tick, rest = _split_tick(text, "--perturb")
+    duration = 0.0
+    if "@" in rest:
+        rest, _, dur = rest.partition("@")
+        try:
+            duration = float(dur)
+        except ValueError:
+            raise ValueError(f"--perturb: duration must be a number, got {dur!r}") from None
+    offsets: dict[int, float] = {}
+    names = list(robot.joint_names) if robot is not None else []
+    for item in rest.split(","):
+        joint, sep, delta = item.partition("=")
+        if not sep:
+            raise ValueError(f"--perturb: expected joint=delta, got {item!r}")
+        joint = joint.strip()
+        if joint.lstrip("-").isdigit():
+            j = int(joint)
+        elif joint in names:
+            j = names.index(joint)
+        else:
+            raise ValueError(f"--perturb: unknown joint {joint!r} (index or one of {', '.join(names)})")
+        if robot is not None and not 0 <= j < robot.n_joints:
+            raise ValueError(f"--perturb: joint index {j} out of range 0..{robot.n_joints - 1}")
+        try:
+            offsets[j] = float(delta)
+        except ValueError:
+            raise ValueError(f"--perturb: delta must be a number, got {delta!r}") from None
+    return Perturbation(tick, offsets, duration)
+
+
+def parse_switch(text: str) -> Switch:
+    """'TICK:x,y,z' → :class:`Switch`."""
+    tick, rest = _split_tick(text, "--switch")
+    return Switch(tick, parse_vector(rest, 3, "--switch position"))
+
+
+# ---- result ------------------------------------------------------------------------------------------
+@dataclass
+class SimResult:
+    """Outcome of one run of the loop. ``success`` is the joint server's grasp flag (hand at the handle,
+    arrived from above, orientation right, no contact on the way)."""
+
+    success: bool
+    outcome: str  # "grasp", "converged", "tick_limit", "stalled"
+    ticks: int  # controller ticks done
+    final_error: float  # m, hand to handle at the end
+    goal_error: float  # controller's max |x* - g2_x| at the end
+    contact_ticks: int
+    max_penetration: float  # m
+    in_contact_at_end: bool
+    at_handle: bool
+    from_above: bool
+    orientation_ok: bool
+    deadline_misses: int
+    rejected_states: int
+    rejected_goals: int
+    timeouts: int
+    holding_ticks: int  # controller statuses seen in state HOLDING
+    handle: tuple[float, ...]
+    goal: tuple[float, ...]  # the last goal sent (differs from handle after a switch)
+    gamma0: float | None
+    lockstep: bool
+    T: int
+    wall_time_s: float
+    hand_final: tuple[float, ...] = ()
+    trace: dict[str, Any] = field(default_factory=dict)  # with record=True: per-tick data (see run_sim)
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self, with_trace: bool = True) -> dict[str, Any]:
+        d = asdict(self)
+        if not with_trace:
+            d.pop("trace")
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SimResult:
+        d = dict(d)
+        for key in ("handle", "goal", "hand_final"):
+            d[key] = tuple(d.get(key, ()))
+        return cls(**d)
+
+    def summary(self) -> str:
+        g = "model" if self.gamma0 is None else f"{self.gamma0:g}"
+        return (
+            f"{'GRASP' if self.success else 'no grasp'} ({self.outcome}) gamma0={g}: "
+            f"ticks {self.ticks}, final error {1000 * self.final_error:.1f} mm, "
+            f"contact ticks {self.contact_ticks}, max penetration {1000 * self.max_penetration:.1f} mm, "
+            f"deadline misses {self.deadline_misses}, rejected {self.rejected_states}/{self.rejected_goals}, "
+            f"timeouts {self.timeouts}"
+        )
+
+
+# ---- binaries ----------------------------------------------------------------------------------------
+_BINARIES = {
+    "dsm_node": ("DSMOD_NODE", "firmware/desktop/dsm_node"),
+    "hoap2_sim": ("DSMOD_HOAP2_SIM", "host_tools/hoap2_sim/hoap2_sim"),
+}
+
+
+def find_binary(name: str, explicit: str | os.PathLike[str] | None = None) -> Path:
+    """Locate ``dsm_node`` or ``hoap2_sim``: the explicit path, $DSMOD_NODE / $DSMOD_HOAP2_SIM, the
+    double-precision host build (build/host, then any other build/*), then PATH."""
+    env, rel = _BINARIES[name]
+    cands: list[Path] = []
+    if explicit:
+        cands.append(Path(explicit))
+    elif os.environ.get(env):
+        cands.append(Path(os.environ[env]))
+    else:
+        build = REPO / "build"
+        cands.append(build / "host" / rel)
+        if build.is_dir():
+            cands += sorted(p / rel for p in build.iterdir() if p.name not in ("host", "host-float"))
+            cands.append(build / rel)
+        found = shutil.which(name)
+        if found:
+            cands.append(Path(found))
+    for c in cands:
+        if c.is_file() and os.access(c, os.X_OK):
+            return c.resolve()
+    raise ValueError(
+        f"{name} not found (looked at {', '.join(str(c) for c in cands) or 'nothing'}); build it with "
+        f"'cmake --preset host && cmake --build --preset host' or set ${env}"
+    )
+
+
+def _lcm_logger() -> str:
+    cand = Path(sys.executable).parent / "lcm-logger"
+    if cand.is_file():
+        return str(cand)
+    found = shutil.which("lcm-logger")
+    if not found:
+        raise ValueError("lcm-logger not found (it comes with the pip 'lcm' wheel)")
+    return found
+
+
+# ---- children ----------------------------------------------------------------------------------------
+def _parent_death_signal() -> None:  # runs in the child between fork and exec
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+
+class Children:
+    """Child processes, each in its own process group; :meth:`stop_all` signals every group
+    (SIGTERM, then SIGKILL after ``grace`` seconds). A context manager: stops everything on exit."""
+
+    def __init__(self, workdir: Path, grace: float = 3.0, quiet: bool = True) -> None:
+        self.workdir = workdir
+        self.grace = grace
+        self.quiet = quiet
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict[str, Path] = {}
+
+    def start(self, name: str, argv: Sequence[str]) -> subprocess.Popen:
+        if name in self.procs and self.procs[name].poll() is None:
+            raise SimError(f"{name} is already running")
+        log = self.workdir / f"{name}.log"
+        self._logs[name] = log
+        with open(log, "ab") as fh:
+            proc = subprocess.Popen(
+                list(argv),
+                stdin=subprocess.DEVNULL,
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=_parent_death_signal,
+            )
+        self.procs[name] = proc
+        return proc
+
+    def alive(self, name: str) -> bool:
+        p = self.procs.get(name)
+        return p is not None and p.poll() is None
+
+    def check(self, names: Sequence[str]) -> None:
+        for name in names:
+            p = self.procs.get(name)
+            if p is not None and p.poll() is not None:
+                raise SimError(f"{name} exited with status {p.returncode}: {self.tail(name)}")
+
+    def tail(self, name: str, lines: int = 5) -> str:
+        log = self._logs.get(name)
+        if log is None or not log.exists():
+            return "(no output)"
+        text = log.read_text(errors="replace").strip().splitlines()
+        return " | ".join(text[-lines:]) if text else "(no output)"
+
+    def stop(self, name: str, sig: int = signal.SIGTERM) -> int | None:
+        p = self.procs.get(name)
+        if p is None:
+            return None
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, sig)
+            try:
+                p.wait(timeout=self.grace)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(p.pid, signal.SIGKILL)  # anything left in the group
+        return p.returncode
+
+    def stop_all(self) -> None:
+        # signal all first (so they stop in parallel), then wait for each
+        for p in self.procs.values():
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(p.pid, signal.SIGTERM)
+        for name in list(self.procs):
+            self.stop(name)
+
+    def __enter__(self) -> Children:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
+
+
+@contextlib.contextmanager
+def _signals_raise() -> Iterator[None]:
+    """SIGTERM (and SIGINT, SIGHUP) raise KeyboardInterrupt, so that try/finally cleans up."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = {}
+    for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        with contextlib.suppress(ValueError, OSError):
+            old[s] = signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(s, h)
+
+
+# ---- model / blob --------------------------------------------------------------------------------------
+def _train_default(demos: Path, K: int | None) -> Any:
+    from .demos import load_demos
+    from .train import train
+
+    return train(load_demos(demos, robot="hoap2"), n_components=K, robot="hoap2")
+
+
+def _export_blob(model: Any, path: Path) -> None:
+    from .export import to_blob
+
+    path.write_bytes(to_blob(model, real="f64"))
+
+
+def _model_T_from_blob(blob: bytes) -> int:
+    if len(blob) < 64 or blob[:4] != b"DSMB":
+        raise ValueError("blob: not a dsmod parameter blob (bad magic)")
+    return int.from_bytes(blob[28:32], "little")
+
+
+# ---- the inside: runs in the namespace ---------------------------------------------------------------
+def _lcm_types() -> Any:
+    import dsm
+
+    return dsm
+
+
+class _Loop:
+    """The orchestrator's LCM side: subscriptions, the lockstep gate, schedules, outcome."""
+
+    def __init__(self, spec: dict[str, Any], children: Children, robot: Robot) -> None:
+        import lcm
+
+        self.dsm = _lcm_types()
+        self.spec = spec
+        self.ch = {**CHANNELS, **spec.get("channels", {})}
+        self.children = children
+        self.robot = robot
+        self.lc = lcm.LCM(spec.get("lcm_url") or "")
+        self.lockstep = bool(spec["lockstep"])
+        self.gate = self.lockstep and bool(spec.get("gate", True))
+        self.tick_s = float(spec["tick"])
+        self.T = int(spec["T"])
+        self.state_msgs = 0
+        self.last_state: Any = None
+        self.last_task: Any = None
+        self.last_status: Any = None
+        self.commands = 0  # node commands seen (answered states)
+        self.last_cmd: Any = None
+        self.progress_t = time.monotonic()
+        self.holding_ticks = 0
+        self.max_timeouts = 0
+        # schedules: tick -> list
+        self.switches: dict[int, list[Switch]] = {}
+        for s in spec.get("switch", []):
+            sw = Switch(int(s["tick"]), tuple(s["x"]))
+            self.switches.setdefault(sw.tick, []).append(sw)
+        self.perturbs: dict[int, list[Perturbation]] = {}
+        for p in spec.get("perturb", []):
+            pt = Perturbation(int(p["tick"]), {int(k): float(v) for k, v in p["offsets"].items()},
+                              float(p.get("duration_s", 0.0)))
+            self.perturbs.setdefault(pt.tick, []).append(pt)
+        self.restart_at: int | None = spec.get("restart_sim_at")
+        self.restart_gap = float(spec.get("restart_gap_s", 0.5))
+        self.sent_events: set[int] = set()
+        self.goal = tuple(spec["handle"])
+        self.goal_id = 0
+        self.record = bool(spec.get("record"))
+        self.trace: dict[str, list[Any]] = {
+            "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
+            "command_velocity": [], "status_tick": [], "status_state": [], "hand": [], "contact": [],
+        }
+        self.contact_before_restart = 0
+        self.pen_before_restart = 0.0
+        self.restarted = False
+        self.restart_pending = False
+        self.started = False
+        self.finished = False  # outcome decided: the gate forwards nothing more
+        self.notes: list[str] = []
+        lc = self.lc
+        lc.subscribe(self.ch["state"], self._on_state)
+        lc.subscribe(self.ch["task"], self._on_task)
+        lc.subscribe(self.ch["status"], self._on_status)
+        lc.subscribe(self.ch["gate"] if self.gate else self.ch["command"], self._on_command)
+
+    # -- handlers
+    def _on_state(self, channel: str, data: bytes) -> None:
+        msg = self.dsm.joint_state_t.decode(data)
+        self.state_msgs += 1
+        self.last_state = msg
+        self.progress_t = time.monotonic()
+        if self.record and self.started:
+            nj = msg.num_joints
+            self.trace["state_utime"].append(int(msg.utime))
+            self.trace["state_position"].append(list(msg.position[:nj]))
+
+    def _on_task(self, channel: str, data: bytes) -> None:
+        msg = self.dsm.task_status_t.decode(data)
+        self.last_task = msg
+        if self.record and self.started:
+            self.trace["hand"].append(list(msg.hand_position))
+            self.trace["contact"].append(int(msg.in_contact))
+
+    def _on_status(self, channel: str, data: bytes) -> None:
+        msg = self.dsm.controller_status_t.decode(data)
+        self.last_status = msg
+        self.max_timeouts = max(self.max_timeouts, int(msg.timeouts))
+        if msg.state == self.dsm.controller_status_t.STATE_HOLDING:
+            self.holding_ticks += 1
+        if self.record and self.started:
+            self.trace["status_tick"].append(int(msg.tick))
+            self.trace["status_state"].append(int(msg.state))
+        if not self.lockstep:
+            self._events_for(int(msg.tick) + 1)
+
+    def _on_command(self, channel: str, data: bytes) -> None:
+        msg = self.dsm.joint_command_t.decode(data)
+        self.last_cmd = msg
+        self.commands += 1
+        self.progress_t = time.monotonic()
+        if self.record:
+            nj = msg.num_joints
+            self.trace["command_state_utime"].append(int(msg.state_utime))
+            self.trace["command_position"].append(list(msg.position[:nj]))
+            self.trace["command_velocity"].append(list(msg.velocity[:nj]))
+        if self.gate and not self.finished:
+            # the command answers tick k = commands - 1; what is scheduled for tick k + 1 goes first
+            self._events_for(self.commands)
+            if self.restart_at is not None and not self.restarted and self.commands >= self.restart_at:
+                self.restart_pending = True  # done by the main loop (no LCM re-entrancy in a handler)
+                self.restarted = True
+                return  # the command is lost with the joint server, as it would be
+            self.lc.publish(self.ch["command"], data)
+        elif not self.gate and self.restart_at is not None and not self.restarted and self.commands >= self.restart_at:
+            self.restart_pending = True
+            self.restarted = True
+
+    def mark_started(self) -> None:
+        """The movement starts: the node answers the current joint state first."""
+        self.started = True
+        if self.record and self.last_state is not None:
+            msg = self.last_state
+            self.trace["state_utime"].append(int(msg.utime))
+            self.trace["state_position"].append(list(msg.position[: msg.num_joints]))
+
+    # -- sending
+    def send_control(self, command: int, handle: Sequence[float] | None = None,
+                     posture: Sequence[float] | None = None, mode: int = 0, yaw: float | None = None) -> None:
+        m = self.dsm.sim_control_t()
+        m.utime = int(time.time() * 1e6)
+        m.command = command
+        m.mode = mode
+        if handle is not None:
+            m.bucket_position = [float(v) for v in handle]
+        m.bucket_yaw = float(self.spec.get("bucket_yaw", DEFAULT_BUCKET_YAW) if yaw is None else yaw)
+        if posture is not None:
+            m.num_joints = len(posture)
+            m.posture = [float(v) for v in posture] + [0.0] * (16 - len(posture))
+        self.lc.publish(self.ch["control"], m.encode())
+
+    def send_goal(self, x: Sequence[float], start: bool) -> None:
+        g = self.dsm.goal_t()
+        g.utime = int(time.time() * 1e6)
+        self.goal_id += 1
+        g.goal_id = self.goal_id
+        g.has_x = 1
+        g.num_x = len(x)
+        g.x = [float(v) for v in x] + [0.0] * (6 - len(x))
+        g.has_theta = 0
+        g.num_joints = 0
+        g.start = 1 if start else 0
+        self.goal = tuple(float(v) for v in x)
+        self.lc.publish(self.ch["goal"], g.encode())
+
+    def send_perturbation(self, p: Perturbation) -> None:
+        m = self.dsm.perturbation_t()
+        m.utime = int(time.time() * 1e6)
+        m.kind = self.dsm.perturbation_t.KIND_OFFSET
+        n = self.robot.n_joints
+        m.num_joints = n
+        off = [0.0] * 16
+        for j, v in p.offsets.items():
+            off[j] = v
+        m.offset = off
+        m.duration_s = p.duration_s
+        self.lc.publish(self.ch["perturbation"], m.encode())
+
+    def _events_for(self, tick: int) -> None:
+        if tick in self.sent_events:
+            return
+        if tick in self.switches or tick in self.perturbs:
+            self.sent_events.add(tick)
+        for sw in self.switches.get(tick, []):
+            self.send_goal(sw.x, start=False)
+        for p in self.perturbs.get(tick, []):
+            self.send_perturbation(p)
+
+    def _restart_sim(self) -> None:
+        """Fault injection: the joint server dies; after a gap a new one starts where the arm was."""
+        self.restart_pending = False
+        posture = list(self.last_state.position[: self.robot.n_joints]) if self.last_state else None
+        if self.last_task is not None:
+            self.contact_before_restart = int(self.last_task.contact_ticks)
+            self.pen_before_restart = float(self.last_task.max_penetration)
+        self.children.stop("hoap2_sim")
+        t_end = time.monotonic() + self.restart_gap
+        while time.monotonic() < t_end:  # keep listening: the node holds meanwhile
+            self.lc.handle_timeout(20)
+        self.notes.append(f"joint server restarted at tick {self.commands}")
+        self.children.start("hoap2_sim", self.spec["sim_argv"])
+        n_before = self.state_msgs
+        self.wait_for(lambda: self.state_msgs > n_before, BOOT_TIMEOUT_S, "restarted joint server",
+                      ["hoap2_sim"])
+        self.send_control(self.dsm.sim_control_t.CMD_RESET, self.spec["handle"], posture)
+        self.progress_t = time.monotonic()
+
+    # -- waiting
+    def wait_for(self, cond: Callable[[], bool], timeout: float, what: str, watch: Sequence[str],
+                 poke: Callable[[], None] | None = None) -> None:
+        t_end = time.monotonic() + timeout
+        next_poke = 0.0
+        while not cond():
+            now = time.monotonic()
+            if now > t_end:
+                tails = "; ".join(f"{n}: {self.children.tail(n)}" for n in watch)
+                raise SimError(f"timed out after {timeout:g} s waiting for {what} ({tails})")
+            if poke is not None and now >= next_poke:
+                poke()
+                next_poke = now + 0.5
+            self.children.check(watch)
+            self.lc.handle_timeout(20)
+
+
+def _inside(spec: dict[str, Any]) -> dict[str, Any]:
+    """Run the loop (in the namespace, or on the real network) and return the result as a dict."""
+    t0 = time.monotonic()
+    robot = load_robot(spec.get("robot", "hoap2"))
+    workdir = Path(spec["workdir"])
+    with _signals_raise(), Children(workdir, quiet=spec.get("quiet", True)) as children:
+        loop = _Loop(spec, children, robot)
+        dsm = loop.dsm
+        watch: list[str] = []
+        if spec.get("log"):
+            children.start("lcm-logger", spec["logger_argv"])
+            watch.append("lcm-logger")
+            time.sleep(0.2)  # the logger subscribes before anything is sent
+        if spec["with_sim"]:
+            children.start("hoap2_sim", spec["sim_argv"])
+            watch.append("hoap2_sim")
+            loop.wait_for(lambda: loop.state_msgs > 0, BOOT_TIMEOUT_S, "the first joint state", watch)
+        children.start("dsm_node", spec["node_argv"])
+        watch.append("dsm_node")
+        loop.wait_for(lambda: loop.last_status is not None, BOOT_TIMEOUT_S, "the controller node", watch,
+                      poke=None)
+        if spec["with_sim"]:
+            handle = spec["handle"]
+            posture = spec.get("posture")
+            n0 = loop.state_msgs
+
+            def reset_done() -> bool:
+                t, s = loop.last_task, loop.last_state
+                if loop.state_msgs <= n0 or t is None or s is None:
+                    return False
+                ok = max(abs(a - b) for a, b in zip(t.handle_position, handle, strict=True)) < 1e-9
+                if posture is not None:
+                    ok = ok and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < 1e-6
+                return ok
+
+            loop.send_control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
+            loop.wait_for(reset_done, BOOT_TIMEOUT_S, "the scene reset", watch,
+                          poke=lambda: loop.send_control(dsm.sim_control_t.CMD_RESET, handle, posture))
+        loop.mark_started()
+        loop.send_goal(spec["handle"], start=True)
+        max_ticks = int(spec["max_ticks"])
+        outcome = "tick_limit"
+        k_end = None
+        while True:
+            loop.lc.handle_timeout(20)
+            if loop.restart_pending:
+                loop._restart_sim()
+            children.check(watch)
+            st = loop.last_status
+            k = int(st.tick) if st is not None else 0
+            task = loop.last_task
+            if task is not None and task.grasp and loop.commands > 0:
+                outcome = "grasp"
+                break
+            cmd = loop.last_cmd
+            if (cmd is not None and k >= loop.T and st.state == dsm.controller_status_t.STATE_RUNNING
+                    and max(abs(v) for v in cmd.velocity[: cmd.num_joints]) * loop.tick_s < CONVERGED_DTHETA
+                    and k > max([0, *loop.switches, *loop.perturbs])):
+                k_end = k if k_end is None else k_end
+                if k >= k_end + 5:  # five quiet ticks in a row: at rest
+                    outcome = "converged"
+                    break
+            else:
+                k_end = None
+            if k >= max_ticks:
+                break
+            if loop.lockstep and time.monotonic() - loop.progress_t > STALL_TIMEOUT_S:
+                outcome = "stalled"
+                loop.notes.append(f"no progress for {STALL_TIMEOUT_S:g} s at tick {k}")
+                break
+            if not loop.lockstep and time.monotonic() - t0 > float(spec.get("wall_limit_s", 1e9)):
+                break
+        # the outcome is that of this moment: close the gate, then let in what is on its way
+        loop.finished = True
+        st, task = loop.last_status, loop.last_task
+        t_drain = time.monotonic() + 0.05
+        while time.monotonic() < t_drain:
+            loop.lc.handle_timeout(5)
+        if loop.gate:  # nothing moved since: the last messages of the last tick
+            st, task = loop.last_status, loop.last_task
+        if spec["with_sim"]:
+            loop.send_control(dsm.sim_control_t.CMD_QUIT)
+        if spec.get("log"):
+            time.sleep(0.25)  # lcm-logger flushes every 100 ms
+    nan = float("nan")
+    res = SimResult(
+        success=bool(task is not None and task.grasp and loop.contact_before_restart == 0),
+        outcome=outcome,
+        ticks=int(st.tick) if st else 0,
+        final_error=float(task.handle_distance) if task else nan,
+        goal_error=float(st.max_abs_error) if st else nan,
+        contact_ticks=(int(task.contact_ticks) if task else 0) + loop.contact_before_restart,
+        max_penetration=max(float(task.max_penetration) if task else 0.0, loop.pen_before_restart),
+        in_contact_at_end=bool(task.in_contact) if task else False,
+        at_handle=bool(task.at_handle) if task else False,
+        from_above=bool(task.from_above) if task else False,
+        orientation_ok=bool(task.orientation_ok) if task else False,
+        deadline_misses=int(st.deadline_misses) if st else 0,
+        rejected_states=int(st.rejected_states) if st else 0,
+        rejected_goals=int(st.rejected_goals) if st else 0,
+        timeouts=int(st.timeouts) if st else 0,
+        holding_ticks=loop.holding_ticks,
+        handle=tuple(spec["handle"]),
+        goal=loop.goal,
+        gamma0=spec.get("gamma0"),
+        lockstep=loop.lockstep,
+        T=loop.T,
+        wall_time_s=time.monotonic() - t0,
+        hand_final=tuple(task.hand_position) if task else (),
+        trace=loop.trace if loop.record else {},
+        notes=loop.notes,
+    )
+    return res.to_dict()
+
+
+# ---- the outside: builds the spec, enters the namespace --------------------------------------------------
+def run_sim(
+    blob: str | os.PathLike[str] | None = None,
+    model: Any = None,
+    *,
+    handle: Sequence[float] | None = None,
+    bucket_yaw: float = DEFAULT_BUCKET_YAW,
+    start_posture: Sequence[float] | None = None,
+    gamma0: float | None = None,
+    modulation: str | None = None,
+    perturb: Sequence[Perturbation | str] = (),
+    switch: Sequence[Switch | str] = (),
+    lockstep: bool = True,
+    gate: bool = True,
+    max_ticks: int | None = None,
+    timeout_ms: float | None = None,
+    period_ms: float | None = None,
+    log: str | os.PathLike[str] | None = None,
+    json_path: str | os.PathLike[str] | None = None,
+    network: str = "netns",
+    with_sim: bool = True,
+    lcm_url: str | None = None,
+    record: bool = False,
+    restart_sim_at: int | None = None,
+    restart_gap_s: float = 0.5,
+    node_bin: str | os.PathLike[str] | None = None,
+    sim_bin: str | os.PathLike[str] | None = None,
+    sim_args: Sequence[str] = (),
+    demos: str | os.PathLike[str] | None = None,
+    n_components: int | None = None,
+    wall_limit_s: float = 120.0,
+    timeout_s: float = 300.0,
+    quiet: bool = True,
+) -> SimResult:
+    """Run the loop once and return its :class:`SimResult`.
+
+    The controller's parameters come from ``blob`` (a parameter blob file), else from ``model`` (a
+    :class:`~dsmod.Model` or a model file, exported here), else a model is trained from ``demos`` (default:
+    the shipped ``data/bucket/demos.lcmlog``). ``handle``: the bucket handle (default
+    :data:`DEFAULT_HANDLE`, moved from the demonstrated one); ``start_posture``: default the robot's rest
+    posture. ``gamma0`` None keeps the blob's (0 = no modulation). ``perturb``, ``switch``: schedules
+    (objects or the CLI strings). ``record=True`` fills ``trace`` with every joint state and node command
+    of the movement, the task and controller status. ``restart_sim_at``: fault injection, the joint server
+    is killed at that tick and restarted ``restart_gap_s`` later where the arm was.
+    """
+    t_start = time.monotonic()
+    robot = load_robot("hoap2")
+    if network not in ("netns", "real"):
+        raise ValueError(f"network must be 'netns' or 'real', got {network!r}")
+    if network == "netns" and not netns.inside():
+        why = netns.reason_unavailable()
+        if why is not None:
+            raise SimError(f"cannot make a private network namespace ({why}); use network='real' "
+                           "(--network real) on a machine with a multicast route")
+    handle_t = tuple(float(v) for v in (handle if handle is not None else DEFAULT_HANDLE))
+    if len(handle_t) != 3:
+        raise ValueError(f"handle needs 3 numbers, got {len(handle_t)}")
+    posture = [float(v) for v in (start_posture if start_posture is not None else robot.rest)]
+    if len(posture) != robot.n_joints:
+        raise ValueError(f"start posture needs {robot.n_joints} joint angles, got {len(posture)}")
+    perturbs = [p if isinstance(p, Perturbation) else parse_perturb(p, robot) for p in perturb]
+    switches = [s if isinstance(s, Switch) else parse_switch(s) for s in switch]
+
+    with tempfile.TemporaryDirectory(prefix="dsmod-sim-") as tmp:
+        work = Path(tmp)
+        blob_path = work / "params.bin"
+        if blob is not None:
+            blob_path = Path(blob)
+            if not blob_path.is_file():
+                raise ValueError(f"{blob_path}: no such blob file")
+        else:
+            if model is None:
+                model = _train_default(Path(demos) if demos else DEFAULT_DEMOS, n_components)
+            elif isinstance(model, (str, os.PathLike)):
+                from .model import Model
+
+                model = Model.load(model)
+            _export_blob(model, blob_path)
+        raw = blob_path.read_bytes()
+        T = _model_T_from_blob(raw)
+        tick = float(np.frombuffer(raw, dtype="<f8", count=1, offset=_scalars_offset(raw))[0])
+        period = period_ms if period_ms is not None else 1000.0 * tick
+        ch = dict(CHANNELS)
+        gate_on = lockstep and gate
+        node_argv = [str(find_binary("dsm_node", node_bin)), "--blob", str(blob_path.resolve()),
+                     "--channel-state", ch["state"], "--channel-goal", ch["goal"],
+                     "--channel-command", ch["gate"] if gate_on else ch["command"],
+                     "--channel-status", ch["status"], "--period-ms", f"{period:.17g}"]
+        # lockstep: a generous timeout, so that a slow machine never holds spuriously
+        node_argv += ["--timeout-ms", f"{timeout_ms if timeout_ms is not None else (1000 if lockstep else 100):g}"]
+        if gamma0 is not None:
+            node_argv += ["--gamma0", f"{float(gamma0):.17g}"]
+        if modulation is not None:
+            node_argv += ["--modulation", modulation]
+        if lockstep:
+            node_argv.append("--lockstep")
+        if quiet:
+            node_argv.append("--quiet")
+        if lcm_url:
+            node_argv += ["--lcm-url", lcm_url]
+        sim_argv: list[str] = []
+        if with_sim:
+            sim_argv = [str(find_binary("hoap2_sim", sim_bin)), *_sim_options(robot, period, lockstep, lcm_url),
+                        *sim_args]
+        logger_argv: list[str] = []
+        if log is not None:
+            logger_argv = [_lcm_logger(), "-f", "-q", str(Path(log).resolve())]
+            if lcm_url:
+                logger_argv += ["-l", lcm_url]
+        spec: dict[str, Any] = {
+            "workdir": str(work), "robot": "hoap2", "handle": list(handle_t), "posture": posture,
+            "bucket_yaw": float(bucket_yaw),
+            "gamma0": gamma0, "lockstep": lockstep, "gate": gate, "tick": period / 1000.0, "T": T,
+            "max_ticks": max_ticks if max_ticks is not None else DEFAULT_MAX_TICKS_FACTOR * T,
+            "perturb": [{"tick": p.tick, "offsets": {str(k): v for k, v in p.offsets.items()},
+                         "duration_s": p.duration_s} for p in perturbs],
+            "switch": [{"tick": s.tick, "x": list(s.x)} for s in switches],
+            "record": record, "restart_sim_at": restart_sim_at, "restart_gap_s": restart_gap_s,
+            "node_argv": node_argv, "sim_argv": sim_argv, "logger_argv": logger_argv, "log": log is not None,
+            "with_sim": with_sim, "lcm_url": lcm_url, "quiet": quiet, "wall_limit_s": wall_limit_s,
+        }
+        spec_path = work / "spec.json"
+        out_path = work / "result.json"
+        spec["out"] = str(out_path)
+        spec_path.write_text(json.dumps(spec))
+        if network == "netns" and not netns.inside():
+            argv = [sys.executable, "-m", "dsmod.sim", "--inside", str(spec_path)]
+            env = dict(os.environ)
+            env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
+            try:
+                r = netns.run(argv, env=env, timeout=timeout_s, capture_output=True)
+            except subprocess.TimeoutExpired:
+                raise SimError(f"the simulation loop did not finish within {timeout_s:g} s") from None
+            if r.returncode != 0 or not out_path.exists():
+                msg = (r.stderr or "").strip().splitlines()
+                raise SimError(f"the simulation loop failed (exit {r.returncode}): "
+                               f"{msg[-1] if msg else 'no message'}")
+            result = SimResult.from_dict(json.loads(out_path.read_text()))
+        else:
+            result = SimResult.from_dict(_inside(spec))
+    result.wall_time_s = time.monotonic() - t_start
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(result.to_dict(with_trace=record), indent=1) + "\n")
+    return result
+
+
+def _scalars_offset(blob: bytes) -> int:
+    """Byte offset of the real scalars (tick first) in a blob (docs/blob-format.md)."""
+    n = int.from_bytes(blob[20:24], "little")
+    e = int.from_bytes(blob[24:28], "little")
+    off = 64 + 4 * (n + e)
+    return off + (-off) % 8
+
+
+def _sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None) -> list[str]:
+    """Command-line options of hoap2_sim for this run (see ``hoap2_sim --help``)."""
+    opts = ["--robot-file", str(REPO / "data" / "robots" / "hoap2.json"), "--robot", robot.name,
+            "--rate", f"{1000.0 / period_ms:.17g}"]
+    opts.append("--lockstep" if lockstep else "--realtime")
+    if lcm_url:
+        opts += ["--lcm-url", lcm_url]
+    return opts
+
+
+# ---- CLI ---------------------------------------------------------------------------------------------
+def add_sim_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``dsmod sim`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "sim", help="run the LCM loop: joint server + controller node, grasp the bucket",
+        description="Start the Hoap2 joint server and the controller node (inside a private network "
+        "namespace by default), send the bucket handle as the goal, wait for the outcome and print it.")
+    src = p.add_argument_group("controller parameters (default: train on data/bucket/demos.lcmlog)")
+    src.add_argument("--blob", help="parameter blob (dsmod export, f64)")
+    src.add_argument("--model", help="model file (.npz, dsmod train): exported here")
+    src.add_argument("--demos", help="demonstrations to train on when neither --blob nor --model is given")
+    src.add_argument("-K", "--components", type=int, default=None, help="GMM components for that training")
+    p.add_argument("--handle", help=f"bucket handle x,y,z in the chest frame [m] (default "
+                   f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)}: moved from the demonstrated one)")
+    p.add_argument("--bucket-yaw", type=float, default=DEFAULT_BUCKET_YAW,
+                   help="direction of the handle bar about z [rad] (default pi/2: along y)")
+    p.add_argument("--start-posture", help="start joint angles, comma-separated [rad] (default: rest)")
+    p.add_argument("--gamma0", type=float, default=None, help="modulation gain (0 = no modulation)")
+    p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None)
+    p.add_argument("--perturb", action="append", default=[], metavar="TICK:joint=delta,...",
+                   help="push the arm at a tick (joint = index or name, delta in rad); repeatable")
+    p.add_argument("--switch", action="append", default=[], metavar="TICK:x,y,z",
+                   help="move the target (goal x) at a tick; repeatable")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="joint server advances one tick per command: deterministic, fast (default)")
+    mode.add_argument("--realtime", dest="lockstep", action="store_false", help="run on the wall clock")
+    p.add_argument("--max-ticks", type=int, default=None, help="tick limit (default 4 T)")
+    p.add_argument("--timeout-ms", type=float, default=None, help="node's joint-state timeout")
+    p.add_argument("--network", choices=["netns", "real"], default="netns",
+                   help="netns: private network namespace (default); real: the real network (real robot)")
+    p.add_argument("--with-sim", action="store_true",
+                   help="with --network real: start the simulated joint server too")
+    p.add_argument("--lcm-url", default=None, help="LCM URL for every process")
+    p.add_argument("--json", dest="json_path", help="write the result as JSON here")
+    p.add_argument("--log", help="record every message with lcm-logger into this file")
+    p.add_argument("--record", action="store_true", help="with --json: include the per-tick trace")
+    p.add_argument("--node-bin", help="dsm_node executable")
+    p.add_argument("--sim-bin", help="hoap2_sim executable")
+    p.add_argument("--verbose", action="store_true", help="children print to their logs")
+    p.set_defaults(func=run_sim_cli)
+    return p
+
+
+def run_sim_cli(args: argparse.Namespace) -> int:
+    robot = load_robot("hoap2")
+    handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
+    posture = parse_vector(args.start_posture, robot.n_joints, "--start-posture") if args.start_posture else None
+    perturbs = [parse_perturb(s, robot) for s in args.perturb]
+    switches = [parse_switch(s) for s in args.switch]
+    with_sim = args.network == "netns" or args.with_sim
+    res = run_sim(
+        blob=args.blob, model=args.model, demos=args.demos, n_components=args.components, handle=handle,
+        bucket_yaw=args.bucket_yaw, start_posture=posture, gamma0=args.gamma0, modulation=args.modulation, perturb=perturbs,
+        switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks, timeout_ms=args.timeout_ms,
+        network=args.network, with_sim=with_sim, lcm_url=args.lcm_url, json_path=args.json_path,
+        log=args.log, record=args.record, node_bin=args.node_bin, sim_bin=args.sim_bin,
+        quiet=not args.verbose,
+    )
+    print(res.summary())
+    for note in res.notes:
+        print(f"  note: {note}")
+    return 0 if res.success else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--inside"]:
+        if len(argv) != 2:
+            print("usage: python -m dsmod.sim --inside SPEC.json", file=sys.stderr)
+            return 2
+        spec = json.loads(Path(argv[1]).read_text())
+        try:
+            result = _inside(spec)
+        except KeyboardInterrupt:
+            print("dsmod sim: interrupted", file=sys.stderr)
+            return 130
+        except (SimError, ValueError) as exc:
+            print(f"dsmod sim: {exc}", file=sys.stderr)
+            return 1
+        Path(spec["out"]).write_text(json.dumps(result))
+        return 0
+    parser = argparse.ArgumentParser(prog="dsmod")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_sim_parser(sub)
+    args = parser.parse_args(["sim", *argv])
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        print("dsmod sim: interrupted", file=sys.stderr)
+        return 130
+    except (SimError, ValueError) as exc:
+        print(f"dsmod sim: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

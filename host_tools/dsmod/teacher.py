@@ -1,0 +1,246 @@
+"""Scripted teachers: synthetic, human-like demonstrations with a fixed seed.
+
+* :func:`teach_bucket` — the Hoap2 bucket task of DESIGN.md ("Bucket scene"): a kinesthetic teacher that
+  moves the left *hand* through Cartesian via-points (start near the rest posture → lift above the rim →
+  over the handle → down onto the handle), as a superposition of overlapping minimum-jerk sub-movements
+  (the timing of human reaching), with damped least-squares IK per sample seeded at the previous sample,
+  joints clamped to their limits. :func:`bucket_trajectory` is the per-demonstration joint trajectory
+  generator (for driving the simulator in passive mode).
+* :func:`teach_seed1d` — the seed's 1-D example (Fig. 4): one free state from 0 to 1 with two velocity peaks.
+* :func:`teach_shape2d` — handwriting-like 2-D shapes (``"s"``, ``"loop"``), joint-only n = 2.
+* :func:`make_shipped_sets` writes the sets shipped under ``data/demos/``.
+
+Variability comes from a ``numpy.random.Generator`` seeded with ``seed``: same seed, same demonstrations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .demos import Demonstration, save_demos_csv
+from .robot import Robot, load_robot
+
+__all__ = [
+    "minimum_jerk",
+    "BucketPlan",
+    "plan_bucket",
+    "bucket_trajectory",
+    "teach_bucket",
+    "dls_ik",
+    "bucket_clearance",
+    "teach_seed1d",
+    "teach_shape2d",
+    "SHAPES",
+    "make_shipped_sets",
+    "HANDLE",
+    "RIM_DROP",
+    "BUCKET_RADIUS",
+]
+
+HANDLE = (0.10, 0.12, -0.03)  # chest frame, metres
+RIM_DROP = 0.015  # the rim lies this far below the handle
+BUCKET_RADIUS = 0.04
+
+
+def minimum_jerk(s: ArrayLike) -> NDArray[np.float64]:
+    """10 s³ − 15 s⁴ + 6 s⁵ on s clipped to [0, 1]."""
+    s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+    return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def _superpose(tau: NDArray[np.float64], x0: NDArray[np.float64], points: NDArray[np.float64],
+               windows: NDArray[np.float64]) -> NDArray[np.float64]:
+    """x(τ) = x0 + Σ_i (P_i − P_{i−1}) · mj((τ − a_i)/(b_i − a_i)) with P_{−1} = x0."""
+    prev = np.vstack([x0[None, :], points[:-1]])
+    steps = points - prev  # (S, m)
+    phase = minimum_jerk((tau[:, None] - windows[None, :, 0]) / (windows[None, :, 1] - windows[None, :, 0]))
+    return x0[None, :] + phase @ steps
+
+
+# ---- IK ----------------------------------------------------------------------------------------------
+def dls_ik(robot: Robot, target: ArrayLike, seed_theta: ArrayLike, damping: float = 1e-2,
+           weights: ArrayLike | None = None, iters: int = 50, tol: float = 1e-7) -> tuple[NDArray, float]:
+    """Damped least-squares IK: θ ← clamp(θ + W Jᵀ(J W² Jᵀ + λ² I)⁻¹ r) from ``seed_theta``.
+
+    ``weights`` (n,) scales how readily each joint moves (the teacher moves the waist little). Returns the
+    posture and the final residual norm.
+    """
+    g = np.asarray(target, dtype=float)
+    th = np.asarray(seed_theta, dtype=float).copy()
+    w = np.ones(robot.n_joints) if weights is None else np.asarray(weights, dtype=float)
+    res = np.inf
+    for _ in range(iters):
+        r = g - robot.fk(th)
+        res = float(np.linalg.norm(r))
+        if res < tol:
+            break
+        jw = robot.jacobian(th) * w[None, :]
+        step = w * (jw.T @ np.linalg.solve(jw @ jw.T + damping**2 * np.eye(g.shape[0]), r))
+        th = robot.clamp(th + step)
+    res = float(np.linalg.norm(g - robot.fk(th)))
+    return th, res
+
+
+# ---- the bucket teacher ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BucketPlan:
+    """One demonstration's plan: start posture, Cartesian via-points (last = handle), sub-movement time
+    windows (fractions of the duration) and the duration in seconds."""
+
+    start_theta: NDArray[np.float64]
+    points: NDArray[np.float64]  # (S, 3) lift, over the handle, handle
+    windows: NDArray[np.float64]  # (S, 2)
+    duration: float
+    handle: NDArray[np.float64]
+
+
+_JOINT_WEIGHTS = np.array([0.25, 1.0, 1.0, 1.0, 1.0])  # a teacher moves the waist little
+
+
+def plan_bucket(rng: np.random.Generator, handle: ArrayLike = HANDLE, robot: Robot | str = "hoap2",
+                handle_jitter: float = 0.01, start_jitter: float = 0.05) -> BucketPlan:
+    """Draw one demonstration plan with natural variability (timing, path, start posture, handle position)."""
+    rob = load_robot(robot)
+    h = np.asarray(handle, dtype=float) + np.clip(rng.normal(0.0, handle_jitter, 3) * [1.0, 1.0, 0.3],
+                                                   -2.5 * handle_jitter, 2.5 * handle_jitter)
+    start = rob.clamp(rob.rest + np.clip(rng.normal(0.0, start_jitter, rob.n_joints) * _JOINT_WEIGHTS,
+                                         -2.5 * start_jitter, 2.5 * start_jitter))
+    x0 = rob.fk(start)[:3]
+    # lift: in front of the body, outside the bucket, above the rim
+    lift = np.array([
+        h[0] - BUCKET_RADIUS - 0.008 + rng.normal(0.0, 0.004),
+        0.5 * (x0[1] + h[1]) + rng.normal(0.0, 0.004),
+        h[2] + 0.022 + rng.normal(0.0, 0.003),
+    ])
+    over = np.array([h[0] - 0.005 + rng.normal(0.0, 0.004), h[1] + rng.normal(0.0, 0.004),
+                     h[2] + 0.04 + rng.normal(0.0, 0.004)])
+    points = np.vstack([lift, over, h])
+    base = np.array([[0.0, 0.42], [0.28, 0.72], [0.58, 1.0]])
+    jit = rng.normal(0.0, 0.025, (3, 2))
+    jit[0, 0] = 0.0
+    jit[-1, 1] = 0.0
+    windows = np.clip(base + jit, 0.0, 1.0)
+    duration = float(np.clip(rng.normal(2.2, 0.15), 1.8, 2.6))
+    return BucketPlan(start_theta=start, points=points, windows=windows, duration=duration, handle=h)
+
+
+def bucket_trajectory(plan: BucketPlan, tick: float = 0.01, robot: Robot | str = "hoap2",
+                      max_residual: float = 1e-3) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Joint trajectory of one plan: times t (L,) from 0 by ``tick`` and postures θ (L, n), by damped
+    least-squares IK per sample seeded at the previous sample (the hand path is a superposition of
+    minimum-jerk sub-movements through the via-points). Raises ValueError if the hand path leaves the
+    reachable workspace by more than ``max_residual`` metres."""
+    rob = load_robot(robot)
+    n_samples = int(round(plan.duration / tick)) + 1
+    t = np.arange(n_samples) * tick
+    tau = t / t[-1]
+    x0 = rob.fk(plan.start_theta)[:3]
+    path = _superpose(tau, x0, plan.points, plan.windows)
+    theta = np.empty((n_samples, rob.n_joints))
+    th = plan.start_theta.copy()
+    worst = 0.0
+    for i in range(n_samples):
+        th, res = dls_ik(rob, path[i], th, weights=_JOINT_WEIGHTS, iters=30, tol=1e-8)
+        worst = max(worst, res)
+        theta[i] = th
+    if worst > max_residual:
+        raise ValueError(f"bucket teacher: hand path unreachable (IK residual {worst:.3g} m)")
+    return t, theta
+
+
+def bucket_clearance(x: ArrayLike, handle: ArrayLike = HANDLE, radius: float = BUCKET_RADIUS,
+                     rim_drop: float = RIM_DROP) -> float:
+    """Smallest height of the hand above the rim while it is over the bucket body (inf if never over it)."""
+    x = np.asarray(x, dtype=float)
+    h = np.asarray(handle, dtype=float)
+    over = np.hypot(x[:, 0] - h[0], x[:, 1] - h[1]) < radius
+    if not np.any(over):
+        return float("inf")
+    return float(np.min(x[over, 2] - (h[2] - rim_drop)))
+
+
+def teach_bucket(n_demos: int = 6, seed: int = 0, handle: ArrayLike = HANDLE, tick: float = 0.01,
+                 robot: Robot | str = "hoap2", handle_jitter: float = 0.01) -> list[Demonstration]:
+    """``n_demos`` kinesthetic demonstrations of reaching the bucket handle from above (θ and x = FK(θ))."""
+    rob = load_robot(robot)
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_demos):
+        plan = plan_bucket(rng, handle, rob, handle_jitter=handle_jitter)
+        t, theta = bucket_trajectory(plan, tick, rob)
+        out.append(Demonstration(t, theta, rob.fk(theta), source=f"teach_bucket(seed={seed})[{i}]"))
+    return out
+
+
+# ---- the seed's 1-D example (Fig. 4) -----------------------------------------------------------------
+def teach_seed1d(n_demos: int = 6, seed: int = 0, tick: float = 0.01) -> list[Demonstration]:
+    """1-D movements from ≈0 to ≈1 made of two minimum-jerk strokes: two clear velocity peaks (the
+    second larger), durations ≈1.2–1.8 s, with natural variability of timing, split point and end points."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_demos):
+        duration = float(np.clip(rng.normal(1.5, 0.12), 1.2, 1.8))
+        n_samples = int(round(duration / tick)) + 1
+        t = np.arange(n_samples) * tick
+        tau = t / t[-1]
+        x0 = rng.normal(0.0, 0.01)
+        x1 = 1.0 + rng.normal(0.0, 0.01)
+        split = 0.35 + rng.normal(0.0, 0.02)
+        mid = float(np.clip(0.45 + rng.normal(0.0, 0.02), 0.38, 0.52))
+        overlap = 0.03 + abs(rng.normal(0.0, 0.01))
+        windows = np.array([[0.0, mid + overlap / 2], [mid - overlap / 2, 1.0]])
+        q = _superpose(tau, np.array([x0]), np.array([[split], [x1]]), windows)
+        out.append(Demonstration(t, q, source=f"teach_seed1d(seed={seed})[{i}]"))
+    return out
+
+
+# ---- 2-D handwriting shapes --------------------------------------------------------------------------
+SHAPES = ("s", "loop")
+
+
+def _shape_path(name: str, u: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+    if name == "s":  # an S written top to bottom: a vertical sine, 1 unit tall
+        a = 0.30 + rng.normal(0.0, 0.02)
+        tilt = rng.normal(0.0, 0.03)
+        return np.column_stack([a * np.sin(2.0 * np.pi * u) * -1.0 + tilt * u, 1.0 - u])
+    if name == "loop":  # a cursive loop: a prolate trochoid from (0, 0) to (1, 0)
+        r = 0.30 + rng.normal(0.0, 0.02)
+        return np.column_stack([u - r * np.sin(2.0 * np.pi * u), r * (1.0 - np.cos(2.0 * np.pi * u))])
+    raise ValueError(f"unknown shape {name!r}; known: {', '.join(SHAPES)}")
+
+
+def teach_shape2d(shape: str = "s", n_demos: int = 6, seed: int = 0,
+                  tick: float = 0.01) -> list[Demonstration]:
+    """Handwriting-like 2-D demonstrations (joint-only, n = 2): the path is traced with a minimum-jerk
+    phase, slightly warped in time, durations ≈1.6–2.4 s, small variability of size and end points."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_demos):
+        duration = float(np.clip(rng.normal(2.0, 0.15), 1.6, 2.4))
+        n_samples = int(round(duration / tick)) + 1
+        t = np.arange(n_samples) * tick
+        tau = t / t[-1]
+        warp = rng.normal(0.0, 0.04)
+        u = minimum_jerk(tau + warp * np.sin(np.pi * tau))
+        path = _shape_path(shape, u, rng)
+        path = path + rng.normal(0.0, 0.01, 2)[None, :] * (1.0 - u)[:, None]  # start varies, end less
+        out.append(Demonstration(t, path, source=f"teach_shape2d({shape!r}, seed={seed})[{i}]"))
+    return out
+
+
+# ---- shipped sets ------------------------------------------------------------------------------------
+def make_shipped_sets(out_dir: str | Path, seeds: Sequence[int] = (1, 2, 3, 4)) -> list[Path]:
+    """Write data/demos/{seed1d, shapes2d/s, shapes2d/loop, hoap2_reach} with fixed seeds; returns the
+    files written."""
+    root = Path(out_dir)
+    written: list[Path] = []
+    written += save_demos_csv(teach_seed1d(6, seed=seeds[0]), root / "seed1d")
+    written += save_demos_csv(teach_shape2d("s", 6, seed=seeds[1]), root / "shapes2d" / "s")
+    written += save_demos_csv(teach_shape2d("loop", 6, seed=seeds[2]), root / "shapes2d" / "loop")
+    written += save_demos_csv(teach_bucket(6, seed=seeds[3]), root / "hoap2_reach")
+    return written

@@ -1,0 +1,203 @@
+"""Training: demonstrations → resampled, differentiated data (numerics.md §1) → GMM by MAP-EM (§2) → Model.
+
+Every demonstration is used (none is dropped silently): a demonstration that cannot be used is an error.
+Velocity dimensions whose data variance is zero (a joint that never moves) get the variance floor
+``gmm.MIN_VAR`` in ``var_data`` and in the EM prior, so that the exported variance floor stays positive.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .demos import Demonstration
+from .gmm import MIN_VAR, GmmFit, fit_gmm, select_k
+from .gmr import VARIANCE_MODES
+from .model import MODULATIONS, Model
+from .robot import Robot, load_robot
+
+__all__ = ["train", "training_data", "TrainingData", "default_n_steps"]
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class TrainingData:
+    """Demonstrations on the common grid: positions ξ = [x; θ] (M, T+1, d), velocities per tick (M, T+1, d)
+    with v(T) = 0, and the GMM rows [t, v] (M(T+1), 1+d), t = 0..T in ticks."""
+
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    rows: NDArray[np.float64]
+    m: int
+    n: int
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.positions.shape[1] - 1)
+
+    @property
+    def start(self) -> NDArray[np.float64]:
+        """Mean start ξ̄_0."""
+        return self.positions[:, 0, :].mean(axis=0)
+
+    @property
+    def end(self) -> NDArray[np.float64]:
+        """Mean end ξ̄_T."""
+        return self.positions[:, -1, :].mean(axis=0)
+
+    @property
+    def var_data(self) -> NDArray[np.float64]:
+        """Population variance of each velocity over all rows, floored at gmm.MIN_VAR."""
+        return np.maximum(np.var(self.rows[:, 1:], axis=0), MIN_VAR)
+
+
+def _as_robot(robot: Robot | str | None) -> Robot | None:
+    return None if robot is None else load_robot(robot)
+
+
+def default_n_steps(demos: Sequence[Demonstration], tick: float = 0.01) -> int:
+    """T = round(mean duration / tick), at least 1."""
+    return max(1, int(round(float(np.mean([d.duration for d in demos])) / tick)))
+
+
+def _check(demos: Sequence[Demonstration], robot: Robot | None) -> int:
+    """Consistency of the set; returns m (0 for joint-only)."""
+    if len(demos) == 0:
+        raise ValueError("no demonstrations to train on")
+    first = demos[0]
+    for i, d in enumerate(demos):
+        d.validate()
+        name = d.source or f"demonstration {i}"
+        if d.n != first.n:
+            raise ValueError(f"{name}: {d.n} joints, but {first.source or 'demonstration 0'} has {first.n}")
+        if (d.x is None) != (first.x is None) or d.m != first.m:
+            raise ValueError(f"{name}: {d.m} task columns (x), but {first.source or 'demonstration 0'} "
+                             f"has {first.m}")
+    if robot is not None:
+        if robot.n_joints != first.n:
+            raise ValueError(f"robot {robot.name!r} has {robot.n_joints} joints, demonstrations {first.n}")
+        if first.x is not None and first.m != robot.m:
+            raise ValueError(f"demonstrations have {first.m} task columns, robot {robot.name!r} m={robot.m}")
+        return robot.m
+    if first.x is not None:
+        raise ValueError(f"demonstrations carry task positions x (m={first.m}) but no robot was given: "
+                         "pass a robot (CLI: --robot NAME) so the controller can compute FK")
+    return 0
+
+
+def _resample(d: Demonstration, n_steps: int) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Linear interpolation of every column onto T+1 points spaced uniformly over [t[0], t[-1]]."""
+    grid = np.linspace(d.t[0], d.t[-1], n_steps + 1)
+
+    def interp(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.stack([np.interp(grid, d.t, a[:, j]) for j in range(a.shape[1])], axis=1)
+
+    return interp(d.theta), (None if d.x is None else interp(d.x))
+
+
+def training_data(
+    demos: Sequence[Demonstration], n_steps: int | None = None, robot: Robot | str | None = None,
+    tick: float = 0.01,
+) -> TrainingData:
+    """Resample and differentiate per numerics.md §1. ``n_steps`` defaults to round(mean duration / tick)."""
+    rob = _as_robot(robot)
+    m = _check(demos, rob)
+    t_steps = default_n_steps(demos, tick) if n_steps is None else int(n_steps)
+    if t_steps < 1:
+        raise ValueError(f"n_steps must be at least 1, got {n_steps}")
+    n = demos[0].n
+    pos = np.empty((len(demos), t_steps + 1, m + n))
+    for i, d in enumerate(demos):
+        theta, x = _resample(d, t_steps)
+        if m:
+            if x is None:
+                assert rob is not None
+                x = rob.fk(theta)
+            pos[i, :, :m] = x
+        pos[i, :, m:] = theta
+    vel = np.zeros_like(pos)
+    vel[:, :-1, :] = pos[:, 1:, :] - pos[:, :-1, :]
+    ticks = np.broadcast_to(np.arange(t_steps + 1, dtype=float)[None, :, None], (len(demos), t_steps + 1, 1))
+    rows = np.concatenate([ticks, vel], axis=2).reshape(-1, 1 + m + n)
+    return TrainingData(positions=pos, velocities=vel, rows=rows, m=m, n=n)
+
+
+def train(
+    demos: Sequence[Demonstration],
+    n_components: int | None = None,
+    k_range: tuple[int, int] = (2, 10),
+    n_steps: int | None = None,
+    robot: Robot | str | None = None,
+    seed: int = 0,
+    tick: float = 0.01,
+    init: str = "slices",
+    variance: str = "paper",
+    modulation: str = "velocity",
+    eps_rel: float = 1e-4,
+    reg: float = 1e-3,
+    progress: Progress | None = None,
+    tol: float = 1e-8,
+    max_iter: int = 500,
+) -> Model:
+    """Train a model from demonstrations (all of them are used).
+
+    ``robot`` may be a name (``"hoap2"``) or a :class:`Robot`; without one the model is joint-only (m = 0)
+    and the demonstrations must carry no x. With ``n_components=None`` K is chosen by BIC over the
+    inclusive ``k_range``. ``progress`` receives one-line messages (EM iterations, log-likelihood, BIC per K).
+    """
+    if variance not in VARIANCE_MODES:
+        raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
+    if modulation not in MODULATIONS:
+        raise ValueError(f"modulation must be one of {MODULATIONS}, got {modulation!r}")
+    if not tick > 0:
+        raise ValueError(f"tick must be positive, got {tick}")
+    if not eps_rel > 0:
+        raise ValueError(f"eps_rel must be positive, got {eps_rel}")
+    rob = _as_robot(robot)
+    data = training_data(demos, n_steps, rob, tick)
+    if progress is not None:
+        progress(f"{len(demos)} demonstrations, T={data.n_steps} ticks, {data.rows.shape[0]} rows of "
+                 f"dimension {data.rows.shape[1]} (m={data.m}, n={data.n})")
+    kw = dict(reg=reg, tol=tol, max_iter=max_iter, init=init, seed=seed, progress=progress)
+    search: dict[int, float | None] = {}
+    fit: GmmFit
+    if n_components is None:
+        fit, search = select_k(data.rows, tuple(k_range), **kw)  # type: ignore[arg-type]
+    else:
+        fit = fit_gmm(data.rows, int(n_components), **kw)  # type: ignore[arg-type]
+    info = {
+        "n_demos": len(demos),
+        "sources": [d.source for d in demos],
+        "durations": [round(d.duration, 9) for d in demos],
+        "n_rows": int(data.rows.shape[0]),
+        "k_search": {str(k): v for k, v in search.items()},
+        "n_iter": fit.n_iter,
+        "converged": fit.converged,
+        "objective": [float(fit.objective[0]), float(fit.objective[-1])],
+        "init": init,
+        "seed": int(seed),
+    }
+    return Model(
+        priors=fit.priors,
+        means=fit.means,
+        covs=fit.covs,
+        n_steps=data.n_steps,
+        m=data.m,
+        n=data.n,
+        start=data.start,
+        end=data.end,
+        var_data=data.var_data,
+        tick=float(tick),
+        robot=rob,
+        variance=variance,  # type: ignore[arg-type]
+        modulation=modulation,  # type: ignore[arg-type]
+        eps_rel=float(eps_rel),
+        reg=float(reg),
+        log_likelihood=fit.log_likelihood / fit.n_samples,
+        bic=fit.bic,
+        info=info,
+    )

@@ -1,0 +1,143 @@
+#include "kinematics.hpp"
+
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+
+namespace hoap2 {
+namespace {
+
+using nlohmann::json;
+
+Eigen::Vector3d vec3(const json& j, const std::string& what) {
+  if (!j.is_array() || j.size() != 3) throw std::runtime_error(what + " is not a 3-vector");
+  Eigen::Vector3d v;
+  for (int k = 0; k < 3; ++k) v[k] = j.at(static_cast<std::size_t>(k)).get<double>();
+  if (!v.allFinite()) throw std::runtime_error(what + " is not finite");
+  return v;
+}
+
+}  // namespace
+
+Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path + ": robot description file not found");
+  json doc;
+  try {
+    in >> doc;
+  } catch (const json::exception& e) {
+    throw std::runtime_error(path + ": not valid JSON (" + e.what() + ")");
+  }
+  try {
+    if (doc.value("format", std::string()) != "dsmod-robot-1")
+      throw std::runtime_error("not a dsmod robot description (format dsmod-robot-1)");
+    const json& robots = doc.at("robots");
+    if (!robots.contains(robot)) {
+      std::string known;
+      for (auto it = robots.begin(); it != robots.end(); ++it) known += (known.empty() ? "" : ", ") + it.key();
+      throw std::runtime_error("unknown robot '" + robot + "'; the file has: " + known);
+    }
+    const json& d = robots.at(robot);
+    Kinematics k;
+    k.name_ = robot;
+    const double margin = d.value("limit_margin", 0.01);
+    int index = 0;
+    for (const json& jj : d.at("joints")) {
+      Joint j;
+      const std::string what = "joint " + std::to_string(index);
+      j.name = jj.at("name").get<std::string>();
+      j.parent = jj.at("parent").get<int>();
+      if (j.parent < -1 || j.parent >= index)
+        throw std::runtime_error(what + " has parent " + std::to_string(j.parent) +
+                                 "; parents must precede children");
+      j.translation = vec3(jj.at("translation"), what + " translation");
+      const Eigen::Vector3d axis = vec3(jj.at("axis"), what + " axis");
+      if (axis.norm() < 1e-9) throw std::runtime_error(what + " has a zero axis");
+      j.axis = axis.normalized();
+      j.lower = jj.at("lower").get<double>();
+      j.upper = jj.at("upper").get<double>();
+      j.vmax = jj.value("vmax", 5.0);
+      if (!(j.upper - j.lower > 2.0 * margin)) throw std::runtime_error(what + " range narrower than twice the margin");
+      if (!(j.vmax > 0.0) || !std::isfinite(j.vmax)) throw std::runtime_error(what + " vmax must be positive");
+      k.joints_.push_back(j);
+      ++index;
+    }
+    if (k.joints_.empty()) throw std::runtime_error("robot '" + robot + "' has no joints");
+    for (const json& ee : d.value("effectors", json::array())) {
+      Effector e;
+      e.name = ee.at("name").get<std::string>();
+      e.joint = ee.at("joint").get<int>();
+      if (e.joint < 0 || e.joint >= k.joints()) throw std::runtime_error("end-effector " + e.name + " on a missing joint");
+      e.tip = vec3(ee.at("tip"), "end-effector " + e.name + " tip");
+      k.effectors_.push_back(e);
+    }
+    k.rest_ = Eigen::VectorXd::Zero(k.joints());
+    if (d.contains("rest")) {
+      const json& r = d.at("rest");
+      if (!r.is_array() || static_cast<int>(r.size()) != k.joints())
+        throw std::runtime_error("rest posture has the wrong number of angles");
+      for (int i = 0; i < k.joints(); ++i) k.rest_[i] = r.at(static_cast<std::size_t>(i)).get<double>();
+    }
+    return k;
+  } catch (const json::exception& e) {
+    throw std::runtime_error(path + ": robot '" + robot + "': " + e.what());
+  } catch (const std::runtime_error& e) {
+    const std::string msg = e.what();
+    if (msg.rfind(path, 0) == 0) throw;
+    throw std::runtime_error(path + ": " + msg);
+  }
+}
+
+Eigen::VectorXd Kinematics::lower() const {
+  Eigen::VectorXd v(joints());
+  for (int i = 0; i < joints(); ++i) v[i] = joint(i).lower;
+  return v;
+}
+
+Eigen::VectorXd Kinematics::upper() const {
+  Eigen::VectorXd v(joints());
+  for (int i = 0; i < joints(); ++i) v[i] = joint(i).upper;
+  return v;
+}
+
+Eigen::VectorXd Kinematics::vmax() const {
+  Eigen::VectorXd v(joints());
+  for (int i = 0; i < joints(); ++i) v[i] = joint(i).vmax;
+  return v;
+}
+
+Frames Kinematics::frames(const Eigen::VectorXd& q) const {
+  if (q.size() != joints()) throw std::invalid_argument("posture has the wrong number of angles");
+  Frames f;
+  f.joint.reserve(joints_.size());
+  for (int i = 0; i < joints(); ++i) {
+    const Joint& j = joint(i);
+    const Eigen::Isometry3d parent =
+        j.parent < 0 ? Eigen::Isometry3d::Identity() : f.joint[static_cast<std::size_t>(j.parent)];
+    f.joint.push_back(parent * Eigen::Translation3d(j.translation) * Eigen::AngleAxisd(q[i], j.axis));
+  }
+  return f;
+}
+
+Eigen::Vector3d Kinematics::hand(const Frames& f, int e) const {
+  const Effector& eff = effector(e);
+  return f.joint[static_cast<std::size_t>(eff.joint)] * eff.tip;
+}
+
+Eigen::Vector3d Kinematics::wrist_base(const Frames& f, int e) const {
+  return f.joint[static_cast<std::size_t>(effector(e).joint)].translation();
+}
+
+Eigen::Matrix3d Kinematics::hand_rotation(const Frames& f, int e) const {
+  return f.joint[static_cast<std::size_t>(effector(e).joint)].linear();
+}
+
+Eigen::VectorXd Kinematics::fk(const Eigen::VectorXd& q) const {
+  const Frames f = frames(q);
+  Eigen::VectorXd x(3 * effectors());
+  for (int e = 0; e < effectors(); ++e) x.segment<3>(3 * e) = hand(f, e);
+  return x;
+}
+
+}  // namespace hoap2

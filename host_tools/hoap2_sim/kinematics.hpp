@@ -1,0 +1,61 @@
+// Robot description (data/robots/hoap2.json) and forward kinematics, computed with Eigen independently
+// of the Python tools; the composition rule is docs/numerics.md §4:
+//   T_i = T_parent(i) · Translation(trans_i) · AngleAxis(θ_i, axis_i),   p_e = T_joint(e) · tip_e.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <string>
+#include <vector>
+
+namespace hoap2 {
+
+struct Joint {
+  std::string name;
+  int parent = -1;  // -1 = base; always < own index
+  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();  // unit, in the parent's joint frame
+  double lower = 0.0;
+  double upper = 0.0;
+  double vmax = 5.0;  // rad/s
+};
+
+struct Effector {
+  std::string name;
+  int joint = 0;
+  Eigen::Vector3d tip = Eigen::Vector3d::Zero();
+};
+
+// All joint frames of one posture (world = chest frame).
+struct Frames {
+  std::vector<Eigen::Isometry3d> joint;  // T_i
+};
+
+class Kinematics {
+ public:
+  // Loads robot `robot` of description file `path`; throws std::runtime_error("PATH: problem").
+  static Kinematics load(const std::string& path, const std::string& robot);
+
+  const std::string& name() const { return name_; }
+  int joints() const { return static_cast<int>(joints_.size()); }
+  int effectors() const { return static_cast<int>(effectors_.size()); }
+  const Joint& joint(int i) const { return joints_.at(static_cast<std::size_t>(i)); }
+  const Effector& effector(int e) const { return effectors_.at(static_cast<std::size_t>(e)); }
+  const Eigen::VectorXd& rest() const { return rest_; }
+  Eigen::VectorXd lower() const;
+  Eigen::VectorXd upper() const;
+  Eigen::VectorXd vmax() const;
+
+  Frames frames(const Eigen::VectorXd& q) const;
+  Eigen::Vector3d hand(const Frames& f, int e) const;            // p_e
+  Eigen::Vector3d wrist_base(const Frames& f, int e) const;      // origin of the effector's joint (elbow)
+  Eigen::Matrix3d hand_rotation(const Frames& f, int e) const;   // rotation of the effector's joint frame
+  Eigen::VectorXd fk(const Eigen::VectorXd& q) const;            // x: the effectors stacked, 3 each
+
+ private:
+  std::string name_;
+  std::vector<Joint> joints_;
+  std::vector<Effector> effectors_;
+  Eigen::VectorXd rest_;
+};
+
+}  // namespace hoap2

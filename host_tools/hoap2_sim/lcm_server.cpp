@@ -1,0 +1,246 @@
+#include "lcm_server.hpp"
+
+#include <time.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <stdexcept>
+
+#include "dsm/joint_state_t.hpp"
+#include "dsm/task_status_t.hpp"
+
+namespace hoap2 {
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+
+std::int64_t wall_utime() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+double mono_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+template <typename T>
+bool finite_prefix(const T* a, int n) {
+  return std::all_of(a, a + n, [](double v) { return std::isfinite(v); });
+}
+
+}  // namespace
+
+void LcmServer::request_stop() { g_stop = 1; }
+
+LcmServer::LcmServer(Simulator& sim, const Options& opt) : sim_(sim), opt_(opt), lcm_(opt.lcm_url) {
+  if (!lcm_.good())
+    throw std::runtime_error("cannot open the LCM provider '" + (opt.lcm_url.empty() ? "(default)" : opt.lcm_url) +
+                             "' (udpm needs a multicast route: run inside the private network namespace)");
+  utime_base_ = opt.utime_base ? *opt.utime_base : wall_utime();
+  lcm::LCM::HandlerFunction<dsm::joint_command_t> cmd = [this](const lcm::ReceiveBuffer*, const std::string&,
+                                                               const dsm::joint_command_t* m) { on_command(*m, false); };
+  lcm::LCM::HandlerFunction<dsm::joint_command_t> teach = [this](const lcm::ReceiveBuffer*, const std::string&,
+                                                                 const dsm::joint_command_t* m) { on_command(*m, true); };
+  lcm::LCM::HandlerFunction<dsm::sim_control_t> ctl = [this](const lcm::ReceiveBuffer*, const std::string&,
+                                                             const dsm::sim_control_t* m) { on_control(*m); };
+  lcm::LCM::HandlerFunction<dsm::perturbation_t> pert = [this](const lcm::ReceiveBuffer*, const std::string&,
+                                                               const dsm::perturbation_t* m) { on_perturbation(*m); };
+  lcm_.subscribe(opt.channels.command, cmd);
+  lcm_.subscribe(opt.channels.teach, teach);
+  lcm_.subscribe(opt.channels.control, ctl);
+  lcm_.subscribe(opt.channels.perturbation, pert);
+}
+
+std::int64_t LcmServer::utime_now() const {
+  if (opt_.realtime) return wall_utime();
+  return utime_base_ + static_cast<std::int64_t>(std::llround(static_cast<double>(sim_.steps()) * 1e6 / opt_.internal_rate));
+}
+
+bool LcmServer::done() const {
+  return quit_ || g_stop != 0 || (opt_.max_ticks > 0 && stats_.ticks >= opt_.max_ticks);
+}
+
+void LcmServer::on_command(const dsm::joint_command_t& m, bool teach) {
+  const int n = sim_.joints();
+  if (m.num_joints != n || !finite_prefix(m.position, n) || !finite_prefix(m.velocity, n)) {
+    ++stats_.rejected;
+    return;
+  }
+  const bool active = teach == (sim_.mode() == Mode::Passive);
+  if (!active) {
+    ++stats_.ignored;
+    return;
+  }
+  if (!opt_.realtime && m.state_utime != 0 && m.state_utime != last_utime_) {
+    ++stats_.stale;
+    return;
+  }
+  ++stats_.commands;
+  const Eigen::VectorXd p = Eigen::Map<const Eigen::VectorXd>(m.position, n);
+  const Eigen::VectorXd v = Eigen::Map<const Eigen::VectorXd>(m.velocity, n);
+  if (teach) {
+    sim_.teach(p, v);
+  } else {
+    sim_.command(p, v);
+  }
+  if (!opt_.realtime && !done()) {
+    guard_ = false;
+    advance_and_publish();
+  }
+}
+
+void LcmServer::on_control(const dsm::sim_control_t& m) {
+  const int n = sim_.joints();
+  switch (m.command) {
+    case dsm::sim_control_t::CMD_MODE:
+      if (m.mode == dsm::joint_state_t::MODE_SERVO || m.mode == dsm::joint_state_t::MODE_PASSIVE) {
+        sim_.set_mode(m.mode == dsm::joint_state_t::MODE_PASSIVE ? Mode::Passive : Mode::Servo);
+        if (!opt_.realtime) guard_ = true;  // waits for the first command of the new mode
+      } else {
+        ++stats_.rejected;
+      }
+      return;
+    case dsm::sim_control_t::CMD_RESET: {
+      const Eigen::Vector3d h(m.bucket_position[0], m.bucket_position[1], m.bucket_position[2]);
+      if (!h.allFinite() || !std::isfinite(m.bucket_yaw) || (m.num_joints != 0 && m.num_joints != n) ||
+          !finite_prefix(m.posture, m.num_joints)) {
+        ++stats_.rejected;
+        return;
+      }
+      Eigen::VectorXd q = opt_.start.empty() ? sim_.kinematics().rest()
+                                             : Eigen::Map<const Eigen::VectorXd>(opt_.start.data(), n).eval();
+      if (m.num_joints == n) q = Eigen::Map<const Eigen::VectorXd>(m.posture, n);
+      sim_.reset(h, m.bucket_yaw, q);
+      if (!opt_.realtime) guard_ = true;
+      return;
+    }
+    case dsm::sim_control_t::CMD_QUIT:
+      quit_ = true;
+      return;
+    default:
+      ++stats_.rejected;
+  }
+}
+
+void LcmServer::on_perturbation(const dsm::perturbation_t& m) {
+  const int n = sim_.joints();
+  if (m.num_joints != n || !std::isfinite(m.duration_s) || m.duration_s < 0.0) {
+    ++stats_.rejected;
+    return;
+  }
+  if (m.kind == dsm::perturbation_t::KIND_OFFSET && finite_prefix(m.offset, n)) {
+    sim_.push(Eigen::Map<const Eigen::VectorXd>(m.offset, n), m.duration_s);
+  } else if (m.kind == dsm::perturbation_t::KIND_HOLD) {
+    std::vector<bool> mask(static_cast<std::size_t>(n));
+    for (int i = 0; i < n; ++i) mask[static_cast<std::size_t>(i)] = m.hold[i] != 0;
+    sim_.hold(mask, m.duration_s);
+  } else {
+    ++stats_.rejected;
+  }
+}
+
+void LcmServer::advance_and_publish() {
+  sim_.tick();
+  ++stats_.ticks;
+  publish();
+}
+
+void LcmServer::publish() {
+  const int n = sim_.joints();
+  const std::int64_t now = utime_now();
+  dsm::joint_state_t js{};
+  js.utime = now;
+  js.mode = sim_.mode() == Mode::Passive ? dsm::joint_state_t::MODE_PASSIVE : dsm::joint_state_t::MODE_SERVO;
+  js.num_joints = static_cast<int16_t>(n);
+  for (int i = 0; i < n; ++i) {
+    js.position[i] = sim_.position()[i];
+    js.velocity[i] = sim_.velocity()[i];
+  }
+  lcm_.publish(opt_.channels.state, &js);
+  last_utime_ = now;
+
+  const TaskState& t = sim_.task();
+  dsm::task_status_t ts{};
+  ts.utime = now;
+  ts.sim_tick = sim_.ticks();
+  for (int k = 0; k < 3; ++k) {
+    ts.hand_position[k] = t.hand[k];
+    ts.handle_position[k] = t.handle[k];
+  }
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) ts.hand_rotation[3 * r + c] = t.rotation(r, c);
+  ts.handle_distance = t.handle_distance;
+  ts.in_contact = t.in_contact ? 1 : 0;
+  ts.contact_ticks = t.contact_ticks;
+  ts.max_penetration = t.max_penetration;
+  ts.at_handle = t.at_handle ? 1 : 0;
+  ts.from_above = t.from_above ? 1 : 0;
+  ts.orientation_ok = t.orientation_ok ? 1 : 0;
+  ts.grasp = t.grasp ? 1 : 0;
+  lcm_.publish(opt_.channels.task, &ts);
+}
+
+int LcmServer::run() { return opt_.realtime ? run_realtime() : run_lockstep(); }
+
+int LcmServer::run_lockstep() {
+  double next_guard = mono_seconds();
+  while (!done()) {
+    int timeout_ms = 100;
+    if (guard_) {
+      const double now = mono_seconds();
+      if (now >= next_guard) {
+        publish();
+        next_guard = now + opt_.guard_s;
+      }
+      timeout_ms = std::max(1, static_cast<int>(std::ceil((next_guard - now) * 1000.0)));
+    }
+    const bool was_guarding = guard_;
+    if (lcm_.handleTimeout(timeout_ms) < 0 && errno != EINTR && g_stop == 0) {
+      std::fprintf(stderr, "hoap2_sim: error: LCM receive failed\n");
+      return 1;
+    }
+    if (guard_ && !was_guarding) next_guard = mono_seconds();  // re-armed (reset, mode): publish at once
+  }
+  return 0;
+}
+
+int LcmServer::run_realtime() {
+  const long period_ns = std::lround(1e9 / opt_.internal_rate);
+  timespec next{};
+  clock_gettime(CLOCK_MONOTONIC, &next);
+  int sub = 0;
+  publish();
+  while (!done()) {
+    while (lcm_.handleTimeout(0) > 0 && !done()) {
+    }
+    if (done()) break;
+    sim_.step();
+    if (++sub == sim_.steps_per_tick()) {
+      sub = 0;
+      sim_.end_tick();
+      ++stats_.ticks;
+      publish();
+    }
+    next.tv_nsec += period_ns;
+    while (next.tv_nsec >= 1000000000L) {
+      next.tv_nsec -= 1000000000L;
+      ++next.tv_sec;
+    }
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr) == EINTR && g_stop == 0) {
+    }
+    timespec now{};
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    const long long late = (static_cast<long long>(now.tv_sec) - next.tv_sec) * 1000000000LL + (now.tv_nsec - next.tv_nsec);
+    if (late > period_ns) {
+      ++stats_.overruns;
+      next = now;
+    }
+  }
+  return 0;
+}
+
+}  // namespace hoap2

@@ -1,0 +1,74 @@
+// LCM front end of the simulator: subscriptions, validation, the two clock modes, publication.
+//
+// Lockstep (default): the simulator advances exactly one controller tick per accepted joint command
+// (servo mode: DSM_JOINT_COMMAND; passive mode: DSM_TEACH), then publishes the new joint state and task
+// status. A command whose state_utime is non-zero and differs from the utime of the last published state
+// answers an old state: it is counted as stale and does not advance the clock (so a controller that
+// answers a repeated state twice cannot double-step the simulation). Start guard: until the first command
+// after start (or after CMD_RESET) the current state is republished every --guard-ms wall time with the
+// same utime. utime = base + simulated time (base: --utime-base, default the wall clock at start).
+//
+// Real time (--realtime): the internal steps run at absolute deadlines (clock_nanosleep on
+// CLOCK_MONOTONIC, TIMER_ABSTIME); messages are handled between steps (at most one internal step of
+// latency), the latest command is the servo reference, the state is published every controller tick with
+// the wall clock as utime. A step that starts more than one internal period late counts as an overrun and
+// the schedule is re-based on the present.
+#pragma once
+
+#include <lcm/lcm-cpp.hpp>
+
+#include <cstdint>
+#include <string>
+
+#include "dsm/joint_command_t.hpp"
+#include "dsm/perturbation_t.hpp"
+#include "dsm/sim_control_t.hpp"
+#include "options.hpp"
+#include "simulator.hpp"
+
+namespace hoap2 {
+
+struct ServerStats {
+  std::int64_t ticks = 0;           // controller ticks simulated
+  std::int64_t commands = 0;        // accepted joint / teach commands
+  std::int64_t rejected = 0;        // messages failing validation (count, finite, kind, mode)
+  std::int64_t stale = 0;           // lockstep: commands answering an old state
+  std::int64_t ignored = 0;         // commands on the channel of the other mode
+  std::int64_t overruns = 0;        // real time: late internal steps
+};
+
+class LcmServer {
+ public:
+  LcmServer(Simulator& sim, const Options& opt);
+  LcmServer(const LcmServer&) = delete;
+  LcmServer& operator=(const LcmServer&) = delete;
+
+  // Runs until CMD_QUIT, --max-ticks, or a stop request; returns the process exit status.
+  int run();
+  const ServerStats& stats() const { return stats_; }
+
+  // Async-signal-safe: makes run() return soon.
+  static void request_stop();
+
+ private:
+  void on_command(const dsm::joint_command_t& msg, bool teach);
+  void on_control(const dsm::sim_control_t& msg);
+  void on_perturbation(const dsm::perturbation_t& msg);
+  void advance_and_publish();
+  void publish();
+  std::int64_t utime_now() const;
+  bool done() const;
+  int run_lockstep();
+  int run_realtime();
+
+  Simulator& sim_;
+  Options opt_;
+  lcm::LCM lcm_;
+  ServerStats stats_;
+  std::int64_t utime_base_ = 0;
+  std::int64_t last_utime_ = 0;
+  bool guard_ = true;
+  bool quit_ = false;
+};
+
+}  // namespace hoap2

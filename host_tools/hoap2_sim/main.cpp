@@ -1,0 +1,115 @@
+// hoap2_sim: the simulated Hoap2 joint server (see README.md in this directory).
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include "kinematics.hpp"
+#include "lcm_server.hpp"
+#include "options.hpp"
+#include "simulator.hpp"
+
+namespace {
+
+extern "C" void on_signal(int) { hoap2::LcmServer::request_stop(); }
+
+void install_signal_handlers() {
+  struct sigaction sa {};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = 0;  // no SA_RESTART: blocking waits return with EINTR
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+}
+
+// --fk: postures on stdin, end-effector positions on stdout.
+int run_fk(const hoap2::Kinematics& kin) {
+  std::string line;
+  int lineno = 0;
+  while (std::getline(std::cin, line)) {
+    ++lineno;
+    for (char& c : line)
+      if (c == ',') c = ' ';
+    std::istringstream in(line);
+    std::vector<double> q;
+    double v = 0.0;
+    while (in >> v) q.push_back(v);
+    if (!in.eof()) {
+      std::fprintf(stderr, "hoap2_sim: error: stdin line %d: not a number\n", lineno);
+      return 1;
+    }
+    if (q.empty()) continue;
+    if (static_cast<int>(q.size()) != kin.joints()) {
+      std::fprintf(stderr, "hoap2_sim: error: stdin line %d: %zu angles, robot %s has %d joints\n", lineno, q.size(),
+                   kin.name().c_str(), kin.joints());
+      return 1;
+    }
+    const Eigen::VectorXd x = kin.fk(Eigen::Map<const Eigen::VectorXd>(q.data(), kin.joints()));
+    for (Eigen::Index k = 0; k < x.size(); ++k) std::printf(k ? " %.17g" : "%.17g", x[k]);
+    std::printf("\n");
+  }
+  return 0;
+}
+
+std::string vec_str(const Eigen::Vector3d& v) {
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "(%.4g, %.4g, %.4g)", v.x(), v.y(), v.z());
+  return buf;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  hoap2::Options opt;
+  try {
+    opt = hoap2::parse_options(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hoap2_sim: error: %s\n", e.what());
+    return 2;
+  }
+  if (opt.help) {
+    std::fputs(hoap2::usage().c_str(), stdout);
+    return 0;
+  }
+  try {
+    hoap2::Kinematics kin = hoap2::Kinematics::load(opt.robot_file, opt.robot);
+    if (opt.fk_mode) return run_fk(kin);
+
+    hoap2::SimConfig cfg;
+    cfg.servo = opt.servo;
+    cfg.scene = opt.scene;
+    cfg.steps_per_tick = static_cast<int>(std::lround(opt.internal_rate / opt.rate));
+    if (!opt.start.empty()) {
+      if (static_cast<int>(opt.start.size()) != kin.joints())
+        throw std::invalid_argument("--start-posture: " + std::to_string(opt.start.size()) + " angles, robot " +
+                                    kin.name() + " has " + std::to_string(kin.joints()) + " joints");
+      cfg.start = Eigen::Map<const Eigen::VectorXd>(opt.start.data(), kin.joints());
+    }
+    const std::string robot_name = kin.name();
+    const int n = kin.joints();
+    hoap2::Simulator sim(std::move(kin), cfg);
+    install_signal_handlers();
+    hoap2::LcmServer server(sim, opt);
+    std::fprintf(stderr,
+                 "hoap2_sim: robot %s (%d joints), %s, %g Hz (internal %g Hz), servo order %d tau %g s, handle %s yaw "
+                 "%g, lcm %s, state on %s, commands on %s\n",
+                 robot_name.c_str(), n, opt.realtime ? "real time" : "lockstep", opt.rate, opt.internal_rate,
+                 opt.servo.order, opt.servo.tau, vec_str(opt.scene.handle).c_str(), opt.scene.yaw,
+                 opt.lcm_url.empty() ? "(default)" : opt.lcm_url.c_str(), opt.channels.state.c_str(),
+                 opt.channels.command.c_str());
+    const int rc = server.run();
+    const hoap2::ServerStats& s = server.stats();
+    std::fprintf(stderr,
+                 "hoap2_sim: exit after %lld ticks: commands %lld, rejected %lld, stale %lld, ignored %lld, overruns "
+                 "%lld\n",
+                 static_cast<long long>(s.ticks), static_cast<long long>(s.commands), static_cast<long long>(s.rejected),
+                 static_cast<long long>(s.stale), static_cast<long long>(s.ignored),
+                 static_cast<long long>(s.overruns));
+    return rc;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hoap2_sim: error: %s\n", e.what());
+    return 1;
+  }
+}

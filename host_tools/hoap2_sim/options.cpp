@@ -1,0 +1,157 @@
+#include "options.hpp"
+
+#include <cmath>
+#include <cstdlib>
+#include <functional>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+
+#ifndef HOAP2_DEFAULT_ROBOT_FILE
+#define HOAP2_DEFAULT_ROBOT_FILE "data/robots/hoap2.json"
+#endif
+
+namespace hoap2 {
+namespace {
+
+double to_double(const std::string& opt, const std::string& s) {
+  char* end = nullptr;
+  const double v = std::strtod(s.c_str(), &end);
+  if (s.empty() || *end != '\0' || !std::isfinite(v)) throw std::invalid_argument(opt + ": not a number: '" + s + "'");
+  return v;
+}
+
+double positive(const std::string& opt, const std::string& s) {
+  const double v = to_double(opt, s);
+  if (!(v > 0.0)) throw std::invalid_argument(opt + ": must be positive");
+  return v;
+}
+
+std::vector<double> to_list(const std::string& opt, const std::string& s) {
+  std::vector<double> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, ',')) out.push_back(to_double(opt, item));
+  if (out.empty()) throw std::invalid_argument(opt + ": empty list");
+  return out;
+}
+
+}  // namespace
+
+std::string usage() {
+  return R"(usage: hoap2_sim [options]
+Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
+  --robot-file PATH       robot description file (default: the repository's data/robots/hoap2.json)
+  --robot NAME            hoap2 | hoap2_bimanual (default hoap2)
+  --fk                    no LCM: read postures from stdin (one per line, numbers separated by spaces or
+                          commas), print the end-effector positions (%.17g), one line each
+  --lockstep | --realtime clock mode (default lockstep: one tick per received command)
+  --rate HZ               controller rate (default 100; must divide the internal rate)
+  --internal-rate HZ      servo integration rate (default 1000)
+  --guard-ms MS           lockstep start guard: republish the state every MS until a command (default 50)
+  --lcm-url URL           LCM provider (default: LCM_DEFAULT_URL or LCM's default)
+  --channel-state/-command/-teach/-control/-perturbation/-task NAME   channel names
+  --start-posture a,b,..  start posture in rad (default: the robot's rest posture)
+  --max-ticks N           exit after N controller ticks (default: run until CMD_QUIT or a signal)
+  --utime-base US         lockstep: utime of tick 0 in microseconds (default: wall clock at start)
+  --servo-order 1|2       first- or second-order servo (default 1)
+  --tau S                 servo time constant (default 0.015; order 2: natural frequency 1/tau)
+  --zeta Z                order-2 damping ratio (default 1)
+  --ff-gain K             velocity feed-forward weight (default 1)
+  --handle x,y,z          handle position, chest frame (default 0.10,0.12,-0.03)
+  --bucket-yaw RAD        direction of the handle bar about z (default pi/2: bar along y)
+  --bucket-radius M  --rim-drop M  --bucket-height M  --handle-length M  --handle-radius M
+  --hand-radius M  --forearm-radius M  --grasp-radius M  --approach-length M  --approach-descent M
+  --min-bar-angle DEG  --max-elevation DEG   grasp orientation tolerances (default 60, 20)
+  -h, --help
+)";
+}
+
+Options parse_options(int argc, char** argv) {
+  Options o;
+  o.robot_file = HOAP2_DEFAULT_ROBOT_FILE;
+  using Setter = std::function<void(const std::string&, const std::string&)>;
+  const std::map<std::string, Setter> with_value = {
+      {"--robot-file", [&](auto&, auto& v) { o.robot_file = v; }},
+      {"--robot", [&](auto&, auto& v) { o.robot = v; }},
+      {"--rate", [&](auto& k, auto& v) { o.rate = positive(k, v); }},
+      {"--internal-rate", [&](auto& k, auto& v) { o.internal_rate = positive(k, v); }},
+      {"--guard-ms", [&](auto& k, auto& v) { o.guard_s = positive(k, v) / 1000.0; }},
+      {"--lcm-url", [&](auto&, auto& v) { o.lcm_url = v; }},
+      {"--channel-state", [&](auto&, auto& v) { o.channels.state = v; }},
+      {"--channel-command", [&](auto&, auto& v) { o.channels.command = v; }},
+      {"--channel-teach", [&](auto&, auto& v) { o.channels.teach = v; }},
+      {"--channel-control", [&](auto&, auto& v) { o.channels.control = v; }},
+      {"--channel-perturbation", [&](auto&, auto& v) { o.channels.perturbation = v; }},
+      {"--channel-task", [&](auto&, auto& v) { o.channels.task = v; }},
+      {"--start-posture", [&](auto& k, auto& v) { o.start = to_list(k, v); }},
+      {"--max-ticks",
+       [&](auto& k, auto& v) {
+         const double d = to_double(k, v);
+         if (d < 0 || d != std::floor(d)) throw std::invalid_argument(k + ": must be a non-negative integer");
+         o.max_ticks = static_cast<std::int64_t>(d);
+       }},
+      {"--utime-base", [&](auto& k, auto& v) { o.utime_base = static_cast<std::int64_t>(to_double(k, v)); }},
+      {"--servo-order",
+       [&](auto& k, auto& v) {
+         if (v != "1" && v != "2") throw std::invalid_argument(k + ": must be 1 or 2");
+         o.servo.order = v == "1" ? 1 : 2;
+       }},
+      {"--tau", [&](auto& k, auto& v) { o.servo.tau = positive(k, v); }},
+      {"--zeta", [&](auto& k, auto& v) { o.servo.zeta = positive(k, v); }},
+      {"--ff-gain", [&](auto& k, auto& v) { o.servo.ff_gain = to_double(k, v); }},
+      {"--handle",
+       [&](auto& k, auto& v) {
+         const auto l = to_list(k, v);
+         if (l.size() != 3) throw std::invalid_argument(k + ": needs x,y,z");
+         o.scene.handle = {l[0], l[1], l[2]};
+       }},
+      {"--bucket-yaw", [&](auto& k, auto& v) { o.scene.yaw = to_double(k, v); }},
+      {"--bucket-radius", [&](auto& k, auto& v) { o.scene.bucket_radius = positive(k, v); }},
+      {"--rim-drop", [&](auto& k, auto& v) { o.scene.rim_drop = to_double(k, v); }},
+      {"--bucket-height", [&](auto& k, auto& v) { o.scene.bucket_height = positive(k, v); }},
+      {"--handle-length", [&](auto& k, auto& v) { o.scene.handle_length = positive(k, v); }},
+      {"--handle-radius", [&](auto& k, auto& v) { o.scene.handle_radius = positive(k, v); }},
+      {"--hand-radius", [&](auto& k, auto& v) { o.scene.hand_radius = positive(k, v); }},
+      {"--forearm-radius", [&](auto& k, auto& v) { o.scene.forearm_radius = positive(k, v); }},
+      {"--grasp-radius", [&](auto& k, auto& v) { o.scene.grasp_radius = positive(k, v); }},
+      {"--approach-length", [&](auto& k, auto& v) { o.scene.approach_length = positive(k, v); }},
+      {"--approach-descent", [&](auto& k, auto& v) { o.scene.approach_descent = to_double(k, v); }},
+      {"--min-bar-angle", [&](auto& k, auto& v) { o.scene.min_bar_angle_deg = to_double(k, v); }},
+      {"--max-elevation", [&](auto& k, auto& v) { o.scene.max_elevation_deg = to_double(k, v); }},
+  };
+  for (int i = 1; i < argc; ++i) {
+    std::string arg = argv[i];
+    std::string value;
+    bool has_value = false;
+    if (const auto eq = arg.find('='); arg.rfind("--", 0) == 0 && eq != std::string::npos) {
+      value = arg.substr(eq + 1);
+      arg = arg.substr(0, eq);
+      has_value = true;
+    }
+    if (arg == "-h" || arg == "--help") {
+      o.help = true;
+    } else if (arg == "--fk") {
+      o.fk_mode = true;
+    } else if (arg == "--lockstep") {
+      o.realtime = false;
+    } else if (arg == "--realtime") {
+      o.realtime = true;
+    } else if (const auto it = with_value.find(arg); it != with_value.end()) {
+      if (!has_value) {
+        if (i + 1 >= argc) throw std::invalid_argument(arg + ": missing value");
+        value = argv[++i];
+      }
+      it->second(arg, value);
+    } else {
+      throw std::invalid_argument("unknown option '" + arg + "' (see --help)");
+    }
+  }
+  const double steps = o.internal_rate / o.rate;
+  if (std::abs(steps - std::round(steps)) > 1e-9 || std::round(steps) < 1)
+    throw std::invalid_argument("--rate must divide --internal-rate (" + std::to_string(o.internal_rate) + " Hz)");
+  o.servo.dt = 1.0 / o.internal_rate;
+  return o;
+}
+
+}  // namespace hoap2

@@ -1,0 +1,45 @@
+// Command-line options of hoap2_sim (see --help and README.md).
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "bucket_scene.hpp"
+#include "servo.hpp"
+
+namespace hoap2 {
+
+struct Channels {
+  std::string state = "DSM_JOINT_STATE";
+  std::string command = "DSM_JOINT_COMMAND";
+  std::string teach = "DSM_TEACH";
+  std::string control = "DSM_SIM_CONTROL";
+  std::string perturbation = "DSM_PERTURBATION";
+  std::string task = "DSM_TASK_STATUS";
+};
+
+struct Options {
+  std::string robot_file;
+  std::string robot = "hoap2";
+  bool fk_mode = false;
+  bool realtime = false;      // default lockstep
+  double rate = 100.0;        // Hz, controller rate
+  double internal_rate = 1000.0;
+  double guard_s = 0.05;      // lockstep start guard: republish period
+  std::string lcm_url;        // empty: LCM default (LCM_DEFAULT_URL)
+  Channels channels;
+  std::vector<double> start;  // empty: the robot's rest posture
+  std::int64_t max_ticks = 0; // 0: no limit
+  std::optional<std::int64_t> utime_base;
+  ServoParams servo;
+  SceneParams scene;
+  bool help = false;
+};
+
+// Parses argv; throws std::invalid_argument("one-line problem") on a bad option.
+Options parse_options(int argc, char** argv);
+std::string usage();
+
+}  // namespace hoap2

@@ -1,0 +1,103 @@
+#include "simulator.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <utility>
+
+namespace hoap2 {
+
+Simulator::Simulator(Kinematics kin, SimConfig cfg)
+    : kin_(std::move(kin)),
+      cfg_(std::move(cfg)),
+      servo_(cfg_.servo, kin_.lower(), kin_.upper(), kin_.vmax()),
+      scene_(cfg_.scene),
+      hold_until_(static_cast<std::size_t>(kin_.joints()), 0) {
+  if (cfg_.steps_per_tick < 1) throw std::invalid_argument("steps per tick must be at least 1");
+  if (cfg_.start.size() == 0) cfg_.start = kin_.rest();
+  if (!valid(cfg_.start)) throw std::invalid_argument("start posture: wrong number of angles or not finite");
+  if (kin_.effectors() < 1) throw std::invalid_argument("robot '" + kin_.name() + "' has no end-effector");
+  reset_default();
+}
+
+bool Simulator::valid(const Eigen::VectorXd& v) const { return v.size() == joints() && v.allFinite(); }
+
+void Simulator::reset_default() { reset(cfg_.scene.handle, cfg_.scene.yaw, cfg_.start); }
+
+void Simulator::reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture) {
+  if (!valid(posture) || !handle.allFinite() || !std::isfinite(yaw))
+    throw std::invalid_argument("reset: bad handle pose or posture");
+  servo_.reset(posture);
+  scene_.reset(handle, yaw);
+  pushes_.clear();
+  std::fill(hold_until_.begin(), hold_until_.end(), 0);
+  ticks_ = 0;
+  observe_scene();
+}
+
+void Simulator::set_mode(Mode m) {
+  if (m != mode_) servo_.hold_here();
+  mode_ = m;
+}
+
+void Simulator::command(const Eigen::VectorXd& p, const Eigen::VectorXd& v) {
+  if (mode_ == Mode::Servo) servo_.set_reference(p, v, cfg_.steps_per_tick);
+}
+
+void Simulator::teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v) {
+  if (mode_ == Mode::Passive) servo_.set_reference(p, v, cfg_.steps_per_tick);
+}
+
+void Simulator::push(const Eigen::VectorXd& offset, double duration_s) {
+  const int n = static_cast<int>(std::lround(duration_s / cfg_.servo.dt));
+  if (n <= 0) {
+    servo_.displace(offset);
+    observe_scene();
+  } else {
+    pushes_.push_back({offset / n, n});
+  }
+}
+
+void Simulator::hold(const std::vector<bool>& mask, double duration_s) {
+  const std::int64_t n = duration_s > 0.0 ? std::llround(duration_s / cfg_.servo.dt) : 0;
+  for (std::size_t i = 0; i < hold_until_.size() && i < mask.size(); ++i)
+    if (mask[i]) hold_until_[i] = steps_ + n;
+}
+
+void Simulator::step() {
+  std::vector<bool> held(hold_until_.size());
+  for (std::size_t i = 0; i < held.size(); ++i) held[i] = steps_ < hold_until_[i];
+  servo_.step(held);
+  for (Push& p : pushes_) {
+    Eigen::VectorXd dq = p.per_step;
+    for (std::size_t i = 0; i < held.size(); ++i)
+      if (held[i]) dq[static_cast<Eigen::Index>(i)] = 0.0;
+    servo_.displace(dq);
+    --p.steps_left;
+  }
+  pushes_.erase(std::remove_if(pushes_.begin(), pushes_.end(), [](const Push& p) { return p.steps_left <= 0; }),
+                pushes_.end());
+  ++steps_;
+  observe_scene();
+}
+
+void Simulator::tick() {
+  for (int k = 0; k < cfg_.steps_per_tick; ++k) step();
+  end_tick();
+}
+
+void Simulator::end_tick() {
+  scene_.end_tick();
+  ++ticks_;
+}
+
+void Simulator::observe_scene() {
+  const Frames f = kin_.frames(servo_.position());
+  std::vector<LimbPose> limbs;
+  limbs.reserve(static_cast<std::size_t>(kin_.effectors()));
+  for (int e = 0; e < kin_.effectors(); ++e)
+    limbs.push_back({kin_.hand(f, e), kin_.wrist_base(f, e), kin_.hand_rotation(f, e)});
+  scene_.observe(limbs);
+}
+
+}  // namespace hoap2

@@ -1,0 +1,78 @@
+"""Shared fixtures. Stable names other suites rely on:
+
+``repo`` (Path of the repository root), ``demos_dir`` (data/demos), ``hoap2`` (the 5-DOF Robot),
+``seed1d_demos``, ``hoap2_demos``, ``shape_s_demos``, ``shape_loop_demos`` (lists of Demonstration from the
+shipped sets), and session-scoped trained models with a fixed K (fast, deterministic):
+``model_seed1d`` (K=6, joint-only n=1), ``model_hoap2`` (K=5, hoap2 m=3 n=5), ``model_shape_s`` and
+``model_shape_loop`` (K=6, joint-only n=2). The models are shared across the session: do not mutate them
+(copy with ``Model.load`` of a saved file, or train your own, if a test must change one).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import dsmod
+import pytest
+from dsmod.demos import Demonstration, load_demos
+from dsmod.train import train
+
+REPO = Path(__file__).resolve().parents[1]
+DEMOS = REPO / "data" / "demos"
+
+MODEL_K = {"seed1d": 6, "hoap2": 5, "shape_s": 6, "shape_loop": 6}
+
+
+@pytest.fixture(scope="session")
+def repo() -> Path:
+    return REPO
+
+
+@pytest.fixture(scope="session")
+def demos_dir() -> Path:
+    return DEMOS
+
+
+@pytest.fixture(scope="session")
+def hoap2() -> dsmod.Robot:
+    return dsmod.load_robot("hoap2")
+
+
+@pytest.fixture(scope="session")
+def seed1d_demos() -> list[Demonstration]:
+    return load_demos(DEMOS / "seed1d")
+
+
+@pytest.fixture(scope="session")
+def hoap2_demos() -> list[Demonstration]:
+    return load_demos(DEMOS / "hoap2_reach")
+
+
+@pytest.fixture(scope="session")
+def shape_s_demos() -> list[Demonstration]:
+    return load_demos(DEMOS / "shapes2d" / "s")
+
+
+@pytest.fixture(scope="session")
+def shape_loop_demos() -> list[Demonstration]:
+    return load_demos(DEMOS / "shapes2d" / "loop")
+
+
+@pytest.fixture(scope="session")
+def model_seed1d(seed1d_demos: list[Demonstration]) -> dsmod.Model:
+    return train(seed1d_demos, n_components=MODEL_K["seed1d"])
+
+
+@pytest.fixture(scope="session")
+def model_hoap2(hoap2_demos: list[Demonstration]) -> dsmod.Model:
+    return train(hoap2_demos, n_components=MODEL_K["hoap2"], robot="hoap2")
+
+
+@pytest.fixture(scope="session")
+def model_shape_s(shape_s_demos: list[Demonstration]) -> dsmod.Model:
+    return train(shape_s_demos, n_components=MODEL_K["shape_s"])
+
+
+@pytest.fixture(scope="session")
+def model_shape_loop(shape_loop_demos: list[Demonstration]) -> dsmod.Model:
+    return train(shape_loop_demos, n_components=MODEL_K["shape_loop"])
