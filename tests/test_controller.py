@@ -270,7 +270,7 @@ def test_ik_follows_the_contract(hoap2: dsmod.Robot) -> None:
     seed = np.array([0.05, 1.2, 0.1, -0.1, -1.0])
     gx = hoap2.fk(seed) + [0.02, -0.01, 0.015]
     # one step by hand
-    mu, lam = 1e-4, 1e-3
+    mu, lam = 1e-6, 1e-3
     r = gx - hoap2.fk(seed)
     jac = hoap2.jacobian(seed)
     step = np.linalg.solve(jac.T @ jac + (mu + lam) * np.eye(5), jac.T @ r - mu * (seed - seed))

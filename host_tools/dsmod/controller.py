@@ -49,6 +49,16 @@ STATUS_NOT_SPD = 12  # DSM_E_NOT_SPD: Cholesky of Eq. 21 failed
 STATUS_WORKSPACE = 14  # DSM_E_WORKSPACE: IK residual above the requested tolerance
 
 
+#: Controller defaults shared by the reference, the exporter (blob scalars) and the CLI (numerics.md §5).
+DEFAULT_ALPHA = 0.08
+DEFAULT_BETA = 0.02
+DEFAULT_GAMMA0 = 2.0
+DEFAULT_T_REF = 100.0
+DEFAULT_IK_ITERS = 40
+DEFAULT_IK_MU = 1e-6
+DEFAULT_IK_DAMPING = 1e-3
+
+
 class ControllerError(ValueError):
     """A tick or a goal the controller cannot process; ``status`` is the firmware's dsm_status code."""
 
@@ -92,9 +102,9 @@ def ik(
     robot: Robot,
     g_x: ArrayLike,
     theta_seed: ArrayLike,
-    iters: int = 40,
-    mu: float = 1e-4,
-    damping: float = 1e-3,
+    iters: int = DEFAULT_IK_ITERS,
+    mu: float = DEFAULT_IK_MU,
+    damping: float = DEFAULT_IK_DAMPING,
 ) -> NDArray[np.float64]:
     """Joint goal for the task goal ``g_x`` by a fixed number of damped Gauss-Newton steps on
     ‖FK(θ) − g_x‖² + μ‖θ − θ_seed‖², seeded (and regularised) at ``theta_seed`` (the controller passes the
@@ -207,14 +217,14 @@ class Controller:
         self,
         model: Model,
         robot: Robot | None = None,
-        alpha: float = 0.08,
-        beta: float = 0.02,
-        gamma0: float = 2.0,
+        alpha: float = DEFAULT_ALPHA,
+        beta: float = DEFAULT_BETA,
+        gamma0: float = DEFAULT_GAMMA0,
         modulation: str | None = None,
-        t_ref: float = 100,
-        ik_iters: int = 40,
-        ik_mu: float = 1e-4,
-        ik_damping: float = 1e-3,
+        t_ref: float = DEFAULT_T_REF,
+        ik_iters: int = DEFAULT_IK_ITERS,
+        ik_mu: float = DEFAULT_IK_MU,
+        ik_damping: float = DEFAULT_IK_DAMPING,
         ik_tol: float | None = None,
     ) -> None:
         self.model = model

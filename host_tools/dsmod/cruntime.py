@@ -281,7 +281,7 @@ class CRuntime:
 
     # helpers
     def _in(self, a: ArrayLike, size: int | None = None) -> tuple[Any, NDArray]:
-        arr = np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1), dtype=self.dtype)
+        arr = np.array(np.asarray(a, dtype=float).reshape(-1), dtype=self.dtype, copy=True)  # never alias
         if size is not None and arr.size != size:
             raise ValueError(f"expected {size} values, got {arr.size}")
         if arr.size == 0:  # a valid pointer for zero-length inputs

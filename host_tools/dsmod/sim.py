@@ -180,10 +180,13 @@ def parse_switch(text: str) -> Switch:
 # ---- result ------------------------------------------------------------------------------------------
 @dataclass
 class SimResult:
-    """Outcome of one run of the loop. ``success`` is the joint server's grasp flag (hand at the handle,
-    arrived from above, orientation right, no contact on the way)."""
+    """Outcome of one run of the loop. ``success``: the joint server raised its grasp flag (hand within the
+    grasp radius of the handle, arrived from above, orientation right, no contact since the reset) at
+    ``grasp_tick``; the run stops there by default (the hand would close), else it goes on to rest or the
+    tick limit and the other fields describe the end."""
 
     success: bool
+    grasp_tick: int | None  # controller tick of the first grasp flag (the hand would close there)
     outcome: str  # "grasp", "converged", "tick_limit", "stalled"
     ticks: int  # controller ticks done
     final_error: float  # m, hand to handle at the end
@@ -657,6 +660,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         max_ticks = int(spec["max_ticks"])
         outcome = "tick_limit"
         k_end = None
+        grasp_tick: int | None = None
         while True:
             loop.lc.handle_timeout(20)
             if loop.restart_pending:
@@ -665,9 +669,11 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             st = loop.last_status
             k = int(st.tick) if st is not None else 0
             task = loop.last_task
-            if task is not None and task.grasp and loop.commands > 0:
-                outcome = "grasp"
-                break
+            if task is not None and task.grasp and loop.commands > 0 and grasp_tick is None:
+                grasp_tick = k
+                if spec.get("stop_on_grasp", True):
+                    outcome = "grasp"
+                    break
             cmd = loop.last_cmd
             if (cmd is not None and k >= loop.T and st.state == dsm.controller_status_t.STATE_RUNNING
                     and max(abs(v) for v in cmd.velocity[: cmd.num_joints]) * loop.tick_s < CONVERGED_DTHETA
@@ -700,7 +706,8 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             time.sleep(0.25)  # lcm-logger flushes every 100 ms
     nan = float("nan")
     res = SimResult(
-        success=bool(task is not None and task.grasp and loop.contact_before_restart == 0),
+        success=grasp_tick is not None and loop.contact_before_restart == 0,
+        grasp_tick=grasp_tick,
         outcome=outcome,
         ticks=int(st.tick) if st else 0,
         final_error=float(task.handle_distance) if task else nan,
@@ -752,6 +759,7 @@ def run_sim(
     with_sim: bool = True,
     lcm_url: str | None = None,
     record: bool = False,
+    stop_on_grasp: bool = True,
     restart_sim_at: int | None = None,
     restart_gap_s: float = 0.5,
     node_bin: str | os.PathLike[str] | None = None,
@@ -846,7 +854,7 @@ def run_sim(
             "perturb": [{"tick": p.tick, "offsets": {str(k): v for k, v in p.offsets.items()},
                          "duration_s": p.duration_s} for p in perturbs],
             "switch": [{"tick": s.tick, "x": list(s.x)} for s in switches],
-            "record": record, "restart_sim_at": restart_sim_at, "restart_gap_s": restart_gap_s,
+            "record": record, "stop_on_grasp": stop_on_grasp, "restart_sim_at": restart_sim_at, "restart_gap_s": restart_gap_s,
             "node_argv": node_argv, "sim_argv": sim_argv, "logger_argv": logger_argv, "log": log is not None,
             "with_sim": with_sim, "lcm_url": lcm_url, "quiet": quiet, "wall_limit_s": wall_limit_s,
         }
@@ -929,6 +937,8 @@ def add_sim_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--lcm-url", default=None, help="LCM URL for every process")
     p.add_argument("--json", dest="json_path", help="write the result as JSON here")
     p.add_argument("--log", help="record every message with lcm-logger into this file")
+    p.add_argument("--no-stop-on-grasp", dest="stop_on_grasp", action="store_false",
+                   help="go on after the grasp flag until the loop is at rest (or the tick limit)")
     p.add_argument("--record", action="store_true", help="with --json: include the per-tick trace")
     p.add_argument("--node-bin", help="dsm_node executable")
     p.add_argument("--sim-bin", help="hoap2_sim executable")
@@ -949,7 +959,7 @@ def run_sim_cli(args: argparse.Namespace) -> int:
         bucket_yaw=args.bucket_yaw, start_posture=posture, gamma0=args.gamma0, modulation=args.modulation, perturb=perturbs,
         switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks, timeout_ms=args.timeout_ms,
         network=args.network, with_sim=with_sim, lcm_url=args.lcm_url, json_path=args.json_path,
-        log=args.log, record=args.record, node_bin=args.node_bin, sim_bin=args.sim_bin,
+        log=args.log, record=args.record, stop_on_grasp=args.stop_on_grasp, node_bin=args.node_bin, sim_bin=args.sim_bin,
         quiet=not args.verbose,
     )
     print(res.summary())
