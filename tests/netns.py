@@ -89,7 +89,8 @@ class NetNamespace:
             raise RuntimeError(f"unshare -rn failed: {err.strip() or 'no namespace'}")
         return self
 
-    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None,
+                 tb: TracebackType | None) -> None:
         self.close()
 
     def close(self) -> None:
@@ -137,7 +138,8 @@ class NetNamespace:
         """``subprocess.run`` of ``argv`` inside the namespace."""
         return subprocess.run(self.wrap(argv), **kwargs)
 
-    def python(self, script: str | os.PathLike[str], *args: str, **kwargs: Any) -> subprocess.CompletedProcess:
+    def python(self, script: str | os.PathLike[str], *args: str,
+               **kwargs: Any) -> subprocess.CompletedProcess:
         """Run a Python script with this interpreter inside the namespace; the repository's
         ``host_tools`` and the script's directory are on its ``PYTHONPATH``."""
         env = dict(kwargs.pop("env", None) or os.environ)

@@ -57,7 +57,8 @@ def test_hoap2_default_goal_new_start(model_hoap2, real: str, mod: str) -> None:
 @pytest.mark.parametrize("mod", MODES)
 def test_seed1d(model_seed1d, real: str, mod: str) -> None:
     n = model_seed1d.n
-    goal = model_seed1d.end[model_seed1d.m :] + 0.3 * np.ptp([model_seed1d.start, model_seed1d.end]) * np.ones(n)
+    span = np.ptp([model_seed1d.start, model_seed1d.end])
+    goal = model_seed1d.end[model_seed1d.m :] + 0.3 * span * np.ones(n)
     _compare(model_seed1d, real, goal_theta=goal, modulation=mod)
     _compare(model_seed1d, real, modulation=mod)
 

@@ -50,7 +50,8 @@ def test_gmr_mean_variance_weights(real: str, request: pytest.FixtureRequest) ->
             for i, tau in enumerate(taus):
                 h, mean, var = cm.gmr(float(tau), variance)
                 np.testing.assert_allclose(h, ref.h[i], rtol=RTOL[real], atol=TOL[real])
-                scale = np.max(np.abs(model.tables.mu_out), axis=0) + np.max(np.abs(model.tables.slope), axis=0) * T
+                tab = model.tables
+                scale = np.max(np.abs(tab.mu_out), axis=0) + np.max(np.abs(tab.slope), axis=0) * T
                 close(mean, ref.mean[i], RTOL[real] * scale)
                 vscale = np.max(model.tables.sighat, axis=0) + (scale**2 if variance == "moment" else 0)
                 close(var, ref.var[i], RTOL[real] * vscale + 1e-300)
@@ -112,7 +113,8 @@ def test_cholesky_and_eq21(real: str) -> None:
         st, sol = rt.eq21(wt, wx, J, td, xd)
         assert st == 0
         ref = solve_eq21(wt, wx, J, td, xd)
-        np.testing.assert_allclose(sol, ref, rtol=RTOL[real] * 10, atol=TOL[real] * 1e3 * (1 + np.abs(ref).max()))
+        atol = TOL[real] * 1e3 * (1 + np.abs(ref).max())
+        np.testing.assert_allclose(sol, ref, rtol=RTOL[real] * 10, atol=atol)
         # KKT oracle: the weighted least-squares gradient vanishes at the solution
         grad = wt * (ref - td) + J.T @ (wx * (J @ ref - xd))
         assert np.max(np.abs(grad)) < 1e-9
@@ -136,12 +138,14 @@ def test_ik(real: str, robot_name: str, request: pytest.FixtureRequest) -> None:
     if robot_name == "hoap2":
         models.append(request.getfixturevalue("model_hoap2"))
     for model in models:
-        cm = rt.model(to_blob(model, real=real))
+        mu, damping = 1e-5, 1e-3
+        cm = rt.model(to_blob(model, real=real, ik_iters=40, ik_mu=mu, ik_damping=damping))
         seed = model.end[model.m :]
         for _ in range(6):
             target = robot.fk(robot.clamp(seed + rng.normal(0, 0.3, robot.n_joints)))
             th_c, res_c = cm.ik(target)
-            th_p = ik(robot, target, seed)
+            th_p = ik(robot, target, seed, 40, mu, damping)
             # float IK: 40 Gauss-Newton steps in float land within a few 1e-5 rad of the double result
             np.testing.assert_allclose(th_c, th_p, atol={"f64": 1e-9, "f32": 5e-4}[real])
-            assert res_c == pytest.approx(np.linalg.norm(robot.fk(th_p) - target), abs={"f64": 1e-9, "f32": 1e-5}[real])
+            res_p = np.linalg.norm(robot.fk(th_p) - target)
+            assert res_c == pytest.approx(res_p, abs={"f64": 1e-9, "f32": 1e-5}[real])

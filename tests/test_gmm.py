@@ -8,6 +8,8 @@ from dsmod.demos import Demonstration
 from dsmod.gmm import GmmError, fit_gmm, n_parameters, prior_psi, select_k
 from dsmod.model import Model
 from dsmod.train import default_n_steps, train, training_data
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
 
 
@@ -257,3 +259,25 @@ def test_model_save_load_lossless(which, request, tmp_path):
         np.testing.assert_array_equal(back.robot.fk(back.robot.rest), model.robot.fk(model.robot.rest))
     back.save(tmp_path / "again.npz")
     assert (tmp_path / "again.npz").read_bytes() == path.read_bytes()
+
+
+# ---- property: monotone on arbitrary data ----------------------------------------------------------
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 6), dim=st.integers(1, 5),
+       init=st.sampled_from(["slices", "kmeans++"]), reg=st.sampled_from([1e-6, 1e-3, 1e-1]))
+def test_objective_monotone_property(seed, k, dim, init, reg):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(k * 8, 200))
+    data = rng.standard_t(3, size=(n, dim)) * rng.uniform(1e-4, 1e2, dim)  # heavy tails, mixed scales
+    data[:, 0] = np.sort(rng.uniform(0, 100, n))
+    if dim > 2 and rng.random() < 0.3:
+        data[:, 2] = data[:, 1]  # a duplicated dimension
+    try:
+        fit = fit_gmm(data, k, init=init, seed=seed, reg=reg, max_iter=150)
+    except GmmError as exc:
+        assert f"K={k}" in str(exc)
+        return
+    assert np.all(np.isfinite(fit.objective)) and np.all(np.isfinite(fit.covs))
+    assert_monotone(fit.objective)

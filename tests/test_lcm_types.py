@@ -9,9 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 import dsm
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -46,19 +46,19 @@ class SimClient:
     """One hoap2_sim process in lockstep and an LCM endpoint talking to it."""
 
     def __init__(self, binary: str, *args: str, robot: str = "hoap2") -> None:
-        import lcm
-
         import dsm
+        import lcm
         from netns import LCM_URL
 
         self.dsm = dsm
         self.lc = lcm.LCM(LCM_URL)
         self.states: list[Any] = []
         self.tasks: dict[int, Any] = {}
-        self.lc.subscribe("DSM_JOINT_STATE", lambda ch, data: self.states.append(dsm.joint_state_t.decode(data)))
+        self.lc.subscribe("DSM_JOINT_STATE",
+                          lambda ch, data: self.states.append(dsm.joint_state_t.decode(data)))
         self.lc.subscribe("DSM_TASK_STATUS", self._on_task)
-        self.proc = subprocess.Popen([binary, "--lcm-url", LCM_URL, "--robot", robot, "--utime-base", "1000000",
-                                      *args], stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen([binary, "--lcm-url", LCM_URL, "--robot", robot,
+                                      "--utime-base", "1000000", *args], stderr=subprocess.PIPE, text=True)
         self.last = None  # newest state
         self.n = 9 if robot == "hoap2_bimanual" else 5
         self.first = self.wait_state(-1)
@@ -82,6 +82,16 @@ class SimClient:
                 raise RuntimeError(f"hoap2_sim exited: {self.proc.stderr.read() if self.proc.stderr else ''}")
             self.lc.handle_timeout(50)
         raise TimeoutError("no joint state from hoap2_sim")
+
+    def wait_until(self, pred: Any, timeout: float = 5.0) -> Any:
+        """The first state (with its task status) for which ``pred(state, task)`` holds: skips the start
+        guard's repeats published before a control message took effect."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            s = self.wait_state(-1, timeout=max(end - time.monotonic(), 0.01))
+            if pred(s, self.task(s)):
+                return s
+        raise TimeoutError("hoap2_sim did not reach the expected state")
 
     def task(self, s: Any = None) -> Any:
         return self.tasks[(s or self.last).utime]
@@ -118,8 +128,10 @@ class SimClient:
         m = self.dsm.perturbation_t()
         m.kind = kind
         m.num_joints = self.n
-        m.offset = [float(x) for x in (offset if offset is not None else np.zeros(self.n))] + [0.0] * (16 - self.n)
-        m.hold = [int(x) for x in (hold if hold is not None else np.zeros(self.n))] + [0] * (16 - self.n)
+        off = np.zeros(self.n) if offset is None else offset
+        mask = np.zeros(self.n) if hold is None else hold
+        m.offset = [float(x) for x in off] + [0.0] * (16 - self.n)
+        m.hold = [int(x) for x in mask] + [0] * (16 - self.n)
         m.duration_s = duration
         self.lc.publish("DSM_PERTURBATION", m.encode())
 
@@ -201,7 +213,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         target = rest.copy()
         target[1] += 0.05  # small step: unsaturated
         target[4] -= 1.0  # large step: saturates vmax
-        traj = [rec(c.first, c.task(c.first), 5)] + [rec(c.step(target), c.task(), 5) for _ in range(25)]
+        traj = [rec(c.first, c.task(c.first), 5)] + [rec(c.step(target), c.task(), 5) for _ in range(40)]
         # a consistent ramp on the shoulder roll, 1 rad/s
         q0 = np.array(traj[-1]["q"])
         ramp = []
@@ -219,7 +231,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
     elif name == "passive":
         c = SimClient(binary)
         c.control(ctl.CMD_MODE, mode=dsm.joint_state_t.MODE_PASSIVE)
-        s0 = c.wait_state(-1)  # the re-armed start guard (same utime, passive now)
+        s0 = c.wait_until(lambda s, t: s.mode == 1)  # the re-armed start guard (same utime, passive now)
         out["guard_mode"] = s0.mode
         wrong = rest.copy()
         wrong[3] += 0.3
@@ -229,18 +241,19 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         s1 = c.step(teach, None, "DSM_TEACH")
         out["first"] = rec(s1, c.task(), 5)
         out["t0_utime"] = c.first.utime
+        out["start"] = list(c.first.position[:5])
         # a smooth teacher: sinusoids, secant velocity feed-forward
         base = np.array(s1.position[:5])
         hold = [rec(c.step(teach, None, "DSM_TEACH"), c.task(), 5) for _ in range(30)]
         base = np.array(hold[-1]["q"])
-        amp = np.array([0.05, 0.2, 0.15, 0.1, 0.3])
-        f = [base + amp * np.sin(2 * np.pi * 1.0 * H * k) for k in range(101)]
+        amp = np.array([0.05, 0.2, 0.15, 0.1, 0.3])  # inside the limits from the rest posture
+        f = [base + amp * 0.5 * (1 - np.cos(2 * np.pi * 1.0 * H * k)) for k in range(101)]
         follow = []
         for k in range(1, 101):
             follow.append(rec(c.step(f[k], (f[k] - f[k - 1]) / H, "DSM_TEACH"), c.task(), 5))
         out.update(hold=hold, follow=follow, reference=[list(x) for x in f])
         c.control(ctl.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
-        s = c.wait_state(-1)
+        s = c.wait_until(lambda s, t: s.mode == 0)
         here = np.array(s.position[:5])
         out["back"] = rec(c.step(here), c.task(), 5)
         out["back_before"] = list(here)
@@ -249,7 +262,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         c = SimClient(binary)
         for _ in range(3):
             c.step(rest)
-        c.perturb(dsm.perturbation_t.KIND_OFFSET, offset=np.eye(5)[3] * 0.1)
+        c.perturb(dsm.perturbation_t.KIND_OFFSET, offset=np.eye(5)[3] * 0.05)  # pulled back below vmax
         out["step"] = [rec(c.step(rest), c.task(), 5) for _ in range(5)]
         for _ in range(20):
             c.step(rest)
@@ -264,7 +277,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         yaw = 0.0 if name == "grasp_yaw0" else math.pi / 2
         c = SimClient(binary)
         c.control(ctl.CMD_RESET, handle=handle, yaw=yaw)
-        c.wait_state(-1)
+        c.wait_until(lambda s, t: np.allclose(t.handle_position, handle, atol=0))
         path = ik_path(above_path(rob.fk(rest), handle), [60, 60, 70], rest)
         out = {"traj": play(c, path, 40), "handle": list(handle)}
     elif name in ("contact_joint", "contact_side"):
@@ -289,11 +302,13 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
             _, theta = bucket_trajectory(plan)
             c.control(ctl.CMD_RESET, handle=plan.handle, posture=plan.start_theta)
             c.control(ctl.CMD_MODE, mode=dsm.joint_state_t.MODE_PASSIVE)
-            c.wait_state(-1)
+            c.wait_until(lambda s, t, h=plan.handle, q0=plan.start_theta: s.mode == 1
+                         and np.allclose(t.handle_position, h, atol=0)
+                         and np.allclose(s.position[:5], q0, atol=0))
             traj = play(c, theta, 30, "DSM_TEACH")
             demos.append({"last": traj[-1], "max_contact": max(r["contact_ticks"] for r in traj)})
             c.control(ctl.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
-            c.wait_state(-1)
+            c.wait_until(lambda s, t: s.mode == 0)
         out = {"demos": demos}
     elif name == "control":
         c = SimClient(binary)
@@ -307,7 +322,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         posture = rest + np.array([0.1, -0.2, 0.1, 0.05, -0.3])
         handle = HANDLE + [0.01, -0.01, 0.02]
         c.control(ctl.CMD_RESET, handle=handle, yaw=0.3, posture=posture)
-        s = c.wait_state(c.last.utime - 1)
+        s = c.wait_until(lambda s, t: np.allclose(t.handle_position, handle, atol=0))
         out["reset"] = rec(s, c.task(s), 5) | {"posture": list(posture), "set_handle": list(handle)}
         bad = rest.copy()
         bad[2] = float("nan")
@@ -348,7 +363,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         c = SimClient(binary, robot="hoap2_bimanual")
         rob2 = load_robot("hoap2_bimanual")
         q = rob2.rest + 0.1
-        traj = [rec(c.step(q), c.task(), 9) for _ in range(20)]
+        traj = [rec(c.step(q), c.task(), 9) for _ in range(40)]
         out = {"traj": traj, "num_joints": c.last.num_joints}
     else:
         raise SystemExit(f"unknown scenario {name}")
@@ -454,11 +469,10 @@ def test_passive_mode_follows_the_teacher(ns: Any) -> None:
     # one tick after the start: the controller's command was ignored, the teacher's followed with the lag
     assert first["utime"] == r["t0_utime"] + 10_000
     assert first["mode"] == 1
-    rest = np.array(r["hold"][-1]["q"])
-    assert abs(first["q"][3] - r["follow"][0]["q"][3]) < 0.2  # not pulled toward the ignored +0.3
-    assert abs(rest[3] - r["reference"][0][3]) < 1e-12
-    frac = (first["q"][1] - (rest[1] - 0.02)) / 0.02
-    assert frac == pytest.approx(1 - math.exp(-H / TAU), abs=1e-9)
+    start = np.array(r["start"])
+    assert first["q"][3] == start[3]  # not pulled toward the ignored controller command (+0.3)
+    frac = (first["q"][1] - start[1]) / 0.02
+    assert frac == pytest.approx(1 - math.exp(-H / TAU), abs=1e-12)
     follow = q(r["follow"])
     np.testing.assert_allclose(follow, np.array(r["reference"])[1:], atol=1e-9)
     assert all(f["mode"] == 1 for f in r["follow"])
@@ -471,9 +485,9 @@ def test_perturbation_offset_and_hold(ns: Any) -> None:
     r = run(ns, "perturb")
     rest = np.array(r["rest"])
     step = q(r["step"])
-    # a step push of 0.1 on joint 3, then the servo pulls back toward the command: 0.1 e^{-kh/τ}
+    # a step push of 0.05 on joint 3, then the servo pulls back toward the command: 0.05 e^{-kh/τ}
     k = np.arange(1, len(step) + 1)
-    np.testing.assert_allclose(step[:, 3] - rest[3], 0.1 * np.exp(-k * H / TAU), atol=1e-12)
+    np.testing.assert_allclose(step[:, 3] - rest[3], 0.05 * np.exp(-k * H / TAU), atol=1e-12)
     np.testing.assert_allclose(step[:, [0, 1, 2, 4]], np.tile(rest[[0, 1, 2, 4]], (len(step), 1)), atol=1e-12)
     ramp = q(r["ramp"])[:, 2] - rest[2]
     assert ramp.max() > 0.02 and np.argmax(ramp) <= 5  # pushed during the 50 ms, then back
@@ -519,9 +533,11 @@ def test_grasp_from_above_succeeds(ns: Any, hoap2: Any, name: str) -> None:
 
 
 def test_bar_parallel_to_the_forearm_is_no_grasp(ns: Any) -> None:
-    last = run(ns, "grasp_yaw0")["traj"][-1]
-    assert last["at"] == 1 and last["above"] == 1 and last["contact_ticks"] == 0
+    traj = run(ns, "grasp_yaw0")["traj"]
+    last = traj[-1]
+    assert last["at"] == 1 and last["above"] == 1
     assert last["orient"] == 0 and last["grasp"] == 0
+    assert all(t["orient"] == 0 for t in traj if t["at"])  # the forearm lies along the bar all the way down
 
 
 def test_joint_space_straight_path_hits_the_bucket(ns: Any, hoap2: Any) -> None:

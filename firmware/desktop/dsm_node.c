@@ -486,7 +486,10 @@ static int node_tick(node *nd, int64_t now) {
 
     if (seq == nd->stepped_seq) {
         if (nd->opt.lockstep) return 0; /* nothing new to answer */
-        publish_command(nd, nd->answered_utime); /* real time: no new state this tick, repeat */
+        /* real time, no new state this tick: the last command again, without its velocity feed-forward
+         * (a servo that replays a (position, velocity) segment would otherwise step back by one tick) */
+        for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
+        publish_command(nd, nd->answered_utime);
         publish_status(nd);
         return 1;
     }

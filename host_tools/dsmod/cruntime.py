@@ -584,9 +584,18 @@ class CController:
 
 # ---- reproduce hook ----------------------------------------------------------------------------------
 def _model_blob(model: Model, robot: Robot | None, real: str, gamma0: float, modulation: str | None) -> bytes:
+    """The blob the C engine runs: the reference controller's defaults for everything the factory call
+    does not give, so that engine="c" and engine="python" run the same numbers."""
+    from . import controller as ref
+
     if robot is not None and robot is not model.robot:
         model = dataclasses.replace(model, robot=robot)
-    return to_blob(model, real=real, gamma0=gamma0, modulation=modulation)  # type: ignore[arg-type]
+    ik_kw = {
+        "ik_iters": getattr(ref, "DEFAULT_IK_ITERS", 40),
+        "ik_mu": getattr(ref, "DEFAULT_IK_MU", 1e-4),
+        "ik_damping": getattr(ref, "DEFAULT_IK_DAMPING", 1e-3),
+    }
+    return to_blob(model, real=real, gamma0=gamma0, modulation=modulation, **ik_kw)  # type: ignore[arg-type]
 
 
 def _factory(real: str) -> Any:

@@ -27,6 +27,15 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .controller import (
+    DEFAULT_ALPHA,
+    DEFAULT_BETA,
+    DEFAULT_GAMMA0,
+    DEFAULT_IK_DAMPING,
+    DEFAULT_IK_ITERS,
+    DEFAULT_IK_MU,
+    DEFAULT_T_REF,
+)
 from .model import MODULATIONS, Model
 
 __all__ = [
@@ -173,13 +182,13 @@ def _real_arg(real: str) -> int:
 def to_blob(
     model: Model,
     real: Real = "f64",
-    alpha: float = 0.08,
-    beta: float = 0.02,
-    t_ref: float = 100,
-    gamma0: float = 2.0,
-    ik_iters: int = 40,
-    ik_mu: float = 1e-4,
-    ik_damping: float = 1e-3,
+    alpha: float = DEFAULT_ALPHA,
+    beta: float = DEFAULT_BETA,
+    t_ref: float = DEFAULT_T_REF,
+    gamma0: float = DEFAULT_GAMMA0,
+    ik_iters: int = DEFAULT_IK_ITERS,
+    ik_mu: float = DEFAULT_IK_MU,
+    ik_damping: float = DEFAULT_IK_DAMPING,
     modulation: str | None = None,
     variance: str | None = None,
 ) -> bytes:

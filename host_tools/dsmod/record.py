@@ -36,10 +36,10 @@ from .sim import (
     BOOT_TIMEOUT_S,
     CHANNELS,
     DEFAULT_BUCKET_YAW,
-    REPO,
     Children,
     SimError,
     _lcm_logger,
+    _pythonpath,
     _signals_raise,
     _sim_options,
     find_binary,
@@ -107,7 +107,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
 
     def marker(event: int, index: int) -> None:
         mk = dsm.demo_marker_t()
-        mk.utime = int(time.time() * 1e6)
+        mk.utime = int(latest["state"].utime)  # the joint server's clock: the log content is reproducible
         mk.event = event
         mk.index = index
         lc.publish(ch["marker"], mk.encode())
@@ -204,7 +204,8 @@ def record_demos(
             "lockstep": lockstep, "handle": list(handle) if handle is not None else None,
             "bucket_yaw": float(bucket_yaw), "lcm_url": lcm_url, "out_log": str(out_path),
             "sim_argv": [str(find_binary("hoap2_sim", sim_bin)),
-                         *_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)],
+                         *_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)]
+            + (["--utime-base", "0"] if lockstep else []),
             "logger_argv": [_lcm_logger(), "-f", "-q", "-c", LOG_CHANNELS, str(partial)]
             + (["-l", lcm_url] if lcm_url else []),
         }
@@ -214,7 +215,7 @@ def record_demos(
         spec_path.write_text(json.dumps(spec))
         if not netns.inside():
             env = dict(os.environ)
-            env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
+            env["PYTHONPATH"] = _pythonpath(env)
             try:
                 r = netns.run([sys.executable, "-m", "dsmod.record", "--inside", str(spec_path)], env=env,
                               timeout=timeout_s, capture_output=True)

@@ -244,8 +244,9 @@ _BINARIES = {
 
 
 def find_binary(name: str, explicit: str | os.PathLike[str] | None = None) -> Path:
-    """Locate ``dsm_node`` or ``hoap2_sim``: the explicit path, $DSMOD_NODE / $DSMOD_HOAP2_SIM, the
-    double-precision host build (build/host, then any other build/*), then PATH."""
+    """Locate ``dsm_node`` or ``hoap2_sim``: the explicit path, $DSMOD_NODE / $DSMOD_HOAP2_SIM,
+    $DSM_BUILD_DIR, the double-precision host build (build/host, then other build/* except host-float),
+    then PATH."""
     env, rel = _BINARIES[name]
     cands: list[Path] = []
     if explicit:
@@ -253,6 +254,8 @@ def find_binary(name: str, explicit: str | os.PathLike[str] | None = None) -> Pa
     elif os.environ.get(env):
         cands.append(Path(os.environ[env]))
     else:
+        if os.environ.get("DSM_BUILD_DIR"):
+            cands.append(Path(os.environ["DSM_BUILD_DIR"]) / rel)
         build = REPO / "build"
         cands.append(build / "host" / rel)
         if build.is_dir():
@@ -517,7 +520,8 @@ class _Loop:
                 self.restarted = True
                 return  # the command is lost with the joint server, as it would be
             self.lc.publish(self.ch["command"], data)
-        elif not self.gate and self.restart_at is not None and not self.restarted and self.commands >= self.restart_at:
+        elif (not self.gate and self.restart_at is not None and not self.restarted
+              and self.commands >= self.restart_at):
             self.restart_pending = True
             self.restarted = True
 
@@ -584,6 +588,7 @@ class _Loop:
     def _restart_sim(self) -> None:
         """Fault injection: the joint server dies; after a gap a new one starts where the arm was."""
         self.restart_pending = False
+        kill_tick = self.commands
         posture = list(self.last_state.position[: self.robot.n_joints]) if self.last_state else None
         if self.last_task is not None:
             self.contact_before_restart = int(self.last_task.contact_ticks)
@@ -592,7 +597,7 @@ class _Loop:
         t_end = time.monotonic() + self.restart_gap
         while time.monotonic() < t_end:  # keep listening: the node holds meanwhile
             self.lc.handle_timeout(20)
-        self.notes.append(f"joint server restarted at tick {self.commands}")
+        self.notes.append(f"joint server killed at tick {kill_tick}, restarted {self.restart_gap:g} s later")
         self.children.start("hoap2_sim", self.spec["sim_argv"])
         n_before = self.state_msgs
         self.wait_for(lambda: self.state_msgs > n_before, BOOT_TIMEOUT_S, "restarted joint server",
@@ -652,9 +657,11 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
                     ok = ok and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < 1e-6
                 return ok
 
+            # once: the joint server is up and subscribed (its state arrived), and a reset that arrived late
+            # must never hit a running movement
             loop.send_control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
-            loop.wait_for(reset_done, BOOT_TIMEOUT_S, "the scene reset", watch,
-                          poke=lambda: loop.send_control(dsm.sim_control_t.CMD_RESET, handle, posture))
+            loop.send_control(dsm.sim_control_t.CMD_RESET, handle, posture)
+            loop.wait_for(reset_done, BOOT_TIMEOUT_S, "the scene reset", watch)
         loop.mark_started()
         loop.send_goal(spec["handle"], start=True)
         max_ticks = int(spec["max_ticks"])
@@ -761,7 +768,7 @@ def run_sim(
     record: bool = False,
     stop_on_grasp: bool = True,
     restart_sim_at: int | None = None,
-    restart_gap_s: float = 0.5,
+    restart_gap_s: float | None = None,
     node_bin: str | os.PathLike[str] | None = None,
     sim_bin: str | os.PathLike[str] | None = None,
     sim_args: Sequence[str] = (),
@@ -780,7 +787,8 @@ def run_sim(
     posture. ``gamma0`` None keeps the blob's (0 = no modulation). ``perturb``, ``switch``: schedules
     (objects or the CLI strings). ``record=True`` fills ``trace`` with every joint state and node command
     of the movement, the task and controller status. ``restart_sim_at``: fault injection, the joint server
-    is killed at that tick and restarted ``restart_gap_s`` later where the arm was.
+    is killed at that tick and restarted ``restart_gap_s`` later (default three node timeouts) where the arm
+    was.
     """
     t_start = time.monotonic()
     robot = load_robot("hoap2")
@@ -826,7 +834,10 @@ def run_sim(
                      "--channel-command", ch["gate"] if gate_on else ch["command"],
                      "--channel-status", ch["status"], "--period-ms", f"{period:.17g}"]
         # lockstep: a generous timeout, so that a slow machine never holds spuriously
-        node_argv += ["--timeout-ms", f"{timeout_ms if timeout_ms is not None else (1000 if lockstep else 100):g}"]
+        node_timeout_ms = float(timeout_ms if timeout_ms is not None else (1000 if lockstep else 100))
+        node_argv += ["--timeout-ms", f"{node_timeout_ms:g}"]
+        if restart_gap_s is None:
+            restart_gap_s = 3.0 * node_timeout_ms / 1000.0  # long enough for the node to hold
         if gamma0 is not None:
             node_argv += ["--gamma0", f"{float(gamma0):.17g}"]
         if modulation is not None:
@@ -839,7 +850,8 @@ def run_sim(
             node_argv += ["--lcm-url", lcm_url]
         sim_argv: list[str] = []
         if with_sim:
-            sim_argv = [str(find_binary("hoap2_sim", sim_bin)), *_sim_options(robot, period, lockstep, lcm_url),
+            sim_argv = [str(find_binary("hoap2_sim", sim_bin)),
+                        *_sim_options(robot, period, lockstep, lcm_url),
                         *sim_args]
         logger_argv: list[str] = []
         if log is not None:
@@ -854,7 +866,8 @@ def run_sim(
             "perturb": [{"tick": p.tick, "offsets": {str(k): v for k, v in p.offsets.items()},
                          "duration_s": p.duration_s} for p in perturbs],
             "switch": [{"tick": s.tick, "x": list(s.x)} for s in switches],
-            "record": record, "stop_on_grasp": stop_on_grasp, "restart_sim_at": restart_sim_at, "restart_gap_s": restart_gap_s,
+            "record": record, "stop_on_grasp": stop_on_grasp, "restart_sim_at": restart_sim_at,
+            "restart_gap_s": restart_gap_s,
             "node_argv": node_argv, "sim_argv": sim_argv, "logger_argv": logger_argv, "log": log is not None,
             "with_sim": with_sim, "lcm_url": lcm_url, "quiet": quiet, "wall_limit_s": wall_limit_s,
         }
@@ -865,7 +878,7 @@ def run_sim(
         if network == "netns" and not netns.inside():
             argv = [sys.executable, "-m", "dsmod.sim", "--inside", str(spec_path)]
             env = dict(os.environ)
-            env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
+            env["PYTHONPATH"] = _pythonpath(env)
             try:
                 r = netns.run(argv, env=env, timeout=timeout_s, capture_output=True)
             except subprocess.TimeoutExpired:
@@ -881,6 +894,11 @@ def run_sim(
     if json_path is not None:
         Path(json_path).write_text(json.dumps(result.to_dict(with_trace=record), indent=1) + "\n")
     return result
+
+
+def _pythonpath(env: dict[str, str]) -> str:
+    """PYTHONPATH for the re-executed orchestrator: this package first."""
+    return os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
 
 
 def _scalars_offset(blob: bytes) -> int:
@@ -950,16 +968,19 @@ def add_sim_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run_sim_cli(args: argparse.Namespace) -> int:
     robot = load_robot("hoap2")
     handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
-    posture = parse_vector(args.start_posture, robot.n_joints, "--start-posture") if args.start_posture else None
+    posture = (parse_vector(args.start_posture, robot.n_joints, "--start-posture")
+               if args.start_posture else None)
     perturbs = [parse_perturb(s, robot) for s in args.perturb]
     switches = [parse_switch(s) for s in args.switch]
     with_sim = args.network == "netns" or args.with_sim
     res = run_sim(
         blob=args.blob, model=args.model, demos=args.demos, n_components=args.components, handle=handle,
-        bucket_yaw=args.bucket_yaw, start_posture=posture, gamma0=args.gamma0, modulation=args.modulation, perturb=perturbs,
+        bucket_yaw=args.bucket_yaw, start_posture=posture, gamma0=args.gamma0, modulation=args.modulation,
+        perturb=perturbs,
         switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks, timeout_ms=args.timeout_ms,
         network=args.network, with_sim=with_sim, lcm_url=args.lcm_url, json_path=args.json_path,
-        log=args.log, record=args.record, stop_on_grasp=args.stop_on_grasp, node_bin=args.node_bin, sim_bin=args.sim_bin,
+        log=args.log, record=args.record, stop_on_grasp=args.stop_on_grasp, node_bin=args.node_bin,
+        sim_bin=args.sim_bin,
         quiet=not args.verbose,
     )
     print(res.summary())

@@ -40,8 +40,12 @@ Eigen::Vector3d BucketScene::bar_closest(const Eigen::Vector3d& c) const {
   return p_.handle + s * d;
 }
 
-double BucketScene::sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t slot) {
+double BucketScene::sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t slot, bool with_bar) {
   double pen = std::max(radius - body_distance(c), 0.0);
+  if (!with_bar) {
+    touch_[slot] = 0;
+    return pen;
+  }
   const Eigen::Vector3d k = bar_closest(c);
   const double dist = (c - k).norm();
   const double bar_pen = radius + p_.handle_radius - dist;
@@ -81,11 +85,13 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
   double pen = 0.0;
   for (std::size_t l = 0; l < limbs.size(); ++l) {
     const LimbPose& limb = limbs[l];
-    pen = std::max(pen, sphere_contact(limb.tip, p_.hand_radius, l * per_limb));
+    pen = std::max(pen, sphere_contact(limb.tip, p_.hand_radius, l * per_limb, true));
     for (int k = 0; k <= p_.forearm_samples; ++k) {
       const double a = p_.forearm_samples > 0 ? static_cast<double>(k) / p_.forearm_samples : 1.0;
       const Eigen::Vector3d c = limb.elbow + a * (limb.tip - limb.elbow);
-      pen = std::max(pen, sphere_contact(c, p_.forearm_radius, l * per_limb + 1 + static_cast<std::size_t>(k)));
+      const bool forearm_proper = (limb.tip - c).norm() >= p_.hand_length;
+      pen = std::max(pen, sphere_contact(c, p_.forearm_radius, l * per_limb + 1 + static_cast<std::size_t>(k),
+                                         forearm_proper));
     }
   }
   if (pen > 0.0) {

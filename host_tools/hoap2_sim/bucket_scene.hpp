@@ -10,7 +10,8 @@
 // A sphere is in contact with the body when it penetrates the cylinder volume below the rim. A sphere that
 // starts touching the bar capsule is classified at first touch by the contact normal: from above (normal
 // within `top_touch_deg` of +z) it is the hand closing on the bar, not a contact; from the side or below
-// it is a contact as long as the touch lasts.
+// it is a contact as long as the touch lasts. Forearm samples within `hand_length` of the tip are the hand
+// itself (palm and fingers close around the bar): for the bar they are represented by the hand sphere.
 //
 // Grasp (limb 0 only). at_handle: |tip − h| ≤ grasp_radius. from_above: evaluated when the tip enters
 // that sphere, over the last `approach_length` of hand path (arc length) ending at the entry point: every
@@ -39,6 +40,7 @@ struct SceneParams {
   double hand_radius = 0.01;
   double forearm_radius = 0.01;
   int forearm_samples = 10;
+  double hand_length = 0.03;  // the distal part of the forearm segment that is the hand (palm, fingers)
   double top_touch_deg = 45.0;
   double grasp_radius = 0.015;
   double approach_length = 0.03;
@@ -91,7 +93,7 @@ class BucketScene {
     Eigen::Vector3d x;
     double s;  // arc length from the reset
   };
-  double sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t touch_slot);
+  double sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t touch_slot, bool with_bar);
   bool approach_from_above() const;
   bool orientation_ok(const Eigen::Matrix3d& r) const;
 

@@ -61,7 +61,7 @@ Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
   --handle x,y,z          handle position, chest frame (default 0.10,0.12,-0.03)
   --bucket-yaw RAD        direction of the handle bar about z (default pi/2: bar along y)
   --bucket-radius M  --rim-drop M  --bucket-height M  --handle-length M  --handle-radius M
-  --hand-radius M  --forearm-radius M  --grasp-radius M  --approach-length M  --approach-descent M
+  --hand-radius M  --hand-length M  --forearm-radius M  --grasp-radius M  --approach-length M  --approach-descent M
   --min-bar-angle DEG  --max-elevation DEG   grasp orientation tolerances (default 60, 20)
   -h, --help
 )";
@@ -113,6 +113,7 @@ Options parse_options(int argc, char** argv) {
       {"--handle-length", [&](auto& k, auto& v) { o.scene.handle_length = positive(k, v); }},
       {"--handle-radius", [&](auto& k, auto& v) { o.scene.handle_radius = positive(k, v); }},
       {"--hand-radius", [&](auto& k, auto& v) { o.scene.hand_radius = positive(k, v); }},
+      {"--hand-length", [&](auto& k, auto& v) { o.scene.hand_length = to_double(k, v); }},
       {"--forearm-radius", [&](auto& k, auto& v) { o.scene.forearm_radius = positive(k, v); }},
       {"--grasp-radius", [&](auto& k, auto& v) { o.scene.grasp_radius = positive(k, v); }},
       {"--approach-length", [&](auto& k, auto& v) { o.scene.approach_length = positive(k, v); }},

@@ -1,0 +1,695 @@
+"""dsmod benchmarks (issue 5, "Benchmarks"): one run, every comparison side by side, written to RESULTS.md.
+
+Run it with ``bash bench/run.sh`` (which unsets OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE for this command only and
+calls ``python bench/bench.py``). Sections:
+
+- ``tick``: the controller tick of a Hoap2 5-DOF model with K = 8 trained from data/demos/hoap2_reach: the C
+  runtime (double and float, -O2, bench/tick_bench.c compiled against firmware/src) in median ns per tick and
+  callgrind instructions per tick; the Python reference tick (dsmod.Controller.step); one GMR query of the
+  ``gmr`` package on the same mixture; the ratios.
+- ``scaling``: callgrind instructions per tick against K = 2, 4, 8, 16 and n = 5, 9, 16 joints (synthetic
+  models; a 16-joint chain robot written to a temporary description file), with a linear fit in K.
+- ``m4``: the Cortex-M4F build (cmake preset cortex-m4, built into build/bench/cortex-m4): flash and static
+  RAM of the board image, text of the runtime's objects, worst tick stack from -fstack-usage and the call
+  graph, and the instructions of one dsm_controller_step counted under QEMU by single-stepping it through
+  QEMU's gdb stub (bench/m4count.py, a minimal gdb remote-protocol client).
+- ``training``: dsmod's MAP-EM against scikit-learn's GaussianMixture and the gmr package's EM on the same
+  rows, same K, same initialisation, equivalent tolerance: wall time and final mean log-likelihood.
+- ``lcm``: the LCM loop (hoap2_sim --realtime + dsm_node) at 500 Hz for 30 s in a private network namespace
+  (bench/lcm_loop.py): deadline misses, tick jitter, command latency.
+
+``--smoke`` runs everything tiny (for tests/test_bench_smoke.py); ``--only a,b`` runs some sections.
+No number here is asserted against a target by a test: targets are only reported (met / missed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+BENCH = Path(__file__).resolve().parent
+REPO = BENCH.parent
+BUILD = REPO / "build" / "bench"
+FIRMWARE = REPO / "firmware"
+DEMOS = REPO / "data" / "demos" / "hoap2_reach"
+PY = Path(sys.executable)
+C_FLAGS = ["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
+           "-Wvla", "-Wpedantic"]
+SECTIONS = ("tick", "scaling", "m4", "training", "lcm")
+
+# targets of issue 5 (reported, never asserted)
+TARGET_INSTR_F64 = 3000
+TARGET_RUNTIME_TEXT = 12 * 1024
+TARGET_IMAGE_FLASH = 32 * 1024
+TARGET_STATIC_RAM = 8 * 1024
+TARGET_TICK_STACK = 1024
+TARGET_M4_INSTR = 4000
+TARGET_JITTER_P99_US = 200.0
+
+
+def log(msg: str) -> None:
+    print(f"[bench] {msg}", file=sys.stderr, flush=True)
+
+
+def run(argv: Sequence[str | os.PathLike[str]], timeout: float = 600, env: dict[str, str] | None = None,
+        cwd: Path | None = None) -> str:
+    """Run a command, return stdout; a failure raises RuntimeError with the command's last stderr line."""
+    r = subprocess.run([str(a) for a in argv], capture_output=True, text=True, timeout=timeout, env=env,
+                       cwd=cwd, check=False)
+    if r.returncode != 0:
+        tail = (r.stderr.strip().splitlines() or r.stdout.strip().splitlines() or ["(no output)"])[-1]
+        raise RuntimeError(f"{Path(str(argv[0])).name} exited with {r.returncode}: {tail}")
+    return r.stdout
+
+
+def verdict(value: float, target: float, lower_is_better: bool = True) -> str:
+    ok = value <= target if lower_is_better else value >= target
+    return "met" if ok else "**missed**"
+
+
+# ---- machine ---------------------------------------------------------------------------------------------
+def machine() -> dict[str, Any]:
+    cpu = "unknown"
+    with open("/proc/cpuinfo") as f:
+        for line in f:
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    mhz = None
+    with open("/proc/cpuinfo") as f:
+        for line in f:
+            if line.startswith("cpu MHz"):
+                mhz = float(line.split(":", 1)[1])
+                break
+
+    def version(argv: list[str]) -> str:
+        try:
+            out = subprocess.run(argv, capture_output=True, text=True, timeout=30, check=False)
+            return (out.stdout or out.stderr).strip().splitlines()[0]
+        except (OSError, IndexError, subprocess.TimeoutExpired):
+            return "not found"
+
+    info: dict[str, Any] = {
+        "cpu": cpu, "mhz": mhz, "cores": os.cpu_count(), "kernel": platform.release(),
+        "hypervisor": "yes" if "hypervisor" in Path("/proc/cpuinfo").read_text() else "no",
+        "gcc": version(["gcc", "--version"]),
+        "arm-none-eabi-gcc": version(["arm-none-eabi-gcc", "--version"]),
+        "valgrind": version(["valgrind", "--version"]),
+        "qemu": version(["qemu-system-arm", "--version"]),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "load": os.getloadavg(),
+        "openblas_env": {k: os.environ[k] for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE") if k in os.environ},
+    }
+    for mod in ("scipy", "sklearn", "gmr"):
+        try:
+            info[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 - a missing peer is reported, not fatal
+            info[mod] = "not installed"
+    try:
+        from threadpoolctl import threadpool_info
+
+        info["blas"] = [f"{p.get('internal_api')} {p.get('version')} {p.get('architecture')} "
+                        f"({p.get('num_threads')} threads)" for p in threadpool_info()
+                        if p.get("user_api") == "blas"]
+    except Exception:  # noqa: BLE001
+        info["blas"] = []
+    return info
+
+
+# ---- C drivers -------------------------------------------------------------------------------------------
+def build_tick_bench(real: str, out_dir: Path = BUILD) -> Path:
+    """Compile bench/tick_bench.c with the firmware sources at -O2 (f64: double, f32: DSM_REAL_FLOAT)."""
+    if real not in ("f64", "f32"):
+        raise ValueError(f"real must be f64 or f32, got {real!r}")
+    exe = out_dir / real / "tick_bench"
+    exe.parent.mkdir(parents=True, exist_ok=True)
+    srcs = sorted((FIRMWARE / "src").glob("*.c"))
+    defs = ["-DDSM_REAL_FLOAT=1"] if real == "f32" else []
+    run(["gcc", *C_FLAGS, *defs, f"-I{FIRMWARE / 'include'}", *srcs, BENCH / "tick_bench.c", "-lm", "-o", exe])
+    return exe
+
+
+def _json_line(out: str) -> dict[str, Any]:
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def tick_time(exe: Path, blob: Path, reps: int) -> dict[str, Any]:
+    return _json_line(run([exe, blob, "time", str(reps)]))
+
+
+def tick_count(exe: Path, blob: Path, reps: int, ticks: int | None = None) -> dict[str, Any]:
+    argv = [exe, blob, "count", str(reps)] + ([] if ticks is None else [str(ticks)])
+    return _json_line(run(argv))
+
+
+def _callgrind_total(argv: Sequence[str | os.PathLike[str]], toggle: str | None = None) -> int:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "cg.out"
+        cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}"]
+        if toggle:
+            cmd.append(f"--toggle-collect={toggle}")
+        run([*cmd, *argv])
+        m = re.search(r"^summary:\s*(\d+)", out.read_text(), re.M)
+        if not m:
+            raise RuntimeError("callgrind wrote no summary line")
+        return int(m.group(1))
+
+
+def callgrind_per_tick(exe: Path, blob: Path, reps: int = 2) -> dict[str, Any]:
+    """Instructions per tick: (a) the whole loop iteration, from the difference of two runs (REPS movements
+    of T+1 ticks, and the same with 0 ticks: start-up, load, reset and goal IK cancel) / ΔN; (b) inside
+    dsm_controller_step only (callgrind --toggle-collect, callees included)."""
+    info = tick_count(exe, blob, 1)
+    per = int(info["ticks_per_movement"])
+    full = _callgrind_total([exe, blob, "count", str(reps)])
+    none = _callgrind_total([exe, blob, "count", str(reps), "0"])
+    step = _callgrind_total([exe, blob, "count", str(reps)], toggle="dsm_controller_step")
+    ticks = reps * per
+    return {"whole": (full - none) / ticks, "step": step / ticks, "ticks": ticks, "reps": reps, "K": info["K"],
+            "n": info["n"], "m": info["m"]}
+
+
+# ---- models ----------------------------------------------------------------------------------------------
+def dsmod_cli(*args: str | os.PathLike[str]) -> str:
+    return run([PY, "-m", "dsmod.cli", *map(str, args)])
+
+
+def trained_model(work: Path, k: int = 8) -> tuple[Path, dict[str, Path]]:
+    """Train K components from data/demos/hoap2_reach and export f64/f32 blobs with ``dsmod export``."""
+    model = work / f"hoap2_K{k}.npz"
+    dsmod_cli("train", DEMOS, "-K", str(k), "--robot", "hoap2", "-o", model, "-q")
+    blobs = {}
+    for real in ("f64", "f32"):
+        blobs[real] = work / f"hoap2_K{k}_{real}.bin"
+        dsmod_cli("export", model, "-o", blobs[real], "--real", real)
+    return model, blobs
+
+
+def chain_robot_file(path: Path, n: int = 16) -> Path:
+    """An n-joint serial chain (axes y, z, x in turn, 5 cm links, one end-effector)."""
+    axes = ([0, 1, 0], [0, 0, 1], [1, 0, 0])
+    joints = [{"name": f"j{i}", "parent": i - 1, "translation": [0.05 if i else 0.0, 0.0, 0.0],
+               "axis": axes[i % 3], "lower": -2.0, "upper": 2.0, "vmax": 5.0} for i in range(n)]
+    rest = [0.3 * (-1) ** i for i in range(n)]
+    doc = {"format": "dsmod-robot-1", "source": "bench: synthetic chain",
+           "robots": {f"chain{n}": {"description": f"{n}-joint chain (benchmark)", "joints": joints,
+                                    "effectors": [{"name": "tip", "joint": n - 1, "tip": [0.05, 0, 0]}],
+                                    "rest": rest}}}
+    path.write_text(json.dumps(doc, indent=1))
+    return path
+
+
+def synthetic_model(robot: Any, k: int, T: int = 230, seed: int = 0) -> Any:
+    """A well-formed random model on [t, ẋ, θ̇]: K components spread over t, SPD covariances, start and
+    end postures near the rest posture (the tick's cost does not depend on the numbers, only on K, n, m)."""
+    from dsmod.model import Model
+
+    rng = np.random.default_rng(seed)
+    n, m = robot.n_joints, robot.m
+    th0 = robot.clamp(robot.rest + rng.normal(0, 0.1, n))
+    th1 = robot.clamp(th0 + rng.normal(0, 0.3, n))
+    start = np.concatenate([robot.fk(th0), th0])
+    end = np.concatenate([robot.fk(th1), th1])
+    d = m + n
+    D = 1 + d
+    means = np.zeros((k, D))
+    covs = np.zeros((k, D, D))
+    for i in range(k):
+        means[i, 0] = (i + 0.5) * T / k
+        means[i, 1:] = (end - start) / T * (1 + rng.normal(0, 0.3, d))
+        a = rng.normal(0, 1, (D, D)) * np.r_[T / k / 2, np.full(d, 1e-3)][:, None]
+        covs[i] = a @ a.T + np.diag(np.r_[(T / k / 4) ** 2, np.full(d, 1e-8)])
+    priors = rng.dirichlet(np.full(k, 5.0))
+    var_data = np.full(d, 1e-5) * (1 + rng.random(d))
+    return Model(priors=priors, means=means, covs=covs, n_steps=T, m=m, n=n, start=start, end=end,
+                 var_data=var_data, robot=robot)
+
+
+# ---- section: tick ---------------------------------------------------------------------------------------
+def python_tick(model_path: Path, reps: int) -> dict[str, Any]:
+    """dsmod.Controller.step in closed loop (ideal plant), same goal as tick_bench.c; median ns per tick."""
+    from dsmod.controller import Controller
+    from dsmod.model import Model
+
+    model = Model.load(model_path)
+    c = Controller(model)
+    goal = model.end[: model.m] + np.array([0.01, -0.01, 0.005])
+    times: list[float] = []
+    theta = None
+    for r in range(reps + 1):
+        c.reset()
+        c.set_goal(x=goal)
+        theta = c.last_command.copy()
+        for _ in range(model.n_steps + 1):
+            t0 = time.perf_counter_ns()
+            theta, _ = c.step(theta)
+            t1 = time.perf_counter_ns()
+            if r:  # the first movement is the warm-up
+                times.append(t1 - t0)
+    return {"median_ns": statistics.median(times), "p90_ns": float(np.percentile(times, 90)),
+            "ticks": len(times), "theta": [float(v) for v in np.asarray(theta)],
+            "g2": [float(v) for v in c.g2]}
+
+
+def gmr_queries(model_path: Path, calls: int) -> dict[str, Any]:
+    """One GMR query (input t → mean of the outputs) of the ``gmr`` package on the model's mixture, against
+    dsmod's own vectorised GMR (mean and variance) at the same τ; median ns per query."""
+    import gmr as gmr_pkg
+    from dsmod.model import Model
+
+    model = Model.load(model_path)
+    g = gmr_pkg.GMM(n_components=model.n_components, priors=model.priors, means=model.means,
+                    covariances=model.covs)
+    taus = np.linspace(0, model.n_steps, calls)
+    idx = np.array([0])
+    t_pred, t_cond, t_dsmod, diff = [], [], [], 0.0
+    for tau in taus:
+        x = np.array([[tau]])
+        t0 = time.perf_counter_ns()
+        mean = g.predict(idx, x)
+        t1 = time.perf_counter_ns()
+        g.condition(idx, np.array([tau]))
+        t2 = time.perf_counter_ns()
+        ours = model.gmr(float(tau))
+        t3 = time.perf_counter_ns()
+        t_pred.append(t1 - t0)
+        t_cond.append(t2 - t1)
+        t_dsmod.append(t3 - t2)
+        scale = np.max(np.abs(ours.mean[0])) + 1e-300
+        diff = max(diff, float(np.max(np.abs(mean[0] - ours.mean[0])) / scale))
+    return {"predict_ns": statistics.median(t_pred), "condition_ns": statistics.median(t_cond),
+            "dsmod_gmr_ns": statistics.median(t_dsmod), "max_rel_diff_mean": diff, "calls": calls}
+
+
+def section_tick(work: Path, smoke: bool) -> dict[str, Any]:
+    model, blobs = trained_model(work, 8)
+    res: dict[str, Any] = {"model": "hoap2 5-DOF (m = 3), K = 8, trained from data/demos/hoap2_reach"}
+    for real in ("f64", "f32"):
+        exe = build_tick_bench(real)
+        log(f"tick: C {real} timing")
+        res[f"c_{real}_time"] = tick_time(exe, blobs[real], 3 if smoke else 300)
+        log(f"tick: C {real} callgrind")
+        res[f"c_{real}_instr"] = callgrind_per_tick(exe, blobs[real], 1 if smoke else 2)
+    log("tick: Python reference")
+    res["python"] = python_tick(model, 1 if smoke else 10)
+    log("tick: gmr package")
+    res["gmr"] = gmr_queries(model, 20 if smoke else 2000)
+    res["T"] = res["c_f64_time"]["T"]
+    # the C driver and the Python reference ran the same closed loop: their last commands agree
+    c64 = res["c_f64_time"]
+    res["c_vs_python_max_abs"] = float(np.max(np.abs(np.asarray(c64["theta"]) - np.asarray(res["python"]["theta"]))))
+    res["c_vs_python_g2"] = float(np.max(np.abs(np.asarray(c64["g2"]) - np.asarray(res["python"]["g2"]))))
+    return res
+
+
+def render_tick(r: dict[str, Any]) -> list[str]:
+    f64t, f32t = r["c_f64_time"], r["c_f32_time"]
+    f64i, f32i = r["c_f64_instr"], r["c_f32_instr"]
+    c64 = f64t["median_ns"]
+    py, gq = r["python"], r["gmr"]
+    rows = [
+        ("C double (-O2), dsm_controller_step", c64, f64i["whole"], f64i["step"]),
+        ("C float (-O2), dsm_controller_step", f32t["median_ns"], f32i["whole"], f32i["step"]),
+        ("Python reference, dsmod.Controller.step", py["median_ns"], None, None),
+        ("gmr package: one GMM.predict query (mean only)", gq["predict_ns"], None, None),
+        ("gmr package: one GMM.condition (conditional GMM)", gq["condition_ns"], None, None),
+        ("dsmod.gmr at one τ (Python, mean + variance)", gq["dsmod_gmr_ns"], None, None),
+    ]
+    out = [
+        f"Model: {r['model']}; T = {r['T']} ticks; closed loop with the ideal plant (θ*ₖ₊₁ = θ_cmd,k), task "
+        "goal = mean demonstrated end + (1, −1, 0.5) cm (goal IK at each reset, outside the tick).",
+        "",
+        "| what | median ns / tick (or query) | × C double | callgrind instr / whole tick | "
+        "instr / dsm_controller_step |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, ns, whole, step in rows:
+        w = f"{whole:,.0f}" if whole is not None else "–"
+        s = f"{step:,.0f}" if step is not None else "–"
+        out.append(f"| {name} | {ns:,.0f} | {ns / c64:,.2f} | {w} | {s} |")
+    out += [
+        "",
+        f"- C timing: median over {f64t['reps']} movements of the mean ns per tick (no clock read inside a "
+        f"movement); p10–p90 double {f64t['p10_ns']:.0f}–{f64t['p90_ns']:.0f} ns, float "
+        f"{f32t['p10_ns']:.0f}–{f32t['p90_ns']:.0f} ns. Single ticks (clock read of ≈{f64t['clock_ns']:.0f} ns "
+        f"included): double p50 {f64t['tick_p50_ns']:.0f} / p99 {f64t['tick_p99_ns']:.0f} / max "
+        f"{f64t['tick_max_ns']:.0f} ns.",
+        f"- Instructions: *whole tick* = (callgrind total of {f64i['reps']} movements − the "
+        "same run with 0 ticks) / ticks, i.e. the tick plus the driver's plant copy, without start-up, "
+        "blob load, reset and goal IK; *dsm_controller_step* = callgrind `--toggle-collect=dsm_controller_step` "
+        "(callees, libm included) / ticks.",
+        f"- Target C double ≤ {TARGET_INSTR_F64:,} instructions per whole tick: {f64i['whole']:,.0f} — "
+        f"{verdict(f64i['whole'], TARGET_INSTR_F64)}.",
+        f"- Ratios: Python reference / C double = {py['median_ns'] / c64:,.0f}×; one gmr-package query / one "
+        f"whole C double tick = {gq['predict_ns'] / c64:,.0f}×; C float / C double time = "
+        f"{f32t['median_ns'] / c64:.2f}, instructions {f32i['whole'] / f64i['whole']:.2f}.",
+        f"- Cross-checks: the gmr package's conditional mean agrees with dsmod's GMR to "
+        f"{gq['max_rel_diff_mean']:.1e} (relative, {gq['calls']} τ); after the same closed-loop movement "
+        f"the C double driver's last command differs from the Python reference's by "
+        f"{r['c_vs_python_max_abs']:.1e} rad, and the goal g2 = [x; IK(x)] that each computed at reset by "
+        f"{r['c_vs_python_g2']:.1e} (a difference of the goal IK, dsm_ik against dsmod.controller.ik, "
+        "carries into the command; it is reported here, the parity tests own it).",
+    ]
+    return out
+
+
+# ---- section: scaling ------------------------------------------------------------------------------------
+def section_scaling(work: Path, smoke: bool) -> dict[str, Any]:
+    from dsmod.export import to_blob
+    from dsmod.robot import load_robot
+
+    exe = build_tick_bench("f64")
+    chain = chain_robot_file(work / "chain16.json", 16)
+    robots = {5: load_robot("hoap2"), 9: load_robot("hoap2_bimanual"), 16: load_robot("chain16", chain)}
+    ks = (2, 8) if smoke else (2, 4, 8, 16)
+    joints = (5,) if smoke else (5, 9, 16)
+    T = 40 if smoke else 230
+    table: dict[int, dict[int, float]] = {}
+    m_of: dict[int, int] = {}
+    for n in joints:
+        rob = robots[n]
+        m_of[n] = rob.m
+        table[n] = {}
+        for k in ks:
+            blob = work / f"scale_n{n}_K{k}.bin"
+            blob.write_bytes(to_blob(synthetic_model(rob, k, T=T, seed=k * 100 + n), real="f64"))
+            log(f"scaling: n={n} K={k}")
+            table[n][k] = callgrind_per_tick(exe, blob, 1)["whole"]
+    fits = {}
+    for n in joints:
+        x = np.array(ks, dtype=float)
+        y = np.array([table[n][k] for k in ks])
+        slope, icpt = np.polyfit(x, y, 1)
+        pred = slope * x + icpt
+        ss_res = float(np.sum((y - pred) ** 2))
+        ss_tot = float(np.sum((y - y.mean()) ** 2))
+        fits[n] = {"slope": float(slope), "intercept": float(icpt),
+                   "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0}
+    return {"ks": list(ks), "joints": list(joints), "m": m_of, "instr": table, "fit": fits, "T": T}
+
+
+def render_scaling(r: dict[str, Any]) -> list[str]:
+    ks, joints = r["ks"], r["joints"]
+    out = [
+        "C double, callgrind instructions per whole tick (difference method above), synthetic models with T = "
+        f"{r['T']}: n = 5 is hoap2 (m = 3), n = 9 hoap2_bimanual (two arms, m = 6), n = 16 a 16-joint chain "
+        "(one end-effector, m = 3) written to a temporary robot file.",
+        "",
+        "| joints n (m) | " + " | ".join(f"K = {k}" for k in ks) + " | slope instr / component | "
+        "intercept | R² of the linear fit |",
+        "|---|" + "---:|" * (len(ks) + 3),
+    ]
+    for n in joints:
+        f = r["fit"][n]
+        cells = " | ".join(f"{r['instr'][n][k]:,.0f}" for k in ks)
+        out.append(f"| {n} ({r['m'][n]}) | {cells} | {f['slope']:,.0f} | {f['intercept']:,.0f} | "
+                   f"{f['r2']:.5f} |")
+    worst = min(f["r2"] for f in r["fit"].values())
+    out += ["", f"Linear in K: the lowest R² of the fits is {worst:.5f}"
+                + (" (linear)." if worst >= 0.99 else " — **not linear**.")]
+    if len(joints) > 1:
+        k = ks[-1]
+        base = r["instr"][joints[0]][k]
+        out.append(f"Joints at K = {k}: " + ", ".join(
+            f"n = {n}: {r['instr'][n][k] / base:.2f}× n = {joints[0]}" for n in joints[1:]) + ".")
+    return out
+
+
+# ---- section: m4 -----------------------------------------------------------------------------------------
+def section_m4(work: Path, smoke: bool) -> dict[str, Any]:
+    import m4count  # bench/m4count.py
+
+    return m4count.measure(REPO, BUILD / "cortex-m4", work, smoke=smoke, log=log)
+
+
+def render_m4(r: dict[str, Any]) -> list[str]:
+    import m4count
+
+    return m4count.render(r, {
+        "runtime_text": TARGET_RUNTIME_TEXT, "image_flash": TARGET_IMAGE_FLASH, "static_ram": TARGET_STATIC_RAM,
+        "tick_stack": TARGET_TICK_STACK, "instr": TARGET_M4_INSTR}, verdict)
+
+
+# ---- section: training -----------------------------------------------------------------------------------
+def _slice_init(x: np.ndarray, k: int, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """dsmod's default initialisation (numerics.md §2): K equal time slices of column 0, the last closed;
+    priors equal, μ and (scatter + Ψ)/N_k of each slice."""
+    t = x[:, 0]
+    T = t.max()
+    lab = np.minimum((t * k / T).astype(int), k - 1)
+    means = np.stack([x[lab == i].mean(axis=0) for i in range(k)])
+    covs = np.stack([((x[lab == i] - means[i]).T @ (x[lab == i] - means[i]) + np.diag(psi)) / np.sum(lab == i)
+                     for i in range(k)])
+    return np.full(k, 1.0 / k), means, covs
+
+
+def mean_loglik(x: np.ndarray, priors: np.ndarray, means: np.ndarray, covs: np.ndarray) -> float:
+    """Bare mean log-likelihood of a full-covariance GMM, by Cholesky (one evaluator for every fit; the
+    covariances are far from isotropic, so no eigenvalue-relative singularity test)."""
+    from scipy.linalg import cholesky, solve_triangular
+    from scipy.special import logsumexp
+
+    dim = x.shape[1]
+    cols = []
+    for p, mu, c in zip(priors, means, covs, strict=True):
+        low = cholesky(c, lower=True)
+        z = solve_triangular(low, (x - mu).T, lower=True)
+        logdet = 2.0 * np.sum(np.log(np.diag(low)))
+        cols.append(np.log(p) - 0.5 * (dim * np.log(2 * np.pi) + logdet + np.sum(z * z, axis=0)))
+    return float(np.mean(logsumexp(np.stack(cols, axis=1), axis=1)))
+
+
+def _timed(fn: Callable[[], Any], runs: int) -> tuple[float, Any]:
+    times, out = [], None
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def section_training(work: Path, smoke: bool) -> dict[str, Any]:
+    import gmr as gmr_pkg
+    from dsmod.demos import load_demos
+    from dsmod.gmm import fit_gmm, prior_psi
+    from dsmod.train import training_data
+    from sklearn.mixture import GaussianMixture
+
+    k = 8
+    tol = 1e-8
+    max_iter = 500
+    runs = 1 if smoke else 5
+    rows = training_data(load_demos(DEMOS), robot="hoap2").rows
+    if smoke:
+        rows = rows[::4]
+    n, dim = rows.shape
+    res: dict[str, Any] = {"N": n, "D": dim, "K": k, "tol": tol, "runs": runs}
+
+    log("training: dsmod")
+    t, fit = _timed(lambda: fit_gmm(rows, k, tol=tol, max_iter=max_iter), runs)
+    ll_d = mean_loglik(rows, fit.priors, fit.means, fit.covs)
+    res["dsmod"] = {"time_s": t, "mean_ll": ll_d, "iters": fit.n_iter, "converged": bool(fit.converged)}
+
+    # sklearn and gmr fit the standardised rows (their covariance floor is absolute, the columns differ by
+    # ~10 orders of magnitude); their models are mapped back to the raw units and scored like dsmod's.
+    mu, sd = rows.mean(axis=0), rows.std(axis=0)
+    z = (rows - mu) / sd
+    psi = prior_psi(rows)
+    w0, m0, c0 = _slice_init(rows, k, psi)
+    m0z = (m0 - mu) / sd
+    c0z = c0 / np.outer(sd, sd)
+
+    def back(priors: np.ndarray, means: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray, ...]:
+        return priors, means * sd + mu, covs * np.outer(sd, sd)[None]
+
+    # dsmod stops at |ΔL| ≤ tol·|L| (L summed over rows); sklearn at |Δ mean lower bound| < tol_sk: equal when
+    # tol_sk = tol·|L/N| (evaluated at dsmod's optimum, in the standardised units sklearn sees)
+    ll_dz = ll_d + float(np.sum(np.log(sd)))
+    tol_sk = tol * abs(ll_dz)
+    res["tol_sklearn"] = tol_sk
+
+    def sk() -> Any:
+        g = GaussianMixture(n_components=k, covariance_type="full", tol=tol_sk, max_iter=max_iter,
+                            reg_covar=1e-6, weights_init=w0, means_init=m0z,
+                            precisions_init=np.linalg.inv(c0z), random_state=0)
+        return g.fit(z)
+
+    log("training: scikit-learn")
+    t, g = _timed(sk, runs)
+    res["sklearn"] = {"time_s": t, "mean_ll": mean_loglik(rows, *back(g.weights_, g.means_, g.covariances_)),
+                      "iters": int(g.n_iter_), "converged": bool(g.converged_), "reg_covar": 1e-6}
+
+    r_diff = 1e-6
+
+    def gm() -> Any:
+        g2 = gmr_pkg.GMM(n_components=k, priors=w0.copy(), means=m0z.copy(), covariances=c0z.copy(),
+                         random_state=0)
+        return g2.from_samples(z, R_diff=r_diff, n_iter=max_iter)
+
+    log("training: gmr package")
+    t, g2 = _timed(gm, runs)
+    try:
+        ll_g = mean_loglik(rows, *back(g2.priors, g2.means, g2.covariances))
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        ll_g = float("nan")
+        res["gmr_error"] = str(exc).splitlines()[0]
+    res["gmr"] = {"time_s": t, "mean_ll": ll_g, "iters": None, "R_diff": r_diff}
+    return res
+
+
+def render_training(r: dict[str, Any]) -> list[str]:
+    d, s, g = r["dsmod"], r["sklearn"], r["gmr"]
+    out = [
+        f"Rows of data/demos/hoap2_reach via dsmod.train.training_data (N = {r['N']}, D = {r['D']}: t and 8 "
+        f"velocities), K = {r['K']}, at most 500 iterations, the same initialisation for all three (dsmod's "
+        f"default: {r['K']} equal time slices). Wall time = median of {r['runs']} fits; log-likelihood = the "
+        "bare mean log-likelihood per row of the final mixture on the raw rows, by one evaluator (scipy).",
+        "",
+        "| implementation | wall time [ms] | × dsmod | mean log-likelihood per row | iterations | stopping rule |",
+        "|---|---:|---:|---:|---:|---|",
+        f"| dsmod.gmm.fit_gmm (MAP-EM, log-domain) | {d['time_s'] * 1e3:,.1f} | 1.00 | {d['mean_ll']:.4f} | "
+        f"{d['iters']} | \\|ΔL\\| ≤ {r['tol']:g}·\\|L\\|{'' if d['converged'] else ' (not converged)'} |",
+        f"| scikit-learn GaussianMixture (full) | {s['time_s'] * 1e3:,.1f} | {s['time_s'] / d['time_s']:.2f} | "
+        f"{s['mean_ll']:.4f} | {s['iters']} | \\|Δ mean bound\\| < {r['tol_sklearn']:.2g} (= tol·\\|L/N\\|), "
+        f"reg_covar {s['reg_covar']:g}{'' if s['converged'] else ' (not converged)'} |",
+        f"| gmr package GMM.from_samples | {g['time_s'] * 1e3:,.1f} | {g['time_s'] / d['time_s']:.2f} | "
+        f"{g['mean_ll']:.4f} | – | ‖ΔR‖_F < {g['R_diff']:g} (responsibilities; gmr has no likelihood rule) |",
+        "",
+        "sklearn and gmr fit the z-scored rows (their covariance floor is absolute and the columns differ by "
+        "about ten orders of magnitude; dsmod's prior Ψ is relative to each column's variance, so it needs no "
+        "scaling) and their mixtures are mapped back to the raw units before scoring.",
+    ]
+    if "gmr_error" in r:
+        out.append(f"gmr's final mixture could not be scored: {r['gmr_error']}.")
+    faster = d["time_s"] <= s["time_s"]
+    better = d["mean_ll"] >= s["mean_ll"] - 1e-9
+    out.append(f"Target (no slower than scikit-learn at an equal or higher log-likelihood): dsmod "
+               f"{d['time_s'] * 1e3:.1f} ms vs {s['time_s'] * 1e3:.1f} ms, log-likelihood {d['mean_ll']:.4f} vs "
+               f"{s['mean_ll']:.4f} — {'met' if faster and better else '**missed**'}"
+               + ("" if better else " (dsmod's MAP prior costs bare likelihood)") + ".")
+    return out
+
+
+# ---- section: lcm ----------------------------------------------------------------------------------------
+def section_lcm(work: Path, smoke: bool) -> dict[str, Any]:
+    import lcm_loop  # bench/lcm_loop.py
+
+    _, blobs = trained_model(work, 8)
+    return lcm_loop.measure(blobs["f64"], duration_s=2.0 if smoke else 30.0, period_ms=2.0, log=log)
+
+
+def render_lcm(r: dict[str, Any]) -> list[str]:
+    import lcm_loop
+
+    return lcm_loop.render(r, TARGET_JITTER_P99_US, verdict)
+
+
+# ---- report ----------------------------------------------------------------------------------------------
+def render_machine(mi: dict[str, Any]) -> list[str]:
+    load = ", ".join(f"{v:.2f}" for v in mi["load"])
+    out = [
+        f"- CPU: {mi['cpu']} ({mi['mhz']:.0f} MHz reported), {mi['cores']} cores, virtual machine: "
+        f"{mi['hypervisor']}; Linux {mi['kernel']}; load average at start {load}",
+        f"- Compilers: {mi['gcc']}; {mi['arm-none-eabi-gcc']}",
+        f"- Tools: {mi['valgrind']}; {mi['qemu']}",
+        f"- Python {mi['python']}, numpy {mi['numpy']}, scipy {mi['scipy']}, scikit-learn {mi['sklearn']}, "
+        f"gmr {mi['gmr']}; BLAS: {'; '.join(mi['blas']) or 'unknown'}; OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE "
+        f"in the benchmark's environment: {mi['openblas_env'] or 'unset'}",
+    ]
+    return out
+
+
+RENDER = {"tick": ("Controller tick (Hoap2 5-DOF, K = 8)", render_tick),
+          "scaling": ("Scaling of the C tick", render_scaling),
+          "m4": ("Cortex-M4F image", render_m4),
+          "training": ("Training (EM)", render_training),
+          "lcm": ("LCM loop in real time (500 Hz, 30 s)", render_lcm)}
+RUNNERS: dict[str, Callable[[Path, bool], dict[str, Any]]] = {
+    "tick": section_tick, "scaling": section_scaling, "m4": section_m4, "training": section_training,
+    "lcm": section_lcm}
+
+
+@dataclass
+class Outcome:
+    name: str
+    data: dict[str, Any] | None
+    error: str | None
+    seconds: float
+
+
+def write_report(path: Path, mi: dict[str, Any], outcomes: list[Outcome], smoke: bool, wall: float) -> None:
+    lines = ["# dsmod benchmark results", "",
+             "Written by `bash bench/run.sh` (bench/bench.py) — do not edit by hand; every number below comes "
+             "from that one run" + (" (**smoke mode: tiny sizes, not representative**)" if smoke else "") + ".",
+             f"Run at {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, {wall:.0f} s in total.", "",
+             "## Machine", ""]
+    lines += render_machine(mi)
+    for o in outcomes:
+        title, render = RENDER[o.name]
+        lines += ["", f"## {title}", ""]
+        if o.data is None:
+            lines.append(f"**Not measured**: {o.error}")
+            continue
+        try:
+            lines += render(o.data)
+        except Exception as exc:  # noqa: BLE001 - a render bug must not lose the other sections
+            lines.append(f"**Not rendered** ({type(exc).__name__}: {exc}); raw: `{json.dumps(o.data)[:2000]}`")
+        lines.append(f"\n({o.seconds:.0f} s)")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="dsmod benchmarks → bench/RESULTS.md")
+    ap.add_argument("--smoke", action="store_true", help="tiny sizes: prove that every driver works")
+    ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated sections of {SECTIONS}")
+    ap.add_argument("-o", "--output", default=None, help="report file (default bench/RESULTS.md; smoke: none)")
+    ap.add_argument("--json", default=None, help="also write the raw numbers as JSON")
+    args = ap.parse_args(argv)
+    names = [s.strip() for s in args.only.split(",") if s.strip()]
+    bad = [s for s in names if s not in SECTIONS]
+    if bad:
+        ap.error(f"unknown section(s) {bad}; choose from {SECTIONS}")
+    sys.path.insert(0, str(BENCH))
+    t0 = time.monotonic()
+    mi = machine()
+    outcomes: list[Outcome] = []
+    with tempfile.TemporaryDirectory(prefix="dsmod-bench-") as tmp:
+        for name in names:
+            s0 = time.monotonic()
+            log(f"== {name}")
+            try:
+                data, err = RUNNERS[name](Path(tmp), args.smoke), None
+            except Exception as exc:  # noqa: BLE001 - a section that cannot run is reported as such
+                data, err = None, f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+                log(f"{name}: not measured: {err}")
+            outcomes.append(Outcome(name, data, err, time.monotonic() - s0))
+    wall = time.monotonic() - t0
+    out = Path(args.output) if args.output else (None if args.smoke else BENCH / "RESULTS.md")
+    if out is not None:
+        write_report(out, mi, outcomes, args.smoke, wall)
+        log(f"wrote {out} ({wall:.0f} s)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": mi, "sections": {
+            o.name: {"data": o.data, "error": o.error, "seconds": o.seconds} for o in outcomes}}, indent=1,
+            default=float))
+    return 0 if all(o.data is not None for o in outcomes) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+

@@ -1,0 +1,176 @@
+"""End to end over real LCM between separate processes (hoap2_sim + dsm_node + the orchestrator), in
+lockstep, inside a private network namespace (``dsmod.sim.run_sim``): trained on the shipped recorded
+demonstrations (data/bucket/demos.lcmlog), the node grasps the bucket at new handle positions with the
+modulation, and without it (γ0 = 0) it runs into the bucket (seed Fig. 8); its commands equal the Python
+reference controller's, tick by tick, on the same joint states; a target switch, a push and a restart of
+the joint server mid-movement; the shipped log and its regeneration.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from dsmod import netns
+from dsmod.controller import Controller
+from dsmod.demos import load_demos
+from dsmod.export import parse_blob, to_blob
+from dsmod.sim import SimResult, find_binary, run_sim
+from dsmod.train import train
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
+
+# Handles inside the demonstrated range (x 0.088-0.100, y 0.107-0.123, z -0.031..-0.026 m) but at none of
+# the demonstrated ones, and two moved 2-3 cm out of it.
+INSIDE = [(0.095, 0.110, -0.029), (0.090, 0.120, -0.027), (0.099, 0.116, -0.030)]
+MOVED = [(0.10, 0.15, -0.03), (0.12, 0.12, -0.03)]
+
+
+@pytest.fixture(scope="module")
+def binaries() -> None:
+    for name in ("dsm_node", "hoap2_sim"):
+        try:
+            find_binary(name)
+        except ValueError as exc:
+            pytest.skip(f"{name} not built: {exc}")
+    why = netns.reason_unavailable()
+    if why is not None:
+        pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")
+
+
+@pytest.fixture(scope="module")
+def model() -> Any:
+    # the model `dsmod sim` trains by default (BIC over K)
+    return train(load_demos(SHIPPED, robot="hoap2"), robot="hoap2")
+
+
+@pytest.fixture(scope="module")
+def blob(model: Any, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    p = tmp_path_factory.mktemp("e2e") / "params.bin"
+    p.write_bytes(to_blob(model, real="f64"))
+    return p
+
+
+def _run(blob: Path, **kw: Any) -> SimResult:
+    return run_sim(blob, **kw)
+
+
+# ---- the shipped demonstrations ----------------------------------------------------------------------
+def test_shipped_log_is_read_by_dsmod() -> None:
+    assert SHIPPED.stat().st_size < 1_000_000
+    demos = load_demos(SHIPPED, robot="hoap2")
+    assert len(demos) == 6
+    for d in demos:
+        assert d.n == 5 and d.m == 3 and 150 < len(d) < 300
+        assert np.all(np.diff(d.t) > 0)
+    # the teacher's hand ends near the handle it was shown (within the teacher's 1 cm jitter)
+    ends = np.array([d.x[-1] for d in demos])
+    assert np.all(np.linalg.norm(ends - [0.10, 0.12, -0.03], axis=1) < 0.03)
+
+
+def test_recording_regenerates_the_shipped_log(binaries: None, tmp_path: Path) -> None:
+    from dsmod.record import record_demos
+
+    out = tmp_path / "two.lcmlog"
+    summary = record_demos(out, n=2, seed=7)
+    assert summary["read_back"] == 2
+    again, shipped = load_demos(out), load_demos(SHIPPED)
+    for a, b in zip(again, shipped[:2], strict=False):
+        assert a.theta.shape == b.theta.shape
+        np.testing.assert_allclose(a.theta, b.theta, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.t, b.t, rtol=0, atol=1e-12)
+
+
+# ---- Fig. 8: modulated grasp, unmodulated collision -----------------------------------------------------
+@pytest.mark.parametrize("handle", INSIDE + MOVED)
+def test_modulated_grasps_unmodulated_hits(binaries: None, blob: Path, handle: tuple[float, ...]) -> None:
+    mod = _run(blob, handle=handle)
+    assert mod.success, mod.summary()
+    assert mod.contact_ticks == 0 and mod.from_above and mod.orientation_ok
+    assert mod.rejected_states == 0 and mod.timeouts == 0
+    flat = _run(blob, handle=handle, gamma0=0.0)
+    assert not flat.success, flat.summary()
+    # the straight path goes through the bucket: contact, centimetres deep
+    assert flat.contact_ticks > 50 and flat.max_penetration > 0.01, flat.summary()
+
+
+# ---- parity with the reference, through the whole loop -------------------------------------------------
+def test_node_commands_equal_reference(binaries: None, blob: Path, model: Any) -> None:
+    handle, switch_x = (0.10, 0.14, -0.03), (0.105, 0.13, -0.03)
+    res = _run(blob, handle=handle, record=True, switch=[f"90:{','.join(map(str, switch_x))}"],
+               perturb=["60:1=0.08,4=-0.05"], stop_on_grasp=False, max_ticks=400)
+    tr = res.trace
+    states, s_ut = np.array(tr["state_position"]), tr["state_utime"]
+    cmds, c_ut = np.array(tr["command_position"]), tr["command_state_utime"]
+    assert res.timeouts == 0 and res.rejected_states == 0
+    assert len(cmds) == len(states) >= 300
+    assert c_ut == s_ut, "every command answers the joint state of its tick"
+    b = parse_blob(blob.read_bytes())
+    ref = Controller(model, alpha=b.alpha, beta=b.beta, gamma0=b.gamma0, t_ref=b.t_ref, ik_iters=b.ik_iters,
+                     ik_mu=b.ik_mu, ik_damping=b.ik_damping)
+    ref.reset()
+    ref.set_goal(x=handle)
+    diff = np.empty(len(cmds))
+    for k, (th, cmd) in enumerate(zip(states, cmds, strict=True)):
+        if k == 90:
+            ref.set_goal(x=switch_x)
+        diff[k] = np.max(np.abs(ref.step(th)[0] - cmd))
+    assert diff.max() <= 1e-9, f"node vs reference: {diff.max():.3g} rad at tick {int(diff.argmax())}"
+    # the push reached the plant: the measured shoulder jumped at tick 60 (the servo pulls back within the
+    # tick: about half of the 0.08 rad shows)
+    jump = np.abs(np.diff(states[:, 1]))
+    assert jump[59] > 0.02 and jump[59] > 3 * np.median(jump)
+
+
+# ---- disturbances ------------------------------------------------------------------------------------------
+def test_target_switch_ends_at_new_target(binaries: None, blob: Path) -> None:
+    new = (0.095, 0.13, -0.028)
+    res = _run(blob, handle=(0.10, 0.15, -0.03), switch=[f"70:{','.join(map(str, new))}"], stop_on_grasp=False)
+    assert res.outcome == "converged", res.summary()
+    assert res.goal == new
+    assert np.linalg.norm(np.array(res.hand_final) - new) < 0.003, res.summary()
+
+
+def test_push_mid_movement_still_grasps(binaries: None, blob: Path) -> None:
+    res = _run(blob, handle=(0.10, 0.15, -0.03), perturb=["60:1=0.1,2=-0.1"])
+    assert res.success, res.summary()
+
+
+def test_joint_server_restart_holds_then_continues(binaries: None, blob: Path, hoap2: Any) -> None:
+    res = _run(blob, handle=(0.10, 0.15, -0.03), restart_sim_at=60, timeout_ms=150, record=True)
+    assert any("restarted" in n for n in res.notes)
+    assert res.timeouts == 1 and res.holding_ticks >= 1, res.summary()
+    assert 2 in res.trace["status_state"]  # HOLDING was reported
+    assert res.trace["status_state"][-1] == 1  # and RUNNING again
+    assert res.success, res.summary()
+    # every command, held or not, is finite, within the limits and one velocity step from its state
+    states = dict(zip(res.trace["state_utime"], res.trace["state_position"], strict=True))
+    lo, hi = hoap2.lower + hoap2.limit_margin, hoap2.upper - hoap2.limit_margin
+    step = hoap2.vmax * 0.01 + 1e-12
+    for u, cmd in zip(res.trace["command_state_utime"], res.trace["command_position"], strict=True):
+        c = np.array(cmd)
+        assert np.all(np.isfinite(c)) and np.all(c >= lo - 1e-12) and np.all(c <= hi + 1e-12)
+        assert np.all(np.abs(c - states[u]) <= step)
+
+
+# ---- the command line -------------------------------------------------------------------------------------
+def test_dsmod_sim_default_run(binaries: None, blob: Path, tmp_path: Path) -> None:
+    out = tmp_path / "r.json"
+    r = subprocess.run([sys.executable, "-m", "dsmod.sim", "--blob", str(blob), "--json", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    res = json.loads(out.read_text())
+    assert res["success"] is True and res["handle"] == [0.10, 0.15, -0.03]
+    assert "GRASP" in r.stdout
+
+
+def test_realtime_run(binaries: None, blob: Path) -> None:
+    res = _run(blob, lockstep=False)
+    assert res.outcome == "grasp" and res.success, res.summary()
+    assert res.rejected_states == 0 and res.deadline_misses >= 0
