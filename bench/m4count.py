@@ -98,7 +98,7 @@ class Rsp:
         self.sock.sendall(b"$" + raw + b"#" + f"{sum(raw) % 256:02x}".encode())
         while True:
             pkt = self._read().decode()
-            if not pkt.startswith("O"):  # console output packets
+            if not (pkt.startswith("O") and pkt != "OK"):  # skip console output packets (O + hex)
                 return pkt
 
     def regs(self) -> list[int]:
@@ -144,12 +144,18 @@ def count_ticks(elf: Path, func: str = "dsm_controller_step", sample_ticks: tupl
             if ok != "OK":
                 raise RuntimeError(f"gdb stub refused the breakpoint: {ok!r}")
             call = -1
+            ended = False
             for want in sorted(sample_ticks):
                 while call < want:
                     stop = g.cmd("c")
                     if not stop.startswith("T") and not stop.startswith("S"):
-                        raise RuntimeError(f"the image stopped before call {want} of {func} ({stop!r})")
+                        ended = True  # the image exited before this call: keep the samples so far
+                        break
                     call += 1
+                if ended:
+                    if not samples:
+                        raise RuntimeError(f"the image never called {func} ({stop!r})")
+                    break
                 if time.monotonic() - t0 > timeout:
                     raise RuntimeError("instruction count timed out")
                 regs = g.regs()
@@ -168,7 +174,8 @@ def count_ticks(elf: Path, func: str = "dsm_controller_step", sample_ticks: tupl
                         raise RuntimeError("no return from the stepped call")
                 samples.append({"call": want, "instructions": steps, "stack_bytes": sp0 - sp_min})
                 g.cmd(f"Z0,{addr:x},2")
-            g.close()
+            if not ended:
+                g.close()
         finally:
             qemu.kill()
             _, err = qemu.communicate(timeout=30)

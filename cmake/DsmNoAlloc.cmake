@@ -3,7 +3,8 @@
 # dsm_add_noalloc_checks(<static lib target>) adds:
 #  1. dsm_noalloc_symbols (ALL, every build incl. the cross build): the undefined symbols of the static
 #     library must all be on an allow-list (libm, mem*, compiler/sanitizer helpers); anything else, an
-#     allocator in particular, fails the build (cmake/dsm_check_symbols.cmake).
+#     allocator in particular, fails the build (cmake/dsm_check_symbols.cmake). In the float build the
+#     allow-list has only float libm and no soft-double helper: no double arithmetic.
 #  2. host only: dsm_noalloc_check (ALL), an executable that links the WHOLE archive with
 #     -Wl,--wrap=<allocator> for every allocator and defines no __wrap_<allocator>: any reference to an
 #     allocator from the runtime is an undefined symbol and fails the link.
@@ -15,7 +16,7 @@ set(DSM_ALLOCATORS malloc calloc realloc free aligned_alloc posix_memalign memal
 function(dsm_add_noalloc_checks lib)
   set(_dir "${CMAKE_SOURCE_DIR}/cmake")
   add_custom_target(dsm_noalloc_symbols ALL
-    COMMAND "${CMAKE_COMMAND}" -DNM=${CMAKE_NM} -DLIB=$<TARGET_FILE:${lib}>
+    COMMAND "${CMAKE_COMMAND}" -DNM=${CMAKE_NM} -DLIB=$<TARGET_FILE:${lib}> -DREAL_FLOAT=${DSM_REAL_FLOAT}
             -P "${_dir}/dsm_check_symbols.cmake"
     DEPENDS ${lib}
     COMMENT "Checking the undefined symbols of libdsm (no allocator)"

@@ -1,4 +1,4 @@
-# cmake -DNM=<nm> -DLIB=<archive or objects> -P dsm_check_symbols.cmake
+# cmake -DNM=<nm> -DLIB=<archive> [-DREAL_FLOAT=ON] -P dsm_check_symbols.cmake
 cmake_policy(VERSION 3.20)
 # Every undefined symbol of LIB must be on the allow-list below; an allocator never is.
 execute_process(COMMAND "${NM}" -u "${LIB}" RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
@@ -14,11 +14,18 @@ foreach(_d ${_defs})
     list(APPEND _own "${CMAKE_MATCH_1}")
   endif()
 endforeach()
+# REAL_FLOAT=ON (the float build): only the f-suffixed libm functions, and no soft-float double helper
+# (__aeabi_dadd, __aeabi_f2d, ...): proof that no double arithmetic crept into the float build.
+if(REAL_FLOAT)
+  set(_libm "^(exp|log|sqrt|sin|cos|sincos|fabs)f$")
+else()
+  set(_libm "^(exp|log|sqrt|sin|cos|sincos|fabs)f?$")
+endif()
 set(_allowed
-  "^(exp|log|sqrt|sin|cos|sincos|fabs)f?$"
+  "${_libm}"
   "^mem(cpy|cmp|set|move)$"
   "^__(asan|ubsan|sanitizer|lsan)_"
-  "^__aeabi_"
+  "^__aeabi_(mem(cpy|set|clr|move)[48]?|u?idiv(mod)?|u?ldivmod|llsl|llsr|lasr|lmul)$"
   "^_GLOBAL_OFFSET_TABLE_$"
   "^__stack_chk_(fail|guard)$"
   "^__errno(_location)?$"

@@ -37,9 +37,8 @@ class _Bus:
     """The test's LCM endpoint: publishes joint states and goals, collects commands and statuses."""
 
     def __init__(self) -> None:
-        import lcm
-
         import dsm
+        import lcm
 
         self.dsm = dsm
         self.lc = lcm.LCM()

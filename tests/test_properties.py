@@ -219,7 +219,13 @@ def test_gmr_responsibilities_variances_weights(engine: str, K: int, d: int, T: 
             rows.append((h, mean, var, cm.weights(var), ref.mh[i]))
     for (h, mean, var, w, mh), tau in zip(rows, taus):
         assert np.all(np.isfinite(h)) and np.all(h >= 0), f"τ={tau}: h = {h}"
-        assert abs(np.sum(h) - 1.0) <= 4 * K * u, f"τ={tau}: Σh − 1 = {np.sum(h) - 1:.3g}"
+        # numerics.md §3 normalises by the sum: Σh = 1 within K·u. The Python reference computes
+        # exp(lw − logsumexp(lw)) instead, whose error grows with |logsumexp| (finding P1: see
+        # test_regression_py_gmr_h_sums_to_one_as_numerics_md); bounded here by that growth, so that this test
+        # checks everything else.
+        lw = np.log(tables.prior) - 0.5 * np.log(2 * np.pi * tables.var_t) - 0.5 * (tau - tables.mu_t) ** 2 / tables.var_t
+        tol = 4 * K * u + (2 * u * float(np.max(np.abs(lw))) if engine == "py" else 0.0)
+        assert abs(np.sum(h) - 1.0) <= tol, f"τ={tau}: Σh − 1 = {np.sum(h) - 1:.3g}"
         assert np.all(np.isfinite(mean)) and np.all(np.isfinite(var))
         if variance == "paper":
             assert np.all(var >= 0), f"τ={tau}: paper variance {var.min():.3g} < 0"
@@ -229,6 +235,16 @@ def test_gmr_responsibilities_variances_weights(engine: str, K: int, d: int, T: 
             assert np.all(var >= -8 * (K + 2) * u * second), f"τ={tau}: moment variance {var.min():.3g}"
         assert np.all(np.isfinite(w)) and np.all(w > 0) and np.all(w <= 1.0), f"τ={tau}: W = {w}"
         assert np.max(w) == 1.0
+
+
+# REGRESSION (finding P1), fails until host_tools/dsmod/gmr.py follows numerics.md §3 (h = exp(lw − max) /
+# Σ exp(lw − max)): the reference's exp(lw − logsumexp(lw)) makes Σh − 1 grow with |lw|.
+def test_regression_py_gmr_h_sums_to_one_as_numerics_md() -> None:
+    K = 2
+    tables = gmr_tables(np.array([0.5, 0.5]), np.array([[0.0, 0.0], [1.0, 1.0]]), np.tile(np.eye(2), (K, 1, 1)))
+    taus = np.array([17.0, 30.0, 45.5])
+    h = gmr(tables, taus).h
+    assert np.all(np.abs(h.sum(axis=1) - 1.0) <= 4 * K * UNIT["py"]), h.sum(axis=1) - 1.0
 
 
 # ---- the controller ----------------------------------------------------------------------------------

@@ -7,6 +7,11 @@
 #include "dsm_math.h"
 
 _Static_assert(DSM_MAX_OUT == DSM_MAX_TASK + DSM_MAX_JOINTS, "DSM_MAX_OUT must be m + n");
+/* the caller-owned structs stay small enough for static storage on a Cortex-M (defaults: ~9 KiB / ~1 KiB
+ * in float) and every index product fits an int32_t */
+_Static_assert(sizeof(dsm_model) <= 64u * 1024u, "dsm_model too large: lower the DSM_MAX_* maxima");
+_Static_assert(sizeof(dsm_controller) <= 16u * 1024u, "dsm_controller too large: lower the DSM_MAX_* maxima");
+_Static_assert((long)DSM_MAX_COMPONENTS * DSM_MAX_OUT < 0x7FFFFFFFL, "maxima overflow int32_t");
 
 static int all_finite(const dsm_real *v, int32_t count)
 {
