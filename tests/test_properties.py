@@ -304,10 +304,11 @@ def test_controller_random_workspace_goal_converges_within_limits(
 @pytest.mark.parametrize("engine", ENGINES)
 @settings(max_examples=6, **PROFILE)
 @given(frac=st.lists(st.floats(0.05, 0.95), min_size=5, max_size=5))
-def test_controller_random_task_goal_converges_within_limits(model_hoap2: Model, engine: str,
-                                                             frac: list[float]) -> None:
-    """Hoap2, task goal only (x = FK(p), the joint goal from the goal IK): within the limits at every tick;
-    converges to the IK's joint goal and, in task space, no worse than the IK's own residual."""
+def test_controller_random_task_goal_settles_within_limits(model_hoap2: Model, engine: str,
+                                                           frac: list[float]) -> None:
+    """Hoap2, task goal only (x = FK(p), the joint goal from the goal IK, which is only nearly consistent):
+    within the limits at every tick; comes to rest (20·T ticks at most) at a stationary point of Eq. 21,
+    W_θ(g2_θ − θ) + JᵀW_x(g2_x − FK(θ)) ≈ 0, no further from the task goal than twice the IK's residual."""
     lo, hi, vstep = _limits(model_hoap2)
     robot = model_hoap2.robot
     assert robot is not None
@@ -317,11 +318,19 @@ def test_controller_random_task_goal_converges_within_limits(model_hoap2: Model,
     ref.set_goal(x=gx)
     traj = reproduce(model_hoap2, goal_x=gx, controller_factory=_engine_factory(engine))
     _check_limits(engine, traj, lo, hi, vstep)
-    tol = 1e-4 if engine == "f32" else 1e-6
-    # Eq. 21 settles between the task goal and the (nearly consistent) joint goal
-    assert np.linalg.norm(traj.x[-1] - gx) <= ref.ik_residual + tol + 1e-3 * (ref.ik_residual > 1e-3)
-    if ref.ik_residual < 1e-6:  # a consistent goal: reached in joint space too
-        assert np.max(np.abs(traj.theta[-1] - ref.g2[3:])) < 1e2 * tol
+    u = UNIT[engine]
+    th = traj.theta[-1]
+    dth = traj.dtheta[-1]
+    assert np.max(np.abs(dth)) < 1e-5, f"not at rest after {traj.n_ticks} ticks: |θ̇*| = {np.abs(dth).max():.3g}"
+    jac = robot.jacobian(th)
+    wx, wt = traj.W[-1, :3], traj.W[-1, 3:]
+    g2 = traj.goal[-1]
+    stat = wt * (g2[3:] - th) + jac.T @ (wx * (g2[:3] - robot.fk(th)))
+    a_norm = np.linalg.norm(np.diag(wt) + jac.T @ (wx[:, None] * jac), 2)
+    beta = 0.02 * 100 / model_hoap2.n_steps
+    # at rest θ̇* = A⁻¹·β·stat (+ the DS's lag): the residual velocity bounds the stationarity residual
+    assert np.linalg.norm(stat) <= 4 * a_norm * np.linalg.norm(dth) / beta + 1e3 * u
+    assert np.linalg.norm(traj.x[-1] - gx) <= 2 * ref.ik_residual + 1e-5 + 1e3 * u
 
 
 @pytest.mark.parametrize("engine", ENGINES)

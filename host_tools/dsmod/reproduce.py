@@ -66,7 +66,7 @@ def _python_engine(
 
 _ENGINES: dict[str, ControllerFactory] = {"python": _python_engine}
 # Engines provided elsewhere: imported on first use; the module calls register_engine(name, factory).
-_ENGINE_MODULES: dict[str, str] = {"c": "dsmod.cruntime"}
+_ENGINE_MODULES: dict[str, str] = {"c": "dsmod.cruntime", "c-f32": "dsmod.cruntime"}
 
 
 def register_engine(name: str, factory: ControllerFactory) -> None:

@@ -1,0 +1,689 @@
+"""``dsmod figures``: the seed's figures (and a few beyond it), computed by the real code paths.
+
+Every curve comes from the code that runs the robot: the DS stage :func:`dsmod.controller.ds_update`, the
+reference :class:`dsmod.Controller` through :func:`dsmod.reproduce` (its tick records give γ, W, the GMR
+mean), :func:`dsmod.training_data` and the trained :class:`dsmod.Model` (GMR, mixture components), and for
+the bucket scene (Fig. 8) the LCM loop itself: :func:`dsmod.sim.run_sim` with the simulated Hoap2 joint
+server and the C controller node, the hand positions as the joint server reports them. Nothing is drawn
+by hand.
+
+Each ``fig_*`` function takes what it plots from (models, demonstrations), writes one PNG and returns a
+:class:`FigureResult` holding the arrays it plotted (so tests can check them against the code paths).
+:func:`make_figures` trains the models from the shipped demonstration sets and writes every figure.
+
+Figures (``--only`` names): ``ds`` (Fig. 2), ``gamma`` (Fig. 3), ``seed1d`` (Fig. 4), ``switch`` (Fig. 5),
+``bucket_velocity`` (Fig. 7), ``bucket_scene`` (Fig. 8), ``weights``, ``perturbation``, ``shapes``,
+``overview`` (the README's top picture, from the same LCM runs as Fig. 8).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .controller import DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA0, ds_update, gamma
+from .demos import Demonstration, load_demos
+from .model import Model
+from .reproduce import Trajectory, reproduce
+from .shape import generalised_path, shape_error
+from .train import train, training_data
+
+__all__ = [
+    "FIGURES",
+    "FigureResult",
+    "SceneRuns",
+    "add_figures_parser",
+    "bucket_demos_path",
+    "fig_bucket_scene",
+    "fig_bucket_velocity",
+    "fig_ds",
+    "fig_gamma",
+    "fig_overview",
+    "fig_perturbation",
+    "fig_seed1d",
+    "fig_shapes",
+    "fig_switch",
+    "fig_weights",
+    "make_figures",
+    "run_figures",
+    "scene_runs",
+    "velocity_peaks",
+]
+
+REPO = Path(__file__).resolve().parents[2]
+DEMOS = REPO / "data" / "demos"
+BUCKET_LOG = REPO / "data" / "bucket" / "demos.lcmlog"
+DPI = 100
+LIGHT = "0.72"  # demonstrations: light grey, as in the seed
+#: Fig. 8: a start posture away from the rest posture (waist, shoulder pitch, roll, yaw, elbow; rad).
+SCENE_START_OFFSET = (0.0, -0.25, 0.15, 0.0, 0.15)
+
+Progress = Callable[[str], None]
+
+
+@dataclass
+class FigureResult:
+    """One written figure and the arrays it plotted (keys per figure, see each ``fig_*``)."""
+
+    path: Path
+    data: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    plt = _plt()
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(p, dpi=DPI)
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot write figure ({exc.strerror or exc})") from None
+    finally:
+        plt.close(fig)
+    return p
+
+
+def velocity_peaks(v: NDArray[np.float64], rel_prominence: float = 0.1) -> NDArray[np.int64]:
+    """Local maxima of a 1-D velocity whose prominence is at least ``rel_prominence`` of its largest
+    magnitude (how the figures count "the two velocity peaks")."""
+    from scipy.signal import find_peaks
+
+    x = np.asarray(v, dtype=float).reshape(-1)
+    if x.size < 3 or not np.any(x):
+        return np.zeros(0, dtype=np.int64)
+    peaks, _ = find_peaks(x, prominence=rel_prominence * float(np.max(np.abs(x))))
+    return peaks.astype(np.int64)
+
+
+# ---- Fig. 2: the DS of Eq. 8 -------------------------------------------------------------------------
+DS_PARAMS: tuple[tuple[float, float], ...] = (
+    (DEFAULT_ALPHA, DEFAULT_BETA),  # the seed's, critically damped (α = 4β)
+    (DEFAULT_ALPHA, 0.005),
+    (DEFAULT_ALPHA, 0.08),
+    (0.04, 0.01),
+    (0.16, 0.04),
+)
+
+
+def fig_ds(path: str | Path, params: Sequence[tuple[float, float]] = DS_PARAMS, n_ticks: int = 300,
+           start: float = 0.0, goal: float = 1.0) -> FigureResult:
+    """Fig. 2: positions over ticks of the DS of Eq. 8, ``v ← ds_update(v, x, g, α, β); x ← x + v`` from
+    rest at ``start`` toward ``goal``, for each (α, β) (per-tick gains; ζ = ½√(α/β), α = 4β critical).
+    Data: ``x`` (len(params), n_ticks + 1)."""
+    plt = _plt()
+    xs = np.empty((len(params), n_ticks + 1))
+    for i, (a, b) in enumerate(params):
+        x, v = np.array([start]), np.zeros(1)
+        xs[i, 0] = start
+        for k in range(n_ticks):
+            v = ds_update(v, x, [goal], a, b)
+            x = x + v
+            xs[i, k + 1] = x[0]
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    ticks = np.arange(n_ticks + 1)
+    for i, (a, b) in enumerate(params):
+        zeta = 0.5 * np.sqrt(a / b)
+        kind = "critical" if np.isclose(zeta, 1.0) else ("under-damped" if zeta < 1 else "over-damped")
+        style = dict(lw=2.4, color="k") if i == 0 else dict(lw=1.2)
+        ax.plot(ticks, xs[i], label=f"α={a:g}, β={b:g} (ζ={zeta:.2g}, {kind})", **style)
+    ax.axhline(goal, color="0.5", ls=":", lw=0.8)
+    ax.set(xlabel="tick", ylabel="position", title="Fig. 2 — the dynamical system of Eq. 8 (start 0, goal 1)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {"x": xs, "params": list(params)})
+
+
+# ---- Fig. 3: γ ----------------------------------------------------------------------------------------
+def fig_gamma(path: str | Path, model: Model, engine: str = "python") -> FigureResult:
+    """Fig. 3: γ_k as the controller computes it in every tick of a reproduction of ``model`` (its tick
+    records), over 1.5 T ticks. Data: ``k``, ``gamma`` (the controller's), ``T``, ``gamma0``."""
+    plt = _plt()
+    T = model.n_steps
+    traj = reproduce(model, n_ticks=int(1.5 * T), engine=engine)
+    k = traj.ticks[:-1]
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    ax.plot(k, traj.gamma, "k", lw=2)
+    ax.axvline(T, color="0.5", ls=":", lw=0.8)
+    ax.text(T, DEFAULT_GAMMA0 * 0.9, " T", color="0.4")
+    ax.set(xlabel="tick k", ylabel="γ", ylim=(-0.05, DEFAULT_GAMMA0 * 1.05),
+           title=f"Fig. 3 — modulation factor γ = {DEFAULT_GAMMA0:g}·(max(T−k, 0)/T)², T = {T} "
+           f"({engine} controller)")
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {"k": k, "gamma": traj.gamma.copy(), "T": T,
+                                           "gamma0": DEFAULT_GAMMA0})
+
+
+# ---- Fig. 4: the 1-D model and four starts --------------------------------------------------------------
+def fig_seed1d(path: str | Path, model: Model, fractions: Sequence[float] = (-0.5, -0.25, 0.25, 0.5),
+               engine: str = "python") -> FigureResult:
+    """Fig. 4: the generalised 1-D trajectory (solid) and reproductions (dashed) from four starts
+    ``start + f·amplitude``; position and velocity panels; the legend counts each velocity's peaks.
+    Data: ``reference`` (T+1,), ``reproductions`` list of (N+1,) positions, ``velocities`` list of (N,),
+    ``peaks`` list of peak counts, ``final_errors``."""
+    plt = _plt()
+    if model.d != 1:
+        raise ValueError(f"Fig. 4 needs a 1-D model, got d={model.d}")
+    ref = generalised_path(model)[:, 0]
+    ref_v = model.gmr(np.arange(model.n_steps, dtype=float)).mean[:, 0]
+    amp = float(abs(model.end[0] - model.start[0]))
+    trajs = [reproduce(model, start_theta=model.start + f * amp, engine=engine) for f in fractions]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.6, 6.0), sharex=True)
+    a1.plot(ref, "k", lw=2.4, label="model (generalised demonstration)")
+    a2.plot(ref_v, "k", lw=2.4, label=f"model ({len(velocity_peaks(ref_v))} peaks)")
+    peaks, errs = [], []
+    for f, tr in zip(fractions, trajs, strict=True):
+        npk = len(velocity_peaks(tr.dtheta[:, 0]))
+        peaks.append(npk)
+        errs.append(tr.final_error)
+        (ln,) = a1.plot(tr.theta[:, 0], "--", lw=1.3, label=f"start {tr.theta[0, 0]:+.2f}")
+        a2.plot(tr.dtheta[:, 0], "--", lw=1.3, color=ln.get_color(),
+                label=f"start {tr.theta[0, 0]:+.2f}: {npk} peaks, final error {tr.final_error:.1e}")
+    a1.axhline(model.end[0], color="0.5", ls=":", lw=0.8)
+    a1.set(ylabel="position", title=f"Fig. 4 — 1-D model and reproductions from four starts ({engine})")
+    a2.set(xlabel="tick", ylabel="velocity per tick")
+    a1.legend(fontsize=7, loc="lower right")
+    a2.legend(fontsize=7, loc="upper right")
+    a2.set_xlim(0, min(max(len(tr.dtheta) for tr in trajs), 3 * model.n_steps))
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {
+        "reference": ref, "reference_velocity": ref_v, "reproductions": [t.theta[:, 0] for t in trajs],
+        "velocities": [t.dtheta[:, 0] for t in trajs], "peaks": peaks, "final_errors": errs,
+        "starts": [float(t.theta[0, 0]) for t in trajs]})
+
+
+# ---- Fig. 5: target switch ----------------------------------------------------------------------------
+def fig_switch(path: str | Path, model: Model, start_fraction: float = -0.3, new_goal_shift: float = 0.4,
+               switch_fraction: float = 0.5, engine: str = "python") -> FigureResult:
+    """Fig. 5: from a moved start, the target jumps from ξ̄_T to ξ̄_T + shift·amplitude at tick
+    ``switch_fraction·T``; the model (solid), the goal (dotted), the adapted trajectory (dash-dot) and the
+    reproduction without the switch (dashed). Data: ``reference``, ``adapted``, ``unswitched``, ``goal``
+    (per tick), ``switch_tick``."""
+    plt = _plt()
+    if model.d != 1:
+        raise ValueError(f"Fig. 5 needs a 1-D model, got d={model.d}")
+    T = model.n_steps
+    amp = float(abs(model.end[0] - model.start[0]))
+    start = model.start + start_fraction * amp
+    new_goal = model.end + new_goal_shift * amp
+    ks = int(round(switch_fraction * T))
+    base = reproduce(model, start_theta=start, engine=engine)
+    adapted = reproduce(model, start_theta=start, goal_switch=(ks, {"theta": new_goal}), engine=engine)
+    ref = generalised_path(model)[:, 0]
+    fig, ax = plt.subplots(figsize=(6.6, 3.8))
+    ax.plot(ref, "k", lw=2.4, label="model (generalised demonstration)")
+    ax.plot(adapted.ticks[:-1], adapted.goal[:, 0], ":", color="C3", lw=1.5, label=f"target (switch at tick {ks})")
+    ax.plot(base.theta[:, 0], "--", color="C0", lw=1.2, label="reproduction, target not moved")
+    ax.plot(adapted.theta[:, 0], "-.", color="C1", lw=1.8, label="adapted to the new target")
+    ax.set(xlabel="tick", ylabel="position", title=f"Fig. 5 — a sudden target displacement ({engine})")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {
+        "reference": ref, "adapted": adapted.theta[:, 0], "unswitched": base.theta[:, 0],
+        "goal": adapted.goal[:, 0], "switch_tick": ks, "final_error": adapted.final_error})
+
+
+# ---- Fig. 7: bucket velocities, GMR and components -------------------------------------------------------
+def _ellipse(mean: NDArray[np.float64], cov: NDArray[np.float64], n_sigma: float = 2.0,
+             n_points: int = 60) -> NDArray[np.float64]:
+    """Points (n_points, 2) of the n_sigma contour of a 2-D Gaussian."""
+    w, v = np.linalg.eigh(cov)
+    a = np.linspace(0.0, 2.0 * np.pi, n_points)
+    circle = np.stack([np.cos(a), np.sin(a)], axis=1)
+    return mean[None, :] + n_sigma * (circle * np.sqrt(np.maximum(w, 0.0))[None, :]) @ v.T
+
+
+def fig_bucket_velocity(path: str | Path, model: Model, demos: Sequence[Demonstration],
+                        source: str = "") -> FigureResult:
+    """Fig. 7: end-effector velocities (x, y, z against t) of every demonstration resampled onto the
+    model's grid (light), the GMR mean (thick) and each mixture component's (t, ẋ_i) marginal as a 2σ
+    ellipse; velocities in m/s (per tick / tick). Data: ``demo_velocity`` (M, T+1, 3), ``gmr`` (T+1, 3),
+    ``ellipses`` list per axis of (K, n_points, 2), all in plotted units."""
+    plt = _plt()
+    if model.m < 3:
+        raise ValueError("Fig. 7 needs a model with an end-effector (m >= 3)")
+    data = training_data(demos, n_steps=model.n_steps, robot=model.robot, tick=model.tick)
+    scale = 1.0 / model.tick
+    vel = data.velocities[:, :, :3] * scale
+    t = np.arange(model.n_steps + 1, dtype=float)
+    mean = model.gmr(t).mean[:, :3] * scale
+    fig, axes = plt.subplots(3, 1, figsize=(6.6, 7.2), sharex=True)
+    ell_all = []
+    for i, (ax, name) in enumerate(zip(axes, "xyz", strict=True)):
+        for j in range(vel.shape[0]):
+            ax.plot(t, vel[j, :, i], color=LIGHT, lw=1.0, label="demonstrations" if j == 0 else None)
+        ells = []
+        for k in range(model.n_components):
+            idx = [0, 1 + i]
+            mu = model.means[k, idx] * np.array([1.0, scale])
+            cov = model.covs[k][np.ix_(idx, idx)] * np.outer([1.0, scale], [1.0, scale])
+            e = _ellipse(mu, cov)
+            ells.append(e)
+            ax.fill(e[:, 0], e[:, 1], color="C0", alpha=0.12, lw=0)
+            ax.plot(e[:, 0], e[:, 1], color="C0", lw=0.8, label="mixture components (2σ)" if k == 0 else None)
+        ell_all.append(np.array(ells))
+        ax.plot(t, mean[:, i], "k", lw=2.4, label="GMR (generalised velocity)" if i == 0 else None)
+        ax.set_ylabel(f"ẋ_{name} [m/s]")
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[0].set_title(f"Fig. 7 — hand velocity of {len(demos)} bucket demonstrations, GMR, "
+                      f"K = {model.n_components}" + (f"\n{source}" if source else ""), fontsize=10)
+    axes[-1].set_xlabel("t [ticks of 10 ms]" if np.isclose(model.tick, 0.01) else "t [ticks]")
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {"demo_velocity": vel, "gmr": mean, "ellipses": ell_all})
+
+
+# ---- W over time -------------------------------------------------------------------------------------
+def fig_weights(path: str | Path, model: Model, engine: str = "python") -> FigureResult:
+    """The variance-derived weights of Eq. 20/21 as the controller uses them in each tick of a
+    reproduction (its tick records): W_x (hand x, y, z) and W_θ (each joint), log scale, with the GMR
+    standard deviation below. Data: ``W`` (N, d) from the trajectory, ``k``."""
+    plt = _plt()
+    T = model.n_steps
+    traj = reproduce(model, n_ticks=T + 1, engine=engine)
+    k = traj.ticks[:-1]
+    m = model.m
+    names = [f"x{i}" for i in range(m)]
+    if model.robot is not None:
+        names = ["hand x", "hand y", "hand z"][:m] + list(model.robot.joint_names)
+    else:
+        names += [f"θ{i}" for i in range(model.n)]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.8, 6.0), sharex=True)
+    for i in range(model.d):
+        style = "-" if i < m else "--"
+        a1.semilogy(k, traj.W[:, i], style, lw=1.8 if i < m else 1.1,
+                    label=("W_x " if i < m else "W_θ ") + names[i])
+    a1.set(ylabel="weight (normalised, max = 1)",
+           title="Variance-derived weights W_x, W_θ per tick (controller tick records)")
+    a1.legend(fontsize=7, ncol=2, loc="lower left")
+    g = model.gmr(k.astype(float))
+    sd = np.sqrt(np.maximum(g.var, 0.0))
+    for i in range(model.d):
+        a2.semilogy(k, sd[:, i] / np.sqrt(model.var_data[i]), "-" if i < m else "--", lw=1.0)
+    a2.set(xlabel="tick", ylabel="GMR σ / data σ",
+           title="what the demonstrations agree on (low) and where they differ (high)")
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {"W": traj.W.copy(), "k": k, "names": names})
+
+
+# ---- perturbation recovery --------------------------------------------------------------------------
+def fig_perturbation(path: str | Path, model: Model, tick_fraction: float = 0.35,
+                     delta: Sequence[float] | None = None, engine: str = "python") -> FigureResult:
+    """A push of the arm mid-movement (Δθ added to the measured joints at tick ``tick_fraction·T``) and
+    the recovery, against the unperturbed reproduction: hand x, y, z (or each state) over ticks and the
+    distance to the goal. Data: ``base``, ``perturbed`` (N+1, m or n) positions, ``tick``, ``delta``."""
+    plt = _plt()
+    T = model.n_steps
+    kp = int(round(tick_fraction * T))
+    dv = np.asarray(delta if delta is not None else ([0.0, -0.3, 0.2, 0.0, 0.2] if model.n == 5
+                                                      else [0.25] * model.n), dtype=float)
+    base = reproduce(model, engine=engine)
+    pert = reproduce(model, perturb=(kp, dv), engine=engine)
+    m = model.m
+    pos = (lambda tr: tr.x) if m else (lambda tr: tr.theta)
+    goal = model.end[:m] if m else model.end
+    labels = ["hand x", "hand y", "hand z"][:m] if m else [f"θ{i}" for i in range(model.n)]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.8, 6.0), sharex=True)
+    for i, lab in enumerate(labels):
+        (ln,) = a1.plot(pos(base)[:, i], "--", lw=1.0)
+        a1.plot(pos(pert)[:, i], "-", lw=1.6, color=ln.get_color(), label=lab)
+    a1.axvline(kp, color="C3", ls=":", lw=1.0)
+    a1.set(ylabel="m" if m else "rad",
+           title=f"Push Δθ = {np.round(dv, 2).tolist()} rad at tick {kp}, and recovery ({engine})")
+    a1.title.set_fontsize(10)
+    a1.legend(fontsize=7, title="solid: pushed; dashed: not pushed", title_fontsize=7)
+    for tr, style, lab in ((base, "--", "not pushed"), (pert, "-", "pushed")):
+        a2.semilogy(np.linalg.norm(pos(tr) - goal, axis=1), style, label=f"{lab}: final {tr.final_error:.1e}")
+    a2.axvline(kp, color="C3", ls=":", lw=1.0)
+    a2.set(xlabel="tick", ylabel="distance to goal" + (" [m]" if m else " [rad]"))
+    a2.legend(fontsize=7)
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {"base": pos(base), "perturbed": pos(pert), "tick": kp,
+                                           "delta": dv, "final_error": pert.final_error})
+
+
+# ---- acceleration vs velocity modulation on 2-D shapes --------------------------------------------------
+SHAPE_OFFSETS: tuple[tuple[float, float], ...] = ((0.2, 0.0), (0.0, 0.2), (-0.15, 0.15), (0.3, -0.1))
+
+
+def fig_shapes(path: str | Path, models: dict[str, Model], demos: dict[str, Sequence[Demonstration]] | None = None,
+               offsets: Sequence[tuple[float, float]] = SHAPE_OFFSETS, engine: str = "python") -> FigureResult:
+    """For each 2-D shape model (rows) and modulation mode (columns, velocity = the seed's, acceleration =
+    beyond it), the generalised demonstration and reproductions to the demonstrated goal from starts moved
+    by ``offsets``, over ticks 0..T; the legend gives each :func:`dsmod.shape_error`. Data: ``errors``
+    {shape: {mode: [..]}}, ``paths`` {shape: {mode: [(T+1, 2)]}}."""
+    plt = _plt()
+    modes = ("velocity", "acceleration")
+    fig, axes = plt.subplots(len(models), 2, figsize=(8.0, 4.0 * len(models)), squeeze=False)
+    errors: dict[str, dict[str, list[float]]] = {}
+    paths: dict[str, dict[str, list[NDArray[np.float64]]]] = {}
+    for r, (name, model) in enumerate(models.items()):
+        if model.d != 2:
+            raise ValueError(f"shape comparison needs 2-D models, {name!r} has d={model.d}")
+        T = model.n_steps
+        ref = generalised_path(model)
+        errors[name], paths[name] = {}, {}
+        for c, mode in enumerate(modes):
+            ax = axes[r, c]
+            for j, d in enumerate((demos or {}).get(name, [])):
+                ax.plot(d.theta[:, 0], d.theta[:, 1], color=LIGHT, lw=0.8, label="demonstrations" if j == 0 else None)
+            ax.plot(ref[:, 0], ref[:, 1], "k", lw=2.2, label="generalised")
+            errs, ps = [], []
+            for off in offsets:
+                tr = reproduce(model, start_theta=model.start + np.asarray(off), modulation=mode, engine=engine)
+                p = tr.theta[: T + 1]
+                ax.plot(tr.theta[T:, 0], tr.theta[T:, 1], ":", lw=0.8, color="0.35")
+                e = shape_error(ref, p, ref_goal=model.end, rep_goal=model.end)
+                errs.append(e)
+                ps.append(p)
+                ax.plot(p[:, 0], p[:, 1], "--", lw=1.3, label=f"start {off[0]:+.2f},{off[1]:+.2f}: e={e:.3f}")
+                ax.plot(p[0, 0], p[0, 1], "o", ms=3, color=ax.lines[-1].get_color())
+            ax.plot(model.end[0], model.end[1], "k*", ms=9)
+            errors[name][mode], paths[name][mode] = errs, ps
+            ax.set(aspect="equal", title=f"{name!r}, {mode} modulation — mean e = {np.mean(errs):.3f}\n"
+                   "(dashed: ticks 0..T, scored; dotted: after T, to rest)")
+            ax.title.set_fontsize(9)
+            ax.legend(fontsize=6, loc="best")
+    fig.suptitle("Shape kept from moved starts (shape error e: 0 = the demonstrated shape)", fontsize=10)
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {"errors": errors, "paths": paths})
+
+
+# ---- Fig. 8: the bucket scene from the LCM loop ---------------------------------------------------------
+@dataclass
+class SceneRuns:
+    """The two runs of Fig. 8: modulated (γ0 = 2) and unmodulated (γ0 = 0), same start and bucket.
+
+    ``hand_*`` (N, 3) hand positions per tick, ``contact_*`` (N,) flags (LCM loop only), the outcome
+    lines, and ``engine`` ("sim": the LCM loop with the C node and the joint server; "python": the
+    Python reference against the ideal plant — a preview, not the loop)."""
+
+    engine: str
+    handle: NDArray[np.float64]
+    start_posture: NDArray[np.float64]
+    hand_mod: NDArray[np.float64]
+    hand_unmod: NDArray[np.float64]
+    contact_mod: NDArray[np.float64]
+    contact_unmod: NDArray[np.float64]
+    summary_mod: str
+    summary_unmod: str
+    success_mod: bool | None = None
+    success_unmod: bool | None = None
+
+
+def scene_runs(model: Model, handle: Sequence[float] | None = None,
+               start_posture: Sequence[float] | None = None, engine: str = "sim") -> SceneRuns:
+    """Run the bucket scene with and without modulation. ``engine="sim"``: :func:`dsmod.sim.run_sim`
+    (lockstep, inside a private network namespace, per-tick trace recorded; the hand positions are the
+    joint server's task status); ``engine="python"``: :func:`dsmod.reproduce` (ideal plant)."""
+    from .sim import DEFAULT_HANDLE
+
+    if model.robot is None:
+        raise ValueError("the bucket scene needs a model with a robot")
+    h = np.asarray(handle if handle is not None else DEFAULT_HANDLE, dtype=float)
+    start = np.asarray(start_posture if start_posture is not None
+                       else model.robot.clamp(model.robot.rest + np.asarray(SCENE_START_OFFSET)), dtype=float)
+    if engine == "sim":
+        from .sim import SimError, run_sim
+
+        out = {}
+        for g0 in (DEFAULT_GAMMA0, 0.0):
+            try:
+                r = run_sim(model=model, handle=h, start_posture=start, gamma0=g0, record=True,
+                            stop_on_grasp=True)
+            except SimError as exc:
+                raise ValueError(f"bucket scene: {exc}") from None
+            hand = np.asarray(r.trace.get("hand", []), dtype=float).reshape(-1, 3)
+            contact = np.asarray(r.trace.get("contact", []), dtype=float)
+            out[g0] = (hand, contact, r.summary(), bool(r.success))
+        (hm, cm, sm, okm), (hu, cu, su, oku) = out[DEFAULT_GAMMA0], out[0.0]
+        return SceneRuns("sim", h, start, hm, hu, cm, cu, sm, su, okm, oku)
+    if engine == "python":
+        trs = {g0: reproduce(model, start_theta=start, goal_x=h, gamma0=g0) for g0 in (DEFAULT_GAMMA0, 0.0)}
+        tm, tu = trs[DEFAULT_GAMMA0], trs[0.0]
+        nan = lambda tr: np.full(tr.x.shape[0], np.nan)  # noqa: E731
+        return SceneRuns("python", h, start, tm.x[:, :3], tu.x[:, :3], nan(tm), nan(tu),
+                         tm.summary(), tu.summary())
+    raise ValueError(f"bucket scene engine must be 'sim' or 'python', got {engine!r}")
+
+
+def _bucket_surfaces(ax: Any, handle: NDArray[np.float64], yaw: float = np.pi / 2) -> None:
+    """Bucket body (cylinder below the rim) and handle bar, with the joint server's default geometry."""
+    from .teacher import BUCKET_RADIUS, RIM_DROP
+
+    height, bar = 0.06, 0.05  # hoap2_sim SceneParams: bucket_height, handle_length
+    a = np.linspace(0.0, 2.0 * np.pi, 40)
+    z = np.linspace(handle[2] - RIM_DROP - height, handle[2] - RIM_DROP, 2)
+    A, Z = np.meshgrid(a, z)
+    ax.plot_surface(handle[0] + BUCKET_RADIUS * np.cos(A), handle[1] + BUCKET_RADIUS * np.sin(A), Z,
+                    color="tan", alpha=0.25, linewidth=0)
+    ax.plot(handle[0] + BUCKET_RADIUS * np.cos(a), handle[1] + BUCKET_RADIUS * np.sin(a),
+            np.full_like(a, handle[2] - RIM_DROP), color="saddlebrown", lw=1.2)
+    d = np.array([np.cos(yaw), np.sin(yaw), 0.0]) * bar / 2
+    ax.plot(*np.stack([handle - d, handle + d]).T, color="saddlebrown", lw=3)
+    ax.scatter(*handle, color="saddlebrown", s=20)
+
+
+def _draw_scene(ax: Any, model: Model, demos: Sequence[Demonstration], runs: SceneRuns) -> dict[str, Any]:
+    data = training_data(demos, n_steps=model.n_steps, robot=model.robot, tick=model.tick)
+    demo_x = data.positions[:, :, :3]
+    for j in range(demo_x.shape[0]):
+        ax.plot(*demo_x[j].T, color=LIGHT, lw=0.9, label="demonstrations" if j == 0 else None)
+    ref = generalised_path(model)[:, :3]
+    ax.plot(*ref.T, "k", lw=2.0, label="model (generalised demonstration)")
+    from .teacher import BUCKET_RADIUS, RIM_DROP
+
+    shown = demo_x[:, -1, :].mean(axis=0)  # the demonstrated handle (mean of the demonstrations' ends)
+    a = np.linspace(0.0, 2.0 * np.pi, 40)
+    ax.plot(shown[0] + BUCKET_RADIUS * np.cos(a), shown[1] + BUCKET_RADIUS * np.sin(a),
+            np.full_like(a, shown[2] - RIM_DROP), color="0.55", ls=":", lw=1.0, label="demonstrated bucket rim")
+    _bucket_surfaces(ax, runs.handle)
+    ok = lambda s: "" if s is None else (" — grasp" if s else " — no grasp")  # noqa: E731
+    ax.plot(*runs.hand_mod.T, color="C0", lw=2.2, label=f"modulated, γ0 = {DEFAULT_GAMMA0:g}{ok(runs.success_mod)}")
+    ax.plot(*runs.hand_unmod.T, color="C3", lw=1.6, ls="--", label=f"unmodulated, γ0 = 0{ok(runs.success_unmod)}")
+    hit = runs.contact_unmod > 0
+    if np.any(hit):
+        ax.scatter(*runs.hand_unmod[hit].T, color="C3", s=8, label="contact with the bucket")
+    hit_m = runs.contact_mod > 0
+    if np.any(hit_m):
+        ax.scatter(*runs.hand_mod[hit_m].T, color="C0", marker="x", s=10, label="contact (modulated)")
+    ax.scatter(*runs.hand_mod[0], color="k", marker="o", s=18, label="new start")
+    ax.set_xlabel("x [m]", fontsize=8)
+    ax.set_ylabel("y [m]", fontsize=8)
+    ax.set_zlabel("z [m]", fontsize=8)
+    ax.tick_params(labelsize=6)
+    return {"demo_x": demo_x, "reference": ref}
+
+
+def fig_bucket_scene(path: str | Path, model: Model, demos: Sequence[Demonstration], runs: SceneRuns,
+                     overview: bool = False) -> FigureResult:
+    """Fig. 8: the bucket scene in 3-D with the demonstrations' hand paths, the model trajectory, and the
+    modulated and unmodulated reproductions of ``runs`` (from the LCM loop when ``runs.engine == "sim"``).
+    ``overview``: a compact version with a side view (the README's top picture). Data: ``hand_mod``,
+    ``hand_unmod``, ``demo_x``, ``reference``."""
+    plt = _plt()
+    src = ("LCM loop: C controller node + simulated Hoap2 joint server (dsmod sim, lockstep)"
+           if runs.engine == "sim" else "PYTHON REFERENCE, ideal plant — preview, not the LCM loop")
+    if overview:
+        fig = plt.figure(figsize=(11.0, 4.4))
+        ax = fig.add_subplot(1, 2, 1, projection="3d")
+        side = fig.add_subplot(1, 2, 2)
+    else:
+        fig = plt.figure(figsize=(7.6, 6.4))
+        ax = fig.add_subplot(1, 1, 1, projection="3d")
+        side = None
+    extra = _draw_scene(ax, model, demos, runs)
+    ax.view_init(elev=22, azim=-125)
+    if side is not None:
+        from .teacher import BUCKET_RADIUS, RIM_DROP
+
+        h = runs.handle
+        for j in range(extra["demo_x"].shape[0]):
+            side.plot(extra["demo_x"][j, :, 0], extra["demo_x"][j, :, 2], color=LIGHT, lw=0.9)
+        side.plot(runs.hand_mod[:, 0], runs.hand_mod[:, 2], color="C0", lw=2.2)
+        side.plot(runs.hand_unmod[:, 0], runs.hand_unmod[:, 2], color="C3", lw=1.6, ls="--")
+        side.fill_between([h[0] - BUCKET_RADIUS, h[0] + BUCKET_RADIUS], h[2] - RIM_DROP - 0.06, h[2] - RIM_DROP,
+                          color="tan", alpha=0.4, lw=0)
+        side.plot(h[0], h[2], "o", color="saddlebrown")
+        side.set(xlabel="x (forward) [m]", ylabel="z (up) [m]", aspect="equal", title="side view")
+        side.title.set_fontsize(9)
+        side.tick_params(labelsize=7)
+        handles, labels = ax.get_legend_handles_labels()
+        side.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+        fig.suptitle("dsmod: reaching a moved bucket handle from a new start — modulated (blue) comes down "
+                     "from above,\nunmodulated (red) cuts through the bucket", fontsize=9)
+    else:
+        ax.legend(fontsize=7, loc="upper left")
+        ax.set_title(f"Fig. 8 — bucket handle moved to ({', '.join(f'{v:.3f}' for v in runs.handle)}) m\n"
+                     f"{src}", fontsize=9)
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {"hand_mod": runs.hand_mod, "hand_unmod": runs.hand_unmod, **extra},
+                        notes=[f"modulated: {runs.summary_mod}", f"unmodulated: {runs.summary_unmod}"])
+
+
+def fig_overview(path: str | Path, model: Model, demos: Sequence[Demonstration], runs: SceneRuns) -> FigureResult:
+    """The README's top picture: Fig. 8's scene with a side view."""
+    return fig_bucket_scene(path, model, demos, runs, overview=True)
+
+
+# ---- orchestration ------------------------------------------------------------------------------------
+def bucket_demos_path() -> Path:
+    """data/bucket/demos.lcmlog if present, else data/demos/hoap2_reach."""
+    return BUCKET_LOG if BUCKET_LOG.is_file() else DEMOS / "hoap2_reach"
+
+
+class _Context:
+    """Models trained once per run from the shipped sets (K by BIC, as ``dsmod train`` would)."""
+
+    def __init__(self, progress: Progress, scene_engine: str, engine: str) -> None:
+        self.progress = progress
+        self.scene_engine = scene_engine
+        self.engine = engine
+
+    def _train(self, what: str, demos: Sequence[Demonstration], **kw: Any) -> Model:
+        t0 = time.monotonic()
+        model = train(demos, **kw)
+        self.progress(f"trained {what}: K={model.n_components}, T={model.n_steps} ({time.monotonic() - t0:.1f} s)")
+        return model
+
+    @cached_property
+    def seed1d(self) -> Model:
+        return self._train("seed1d", load_demos(DEMOS / "seed1d"))
+
+    @cached_property
+    def shape_demos(self) -> dict[str, list[Demonstration]]:
+        return {s: load_demos(DEMOS / "shapes2d" / s) for s in ("s", "loop")}
+
+    @cached_property
+    def shapes(self) -> dict[str, Model]:
+        return {s: self._train(f"shapes2d/{s}", d) for s, d in self.shape_demos.items()}
+
+    @cached_property
+    def bucket_demos(self) -> list[Demonstration]:
+        return load_demos(bucket_demos_path(), robot="hoap2")
+
+    @cached_property
+    def bucket(self) -> Model:
+        return self._train(str(bucket_demos_path().relative_to(REPO)), self.bucket_demos, robot="hoap2")
+
+    @cached_property
+    def runs(self) -> SceneRuns:
+        t0 = time.monotonic()
+        r = scene_runs(self.bucket, engine=self.scene_engine)
+        self.progress(f"bucket scene ({r.engine}, {time.monotonic() - t0:.1f} s): modulated {r.summary_mod}")
+        self.progress(f"bucket scene ({r.engine}): unmodulated {r.summary_unmod}")
+        return r
+
+
+_FigFn = Callable[[_Context, Path], FigureResult]
+
+FIGURES: dict[str, tuple[str, _FigFn]] = {
+    "ds": ("fig2_ds.png", lambda c, p: fig_ds(p)),
+    "gamma": ("fig3_gamma.png", lambda c, p: fig_gamma(p, c.bucket, engine=c.engine)),
+    "seed1d": ("fig4_seed1d.png", lambda c, p: fig_seed1d(p, c.seed1d, engine=c.engine)),
+    "switch": ("fig5_switch.png", lambda c, p: fig_switch(p, c.seed1d, engine=c.engine)),
+    "weights": ("weights.png", lambda c, p: fig_weights(p, c.bucket, engine=c.engine)),
+    "perturbation": ("perturbation.png", lambda c, p: fig_perturbation(p, c.bucket, engine=c.engine)),
+    "shapes": ("shapes.png", lambda c, p: fig_shapes(p, c.shapes, c.shape_demos, engine=c.engine)),
+    "bucket_velocity": ("fig7_bucket_velocity.png", lambda c, p: fig_bucket_velocity(
+        p, c.bucket, c.bucket_demos, source=str(bucket_demos_path().relative_to(REPO)))),
+    "bucket_scene": ("fig8_bucket_scene.png", lambda c, p: fig_bucket_scene(p, c.bucket, c.bucket_demos, c.runs)),
+    "overview": ("overview.png", lambda c, p: fig_overview(p, c.bucket, c.bucket_demos, c.runs)),
+}
+
+
+def make_figures(out_dir: str | Path, only: Sequence[str] | None = None, scene_engine: str = "sim",
+                 engine: str = "python", progress: Progress | None = None) -> list[FigureResult]:
+    """Write the figures (all, or those named in ``only``) into ``out_dir``; returns their results."""
+    say = progress or (lambda msg: None)
+    names = list(FIGURES) if not only else list(only)
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise ValueError(f"unknown figure(s) {', '.join(unknown)}; known: {', '.join(FIGURES)}")
+    ctx = _Context(say, scene_engine, engine)
+    out = Path(out_dir)
+    results = []
+    for name in names:
+        fname, fn = FIGURES[name]
+        t0 = time.monotonic()
+        res = fn(ctx, out / fname)
+        size = res.path.stat().st_size
+        say(f"{name}: {res.path} ({size / 1024:.0f} KB, {time.monotonic() - t0:.1f} s)")
+        for note in res.notes:
+            say(f"  {note}")
+        results.append(res)
+    return results
+
+
+def add_figures_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``dsmod figures``."""
+    p = subparsers.add_parser(
+        "figures", help="write the seed's figures (and more) as PNG, from the real code paths",
+        description="Train on the shipped demonstrations and write the figures: " + ", ".join(FIGURES) + ". "
+        "Fig. 8 and the overview run the LCM loop (dsmod sim) twice, inside a private network namespace.")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the PNG files")
+    p.add_argument("--only", metavar="NAME,...", help="only these figures (comma-separated)")
+    p.add_argument("--scene-engine", choices=("sim", "python"), default="sim",
+                   help="Fig. 8/overview: the LCM loop (default) or the Python reference with an ideal plant "
+                   "(a preview: the figure says so)")
+    p.add_argument("--engine", default="python",
+                   help="controller for the offline figures: python (reference, default) or c (cffi)")
+    p.set_defaults(func=run_figures)
+    return p
+
+
+def run_figures(args: argparse.Namespace) -> int:
+    only = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else None
+    t0 = time.monotonic()
+    res = make_figures(args.output, only, scene_engine=args.scene_engine, engine=args.engine,
+                       progress=lambda msg: print(f"[figures] {msg}", flush=True))
+    print(f"[figures] wrote {len(res)} figure(s) to {args.output} in {time.monotonic() - t0:.1f} s")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="dsmod")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_figures_parser(sub)
+    args = parser.parse_args(["figures", *(sys.argv[1:] if argv is None else argv)])
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
