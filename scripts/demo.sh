@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
-# The main job: set everything up, then train on the shipped demonstrations, export the parameter blob,
-# reproduce offline (Python reference and C runtime), and run the LCM simulation loop: grasp the bucket at a
-# position moved from the demonstrated one, with and without modulation, side by side.
+# The main job: set everything up, then
+#  1. the seed's 1-D example: train, export, reproduce from a new start (Python reference and C runtime);
+#  2. the Hoap2 bucket grasp over LCM: train on the shipped kinesthetic demonstrations (LCM log), export the
+#     parameter blob, run the controller node against the simulated joint server (private network
+#     namespace, lockstep) and grasp the bucket at a position moved from the demonstrated one, with and
+#     without modulation, side by side.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -9,15 +12,17 @@ export PATH="$PWD/.venv/bin:$PATH"
 out=${DSM_OUT:-out}
 mkdir -p "$out"
 
+echo
 echo "== 1-D seed example (Fig. 4): train, export, reproduce from a new start"
 dsmod train data/demos/seed1d -o "$out/seed1d.npz" -K 6
 dsmod export "$out/seed1d.npz" -o "$out/seed1d.bin" --header "$out/seed1d.h"
 dsmod reproduce "$out/seed1d.npz" --start-theta 0.3 -o "$out/seed1d_traj.csv" --plot "$out/seed1d_traj.png"
+dsmod reproduce "$out/seed1d.npz" --start-theta 0.3 --engine c -o "$out/seed1d_traj_c.csv"
 
-if [ -d data/demos/hoap2_reach ]; then
-  echo "== Hoap2 reach from above: train, export, reproduce to a moved goal"
-  dsmod train data/demos/hoap2_reach --robot hoap2 -o "$out/hoap2.npz" -K 6
-  dsmod export "$out/hoap2.npz" -o "$out/hoap2.bin"
-  dsmod info "$out/hoap2.bin"
-  dsmod reproduce "$out/hoap2.npz" --goal-x 0.10,0.14,-0.03 -o "$out/hoap2_traj.csv" --plot "$out/hoap2_traj.png"
-fi
+echo
+echo "== Hoap2 bucket grasp over LCM (seed §5.2, Fig. 8): modulated vs unmodulated"
+dsmod train data/bucket/demos.lcmlog --robot hoap2 -o "$out/bucket.npz"
+dsmod export "$out/bucket.npz" -o "$out/bucket.bin"
+dsmod sim --blob "$out/bucket.bin" --compare --json "$out/bucket_sim.json"
+echo
+echo "outputs in $out/"
