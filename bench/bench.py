@@ -362,8 +362,9 @@ def render_tick(r: dict[str, Any]) -> list[str]:
         f"{gq['max_rel_diff_mean']:.1e} (relative, {gq['calls']} τ); after the same closed-loop movement "
         f"the C double driver's last command differs from the Python reference's by "
         f"{r['c_vs_python_max_abs']:.1e} rad, and the goal g2 = [x; IK(x)] that each computed at reset by "
-        f"{r['c_vs_python_g2']:.1e} (a difference of the goal IK, dsm_ik against dsmod.controller.ik, "
-        "carries into the command; it is reported here, the parity tests own it).",
+        f"{r['c_vs_python_g2']:.1e}"
+        + (" (a difference of the goal IK, dsm_ik against dsmod.controller.ik, carries into the command)."
+           if r["c_vs_python_g2"] > 1e-9 else "."),
     ]
     return out
 
@@ -484,6 +485,15 @@ def _timed(fn: Callable[[], Any], runs: int) -> tuple[float, Any]:
 
 
 def section_training(work: Path, smoke: bool) -> dict[str, Any]:
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread for all three: on a 2-core machine shared with other work, threaded BLAS mostly
+    # measures contention
+    with threadpool_limits(limits=1):
+        return _training(smoke)
+
+
+def _training(smoke: bool) -> dict[str, Any]:
     import gmr as gmr_pkg
     from dsmod.demos import load_demos
     from dsmod.gmm import fit_gmm, prior_psi
@@ -558,7 +568,8 @@ def render_training(r: dict[str, Any]) -> list[str]:
         f"Rows of data/demos/hoap2_reach via dsmod.train.training_data (N = {r['N']}, D = {r['D']}: t and 8 "
         f"velocities), K = {r['K']}, at most 500 iterations, the same initialisation for all three (dsmod's "
         f"default: {r['K']} equal time slices). Wall time = median of {r['runs']} fits; log-likelihood = the "
-        "bare mean log-likelihood per row of the final mixture on the raw rows, by one evaluator (scipy).",
+        "bare mean log-likelihood per row of the final mixture on the raw rows, by one evaluator (scipy). "
+        "BLAS limited to one thread for all three (threadpoolctl).",
         "",
         "| implementation | wall time [ms] | × dsmod | mean log-likelihood per row | iterations | stopping rule |",
         "|---|---:|---:|---:|---:|---|",
