@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .controller import DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA0, ds_update, gamma
+from .controller import DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA0, ds_update
 from .demos import Demonstration, load_demos
 from .model import Model
-from .reproduce import Trajectory, reproduce
+from .reproduce import reproduce
 from .shape import generalised_path, shape_error
 from .train import train, training_data
 
@@ -189,7 +189,7 @@ def fig_seed1d(path: str | Path, model: Model, fractions: Sequence[float] = (-0.
     a1.plot(ref, "k", lw=2.4, label="model (generalised demonstration)")
     a2.plot(ref_v, "k", lw=2.4, label=f"model ({len(velocity_peaks(ref_v))} peaks)")
     peaks, errs = [], []
-    for f, tr in zip(fractions, trajs, strict=True):
+    for tr in trajs:
         npk = len(velocity_peaks(tr.dtheta[:, 0]))
         peaks.append(npk)
         errs.append(tr.final_error)
@@ -370,7 +370,7 @@ def fig_shapes(path: str | Path, models: dict[str, Model], demos: dict[str, Sequ
     {shape: {mode: [..]}}, ``paths`` {shape: {mode: [(T+1, 2)]}}."""
     plt = _plt()
     modes = ("velocity", "acceleration")
-    fig, axes = plt.subplots(len(models), 2, figsize=(8.0, 4.0 * len(models)), squeeze=False)
+    fig, axes = plt.subplots(len(models), 2, figsize=(7.6, 3.8 * len(models)), squeeze=False)
     errors: dict[str, dict[str, list[float]]] = {}
     paths: dict[str, dict[str, list[NDArray[np.float64]]]] = {}
     for r, (name, model) in enumerate(models.items()):

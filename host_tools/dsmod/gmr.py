@@ -12,7 +12,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
 
 __all__ = ["GmrTables", "GmrResult", "gmr_tables", "gmr", "weights", "VARIANCE_MODES"]
 
@@ -79,7 +78,10 @@ def gmr(tables: GmrTables, tau: ArrayLike, variance: Variance = "paper") -> GmrR
     dt = tau[:, None] - tables.mu_t[None, :]  # (N, K)
     with np.errstate(divide="ignore"):
         lw = np.log(tables.prior) - 0.5 * np.log(2.0 * np.pi * tables.var_t) - 0.5 * dt**2 / tables.var_t
-    h = np.exp(lw - logsumexp(lw, axis=1, keepdims=True))
+    # numerics.md §3: shift by the largest log-weight, then normalise (h sums to 1 to round-off; taking
+    # exp(lw - logsumexp(lw)) instead leaves sums off by up to ~1e-14 when one component dominates).
+    w = np.exp(lw - np.max(lw, axis=1, keepdims=True))
+    h = w / np.sum(w, axis=1, keepdims=True)
     mh = tables.mu_out[None, :, :] + tables.slope[None, :, :] * dt[:, :, None]  # (N, K, d)
     mean = np.einsum("nk,nkd->nd", h, mh)
     if variance == "paper":

@@ -1,0 +1,144 @@
+"""``dsmod figures``: every figure function runs on small data and writes a PNG, and what a figure plots is
+what the code paths compute (checked against independent oracles: the γ formula, the DS recurrence in
+closed form, a fresh reproduction, the model's mixture parameters)."""
+
+from __future__ import annotations
+
+import argparse
+
+import dsmod
+import numpy as np
+import pytest
+from dsmod import figures as F
+from dsmod.controller import gamma
+from dsmod.reproduce import reproduce
+from dsmod.shape import generalised_path
+
+PNG = b"\x89PNG\r\n\x1a\n"
+MAX_BYTES = 200_000
+
+
+def _png(res: F.FigureResult) -> None:
+    data = res.path.read_bytes()
+    assert data[:8] == PNG
+    assert 5_000 < len(data) < MAX_BYTES
+
+
+def test_fig2_ds_is_the_eq8_recurrence(tmp_path) -> None:
+    res = F.fig_ds(tmp_path / "ds.png", n_ticks=120)
+    _png(res)
+    # oracle: the linear recurrence [x; v]_{k+1} = A [x; v]_k + b, independently of ds_update
+    for (a, b), xs in zip(res.data["params"], res.data["x"], strict=True):
+        A = np.array([[1 - a * b, 1 - a], [-a * b, 1 - a]])  # x' = x + v', v' = (1-a) v + a b (g - x)
+        s = np.array([0.0, 0.0])
+        ref = [0.0]
+        for _ in range(120):
+            s = A @ s + np.array([a * b, a * b])  # g = 1
+            ref.append(s[0])
+        np.testing.assert_allclose(xs, ref, rtol=0, atol=1e-12)
+    # the seed's gains are critically damped: no overshoot; the under-damped pair overshoots
+    x = res.data["x"]
+    assert np.max(x[0]) <= 1.0 + 1e-12
+    assert np.max(x[2]) > 1.05
+
+
+def test_fig3_curve_is_the_controllers_gamma_at_every_tick(tmp_path, model_seed1d: dsmod.Model) -> None:
+    res = F.fig_gamma(tmp_path / "gamma.png", model_seed1d)
+    _png(res)
+    T, k, g = res.data["T"], res.data["k"], res.data["gamma"]
+    assert len(k) == int(1.5 * T) and T == model_seed1d.n_steps
+    np.testing.assert_array_equal(g, [gamma(int(i), T, 2.0) for i in k])
+    np.testing.assert_allclose(g, 2.0 * (np.maximum(T - k, 0) / T) ** 2, rtol=0, atol=1e-15)
+    assert g[0] == 2.0 and np.all(g[k >= T] == 0.0)
+
+
+def test_fig4_reproductions_are_reproduce_and_keep_two_peaks(tmp_path, model_seed1d: dsmod.Model) -> None:
+    res = F.fig_seed1d(tmp_path / "fig4.png", model_seed1d)
+    _png(res)
+    np.testing.assert_array_equal(res.data["reference"], generalised_path(model_seed1d)[:, 0])
+    amp = abs(model_seed1d.end[0] - model_seed1d.start[0])
+    again = reproduce(model_seed1d, start_theta=model_seed1d.start + 0.25 * amp)
+    np.testing.assert_array_equal(res.data["reproductions"][2], again.theta[:, 0])
+    assert res.data["peaks"] == [2, 2, 2, 2]
+    assert max(res.data["final_errors"]) < 1e-3 * amp
+
+
+def test_fig5_switch(tmp_path, model_seed1d: dsmod.Model) -> None:
+    res = F.fig_switch(tmp_path / "fig5.png", model_seed1d)
+    _png(res)
+    ks = res.data["switch_tick"]
+    # identical until the switch, then the goal is the new one and is reached
+    np.testing.assert_array_equal(res.data["adapted"][: ks + 1], res.data["unswitched"][: ks + 1])
+    new_goal = res.data["goal"][-1]
+    assert res.data["goal"][ks - 1] != new_goal
+    assert abs(res.data["adapted"][-1] - new_goal) < 1e-3
+
+
+def test_fig7_ellipses_are_the_model_components(tmp_path, model_hoap2: dsmod.Model, hoap2_demos) -> None:
+    res = F.fig_bucket_velocity(tmp_path / "fig7.png", model_hoap2, hoap2_demos)
+    _png(res)
+    K = model_hoap2.n_components
+    assert len(res.data["ellipses"]) == 3 and res.data["ellipses"][0].shape[0] == K
+    # each plotted ellipse is the 2σ contour of component k's (t, v_x) marginal, in m/s:
+    # (p − μ)ᵀ Σ⁻¹ (p − μ) = 4 at every point
+    s = np.array([1.0, 1.0 / model_hoap2.tick])
+    for k in range(K):
+        mu = model_hoap2.means[k, [0, 1]] * s
+        cov = model_hoap2.covs[k][np.ix_([0, 1], [0, 1])] * np.outer(s, s)
+        d = res.data["ellipses"][0][k] - mu
+        np.testing.assert_allclose(np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d), 4.0, rtol=1e-9)
+    T = model_hoap2.n_steps
+    np.testing.assert_allclose(res.data["gmr"], model_hoap2.gmr(np.arange(T + 1.0)).mean[:, :3] / model_hoap2.tick)
+    assert res.data["demo_velocity"].shape == (len(hoap2_demos), T + 1, 3)
+
+
+def test_weights_are_the_controllers(tmp_path, model_hoap2: dsmod.Model) -> None:
+    res = F.fig_weights(tmp_path / "w.png", model_hoap2)
+    _png(res)
+    W = res.data["W"]
+    # oracle: W of numerics.md §3 recomputed from the GMR variance
+    var = model_hoap2.gmr(res.data["k"].astype(float)).var
+    w = 1.0 / np.maximum(var, model_hoap2.var_floor)
+    np.testing.assert_allclose(W, w / w.max(axis=1, keepdims=True), rtol=1e-12)
+    assert np.allclose(W.max(axis=1), 1.0)
+
+
+def test_perturbation_recovers(tmp_path, model_hoap2: dsmod.Model) -> None:
+    res = F.fig_perturbation(tmp_path / "p.png", model_hoap2)
+    _png(res)
+    k = res.data["tick"]
+    base, pert = res.data["base"], res.data["perturbed"]
+    np.testing.assert_array_equal(base[:k], pert[:k])
+    assert np.linalg.norm(pert[k] - base[k]) > 0.01  # the push moved the hand by centimetres
+    assert res.data["final_error"] < 1e-3
+
+
+def test_shapes_acceleration_keeps_shape(tmp_path, model_shape_s: dsmod.Model) -> None:
+    res = F.fig_shapes(tmp_path / "shapes.png", {"s": model_shape_s}, offsets=((0.2, 0.0), (0.0, 0.2)))
+    _png(res)
+    e = res.data["errors"]["s"]
+    assert len(e["velocity"]) == 2
+    assert np.all(np.array(e["velocity"]) > 3 * np.array(e["acceleration"]))
+
+
+def test_bucket_scene_python_preview(tmp_path, model_hoap2: dsmod.Model, hoap2_demos) -> None:
+    """The drawing code of Fig. 8 on the Python-reference runs (the LCM runs are in test_experiment's
+    module and the shipped figure); the plotted paths are the reproductions' hand positions."""
+    runs = F.scene_runs(model_hoap2, engine="python")
+    res = F.fig_bucket_scene(tmp_path / "fig8.png", model_hoap2, hoap2_demos, runs)
+    _png(res)
+    again = reproduce(model_hoap2, start_theta=runs.start_posture, goal_x=runs.handle, gamma0=0.0)
+    np.testing.assert_array_equal(res.data["hand_unmod"], again.x)
+    ov = F.fig_overview(tmp_path / "ov.png", model_hoap2, hoap2_demos, runs)
+    _png(ov)
+
+
+def test_cli_rejects_unknown_figure(tmp_path) -> None:
+    parser = argparse.ArgumentParser()
+    F.add_figures_parser(parser.add_subparsers())
+    args = parser.parse_args(["figures", "-o", str(tmp_path), "--only", "ds,nope"])
+    with pytest.raises(ValueError, match="unknown figure"):
+        args.func(args)
+    args = parser.parse_args(["figures", "-o", str(tmp_path), "--only", "ds"])
+    assert args.func(args) == 0
+    assert (tmp_path / "fig2_ds.png").read_bytes()[:8] == PNG
