@@ -104,6 +104,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
+    fz_selftest(data, size);
     try_load(data, size);
     if (size < DSM_BLOB_HEADER_SIZE) {
         return 0;

@@ -81,6 +81,15 @@ static inline int fz_known(const char *tag)
     return env != NULL && strstr(env, tag) != NULL;
 }
 
+/* Negative control of the reporting chain (tests/test_fuzz.py): with DSMOD_FUZZ_SELFTEST set, an input
+ * starting with "SELFTEST" is a violation. */
+static inline void fz_selftest(const uint8_t *data, size_t size)
+{
+    if (size >= 8 && memcmp(data, "SELFTEST", 8) == 0 && getenv("DSMOD_FUZZ_SELFTEST") != NULL) {
+        FZ_FAIL("self-test input (DSMOD_FUZZ_SELFTEST)");
+    }
+}
+
 /* One dsm_controller_step with every invariant checked. theta is the measured posture (n values). */
 static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
 {

@@ -85,6 +85,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
+    fz_selftest(data, size);
     static dsm_model md;
     static dsm_controller c;
     reader r = {data, size, 0};

@@ -20,8 +20,8 @@ status=0
 for real in $REALS; do
   for h in $HARNESSES; do
     case $h in
-      fuzz_blob_loader) maxlen=4096 ;;
-      *) maxlen=1024 ;;
+      fuzz_blob_loader) maxlen=4096; extra="" ;;
+      *) maxlen=1024; extra="-len_control=0" ;;  # long operation sequences from the start
     esac
     work="$OUT/work/$real/$h"; art="$OUT/artifacts/$real/$h"
     mkdir -p "$work" "$art"
@@ -30,13 +30,13 @@ for real in $REALS; do
     set +e
     # shellcheck disable=SC2086
     "$OUT/$real/$h" "$work" "fuzz/corpus/$h" -max_total_time="$SECONDS_EACH" -max_len="$maxlen" \
-      -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 -artifact_prefix="$art/" ${FUZZ_ARGS:-} \
+      -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 -artifact_prefix="$art/" $extra ${FUZZ_ARGS:-} \
       >"$log" 2>&1
     rc=$?
     set -e
     stats=$(grep -E '^stat::(number_of_executed_units|average_exec_per_sec|peak_rss_mb)' "$log" | \
             sed 's/^stat:://' | tr '\n' ' ')
-    cov=$(grep -E '^#[0-9]+.*(DONE|pulse|NEW|REDUCE|INITED)' "$log" | tail -1 | grep -oE 'cov: [0-9]+ ft: [0-9]+ corp: [0-9]+/[0-9]+[kMb]*' || true)
+    cov=$(grep -E '^#[0-9]+.*(DONE|pulse|NEW|REDUCE|INITED)' "$log" | tail -1 | grep -oE 'cov: [0-9]+ ft: [0-9]+ corp: [0-9]+/[0-9]+[KMb]*' || true)
     findings=$(find "$art" -maxdepth 1 -type f \( -name 'crash-*' -o -name 'leak-*' -o -name 'timeout-*' -o -name 'oom-*' \) | wc -l)
     echo "[fuzz] $real $h: rc=$rc $cov $stats findings=$findings"
     if [ "$rc" -ne 0 ] || [ "$findings" -ne 0 ]; then

@@ -217,13 +217,14 @@ def test_gmr_responsibilities_variances_weights(engine: str, K: int, d: int, T: 
         for i, tau in enumerate(taus):
             h, mean, var = cm.gmr(float(tau), variance)
             rows.append((h, mean, var, cm.weights(var), ref.mh[i]))
-    for (h, mean, var, w, mh), tau in zip(rows, taus):
+    for (h, mean, var, w, mh), tau in zip(rows, taus, strict=True):
         assert np.all(np.isfinite(h)) and np.all(h >= 0), f"τ={tau}: h = {h}"
         # numerics.md §3 normalises by the sum: Σh = 1 within K·u. The Python reference computes
         # exp(lw − logsumexp(lw)) instead, whose error grows with |logsumexp| (finding P1: see
         # test_regression_py_gmr_h_sums_to_one_as_numerics_md); bounded here by that growth, so that this test
         # checks everything else.
-        lw = np.log(tables.prior) - 0.5 * np.log(2 * np.pi * tables.var_t) - 0.5 * (tau - tables.mu_t) ** 2 / tables.var_t
+        dt = tau - tables.mu_t
+        lw = np.log(tables.prior) - 0.5 * np.log(2 * np.pi * tables.var_t) - 0.5 * dt**2 / tables.var_t
         tol = 4 * K * u + (2 * u * float(np.max(np.abs(lw))) if engine == "py" else 0.0)
         assert abs(np.sum(h) - 1.0) <= tol, f"τ={tau}: Σh − 1 = {np.sum(h) - 1:.3g}"
         assert np.all(np.isfinite(mean)) and np.all(np.isfinite(var))
@@ -307,8 +308,8 @@ def test_controller_random_workspace_goal_converges_within_limits(
 def test_controller_random_task_goal_settles_within_limits(model_hoap2: Model, engine: str,
                                                            frac: list[float]) -> None:
     """Hoap2, task goal only (x = FK(p), the joint goal from the goal IK, which is only nearly consistent):
-    within the limits at every tick; comes to rest (20·T ticks at most) at a stationary point of Eq. 21,
-    W_θ(g2_θ − θ) + JᵀW_x(g2_x − FK(θ)) ≈ 0, no further from the task goal than twice the IK's residual."""
+    within the limits at every tick; comes to rest within 20·T ticks, no further from the task goal than
+    twice the IK's own residual (Eq. 21 settles between the task goal and the IK posture)."""
     lo, hi, vstep = _limits(model_hoap2)
     robot = model_hoap2.robot
     assert robot is not None
@@ -319,17 +320,10 @@ def test_controller_random_task_goal_settles_within_limits(model_hoap2: Model, e
     traj = reproduce(model_hoap2, goal_x=gx, controller_factory=_engine_factory(engine))
     _check_limits(engine, traj, lo, hi, vstep)
     u = UNIT[engine]
-    th = traj.theta[-1]
-    dth = traj.dtheta[-1]
-    assert np.max(np.abs(dth)) < 1e-5, f"not at rest after {traj.n_ticks} ticks: |θ̇*| = {np.abs(dth).max():.3g}"
-    jac = robot.jacobian(th)
-    wx, wt = traj.W[-1, :3], traj.W[-1, 3:]
-    g2 = traj.goal[-1]
-    stat = wt * (g2[3:] - th) + jac.T @ (wx * (g2[:3] - robot.fk(th)))
-    a_norm = np.linalg.norm(np.diag(wt) + jac.T @ (wx[:, None] * jac), 2)
-    beta = 0.02 * 100 / model_hoap2.n_steps
-    # at rest θ̇* = A⁻¹·β·stat (+ the DS's lag): the residual velocity bounds the stationarity residual
-    assert np.linalg.norm(stat) <= 4 * a_norm * np.linalg.norm(dth) / beta + 1e3 * u
+    # at rest in position (θ̇* itself may stay non-zero on a joint held at its limit: the joint clamp of
+    # step 7 comes after the velocity output)
+    moved = np.max(np.abs(traj.theta[-1] - traj.theta[-2]))
+    assert moved < 1e-6 + 1e3 * u, f"not at rest after {traj.n_ticks} ticks: moved {moved:.3g} rad in the last"
     assert np.linalg.norm(traj.x[-1] - gx) <= 2 * ref.ik_residual + 1e-5 + 1e3 * u
 
 

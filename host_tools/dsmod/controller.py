@@ -429,7 +429,10 @@ class Controller:
             v_s2 = ds_update(self._v_s2, xi, self._g2, a, b) + e
             gam = 0.0
             xdd = v_s2
-        # 6. Eq. 21
+        # 6. Eq. 21 (a non-finite desired velocity is reported as such, as the C runtime does, not as a
+        # failed factorisation)
+        if not np.all(np.isfinite(xdd)):
+            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite desired velocity", hold_on_error)
         if m > 0:
             jac = self.robot.jacobian(th)  # type: ignore[union-attr]
             try:
