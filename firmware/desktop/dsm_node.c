@@ -52,6 +52,7 @@ typedef struct node_options {
     double gamma0;      /* < 0 = the blob's */
     int modulation;     /* -1 = the blob's; 0 velocity, 1 acceleration */
     long max_ticks;     /* 0 = unlimited: controller steps after start */
+    double state_tol;   /* rad: a measured joint farther than this outside its limits is rejected */
     int lockstep;
     int quiet;
 } node_options;
@@ -68,6 +69,7 @@ static void usage(FILE *f) {
           "  --gamma0 G             modulation gain (0 = no modulation; default: the blob's)\n"
           "  --modulation M         velocity | acceleration (default: the blob's)\n"
           "  --max-ticks N          exit after N controller ticks (default: run until SIGINT/SIGTERM)\n"
+          "  --state-tolerance R    reject joint states more than R rad outside the joint limits (default 0.1)\n"
           "  --lockstep             one command per received joint state, no timer\n"
           "  --quiet                no messages on stderr except errors\n",
           f);
@@ -83,7 +85,8 @@ static int parse_double(const char *s, double *out) {
 }
 
 static int parse_options(int argc, char **argv, node_options *o) {
-    enum { O_BLOB = 1, O_URL, O_CST, O_CGO, O_CCM, O_CSS, O_PER, O_TMO, O_GAM, O_MOD, O_MAX, O_LCK, O_QUI, O_HLP };
+    enum { O_BLOB = 1, O_URL, O_CST, O_CGO, O_CCM, O_CSS, O_PER, O_TMO, O_GAM, O_MOD, O_MAX, O_LCK, O_QUI, O_HLP,
+           O_TOL };
     static const struct option longopts[] = {
         {"blob", required_argument, NULL, O_BLOB},          {"lcm-url", required_argument, NULL, O_URL},
         {"channel-state", required_argument, NULL, O_CST},  {"channel-goal", required_argument, NULL, O_CGO},
@@ -92,11 +95,13 @@ static int parse_options(int argc, char **argv, node_options *o) {
         {"gamma0", required_argument, NULL, O_GAM},         {"modulation", required_argument, NULL, O_MOD},
         {"max-ticks", required_argument, NULL, O_MAX},      {"lockstep", no_argument, NULL, O_LCK},
         {"quiet", no_argument, NULL, O_QUI},                {"help", no_argument, NULL, O_HLP},
+        {"state-tolerance", required_argument, NULL, O_TOL},
         {NULL, 0, NULL, 0}};
     *o = (node_options){.blob_path = NULL, .lcm_url = NULL, .ch_state = "DSM_JOINT_STATE",
                         .ch_goal = "DSM_GOAL", .ch_command = "DSM_JOINT_COMMAND",
                         .ch_status = "DSM_CONTROLLER_STATUS", .period_ms = 0.0, .timeout_ms = 100.0,
-                        .gamma0 = -1.0, .modulation = -1, .max_ticks = 0, .lockstep = 0, .quiet = 0};
+                        .gamma0 = -1.0, .modulation = -1, .max_ticks = 0, .state_tol = 0.1, .lockstep = 0,
+                        .quiet = 0};
     int c;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
         switch (c) {
@@ -145,6 +150,12 @@ static int parse_options(int argc, char **argv, node_options *o) {
             o->max_ticks = v;
             break;
         }
+        case O_TOL:
+            if (parse_double(optarg, &o->state_tol) != 0 || o->state_tol < 0.0) {
+                fprintf(stderr, "dsm_node: --state-tolerance must be a number >= 0, got '%s'\n", optarg);
+                return -1;
+            }
+            break;
         case O_LCK: o->lockstep = 1; break;
         case O_QUI: o->quiet = 1; break;
         case 'h':
@@ -208,6 +219,12 @@ static void install_signals(void) {
 typedef struct inbox {
     pthread_mutex_t mutex;
     int32_t n, m;              /* the model's sizes, for validation */
+    /* plausibility bounds, from the model: a joint within [lo, hi] (the limits widened by the state
+     * tolerance), a speed at most vbound (10 vmax), a goal position within xbound of the base (twice the
+     * longest chain: anything farther is no goal for this robot but a unit or frame error) */
+    double lo[DSM_MAX_JOINTS], hi[DSM_MAX_JOINTS], vbound[DSM_MAX_JOINTS];
+    double glo[DSM_MAX_JOINTS], ghi[DSM_MAX_JOINTS]; /* joint goals: within the limits */
+    double xbound;
     /* joint state */
     int have_state;            /* a valid state was ever accepted */
     uint64_t state_seq;        /* incremented per accepted state */
@@ -231,13 +248,31 @@ static int all_finite(const double *v, int count) {
     return 1;
 }
 
+/* 1 if every v[i] is finite and within [lo[i], hi[i]] */
+static int all_within(const double *v, const double *lo, const double *hi, int count) {
+    for (int i = 0; i < count; ++i) {
+        if (!isfinite(v[i]) || v[i] < lo[i] || v[i] > hi[i]) return 0;
+    }
+    return 1;
+}
+
+static int speeds_plausible(const double *v, const double *bound, int count) {
+    for (int i = 0; i < count; ++i) {
+        if (!isfinite(v[i]) || fabs(v[i]) > bound[i]) return 0;
+    }
+    return 1;
+}
+
 static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_joint_state_t *msg, void *user) {
     (void)rbuf;
     (void)channel;
     inbox *ib = (inbox *)user;
     int64_t now = mono_ns();
     pthread_mutex_lock(&ib->mutex);
-    int ok = msg->num_joints == ib->n && all_finite(msg->position, ib->n) && all_finite(msg->velocity, ib->n);
+    /* the joint count, finite values, positions within the limits (widened by the tolerance) and
+     * plausible speeds: a huge but finite reading (1e300) is as wrong as a NaN */
+    int ok = msg->num_joints == ib->n && all_within(msg->position, ib->lo, ib->hi, ib->n) &&
+             speeds_plausible(msg->velocity, ib->vbound, ib->n);
     if (ok && ib->have_state && !ib->resync && msg->utime <= ib->state_utime) {
         if (msg->utime < ib->state_utime) {
             ok = 0; /* time going back */
@@ -273,7 +308,11 @@ static void on_goal(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_g
     pthread_mutex_lock(&ib->mutex);
     int ok = 1;
     if (msg->has_x && (ib->m == 0 || msg->num_x != ib->m || !all_finite(msg->x, ib->m))) ok = 0;
-    if (msg->has_theta && (msg->num_joints != ib->n || !all_finite(msg->theta, ib->n))) ok = 0;
+    for (int32_t e = 0; ok && msg->has_x && 3 * e + 2 < ib->m; ++e) {
+        const double *p = msg->x + 3 * e;
+        if (sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) > ib->xbound) ok = 0; /* no goal for this robot */
+    }
+    if (msg->has_theta && (msg->num_joints != ib->n || !all_within(msg->theta, ib->glo, ib->ghi, ib->n))) ok = 0;
     if (!ok) {
         ib->rejected_goals++;
     } else {
@@ -602,6 +641,24 @@ int main(int argc, char **argv) {
     pthread_mutex_init(&nd.ib.mutex, NULL);
     nd.ib.n = nd.model.n;
     nd.ib.m = nd.model.m;
+    {
+        double chain = 0.0, tip = 0.0;
+        for (int32_t i = 0; i < nd.model.n; ++i) {
+            const dsm_real *t = nd.model.trans[i];
+            chain += sqrt((double)(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]));
+            nd.ib.lo[i] = (double)nd.model.lower[i] - nd.opt.state_tol;
+            nd.ib.hi[i] = (double)nd.model.upper[i] + nd.opt.state_tol;
+            nd.ib.glo[i] = (double)nd.model.lower[i];
+            nd.ib.ghi[i] = (double)nd.model.upper[i];
+            nd.ib.vbound[i] = 10.0 * (double)nd.model.vmax[i];
+        }
+        for (int32_t e = 0; e < nd.model.E; ++e) {
+            const dsm_real *t = nd.model.tip[e];
+            double l = sqrt((double)(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]));
+            if (l > tip) tip = l;
+        }
+        nd.ib.xbound = 2.0 * (chain + tip);
+    }
     nd.state = DSM_CONTROLLER_STATUS_T_STATE_WAITING;
     for (int32_t i = 0; i < nd.model.n; ++i) nd.last_cmd[i] = (double)nd.ctrl.last_cmd[i];
 

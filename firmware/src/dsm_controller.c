@@ -23,14 +23,14 @@ static int all_finite(const dsm_real *v, int32_t count)
     return 1;
 }
 
-static void copy_r(dsm_real *dst, const dsm_real *src, int32_t count)
+DSM_INLINE void copy_r(dsm_real *dst, const dsm_real *src, int32_t count)
 {
     for (int32_t i = 0; i < count; ++i) {
         dst[i] = src[i];
     }
 }
 
-static void zero_r(dsm_real *dst, int32_t count)
+DSM_INLINE void zero_r(dsm_real *dst, int32_t count)
 {
     for (int32_t i = 0; i < count; ++i) {
         dst[i] = 0;
@@ -141,31 +141,32 @@ dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *thet
     const dsm_real *theta0 = model->end + m;
     const dsm_real lam = model->ik_mu + model->ik_damping;
     dsm_real th[DSM_MAX_JOINTS], x[DSM_MAX_TASK], r[DSM_MAX_TASK], J[DSM_MAX_TASK * DSM_MAX_JOINTS];
-    dsm_real a[DSM_MAX_JOINTS * DSM_MAX_JOINTS], b[DSM_MAX_JOINTS], step[DSM_MAX_JOINTS];
+    dsm_real ap[DSM_MAX_JOINTS * (DSM_MAX_JOINTS + 1) / 2], step[DSM_MAX_JOINTS];
     copy_r(th, theta0, n);
     for (int32_t it = 0; it < model->ik_iters; ++it) {
         (void)dsm_fk_jacobian(model, th, x, J);
         for (int32_t i = 0; i < m; ++i) {
             r[i] = x_goal[i] - x[i];
         }
-        for (int32_t i = 0; i < n; ++i) {
+        /* A = JᵀJ + λI (lower triangle, packed by rows), b = Jᵀr − ik_mu·(θ − θ̄_T) */
+        dsm_real *ai = ap;
+        for (int32_t i = 0; i < n; ai += ++i) {
             for (int32_t j = 0; j <= i; ++j) {
                 dsm_real s = 0;
                 for (int32_t q = 0; q < m; ++q) {
                     s += J[q * n + i] * J[q * n + j];
                 }
-                a[i * n + j] = s + (i == j ? lam : DSM_R(0.0));
-                a[j * n + i] = a[i * n + j];
+                ai[j] = s + (i == j ? lam : DSM_R(0.0));
             }
             dsm_real t = 0;
             for (int32_t q = 0; q < m; ++q) {
                 t += J[q * n + i] * r[q];
             }
-            b[i] = t - model->ik_mu * (th[i] - theta0[i]);
+            step[i] = t - model->ik_mu * (th[i] - theta0[i]);
         }
-        dsm_status st = dsm_chol_factor(a, n);
+        dsm_status st = dsm_chol_factor_packed(ap, n);
         if (st == DSM_OK) {
-            st = dsm_chol_solve(a, n, b, step);
+            st = dsm_chol_solve_packed(ap, n, step);
         }
         if (st != DSM_OK) {
             return st;
@@ -250,6 +251,56 @@ static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cm
     return st;
 }
 
+/* The end of a tick, after Eq. 21: the next unmodulated states (s1 in velocity mode, the path ξ^o, ξ̇^o_prev
+ * in acceleration mode for k < T), then every new state, v^s2 (v2n) and the Eq. 21 solution checked finite;
+ * only then is anything committed. Out of line so that its buffers do not add to the FK / Eq. 21 frames. */
+static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *v2n)
+{
+    const dsm_model *md = c->model;
+    const int32_t d = md->d, n = md->n;
+    const dsm_real a = c->alpha, b = c->beta;
+    dsm_real nx[DSM_MAX_OUT], nv[DSM_MAX_OUT];
+    dsm_real acc = dsm_nonfinite_acc(0, v2n, d);
+    acc = dsm_nonfinite_acc(acc, c->dtheta_raw, n);
+    dsm_real *sx, *sv;
+    if (c->cfg.modulation == DSM_MODULATION_VELOCITY) {
+        const dsm_real *g1 = c->g1;
+        sx = c->s1_xi;
+        sv = c->s1_v;
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real v = sv[i];
+            const dsm_real v1 = v + a * (-v + b * (g1[i] - sx[i]));
+            const dsm_real x1 = sx[i] + v1;
+            nv[i] = v1;
+            nx[i] = x1;
+            acc += (v1 - v1) + (x1 - x1);
+        }
+    } else if (c->k < md->T) {
+        const dsm_real *xo = c->xi_dot_o;
+        sx = c->path_xi;
+        sv = c->path_v_prev;
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real x1 = sx[i] + xo[i];
+            nx[i] = x1;
+            nv[i] = xo[i];
+            acc += x1 - x1;
+        }
+        acc = dsm_nonfinite_acc(acc, xo, d);
+    } else {
+        sx = NULL; /* the path stays frozen */
+        sv = NULL;
+    }
+    if (!(acc == 0)) {
+        return DSM_E_NONFINITE;
+    }
+    if (sx != NULL) {
+        copy_r(sx, nx, d);
+        copy_r(sv, nv, d);
+    }
+    copy_r(c->s2_v, v2n, d);
+    return DSM_OK;
+}
+
 dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                dsm_real *dtheta)
 {
@@ -265,7 +316,7 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     const dsm_model *md = c->model;
     const int32_t n = md->n, m = md->m, d = md->d, T = md->T, k = c->k;
     const dsm_real a = c->alpha, b = c->beta;
-    if (!all_finite(theta_measured, n)) {
+    if (!(dsm_nonfinite_acc(0, theta_measured, n) == 0)) {
         return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
     }
     /* 1. GMR at τ = min(k, T) */
@@ -280,79 +331,58 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     /* measured state ξ*_k = [FK(θ*); θ*] and J(θ*) */
     (void)dsm_fk_jacobian(md, theta_measured, c->xi_meas, c->jac);
     copy_r(c->xi_meas + m, theta_measured, n);
-    /* next states, committed only on success */
-    dsm_real s1_xi[DSM_MAX_OUT], s1_v[DSM_MAX_OUT], s2_v[DSM_MAX_OUT], path_xi[DSM_MAX_OUT], path_v[DSM_MAX_OUT];
-    copy_r(s1_xi, c->s1_xi, d);
-    copy_r(s1_v, c->s1_v, d);
-    copy_r(s2_v, c->s2_v, d);
-    copy_r(path_xi, c->path_xi, d);
-    copy_r(path_v, c->path_v_prev, d);
+    /* 2.-5.: e, the reaching DS from the measured state (v^s2 of the next tick, committed only on success)
+     * and ξ̇^d; the unmodulated s1 / path states are advanced in commit_states() */
+    dsm_real v2n[DSM_MAX_OUT];
+    const dsm_real *xo = c->xi_dot_o, *g2 = c->g2, *xm = c->xi_meas, *v2 = c->s2_v;
+    dsm_real *e = c->e, *xdd = c->xi_dot_d;
     if (c->cfg.modulation == DSM_MODULATION_VELOCITY) {
-        /* 2. e = ξ̇^o − v^s1; s1 update */
+        const dsm_real gam = dsm_gamma(c->cfg.gamma0, k, T);
+        const dsm_real *v1 = c->s1_v;
+        c->gamma = gam;
         for (int32_t i = 0; i < d; ++i) {
-            c->e[i] = c->xi_dot_o[i] - s1_v[i];
-        }
-        (void)dsm_ds_update(d, a, b, c->g1, s1_xi, s1_v);
-        for (int32_t i = 0; i < d; ++i) {
-            s1_xi[i] = s1_xi[i] + s1_v[i];
-        }
-        /* 3. reaching DS from the measured state */
-        (void)dsm_ds_update(d, a, b, c->g2, c->xi_meas, s2_v);
-        /* 4., 5. */
-        c->gamma = dsm_gamma(c->cfg.gamma0, k, T);
-        for (int32_t i = 0; i < d; ++i) {
-            c->xi_dot_d[i] = s2_v[i] + c->gamma * c->e[i];
+            const dsm_real ei = xo[i] - v1[i];
+            const dsm_real v = v2[i];
+            const dsm_real vn = v + a * (-v + b * (g2[i] - xm[i]));
+            e[i] = ei;
+            v2n[i] = vn;
+            xdd[i] = vn + gam * ei;
         }
     } else {
-        if (k < T) {
-            for (int32_t i = 0; i < d; ++i) {
-                c->e[i] = (c->xi_dot_o[i] - path_v[i]) - a * (-path_v[i] + b * (c->g1[i] - path_xi[i]));
-            }
-            for (int32_t i = 0; i < d; ++i) {
-                path_xi[i] = path_xi[i] + c->xi_dot_o[i];
-                path_v[i] = c->xi_dot_o[i];
-            }
-        } else {
-            zero_r(c->e, d);
-        }
-        (void)dsm_ds_update(d, a, b, c->g2, c->xi_meas, s2_v);
-        for (int32_t i = 0; i < d; ++i) {
-            s2_v[i] = s2_v[i] + c->e[i];
-        }
+        const dsm_real *pv = c->path_v_prev, *px = c->path_xi, *g1 = c->g1;
         c->gamma = 0;
-        copy_r(c->xi_dot_d, s2_v, d);
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real ei = k < T ? (xo[i] - pv[i]) - a * (-pv[i] + b * (g1[i] - px[i])) : DSM_R(0.0);
+            const dsm_real v = v2[i];
+            const dsm_real vn = (v + a * (-v + b * (g2[i] - xm[i]))) + ei;
+            e[i] = ei;
+            v2n[i] = vn;
+            xdd[i] = vn;
+        }
     }
     /* 6. Eq. 21 */
-    st = dsm_eq21_solve(m, n, c->jac, c->w, c->w + m, c->xi_dot_d, c->xi_dot_d + m, c->dtheta_raw);
+    st = dsm_eq21_solve(m, n, c->jac, c->w, c->w + m, xdd, xdd + m, c->dtheta_raw);
+    if (st == DSM_OK) {
+        st = commit_states(c, v2n);
+    }
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);
     }
-    /* 7. safety clamps */
-    dsm_real cmd[DSM_MAX_JOINTS], dth[DSM_MAX_JOINTS];
+    /* 7. safety clamps (finite: the solution was checked finite and the bounds are) */
+    const dsm_real tick = md->tick, margin = md->limit_margin;
     for (int32_t i = 0; i < n; ++i) {
-        const dsm_real vlim = md->vmax[i] * md->tick;
-        dth[i] = dsm_clip_r(c->dtheta_raw[i], -vlim, vlim);
-        cmd[i] = theta_measured[i] + dth[i];
+        const dsm_real vlim = md->vmax[i] * tick;
+        const dsm_real dth = dsm_clip_r(c->dtheta_raw[i], -vlim, vlim);
+        const dsm_real cmd = dsm_clip_r(theta_measured[i] + dth, md->lower[i] + margin, md->upper[i] - margin);
+        c->dtheta[i] = dth;
+        c->theta_cmd[i] = cmd;
+        c->last_cmd[i] = cmd;
     }
-    (void)dsm_clamp_joints(md, cmd, cmd);
-    if (!all_finite(dth, n) || !all_finite(cmd, n) || !all_finite(s1_xi, d) || !all_finite(s1_v, d) ||
-        !all_finite(s2_v, d) || !all_finite(path_xi, d) || !all_finite(path_v, d)) {
-        return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
-    }
-    /* commit */
-    copy_r(c->s1_xi, s1_xi, d);
-    copy_r(c->s1_v, s1_v, d);
-    copy_r(c->s2_v, s2_v, d);
-    copy_r(c->path_xi, path_xi, d);
-    copy_r(c->path_v_prev, path_v, d);
-    copy_r(c->dtheta, dth, n);
-    copy_r(c->theta_cmd, cmd, n);
-    copy_r(c->last_cmd, cmd, n);
     if (theta_cmd != NULL) {
-        copy_r(theta_cmd, cmd, n);
+        copy_r(theta_cmd, c->theta_cmd, n);
     }
     if (dtheta != NULL) {
-        copy_r(dtheta, dth, n);
+        copy_r(dtheta, c->dtheta, n);
     }
     c->k = k < INT32_MAX ? k + 1 : k;
     c->last_status = DSM_OK;

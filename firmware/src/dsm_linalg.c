@@ -1,6 +1,64 @@
-/* dsm_linalg.c - Cholesky (Cholesky-Banachiewicz, row by row) and Eq. 21. Fixed cost for given sizes. */
+/* dsm_linalg.c - Cholesky (Cholesky-Banachiewicz, row by row) and Eq. 21. Fixed cost for given sizes.
+ *
+ * The tick uses the packed forms: the lower triangle row by row, L[i][j] at i(i+1)/2 + j (j <= i), factored
+ * in place, and the triangular solves done in place in the right-hand side. The dense-matrix functions keep
+ * their interface and the same operation order, so both give the same numbers. */
 #include "dsm/dsm_linalg.h"
 #include "dsm_math.h"
+
+#define PACKED(i) (((i) * ((i) + 1)) / 2)
+
+dsm_status dsm_chol_factor_packed(dsm_real *ap, int32_t n)
+{
+    if (ap == NULL || n < 1 || n > DSM_MAX_JOINTS) {
+        return DSM_E_ARG;
+    }
+    dsm_real *lj = ap; /* row j */
+    for (int32_t j = 0; j < n; lj += ++j) {
+        dsm_real s = lj[j];
+        for (int32_t k = 0; k < j; ++k) {
+            s -= lj[k] * lj[k];
+        }
+        if (!(s > 0) || !DSM_ISFINITE(s)) {
+            return DSM_E_NOT_SPD;
+        }
+        const dsm_real ljj = dsm_sqrt_pos(s);
+        lj[j] = ljj;
+        dsm_real *li = lj + j + 1; /* row j + 1 */
+        for (int32_t i = j + 1; i < n; li += ++i) {
+            dsm_real t = li[j];
+            for (int32_t k = 0; k < j; ++k) {
+                t -= li[k] * lj[k];
+            }
+            li[j] = t / ljj;
+        }
+    }
+    return DSM_OK;
+}
+
+dsm_status dsm_chol_solve_packed(const dsm_real *lp, int32_t n, dsm_real *x)
+{
+    if (lp == NULL || x == NULL || n < 1 || n > DSM_MAX_JOINTS) {
+        return DSM_E_ARG;
+    }
+    const dsm_real *li = lp;
+    for (int32_t i = 0; i < n; li += ++i) { /* L y = b */
+        dsm_real s = x[i];
+        for (int32_t k = 0; k < i; ++k) {
+            s -= li[k] * x[k];
+        }
+        x[i] = s / li[i];
+    }
+    for (int32_t i = n - 1; i >= 0; --i) { /* Lᵀ x = y */
+        dsm_real s = x[i];
+        const dsm_real *lk = lp + PACKED(i + 1); /* row i + 1 */
+        for (int32_t k = i + 1; k < n; lk += ++k) {
+            s -= lk[i] * x[k];
+        }
+        x[i] = s / lp[PACKED(i) + i];
+    }
+    return DSM_OK;
+}
 
 dsm_status dsm_chol_factor(dsm_real *a, int32_t n)
 {
@@ -15,7 +73,7 @@ dsm_status dsm_chol_factor(dsm_real *a, int32_t n)
         if (!(s > 0) || !DSM_ISFINITE(s)) {
             return DSM_E_NOT_SPD;
         }
-        const dsm_real ljj = DSM_SQRT(s);
+        const dsm_real ljj = dsm_sqrt_pos(s);
         a[j * n + j] = ljj;
         for (int32_t i = j + 1; i < n; ++i) {
             dsm_real t = a[i * n + j];
@@ -34,25 +92,55 @@ dsm_status dsm_chol_solve(const dsm_real *l, int32_t n, const dsm_real *b, dsm_r
     if (l == NULL || b == NULL || x == NULL || n < 1 || n > DSM_MAX_JOINTS) {
         return DSM_E_ARG;
     }
-    dsm_real y[DSM_MAX_JOINTS];
-    for (int32_t i = 0; i < n; ++i) { /* L y = b */
+    for (int32_t i = 0; i < n; ++i) { /* L y = b, y in x (b[i] is read before x[i] is written) */
         dsm_real s = b[i];
         for (int32_t k = 0; k < i; ++k) {
-            s -= l[i * n + k] * y[k];
+            s -= l[i * n + k] * x[k];
         }
-        y[i] = s / l[i * n + i];
+        x[i] = s / l[i * n + i];
     }
     for (int32_t i = n - 1; i >= 0; --i) { /* Lᵀ x = y */
-        dsm_real s = y[i];
+        dsm_real s = x[i];
         for (int32_t k = i + 1; k < n; ++k) {
-            s -= l[k * n + i] * y[k];
+            s -= l[k * n + i] * x[k];
         }
-        y[i] = s / l[i * n + i];
-    }
-    for (int32_t i = 0; i < n; ++i) {
-        x[i] = y[i];
+        x[i] = s / l[i * n + i];
     }
     return DSM_OK;
+}
+
+/* y_i = Σ_r J[r][i]·(w_x[r]·v[r·vs]) for i = i0..n−1, r = 0..m−1 in ascending order, rows taken three at a
+ * time (one effector); y_i at y[0], then stride i + 1 (down a column of the packed lower triangle) if packed,
+ * else 1. */
+DSM_INLINE void jt_mul(const dsm_real *J, int32_t m, int32_t n, const dsm_real *w_x, const dsm_real *v, int32_t vs,
+                       int32_t i0, dsm_real *y, int packed)
+{
+    int32_t r = 0;
+    for (; r + 3 <= m; r += 3) {
+        const dsm_real *c0 = J + r * n, *c1 = c0 + n, *c2 = c1 + n;
+        const dsm_real w0 = w_x[r] * v[r * vs], w1 = w_x[r + 1] * v[(r + 1) * vs], w2 = w_x[r + 2] * v[(r + 2) * vs];
+        dsm_real *yi = y;
+        if (r == 0) {
+            for (int32_t i = i0; i < n; ++i) {
+                *yi = (c0[i] * w0 + c1[i] * w1) + c2[i] * w2;
+                yi += packed ? i + 1 : 1;
+            }
+        } else {
+            for (int32_t i = i0; i < n; ++i) {
+                *yi = ((*yi + c0[i] * w0) + c1[i] * w1) + c2[i] * w2;
+                yi += packed ? i + 1 : 1;
+            }
+        }
+    }
+    for (; r < m; ++r) {
+        const dsm_real *c0 = J + r * n;
+        const dsm_real w0 = w_x[r] * v[r * vs];
+        dsm_real *yi = y;
+        for (int32_t i = i0; i < n; ++i) {
+            *yi = r == 0 ? c0[i] * w0 : *yi + c0[i] * w0;
+            yi += packed ? i + 1 : 1;
+        }
+    }
 }
 
 dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x,
@@ -69,26 +157,22 @@ dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_rea
         }
         return DSM_OK;
     }
-    dsm_real a[DSM_MAX_JOINTS * DSM_MAX_JOINTS];
-    dsm_real b[DSM_MAX_JOINTS];
-    for (int32_t i = 0; i < n; ++i) {
-        for (int32_t j = 0; j <= i; ++j) {
-            dsm_real s = 0;
-            for (int32_t r = 0; r < m; ++r) {
-                s += J[r * n + i] * (w_x[r] * J[r * n + j]);
-            }
-            a[i * n + j] = (i == j ? w_theta[i] : DSM_R(0.0)) + s;
-            a[j * n + i] = a[i * n + j];
-        }
-        dsm_real t = 0;
-        for (int32_t r = 0; r < m; ++r) {
-            t += J[r * n + i] * (w_x[r] * xd_x[r]);
-        }
-        b[i] = w_theta[i] * xd_theta[i] + t;
+    /* A = W_θ + Jᵀ W_x J, lower triangle packed, column by column: A_ij = [i = j]·w_θi + Σ_r J_ri·(w_r·J_rj),
+     * the sum over r in ascending order, three rows (one effector) at a time */
+    dsm_real ap[PACKED(DSM_MAX_JOINTS)];
+    dsm_real *ajj = ap; /* A[j][j], then down column j */
+    for (int32_t j = 0; j < n; ajj += j + 2, ++j) {
+        jt_mul(J, m, n, w_x, J + j, n, j, ajj, 1);
+        *ajj = w_theta[j] + *ajj;
     }
-    const dsm_status st = dsm_chol_factor(a, n);
+    const dsm_status st = dsm_chol_factor_packed(ap, n);
     if (st != DSM_OK) {
         return st;
     }
-    return dsm_chol_solve(a, n, b, dtheta);
+    /* b = W_θ θ̇_d + Jᵀ W_x ẋ_d, solved in place in dtheta */
+    jt_mul(J, m, n, w_x, xd_x, 1, 0, dtheta, 0);
+    for (int32_t i = 0; i < n; ++i) {
+        dtheta[i] = w_theta[i] * xd_theta[i] + dtheta[i];
+    }
+    return dsm_chol_solve_packed(ap, n, dtheta);
 }

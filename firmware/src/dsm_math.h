@@ -27,6 +27,49 @@
 
 #define DSM_ISFINITE(x) (isfinite(x))
 
+#if defined(__FINITE_MATH_ONLY__)
+#if __FINITE_MATH_ONLY__
+#error "the runtime's NaN/inf checks need IEEE semantics: do not build it with -ffinite-math-only / -ffast-math"
+#endif
+#endif
+
+/* Keep a helper out of line (its locals then do not add to the caller's frame during other calls). */
+#if defined(__GNUC__)
+#define DSM_NOINLINE __attribute__((noinline))
+#define DSM_INLINE static inline __attribute__((always_inline))
+#else
+#define DSM_NOINLINE
+#define DSM_INLINE static inline
+#endif
+
+/* sqrt of a value already checked > 0 and finite: the FPU instruction (libm's sqrtf on newlib would only
+ * add the errno path, the result is the same correctly rounded IEEE square root). */
+#if defined(DSM_REAL_FLOAT) && defined(__GNUC__) && defined(__ARM_FP)
+#if (__ARM_FP & 4) != 0
+#define DSM_SQRT_POS_ASM 1
+#endif
+#endif
+#ifdef DSM_SQRT_POS_ASM
+static inline float dsm_sqrt_pos(float x)
+{
+    float r;
+    __asm__("vsqrt.f32 %0, %1" : "=t"(r) : "t"(x));
+    return r;
+}
+#else
+static inline dsm_real dsm_sqrt_pos(dsm_real x) { return DSM_SQRT(x); }
+#endif
+
+/* Branch-free finiteness: acc + Σ (v_i − v_i) is 0 when every v_i is finite and NaN otherwise (v − v is NaN
+ * exactly for ±inf and NaN). Needs IEEE semantics (no -ffinite-math-only / -ffast-math). */
+DSM_INLINE dsm_real dsm_nonfinite_acc(dsm_real acc, const dsm_real *v, int32_t count)
+{
+    for (int32_t i = 0; i < count; ++i) {
+        acc += v[i] - v[i];
+    }
+    return acc;
+}
+
 static inline dsm_real dsm_min_r(dsm_real a, dsm_real b) { return a < b ? a : b; }
 static inline dsm_real dsm_max_r(dsm_real a, dsm_real b) { return a > b ? a : b; }
 /* np.clip semantics: min(max(x, lo), hi). */

@@ -66,6 +66,72 @@ static void rd_reals(const uint8_t **cur, dsm_real *dst, int32_t count)
     }
 }
 
+/* DSM_VEC_* kind of a 3-vector: which components are exactly zero. */
+static uint8_t vec_kind(const dsm_real v[3])
+{
+    const int nz0 = v[0] != 0, nz1 = v[1] != 0, nz2 = v[2] != 0;
+    if (!nz0 && !nz1 && !nz2) {
+        return DSM_VEC_ZERO;
+    }
+    if (nz0 + nz1 + nz2 == 1) {
+        return (uint8_t)(DSM_VEC_AXIS + (nz0 ? 0u : (nz1 ? 1u : 2u)));
+    }
+    return DSM_VEC_FULL;
+}
+
+/* DSM_AXIS_* kind of a normalised axis: exactly ±e_q, or general. */
+static uint8_t axis_kind(const dsm_real a[3])
+{
+    for (uint8_t q = 0; q < 3u; ++q) {
+        const dsm_real o1 = a[(q + 1u) % 3u], o2 = a[(q + 2u) % 3u];
+        if (o1 == 0 && o2 == 0) {
+            if (a[q] == DSM_R(1.0)) {
+                return (uint8_t)(DSM_AXIS_POS + q);
+            }
+            if (a[q] == DSM_R(-1.0)) {
+                return (uint8_t)(DSM_AXIS_NEG + q);
+            }
+        }
+    }
+    return DSM_AXIS_GENERAL;
+}
+
+/* FK scratch slots: joint i keeps its rotation in a slot from its own computation to that of its last child;
+ * a slot is reused once its owner's last child is done. Fixed O(n·slots) at load. */
+static int assign_rot_slots(dsm_model *model)
+{
+    const int32_t n = model->n;
+    int32_t last_child[DSM_MAX_JOINTS];
+    int32_t slot_end[DSM_MAX_ROT_SLOTS];
+    for (int32_t i = 0; i < n; ++i) {
+        last_child[i] = -1;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        if (model->parent[i] >= 0) {
+            last_child[model->parent[i]] = i;
+        }
+    }
+    for (int32_t s = 0; s < DSM_MAX_ROT_SLOTS; ++s) {
+        slot_end[s] = -1;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        model->rot_slot[i] = -1;
+        if (last_child[i] < 0) {
+            continue;
+        }
+        int32_t s = 0;
+        while (s < DSM_MAX_ROT_SLOTS && slot_end[s] >= i) {
+            ++s;
+        }
+        if (s == DSM_MAX_ROT_SLOTS) {
+            return 0; /* cannot happen: at most floor(n/2) + 1 rotations are live at once */
+        }
+        slot_end[s] = last_child[i];
+        model->rot_slot[i] = (int8_t)s;
+    }
+    return 1;
+}
+
 dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
 {
     if (model == NULL || blob == NULL) {
@@ -246,6 +312,20 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
             model->eff_ancestor[e][j] = 1u;
             j = model->parent[j];
         }
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        model->axis_kind[i] = axis_kind(model->axis[i]);
+        model->trans_kind[i] = vec_kind(model->trans[i]);
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        model->eff_mask[i] = 0u;
+    }
+    for (int32_t e = 0; e < E; ++e) {
+        model->tip_kind[e] = vec_kind(model->tip[e]);
+        model->eff_mask[model->eff_joint[e]] = (uint8_t)(model->eff_mask[model->eff_joint[e]] | (1u << e));
+    }
+    if (!assign_rot_slots(model)) {
+        return DSM_E_FORMAT;
     }
     for (int32_t k = 0; k < K; ++k) {
         model->lw0[k] = DSM_LOG(model->prior[k]) - DSM_R(0.5) * DSM_LOG(DSM_R(2.0) * DSM_PI * model->var_t[k]);

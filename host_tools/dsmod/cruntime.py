@@ -90,6 +90,11 @@ typedef struct dsm_model {{
     dsm_real slope[{K}][{D}];
     dsm_real sighat[{K}][{D}];
     dsm_real lw0[{K}];
+    uint8_t axis_kind[{J}];
+    uint8_t trans_kind[{J}];
+    uint8_t tip_kind[{E}];
+    int8_t rot_slot[{J}];
+    uint8_t eff_mask[{J}];
 }} dsm_model;
 
 typedef struct dsm_controller_config {{ dsm_real alpha; dsm_real beta; dsm_real gamma0; int32_t modulation; }}

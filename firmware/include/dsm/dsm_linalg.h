@@ -17,6 +17,13 @@ dsm_status dsm_chol_factor(dsm_real *a, int32_t n);
 /* Solve L Lᵀ x = b with the factor from dsm_chol_factor (x may alias b). */
 dsm_status dsm_chol_solve(const dsm_real *l, int32_t n, const dsm_real *b, dsm_real *x);
 
+/* Packed forms (the tick's): the lower triangle stored row by row, L[i][j] at i(i+1)/2 + j (j <= i),
+ * n(n+1)/2 values. Same operations and order as the dense functions above. dsm_chol_factor_packed factors in
+ * place (DSM_E_NOT_SPD / DSM_E_ARG as dsm_chol_factor); dsm_chol_solve_packed overwrites x (= b on entry)
+ * with the solution of L Lᵀ x = b. */
+dsm_status dsm_chol_factor_packed(dsm_real *ap, int32_t n);
+dsm_status dsm_chol_solve_packed(const dsm_real *lp, int32_t n, dsm_real *x);
+
 /* Eq. 21: θ̇ = (W_θ + Jᵀ W_x J)⁻¹ (W_θ θ̇_d + Jᵀ W_x ẋ_d), J m×n (row-major), w_x (m), w_theta (n) the
  * diagonal weights. m = 0: θ̇ = θ̇_d. m in 0..DSM_MAX_TASK, n in 1..DSM_MAX_JOINTS. DSM_E_NOT_SPD if the
  * normal matrix is not positive definite (dtheta is then untouched). */

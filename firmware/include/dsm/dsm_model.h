@@ -16,6 +16,19 @@ extern "C" {
 #define DSM_FLAG_ACCELERATION 0x1u /* bit 0: modulation 0 velocity, 1 acceleration */
 #define DSM_FLAG_MOMENT 0x2u       /* bit 1: variance 0 paper, 1 moment */
 
+/* Rotation scratch slots of the forward kinematics: a joint's rotation is kept only while a later child
+ * still needs it (slots assigned at load, dsm_model.rot_slot); at most floor(n/2) + 1 are live at once. */
+#define DSM_MAX_ROT_SLOTS (DSM_MAX_JOINTS / 2 + 1)
+
+/* Structure of the kinematics, classified at load (dsm_model.axis_kind / trans_kind / tip_kind): the FK
+ * skips the products with exact zeros, which leaves every result unchanged. */
+#define DSM_AXIS_GENERAL 0u /* any unit axis: Rodrigues */
+#define DSM_AXIS_POS 1u     /* 1 + q: the axis is exactly +e_q (q = 0, 1, 2 for x, y, z) */
+#define DSM_AXIS_NEG 4u     /* 4 + q: exactly -e_q */
+#define DSM_VEC_ZERO 0u     /* the offset is exactly 0 */
+#define DSM_VEC_AXIS 1u     /* 1 + q: only component q is nonzero */
+#define DSM_VEC_FULL 4u     /* general offset */
+
 /* Variance form of GMR (docs/numerics.md §3). */
 typedef enum dsm_variance { DSM_VARIANCE_PAPER = 0, DSM_VARIANCE_MOMENT = 1 } dsm_variance;
 
@@ -59,6 +72,12 @@ typedef struct dsm_model {
     dsm_real sighat[DSM_MAX_COMPONENTS][DSM_MAX_OUT];
     /* precomputed at load: log(prior_k) − ½·log(2π·var_t_k) */
     dsm_real lw0[DSM_MAX_COMPONENTS];
+    /* kinematic structure, derived at load (see DSM_AXIS_* / DSM_VEC_* / DSM_MAX_ROT_SLOTS above) */
+    uint8_t axis_kind[DSM_MAX_JOINTS];
+    uint8_t trans_kind[DSM_MAX_JOINTS];
+    uint8_t tip_kind[DSM_MAX_EFFECTORS];
+    int8_t rot_slot[DSM_MAX_JOINTS]; /* FK scratch slot of R_i, -1 when no later joint has i as parent */
+    uint8_t eff_mask[DSM_MAX_JOINTS]; /* bit e set if eff_joint[e] == i */
 } dsm_model;
 
 #define DSM_MODEL_LOADED 0x4D4F444Cu /* "MODL" */
