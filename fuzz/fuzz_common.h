@@ -148,10 +148,12 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
                     "(a non-finite intermediate must give DSM_E_NONFINITE)",
                     (int)i, (double)dth[i], (double)c->dtheta_raw[i]);
         }
-        if (!(fabs((double)dth[i]) <= vlim)) {
-            FZ_FAIL("joint %d: |dtheta| = %.17g > vmax*tick = %.17g", (int)i, (double)dth[i], vlim);
-        }
         if (valid) {
+            /* θ̇* is θ_cmd − θ*: within vmax·tick up to the round-off of that difference */
+            const double dtol = vlim * (1.0 + 4.0 * FZ_EPS) + 2.0 * FZ_EPS * fabs((double)theta[i]);
+            if (!(fabs((double)dth[i]) <= dtol)) {
+                FZ_FAIL("joint %d: |dtheta| = %.17g > vmax*tick = %.17g", (int)i, (double)dth[i], vlim);
+            }
             const double step = fabs((double)cmd[i] - (double)theta[i]);
             const double tol = vlim * (1.0 + 4.0 * FZ_EPS) + 2.0 * FZ_EPS * fabs((double)theta[i]);
             if (!(step <= tol)) {

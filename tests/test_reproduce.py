@@ -165,9 +165,16 @@ def test_joint_and_velocity_limits_never_exceeded(model_hoap2: dsmod.Model) -> N
     )
     cmd = np.delete(traj.theta[1:], 40 - 1, axis=0)  # commands; row 40 is the perturbed measurement
     assert np.all(cmd >= lo) and np.all(cmd <= hi)
-    assert np.all(np.abs(traj.dtheta) <= vstep)
+    # θ̇* = θ_cmd − θ*: within vmax·tick (to round-off) whenever the measurement is within the limits; the
+    # push at tick 40 can throw the measurement beyond them, and the command then returns inside at once
+    valid = np.all((traj.theta[:-1] >= lo) & (traj.theta[:-1] <= hi), axis=1)
+    assert valid.sum() > 0.9 * valid.size
+    assert np.all(np.abs(traj.dtheta[valid]) <= vstep * (1 + 1e-12))
     assert np.any(np.isclose(cmd, lo, atol=1e-12) | np.isclose(cmd, hi, atol=1e-12))  # joint clamp active
     assert np.any(np.isclose(np.abs(traj.dtheta), vstep, rtol=1e-12))  # velocity clamp active
+    at_limit = np.isclose(traj.theta[1:], lo, atol=1e-12) | np.isclose(traj.theta[1:], hi, atol=1e-12)
+    held = at_limit & (traj.theta[:-1] == traj.theta[1:])
+    assert np.any(held) and np.all(traj.dtheta[held] == 0.0)  # no velocity into a limit that holds
 
 
 def test_stop_rule_settles_at_the_goal(model_seed1d: dsmod.Model) -> None:

@@ -374,7 +374,7 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
         const dsm_real vlim = md->vmax[i] * tick;
         const dsm_real dth = dsm_clip_r(c->dtheta_raw[i], -vlim, vlim);
         const dsm_real cmd = dsm_clip_r(theta_measured[i] + dth, md->lower[i] + margin, md->upper[i] - margin);
-        c->dtheta[i] = dth;
+        c->dtheta[i] = cmd - theta_measured[i]; /* the step actually commanded (0 into a limit) */
         c->theta_cmd[i] = cmd;
         c->last_cmd[i] = cmd;
     }

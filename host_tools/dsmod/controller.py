@@ -447,8 +447,8 @@ class Controller:
         if not np.all(np.isfinite(dth_raw)):
             return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
         # 7. safety
-        dth = np.clip(dth_raw, -self.vstep, self.vstep)
-        cmd = np.clip(th + dth, self.lower, self.upper)
+        cmd = np.clip(th + np.clip(dth_raw, -self.vstep, self.vstep), self.lower, self.upper)
+        dth = cmd - th  # the step actually commanded: no velocity feed-forward into a joint limit
         # commit
         self._v_s1, self._xi_s1, self._v_s2, self._xi_o, self._xdo_prev = v_s1, xi_s1, v_s2, xi_o, xdo_prev
         self._last_cmd = cmd

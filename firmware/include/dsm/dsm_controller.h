@@ -68,7 +68,7 @@ typedef struct dsm_controller {
     dsm_real jac[DSM_MAX_TASK * DSM_MAX_JOINTS]; /* J(θ*_k), m×n row-major */
     dsm_real xi_dot_d[DSM_MAX_OUT];     /* ξ̇^d */
     dsm_real dtheta_raw[DSM_MAX_JOINTS]; /* Eq. 21 solution before the velocity clamp */
-    dsm_real dtheta[DSM_MAX_JOINTS];    /* clamped θ̇* (0 after a failed tick) */
+    dsm_real dtheta[DSM_MAX_JOINTS];    /* θ_cmd − θ*_k: θ̇* after both clamps (0 after a failed tick) */
     dsm_real theta_cmd[DSM_MAX_JOINTS]; /* output of the last tick (= last_cmd after a failed tick) */
 } dsm_controller;
 
