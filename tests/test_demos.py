@@ -202,11 +202,12 @@ def test_lcm_log_split_by_markers_any_name(tmp_path):
               + [("DSM_DEMO_MARKER", marker(0, e, 0))] + segment(300_000, 4)
               + [("DSM_DEMO_MARKER", marker(0, b, 1))] + segment(400_000, 7, 2.0)
               + [("DSM_DEMO_MARKER", marker(0, e, 1))]
-              + [("DSM_DEMO_MARKER", marker(0, b, 2))] + segment(600_000, 6, 3.0))  # no END: kept
+              + [("DSM_DEMO_MARKER", marker(0, b, 2))] + segment(600_000, 6, 3.0))  # no END: incomplete
     p = write_log(tmp_path / "recording.bin", events)  # detected by the log magic, not the name
-    demos = load_demos(p)
-    assert [len(d) for d in demos] == [10, 7, 6]
-    assert [d.theta[0, 0] for d in demos] == [1.0, 2.0, 3.0]
+    with pytest.warns(UserWarning, match=r"demonstration 2 \(6 samples\) is incomplete, no END marker"):
+        demos = load_demos(p)
+    assert [len(d) for d in demos] == [10, 7]  # the interrupted one is named and not used
+    assert [d.theta[0, 0] for d in demos] == [1.0, 2.0]
     assert demos[1].source.endswith("[segment 1]")
 
 

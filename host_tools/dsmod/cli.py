@@ -35,6 +35,18 @@ DEMOS_SUBCOMMANDS: list[tuple[str, str]] = [
 DEFAULT_DEMOS_DIR = Path(__file__).resolve().parents[2] / "data" / "demos"
 
 
+def _extra_user_errors() -> tuple[type[BaseException], ...]:
+    """Error types of subcommand modules that are the user's problem, not a bug (printed in one line)."""
+    out: list[type[BaseException]] = []
+    try:
+        from .sim import SimError
+
+        out.append(SimError)
+    except ImportError:
+        pass
+    return tuple(out)
+
+
 def _err(msg: str) -> None:
     print(f"dsmod: {msg}", file=sys.stderr)
 
@@ -250,7 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _show_warning
     try:
         return int(args.func(args) or 0)
-    except (ValueError, OSError, BlobError) as exc:
+    except (ValueError, OSError, BlobError, *_extra_user_errors()) as exc:
         _err(f"error: {_one_line(exc)}")
         return 2
     except KeyboardInterrupt:

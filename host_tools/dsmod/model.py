@@ -121,6 +121,15 @@ class Model:
     @classmethod
     def load(cls, path: str | Path) -> Model:
         try:
+            with open(path, "rb") as fh:
+                magic = fh.read(4)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: no such model file") from None
+        if magic == b"DSMB":
+            raise ValueError(f"{path}: is a parameter blob (dsmod export), not a model file (dsmod train)")
+        if magic != b"PK\x03\x04":
+            raise ValueError(f"{path}: not a dsmod model file (not an .npz archive)")
+        try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 arrays = {k: z[k] for k in ("priors", "means", "covs", "start", "end", "var_data")}
