@@ -90,9 +90,14 @@ def test_recording_regenerates_the_shipped_log(binaries: None, tmp_path: Path) -
 # ---- Fig. 8: modulated grasp, unmodulated collision -----------------------------------------------------
 @pytest.mark.parametrize("handle", INSIDE + MOVED)
 def test_modulated_grasps_unmodulated_hits(binaries: None, blob: Path, handle: tuple[float, ...]) -> None:
+    # each run goes on to rest after the grasp: the hand rests on the bar it grasps without contact, and the
+    # final error is the distance hand-handle at rest
     mod = _run(blob, handle=handle)
-    assert mod.success, mod.summary()
-    assert mod.contact_ticks == 0 and mod.from_above and mod.orientation_ok
+    assert mod.success and mod.outcome == "converged", mod.summary()
+    assert mod.grasp_tick is not None and mod.grasp_tick < mod.ticks
+    assert mod.contact_ticks == 0 and mod.max_penetration == 0.0 and mod.from_above and mod.orientation_ok
+    assert mod.final_error < 0.001, mod.summary()
+    assert np.linalg.norm(np.array(mod.hand_final) - handle) == pytest.approx(mod.final_error, abs=1e-9)
     assert mod.rejected_states == 0 and mod.timeouts == 0
     flat = _run(blob, handle=handle, gamma0=0.0)
     assert not flat.success, flat.summary()
@@ -139,7 +144,16 @@ def test_target_switch_ends_at_new_target(binaries: None, blob: Path) -> None:
 
 def test_push_mid_movement_still_grasps(binaries: None, blob: Path) -> None:
     res = _run(blob, handle=(0.10, 0.15, -0.03), perturb=["60:1=0.1,2=-0.1"])
-    assert res.success, res.summary()
+    assert res.success and res.contact_ticks == 0 and res.final_error < 0.001, res.summary()
+
+
+def test_stop_on_grasp_stops_at_the_first_grasp_flag(binaries: None, blob: Path) -> None:
+    full = _run(blob, handle=(0.10, 0.15, -0.03))
+    first = _run(blob, handle=(0.10, 0.15, -0.03), stop_on_grasp=True)
+    assert first.success and first.outcome == "grasp", first.summary()
+    # lockstep is deterministic: the same first grasp tick, and there the hand is inside the grasp radius
+    assert first.grasp_tick == full.grasp_tick and 0 <= first.ticks - first.grasp_tick <= 2  # node ticks: it may answer one more
+    assert 0.005 < first.final_error <= 0.015 and full.final_error < first.final_error
 
 
 def test_joint_server_restart_holds_then_continues(binaries: None, blob: Path, hoap2: Any) -> None:
@@ -167,16 +181,40 @@ def test_dsmod_sim_default_run(binaries: None, blob: Path, tmp_path: Path) -> No
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads(out.read_text())
     assert res["success"] is True and res["handle"] == [0.10, 0.15, -0.03]
+    assert res["outcome"] == "converged" and res["contact_ticks"] == 0
     assert "GRASP" in r.stdout
+
+
+def test_dsmod_sim_compare_default_path(binaries: None, tmp_path: Path) -> None:
+    # the README's main command: no options but --compare (and --json here): train on the shipped log,
+    # export, run the moved handle with and without modulation, side by side
+    out = tmp_path / "cmp.json"
+    r = subprocess.run([sys.executable, "-m", "dsmod.sim", "--compare", "--json", str(out)],
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr
+    for step in ("training on", "exported the parameter blob", "running the loop"):
+        assert step in r.stderr, r.stderr
+    d = json.loads(out.read_text())
+    mod, flat = d["modulated"], d["unmodulated"]
+    assert d["handle"] == [0.10, 0.15, -0.03] and d["gamma0"] == mod["gamma0"] > 0 and flat["gamma0"] == 0
+    assert mod["success"] is True and mod["contact_ticks"] == 0 and mod["final_error"] < 0.001
+    assert flat["success"] is False and flat["contact_ticks"] > 50 and flat["max_penetration"] > 0.01
+    table = r.stdout
+    for row in ("success (grasp)", "final error [mm]", "contact ticks", "max penetration [mm]", "ticks",
+                "deadline misses"):
+        assert row in table
+    line = next(ln for ln in table.splitlines() if ln.startswith("contact ticks"))
+    assert line.split()[-2:] == ["0", str(flat["contact_ticks"])]
 
 
 def test_realtime_run(binaries: None, blob: Path) -> None:
     # Real time: the node on its own 10 ms timer (absolute deadlines), the joint server on its own clock.
-    # The grasp is NOT asserted here: measured, about half of the runs grasp (the command answers a state
-    # up to one tick old, and the simulated servo restarts its reference segment at that state: the
-    # outcome depends on the phase of the two clocks). What must hold: the loop runs, nothing is rejected,
-    # no spurious timeout, and the hand ends at the handle.
-    res = _run(blob, lockstep=False, max_ticks=500)
-    assert res.outcome in ("grasp", "converged", "tick_limit"), res.summary()
-    assert res.ticks >= 150 and res.rejected_states == 0 and res.timeouts == 0, res.summary()
-    assert res.final_error < 0.02, res.summary()
+    # A command answers a state up to one tick old; the joint server anchors its reference to the time of
+    # that state (hoap2_sim/README.md, "Servo"), so the outcome does not depend on the phase of the two
+    # clocks. Measured: 10 of 10 real-time runs grasp and rest at the handle (see the report); asserted
+    # here for one run, with a generous bound on the final error.
+    res = _run(blob, lockstep=False, max_ticks=800)
+    assert res.outcome in ("converged", "tick_limit"), res.summary()
+    assert res.ticks >= 300 and res.rejected_states == 0 and res.timeouts == 0, res.summary()
+    assert res.success and res.contact_ticks == 0, res.summary()
+    assert res.final_error < 0.003, res.summary()

@@ -291,6 +291,35 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
             side = HANDLE + np.array([-0.06, 0.0, 0.0])
             path = ik_path([x0, side + [0, 0, 0.03], side, HANDLE], [60, 40, 60], rest)
         out = {"traj": play(c, path, 30)}
+    elif name in ("bar_rest", "bar_forearm"):
+        # bar_rest: down onto the handle from above, then 4 mm further (the hand closes around the bar: the
+        # hand sphere and the palm touch it) and rest there; bar_forearm: down from above 4 cm beyond the
+        # handle, so that the forearm proper (3.5 cm behind the tip) lies on the bar
+        c = SimClient(binary)
+        ap = above_path(rob.fk(rest), HANDLE)
+        if name == "bar_rest":
+            path = ik_path(ap + [HANDLE + [0.0, 0.0, -0.004]], [60, 60, 70, 20], rest)
+        else:
+            tip = HANDLE + np.array([0.04, 0.0, 0.0])
+            path = ik_path([ap[0], ap[1], tip + [0.0, 0.0, 0.04], tip], [60, 60, 70], rest)
+        out = {"traj": play(c, path, 40)}
+    elif name == "rt_anchor":
+        # real time: a consistent ramp on joint 2 (1 rad/s), each command answering its state 5 ms after it
+        # was published; the reference is anchored to the time of the state answered, not to the arrival
+        c = SimClient(binary, "--realtime")
+        s0 = c.wait_state(-1)
+        u0, q0 = s0.utime, np.array(s0.position[:5])
+        v = np.eye(5)[2] * 1.0
+        got = []
+        while len(got) < 60:
+            s = c.wait_state(c.last.utime)
+            k = round((s.utime - u0) / 10_000)
+            t_ans = time.monotonic() + 0.005
+            while time.monotonic() < t_ans:
+                time.sleep(0.0005)
+            c.send(q0 + v * H * (k + 1), v)
+            got.append({"k": k, "q": list(s.position[:5])})
+        out = {"states": got, "q0": list(q0)}
     elif name == "teacher":
         from dsmod.teacher import bucket_trajectory, plan_bucket
 
@@ -557,6 +586,59 @@ def test_side_approach_onto_the_bar_is_a_contact(ns: Any) -> None:
     last = run(ns, "contact_side")["traj"][-1]
     assert last["at"] == 1 and last["above"] == 0 and last["grasp"] == 0
     assert last["contact_ticks"] > 0
+
+
+def _bar_gap(robot: Any, theta: np.ndarray, handle: np.ndarray) -> np.ndarray:
+    """Per posture and forearm sample (elbow → tip, 11), the gap between the 1 cm sphere and the bar."""
+    o, _, _ = robot.frames(theta)
+    x = robot.fk(theta)
+    pts = o[:, 4][:, None, :] + np.linspace(0, 1, 11)[None, :, None] * (x - o[:, 4])[:, None, :]
+    d = np.array([0.0, 1.0, 0.0])
+    s = np.clip((pts - handle) @ d, -0.025, 0.025)
+    return np.linalg.norm(pts - (handle + s[..., None] * d), axis=-1) - 0.014
+
+
+def test_hand_rests_on_the_bar_it_grasps_without_contact(ns: Any, hoap2: Any) -> None:
+    traj = run(ns, "bar_rest")["traj"]
+    theta = q(traj)
+    gap = _bar_gap(hoap2, theta, HANDLE)
+    # the oracle: at the end the hand sphere and the palm sample behind it touch the bar, the forearm proper
+    # (samples >= 3 cm behind the tip) does not, and nothing enters the bucket body
+    assert gap[-1, 10] < -0.005 and np.all(gap[:, :8] > 0)
+    np.testing.assert_allclose(_penetration(hoap2, theta, HANDLE), 0.0)
+    last = traj[-1]
+    assert last["contact_ticks"] == 0 and last["pen"] == 0.0 and last["contact"] == 0
+    assert last["grasp"] == 1 and last["dist"] < 0.005
+    touching = np.nonzero(gap[:, 10] < 0)[0]
+    assert len(touching) > 40 and all(traj[k]["grasp"] for k in touching)
+
+
+def test_forearm_on_the_bar_is_a_contact(ns: Any, hoap2: Any) -> None:
+    traj = run(ns, "bar_forearm")["traj"]
+    theta = q(traj)
+    gap = _bar_gap(hoap2, theta, HANDLE)
+    # the oracle: only forearm-proper samples (>= 3 cm behind the tip: indices <= 7) touch the bar, from
+    # above, and nothing enters the bucket body
+    touch = gap < 0
+    assert touch[:, :8].any() and not touch[:, 8:].any()
+    np.testing.assert_allclose(_penetration(hoap2, theta, HANDLE), 0.0)
+    flagged = np.array([t["contact"] for t in traj]) == 1
+    assert np.all(flagged[touch[:, :8].any(axis=1)])
+    assert np.sum(flagged) == np.sum(touch[:, :8].any(axis=1))  # and nowhere else (at tick resolution)
+    last = traj[-1]
+    assert last["contact_ticks"] > 0 and last["grasp"] == 0 and last["at"] == 0
+
+
+def test_realtime_reference_is_anchored_to_the_state_answered(ns: Any) -> None:
+    r = run(ns, "rt_anchor")
+    q0 = r["q0"][2]
+    k = np.array([s["k"] for s in r["states"]])
+    q2 = np.array([s["q"][2] for s in r["states"]])
+    # the line the commands describe is q0 + v·h·k at the state of tick k; a servo that started each
+    # segment at the command's arrival would lag it by v·5 ms = 5 mrad
+    err = np.abs(q2 - (q0 + 1.0 * H * k))[k >= 15]
+    assert len(err) >= 30
+    assert np.median(err) < 2e-4 and np.mean(err < 5e-4) >= 0.8, err
 
 
 def test_shipped_teacher_demonstrations_grasp(ns: Any) -> None:

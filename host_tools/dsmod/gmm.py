@@ -95,9 +95,15 @@ def _factor(covs: NDArray[np.float64], k_total: int) -> tuple[NDArray[np.float64
 
 def _log_densities(data: NDArray[np.float64], means: NDArray[np.float64], linv: NDArray[np.float64],
                    logdet: NDArray[np.float64]) -> NDArray[np.float64]:
-    dim = data.shape[1]
-    z = np.matmul(data[None, :, :] - means[:, None, :], np.transpose(linv, (0, 2, 1)))  # (K, N, D)
-    maha = np.einsum("knd,knd->nk", z, z)
+    n, dim = data.shape
+    kk = means.shape[0]
+    # z_k = L_k⁻¹(v − μ_k) for all k in one GEMM: [v] @ [L_1⁻ᵀ … L_K⁻ᵀ] − [μ_k L_k⁻ᵀ]
+    lt = np.ascontiguousarray(np.transpose(linv, (2, 0, 1)).reshape(dim, kk * dim))  # block k = L_k⁻ᵀ
+    offs = np.einsum("kd,ked->ke", means, linv).reshape(kk * dim)
+    z = data @ lt
+    z -= offs
+    z = z.reshape(n, kk, dim)
+    maha = np.einsum("nkd,nkd->nk", z, z)
     return -0.5 * (dim * _LOG2PI + logdet[None, :] + maha)
 
 

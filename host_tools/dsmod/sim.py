@@ -60,6 +60,9 @@ __all__ = [
     "parse_perturb",
     "parse_switch",
     "parse_vector",
+    "compare_table",
+    "compare_to_dict",
+    "run_compare",
     "run_sim",
     "run_sim_cli",
 ]
@@ -180,13 +183,15 @@ def parse_switch(text: str) -> Switch:
 # ---- result ------------------------------------------------------------------------------------------
 @dataclass
 class SimResult:
-    """Outcome of one run of the loop. ``success``: the joint server raised its grasp flag (hand within the
-    grasp radius of the handle, arrived from above, orientation right, no contact since the reset) at
-    ``grasp_tick``; the run stops there by default (the hand would close), else it goes on to rest or the
-    tick limit and the other fields describe the end."""
+    """Outcome of one run of the loop. By default the run goes on to rest (or the tick limit) and the
+    fields describe its end: ``success`` is the joint server's grasp flag at the end (hand within the grasp
+    radius of the handle, arrived from above, orientation right, no contact since the reset: the hand may
+    rest on the bar it grasps, hoap2_sim/README.md), ``final_error`` the distance hand–handle there.
+    ``grasp_tick`` is the first tick with the grasp flag (where the hand would close). With
+    ``stop_on_grasp`` the run stops at that tick."""
 
     success: bool
-    grasp_tick: int | None  # controller tick of the first grasp flag (the hand would close there)
+    grasp_tick: int | None  # joint-server tick of the first grasp flag (the hand would close there)
     outcome: str  # "grasp", "converged", "tick_limit", "stalled"
     ticks: int  # controller ticks done
     final_error: float  # m, hand to handle at the end
@@ -388,11 +393,31 @@ def _signals_raise() -> Iterator[None]:
 
 
 # ---- model / blob --------------------------------------------------------------------------------------
-def _train_default(demos: Path, K: int | None) -> Any:
+def _train_default(demos: Path, K: int | None, say: Callable[[str], None] | None = None) -> Any:
     from .demos import load_demos
     from .train import train
 
-    return train(load_demos(demos, robot="hoap2"), n_components=K, robot="hoap2")
+    say = say or (lambda _msg: None)
+    t0 = time.monotonic()
+    ds = load_demos(demos, robot="hoap2")
+    say(f"training on {demos} ({len(ds)} demonstrations, "
+        + ("K by BIC" if K is None else f"K = {K}") + ") ...")
+    model = train(ds, n_components=K, robot="hoap2")
+    say(f"trained: K = {model.n_components}, T = {model.n_steps} ticks ({time.monotonic() - t0:.1f} s)")
+    return model
+
+
+def _resolve_model(model: Any, demos: str | os.PathLike[str] | None, K: int | None,
+                   say: Callable[[str], None]) -> Any:
+    """A Model: the one given, one loaded from a model file, or one trained on ``demos``."""
+    if model is None:
+        return _train_default(Path(demos) if demos else DEFAULT_DEMOS, K, say)
+    if isinstance(model, (str, os.PathLike)):
+        from .model import Model
+
+        say(f"loading the model {model}")
+        return Model.load(model)
+    return model
 
 
 def _export_blob(model: Any, path: Path) -> None:
@@ -450,6 +475,10 @@ class _Loop:
                               float(p.get("duration_s", 0.0)))
             self.perturbs.setdefault(pt.tick, []).append(pt)
         self.restart_at: int | None = spec.get("restart_sim_at")
+        self.restart_node_at: int | None = spec.get("restart_node_at")
+        self.node_restarted = False
+        self.node_restart_pending = False
+        self.status_msgs = 0
         self.restart_gap = float(spec.get("restart_gap_s", 0.5))
         self.sent_events: set[int] = set()
         self.goal = tuple(spec["handle"])
@@ -460,6 +489,7 @@ class _Loop:
             "command_velocity": [], "status_tick": [], "status_state": [], "hand": [], "contact": [],
         }
         self.contact_before_restart = 0
+        self.tick_offset = 0  # joint server ticks before a restart (its tick count starts again)
         self.pen_before_restart = 0.0
         self.restarted = False
         self.restart_pending = False
@@ -493,6 +523,7 @@ class _Loop:
     def _on_status(self, channel: str, data: bytes) -> None:
         msg = self.dsm.controller_status_t.decode(data)
         self.last_status = msg
+        self.status_msgs += 1
         self.max_timeouts = max(self.max_timeouts, int(msg.timeouts))
         if msg.state == self.dsm.controller_status_t.STATE_HOLDING:
             self.holding_ticks += 1
@@ -524,6 +555,10 @@ class _Loop:
               and self.commands >= self.restart_at):
             self.restart_pending = True
             self.restarted = True
+        if (self.restart_node_at is not None and not self.node_restarted and not self.finished
+                and self.commands >= self.restart_node_at):
+            self.node_restart_pending = True  # the command was sent: the node dies after it
+            self.node_restarted = True
 
     def mark_started(self) -> None:
         """The movement starts: the node answers the current joint state first."""
@@ -591,6 +626,7 @@ class _Loop:
         kill_tick = self.commands
         posture = list(self.last_state.position[: self.robot.n_joints]) if self.last_state else None
         if self.last_task is not None:
+            self.tick_offset += int(self.last_task.sim_tick)
             self.contact_before_restart = int(self.last_task.contact_ticks)
             self.pen_before_restart = float(self.last_task.max_penetration)
         self.children.stop("hoap2_sim")
@@ -603,6 +639,33 @@ class _Loop:
         self.wait_for(lambda: self.state_msgs > n_before, BOOT_TIMEOUT_S, "restarted joint server",
                       ["hoap2_sim"])
         self.send_control(self.dsm.sim_control_t.CMD_RESET, self.spec["handle"], posture)
+        self.progress_t = time.monotonic()
+
+    def _restart_node(self) -> None:
+        """Fault injection: the controller node is killed (SIGKILL) mid-movement; after a gap a new one
+        starts, gets the measured state and the current goal with start = 1: it re-initialises from the
+        measured state (its tick counter starts again)."""
+        self.node_restart_pending = False
+        kill_tick = self.commands
+        self.children.stop("dsm_node", sig=signal.SIGKILL)
+        t_end = time.monotonic() + self.restart_gap
+        while time.monotonic() < t_end:  # the joint server holds meanwhile (nothing commands it)
+            self.lc.handle_timeout(20)
+        self.notes.append(f"controller node killed at tick {kill_tick}, restarted {self.restart_gap:g} s later")
+        if self.record:
+            self.trace["node_restart_command_index"] = len(self.trace["command_position"])
+        n_status = self.status_msgs
+        utime = int(self.last_state.utime) if self.last_state is not None else 0
+        self.children.start("dsm_node", self.spec["node_argv"])
+
+        def republish() -> None:  # lockstep: the joint server waits for a command; have it republish its
+            # state (CMD_MODE of the mode it is in re-arms its start guard and changes nothing else)
+            if self.lockstep:
+                self.send_control(self.dsm.sim_control_t.CMD_MODE, mode=self.dsm.joint_state_t.MODE_SERVO)
+
+        self.wait_for(lambda: self.status_msgs > n_status and int(self.last_status.last_state_utime) >= utime,
+                      BOOT_TIMEOUT_S, "the joint state at the restarted node", ["dsm_node"], poke=republish)
+        self.send_goal(self.goal, start=True)
         self.progress_t = time.monotonic()
 
     # -- waiting
@@ -672,13 +735,15 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             loop.lc.handle_timeout(20)
             if loop.restart_pending:
                 loop._restart_sim()
+            if loop.node_restart_pending:
+                loop._restart_node()
             children.check(watch)
             st = loop.last_status
             k = int(st.tick) if st is not None else 0
             task = loop.last_task
             if task is not None and task.grasp and loop.commands > 0 and grasp_tick is None:
-                grasp_tick = k
-                if spec.get("stop_on_grasp", True):
+                grasp_tick = loop.tick_offset + int(task.sim_tick)  # the joint server's tick: no race
+                if spec.get("stop_on_grasp", False):
                     outcome = "grasp"
                     break
             cmd = loop.last_cmd
@@ -713,7 +778,8 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             time.sleep(0.25)  # lcm-logger flushes every 100 ms
     nan = float("nan")
     res = SimResult(
-        success=grasp_tick is not None and loop.contact_before_restart == 0,
+        # the grasp flag at the end (it holds only with no contact since the reset): at rest on the handle
+        success=bool(task is not None and task.grasp) and loop.contact_before_restart == 0,
         grasp_tick=grasp_tick,
         outcome=outcome,
         ticks=int(st.tick) if st else 0,
@@ -766,8 +832,9 @@ def run_sim(
     with_sim: bool = True,
     lcm_url: str | None = None,
     record: bool = False,
-    stop_on_grasp: bool = True,
+    stop_on_grasp: bool = False,
     restart_sim_at: int | None = None,
+    restart_node_at: int | None = None,
     restart_gap_s: float | None = None,
     node_bin: str | os.PathLike[str] | None = None,
     sim_bin: str | os.PathLike[str] | None = None,
@@ -777,6 +844,7 @@ def run_sim(
     wall_limit_s: float = 120.0,
     timeout_s: float = 300.0,
     quiet: bool = True,
+    progress: Callable[[str], None] | None = None,
 ) -> SimResult:
     """Run the loop once and return its :class:`SimResult`.
 
@@ -788,9 +856,12 @@ def run_sim(
     (objects or the CLI strings). ``record=True`` fills ``trace`` with every joint state and node command
     of the movement, the task and controller status. ``restart_sim_at``: fault injection, the joint server
     is killed at that tick and restarted ``restart_gap_s`` later (default three node timeouts) where the arm
-    was.
+    was. ``restart_node_at``: the controller node is killed (SIGKILL) after its command of that tick and
+    restarted ``restart_gap_s`` later; it gets the current goal with start = 1. ``progress`` receives
+    one-line messages (training, exporting, running).
     """
     t_start = time.monotonic()
+    say = progress or (lambda _msg: None)
     robot = load_robot("hoap2")
     if network not in ("netns", "real"):
         raise ValueError(f"network must be 'netns' or 'real', got {network!r}")
@@ -816,13 +887,9 @@ def run_sim(
             if not blob_path.is_file():
                 raise ValueError(f"{blob_path}: no such blob file")
         else:
-            if model is None:
-                model = _train_default(Path(demos) if demos else DEFAULT_DEMOS, n_components)
-            elif isinstance(model, (str, os.PathLike)):
-                from .model import Model
-
-                model = Model.load(model)
+            model = _resolve_model(model, demos, n_components, say)
             _export_blob(model, blob_path)
+            say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, f64)")
         raw = blob_path.read_bytes()
         T = _model_T_from_blob(raw)
         tick = float(np.frombuffer(raw, dtype="<f8", count=1, offset=_scalars_offset(raw))[0])
@@ -867,6 +934,7 @@ def run_sim(
                          "duration_s": p.duration_s} for p in perturbs],
             "switch": [{"tick": s.tick, "x": list(s.x)} for s in switches],
             "record": record, "stop_on_grasp": stop_on_grasp, "restart_sim_at": restart_sim_at,
+            "restart_node_at": restart_node_at,
             "restart_gap_s": restart_gap_s,
             "node_argv": node_argv, "sim_argv": sim_argv, "logger_argv": logger_argv, "log": log is not None,
             "with_sim": with_sim, "lcm_url": lcm_url, "quiet": quiet, "wall_limit_s": wall_limit_s,
@@ -875,6 +943,10 @@ def run_sim(
         out_path = work / "result.json"
         spec["out"] = str(out_path)
         spec_path.write_text(json.dumps(spec))
+        say(f"running the loop: hoap2_sim + dsm_node, {'lockstep' if lockstep else 'real time'}, "
+            f"gamma0 {'of the model' if gamma0 is None else f'{float(gamma0):g}'}, handle "
+            f"({', '.join(f'{v:.3f}' for v in handle_t)})"
+            + (", private network namespace" if network == "netns" else ", real network"))
         if network == "netns" and not netns.inside():
             argv = [sys.executable, "-m", "dsmod.sim", "--inside", str(spec_path)]
             env = dict(os.environ)
@@ -894,6 +966,92 @@ def run_sim(
     if json_path is not None:
         Path(json_path).write_text(json.dumps(result.to_dict(with_trace=record), indent=1) + "\n")
     return result
+
+
+def run_compare(
+    blob: str | os.PathLike[str] | None = None,
+    model: Any = None,
+    *,
+    demos: str | os.PathLike[str] | None = None,
+    n_components: int | None = None,
+    gamma0: float | None = None,
+    json_path: str | os.PathLike[str] | None = None,
+    record: bool = False,
+    parallel: bool = True,
+    progress: Callable[[str], None] | None = None,
+    **kwargs: Any,
+) -> dict[str, Any]:
+    """The same scene with modulation (``gamma0``, default the model's γ0) and without (γ0 = 0).
+
+    The parameters come from ``blob``, else ``model``, else a model trained on ``demos`` (default the
+    shipped log), exported once for both runs. The two runs are independent loops, each in a private network
+    namespace of its own, run side by side (``parallel``). Other keywords go to :func:`run_sim` for both.
+    Returns ``{"handle", "gamma0", "modulated": SimResult, "unmodulated": SimResult}`` (results as
+    :class:`SimResult`; :func:`compare_to_dict` makes it JSON).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .export import parse_blob
+
+    say = progress or (lambda _msg: None)
+    with tempfile.TemporaryDirectory(prefix="dsmod-compare-") as tmp:
+        if blob is None:
+            m = _resolve_model(model, demos, n_components, say)
+            blob = Path(tmp) / "params.bin"
+            _export_blob(m, Path(blob))
+            say(f"exported the parameter blob ({Path(blob).stat().st_size} bytes, f64)")
+        elif not Path(blob).is_file():
+            raise ValueError(f"{blob}: no such blob file")
+        g_mod = float(parse_blob(Path(blob).read_bytes()).gamma0) if gamma0 is None else float(gamma0)
+        if g_mod == 0.0:
+            raise ValueError("--compare: the modulated run needs gamma0 > 0 (the other one is gamma0 = 0)")
+        kw = dict(kwargs, record=record)
+        if parallel:
+            with ThreadPoolExecutor(max_workers=2) as pool:
+                f_mod = pool.submit(run_sim, blob, gamma0=g_mod, progress=say, **kw)
+                f_flat = pool.submit(run_sim, blob, gamma0=0.0, progress=say, **kw)
+                mod, flat = f_mod.result(), f_flat.result()
+        else:
+            mod = run_sim(blob, gamma0=g_mod, progress=say, **kw)
+            flat = run_sim(blob, gamma0=0.0, progress=say, **kw)
+    out = {"handle": mod.handle, "gamma0": g_mod, "modulated": mod, "unmodulated": flat}
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(compare_to_dict(out, with_trace=record), indent=1) + "\n")
+    return out
+
+
+def compare_to_dict(cmp: dict[str, Any], with_trace: bool = False) -> dict[str, Any]:
+    """The result of :func:`run_compare` as plain JSON-able data."""
+    return {"handle": list(cmp["handle"]), "gamma0": cmp["gamma0"],
+            "modulated": cmp["modulated"].to_dict(with_trace=with_trace),
+            "unmodulated": cmp["unmodulated"].to_dict(with_trace=with_trace)}
+
+
+def compare_table(cmp: dict[str, Any]) -> str:
+    """Both results of :func:`run_compare` side by side, one row per figure."""
+    a: SimResult = cmp["modulated"]
+    b: SimResult = cmp["unmodulated"]
+
+    def mm(v: float) -> str:
+        return "-" if not math.isfinite(v) else f"{1000 * v:.1f}"
+
+    rows = [
+        ("", f"modulated (gamma0 = {cmp['gamma0']:g})", "unmodulated (gamma0 = 0)"),
+        ("success (grasp)", "yes" if a.success else "no", "yes" if b.success else "no"),
+        ("outcome", a.outcome, b.outcome),
+        ("first grasp flag at tick", str(a.grasp_tick) if a.grasp_tick is not None else "-",
+         str(b.grasp_tick) if b.grasp_tick is not None else "-"),
+        ("final error [mm]", mm(a.final_error), mm(b.final_error)),
+        ("contact ticks", str(a.contact_ticks), str(b.contact_ticks)),
+        ("max penetration [mm]", mm(a.max_penetration), mm(b.max_penetration)),
+        ("ticks", str(a.ticks), str(b.ticks)),
+        ("deadline misses", str(a.deadline_misses), str(b.deadline_misses)),
+    ]
+    w = [max(len(r[i]) for r in rows) for i in range(3)]
+    lines = [f"{r[0]:<{w[0]}}  {r[1]:>{w[1]}}  {r[2]:>{w[2]}}" for r in rows]
+    lines.insert(1, "-" * len(lines[0]))
+    h = ", ".join(f"{v:.3f}" for v in cmp["handle"])
+    return f"bucket handle at ({h}) m, {'lockstep' if a.lockstep else 'real time'}\n" + "\n".join(lines)
 
 
 def _pythonpath(env: dict[str, str]) -> str:
@@ -955,8 +1113,13 @@ def add_sim_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--lcm-url", default=None, help="LCM URL for every process")
     p.add_argument("--json", dest="json_path", help="write the result as JSON here")
     p.add_argument("--log", help="record every message with lcm-logger into this file")
+    p.add_argument("--stop-on-grasp", dest="stop_on_grasp", action="store_true", default=False,
+                   help="stop at the first grasp flag (default: go on to rest and report the end)")
     p.add_argument("--no-stop-on-grasp", dest="stop_on_grasp", action="store_false",
-                   help="go on after the grasp flag until the loop is at rest (or the tick limit)")
+                   help=argparse.SUPPRESS)  # the default; kept for old command lines
+    p.add_argument("--compare", action="store_true",
+                   help="run the scene twice, with modulation (the model's gamma0, or --gamma0) and without "
+                   "(gamma0 = 0), and print both side by side (--json: both)")
     p.add_argument("--record", action="store_true", help="with --json: include the per-tick trace")
     p.add_argument("--node-bin", help="dsm_node executable")
     p.add_argument("--sim-bin", help="hoap2_sim executable")
@@ -973,16 +1136,29 @@ def run_sim_cli(args: argparse.Namespace) -> int:
     perturbs = [parse_perturb(s, robot) for s in args.perturb]
     switches = [parse_switch(s) for s in args.switch]
     with_sim = args.network == "netns" or args.with_sim
-    res = run_sim(
-        blob=args.blob, model=args.model, demos=args.demos, n_components=args.components, handle=handle,
-        bucket_yaw=args.bucket_yaw, start_posture=posture, gamma0=args.gamma0, modulation=args.modulation,
-        perturb=perturbs,
-        switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks, timeout_ms=args.timeout_ms,
-        network=args.network, with_sim=with_sim, lcm_url=args.lcm_url, json_path=args.json_path,
-        log=args.log, record=args.record, stop_on_grasp=args.stop_on_grasp, node_bin=args.node_bin,
-        sim_bin=args.sim_bin,
-        quiet=not args.verbose,
-    )
+
+    def say(msg: str) -> None:
+        print(f"dsmod sim: {msg}", file=sys.stderr, flush=True)
+
+    common: dict[str, Any] = dict(
+        demos=args.demos, n_components=args.components, handle=handle,
+        bucket_yaw=args.bucket_yaw, start_posture=posture, modulation=args.modulation,
+        perturb=perturbs, switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks,
+        timeout_ms=args.timeout_ms, network=args.network, with_sim=with_sim, lcm_url=args.lcm_url,
+        json_path=args.json_path, record=args.record, stop_on_grasp=args.stop_on_grasp,
+        node_bin=args.node_bin, sim_bin=args.sim_bin, quiet=not args.verbose, progress=say)
+    if args.compare:
+        if args.log:
+            raise ValueError("--compare: --log is for one run (run without --compare to record it)")
+        cmp = run_compare(blob=args.blob, model=args.model, gamma0=args.gamma0, **common)
+        print(compare_table(cmp))
+        for name in ("modulated", "unmodulated"):
+            for note in cmp[name].notes:
+                print(f"  note ({name}): {note}")
+        if args.json_path:
+            say(f"wrote {args.json_path}")
+        return 0 if cmp["modulated"].success else 1
+    res = run_sim(blob=args.blob, model=args.model, gamma0=args.gamma0, log=args.log, **common)
     print(res.summary())
     for note in res.notes:
         print(f"  note: {note}")

@@ -40,19 +40,19 @@ Eigen::Vector3d BucketScene::bar_closest(const Eigen::Vector3d& c) const {
   return p_.handle + s * d;
 }
 
-double BucketScene::sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t slot, bool with_bar) {
-  double pen = std::max(radius - body_distance(c), 0.0);
-  if (!with_bar) {
-    touch_[slot] = 0;
-    return pen;
-  }
+double BucketScene::sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t slot, BarRule rule) {
+  double pen = std::max(radius - body_distance(c), 0.0);  // the bucket body: a contact for every sphere
   const Eigen::Vector3d k = bar_closest(c);
   const double dist = (c - k).norm();
   const double bar_pen = radius + p_.handle_radius - dist;
   if (bar_pen > 0.0) {
-    if (touch_[slot] == 0) {
-      const double nz = dist > 1e-12 ? (c - k).z() / dist : -1.0;  // engulfed at first touch: not from above
-      touch_[slot] = nz >= std::cos(p_.top_touch_deg * kDeg) ? 1 : 2;
+    if (touch_[slot] == 0) {  // a new touch of the bar: classified once, for as long as it lasts
+      bool grasping = false;
+      if (rule != BarRule::Forearm) {
+        const double nz = dist > 1e-12 ? (c - k).z() / dist : -1.0;  // engulfed at first touch: not from above
+        grasping = nz >= std::cos(p_.top_touch_deg * kDeg) || rule == BarRule::HandAtHandle;
+      }
+      touch_[slot] = grasping ? 1 : 2;
     }
     if (touch_[slot] == 2) pen = std::max(pen, bar_pen);
   } else {
@@ -80,26 +80,7 @@ bool BucketScene::orientation_ok(const Eigen::Matrix3d& r) const {
 
 void BucketScene::observe(const std::vector<LimbPose>& limbs) {
   if (limbs.empty()) return;
-  const std::size_t per_limb = static_cast<std::size_t>(p_.forearm_samples) + 2;
-  touch_.resize(per_limb * limbs.size(), 0);
-  double pen = 0.0;
-  for (std::size_t l = 0; l < limbs.size(); ++l) {
-    const LimbPose& limb = limbs[l];
-    pen = std::max(pen, sphere_contact(limb.tip, p_.hand_radius, l * per_limb, true));
-    for (int k = 0; k <= p_.forearm_samples; ++k) {
-      const double a = p_.forearm_samples > 0 ? static_cast<double>(k) / p_.forearm_samples : 1.0;
-      const Eigen::Vector3d c = limb.elbow + a * (limb.tip - limb.elbow);
-      const bool forearm_proper = (limb.tip - c).norm() >= p_.hand_length;
-      pen = std::max(pen, sphere_contact(c, p_.forearm_radius, l * per_limb + 1 + static_cast<std::size_t>(k),
-                                         forearm_proper));
-    }
-  }
-  if (pen > 0.0) {
-    contact_this_tick_ = true;
-    any_contact_ = true;
-    state_.max_penetration = std::max(state_.max_penetration, pen);
-  }
-
+  // the grasping hand first: its approach decides how its touches of the bar count
   const LimbPose& hand = limbs.front();
   if (path_.empty() || (hand.tip - path_.back().x).norm() > 1e-9) {
     const double s = path_.empty() ? 0.0 : path_.back().s + (hand.tip - path_.back().x).norm();
@@ -114,6 +95,30 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
   if (!at) state_.from_above = false;
   state_.at_handle = at;
   state_.orientation_ok = orientation_ok(hand.rotation);
+
+  const std::size_t per_limb = static_cast<std::size_t>(p_.forearm_samples) + 2;
+  touch_.resize(per_limb * limbs.size(), 0);
+  double pen = 0.0;
+  for (std::size_t l = 0; l < limbs.size(); ++l) {
+    const LimbPose& limb = limbs[l];
+    // the hand region (hand sphere, forearm samples within hand_length of the tip: palm and fingers) may
+    // touch the bar it grasps: a touch that begins from above, or once the hand has come down onto its
+    // handle, is the hand closing on the bar; the forearm proper touching the bar is always a contact
+    const BarRule rule = (l == 0 && state_.at_handle && state_.from_above) ? BarRule::HandAtHandle : BarRule::Hand;
+    pen = std::max(pen, sphere_contact(limb.tip, p_.hand_radius, l * per_limb, rule));
+    for (int k = 0; k <= p_.forearm_samples; ++k) {
+      const double a = p_.forearm_samples > 0 ? static_cast<double>(k) / p_.forearm_samples : 1.0;
+      const Eigen::Vector3d c = limb.elbow + a * (limb.tip - limb.elbow);
+      const bool forearm_proper = (limb.tip - c).norm() >= p_.hand_length;
+      pen = std::max(pen, sphere_contact(c, p_.forearm_radius, l * per_limb + 1 + static_cast<std::size_t>(k),
+                                         forearm_proper ? BarRule::Forearm : rule));
+    }
+  }
+  if (pen > 0.0) {
+    contact_this_tick_ = true;
+    any_contact_ = true;
+    state_.max_penetration = std::max(state_.max_penetration, pen);
+  }
   state_.in_contact = contact_this_tick_;
   state_.grasp = state_.at_handle && state_.from_above && state_.orientation_ok && !any_contact_;
   observed_ = true;

@@ -7,11 +7,15 @@
 //
 // Contact. Each limb (one per end-effector) is a hand sphere (radius `hand_radius` at the tip) and a
 // forearm (segment elbow → tip, sampled at `forearm_samples` + 1 points, spheres of `forearm_radius`).
-// A sphere is in contact with the body when it penetrates the cylinder volume below the rim. A sphere that
-// starts touching the bar capsule is classified at first touch by the contact normal: from above (normal
-// within `top_touch_deg` of +z) it is the hand closing on the bar, not a contact; from the side or below
-// it is a contact as long as the touch lasts. Forearm samples within `hand_length` of the tip are the hand
-// itself (palm and fingers close around the bar): for the bar they are represented by the hand sphere.
+// Any sphere that penetrates the bucket body (the cylinder volume below the rim) is in contact. The bar is
+// what the hand grasps: the hand region — the hand sphere and the forearm samples within `hand_length` of
+// the tip (palm and fingers) — may touch it. A touch of the bar is classified when it begins and keeps its
+// class while it lasts: by the hand region of the grasping hand (limb 0) once it has come down onto its
+// handle (at_handle ∧ from_above, below), or by any hand region with the contact normal within
+// `top_touch_deg` of +z (coming down onto the bar), it is the hand closing on the bar and no contact; by a
+// hand region otherwise (from the side or below) it is a contact; by the forearm proper it is always a
+// contact. So a hand that sits on its handle after a grasp rests there without contact, and a hand that
+// runs into the bar from the side or arrives at it from below is in contact.
 //
 // Grasp (limb 0 only). at_handle: |tip − h| ≤ grasp_radius. from_above: evaluated when the tip enters
 // that sphere, over the last `approach_length` of hand path (arc length) ending at the entry point: every
@@ -93,7 +97,11 @@ class BucketScene {
     Eigen::Vector3d x;
     double s;  // arc length from the reset
   };
-  double sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t touch_slot, bool with_bar);
+  // How a touch of the bar by this sphere counts: hand region (a touch that begins from above is the hand
+  // closing on the bar), hand region of the hand that came down onto its handle (any touch), forearm proper
+  // (always a contact).
+  enum class BarRule { Hand, HandAtHandle, Forearm };  // HandAtHandle: limb 0, at_handle ∧ from_above
+  double sphere_contact(const Eigen::Vector3d& c, double radius, std::size_t touch_slot, BarRule rule);
   bool approach_from_above() const;
   bool orientation_ok(const Eigen::Matrix3d& r) const;
 

@@ -82,10 +82,16 @@ void LcmServer::on_command(const dsm::joint_command_t& m, bool teach) {
   ++stats_.commands;
   const Eigen::VectorXd p = Eigen::Map<const Eigen::VectorXd>(m.position, n);
   const Eigen::VectorXd v = Eigen::Map<const Eigen::VectorXd>(m.velocity, n);
+  // p is due one tick after the state the command answers (lockstep: exactly one tick from now)
+  std::optional<std::int64_t> due;
+  if (m.state_utime != 0) {
+    for (const auto& [utime, step] : published_)
+      if (utime == m.state_utime) due = step + sim_.steps_per_tick();
+  }
   if (teach) {
-    sim_.teach(p, v);
+    sim_.teach(p, v, due);
   } else {
-    sim_.command(p, v);
+    sim_.command(p, v, due);
   }
   if (!opt_.realtime && !done()) {
     guard_ = false;
@@ -162,6 +168,8 @@ void LcmServer::publish() {
   }
   lcm_.publish(opt_.channels.state, &js);
   last_utime_ = now;
+  published_.emplace_back(now, sim_.steps());
+  while (published_.size() > 64) published_.pop_front();
 
   const TaskState& t = sim_.task();
   dsm::task_status_t ts{};

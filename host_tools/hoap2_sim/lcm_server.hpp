@@ -18,6 +18,8 @@
 #include <lcm/lcm-cpp.hpp>
 
 #include <cstdint>
+#include <deque>
+#include <utility>
 #include <string>
 
 #include "dsm/joint_command_t.hpp"
@@ -67,6 +69,7 @@ class LcmServer {
   ServerStats stats_;
   std::int64_t utime_base_ = 0;
   std::int64_t last_utime_ = 0;
+  std::deque<std::pair<std::int64_t, std::int64_t>> published_;  // (utime, internal step) of recent states
   bool guard_ = true;
   bool quit_ = false;
 };

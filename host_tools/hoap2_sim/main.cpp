@@ -81,6 +81,7 @@ int main(int argc, char** argv) {
     cfg.servo = opt.servo;
     cfg.scene = opt.scene;
     cfg.steps_per_tick = static_cast<int>(std::lround(opt.internal_rate / opt.rate));
+    cfg.servo.extrapolate_steps = cfg.steps_per_tick;  // the reference line goes on one tick past its due time
     if (!opt.start.empty()) {
       if (static_cast<int>(opt.start.size()) != kin.joints())
         throw std::invalid_argument("--start-posture: " + std::to_string(opt.start.size()) + " angles, robot " +

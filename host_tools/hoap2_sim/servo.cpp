@@ -13,6 +13,7 @@ Servo::Servo(const ServoParams& p, Eigen::VectorXd lower, Eigen::VectorXd upper,
   if (p_.order != 1 && p_.order != 2) throw std::invalid_argument("servo order must be 1 or 2");
   if (!(p_.tau > 0.0) || !(p_.dt > 0.0) || !(p_.zeta > 0.0) || !std::isfinite(p_.ff_gain))
     throw std::invalid_argument("servo: tau, dt and zeta must be positive");
+  if (p_.extrapolate_steps < 0) throw std::invalid_argument("servo: extrapolation must be >= 0 steps");
   decay_ = std::exp(-p_.dt / p_.tau);
   // e = q − r, ė = q̇ − v_r:  d/dt [e; ė] = A [e; ė] + B u,  u = 2ζω(k_ff − 1)·v_r
   const double w = 1.0 / p_.tau;
@@ -34,10 +35,15 @@ void Servo::reset(const Eigen::VectorXd& q) {
   hold_here();
 }
 
-void Servo::set_reference(const Eigen::VectorXd& p, const Eigen::VectorXd& v, int horizon_steps) {
+void Servo::set_reference(const Eigen::VectorXd& p, const Eigen::VectorXd& v, int due_steps) {
   ref_p_ = p;
   ref_v_ = v;
-  ref_left_ = std::max(horizon_steps, 0);
+  ref_left_ = std::max(due_steps, -p_.extrapolate_steps);
+}
+
+Eigen::VectorXd Servo::reference() const {
+  const int t = std::max(ref_left_, -p_.extrapolate_steps);
+  return ref_p_ - ref_v_ * (t * p_.dt);
 }
 
 void Servo::hold_here() {
@@ -48,15 +54,15 @@ void Servo::hold_here() {
 
 void Servo::step(const std::vector<bool>& held) {
   const double dt = p_.dt;
-  const bool ramp = ref_left_ > 0;
-  const double t_left = ramp ? ref_left_ * dt : 0.0;  // time from this step's start to the segment end
+  const bool moving = ref_left_ > -p_.extrapolate_steps;  // on the line; else held at its last point
+  const double t_left = std::max(ref_left_, -p_.extrapolate_steps) * dt;  // from this step's start to the due time
   for (Eigen::Index i = 0; i < q_.size(); ++i) {
     if (static_cast<std::size_t>(i) < held.size() && held[static_cast<std::size_t>(i)]) {
       qd_[i] = 0.0;
       continue;
     }
-    const double vr = ramp ? ref_v_[i] : 0.0;
-    const double r0 = ref_p_[i] - vr * t_left;  // reference at the start of the step
+    const double vr = moving ? ref_v_[i] : 0.0;
+    const double r0 = ref_p_[i] - ref_v_[i] * t_left;  // reference at the start of the step
     const double r1 = r0 + vr * dt;             // ... and at its end
     double q1 = 0.0;
     double qd1 = 0.0;
@@ -85,7 +91,7 @@ void Servo::step(const std::vector<bool>& held) {
     }
     q_[i] = qn;
   }
-  if (ref_left_ > 0) --ref_left_;
+  if (moving) --ref_left_;
 }
 
 void Servo::displace(const Eigen::VectorXd& dq) {

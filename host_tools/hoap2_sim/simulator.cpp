@@ -40,12 +40,18 @@ void Simulator::set_mode(Mode m) {
   mode_ = m;
 }
 
-void Simulator::command(const Eigen::VectorXd& p, const Eigen::VectorXd& v) {
-  if (mode_ == Mode::Servo) servo_.set_reference(p, v, cfg_.steps_per_tick);
+void Simulator::command(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step) {
+  if (mode_ == Mode::Servo) servo_.set_reference(p, v, due_in(due_step));
 }
 
-void Simulator::teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v) {
-  if (mode_ == Mode::Passive) servo_.set_reference(p, v, cfg_.steps_per_tick);
+void Simulator::teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step) {
+  if (mode_ == Mode::Passive) servo_.set_reference(p, v, due_in(due_step));
+}
+
+int Simulator::due_in(std::optional<std::int64_t> due_step) const {
+  if (!due_step) return cfg_.steps_per_tick;  // unknown: one tick after its arrival
+  const std::int64_t d = std::clamp<std::int64_t>(*due_step - steps_, -10 * cfg_.steps_per_tick, 10 * cfg_.steps_per_tick);
+  return static_cast<int>(d);
 }
 
 void Simulator::push(const Eigen::VectorXd& offset, double duration_s) {

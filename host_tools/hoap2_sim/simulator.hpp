@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "bucket_scene.hpp"
@@ -38,9 +39,11 @@ class Simulator {
   void set_mode(Mode m);
   Mode mode() const { return mode_; }
 
-  // Joint command (controller) and teacher command: each applies only in its own mode.
-  void command(const Eigen::VectorXd& p, const Eigen::VectorXd& v);
-  void teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v);
+  // Joint command (controller) and teacher command: each applies only in its own mode. p is due at the
+  // internal step `due_step` (the end of the tick after the state the command answers; unknown: one tick
+  // after now), moving at v (rad/s); see servo.hpp.
+  void command(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step = {});
+  void teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step = {});
   // Perturbations: an offset added to the joints at once (duration ≤ 0) or spread evenly over the
   // duration; a hold that freezes the masked joints for the duration (duration ≤ 0 releases them).
   void push(const Eigen::VectorXd& offset, double duration_s);
@@ -64,6 +67,7 @@ class Simulator {
   };
   void observe_scene();
   bool valid(const Eigen::VectorXd& v) const;
+  int due_in(std::optional<std::int64_t> due_step) const;
 
   Kinematics kin_;
   SimConfig cfg_;
