@@ -215,29 +215,11 @@ def chain_robot_file(path: Path, n: int = 16) -> Path:
 
 
 def synthetic_model(robot: Any, k: int, T: int = 230, seed: int = 0) -> Any:
-    """A well-formed random model on [t, ẋ, θ̇]: K components spread over t, SPD covariances, start and
-    end postures near the rest posture (the tick's cost does not depend on the numbers, only on K, n, m)."""
-    from dsmod.model import Model
+    """A well-formed random model on [t, ẋ, θ̇] (dsmod.model.random_model): K components spread over t,
+    start and end postures near the rest posture (the tick's cost depends only on K, n, m)."""
+    from dsmod.model import random_model
 
-    rng = np.random.default_rng(seed)
-    n, m = robot.n_joints, robot.m
-    th0 = robot.clamp(robot.rest + rng.normal(0, 0.1, n))
-    th1 = robot.clamp(th0 + rng.normal(0, 0.3, n))
-    start = np.concatenate([robot.fk(th0), th0])
-    end = np.concatenate([robot.fk(th1), th1])
-    d = m + n
-    D = 1 + d
-    means = np.zeros((k, D))
-    covs = np.zeros((k, D, D))
-    for i in range(k):
-        means[i, 0] = (i + 0.5) * T / k
-        means[i, 1:] = (end - start) / T * (1 + rng.normal(0, 0.3, d))
-        a = rng.normal(0, 1, (D, D)) * np.r_[T / k / 2, np.full(d, 1e-3)][:, None]
-        covs[i] = a @ a.T + np.diag(np.r_[(T / k / 4) ** 2, np.full(d, 1e-8)])
-    priors = rng.dirichlet(np.full(k, 5.0))
-    var_data = np.full(d, 1e-5) * (1 + rng.random(d))
-    return Model(priors=priors, means=means, covs=covs, n_steps=T, m=m, n=n, start=start, end=end,
-                 var_data=var_data, robot=robot)
+    return random_model(np.random.default_rng(seed), robot, K=k, T=T, spread=(0.1, 0.3))
 
 
 # ---- section: tick ---------------------------------------------------------------------------------------

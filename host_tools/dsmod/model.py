@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from .gmr import GmrResult, GmrTables, gmr, gmr_tables
 from .robot import Robot
 
-__all__ = ["Model", "MODEL_FORMAT", "MODULATIONS"]
+__all__ = ["Model", "MODEL_FORMAT", "MODULATIONS", "random_model"]
 
 MODEL_FORMAT = "dsmod-model-1"
 MODULATIONS = ("velocity", "acceleration")
@@ -168,3 +168,38 @@ class Model:
                 f"  mean log-likelihood per sample: {self.log_likelihood:.4f}; BIC: {self.bic:.1f}",
             ]
         )
+
+
+def random_model(rng: np.random.Generator, robot: Robot | None, n: int | None = None, K: int = 4,
+                 T: int = 120, modulation: Modulation = "velocity", variance: Literal["paper", "moment"] = "paper",
+                 spread: tuple[float, float] = (0.2, 0.4)) -> Model:
+    """A random but well-formed model (for tests and benchmarks): K components spread over t with SPD
+    covariances on [t, ẋ, θ̇]; start and end from postures near the robot's rest posture (``spread`` =
+    standard deviations of start around rest and of end around start, rad), or, with no robot, a
+    joint-only model of ``n`` free coordinates."""
+    if robot is not None:
+        n = robot.n_joints
+        m = robot.m
+        th0 = robot.clamp(robot.rest + rng.normal(0, spread[0], n))
+        th1 = robot.clamp(th0 + rng.normal(0, spread[1], n))
+        start = np.concatenate([robot.fk(th0), th0])
+        end = np.concatenate([robot.fk(th1), th1])
+    else:
+        if n is None:
+            raise ValueError("random_model: give a robot or the number of joints n")
+        m = 0
+        start = rng.normal(0, 1, n)
+        end = start + rng.normal(0, 1, n)
+    d = m + n
+    dim = 1 + d
+    means = np.zeros((K, dim))
+    covs = np.zeros((K, dim, dim))
+    for k in range(K):
+        means[k, 0] = (k + 0.5) * T / K
+        means[k, 1:] = (end - start) / T * (1 + rng.normal(0, 0.3, d))
+        a = rng.normal(0, 1, (dim, dim)) * np.r_[T / K / 2, np.full(d, 1e-3)][:, None]
+        covs[k] = a @ a.T + np.diag(np.r_[(T / K / 4) ** 2, np.full(d, 1e-8)])
+    priors = rng.dirichlet(np.full(K, 5.0))
+    var_data = np.full(d, 1e-5) * (1 + rng.random(d))
+    return Model(priors=priors, means=means, covs=covs, n_steps=T, m=m, n=n, start=start, end=end,
+                 var_data=var_data, robot=robot, modulation=modulation, variance=variance)
