@@ -99,6 +99,7 @@ def test_modulated_grasps_unmodulated_hits(binaries: None, blob: Path, handle: t
     assert mod.final_error < 0.001, mod.summary()
     assert np.linalg.norm(np.array(mod.hand_final) - handle) == pytest.approx(mod.final_error, abs=1e-9)
     assert mod.rejected_states == 0 and mod.timeouts == 0
+    assert mod.unsafe_commands == 0 and mod.commands_checked >= mod.ticks  # checked as they arrived
     flat = _run(blob, handle=handle, gamma0=0.0)
     assert not flat.success, flat.summary()
     # the straight path goes through the bucket: contact, centimetres deep
@@ -152,7 +153,8 @@ def test_stop_on_grasp_stops_at_the_first_grasp_flag(binaries: None, blob: Path)
     first = _run(blob, handle=(0.10, 0.15, -0.03), stop_on_grasp=True)
     assert first.success and first.outcome == "grasp", first.summary()
     # lockstep is deterministic: the same first grasp tick, and there the hand is inside the grasp radius
-    assert first.grasp_tick == full.grasp_tick and 0 <= first.ticks - first.grasp_tick <= 2  # node ticks: it may answer one more
+    # (ticks counts the node's: it may have answered a state or two more before the loop stopped)
+    assert first.grasp_tick == full.grasp_tick and 0 <= first.ticks - first.grasp_tick <= 2
     assert 0.005 < first.final_error <= 0.015 and full.final_error < first.final_error
 
 

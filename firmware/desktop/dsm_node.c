@@ -5,8 +5,14 @@
  * CLOCK_MONOTONIC). In --lockstep mode it answers every accepted joint state with one command instead (no
  * timer): the pair joint server + node then runs deterministically, as fast as it can.
  *
- * Safety: every message is validated (joint count = the model's n, finite values, utime going forward) and
- * a rejected one is only counted. An exact repeat of the newest state (same utime, same positions: a
+ * Safety: every message is validated and a rejected one is only counted (status rejected_states /
+ * rejected_goals). A joint state: joint count = the model's n, finite values, every position within the
+ * joint limits widened by --state-tolerance (0.1 rad) and every speed within 10 vmax (a huge but finite
+ * reading such as 1e300 is as wrong as a NaN: accepted, it would drive the command to a joint limit in one
+ * tick), utime going forward. A goal: the model's counts, finite values, every end-effector target within
+ * twice the robot's longest chain of the base (farther is a unit or frame error, not a goal), a joint target
+ * within the joint limits; a sane goal the arm cannot reach is applied (the nearest reachable posture,
+ * last_status DSM_E_WORKSPACE), as the runtime's contract says. Tested by tests/test_faults.py. An exact repeat of the newest state (same utime, same positions: a
  * lockstep server republishes its state until it gets a command) only proves the source alive; before a
  * movement a state with the same utime but new positions (a scene reset) replaces the newest one. After a
  * timeout the next valid state is accepted whatever its utime (the source may have restarted). Nothing is commanded before a valid joint state AND a goal with start = 1

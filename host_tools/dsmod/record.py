@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -46,7 +45,7 @@ from .sim import (
     parse_vector,
 )
 
-__all__ = ["add_record_parser", "record_demos", "run_record_cli"]
+__all__ = ["add_record_parser", "complete_demonstrations", "record_demos", "run_record_cli"]
 
 DEFAULT_SEED = 7
 DEFAULT_N = 6
@@ -196,9 +195,11 @@ def record_demos(
     from .robot import load_robot
 
     robot = load_robot("hoap2")
+    # lcm-logger writes next to the output (OUT.partial), so that an interruption (Ctrl-C, a killed logger
+    # or recorder) leaves the demonstrations completed so far on disk; a complete recording replaces OUT
+    partial = out_path.with_name(out_path.name + ".partial")
     with tempfile.TemporaryDirectory(prefix="dsmod-record-") as tmp:
         work = Path(tmp)
-        partial = work / "demos.lcmlog"
         spec = {
             "workdir": str(work), "n": int(n), "seed": int(seed), "tick": float(tick),
             "lockstep": lockstep, "handle": list(handle) if handle is not None else None,
@@ -206,39 +207,79 @@ def record_demos(
             "sim_argv": [str(find_binary("hoap2_sim", sim_bin)),
                          *_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)]
             + (["--utime-base", "0"] if lockstep else []),
-            "logger_argv": [_lcm_logger(), "-f", "-q", "-c", LOG_CHANNELS, str(partial)]
+            # flushed every 10 ms: a killed logger loses at most that much of the log
+            "logger_argv": [_lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS, str(partial)]
             + (["-l", lcm_url] if lcm_url else []),
         }
         spec_path = work / "spec.json"
         res_path = work / "result.json"
         spec["result"] = str(res_path)
         spec_path.write_text(json.dumps(spec))
-        if not netns.inside():
-            env = dict(os.environ)
-            env["PYTHONPATH"] = _pythonpath(env)
-            try:
-                r = netns.run([sys.executable, "-m", "dsmod.record", "--inside", str(spec_path)], env=env,
-                              timeout=timeout_s, capture_output=True)
-            except subprocess.TimeoutExpired:
-                raise SimError(f"recording did not finish within {timeout_s:g} s") from None
-            if r.returncode != 0 or not res_path.exists():
-                msg = (r.stderr or "").strip().splitlines()
-                raise SimError(f"recording failed (exit {r.returncode}): {msg[-1] if msg else 'no message'}")
-            summary = json.loads(res_path.read_text())
-        else:
-            summary = _inside(spec)
+        try:
+            if not netns.inside():
+                env = dict(os.environ)
+                env["PYTHONPATH"] = _pythonpath(env)
+                try:
+                    r = netns.run([sys.executable, "-m", "dsmod.record", "--inside", str(spec_path)], env=env,
+                                  timeout=timeout_s, capture_output=True)
+                except subprocess.TimeoutExpired:
+                    raise SimError(f"recording did not finish within {timeout_s:g} s") from None
+                if r.returncode != 0 or not res_path.exists():
+                    msg = (r.stderr or "").strip().splitlines()
+                    raise SimError(f"recording failed (exit {r.returncode}): {msg[-1] if msg else 'no message'}")
+                summary = json.loads(res_path.read_text())
+            else:
+                summary = _inside(spec)
+        except KeyboardInterrupt:
+            kept = _salvage(partial, out_path)
+            print(f"dsmod demos record: interrupted: {kept}", file=sys.stderr, flush=True)
+            raise
+        except SimError as exc:
+            raise SimError(f"{exc}; {_salvage(partial, out_path)}") from None
         if not partial.exists():
             raise SimError("lcm-logger wrote no log")
-        shutil.move(partial, out_path)
+        os.replace(partial, out_path)
     # check: dsmod reads it back
     from .demos import load_demos
 
     demos = load_demos(out_path, robot="hoap2")
     if len(demos) != n:
         raise SimError(f"{out_path}: {len(demos)} demonstrations read back, {n} recorded")
+    if lockstep:  # one joint state per teacher sample: a shorter demonstration lost messages on the way
+        short = [f"demonstration {i}: {len(d)} of {s['samples']} samples"
+                 for i, (d, s) in enumerate(zip(demos, summary["demos"], strict=True)) if len(d) != s["samples"]]
+        if short:
+            raise SimError(f"{out_path}: lcm-logger lost joint states ({'; '.join(short)}): record again on a "
+                           "less loaded machine")
     summary["read_back"] = len(demos)
     summary["bytes"] = out_path.stat().st_size
     return summary
+
+
+def complete_demonstrations(log: str | os.PathLike[str]) -> int:
+    """How many complete demonstrations (BEGIN ... END markers, whole events) an LCM log holds."""
+    import warnings
+
+    from .demos import load_demos
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the incomplete last one and a truncated tail are expected here
+        try:
+            return len(load_demos(log))
+        except ValueError:
+            return 0
+
+
+def _salvage(partial: Path, out: Path) -> str:
+    """After an interruption: keep the partial log as the output if it holds a complete demonstration."""
+    if not partial.exists():
+        return "no log was written"
+    k = complete_demonstrations(partial)
+    if k == 0:
+        partial.unlink()
+        return "no demonstration was complete, nothing kept"
+    os.replace(partial, out)
+    return f"the {k} complete demonstration{'s' if k != 1 else ''} recorded so far kept in {out}"
 
 
 def add_record_parser(subparsers: Any) -> argparse.ArgumentParser:

@@ -2,11 +2,13 @@
 
 The orchestrator starts the Hoap2 joint server (``hoap2_sim``), the controller node (``dsm_node``) and, with
 ``log``, ``lcm-logger`` as child processes, sets the bucket scene, sends the goal (the bucket handle as the
-grasp target), waits for the outcome (grasp, convergence or the tick limit), stops every child, and returns a
-:class:`SimResult`. Everything runs inside one private network namespace of its own by default
-(:mod:`dsmod.netns`): the orchestrator re-executes itself there (``python -m dsmod.sim --inside SPEC``), so
-LCM's ``udpm`` never leaves the machine. ``network="real"`` uses the real network (a real robot): then only
-the node is started unless ``with_sim``.
+grasp target), waits for the outcome (by default the loop at rest after the grasp, or the tick limit;
+``stop_on_grasp``: the first grasp flag), stops every child, and returns a :class:`SimResult`; every node
+command is checked for safety as it arrives. :func:`run_compare` (``dsmod sim --compare``) runs the same
+scene with and without modulation, side by side. Everything runs inside one private network namespace of
+its own by default (:mod:`dsmod.netns`): the orchestrator re-executes itself there (``python -m dsmod.sim
+--inside SPEC``), so LCM's ``udpm`` never leaves the machine. ``network="real"`` uses the real network (a
+real robot): then only the node is started unless ``with_sim``.
 
 Lockstep (the default). The joint server advances one tick per joint command and the node answers every
 joint state with one command, so the pair runs as fast as it can and the run is deterministic. The node
@@ -29,12 +31,14 @@ import ctypes
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -214,6 +218,14 @@ class SimResult:
     T: int
     wall_time_s: float
     hand_final: tuple[float, ...] = ()
+    # every node command checked as it arrived: finite, within the joint limits with margin, within
+    # vmax·tick of the joint state it answers (state_utime); unsafe_commands counts those that are not
+    commands_checked: int = 0
+    unsafe_commands: int = 0
+    # real time: the intervals between the node's commands (their utime: the node's clock at the tick)
+    tick_interval_us: dict[str, float] = field(default_factory=dict)  # p50, p99, max, min, mean
+    tick_jitter_us: dict[str, float] = field(default_factory=dict)  # |interval - period|: p50, p99, max
+    sim_overruns: int | None = None  # real time: the joint server's late internal steps (from its log)
     trace: dict[str, Any] = field(default_factory=dict)  # with record=True: per-tick data (see run_sim)
     notes: list[str] = field(default_factory=list)
 
@@ -488,6 +500,15 @@ class _Loop:
             "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
             "command_velocity": [], "status_tick": [], "status_state": [], "hand": [], "contact": [],
         }
+        self.recent_states: OrderedDict[int, Any] = OrderedDict()
+        self.model_tick = float(spec.get("model_tick", self.tick_s))
+        self.lo = robot.lower + robot.limit_margin
+        self.hi = robot.upper - robot.limit_margin
+        self.step = robot.vmax * self.model_tick
+        self.checked = 0
+        self.unsafe = 0
+        self.intervals: list[int] = []
+        self.prev_cmd_utime: int | None = None
         self.contact_before_restart = 0
         self.tick_offset = 0  # joint server ticks before a restart (its tick count starts again)
         self.pen_before_restart = 0.0
@@ -508,6 +529,9 @@ class _Loop:
         self.state_msgs += 1
         self.last_state = msg
         self.progress_t = time.monotonic()
+        self.recent_states[int(msg.utime)] = msg.position[: msg.num_joints]
+        while len(self.recent_states) > 512:
+            self.recent_states.popitem(last=False)
         if self.record and self.started:
             nj = msg.num_joints
             self.trace["state_utime"].append(int(msg.utime))
@@ -538,6 +562,7 @@ class _Loop:
         self.last_cmd = msg
         self.commands += 1
         self.progress_t = time.monotonic()
+        self._check_command(msg)
         if self.record:
             nj = msg.num_joints
             self.trace["command_state_utime"].append(int(msg.state_utime))
@@ -559,6 +584,34 @@ class _Loop:
                 and self.commands >= self.restart_node_at):
             self.node_restart_pending = True  # the command was sent: the node dies after it
             self.node_restarted = True
+
+    def _check_command(self, msg: Any) -> None:
+        """The safety of one node command (see SimResult.unsafe_commands) and the tick interval."""
+        self.checked += 1
+        if self.prev_cmd_utime is not None:
+            self.intervals.append(int(msg.utime) - self.prev_cmd_utime)
+        self.prev_cmd_utime = int(msg.utime)
+        rob = self.robot
+        n = rob.n_joints
+        why = ""
+        if msg.num_joints != n:
+            why = f"{msg.num_joints} joints"
+        else:
+            p = np.array(msg.position[:n])
+            v = np.array(msg.velocity[:n])
+            state = self.recent_states.get(int(msg.state_utime))
+            if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+                why = "not finite"
+            elif np.any(p < self.lo - 1e-9) or np.any(p > self.hi + 1e-9):
+                why = "outside the joint limits"
+            elif np.any(np.abs(v) * self.model_tick > self.step + 1e-9):
+                why = "velocity over vmax"
+            elif state is not None and np.any(np.abs(p - np.array(state)) > self.step + 1e-9):
+                why = f"{float(np.max(np.abs(p - np.array(state)))):.3g} rad from its state"
+        if why:
+            self.unsafe += 1
+            if self.unsafe <= 5:
+                self.notes.append(f"unsafe command {self.checked}: {why}")
 
     def mark_started(self) -> None:
         """The movement starts: the node answers the current joint state first."""
@@ -728,6 +781,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         loop.mark_started()
         loop.send_goal(spec["handle"], start=True)
         max_ticks = int(spec["max_ticks"])
+        min_ticks = int(spec.get("min_ticks") or 0)
         outcome = "tick_limit"
         k_end = None
         grasp_tick: int | None = None
@@ -749,7 +803,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             cmd = loop.last_cmd
             if (cmd is not None and k >= loop.T and st.state == dsm.controller_status_t.STATE_RUNNING
                     and max(abs(v) for v in cmd.velocity[: cmd.num_joints]) * loop.tick_s < CONVERGED_DTHETA
-                    and k > max([0, *loop.switches, *loop.perturbs])):
+                    and k > max([0, *loop.switches, *loop.perturbs]) and k >= min_ticks):
                 k_end = k if k_end is None else k_end
                 if k >= k_end + 5:  # five quiet ticks in a row: at rest
                     outcome = "converged"
@@ -777,6 +831,22 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         if spec.get("log"):
             time.sleep(0.25)  # lcm-logger flushes every 100 ms
     nan = float("nan")
+    iv = np.array(loop.intervals[5:], dtype=float)  # past the start
+    period_us = 1e6 * loop.tick_s
+    stats: dict[str, float] = {}
+    jitter: dict[str, float] = {}
+    if not loop.lockstep and iv.size:
+        stats = {"p50": float(np.percentile(iv, 50)), "p99": float(np.percentile(iv, 99)),
+                 "max": float(iv.max()), "min": float(iv.min()), "mean": float(iv.mean()), "n": float(iv.size)}
+        dev = np.abs(iv - period_us)
+        jitter = {"p50": float(np.percentile(dev, 50)), "p99": float(np.percentile(dev, 99)),
+                  "max": float(dev.max())}
+    overruns = None
+    if not loop.lockstep:
+        log = workdir / "hoap2_sim.log"
+        if log.exists():
+            m = re.search(r"overruns (\d+)", log.read_text(errors="replace"))
+            overruns = int(m.group(1)) if m else None
     res = SimResult(
         # the grasp flag at the end (it holds only with no contact since the reset): at rest on the handle
         success=bool(task is not None and task.grasp) and loop.contact_before_restart == 0,
@@ -805,6 +875,11 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         hand_final=tuple(task.hand_position) if task else (),
         trace=loop.trace if loop.record else {},
         notes=loop.notes,
+        commands_checked=loop.checked,
+        unsafe_commands=loop.unsafe,
+        tick_interval_us=stats,
+        tick_jitter_us=jitter,
+        sim_overruns=overruns,
     )
     return res.to_dict()
 
@@ -845,6 +920,7 @@ def run_sim(
     timeout_s: float = 300.0,
     quiet: bool = True,
     progress: Callable[[str], None] | None = None,
+    min_ticks: int | None = None,
 ) -> SimResult:
     """Run the loop once and return its :class:`SimResult`.
 
@@ -856,7 +932,8 @@ def run_sim(
     (objects or the CLI strings). ``record=True`` fills ``trace`` with every joint state and node command
     of the movement, the task and controller status. ``restart_sim_at``: fault injection, the joint server
     is killed at that tick and restarted ``restart_gap_s`` later (default three node timeouts) where the arm
-    was. ``restart_node_at``: the controller node is killed (SIGKILL) after its command of that tick and
+    was. ``min_ticks``: the run does not end at rest before that many node ticks (long runs: load, soak).
+    ``restart_node_at``: the controller node is killed (SIGKILL) after its command of that tick and
     restarted ``restart_gap_s`` later; it gets the current goal with start = 1. ``progress`` receives
     one-line messages (training, exporting, running).
     """
@@ -930,6 +1007,7 @@ def run_sim(
             "bucket_yaw": float(bucket_yaw),
             "gamma0": gamma0, "lockstep": lockstep, "gate": gate, "tick": period / 1000.0, "T": T,
             "max_ticks": max_ticks if max_ticks is not None else DEFAULT_MAX_TICKS_FACTOR * T,
+            "min_ticks": min_ticks, "model_tick": tick,
             "perturb": [{"tick": p.tick, "offsets": {str(k): v for k, v in p.offsets.items()},
                          "duration_s": p.duration_s} for p in perturbs],
             "switch": [{"tick": s.tick, "x": list(s.x)} for s in switches],

@@ -1,0 +1,617 @@
+"""Fault injection over LCM (issue 6 item 4), inside private network namespaces.
+
+The controller node (``dsm_node``) against a test publisher that plays an ideal plant (the next measured
+state is the last command) and injects faults: joint states with NaN, ±inf, huge values (1e300), positions
+outside the joint range, wrong joint counts (0, n+1, 17, 100, negative), utime going backwards, same utime
+with another state, exact duplicates, bursts at 10× the rate and silence; goals with wrong counts, non-finite
+or absurd values, joint goals outside the limits, goals outside the workspace and goals that jump every
+tick; the node killed (SIGKILL) and restarted mid-motion. Then, through the whole loop (``dsmod.sim``), the
+joint server and the node each killed and restarted mid-motion.
+
+Every command the node publishes is checked: finite, within the joint limits with the model's margin,
+within vmax·tick of the measured state it answers (its ``state_utime``) and, with the ideal plant, of the
+previous command. The status must count exactly the rejected states and goals, hold (HOLDING) within the
+timeout, and the node must return to normal operation (reach the goal) afterwards.
+
+Like tests/test_node.py this file is also the scenario script (``python tests/test_faults.py SCENARIO NODE
+BLOB OUT.json``), run by pytest inside a namespace with ``dsmod.netns.run``. The lockstep scenario is
+deterministic; the real-time one asserts only safety, counts and generous outcomes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+HANDLE = (0.10, 0.15, -0.03)
+TICK = 0.01
+RT_TIMEOUT_MS = 100.0
+NAN, INF = math.nan, math.inf
+
+
+# ======================================================================================================
+# The scenario side (runs inside the namespace; no pytest here)
+# ======================================================================================================
+class _Bus:
+    """The test publisher: joint states and goals out, commands and statuses in (with arrival times)."""
+
+    def __init__(self) -> None:
+        import dsm
+        import lcm
+
+        self.dsm = dsm
+        self.lc = lcm.LCM()
+        self.commands: list[dict[str, Any]] = []
+        self.statuses: list[dict[str, Any]] = []
+        self.lc.subscribe("DSM_JOINT_COMMAND", self._on_cmd)
+        self.lc.subscribe("DSM_CONTROLLER_STATUS", self._on_status)
+        self.node = 0  # which node process is running (0, then 1 after a restart)
+
+    def _on_cmd(self, ch: str, data: bytes) -> None:
+        m = self.dsm.joint_command_t.decode(data)
+        self.commands.append({"t": time.monotonic(), "state_utime": m.state_utime, "num_joints": m.num_joints,
+                              "position": list(m.position[: max(m.num_joints, 0)]),
+                              "velocity": list(m.velocity[: max(m.num_joints, 0)]), "node": self.node})
+
+    def _on_status(self, ch: str, data: bytes) -> None:
+        m = self.dsm.controller_status_t.decode(data)
+        self.statuses.append({"t": time.monotonic(), "state": m.state, "tick": m.tick,
+                              "rejected_states": m.rejected_states, "rejected_goals": m.rejected_goals,
+                              "timeouts": m.timeouts, "deadline_misses": m.deadline_misses,
+                              "last_state_utime": m.last_state_utime, "last_status": m.last_status,
+                              "node": self.node})
+
+    def state(self, utime: int, position: Any, num_joints: int | None = None, velocity: Any = None) -> None:
+        m = self.dsm.joint_state_t()
+        m.utime = int(utime)
+        pos = [float(v) for v in position][:16]
+        m.num_joints = len(pos) if num_joints is None else int(num_joints)
+        m.position = pos + [0.0] * (16 - len(pos))
+        vel = [0.0] * len(pos) if velocity is None else [float(v) for v in velocity][:16]
+        m.velocity = vel + [0.0] * (16 - len(vel))
+        self.lc.publish("DSM_JOINT_STATE", m.encode())
+
+    def goal(self, x: Any = None, theta: Any = None, start: bool = False, goal_id: int = 0,
+             num_x: int | None = None, num_joints: int | None = None) -> None:
+        g = self.dsm.goal_t()
+        g.utime = int(time.time() * 1e6)
+        g.goal_id = goal_id
+        if x is not None:
+            xs = [float(v) for v in x][:6]
+            g.has_x = 1
+            g.num_x = len(xs) if num_x is None else num_x
+            g.x = xs + [0.0] * (6 - len(xs))
+        if theta is not None:
+            th = [float(v) for v in theta][:16]
+            g.has_theta = 1
+            g.num_joints = len(th) if num_joints is None else num_joints
+            g.theta = th + [0.0] * (16 - len(th))
+        g.start = 1 if start else 0
+        self.lc.publish("DSM_GOAL", g.encode())
+
+    def pump(self, cond: Any, timeout: float = 10.0, what: str = "") -> None:
+        t_end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > t_end:
+                raise TimeoutError(f"timed out waiting for {what}")
+            self.lc.handle_timeout(5)
+
+    def drain(self, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            self.lc.handle_timeout(max(1, int(1000 * (t_end - time.monotonic()))))
+
+
+def _start_node(argv: list[str]) -> subprocess.Popen:
+    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _stop_node(p: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[int, str]:
+    if p.poll() is None:
+        p.send_signal(sig)
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    err = p.stderr.read() if p.stderr else ""
+    return int(p.returncode), err
+
+
+def _bad_states(rest: list[float], n: int) -> list[tuple[str, dict[str, Any]]]:
+    """(label, keywords of _Bus.state relative to a valid state) of every faulty joint state."""
+    def pos(i: int, v: float) -> list[float]:
+        p = list(rest)
+        p[i] = v
+        return p
+
+    return [
+        ("nan position", {"position": pos(1, NAN)}),
+        ("+inf position", {"position": pos(2, INF)}),
+        ("-inf position", {"position": pos(0, -INF)}),
+        ("huge position 1e300", {"position": pos(3, 1e300)}),
+        ("huge position -1e300", {"position": pos(4, -1e300)}),
+        ("position 10 rad outside the limits", {"position": pos(1, 10.0)}),
+        ("nan velocity", {"velocity": [0.0, NAN, 0.0, 0.0, 0.0]}),
+        ("-inf velocity", {"velocity": [0.0, 0.0, -INF, 0.0, 0.0]}),
+        ("huge velocity 1e300", {"velocity": [1e300, 0.0, 0.0, 0.0, 0.0]}),
+        ("0 joints", {"num_joints": 0}),
+        ("n+1 joints", {"num_joints": n + 1}),
+        ("17 joints", {"num_joints": 17}),
+        ("100 joints", {"num_joints": 100}),
+        ("-1 joints", {"num_joints": -1}),
+        ("-32768 joints", {"num_joints": -32768}),
+        ("n-1 joints", {"num_joints": n - 1}),
+    ]
+
+
+def _bad_goals(rest: list[float], n: int) -> list[tuple[str, dict[str, Any]]]:
+    return [
+        ("x with 2 numbers", {"x": HANDLE[:2]}),
+        ("x with 0 numbers", {"x": HANDLE, "num_x": 0}),
+        ("x with -1 numbers", {"x": HANDLE, "num_x": -1}),
+        ("x with 7 numbers", {"x": HANDLE, "num_x": 7}),
+        ("nan x", {"x": (NAN, 0.1, 0.0)}),
+        ("inf x", {"x": (0.1, INF, 0.0)}),
+        ("huge x 1e300", {"x": (1e300, 0.1, 0.0)}),
+        ("x 100 m away", {"x": (100.0, 0.0, 0.0)}),
+        ("theta with 4 joints", {"theta": rest[:4]}),
+        ("theta with 17 joints", {"theta": rest, "num_joints": 17}),
+        ("nan theta", {"theta": [NAN] + rest[1:]}),
+        ("theta outside the limits", {"theta": [rest[0] + 5.0] + rest[1:]}),
+    ]
+
+
+def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
+    """Deterministic: the node answers every accepted state with one command (--lockstep)."""
+    from dsmod.robot import load_robot
+
+    rob = load_robot("hoap2")
+    n = rob.n_joints
+    rest = [float(v) for v in rob.rest]
+    bus = _Bus()
+    proc = _start_node([node, "--blob", blob, "--lockstep", "--timeout-ms", "5000"])
+    out: dict[str, Any] = {"valid": [], "bad_states": [], "bad_goals": [], "workspace_goals": 0}
+    rng = np.random.default_rng(3)
+    try:
+        utime = 1000
+
+        def up() -> bool:
+            bus.state(utime, rest)  # an exact repeat until the node is up: proof of life, never an error
+            bus.drain(0.02)
+            return bool(bus.statuses)
+
+        bus.pump(up, 20.0, "the node's first status")
+        out["valid"].append({"utime": utime, "position": rest})
+        # bad goals before any start: counted, nothing starts
+        for label, kw in _bad_goals(rest, n):
+            bus.goal(start=True, goal_id=90, **kw)
+            out["bad_goals"].append(label)
+        bus.drain(0.05)
+        utime = 2000  # a new state: a lockstep node publishes its status when a state arrives
+        bus.state(utime, rest)
+        out["valid"].append({"utime": utime, "position": rest})
+        bus.pump(lambda: bus.statuses[-1]["last_state_utime"] == utime, 5.0, "the status after the bad goals")
+        out["before_start"] = {"commands": len(bus.commands), "status": bus.statuses[-1]}
+        # the start: the node answers the newest state
+        bus.goal(x=HANDLE, start=True, goal_id=1)
+        bus.pump(lambda: len(bus.commands) == 1, what="the first command")
+        bad = _bad_states(rest, n)
+        k = 0
+        n_ticks = 800
+        settle = 0
+        while k < n_ticks:
+            k += 1
+            cmd = bus.commands[-1]["position"]
+            utime += 10_000
+            if 5 <= k < 5 + 2 * len(bad) and k % 2 == 1:  # a faulty state before the valid one
+                label, kw = bad[(k - 5) // 2]
+                args = {"position": cmd, **kw}
+                bus.state(utime - 5000, **args)
+                out["bad_states"].append([label, k])
+            elif k == 40:
+                bus.state(utime - 30_000, cmd)  # time going back (older than the newest state)
+                out["bad_states"].append(["utime going back", k])
+            elif k == 42:
+                prev = out["valid"][-1]
+                bus.state(prev["utime"], np.array(prev["position"]) + 0.001)  # same utime, other state
+                out["bad_states"].append(["same utime, other state", k])
+            elif k == 44:
+                prev = out["valid"][-1]
+                bus.state(prev["utime"], prev["position"])  # exact duplicate: not an error, not answered
+            if 60 <= k < 100:  # a goal that jumps every tick (target switches), some outside the workspace
+                if k % 5 == 0:
+                    g = (0.25, 0.20, 0.05)  # 0.33 m from the shoulder: out of reach, but a plausible goal
+                    out["workspace_goals"] += 1
+                else:
+                    g = tuple(np.array(HANDLE) + rng.uniform(-0.03, 0.03, 3))
+                bus.goal(x=g, start=False, goal_id=100 + k)
+            elif k == 100:
+                bus.goal(x=HANDLE, start=False, goal_id=2)
+            elif k in (110, 111):  # bad goals while running: counted, the goal is kept
+                label, kw = _bad_goals(rest, n)[6 if k == 110 else 11]
+                bus.goal(start=False, goal_id=91, **kw)
+                out["bad_goals"].append(label)
+            bus.state(utime, cmd)
+            out["valid"].append({"utime": utime, "position": list(cmd)})
+            bus.pump(lambda k=k: len(bus.commands) > k, what=f"the command of tick {k}")
+            step = np.max(np.abs(np.array(bus.commands[-1]["position"]) - cmd))
+            settle = settle + 1 if (k > 300 and step < 1e-6) else 0
+            if settle >= 5:
+                break
+        out["n_ticks"] = k
+        bus.drain(0.1)
+    finally:
+        rc, err = _stop_node(proc)
+    out.update(commands=bus.commands, final_status=bus.statuses[-1], exit_code=rc, stderr=err)
+    return out
+
+
+def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
+    """Real time (10 ms ticks, 100 ms timeout): the publisher echoes every command as the next state (an
+    ideal plant), in phases of faults; then the node is killed and restarted mid-motion."""
+    from dsmod.robot import load_robot
+
+    rob = load_robot("hoap2")
+    n = rob.n_joints
+    rest = [float(v) for v in rob.rest]
+    bus = _Bus()
+    argv = [node, "--blob", blob, "--period-ms", "10", "--timeout-ms", f"{RT_TIMEOUT_MS:g}"]
+    proc = _start_node(argv)
+    out: dict[str, Any] = {"valid": [], "phases": {}, "bad_states": 0, "bad_goals": 0, "restart": {}}
+    bad = _bad_states(rest, n)
+    bad_g = _bad_goals(rest, n)
+    rng = np.random.default_rng(5)
+    clock: dict[str, Any] = {"utime": 10_000_000, "pos": rest, "seen": 0, "t_last": 0.0}
+
+    def send_valid(repeat: int = 1) -> None:
+        clock["utime"] += 10_000
+        for _ in range(repeat):
+            bus.state(clock["utime"], clock["pos"])
+        clock["t_last"] = time.monotonic()
+        out["valid"].append({"utime": clock["utime"], "position": list(clock["pos"])})
+
+    def phase(name: str, seconds: float, per_command: Any = None, echo: bool = True) -> None:
+        """Echo each new command as the next state for ``seconds``; ``per_command(i)`` adds faults."""
+        t_end = time.monotonic() + seconds
+        first = (len(bus.commands), len(bus.statuses))
+        i = 0
+        while time.monotonic() < t_end:
+            bus.lc.handle_timeout(2)
+            if echo and len(bus.commands) > clock["seen"]:
+                clock["seen"] = len(bus.commands)
+                clock["pos"] = bus.commands[-1]["position"]
+                if per_command is None:
+                    send_valid()
+                else:
+                    per_command(i)
+                i += 1
+        out["phases"][name] = {"commands": [first[0], len(bus.commands)],
+                               "statuses": [first[1], len(bus.statuses)], "t_end": time.monotonic()}
+
+    try:
+        def up() -> bool:
+            bus.state(clock["utime"], rest)
+            bus.drain(0.02)
+            return bool(bus.statuses)
+
+        bus.pump(up, 20.0, "the node's first status")
+        out["valid"].append({"utime": clock["utime"], "position": rest})
+        bus.goal(x=HANDLE, start=True, goal_id=1)
+
+        def started() -> bool:  # a real-time node starts on a fresh state: the plant keeps publishing
+            send_valid()
+            bus.drain(0.01)
+            return bool(bus.commands)
+
+        bus.pump(started, 10.0, "the first command")
+        phase("normal", 0.3)
+
+        def burst(i: int) -> None:  # 10 states per tick, 1 ms apart (the newest is the echo)
+            for j in range(9):
+                bus.state(clock["utime"] + 1000 * (j + 1), clock["pos"])
+                out["valid"].append({"utime": clock["utime"] + 1000 * (j + 1), "position": list(clock["pos"])})
+            clock["utime"] += 9000
+            send_valid()
+
+        phase("burst", 0.3, burst)
+        phase("duplicates", 0.3, lambda i: send_valid(repeat=3))
+
+        def faulty(i: int) -> None:  # a faulty state after each valid one
+            send_valid()
+            label, kw = bad[i % len(bad)]
+            bus.state(clock["utime"] + 1, **{"position": clock["pos"], **kw})
+            out["bad_states"] += 1
+            if i % 7 == 3:
+                bus.state(clock["utime"] - 20_000, clock["pos"])  # time going back
+                out["bad_states"] += 1
+
+        phase("faulty states", 0.5, faulty)
+        bus.drain(0.05)
+        out["last_state_before_gap"] = clock["t_last"]
+        phase("silence", 0.5, echo=False)
+        clock["utime"] = 1_000_000  # the source comes back with a restarted (smaller) clock: accepted
+        phase("resumed", 0.3)
+
+        def jumping(i: int) -> None:  # a new goal with every tick
+            send_valid()
+            if i % 6 == 5:
+                label, kw = bad_g[i % len(bad_g)]
+                bus.goal(start=False, goal_id=300 + i, **kw)
+                out["bad_goals"] += 1
+            else:
+                bus.goal(x=np.array(HANDLE) + rng.uniform(-0.04, 0.04, 3), start=False, goal_id=200 + i)
+
+        phase("jumping goals", 0.5, jumping)
+        bus.goal(x=HANDLE, start=False, goal_id=2)
+        phase("back to the handle", 0.5)
+        # the node killed mid-motion; the plant holds where it was; a new node starts from there
+        out["restart"]["kill_t"] = time.monotonic()
+        _stop_node(proc, signal.SIGKILL)
+        bus.node = 1
+        hold_until = time.monotonic() + 0.2
+        while time.monotonic() < hold_until:
+            send_valid()
+            bus.drain(0.01)
+        proc = _start_node(argv)
+        n_cmd = len(bus.commands)
+
+        def up2() -> bool:
+            send_valid()
+            bus.drain(0.01)
+            return any(s["node"] == 1 for s in bus.statuses)
+
+        bus.pump(up2, 20.0, "the restarted node's first status")
+        out["restart"]["commands_before_goal"] = len(bus.commands) - n_cmd
+        out["restart"]["first_index"] = len(bus.commands)
+        bus.goal(x=HANDLE, start=True, goal_id=3)
+        clock["seen"] = len(bus.commands)
+        phase("after the restart", 5.0)
+    finally:
+        rc, err = _stop_node(proc)
+    out.update(commands=bus.commands, statuses=bus.statuses, exit_code=rc, stderr=err)
+    return out
+
+
+_SCENARIOS = {"lockstep": _scenario_lockstep, "realtime": _scenario_realtime}
+
+
+def _main(argv: list[str]) -> int:
+    scenario, node, blob, out = argv
+    Path(out).write_text(json.dumps(_SCENARIOS[scenario](node, blob)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))
+
+
+# ======================================================================================================
+# The pytest side
+# ======================================================================================================
+import pytest  # noqa: E402
+from dsmod import netns  # noqa: E402
+from dsmod.demos import load_demos  # noqa: E402
+from dsmod.export import to_blob  # noqa: E402
+from dsmod.sim import find_binary, run_sim  # noqa: E402
+from dsmod.train import train  # noqa: E402
+
+SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
+
+
+@pytest.fixture(scope="module")
+def node_bin() -> Path:
+    try:
+        return find_binary("dsm_node")
+    except ValueError as exc:
+        pytest.skip(f"dsm_node not built: {exc}")
+
+
+@pytest.fixture(scope="module")
+def need_netns() -> None:
+    why = netns.reason_unavailable()
+    if why is not None:
+        pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")
+
+
+@pytest.fixture(scope="module")
+def blob_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    model = train(load_demos(SHIPPED, robot="hoap2"), n_components=6, robot="hoap2")
+    p = tmp_path_factory.mktemp("faults") / "params.bin"
+    p.write_bytes(to_blob(model, real="f64"))
+    return p
+
+
+def _run_scenario(name: str, node: Path, blob: Path, tmp: Path) -> dict[str, Any]:
+    out = tmp / f"{name}.json"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
+    r = netns.run([sys.executable, __file__, name, str(node), str(blob), str(out)], env=env, timeout=120,
+                  capture_output=True)
+    assert r.returncode == 0, f"scenario {name} failed:\n{r.stdout}\n{r.stderr}"
+    return json.loads(out.read_text())
+
+
+def _check_commands(commands: list[dict[str, Any]], states: dict[int, Any], robot: Any,
+                    ideal_plant: bool) -> int:
+    """Every command: n joints, finite, within the limits with margin, within vmax·tick of the state it
+    answers and (ideal plant) of the previous command of the same node. Returns how many were checked."""
+    lo, hi = robot.lower + robot.limit_margin, robot.upper - robot.limit_margin
+    step = robot.vmax * TICK * (1 + 1e-9) + 1e-12
+    prev = None
+    for i, c in enumerate(commands):
+        p = np.array(c["position"])
+        assert c["num_joints"] == robot.n_joints, f"command {i}: {c['num_joints']} joints"
+        assert np.all(np.isfinite(p)) and np.all(np.isfinite(c["velocity"])), f"command {i} not finite"
+        assert np.all(p >= lo - 1e-12) and np.all(p <= hi + 1e-12), f"command {i} outside the limits: {p}"
+        assert np.all(np.abs(np.array(c["velocity"])) * TICK <= step), f"command {i}: velocity over vmax"
+        s = states.get(c["state_utime"])
+        assert s is not None, f"command {i} answers utime {c['state_utime']}, which is no valid state sent"
+        assert np.all(np.abs(p - s) <= step), f"command {i}: {np.max(np.abs(p - s)):.3g} rad from its state"
+        if ideal_plant and prev is not None:
+            assert np.all(np.abs(p - prev) <= step), f"command {i} jumps {np.max(np.abs(p - prev)):.3g} rad"
+        prev = p
+    return len(commands)
+
+
+# ---- lockstep: every fault, exact counts, then the goal --------------------------------------------------
+@pytest.fixture(scope="module")
+def lockstep_run(node_bin: Path, blob_file: Path, need_netns: None,
+                 tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return _run_scenario("lockstep", node_bin, blob_file, tmp_path_factory.mktemp("lockstep"))
+
+
+def test_lockstep_nothing_starts_on_bad_goals(lockstep_run: dict[str, Any]) -> None:
+    before = lockstep_run["before_start"]
+    assert before["commands"] == 0
+    assert before["status"]["state"] == 0  # WAITING
+    assert before["status"]["rejected_goals"] == len(_bad_goals([0.0] * 5, 5))
+    assert before["status"]["rejected_states"] == 0  # the repeated first state is not an error
+
+
+def test_lockstep_faulty_states_are_rejected_counted_and_never_answered(lockstep_run: dict[str, Any],
+                                                                         hoap2: Any) -> None:
+    r = lockstep_run
+    cmds, valid = r["commands"], r["valid"]
+    # one command per valid state after the start, in order: no faulty state and no duplicate was answered
+    assert [c["state_utime"] for c in cmds] == [v["utime"] for v in valid[-len(cmds):]]
+    assert len(cmds) == r["n_ticks"] + 1
+    labels = [b[0] for b in r["bad_states"]]
+    assert len(labels) == len(_bad_states([0.0] * 5, 5)) + 2
+    final = r["final_status"]
+    assert final["rejected_states"] == len(labels), (final, labels)
+    assert final["rejected_goals"] == len(r["bad_goals"])
+    assert final["timeouts"] == 0 and final["state"] == 1  # RUNNING: never held, never faulted
+    states = {v["utime"]: v["position"] for v in valid}
+    assert _check_commands(cmds, states, hoap2, ideal_plant=True) > 300
+    assert r["exit_code"] == 0, r["stderr"]
+
+
+def test_lockstep_jumping_and_unreachable_goals_then_reaches_the_goal(lockstep_run: dict[str, Any],
+                                                                      hoap2: Any) -> None:
+    r = lockstep_run
+    assert r["workspace_goals"] == 8  # applied (nearest reachable posture), not rejected
+    # back on the handle after the jumping goals: the ideal plant comes to rest there
+    assert r["n_ticks"] < 800, "did not come to rest"
+    x = hoap2.fk(np.array(r["commands"][-1]["position"]))
+    assert np.linalg.norm(x - HANDLE) < 1e-3
+
+
+# ---- real time: bursts, duplicates, faults, silence, jumping goals, node killed and restarted -------------
+@pytest.fixture(scope="module")
+def realtime_run(node_bin: Path, blob_file: Path, need_netns: None,
+                 tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return _run_scenario("realtime", node_bin, blob_file, tmp_path_factory.mktemp("realtime"))
+
+
+def test_realtime_every_command_is_safe(realtime_run: dict[str, Any], hoap2: Any) -> None:
+    r = realtime_run
+    states = {v["utime"]: v["position"] for v in r["valid"]}
+    for node in (0, 1):
+        cmds = [c for c in r["commands"] if c["node"] == node]
+        assert _check_commands(cmds, states, hoap2, ideal_plant=True) > 50
+    assert r["exit_code"] == 0, r["stderr"]
+
+
+def test_realtime_rejections_are_counted(realtime_run: dict[str, Any]) -> None:
+    r = realtime_run
+    first = [s for s in r["statuses"] if s["node"] == 0]
+    ph = r["phases"]
+    before_silence = first[ph["silence"]["statuses"][0] - 1]
+    # every faulty state counted (each one, not the latest only), no valid one (bursts, duplicates)
+    assert before_silence["rejected_states"] == r["bad_states"] > 50
+    end = first[-1]
+    assert end["rejected_goals"] == r["bad_goals"] > 5
+    assert end["timeouts"] == 1  # the silence, and only the silence
+
+
+def test_realtime_holds_within_the_timeout_and_recovers(realtime_run: dict[str, Any]) -> None:
+    r = realtime_run
+    st, cmds, ph = r["statuses"], r["commands"], r["phases"]
+    gap = st[ph["silence"]["statuses"][0]: ph["silence"]["statuses"][1]]
+    holding = [s for s in gap if s["state"] == 2]
+    assert holding, "no HOLDING while joint state was missing"
+    t_hold = holding[0]["t"] - r["last_state_before_gap"]
+    # never before the timeout; at the latest a few ticks after it (generous: real time on a loaded machine)
+    assert RT_TIMEOUT_MS / 1000 - 0.06 <= t_hold <= RT_TIMEOUT_MS / 1000 + 0.1, t_hold
+    assert gap[-1]["state"] == 2
+    held = cmds[ph["silence"]["commands"][0]: ph["silence"]["commands"][1]]
+    last_valid = cmds[ph["silence"]["commands"][0] - 1]["position"]
+    assert all(c["position"] == last_valid for c in held)
+    resumed = st[ph["resumed"]["statuses"][0]: ph["resumed"]["statuses"][1]]
+    assert resumed[-1]["state"] == 1 and resumed[-1]["last_state_utime"] < 2_000_000  # the restarted clock
+
+
+def test_realtime_node_restart_reinitialises_from_the_measured_state(realtime_run: dict[str, Any],
+                                                                      hoap2: Any) -> None:
+    r = realtime_run
+    assert r["restart"]["commands_before_goal"] == 0  # nothing commanded before a goal with start = 1
+    i = r["restart"]["first_index"]
+    new = r["commands"][i:]
+    assert new and all(c["node"] == 1 for c in new)
+    states = {v["utime"]: v["position"] for v in r["valid"]}
+    first = np.array(new[0]["position"])
+    measured = np.array(states[new[0]["state_utime"]])
+    last_old = np.array([c for c in r["commands"] if c["node"] == 0][-1]["position"])
+    assert np.all(np.abs(first - measured) <= hoap2.vmax * TICK + 1e-12)
+    assert np.all(np.abs(first - last_old) <= hoap2.vmax * TICK + 1e-12)  # the plant held there: no jump
+    # normal operation again: the restarted movement comes to the handle within its 5 s
+    x = hoap2.fk(np.array(new[-1]["position"]))
+    assert np.linalg.norm(x - HANDLE) < 0.003
+
+
+# ---- the whole loop: joint server and node killed and restarted mid-motion --------------------------------
+@pytest.fixture(scope="module")
+def loop_bins(node_bin: Path, need_netns: None) -> None:
+    try:
+        find_binary("hoap2_sim")
+    except ValueError as exc:
+        pytest.skip(f"hoap2_sim not built: {exc}")
+
+
+def _check_trace(res: Any, robot: Any) -> None:
+    tr = res.trace
+    states = dict(zip(tr["state_utime"], tr["state_position"], strict=True))
+    cmds = [{"position": p, "velocity": v, "state_utime": u, "num_joints": len(p)}
+            for p, v, u in zip(tr["command_position"], tr["command_velocity"], tr["command_state_utime"],
+                               strict=True)]
+    assert _check_commands(cmds, states, robot, ideal_plant=False) > 100
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_loop_node_killed_and_restarted_mid_motion(loop_bins: None, blob_file: Path, hoap2: Any,
+                                                    lockstep: bool) -> None:
+    res = run_sim(blob_file, handle=HANDLE, restart_node_at=60, timeout_ms=150, record=True,
+                  lockstep=lockstep, max_ticks=800)
+    assert any("controller node killed" in n for n in res.notes), res.notes
+    _check_trace(res, hoap2)
+    tr = res.trace
+    i = tr["node_restart_command_index"]
+    states = dict(zip(tr["state_utime"], tr["state_position"], strict=True))
+    first = np.array(tr["command_position"][i])
+    assert np.all(np.abs(first - states[tr["command_state_utime"][i]]) <= hoap2.vmax * TICK + 1e-12)
+    # the restarted node replays the movement from where the arm stood: it comes to the handle (the grasp
+    # is not asserted: its second approach, from a posture no demonstration started at, may touch the bar)
+    assert res.outcome in (("converged",) if lockstep else ("converged", "tick_limit")), res.summary()
+    assert res.final_error < 0.003, res.summary()
+    assert res.rejected_states == 0 and res.unsafe_commands == 0 and res.commands_checked > 300
+
+
+def test_loop_joint_server_killed_and_restarted_mid_motion(loop_bins: None, blob_file: Path,
+                                                           hoap2: Any) -> None:
+    res = run_sim(blob_file, handle=HANDLE, restart_sim_at=60, timeout_ms=150, record=True, max_ticks=700)
+    assert any("joint server killed" in n for n in res.notes), res.notes
+    assert res.timeouts == 1 and 2 in res.trace["status_state"], res.summary()
+    _check_trace(res, hoap2)
+    assert res.unsafe_commands == 0
+    assert res.success and res.final_error < 0.001, res.summary()
