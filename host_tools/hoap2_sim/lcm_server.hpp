@@ -10,7 +10,8 @@
 //
 // Real time (--realtime): the internal steps run at absolute deadlines (clock_nanosleep on
 // CLOCK_MONOTONIC, TIMER_ABSTIME); messages are handled between steps (at most one internal step of
-// latency), the latest command is the servo reference, the state is published every controller tick with
+// latency), the latest command sets the servo reference, due one tick after the state it answers (the
+// internal step of each of the last 64 published states is kept), the state is published every tick with
 // the wall clock as utime. A step that starts more than one internal period late counts as an overrun and
 // the schedule is re-based on the present.
 #pragma once
