@@ -10,11 +10,10 @@ model is trained once from the shipped LCM-recorded demonstrations (K by BIC,
 what ``dsmod sim`` trains by default) and exported once; at most ``--jobs`` runs (default 2) at a time.
 
 Outcome of a run (as the joint server reports it): *success* = the grasp flag (hand within the grasp radius
-of the handle, arrived from above, hand orientation right, no contact since the reset); the run stops there
-(the hand would close). *final error* = hand-to-handle distance at the end of the run (at the grasp, or at
-rest / the tick limit). *contact* = any contact of hand or forearm with the bucket body or a side touch of
-the bar, counted in ticks up to the outcome (a grasp implies none before it; the loop may report a contact
-in the tick it drains after the grasp, kept as ``reported_contact_ticks`` in the JSON).
+of the handle, arrived from above, hand orientation right, no contact since the reset), still up when the
+loop has come to rest. *final error* = hand-to-handle distance at rest (or at the tick limit). *contact* =
+any contact of hand or forearm with the bucket body, or of the forearm (or a hand not coming down from
+above) with the bar, counted in ticks over the whole run.
 Regions: each handle position's distance (Chebyshev, in x–y) from the box of the
 demonstrated handle positions (the demonstrations' final hand positions): ``inside`` (in the box), ``near``
 (up to ``--near`` outside it, default 2.5 cm) and ``far``. ``reachable``: the controller's own IK for the
@@ -266,10 +265,8 @@ def run_bucket_experiment(
             reachable=res < REACH_TOL, ik_residual=res,
             success=bool(r.success), outcome=str(r.outcome), ticks=int(r.ticks), grasp_tick=r.grasp_tick,
             final_error=float(r.final_error),
-            # the grasp flag means no contact up to the grasp; a contact the loop reports for a success
-            # happened after it (the last tick drained after the grasp), when the hand would be closing
-            contact_ticks=0 if r.success else int(r.contact_ticks), reported_contact_ticks=int(r.contact_ticks),
-            max_penetration=0.0 if r.success else float(r.max_penetration), at_handle=bool(r.at_handle),
+            contact_ticks=int(r.contact_ticks), reported_contact_ticks=int(r.contact_ticks),
+            max_penetration=float(r.max_penetration), at_handle=bool(r.at_handle),
             from_above=bool(r.from_above), orientation_ok=bool(r.orientation_ok),
             deadline_misses=int(r.deadline_misses), wall_time_s=float(r.wall_time_s))
 
@@ -401,7 +398,7 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
     misses = sum(r.deadline_misses for r in runs)
     L += ["", f"Deadline misses over all runs: {misses} (lockstep). Success = the joint server's grasp flag "
           "(hand within 15 mm of the handle, arrived from above, orientation right, no contact since the "
-          "reset); a run stops at the grasp, so a success's final error is the grasp radius it crossed. "
+          "reset), still up when the loop has come to rest; final error = hand to handle at rest. "
           "Contact = hand or forearm inside the bucket body below the rim, or touching the bar from the side."]
     return "\n".join(L) + "\n"
 

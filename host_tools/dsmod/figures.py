@@ -445,8 +445,7 @@ def scene_runs(model: Model, handle: Sequence[float] | None = None,
         out = {}
         for g0 in (DEFAULT_GAMMA0, 0.0):
             try:
-                r = run_sim(model=model, handle=h, start_posture=start, gamma0=g0, record=True,
-                            stop_on_grasp=True)
+                r = run_sim(model=model, handle=h, start_posture=start, gamma0=g0, record=True)
             except SimError as exc:
                 raise ValueError(f"bucket scene: {exc}") from None
             hand = np.asarray(r.trace.get("hand", []), dtype=float).reshape(-1, 3)
