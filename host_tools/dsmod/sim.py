@@ -244,9 +244,13 @@ class SimResult:
 
     def summary(self) -> str:
         g = "model" if self.gamma0 is None else f"{self.gamma0:g}"
+        # the goal differs from the handle after a target switch (the bucket does not move)
+        near = not math.isfinite(self.goal_error) or abs(self.goal_error - self.final_error) < 1e-3
+        goal = "" if near else f" ({1000 * self.goal_error:.1f} mm to the goal)"
         return (
             f"{'GRASP' if self.success else 'no grasp'} ({self.outcome}) gamma0={g}: "
-            f"ticks {self.ticks}, final error {1000 * self.final_error:.1f} mm, "
+            f"ticks {self.ticks}, final error {1000 * self.final_error:.1f} mm to the handle"
+            f"{goal}, "
             f"contact ticks {self.contact_ticks}, max penetration {1000 * self.max_penetration:.1f} mm, "
             f"deadline misses {self.deadline_misses}, rejected {self.rejected_states}/{self.rejected_goals}, "
             f"timeouts {self.timeouts}"
