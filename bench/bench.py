@@ -49,7 +49,7 @@ DEMOS = REPO / "data" / "demos" / "hoap2_reach"
 PY = Path(sys.executable)
 C_FLAGS = ["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
            "-Wvla", "-Wpedantic"]
-SECTIONS = ("tick", "scaling", "m4", "training", "lcm")
+SECTIONS = ("tick", "scaling", "m4", "training", "lcm", "soak")
 
 # targets of issue 5 (reported, never asserted)
 TARGET_INSTR_F64 = 3000
@@ -592,6 +592,22 @@ def render_lcm(r: dict[str, Any]) -> list[str]:
     return lcm_loop.render(r, TARGET_JITTER_P99_US, verdict)
 
 
+# ---- section: soak (issue 6, item 5) -----------------------------------------------------------------------
+def section_soak(work: Path, smoke: bool) -> dict[str, Any]:
+    from dsmod.soak import run_soak
+
+    _, blobs = trained_model(work, 8)
+    return run_soak(5.0 if smoke else 300.0, 500.0, hog=True, blob=blobs["f64"], progress=log)
+
+
+def render_soak(r: dict[str, Any]) -> list[str]:
+    from dsmod.soak import soak_markdown
+
+    return ["The same loop for 5 minutes with a CPU-bound process beside it and the goal alternating between two "
+            "handles every 2 s (`dsmod.soak`, as `scripts/soak.sh`); the load test (tests/test_load.py) asserts "
+            "only safety.", "", *soak_markdown(r).split("\n", 2)[2].splitlines()]
+
+
 # ---- report ----------------------------------------------------------------------------------------------
 def render_machine(mi: dict[str, Any]) -> list[str]:
     load = ", ".join(f"{v:.2f}" for v in mi["load"])
@@ -611,10 +627,11 @@ RENDER = {"tick": ("Controller tick (Hoap2 5-DOF, K = 8)", render_tick),
           "scaling": ("Scaling of the C tick", render_scaling),
           "m4": ("Cortex-M4F image", render_m4),
           "training": ("Training (EM)", render_training),
-          "lcm": ("LCM loop in real time (500 Hz, 30 s)", render_lcm)}
+          "lcm": ("LCM loop in real time (500 Hz, 30 s)", render_lcm),
+          "soak": ("LCM loop under load (500 Hz, 5 minutes, CPU hog)", render_soak)}
 RUNNERS: dict[str, Callable[[Path, bool], dict[str, Any]]] = {
     "tick": section_tick, "scaling": section_scaling, "m4": section_m4, "training": section_training,
-    "lcm": section_lcm}
+    "lcm": section_lcm, "soak": section_soak}
 
 
 @dataclass

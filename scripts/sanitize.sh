@@ -36,7 +36,10 @@ case "$(basename "$cc")" in
   *) asan_rt=$("$cc" -print-file-name=libasan.so) ;;
 esac
 [ -f "$asan_rt" ] || { echo "[sanitize] ASan runtime not found ($asan_rt)" >&2; exit 1; }
-tests=(tests/test_firmware_*.py tests/test_properties.py)
+tests=()
+for t in tests/test_firmware_*.py tests/test_properties.py; do
+  [ "$t" = tests/test_firmware_asan.py ] || tests+=("$t")  # that file runs this very check itself
+done
 echo "[sanitize] pytest ${tests[*]} against $f64_dir and $f32_dir (LD_PRELOAD=$asan_rt)"
 # Python itself is not instrumented and keeps memory until exit: no leak report for the interpreter.
 # PYTHONMALLOC=malloc puts Python's buffers (the blobs handed to the loader) under ASan's redzones;

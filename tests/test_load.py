@@ -1,5 +1,6 @@
 """The real-time loop under load (issue 6 item 5): joint server and controller node at 500 Hz (node
-``--period-ms 2``, hoap2_sim ``--rate 500``) for 20 s in a private network namespace, with a CPU-bound
+``--period-ms 2``, hoap2_sim ``--rate 500``) for 5 minutes in CI (20 s in a local run; ``DSM_LOAD_SECONDS``
+overrides) in a private network namespace, with a CPU-bound
 process beside it and the goal alternating between two handles every 2 s (``dsmod.soak.run_soak``, the
 same run as ``scripts/soak.sh``, which goes on for 5 minutes and writes the timing figures).
 
@@ -11,12 +12,14 @@ machine).
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from dsmod import netns
 from dsmod.sim import find_binary
 from dsmod.soak import run_soak
 
-SECONDS = 20.0
+SECONDS = float(os.environ.get("DSM_LOAD_SECONDS", "300" if os.environ.get("CI") else "20"))
 RATE = 500.0
 
 
