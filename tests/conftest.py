@@ -76,3 +76,23 @@ def model_shape_s(shape_s_demos: list[Demonstration]) -> dsmod.Model:
 @pytest.fixture(scope="session")
 def model_shape_loop(shape_loop_demos: list[Demonstration]) -> dsmod.Model:
     return train(shape_loop_demos, n_components=MODEL_K["shape_loop"])
+
+
+# ---- the LCM loop: binaries and the private network namespace (skip with the reason, never pass silently) --
+@pytest.fixture(scope="session")
+def node_bin() -> Path:
+    from dsmod.sim import find_binary
+
+    try:
+        return find_binary("dsm_node")
+    except ValueError as exc:
+        pytest.skip(f"dsm_node not built: {exc}")
+
+
+@pytest.fixture(scope="session")
+def need_netns() -> None:
+    from dsmod import netns
+
+    why = netns.reason_unavailable()
+    if why is not None:
+        pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")

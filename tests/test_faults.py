@@ -410,21 +410,6 @@ SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
 
 
 @pytest.fixture(scope="module")
-def node_bin() -> Path:
-    try:
-        return find_binary("dsm_node")
-    except ValueError as exc:
-        pytest.skip(f"dsm_node not built: {exc}")
-
-
-@pytest.fixture(scope="module")
-def need_netns() -> None:
-    why = netns.reason_unavailable()
-    if why is not None:
-        pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")
-
-
-@pytest.fixture(scope="module")
 def blob_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     model = train(load_demos(SHIPPED, robot="hoap2"), n_components=6, robot="hoap2")
     p = tmp_path_factory.mktemp("faults") / "params.bin"

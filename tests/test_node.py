@@ -258,25 +258,9 @@ from dsmod import netns  # noqa: E402
 from dsmod.controller import Controller  # noqa: E402
 from dsmod.demos import load_demos  # noqa: E402
 from dsmod.export import parse_blob, to_blob  # noqa: E402
-from dsmod.sim import find_binary  # noqa: E402
 from dsmod.train import train  # noqa: E402
 
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
-
-
-@pytest.fixture(scope="module")
-def node_bin() -> Path:
-    try:
-        return find_binary("dsm_node")
-    except ValueError as exc:
-        pytest.skip(f"dsm_node not built: {exc}")
-
-
-@pytest.fixture(scope="module")
-def need_netns() -> None:
-    why = netns.reason_unavailable()
-    if why is not None:
-        pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")
 
 
 @pytest.fixture(scope="module")
