@@ -22,15 +22,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from node_peer import Bus, run_scenario, start_node, stop_node
 
 REPO = Path(__file__).resolve().parents[1]
 HANDLE = (0.10, 0.15, -0.03)
@@ -42,92 +41,6 @@ NAN, INF = math.nan, math.inf
 # ======================================================================================================
 # The scenario side (runs inside the namespace; no pytest here)
 # ======================================================================================================
-class _Bus:
-    """The test publisher: joint states and goals out, commands and statuses in (with arrival times)."""
-
-    def __init__(self) -> None:
-        import dsm
-        import lcm
-
-        self.dsm = dsm
-        self.lc = lcm.LCM()
-        self.commands: list[dict[str, Any]] = []
-        self.statuses: list[dict[str, Any]] = []
-        self.lc.subscribe("DSM_JOINT_COMMAND", self._on_cmd)
-        self.lc.subscribe("DSM_CONTROLLER_STATUS", self._on_status)
-        self.node = 0  # which node process is running (0, then 1 after a restart)
-
-    def _on_cmd(self, ch: str, data: bytes) -> None:
-        m = self.dsm.joint_command_t.decode(data)
-        self.commands.append({"t": time.monotonic(), "state_utime": m.state_utime, "num_joints": m.num_joints,
-                              "position": list(m.position[: max(m.num_joints, 0)]),
-                              "velocity": list(m.velocity[: max(m.num_joints, 0)]), "node": self.node})
-
-    def _on_status(self, ch: str, data: bytes) -> None:
-        m = self.dsm.controller_status_t.decode(data)
-        self.statuses.append({"t": time.monotonic(), "state": m.state, "tick": m.tick,
-                              "rejected_states": m.rejected_states, "rejected_goals": m.rejected_goals,
-                              "timeouts": m.timeouts, "deadline_misses": m.deadline_misses,
-                              "last_state_utime": m.last_state_utime, "last_status": m.last_status,
-                              "node": self.node})
-
-    def state(self, utime: int, position: Any, num_joints: int | None = None, velocity: Any = None) -> None:
-        m = self.dsm.joint_state_t()
-        m.utime = int(utime)
-        pos = [float(v) for v in position][:16]
-        m.num_joints = len(pos) if num_joints is None else int(num_joints)
-        m.position = pos + [0.0] * (16 - len(pos))
-        vel = [0.0] * len(pos) if velocity is None else [float(v) for v in velocity][:16]
-        m.velocity = vel + [0.0] * (16 - len(vel))
-        self.lc.publish("DSM_JOINT_STATE", m.encode())
-
-    def goal(self, x: Any = None, theta: Any = None, start: bool = False, goal_id: int = 0,
-             num_x: int | None = None, num_joints: int | None = None) -> None:
-        g = self.dsm.goal_t()
-        g.utime = int(time.time() * 1e6)
-        g.goal_id = goal_id
-        if x is not None:
-            xs = [float(v) for v in x][:6]
-            g.has_x = 1
-            g.num_x = len(xs) if num_x is None else num_x
-            g.x = xs + [0.0] * (6 - len(xs))
-        if theta is not None:
-            th = [float(v) for v in theta][:16]
-            g.has_theta = 1
-            g.num_joints = len(th) if num_joints is None else num_joints
-            g.theta = th + [0.0] * (16 - len(th))
-        g.start = 1 if start else 0
-        self.lc.publish("DSM_GOAL", g.encode())
-
-    def pump(self, cond: Any, timeout: float = 10.0, what: str = "") -> None:
-        t_end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > t_end:
-                raise TimeoutError(f"timed out waiting for {what}")
-            self.lc.handle_timeout(5)
-
-    def drain(self, seconds: float) -> None:
-        t_end = time.monotonic() + seconds
-        while time.monotonic() < t_end:
-            self.lc.handle_timeout(max(1, int(1000 * (t_end - time.monotonic()))))
-
-
-def _start_node(argv: list[str]) -> subprocess.Popen:
-    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-
-def _stop_node(p: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[int, str]:
-    if p.poll() is None:
-        p.send_signal(sig)
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    err = p.stderr.read() if p.stderr else ""
-    return int(p.returncode), err
-
-
 def _bad_states(rest: list[float], n: int) -> list[tuple[str, dict[str, Any]]]:
     """(label, keywords of _Bus.state relative to a valid state) of every faulty joint state."""
     def pos(i: int, v: float) -> list[float]:
@@ -179,8 +92,8 @@ def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
     rob = load_robot("hoap2")
     n = rob.n_joints
     rest = [float(v) for v in rob.rest]
-    bus = _Bus()
-    proc = _start_node([node, "--blob", blob, "--lockstep", "--timeout-ms", "5000"])
+    bus = Bus()
+    proc = start_node([node, "--blob", blob, "--lockstep", "--timeout-ms", "5000"])
     out: dict[str, Any] = {"valid": [], "bad_states": [], "bad_goals": [], "workspace_goals": 0}
     rng = np.random.default_rng(3)
     try:
@@ -252,7 +165,7 @@ def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
         out["n_ticks"] = k
         bus.drain(0.1)
     finally:
-        rc, err = _stop_node(proc)
+        rc, err = stop_node(proc)
     out.update(commands=bus.commands, final_status=bus.statuses[-1], exit_code=rc, stderr=err)
     return out
 
@@ -265,9 +178,9 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
     rob = load_robot("hoap2")
     n = rob.n_joints
     rest = [float(v) for v in rob.rest]
-    bus = _Bus()
+    bus = Bus()
     argv = [node, "--blob", blob, "--period-ms", "10", "--timeout-ms", f"{RT_TIMEOUT_MS:g}"]
-    proc = _start_node(argv)
+    proc = start_node(argv)
     out: dict[str, Any] = {"valid": [], "phases": {}, "bad_states": 0, "bad_goals": 0, "restart": {}}
     bad = _bad_states(rest, n)
     bad_g = _bad_goals(rest, n)
@@ -357,13 +270,13 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
         phase("back to the handle", 0.5)
         # the node killed mid-motion; the plant holds where it was; a new node starts from there
         out["restart"]["kill_t"] = time.monotonic()
-        _stop_node(proc, signal.SIGKILL)
+        stop_node(proc, signal.SIGKILL)
         bus.node = 1
         hold_until = time.monotonic() + 0.2
         while time.monotonic() < hold_until:
             send_valid()
             bus.drain(0.01)
-        proc = _start_node(argv)
+        proc = start_node(argv)
         n_cmd = len(bus.commands)
 
         def up2() -> bool:
@@ -378,7 +291,7 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
         clock["seen"] = len(bus.commands)
         phase("after the restart", 5.0)
     finally:
-        rc, err = _stop_node(proc)
+        rc, err = stop_node(proc)
     out.update(commands=bus.commands, statuses=bus.statuses, exit_code=rc, stderr=err)
     return out
 
@@ -400,7 +313,6 @@ if __name__ == "__main__":
 # The pytest side
 # ======================================================================================================
 import pytest  # noqa: E402
-from dsmod import netns  # noqa: E402
 from dsmod.demos import load_demos  # noqa: E402
 from dsmod.export import to_blob  # noqa: E402
 from dsmod.sim import find_binary, run_sim  # noqa: E402
@@ -415,16 +327,6 @@ def blob_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     p = tmp_path_factory.mktemp("faults") / "params.bin"
     p.write_bytes(to_blob(model, real="f64"))
     return p
-
-
-def _run_scenario(name: str, node: Path, blob: Path, tmp: Path) -> dict[str, Any]:
-    out = tmp / f"{name}.json"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
-    r = netns.run([sys.executable, __file__, name, str(node), str(blob), str(out)], env=env, timeout=120,
-                  capture_output=True)
-    assert r.returncode == 0, f"scenario {name} failed:\n{r.stdout}\n{r.stderr}"
-    return json.loads(out.read_text())
 
 
 def _check_commands(commands: list[dict[str, Any]], states: dict[int, Any], robot: Any,
@@ -453,7 +355,7 @@ def _check_commands(commands: list[dict[str, Any]], states: dict[int, Any], robo
 @pytest.fixture(scope="module")
 def lockstep_run(node_bin: Path, blob_file: Path, need_netns: None,
                  tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _run_scenario("lockstep", node_bin, blob_file, tmp_path_factory.mktemp("lockstep"))
+    return run_scenario(__file__, "lockstep", node_bin, blob_file, tmp_path_factory.mktemp("lockstep"))
 
 
 def test_lockstep_nothing_starts_on_bad_goals(lockstep_run: dict[str, Any]) -> None:
@@ -496,7 +398,7 @@ def test_lockstep_jumping_and_unreachable_goals_then_reaches_the_goal(lockstep_r
 @pytest.fixture(scope="module")
 def realtime_run(node_bin: Path, blob_file: Path, need_netns: None,
                  tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _run_scenario("realtime", node_bin, blob_file, tmp_path_factory.mktemp("realtime"))
+    return run_scenario(__file__, "realtime", node_bin, blob_file, tmp_path_factory.mktemp("realtime"))
 
 
 def test_realtime_every_command_is_safe(realtime_run: dict[str, Any], hoap2: Any) -> None:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from node_peer import Bus, run_scenario, start_node, stop_node
 
 REPO = Path(__file__).resolve().parents[1]
 HANDLE = (0.10, 0.15, -0.03)
@@ -33,90 +33,12 @@ RT_TIMEOUT_MS = 200.0
 # ======================================================================================================
 # The scenario side (runs inside the namespace; no pytest here)
 # ======================================================================================================
-class _Bus:
-    """The test's LCM endpoint: publishes joint states and goals, collects commands and statuses."""
-
-    def __init__(self) -> None:
-        import dsm
-        import lcm
-
-        self.dsm = dsm
-        self.lc = lcm.LCM()
-        self.commands: list[dict[str, Any]] = []
-        self.statuses: list[dict[str, Any]] = []
-        self.lc.subscribe("DSM_JOINT_COMMAND", self._on_cmd)
-        self.lc.subscribe("DSM_CONTROLLER_STATUS", self._on_status)
-
-    def _on_cmd(self, ch: str, data: bytes) -> None:
-        m = self.dsm.joint_command_t.decode(data)
-        self.commands.append({"t": time.time(), "utime": m.utime, "state_utime": m.state_utime,
-                              "num_joints": m.num_joints, "position": list(m.position[: m.num_joints]),
-                              "velocity": list(m.velocity[: m.num_joints])})
-
-    def _on_status(self, ch: str, data: bytes) -> None:
-        m = self.dsm.controller_status_t.decode(data)
-        self.statuses.append({"t": time.time(), "utime": m.utime, "state": m.state, "tick": m.tick,
-                              "rejected_states": m.rejected_states, "rejected_goals": m.rejected_goals,
-                              "timeouts": m.timeouts, "deadline_misses": m.deadline_misses,
-                              "last_state_utime": m.last_state_utime, "last_status": m.last_status,
-                              "gamma": m.gamma})
-
-    def state(self, utime: int, position: Any, n: int | None = None, velocity: Any = None) -> None:
-        m = self.dsm.joint_state_t()
-        m.utime = int(utime)
-        pos = [float(v) for v in position]
-        m.num_joints = len(pos) if n is None else n
-        m.position = pos + [0.0] * (16 - len(pos))
-        vel = [0.0] * len(pos) if velocity is None else [float(v) for v in velocity]
-        m.velocity = vel + [0.0] * (16 - len(vel))
-        self.lc.publish("DSM_JOINT_STATE", m.encode())
-
-    def goal(self, x: Any, start: bool, goal_id: int, num_x: int | None = None) -> None:
-        g = self.dsm.goal_t()
-        g.utime = int(time.time() * 1e6)
-        g.goal_id = goal_id
-        g.has_x = 1
-        xs = [float(v) for v in x]
-        g.num_x = len(xs) if num_x is None else num_x
-        g.x = xs + [0.0] * (6 - len(xs))
-        g.start = 1 if start else 0
-        self.lc.publish("DSM_GOAL", g.encode())
-
-    def pump(self, cond: Any, timeout: float = 10.0, what: str = "") -> None:
-        t_end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > t_end:
-                raise TimeoutError(f"timed out waiting for {what}")
-            self.lc.handle_timeout(10)
-
-    def drain(self, seconds: float) -> None:
-        t_end = time.monotonic() + seconds
-        while time.monotonic() < t_end:
-            self.lc.handle_timeout(5)
-
-
-def _start_node(argv: list[str]) -> subprocess.Popen:
-    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-
-def _stop_node(p: subprocess.Popen) -> tuple[int, str]:
-    if p.poll() is None:
-        p.terminate()
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    err = p.stderr.read() if p.stderr else ""
-    return int(p.returncode), err
-
-
 def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
     from dsmod.robot import load_robot
 
     rob = load_robot("hoap2")
-    bus = _Bus()
-    proc = _start_node([node, "--blob", blob, "--lockstep", "--timeout-ms", "5000"])
+    bus = Bus()
+    proc = start_node([node, "--blob", blob, "--lockstep", "--timeout-ms", "5000"])
     out: dict[str, Any] = {"valid_states": [], "events": []}
     try:
         rest = [float(v) for v in rob.rest]
@@ -157,7 +79,7 @@ def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
                 bus.state(utime - 5000, bad)
                 out["events"].append(("nan position", k))
             elif k == 10:
-                bus.state(utime - 5000, cmd[:4], n=4)
+                bus.state(utime - 5000, cmd[:4], num_joints=4)
                 out["events"].append(("wrong joint count", k))
             elif k == 15:
                 bus.state(utime - 30000, cmd)
@@ -178,7 +100,7 @@ def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
             bus.pump(lambda k=k: len(bus.commands) > k, what=f"the command of tick {k}")
         bus.drain(0.1)
     finally:
-        rc, err = _stop_node(proc)
+        rc, err = stop_node(proc)
     out.update(commands=bus.commands, statuses=bus.statuses[-5:], final_status=bus.statuses[-1],
                exit_code=rc, stderr=err, n_ticks=n_ticks)
     return out
@@ -188,8 +110,8 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
     from dsmod.robot import load_robot
 
     rob = load_robot("hoap2")
-    bus = _Bus()
-    proc = _start_node([node, "--blob", blob, "--period-ms", f"{PERIOD_MS:g}", "--timeout-ms",
+    bus = Bus()
+    proc = start_node([node, "--blob", blob, "--period-ms", f"{PERIOD_MS:g}", "--timeout-ms",
                         f"{RT_TIMEOUT_MS:g}"])
     out: dict[str, Any] = {"phases": {}}
     try:
@@ -215,7 +137,7 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
                     pos = np.array(bus.commands[-1]["position"])
                 utime += int(PERIOD_MS * 1000)
                 bus.state(utime, pos)
-                sent.append({"t": time.time(), "utime": utime})
+                sent.append({"t": time.monotonic(), "utime": utime})
                 t_next += PERIOD_MS / 1000.0
                 while time.monotonic() < t_next:
                     bus.lc.handle_timeout(max(1, int(1000 * (t_next - time.monotonic()))))
@@ -231,7 +153,7 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
         publish_for(50, "resumed")
         bus.drain(0.1)
     finally:
-        rc, err = _stop_node(proc)
+        rc, err = stop_node(proc)
     out.update(commands=bus.commands, statuses=bus.statuses, exit_code=rc, stderr=err)
     return out
 
@@ -254,7 +176,6 @@ if __name__ == "__main__":
 # The pytest side
 # ======================================================================================================
 import pytest  # noqa: E402
-from dsmod import netns  # noqa: E402
 from dsmod.controller import Controller  # noqa: E402
 from dsmod.demos import load_demos  # noqa: E402
 from dsmod.export import parse_blob, to_blob  # noqa: E402
@@ -273,16 +194,6 @@ def blob_file(bucket_model: Any, tmp_path_factory: pytest.TempPathFactory) -> Pa
     p = tmp_path_factory.mktemp("node") / "params.bin"
     p.write_bytes(to_blob(bucket_model, real="f64"))
     return p
-
-
-def _run_scenario(name: str, node: Path, blob: Path, tmp: Path) -> dict[str, Any]:
-    out = tmp / f"{name}.json"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
-    r = netns.run([sys.executable, __file__, name, str(node), str(blob), str(out)], env=env, timeout=120,
-                  capture_output=True)
-    assert r.returncode == 0, f"scenario {name} failed:\n{r.stdout}\n{r.stderr}"
-    return json.loads(out.read_text())
 
 
 def _reference(model: Any, blob: bytes) -> Controller:
@@ -323,7 +234,7 @@ def test_node_rejects_bad_blob_and_options(node_bin: Path, blob_file: Path, tmp_
 @pytest.fixture(scope="module")
 def lockstep_run(node_bin: Path, blob_file: Path, need_netns: None,
                  tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _run_scenario("lockstep", node_bin, blob_file, tmp_path_factory.mktemp("lockstep"))
+    return run_scenario(__file__, "lockstep", node_bin, blob_file, tmp_path_factory.mktemp("lockstep"))
 
 
 def test_start_guard(lockstep_run: dict[str, Any]) -> None:
@@ -371,7 +282,7 @@ def test_commands_equal_reference(lockstep_run: dict[str, Any], bucket_model: An
 @pytest.fixture(scope="module")
 def realtime_run(node_bin: Path, blob_file: Path, need_netns: None,
                  tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _run_scenario("realtime", node_bin, blob_file, tmp_path_factory.mktemp("realtime"))
+    return run_scenario(__file__, "realtime", node_bin, blob_file, tmp_path_factory.mktemp("realtime"))
 
 
 def test_hold_on_timeout_then_recover(realtime_run: dict[str, Any], hoap2: Any) -> None:
