@@ -96,3 +96,14 @@ def need_netns() -> None:
     why = netns.reason_unavailable()
     if why is not None:
         pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")
+
+
+@pytest.fixture(scope="session")
+def loop_binaries(node_bin: Path, need_netns: None) -> None:
+    """The whole loop can run: controller node, joint server and a private network namespace."""
+    from dsmod.sim import find_binary
+
+    try:
+        find_binary("hoap2_sim")
+    except ValueError as exc:
+        pytest.skip(f"hoap2_sim not built: {exc}")

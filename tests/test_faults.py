@@ -315,7 +315,7 @@ if __name__ == "__main__":
 import pytest  # noqa: E402
 from dsmod.demos import load_demos  # noqa: E402
 from dsmod.export import to_blob  # noqa: E402
-from dsmod.sim import find_binary, run_sim  # noqa: E402
+from dsmod.sim import run_sim  # noqa: E402
 from dsmod.train import train  # noqa: E402
 
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
@@ -458,14 +458,6 @@ def test_realtime_node_restart_reinitialises_from_the_measured_state(realtime_ru
 
 
 # ---- the whole loop: joint server and node killed and restarted mid-motion --------------------------------
-@pytest.fixture(scope="module")
-def loop_bins(node_bin: Path, need_netns: None) -> None:
-    try:
-        find_binary("hoap2_sim")
-    except ValueError as exc:
-        pytest.skip(f"hoap2_sim not built: {exc}")
-
-
 def _check_trace(res: Any, robot: Any) -> None:
     tr = res.trace
     states = dict(zip(tr["state_utime"], tr["state_position"], strict=True))
@@ -476,7 +468,7 @@ def _check_trace(res: Any, robot: Any) -> None:
 
 
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
-def test_loop_node_killed_and_restarted_mid_motion(loop_bins: None, blob_file: Path, hoap2: Any,
+def test_loop_node_killed_and_restarted_mid_motion(loop_binaries: None, blob_file: Path, hoap2: Any,
                                                     lockstep: bool) -> None:
     res = run_sim(blob_file, handle=HANDLE, restart_node_at=60, timeout_ms=150, record=True,
                   lockstep=lockstep, max_ticks=800)
@@ -494,7 +486,7 @@ def test_loop_node_killed_and_restarted_mid_motion(loop_bins: None, blob_file: P
     assert res.rejected_states == 0 and res.unsafe_commands == 0 and res.commands_checked > 300
 
 
-def test_loop_joint_server_killed_and_restarted_mid_motion(loop_bins: None, blob_file: Path,
+def test_loop_joint_server_killed_and_restarted_mid_motion(loop_binaries: None, blob_file: Path,
                                                            hoap2: Any) -> None:
     res = run_sim(blob_file, handle=HANDLE, restart_sim_at=60, timeout_ms=150, record=True, max_ticks=700)
     assert any("joint server killed" in n for n in res.notes), res.notes

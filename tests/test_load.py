@@ -15,8 +15,6 @@ from __future__ import annotations
 import os
 
 import pytest
-from dsmod import netns
-from dsmod.sim import find_binary
 from dsmod.soak import run_soak
 
 SECONDS = float(os.environ.get("DSM_LOAD_SECONDS", "300" if os.environ.get("CI") else "20"))
@@ -24,15 +22,7 @@ RATE = 500.0
 
 
 @pytest.fixture(scope="module")
-def soak() -> dict:
-    for name in ("dsm_node", "hoap2_sim"):
-        try:
-            find_binary(name)
-        except ValueError as exc:
-            pytest.skip(f"{name} not built: {exc}")
-    why = netns.reason_unavailable()
-    if why is not None:
-        pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")
+def soak(loop_binaries: None) -> dict:
     return run_soak(SECONDS, RATE, hog=True)
 
 

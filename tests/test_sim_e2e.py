@@ -16,11 +16,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from dsmod import netns
 from dsmod.controller import Controller
 from dsmod.demos import load_demos
 from dsmod.export import parse_blob, to_blob
-from dsmod.sim import SimResult, find_binary, run_sim
+from dsmod.sim import SimResult, run_sim
 from dsmod.train import train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -30,18 +29,6 @@ SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
 # the demonstrated ones, and two moved 2-3 cm out of it.
 INSIDE = [(0.095, 0.110, -0.029), (0.090, 0.120, -0.027), (0.099, 0.116, -0.030)]
 MOVED = [(0.10, 0.15, -0.03), (0.12, 0.12, -0.03)]
-
-
-@pytest.fixture(scope="module")
-def binaries() -> None:
-    for name in ("dsm_node", "hoap2_sim"):
-        try:
-            find_binary(name)
-        except ValueError as exc:
-            pytest.skip(f"{name} not built: {exc}")
-    why = netns.reason_unavailable()
-    if why is not None:
-        pytest.skip(f"no private network namespace on this machine ({why}): LCM udpm tests need one")
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +61,7 @@ def test_shipped_log_is_read_by_dsmod() -> None:
     assert np.all(np.linalg.norm(ends - [0.10, 0.12, -0.03], axis=1) < 0.03)
 
 
-def test_recording_regenerates_the_shipped_log(binaries: None, tmp_path: Path) -> None:
+def test_recording_regenerates_the_shipped_log(loop_binaries: None, tmp_path: Path) -> None:
     from dsmod.record import record_demos
 
     out = tmp_path / "two.lcmlog"
@@ -89,7 +76,7 @@ def test_recording_regenerates_the_shipped_log(binaries: None, tmp_path: Path) -
 
 # ---- Fig. 8: modulated grasp, unmodulated collision -----------------------------------------------------
 @pytest.mark.parametrize("handle", INSIDE + MOVED)
-def test_modulated_grasps_unmodulated_hits(binaries: None, blob: Path, handle: tuple[float, ...]) -> None:
+def test_modulated_grasps_unmodulated_hits(loop_binaries: None, blob: Path, handle: tuple[float, ...]) -> None:
     # each run goes on to rest after the grasp: the hand rests on the bar it grasps without contact, and the
     # final error is the distance hand-handle at rest
     mod = _run(blob, handle=handle)
@@ -107,7 +94,7 @@ def test_modulated_grasps_unmodulated_hits(binaries: None, blob: Path, handle: t
 
 
 # ---- parity with the reference, through the whole loop -------------------------------------------------
-def test_node_commands_equal_reference(binaries: None, blob: Path, model: Any) -> None:
+def test_node_commands_equal_reference(loop_binaries: None, blob: Path, model: Any) -> None:
     handle, switch_x = (0.10, 0.14, -0.03), (0.105, 0.13, -0.03)
     res = _run(blob, handle=handle, record=True, switch=[f"90:{','.join(map(str, switch_x))}"],
                perturb=["60:1=0.08,4=-0.05"], stop_on_grasp=False, max_ticks=400)
@@ -135,7 +122,7 @@ def test_node_commands_equal_reference(binaries: None, blob: Path, model: Any) -
 
 
 # ---- disturbances ------------------------------------------------------------------------------------------
-def test_target_switch_ends_at_new_target(binaries: None, blob: Path) -> None:
+def test_target_switch_ends_at_new_target(loop_binaries: None, blob: Path) -> None:
     new = (0.095, 0.13, -0.028)
     res = _run(blob, handle=(0.10, 0.15, -0.03), switch=[f"70:{','.join(map(str, new))}"], stop_on_grasp=False)
     assert res.outcome == "converged", res.summary()
@@ -143,12 +130,12 @@ def test_target_switch_ends_at_new_target(binaries: None, blob: Path) -> None:
     assert np.linalg.norm(np.array(res.hand_final) - new) < 0.003, res.summary()
 
 
-def test_push_mid_movement_still_grasps(binaries: None, blob: Path) -> None:
+def test_push_mid_movement_still_grasps(loop_binaries: None, blob: Path) -> None:
     res = _run(blob, handle=(0.10, 0.15, -0.03), perturb=["60:1=0.1,2=-0.1"])
     assert res.success and res.contact_ticks == 0 and res.final_error < 0.001, res.summary()
 
 
-def test_stop_on_grasp_stops_at_the_first_grasp_flag(binaries: None, blob: Path) -> None:
+def test_stop_on_grasp_stops_at_the_first_grasp_flag(loop_binaries: None, blob: Path) -> None:
     full = _run(blob, handle=(0.10, 0.15, -0.03))
     first = _run(blob, handle=(0.10, 0.15, -0.03), stop_on_grasp=True)
     assert first.success and first.outcome == "grasp", first.summary()
@@ -158,7 +145,7 @@ def test_stop_on_grasp_stops_at_the_first_grasp_flag(binaries: None, blob: Path)
     assert 0.005 < first.final_error <= 0.015 and full.final_error < first.final_error
 
 
-def test_joint_server_restart_holds_then_continues(binaries: None, blob: Path, hoap2: Any) -> None:
+def test_joint_server_restart_holds_then_continues(loop_binaries: None, blob: Path, hoap2: Any) -> None:
     res = _run(blob, handle=(0.10, 0.15, -0.03), restart_sim_at=60, timeout_ms=150, record=True)
     assert any("restarted" in n for n in res.notes)
     assert res.timeouts == 1 and res.holding_ticks >= 1, res.summary()
@@ -176,7 +163,7 @@ def test_joint_server_restart_holds_then_continues(binaries: None, blob: Path, h
 
 
 # ---- the command line -------------------------------------------------------------------------------------
-def test_dsmod_sim_default_run(binaries: None, blob: Path, tmp_path: Path) -> None:
+def test_dsmod_sim_default_run(loop_binaries: None, blob: Path, tmp_path: Path) -> None:
     out = tmp_path / "r.json"
     r = subprocess.run([sys.executable, "-m", "dsmod.sim", "--blob", str(blob), "--json", str(out)],
                        capture_output=True, text=True, timeout=120)
@@ -187,7 +174,7 @@ def test_dsmod_sim_default_run(binaries: None, blob: Path, tmp_path: Path) -> No
     assert "GRASP" in r.stdout
 
 
-def test_dsmod_sim_compare_default_path(binaries: None, tmp_path: Path) -> None:
+def test_dsmod_sim_compare_default_path(loop_binaries: None, tmp_path: Path) -> None:
     # the README's main command: no options but --compare (and --json here): train on the shipped log,
     # export, run the moved handle with and without modulation, side by side
     out = tmp_path / "cmp.json"
@@ -209,7 +196,7 @@ def test_dsmod_sim_compare_default_path(binaries: None, tmp_path: Path) -> None:
     assert line.split()[-2:] == ["0", str(flat["contact_ticks"])]
 
 
-def test_realtime_run(binaries: None, blob: Path) -> None:
+def test_realtime_run(loop_binaries: None, blob: Path) -> None:
     # Real time: the node on its own 10 ms timer (absolute deadlines), the joint server on its own clock.
     # A command answers a state up to one tick old; the joint server anchors its reference to the time of
     # that state (hoap2_sim/README.md, "Servo"), so the outcome does not depend on the phase of the two
