@@ -288,7 +288,17 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
         out["restart"]["commands_before_goal"] = len(bus.commands) - n_cmd
         out["restart"]["first_index"] = len(bus.commands)
         bus.goal(x=HANDLE, start=True, goal_id=3)
-        clock["seen"] = len(bus.commands)
+        # a joint server publishes at its own rate: states go on until the restarted node answers (the phase
+        # below only echoes commands, so a goal that lands after the state timed out would wait forever)
+        n_goal = len(bus.commands)
+
+        def answered() -> bool:
+            send_valid()
+            bus.drain(0.01)
+            return len(bus.commands) > n_goal
+
+        bus.pump(answered, 5.0, "the restarted node's first command")
+        clock["seen"] = n_goal
         phase("after the restart", 5.0)
     finally:
         rc, err = stop_node(proc)
