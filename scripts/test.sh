@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Sets everything up (scripts/setup.sh), then runs every test:
-#   1. ruff on the Python sources;
+#   1. ruff on the Python sources, mypy on the package (configuration in pyproject.toml);
 #   2. the C unit tests (ctest) in the double and float builds;
 #   3. the sanitizer run: ASan + UBSan builds in both precisions, their ctest, and the cffi parity tests
 #      against them (scripts/sanitize.sh);
@@ -14,6 +14,8 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 echo "[test] ruff"
 .venv/bin/ruff check host_tools tests scripts bench fuzz
+echo "[test] mypy"
+.venv/bin/mypy
 for preset in host host-float; do
   echo "[test] ctest ($preset)"
   ctest --preset "$preset"

@@ -128,3 +128,19 @@ def test_subcommand_registry_skips_missing_modules(monkeypatch, capsys):
     with pytest.raises(SystemExit):
         parser.parse_args(["--help"])
     assert "train" in capsys.readouterr().out
+
+
+def test_subcommands_register_without_importlib_util_loaded_elsewhere(monkeypatch, capsys):
+    """The registry resolves module names itself: it works in a process where nothing else has imported
+    importlib.util (the CLI used to reach it as an attribute that only other imports had set)."""
+    import importlib
+
+    import dsmod.cli as cli
+
+    monkeypatch.delitem(sys.modules, "importlib.util")
+    monkeypatch.delattr(importlib, "util")
+    parser = cli.build_parser()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--help"])
+    out = capsys.readouterr().out
+    assert "reproduce" in out and "sim" in out

@@ -146,3 +146,12 @@ def test_error_contract_matches_reference(model_hoap2, real: str) -> None:
         th, _ = cc.step(th)
         assert np.all(th >= robot.lower + robot.limit_margin - 1e-6)
         assert np.all(th <= robot.upper - robot.limit_margin + 1e-6)
+
+
+@pytest.mark.parametrize("name", ["controller_factory", "engine"])
+def test_reproduce_c_rejects_another_engine(model_seed1d, name: str) -> None:
+    """reproduce_c runs the C runtime: an engine or controller factory given with it is an error naming the
+    argument (not a clash inside the call, not silently dropped); no library is needed to say so."""
+    other = {"controller_factory": lambda *a, **k: Controller(model_seed1d), "engine": "python"}[name]
+    with pytest.raises(TypeError, match=f"takes no '{name}' argument"):
+        reproduce_c(model_seed1d, **{name: other})

@@ -17,6 +17,7 @@ import importlib
 import sys
 import warnings
 from collections.abc import Sequence
+from importlib.util import resolve_name
 from pathlib import Path
 
 __all__ = ["main", "build_parser", "SUBCOMMANDS", "DEMOS_SUBCOMMANDS"]
@@ -220,7 +221,7 @@ def _add_demos(sub: argparse._SubParsersAction) -> None:
 # ---- registry ----------------------------------------------------------------------------------------
 def _register(sub: argparse._SubParsersAction, entries: Sequence[tuple[str, str]]) -> None:
     for module, function in entries:
-        full = importlib.util.resolve_name(module, __package__ or "dsmod")
+        full = resolve_name(module, __package__ or "dsmod")
         try:
             mod = importlib.import_module(full)
         except ImportError as exc:
@@ -258,11 +259,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(None if argv is None else list(argv))
+    user_errors: tuple[type[BaseException], ...] = (ValueError, OSError, BlobError, *_extra_user_errors())
     old = warnings.showwarning
     warnings.showwarning = _show_warning
     try:
         return int(args.func(args) or 0)
-    except (ValueError, OSError, BlobError, *_extra_user_errors()) as exc:
+    except user_errors as exc:
         _err(f"error: {_one_line(exc)}")
         return 2
     except KeyboardInterrupt:

@@ -24,15 +24,18 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .controller import ControllerError, TickRecord
-from .export import STATUS_CODES, to_blob
+from .export import STATUS_CODES, Real, to_blob
 from .model import Model
 from .robot import Robot
+
+if TYPE_CHECKING:
+    from .reproduce import ControllerFactory, Trajectory
 
 __all__ = [
     "CRuntime",
@@ -459,7 +462,10 @@ class CController:
         if gamma0 is not None:
             cfg.gamma0 = gamma0
         if modulation is not None:
-            cfg.modulation = {"velocity": 0, "acceleration": 1}.get(modulation, modulation)  # type: ignore[arg-type]
+            if isinstance(modulation, str):
+                cfg.modulation = {"velocity": 0, "acceleration": 1}.get(modulation, modulation)
+            else:
+                cfg.modulation = modulation
         self.ptr = ffi.new("dsm_controller *")
         rt._check(lib.dsm_controller_init(self.ptr, self.cmodel.ptr, cfg), "dsm_controller_init")
         self.m, self.n, self.d, self.T = self.cmodel.m, self.cmodel.n, self.cmodel.d, self.cmodel.T
@@ -588,22 +594,15 @@ class CController:
 
 
 # ---- reproduce hook ----------------------------------------------------------------------------------
-def _model_blob(model: Model, robot: Robot | None, real: str, gamma0: float, modulation: str | None) -> bytes:
-    """The blob the C engine runs: the reference controller's defaults for everything the factory call
-    does not give, so that engine="c" and engine="python" run the same numbers."""
-    from . import controller as ref
-
+def _model_blob(model: Model, robot: Robot | None, real: Real, gamma0: float, modulation: str | None) -> bytes:
+    """The blob the C engine runs: the reference controller's defaults (those of ``to_blob``) for
+    everything the factory call does not give, so that engine="c" and engine="python" run the same numbers."""
     if robot is not None and robot is not model.robot:
         model = dataclasses.replace(model, robot=robot)
-    ik_kw = {
-        "ik_iters": getattr(ref, "DEFAULT_IK_ITERS", 40),
-        "ik_mu": getattr(ref, "DEFAULT_IK_MU", 1e-4),
-        "ik_damping": getattr(ref, "DEFAULT_IK_DAMPING", 1e-3),
-    }
-    return to_blob(model, real=real, gamma0=gamma0, modulation=modulation, **ik_kw)  # type: ignore[arg-type]
+    return to_blob(model, real=real, gamma0=gamma0, modulation=modulation)
 
 
-def _factory(real: str) -> Any:
+def _factory(real: Real) -> ControllerFactory:
     def factory(model: Model, robot: Robot | None = None, gamma0: float = 2.0,
                 modulation: str | None = None) -> CController:
         blob = _model_blob(model, robot, real, gamma0, modulation)
@@ -613,12 +612,17 @@ def _factory(real: str) -> Any:
     return factory
 
 
-def reproduce_c(model: Model, *args: Any, real: str = "f64", **kwargs: Any) -> Any:
-    """``dsmod.reproduce`` through the C runtime (``real`` "f64" → build/host, "f32" → build/host-float)."""
+def reproduce_c(model: Model, *, real: Real = "f64", **kwargs: Any) -> Trajectory:
+    """``dsmod.reproduce`` through the C runtime (``real`` "f64" → build/host, "f32" → build/host-float).
+
+    ``kwargs`` are those of :func:`dsmod.reproduce` by name, except ``engine`` and ``controller_factory``
+    (the controller is the C runtime's): TypeError if one of them is given."""
     from .reproduce import reproduce
 
-    kwargs.pop("engine", None)
-    traj = reproduce(model, *args, controller_factory=_factory(real), **kwargs)
+    for name in ("engine", "controller_factory"):
+        if name in kwargs:
+            raise TypeError(f"reproduce_c() runs the C runtime; it takes no {name!r} argument")
+    traj = reproduce(model, controller_factory=_factory(real), **kwargs)
     traj.engine = "c" if real == "f64" else "c-f32"
     return traj
 

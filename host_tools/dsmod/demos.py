@@ -22,6 +22,7 @@ Every problem in the input raises ``ValueError`` with one line naming the file a
 
 from __future__ import annotations
 
+import os
 import struct
 import warnings
 from collections.abc import Iterable, Sequence
@@ -165,7 +166,8 @@ def _make(path: Path | str, t: ArrayLike, theta: ArrayLike, x: ArrayLike | None,
     """Build a Demonstration, rewording its validation error with the file (and CSV line) in it."""
     src = f"{path}{label}"
     try:
-        return Demonstration(t, theta, x, source=src)
+        return Demonstration(np.asarray(t, dtype=np.float64), np.asarray(theta, dtype=np.float64),
+                             None if x is None else np.asarray(x, dtype=np.float64), source=src)
     except ValueError as exc:
         msg = str(exc)
         if lineoffset and " at sample " in msg:
@@ -201,6 +203,7 @@ def save_demos_npz(demos: Sequence[Demonstration], path: str | Path) -> None:
         if d.x is not None:
             arrays[f"x_{i}"] = d.x
     with open(path, "wb") as fh:
+        # the stub lets a keyword array land on allow_pickle: bool; the keys are t_i, theta_i, x_i only
         np.savez(fh, **arrays)  # type: ignore[arg-type]
 
 
@@ -396,7 +399,7 @@ def _load_one(path: Path, channel: str, marker_channel: str) -> list[Demonstrati
 
 
 def load_demos(
-    path_or_paths: str | Path | Iterable[str | Path],
+    path_or_paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     robot: Robot | str | None = None,
     channel: str = JOINT_STATE_CHANNEL,
     marker_channel: str = DEMO_MARKER_CHANNEL,
@@ -406,7 +409,7 @@ def load_demos(
     With ``robot`` (a :class:`Robot` or a name such as ``"hoap2"``), x = robot.fk(theta) replaces any x in
     the files. All demonstrations must have the same number of joints (and of task dimensions).
     """
-    paths = [path_or_paths] if isinstance(path_or_paths, (str, Path)) else list(path_or_paths)
+    paths = [path_or_paths] if isinstance(path_or_paths, (str, os.PathLike)) else list(path_or_paths)
     if not paths:
         raise ValueError("no demonstration files given")
     demos: list[Demonstration] = []

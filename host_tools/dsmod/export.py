@@ -72,7 +72,7 @@ STATUS_CODES = {
 
 Real = Literal["f32", "f64"]
 _REAL_SIZE = {"f32": 4, "f64": 8}
-_DTYPE = {4: np.dtype("<f4"), 8: np.dtype("<f8")}
+_DTYPE: dict[int, np.dtype[np.float32] | np.dtype[np.float64]] = {4: np.dtype("<f4"), 8: np.dtype("<f8")}
 
 
 class BlobError(ValueError):

@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -362,7 +362,7 @@ def fig_perturbation(path: str | Path, model: Model, tick_fraction: float = 0.35
 SHAPE_OFFSETS: tuple[tuple[float, float], ...] = ((0.2, 0.0), (0.0, 0.2), (-0.15, 0.15), (0.3, -0.1))
 
 
-def fig_shapes(path: str | Path, models: dict[str, Model], demos: dict[str, Sequence[Demonstration]] | None = None,
+def fig_shapes(path: str | Path, models: dict[str, Model], demos: Mapping[str, Sequence[Demonstration]] | None = None,
                offsets: Sequence[tuple[float, float]] = SHAPE_OFFSETS, engine: str = "python") -> FigureResult:
     """For each 2-D shape model (rows) and modulation mode (columns, velocity = the seed's, acceleration =
     beyond it), the generalised demonstration and reproductions to the demonstrated goal from starts moved
@@ -445,7 +445,7 @@ def scene_runs(model: Model, handle: Sequence[float] | None = None,
         out = {}
         for g0 in (DEFAULT_GAMMA0, 0.0):
             try:
-                r = run_sim(model=model, handle=h, start_posture=start, gamma0=g0, record=True)
+                r = run_sim(model=model, handle=h.tolist(), start_posture=start.tolist(), gamma0=g0, record=True)
             except SimError as exc:
                 raise ValueError(f"bucket scene: {exc}") from None
             hand = np.asarray(r.trace.get("hand", []), dtype=float).reshape(-1, 3)

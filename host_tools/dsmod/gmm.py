@@ -296,7 +296,7 @@ def select_k(
             raise ValueError(f"bad K range {lo}:{hi}")
         ks = list(range(lo, hi + 1))
     else:
-        ks = sorted({int(v) for v in k_range})  # type: ignore[union-attr]
+        ks = sorted({int(v) for v in k_range})
     if not ks:
         raise ValueError("empty K range")
     best: GmmFit | None = None
@@ -304,6 +304,7 @@ def select_k(
     reasons = []
     for k in ks:
         try:
+            # kwargs are fit_gmm's keyword options, passed on as given (an unknown one is its TypeError)
             fit = fit_gmm(data, k, progress=progress, **kwargs)  # type: ignore[arg-type]
         except GmmError as exc:
             table[k] = None

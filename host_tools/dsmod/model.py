@@ -7,6 +7,7 @@ metadata as a JSON string; no pickles).
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -15,7 +16,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .gmr import GmrResult, GmrTables, gmr, gmr_tables
+from .gmr import GmrResult, GmrTables, Variance, gmr, gmr_tables
 from .robot import Robot
 
 __all__ = ["Model", "MODEL_FORMAT", "MODULATIONS", "random_model"]
@@ -85,9 +86,9 @@ class Model:
     def var_floor(self) -> NDArray[np.float64]:
         return self.eps_rel * self.var_data
 
-    def gmr(self, tau: NDArray[np.float64] | float, variance: str | None = None) -> GmrResult:
+    def gmr(self, tau: NDArray[np.float64] | float, variance: Variance | None = None) -> GmrResult:
         """GMR at ticks ``tau`` with this model's variance form unless ``variance`` is given."""
-        return gmr(self.tables, tau, variance or self.variance)  # type: ignore[arg-type]
+        return gmr(self.tables, tau, variance or self.variance)
 
     # ---- persistence -----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
@@ -119,7 +120,7 @@ class Model:
             )
 
     @classmethod
-    def load(cls, path: str | Path) -> Model:
+    def load(cls, path: str | os.PathLike[str]) -> Model:
         try:
             with open(path, "rb") as fh:
                 magic = fh.read(4)

@@ -90,7 +90,7 @@ def wrap(argv: Sequence[str | os.PathLike[str]]) -> list[str]:
     if not argv:
         raise ValueError("netns.wrap: empty command")
     script = f'{SETUP} && export {ENV_MARK}=1 && exec "$@"'
-    return ["unshare", "-rn", "sh", "-c", script, "dsmod-netns", *map(os.fspath, argv)]
+    return ["unshare", "-rn", "sh", "-c", script, "dsmod-netns", *(os.fspath(a) for a in argv)]
 
 
 def _check() -> None:

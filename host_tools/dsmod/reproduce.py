@@ -50,7 +50,7 @@ MAX_TICKS_FACTOR = 20
 
 
 class ControllerLike(Protocol):
-    def set_goal(self, x: ArrayLike | None = None, theta: ArrayLike | None = None) -> None: ...
+    def set_goal(self, x: ArrayLike | None = None, theta: ArrayLike | None = None) -> object: ...
 
     def step(self, theta_measured: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 
@@ -305,7 +305,9 @@ def reproduce(
         raise ValueError(f"n_ticks must be >= 0, got {n_ticks}")
     last_event = max([e[0] for e in perts] + [e[0] for e in switches] + [0]) + 1
     limit = int(n_ticks) if n_ticks is not None else MAX_TICKS_FACTOR * T
-    fk = (lambda th: np.zeros(0)) if m == 0 else robot.fk  # type: ignore[union-attr]
+    if m > 0 and robot is None:
+        raise ValueError(f"the model has m={m} task dimensions but no robot")
+    fk = (lambda th: np.zeros(0)) if robot is None or m == 0 else robot.fk
 
     d = m + n
     th_rows, dth_rows, gam, goal, e_rows, w_rows, mean_rows, xdd_rows = [], [], [], [], [], [], [], []

@@ -500,7 +500,7 @@ class _Loop:
         self.goal = tuple(spec["handle"])
         self.goal_id = 0
         self.record = bool(spec.get("record"))
-        self.trace: dict[str, list[Any]] = {
+        self.trace: dict[str, Any] = {  # per-message lists, and the index of a node restart
             "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
             "command_velocity": [], "status_tick": [], "status_state": [], "hand": [], "contact": [],
         }

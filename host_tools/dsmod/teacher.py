@@ -49,8 +49,8 @@ BUCKET_RADIUS = 0.04
 
 def minimum_jerk(s: ArrayLike) -> NDArray[np.float64]:
     """10 s³ − 15 s⁴ + 6 s⁵ on s clipped to [0, 1]."""
-    s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
-    return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
+    u = np.clip(np.asarray(s, dtype=np.float64), 0.0, 1.0)
+    return u**3 * (10.0 + u * (-15.0 + 6.0 * u))
 
 
 def _superpose(tau: NDArray[np.float64], x0: NDArray[np.float64], points: NDArray[np.float64],
@@ -137,7 +137,7 @@ def bucket_trajectory(plan: BucketPlan, tick: float = 0.01, robot: Robot | str =
     reachable workspace by more than ``max_residual`` metres."""
     rob = load_robot(robot)
     n_samples = int(round(plan.duration / tick)) + 1
-    t = np.arange(n_samples) * tick
+    t = np.arange(n_samples, dtype=np.float64) * tick
     tau = t / t[-1]
     x0 = rob.fk(plan.start_theta)[:3]
     path = _superpose(tau, x0, plan.points, plan.windows)
@@ -186,7 +186,7 @@ def teach_seed1d(n_demos: int = 6, seed: int = 0, tick: float = 0.01) -> list[De
     for i in range(n_demos):
         duration = float(np.clip(rng.normal(1.5, 0.12), 1.2, 1.8))
         n_samples = int(round(duration / tick)) + 1
-        t = np.arange(n_samples) * tick
+        t = np.arange(n_samples, dtype=np.float64) * tick
         tau = t / t[-1]
         x0 = rng.normal(0.0, 0.01)
         x1 = 1.0 + rng.normal(0.0, 0.01)
@@ -223,7 +223,7 @@ def teach_shape2d(shape: str = "s", n_demos: int = 6, seed: int = 0,
     for i in range(n_demos):
         duration = float(np.clip(rng.normal(2.0, 0.15), 1.6, 2.4))
         n_samples = int(round(duration / tick)) + 1
-        t = np.arange(n_samples) * tick
+        t = np.arange(n_samples, dtype=np.float64) * tick
         tau = t / t[-1]
         warp = rng.normal(0.0, 0.04)
         u = minimum_jerk(tau + warp * np.sin(np.pi * tau))

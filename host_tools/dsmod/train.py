@@ -14,9 +14,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .demos import Demonstration
-from .gmm import MIN_VAR, GmmFit, fit_gmm, select_k
-from .gmr import VARIANCE_MODES
-from .model import MODULATIONS, Model
+from .gmm import MIN_VAR, GmmFit, Init, fit_gmm, select_k
+from .gmr import VARIANCE_MODES, Variance
+from .model import MODULATIONS, Model, Modulation
 from .robot import Robot, load_robot
 
 __all__ = ["train", "training_data", "TrainingData", "default_n_steps"]
@@ -134,9 +134,9 @@ def train(
     robot: Robot | str | None = None,
     seed: int = 0,
     tick: float = 0.01,
-    init: str = "slices",
-    variance: str = "paper",
-    modulation: str = "velocity",
+    init: Init = "slices",
+    variance: Variance = "paper",
+    modulation: Modulation = "velocity",
     eps_rel: float = 1e-4,
     reg: float = 1e-3,
     progress: Progress | None = None,
@@ -162,13 +162,14 @@ def train(
     if progress is not None:
         progress(f"{len(demos)} demonstrations, T={data.n_steps} ticks, {data.rows.shape[0]} rows of "
                  f"dimension {data.rows.shape[1]} (m={data.m}, n={data.n})")
-    kw = dict(reg=reg, tol=tol, max_iter=max_iter, init=init, seed=seed, progress=progress)
     search: dict[int, float | None] = {}
     fit: GmmFit
     if n_components is None:
-        fit, search = select_k(data.rows, tuple(k_range), **kw)  # type: ignore[arg-type]
+        fit, search = select_k(data.rows, tuple(k_range), reg=reg, tol=tol, max_iter=max_iter, init=init,
+                               seed=seed, progress=progress)
     else:
-        fit = fit_gmm(data.rows, int(n_components), **kw)  # type: ignore[arg-type]
+        fit = fit_gmm(data.rows, int(n_components), reg=reg, tol=tol, max_iter=max_iter, init=init, seed=seed,
+                      progress=progress)
     info = {
         "n_demos": len(demos),
         "sources": [d.source for d in demos],
@@ -193,8 +194,8 @@ def train(
         var_data=data.var_data,
         tick=float(tick),
         robot=rob,
-        variance=variance,  # type: ignore[arg-type]
-        modulation=modulation,  # type: ignore[arg-type]
+        variance=variance,
+        modulation=modulation,
         eps_rel=float(eps_rel),
         reg=float(reg),
         log_likelihood=fit.log_likelihood / fit.n_samples,
