@@ -235,6 +235,69 @@ dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const d
     return st;
 }
 
+/* §5 step 7 for joint i: the step clamped to ±vmax·tick, the target clamped into the limit box shrunk by the
+ * margin, and the result clamped again to within vmax·tick of θ. For θ inside the box the last clamp changes
+ * nothing (the box clamp only moves θ + s back towards θ); for θ outside it, the command moves back towards
+ * the box by at most vmax·tick (exactly vmax·tick while the box is farther than that). */
+DSM_INLINE dsm_real safe_command(const dsm_model *md, int32_t i, dsm_real theta, dsm_real step)
+{
+    const dsm_real vlim = md->vmax[i] * md->tick;
+    const dsm_real to = dsm_clip_r(theta + dsm_clip_r(step, -vlim, vlim), md->lower[i] + md->limit_margin,
+                                   md->upper[i] - md->limit_margin);
+    return dsm_clip_r(to, theta - vlim, theta + vlim);
+}
+
+dsm_status dsm_safety_step(const dsm_model *model, const dsm_real *theta, const dsm_real *step, dsm_real *cmd)
+{
+    if (model == NULL || theta == NULL || cmd == NULL) {
+        return DSM_E_ARG;
+    }
+    if (model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    const int32_t n = model->n;
+    if (!all_finite(theta, n) || (step != NULL && !all_finite(step, n))) {
+        return DSM_E_NONFINITE;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        cmd[i] = safe_command(model, i, theta[i], step != NULL ? step[i] : DSM_R(0.0));
+    }
+    return DSM_OK;
+}
+
+dsm_status dsm_state_check(const dsm_model *model, const dsm_real *theta, const dsm_real *ref, dsm_real dt,
+                           dsm_real limit_tol, dsm_real jump_tol)
+{
+    if (model == NULL || theta == NULL) {
+        return DSM_E_ARG;
+    }
+    if (model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    if (!(dt >= 0) || !(limit_tol >= 0) || !(jump_tol >= 0) || !DSM_ISFINITE(dt) || !DSM_ISFINITE(limit_tol) ||
+        !DSM_ISFINITE(jump_tol)) {
+        return DSM_E_ARG;
+    }
+    const int32_t n = model->n;
+    if (!all_finite(theta, n) || (ref != NULL && !all_finite(ref, n))) {
+        return DSM_E_NONFINITE;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real th = theta[i];
+        if (!(th >= model->lower[i] - limit_tol) || !(th <= model->upper[i] + limit_tol)) {
+            return DSM_E_ARG; /* outside the limits widened by the tolerance */
+        }
+        if (ref != NULL) {
+            const dsm_real jump = th - ref[i];
+            const dsm_real allowed = model->vmax[i] * dt + jump_tol;
+            if (!(jump <= allowed) || !(-jump <= allowed)) {
+                return DSM_E_ARG; /* moved farther than vmax·dt + jump_tol since ref */
+            }
+        }
+    }
+    return DSM_OK;
+}
+
 static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cmd, dsm_real *dtheta)
 {
     const int32_t n = c->model->n;
@@ -368,12 +431,9 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);
     }
-    /* 7. safety clamps (finite: the solution was checked finite and the bounds are) */
-    const dsm_real tick = md->tick, margin = md->limit_margin;
+    /* 7. the safety step (finite: the solution was checked finite and the bounds are) */
     for (int32_t i = 0; i < n; ++i) {
-        const dsm_real vlim = md->vmax[i] * tick;
-        const dsm_real dth = dsm_clip_r(c->dtheta_raw[i], -vlim, vlim);
-        const dsm_real cmd = dsm_clip_r(theta_measured[i] + dth, md->lower[i] + margin, md->upper[i] - margin);
+        const dsm_real cmd = safe_command(md, i, theta_measured[i], c->dtheta_raw[i]);
         c->dtheta[i] = cmd - theta_measured[i]; /* the step actually commanded (0 into a limit) */
         c->theta_cmd[i] = cmd;
         c->last_cmd[i] = cmd;

@@ -123,6 +123,63 @@ int main(void)
         for (int i = 0; i < 8; ++i) CHECK(ctl.g2[i] == model.end[i]);
     }
 
+    /* the step bound for postures measured outside the limits (shrunk by the margin): within vmax·tick of
+     * them the command lands inside, farther out it moves back by exactly vmax·tick; never a jump */
+    CHECK_EQ_INT(dsm_controller_init(&ctl, &model, NULL), DSM_OK);
+    {
+        const dsm_real v = model.vmax[0] * model.tick, lo = model.lower[0] + model.limit_margin;
+        const dsm_real hi = model.upper[1] - model.limit_margin;
+        const dsm_real outs[4] = {DSM_R(0.5), DSM_R(1.0), DSM_R(2.0), DSM_R(2.2)}; /* × vmax·tick outside */
+        for (int j = 0; j < 4; ++j) {
+            for (int i = 0; i < 5; ++i) th[i] = model.start[3 + i];
+            th[0] = lo - outs[j] * v;
+            th[1] = hi + outs[j] * v;
+            CHECK_EQ_INT(dsm_controller_reset(&ctl), DSM_OK);
+            CHECK_EQ_INT(dsm_controller_step(&ctl, th, cmd, dth), DSM_OK);
+            for (int i = 0; i < 5; ++i) CHECK(fabs((double)(cmd[i] - th[i])) <= (double)v * (1 + 1e-6));
+            if (outs[j] <= 1) {
+                CHECK(cmd[0] >= lo && cmd[1] <= hi);
+            } else {
+                CHECK_NEAR(cmd[0] - th[0], v, 1e-6); /* back towards the limit at vmax */
+                CHECK_NEAR(cmd[1] - th[1], -v, 1e-6);
+            }
+            CHECK_NEAR(dth[0], cmd[0] - th[0], 0);
+            /* dsm_safety_step is the same rule: with the tick's own Eq. 21 solution it gives the same command */
+            dsm_real same[DSM_MAX_JOINTS];
+            CHECK_EQ_INT(dsm_safety_step(&model, th, ctl.dtheta_raw, same), DSM_OK);
+            for (int i = 0; i < 5; ++i) CHECK(same[i] == cmd[i]);
+        }
+        /* no step: the hold command of a posture outside moves it back by vmax·tick, inside it is θ */
+        dsm_real hold[DSM_MAX_JOINTS];
+        CHECK_EQ_INT(dsm_safety_step(&model, th, NULL, hold), DSM_OK);
+        CHECK_NEAR(hold[0] - th[0], v, 1e-6);
+        CHECK(hold[2] == th[2]);
+        th[2] = (dsm_real)NAN;
+        CHECK_EQ_INT(dsm_safety_step(&model, th, NULL, hold), DSM_E_NONFINITE);
+        CHECK_EQ_INT(dsm_safety_step(NULL, th, NULL, hold), DSM_E_ARG);
+    }
+    /* dsm_state_check: limits widened by the tolerance, jumps beyond vmax·dt + tolerance */
+    {
+        dsm_real p[DSM_MAX_JOINTS], ref[DSM_MAX_JOINTS];
+        for (int i = 0; i < 5; ++i) p[i] = ref[i] = model.start[3 + i];
+        CHECK_EQ_INT(dsm_state_check(&model, p, NULL, 0, DSM_R(0.1), DSM_R(0.2)), DSM_OK);
+        p[0] = model.lower[0] - DSM_R(0.09);
+        CHECK_EQ_INT(dsm_state_check(&model, p, NULL, 0, DSM_R(0.1), DSM_R(0.2)), DSM_OK);
+        p[0] = model.lower[0] - DSM_R(0.11);
+        CHECK_EQ_INT(dsm_state_check(&model, p, NULL, 0, DSM_R(0.1), DSM_R(0.2)), DSM_E_ARG);
+        p[0] = ref[0];
+        p[3] = ref[3] + DSM_R(0.24); /* vmax·0.01 s + 0.2 = 0.25 */
+        CHECK_EQ_INT(dsm_state_check(&model, p, ref, DSM_R(0.01), DSM_R(0.1), DSM_R(0.2)), DSM_OK);
+        p[3] = ref[3] - DSM_R(0.26);
+        CHECK_EQ_INT(dsm_state_check(&model, p, ref, DSM_R(0.01), DSM_R(0.1), DSM_R(0.2)), DSM_E_ARG);
+        CHECK_EQ_INT(dsm_state_check(&model, p, ref, DSM_R(0.02), DSM_R(0.1), DSM_R(0.2)), DSM_OK);
+        CHECK_EQ_INT(dsm_state_check(&model, p, NULL, DSM_R(0.01), DSM_R(0.1), DSM_R(0.2)), DSM_OK);
+        CHECK_EQ_INT(dsm_state_check(&model, p, ref, DSM_R(-0.01), DSM_R(0.1), DSM_R(0.2)), DSM_E_ARG);
+        CHECK_EQ_INT(dsm_state_check(&model, p, ref, DSM_R(0.01), (dsm_real)NAN, DSM_R(0.2)), DSM_E_ARG);
+        p[1] = (dsm_real)INFINITY;
+        CHECK_EQ_INT(dsm_state_check(&model, p, NULL, 0, DSM_R(0.1), DSM_R(0.2)), DSM_E_NONFINITE);
+    }
+
     /* joint-only model in acceleration mode: exact replay of the generalised path (numerics.md §5) */
     test_spec js = s;
     js.E = 0;

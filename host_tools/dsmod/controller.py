@@ -446,8 +446,10 @@ class Controller:
             dth_raw = xdd.copy()
         if not np.all(np.isfinite(dth_raw)):
             return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
-        # 7. safety
+        # 7. safety: the step within ±vmax·tick, the target into the limit box, then the command within
+        # ±vmax·tick of θ* again (a posture measured outside the box moves back by at most vmax·tick)
         cmd = np.clip(th + np.clip(dth_raw, -self.vstep, self.vstep), self.lower, self.upper)
+        cmd = np.clip(cmd, th - self.vstep, th + self.vstep)
         dth = cmd - th  # the step actually commanded: no velocity feed-forward into a joint limit
         # commit
         self._v_s1, self._xi_s1, self._v_s2, self._xi_o, self._xdo_prev = v_s1, xi_s1, v_s2, xi_o, xdo_prev

@@ -8,7 +8,8 @@
  *  - dsm_controller_step() with a non-finite measured joint (DSM_E_NONFINITE), a normal matrix of Eq. 21
  *    that is not positive definite (DSM_E_NOT_SPD), or any non-finite intermediate (DSM_E_NONFINITE):
  *    the state (k, s1, s2, acceleration path) is NOT advanced, θ_cmd = the last valid command (held,
- *    always finite and within the limits with margin) and θ̇* = 0. The intermediates of the failed tick
+ *    always finite; within the limits with margin unless it answered a posture measured farther than
+ *    vmax·tick outside them, see the step bound below) and θ̇* = 0. The intermediates of the failed tick
  *    stay readable in the struct; error_count is incremented and last_status records the code.
  *  - dsm_controller_set_goal() with a non-finite goal: DSM_E_NONFINITE, the goal is unchanged.
  *    With an x goal whose IK residual ‖g_x − FK(IK(g_x))‖₂ exceeds DSM_IK_RESIDUAL_MAX (a goal outside
@@ -16,6 +17,13 @@
  *    arm moves to the closest reachable posture found, within limits) and DSM_E_WORKSPACE is returned so
  *    the caller knows; ik_residual holds the residual.
  *  - NULL pointers or a controller that was not initialised: DSM_E_ARG / DSM_E_NOT_INIT, nothing done.
+ *
+ * The step bound (every accepted measured posture, inside the limits or not): a successful tick's θ_cmd is
+ * within vmax_i·tick of θ*_i on every joint (dsm_safety_step). It is inside the limits shrunk by the margin
+ * whenever θ*_i is no farther than vmax_i·tick outside them; a joint measured farther outside is commanded
+ * back towards the limits by exactly vmax_i·tick per tick (never a jump into them, never away from them).
+ * What a node accepts as a measured posture (the limits widened by a tolerance, no jump larger than physics
+ * allows since the last accepted posture) is dsm_state_check.
  */
 #ifndef DSM_CONTROLLER_H
 #define DSM_CONTROLLER_H
@@ -68,7 +76,7 @@ typedef struct dsm_controller {
     dsm_real jac[DSM_MAX_TASK * DSM_MAX_JOINTS]; /* J(θ*_k), m×n row-major */
     dsm_real xi_dot_d[DSM_MAX_OUT];     /* ξ̇^d */
     dsm_real dtheta_raw[DSM_MAX_JOINTS]; /* Eq. 21 solution before the velocity clamp */
-    dsm_real dtheta[DSM_MAX_JOINTS];    /* θ_cmd − θ*_k: θ̇* after both clamps (0 after a failed tick) */
+    dsm_real dtheta[DSM_MAX_JOINTS];    /* θ_cmd − θ*_k: θ̇* after the safety step (0 after a failed tick) */
     dsm_real theta_cmd[DSM_MAX_JOINTS]; /* output of the last tick (= last_cmd after a failed tick) */
 } dsm_controller;
 
@@ -92,6 +100,20 @@ dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const d
  * output pointer may be NULL (then read c->theta_cmd / c->dtheta). See the error contract above. */
 dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                dsm_real *dtheta);
+
+/* The safety step of docs/numerics.md §5 step 7 for a measured posture θ (n values) and a wished step s
+ * (n values, rad per tick; NULL = no step): cmd_i = clip(clip(θ_i + clip(s_i, ±v_i), lo_i, hi_i),
+ * θ_i − v_i, θ_i + v_i), v_i = vmax_i·tick, [lo_i, hi_i] the joint limits shrunk by the margin. Non-finite
+ * θ or s: DSM_E_NONFINITE, cmd untouched. dsm_controller_step applies exactly this to the Eq. 21 solution. */
+dsm_status dsm_safety_step(const dsm_model *model, const dsm_real *theta, const dsm_real *step, dsm_real *cmd);
+
+/* The plausibility of a measured joint state θ (n values) before it is given to dsm_controller_step:
+ * every θ_i within [lower_i − limit_tol, upper_i + limit_tol] and, when ref (the last accepted posture, n
+ * values) is given, |θ_i − ref_i| <= vmax_i·dt + jump_tol, dt the time in s since ref was measured.
+ * DSM_OK; DSM_E_NONFINITE (θ or ref not finite); DSM_E_ARG (outside the widened limits, a jump, or dt /
+ * a tolerance negative or not finite). */
+dsm_status dsm_state_check(const dsm_model *model, const dsm_real *theta, const dsm_real *ref, dsm_real dt,
+                           dsm_real limit_tol, dsm_real jump_tol);
 
 /* The goal IK of docs/numerics.md §5 (fixed cost: model->ik_iters damped Gauss-Newton steps seeded at θ̄_T).
  * theta_out (n); residual (may be NULL) = ‖g_x − FK(θ)‖₂ at the result. m = 0 → DSM_E_ARG. */
