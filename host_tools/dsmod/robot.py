@@ -1,7 +1,9 @@
 """Robot descriptions: trees of revolute joints, forward kinematics and the position Jacobian.
 
-The description file (``data/robots/hoap2.json``) is the single source of truth: the Python tools read it,
-the exporter writes it into the parameter blob, the simulator reads it with its own (Eigen) kinematics.
+The description file (``hoap2.json`` in the package data folder ``dsmod/robots``, found by
+``importlib.resources``: a checkout and an installed package have it alike) is the single source of truth:
+the Python tools read it, the exporter writes it into the parameter blob, the simulator reads it with its
+own (Eigen) kinematics.
 The composition rule is that of docs/numerics.md §4.
 """
 
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +19,8 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["Robot", "load_robot", "ROBOT_FILE", "rotation"]
 
-ROBOT_FILE = Path(__file__).resolve().parents[2] / "data" / "robots" / "hoap2.json"
+# A path on disk (the simulator reads it too): dsmod is installed as files, never run from a zip archive.
+ROBOT_FILE = Path(str(resources.files("dsmod") / "robots" / "hoap2.json"))
 _FORMAT = "dsmod-robot-1"
 
 

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from . import netns
-from .robot import Robot, load_robot
+from .robot import ROBOT_FILE, Robot, load_robot
 
 __all__ = [
     "CHANNELS",
@@ -1151,7 +1151,7 @@ def _scalars_offset(blob: bytes) -> int:
 
 def _sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None) -> list[str]:
     """Command-line options of hoap2_sim for this run (see ``hoap2_sim --help``)."""
-    opts = ["--robot-file", str(REPO / "data" / "robots" / "hoap2.json"), "--robot", robot.name,
+    opts = ["--robot-file", str(ROBOT_FILE), "--robot", robot.name,
             "--rate", f"{1000.0 / period_ms:.17g}"]
     opts.append("--lockstep" if lockstep else "--realtime")
     if lcm_url:
