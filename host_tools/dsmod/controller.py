@@ -309,7 +309,7 @@ class Controller:
     def fk(self, theta: ArrayLike) -> NDArray[np.float64]:
         if self.m == 0:
             return np.zeros(0)
-        return self.robot.fk(theta)  # type: ignore[union-attr]
+        return self.robot.fk(theta)  # type: ignore[union-attr]  # m > 0: __init__ made sure of a robot
 
     def state(self) -> dict[str, NDArray[np.float64] | int]:
         """A copy of the controller state (for parity checks)."""
@@ -434,7 +434,7 @@ class Controller:
         if not np.all(np.isfinite(xdd)):
             return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite desired velocity", hold_on_error)
         if m > 0:
-            jac = self.robot.jacobian(th)  # type: ignore[union-attr]
+            jac = self.robot.jacobian(th)  # type: ignore[union-attr]  # m > 0: __init__ made sure of a robot
             try:
                 dth_raw = solve_eq21(w[m:], w[:m], jac, xdd[m:], xdd[:m])
             except (np.linalg.LinAlgError, ValueError):
