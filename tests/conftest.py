@@ -6,6 +6,9 @@ shipped sets), and session-scoped trained models with a fixed K (fast, determini
 ``model_seed1d`` (K=6, joint-only n=1), ``model_hoap2`` (K=5, hoap2 m=3 n=5), ``model_shape_s`` and
 ``model_shape_loop`` (K=6, joint-only n=2). The models are shared across the session: do not mutate them
 (copy with ``Model.load`` of a saved file, or train your own, if a test must change one).
+
+Skips say why (a binary not built, no private network namespace, ...); with ``DSM_REQUIRE_ALL=1`` (CI:
+``.ci/run``) every skip is a failure (tests/require_all.py).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import dsmod
 import pytest
 from dsmod.demos import Demonstration, load_demos
 from dsmod.train import train
+from require_all import pytest_make_collect_report, pytest_runtest_makereport  # noqa: F401  (DSM_REQUIRE_ALL=1)
 
 REPO = Path(__file__).resolve().parents[1]
 DEMOS = REPO / "data" / "demos"

@@ -1,146 +1,204 @@
-"""An interrupted ``dsmod demos record`` (SIGINT, as Ctrl-C sends it) and a killed ``lcm-logger`` leave every
-completed demonstration readable (issue 6 item 6).
+"""An interrupted ``dsmod demos record`` (SIGINT, as Ctrl-C sends it), a killed recorder child and a killed
+``lcm-logger`` never touch the output, and keep the demonstrations completed so far in ``OUT.partial``.
 
-The recording runs in lockstep with the default seed, so its demonstrations are, sample for sample, those
-of the shipped log (tests/test_sim_e2e.py checks that regeneration): the oracle for "every completed
-demonstration" is: as many demonstrations as END markers in the log that was left, the first of them (up to
-six) equal to those of data/bucket/demos.lcmlog.
+The tests act on the recorder's own progress line (``demonstration I of N complete: S samples (written)``,
+printed when that demonstration is on disk), not on what a file shows. The recording runs in lockstep with
+the default seed, so its demonstrations are, sample for sample, those of the shipped log (the teacher's
+plans come one after the other from the seed, so the first six are those of data/bucket/demos.lcmlog
+whatever N is): the oracle for "every completed demonstration" is the shipped log.
 """
 
 from __future__ import annotations
 
 import os
+import queue
+import re
+import shutil
 import signal
-import struct
 import subprocess
 import sys
-import time
+import threading
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-from dsmod import netns
 from dsmod.demos import load_demos
-from dsmod.sim import find_binary
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
-# Many more than will be recorded before the interruption (the teacher's plans come one after the other from
-# the seed, so the first six are those of the shipped log whatever N is).
-N = 12
+# Far more than are recorded before the interruption: each demonstration takes ~0.4 s (its trajectory is
+# planned by IK when it starts), so the whole recording would take over a minute.
+N = 200
+PROGRESS = re.compile(r"demonstration (\d+) of (\d+) complete: (\d+) samples \((written|sent to lcm-logger)\)")
 
 
-@pytest.fixture(scope="module")
-def recorder_ready() -> None:
-    try:
-        find_binary("hoap2_sim")
-    except ValueError as exc:
-        pytest.skip(f"hoap2_sim not built: {exc}")
-    why = netns.reason_unavailable()
-    if why is not None:
-        pytest.skip(f"no private network namespace on this machine ({why})")
+class Recorder:
+    """``python -m dsmod.record`` in a session of its own (SIGINT to its group is what a terminal's Ctrl-C
+    does); its stderr lines are collected by a thread as they come."""
+
+    def __init__(self, out: Path, *extra: str) -> None:
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
+        self.proc = subprocess.Popen([sys.executable, "-m", "dsmod.record", "-n", str(N), "-o", str(out), *extra],
+                                     env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
+        self.lines: list[str] = []
+        self._q: queue.Queue[str | None] = queue.Queue()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self._q.put(line.rstrip("\n"))
+        self._q.put(None)
+
+    def wait_completed(self, index: int, timeout: float = 120.0) -> int:
+        """Block until the recorder reports demonstration ``index`` complete; returns its sample count."""
+        while True:
+            try:
+                line = self._q.get(timeout=timeout)
+            except queue.Empty:
+                pytest.fail(f"no progress line for {timeout:g} s: {self.lines}")
+            if line is None:
+                pytest.fail(f"the recording ended before demonstration {index} was complete: {self.lines}")
+            self.lines.append(line)
+            m = PROGRESS.search(line)
+            if m and int(m.group(1)) == index:
+                return int(m.group(3))
+
+    def finish(self, timeout: float = 60.0) -> tuple[int, str]:
+        """Wait for the exit; returns (exit status, all of stderr)."""
+        try:
+            rc = self.proc.wait(timeout=timeout)
+        finally:
+            self.kill()
+        self._reader.join(timeout)
+        while not self._q.empty():
+            line = self._q.get_nowait()
+            if line is not None:
+                self.lines.append(line)
+        return rc, "\n".join(self.lines)
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
 
 
-def _start(out: Path) -> subprocess.Popen:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
-    # a session of its own: SIGINT to its process group is what a terminal's Ctrl-C does
-    return subprocess.Popen([sys.executable, "-m", "dsmod.record", "-n", str(N), "-o", str(out)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-
-
-def _wait_for_complete(partial: Path, proc: subprocess.Popen, k: int, timeout: float = 60.0) -> None:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if proc.poll() is not None:
-            pytest.fail(f"the recording ended before it could be interrupted: {proc.stderr.read()}")
-        if partial.exists() and _markers(partial).count(1) >= k:  # END markers: cheap, no decoding
-            return
-        time.sleep(0.02)
-    pytest.fail("no complete demonstration appeared in the partial log")
-
-
-def _markers(path: Path) -> list[int]:
-    """The events (BEGIN 0 / END 1) of the demo markers in an LCM log, whole events only."""
-    from dsm import demo_marker_t
-
-    raw = path.read_bytes()
-    pos, out = 0, []
-    while len(raw) - pos >= 28:
-        magic, _n, _t, clen, dlen = struct.unpack_from(">IqqII", raw, pos)
-        end = pos + 28 + clen + dlen
-        if magic != 0xEDA1DA01 or end > len(raw):
-            break
-        if raw[pos + 28: pos + 28 + clen] == b"DSM_DEMO_MARKER":
-            out.append(int(demo_marker_t.decode(raw[pos + 28 + clen: end]).event))
-        pos = end
+def _children(pid: int) -> list[int]:
+    """Direct children of ``pid`` (from /proc/*/stat: the field after the parenthesised name)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
     return out
 
 
-def _assert_completed_equal_shipped(log: Path) -> int:
-    marks = _markers(log)
-    k = marks.count(1)
+def _cmdline(pid: int) -> list[bytes]:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return []
+
+
+def _assert_completed_equal_shipped(log: Path, strict: bool = True) -> int:
+    """The demonstrations of ``log``, each complete (``strict``: no incomplete segment, no truncated
+    tail), the first six equal to the shipped ones; returns how many."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         demos = load_demos(log, robot="hoap2")
-    assert len(demos) == k >= 1
-    if marks.count(0) > k:  # interrupted inside a demonstration: it is named and not used
-        assert any("not used" in str(w.message) for w in caught), [str(w.message) for w in caught]
+    if strict:
+        assert not caught, [str(w.message) for w in caught]
     shipped = load_demos(SHIPPED, robot="hoap2")
     for a, b in zip(demos, shipped, strict=False):
         assert a.theta.shape == b.theta.shape
         np.testing.assert_allclose(a.theta, b.theta, rtol=0, atol=1e-12)
-    return k
+        np.testing.assert_allclose(a.t, b.t, rtol=0, atol=1e-12)
+    return len(demos)
 
 
-def test_sigint_mid_recording_keeps_completed_demonstrations(recorder_ready: None, tmp_path: Path) -> None:
+def _prepare(tmp_path: Path, existing: bool) -> tuple[Path, bytes | None]:
     out = tmp_path / "demos.lcmlog"
-    proc = _start(out)
-    try:
-        _wait_for_complete(out.with_name(out.name + ".partial"), proc, 1)
-        os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 130, err
-    assert "interrupted" in err and "kept in" in err, err
-    k = _assert_completed_equal_shipped(out)
-    assert k < N  # it really was interrupted
-    assert not out.with_name(out.name + ".partial").exists()
+    if existing:
+        shutil.copyfile(SHIPPED, out)
+        return out, out.read_bytes()
+    return out, None
 
 
-def _logger_pid(partial: Path) -> int | None:
-    """The lcm-logger of this recording: the process whose command line names its partial log."""
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            argv = (d / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if any(a.endswith(b"lcm-logger") for a in argv) and str(partial).encode() in argv:
-            return int(d.name)
-    return None
-
-
-def test_killed_logger_keeps_completed_demonstrations(recorder_ready: None, tmp_path: Path) -> None:
-    out = tmp_path / "demos.lcmlog"
+def _assert_output_untouched(out: Path, before: bytes | None) -> None:
+    if before is None:
+        assert not out.exists()
+    else:
+        assert out.read_bytes() == before  # byte-identical
     partial = out.with_name(out.name + ".partial")
-    proc = _start(out)
+    left = sorted(p.name for p in out.parent.iterdir())
+    assert set(left) <= {out.name, partial.name}, left  # no temporary file left behind
+
+
+@pytest.mark.parametrize("existing", [False, True], ids=["new-output", "existing-output"])
+def test_sigint_keeps_completed_demonstrations_apart(loop_binaries: None, tmp_path: Path, existing: bool) -> None:
+    out, before = _prepare(tmp_path, existing)
+    rec = Recorder(out)
     try:
-        _wait_for_complete(partial, proc, 2)
-        pid = _logger_pid(partial)
-        assert pid is not None, "the recording's lcm-logger was not found"
-        os.kill(pid, signal.SIGKILL)  # no chance to flush or close
-        _, err = proc.communicate(timeout=60)
+        samples = rec.wait_completed(0)
+        os.killpg(rec.proc.pid, signal.SIGINT)
+        rc, err = rec.finish()
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode != 0
-    assert "lcm-logger" in err and "kept in" in err, err
-    k = _assert_completed_equal_shipped(out)
+        rec.kill()
+    assert rc == 130, err
+    partial = out.with_name(out.name + ".partial")
+    assert "interrupted" in err and f"kept in {partial}" in err, err
+    assert (f"{out} unchanged" in err) == existing, err
+    _assert_output_untouched(out, before)
+    k = _assert_completed_equal_shipped(partial)
+    assert 1 <= k < N  # it really was interrupted, after demonstration 0 was on disk
+    assert samples == len(load_demos(SHIPPED)[0])
+
+
+def test_killed_recorder_keeps_completed_demonstrations_apart(loop_binaries: None, tmp_path: Path) -> None:
+    out, before = _prepare(tmp_path, existing=True)
+    rec = Recorder(out)
+    try:
+        rec.wait_completed(1)
+        inside = [p for p in _children(rec.proc.pid) if b"--inside" in _cmdline(p)]
+        assert len(inside) == 1, "the recorder child (dsmod.record --inside) was not found"
+        os.kill(inside[0], signal.SIGKILL)  # no chance to clean up
+        rc, err = rec.finish()
+    finally:
+        rec.kill()
+    assert rc == 1, err
+    assert "killed by signal 9" in err and "kept in" in err, err
+    _assert_output_untouched(out, before)
+    k = _assert_completed_equal_shipped(out.with_name(out.name + ".partial"))
     assert 2 <= k < N
+
+
+def test_killed_lcm_logger_never_touches_the_output(loop_binaries: None, tmp_path: Path) -> None:
+    out, before = _prepare(tmp_path, existing=True)
+    rec = Recorder(out, "--logger", "lcm-logger")
+    try:
+        rec.wait_completed(0)
+        # outer recorder -> recorder child (in the namespace) -> lcm-logger
+        loggers = [q for p in _children(rec.proc.pid) for q in _children(p)
+                   if any(a.endswith(b"lcm-logger") for a in _cmdline(q))]
+        assert len(loggers) == 1, "the recording's lcm-logger was not found"
+        os.kill(loggers[0], signal.SIGKILL)  # no chance to flush or close
+        rc, err = rec.finish()
+    finally:
+        rec.kill()
+    assert rc == 1, err
+    assert "lcm-logger exited" in err, err
+    _assert_output_untouched(out, before)
+    partial = out.with_name(out.name + ".partial")
+    if partial.exists():  # kept only when every complete demonstration in it read back with all its samples
+        assert "kept in" in err
+        assert _assert_completed_equal_shipped(partial, strict=False) >= 1
+    else:
+        assert "nothing kept" in err, err

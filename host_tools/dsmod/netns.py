@@ -28,6 +28,7 @@ __all__ = [
     "popen",
     "reason_unavailable",
     "run",
+    "stop_group",
     "wrap",
 ]
 
@@ -136,11 +137,11 @@ def run(
         try:
             out, err = proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
-            _stop_group(proc)
+            stop_group(proc)
             out, err = proc.communicate()
             raise subprocess.TimeoutExpired(proc.args, timeout or 0.0, output=out, stderr=err) from None
         except BaseException:
-            _stop_group(proc)
+            stop_group(proc)
             raise
         cp = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
     if check:
@@ -148,7 +149,7 @@ def run(
     return cp
 
 
-def _stop_group(proc: subprocess.Popen, grace: float = 3.0) -> None:
+def stop_group(proc: subprocess.Popen, grace: float = 3.0) -> None:
     """SIGTERM the process group of ``proc`` (made with start_new_session), SIGKILL after ``grace``."""
     for sig, wait in ((signal.SIGTERM, grace), (signal.SIGKILL, grace)):
         if proc.poll() is not None:

@@ -5,26 +5,55 @@ joints follow a teacher. The scripted teacher of :mod:`dsmod.teacher` (:func:`~d
 and :func:`~dsmod.teacher.bucket_trajectory`: via-points above the handle, natural variability of timing,
 path and start posture) publishes its joint trajectory on ``DSM_TEACH`` at the tick rate, one
 ``dsm.joint_command_t`` per tick; each demonstration is framed by ``dsm.demo_marker_t`` BEGIN / END on
-``DSM_DEMO_MARKER``; ``lcm-logger`` records the joint states and the markers. Before each demonstration
-the scene is reset (CMD_RESET) to the bucket pose and the start posture of that demonstration.
+``DSM_DEMO_MARKER``. Before each demonstration the scene is reset (CMD_RESET) to the bucket pose and the
+start posture of that demonstration.
 
 Lockstep (default): the server advances one tick per teacher command; the recorder sends the next one when
-the joint state of the previous has arrived, so the log is the same on every machine for a seed (up to the
-utime base, the wall clock at the server's start). ``--realtime`` plays the teacher on the wall clock.
+the joint state of the previous has arrived, so the log is the same on every machine for a seed.
+``--realtime`` plays the teacher on the wall clock.
 
-Everything runs in a private network namespace (:mod:`dsmod.netns`), like ``dsmod sim``.
+Who writes the log (``logger``):
+
+* ``"inprocess"`` (default): the recorder subscribes to ``DSM_JOINT_STATE`` and ``DSM_DEMO_MARKER`` itself
+  and writes, with ``lcm.EventLog``, each demonstration as it received it: the BEGIN marker, every joint
+  state up to the END marker, the END marker, each event stamped with the message's own ``utime`` (the
+  joint server's clock). The server's states between demonstrations (the reset, and in lockstep its start
+  guard, which republishes the same state until the first command) are not written. In lockstep nothing
+  can be lost: the next teacher sample is sent only after the state answering the previous one (a new
+  utime) has been received and stored, and a marker counts only once the recorder has received it back
+  from the bus. After each completed demonstration the log so far is written whole to a temporary file
+  and renamed over the previous one, so what is on disk is always a complete log of the demonstrations
+  completed so far. Lockstep recordings are byte-identical from run to run for a seed.
+* ``"lcm-logger"``: an ``lcm-logger`` child records the two channels (as it would next to a real robot).
+  The recorder waits until a probe message on ``DSM_RECORD_PROBE`` shows up in the logger's file before
+  the first demonstration, and again after the last one before it stops the logger. lcm-logger can drop
+  messages when lockstep publishes at thousands of states per second; the read-back check then fails.
+
+Where the output goes: the log is written to a hidden temporary file next to the output
+(``.OUT.XXXX.recording``); when the recording is done it is read back (:func:`dsmod.demos.load_demos`:
+the number of demonstrations and, in lockstep, the number of samples of each), and only then renamed onto
+the output. A failed or interrupted recording never touches the output: the demonstrations completed so
+far, if they read back correctly, are kept in ``OUT.partial`` (replacing an older one), otherwise nothing
+is kept.
+
+Everything runs in a private network namespace (:mod:`dsmod.netns`), like ``dsmod sim``. Progress (one
+line per completed demonstration: ``demonstration I of N complete: S samples (written)``) goes to the
+``progress`` callback (the CLI prints it on stderr as it happens).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,49 +74,110 @@ from .sim import (
     parse_vector,
 )
 
-__all__ = ["add_record_parser", "complete_demonstrations", "record_demos", "run_record_cli"]
+__all__ = ["LOGGERS", "add_record_parser", "check_log", "complete_demonstrations", "record_demos",
+           "run_record_cli"]
 
 DEFAULT_SEED = 7
 DEFAULT_N = 6
-LOG_CHANNELS = f"^({CHANNELS['state']}|{CHANNELS['marker']})$"
+#: Who writes the log: the recorder itself (lossless in lockstep) or an lcm-logger child.
+LOGGERS = ("inprocess", "lcm-logger")
+PROBE_CHANNEL = "DSM_RECORD_PROBE"  # lcm-logger mode only: shows that the logger has written what came before
+LOG_CHANNELS = f"^({CHANNELS['state']}|{CHANNELS['marker']}|{PROBE_CHANNEL})$"
+
+Progress = Callable[[str], None]
 
 
-def _inside(spec: dict[str, Any]) -> dict[str, Any]:
+def _write_atomic(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(tmp)`` then rename ``tmp`` onto ``path`` (same folder): readers see the old or the new file."""
+    tmp = path.with_name(path.name + ".next")
+    write(tmp)
+    _fsync(tmp)
+    os.replace(tmp, path)
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    _write_atomic(path, lambda p: p.write_text(json.dumps(obj)))
+
+
+def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str, Any]:
+    """The recording itself (inside the namespace). After each completed demonstration the summary so far
+    goes to ``spec["result"]`` and (in-process logger) the log so far to ``spec["log"]``, both atomically:
+    the summary first, so the log on disk never holds more demonstrations than the summary."""
     import dsm
     import lcm
 
     from .robot import load_robot
     from .teacher import HANDLE, bucket_trajectory, plan_bucket
 
+    say = progress or (lambda _msg: None)
     robot = load_robot("hoap2")
     work = Path(spec["workdir"])
+    log_path = Path(spec["log"])
+    result_path = Path(spec["result"])
     tick = float(spec["tick"])
     lockstep = bool(spec["lockstep"])
+    in_process = spec["logger"] == "inprocess"
+    n = int(spec["n"])
     rng = np.random.default_rng(int(spec["seed"]))
     handle = tuple(spec["handle"]) if spec.get("handle") else HANDLE
-    plans = [plan_bucket(rng, handle, robot) for _ in range(int(spec["n"]))]
-    trajs = [bucket_trajectory(p, tick, robot) for p in plans]
+    plans = [plan_bucket(rng, handle, robot) for _ in range(n)]  # the trajectories are made one at a time
     ch = CHANNELS
     lc = lcm.LCM(spec.get("lcm_url") or "")
-    latest: dict[str, Any] = {"state": None, "n_states": 0, "task": None}
+    # n_states: every joint state; n_fresh: those that are not a repeat of the previous one (lockstep: the
+    # server's start guard republishes its state, same utime, until the first command after a reset)
+    latest: dict[str, Any] = {"state": None, "n_states": 0, "n_fresh": 0, "task": None, "n_markers": 0,
+                              "framed": False}
+    events: list[tuple[int, str, bytes]] = []  # in-process logger: each demonstration's events, in order
 
     def on_state(channel: str, data: bytes) -> None:
-        latest["state"] = dsm.joint_state_t.decode(data)
+        s = dsm.joint_state_t.decode(data)
+        prev = latest["state"]
+        latest["state"] = s
         latest["n_states"] += 1
+        if lockstep and prev is not None and s.utime == prev.utime:
+            return
+        latest["n_fresh"] += 1
+        if in_process and latest["framed"]:
+            events.append((int(s.utime), channel, bytes(data)))
+
+    def on_marker(channel: str, data: bytes) -> None:
+        mk = dsm.demo_marker_t.decode(data)
+        latest["n_markers"] += 1
+        if mk.event == dsm.demo_marker_t.EVENT_BEGIN:
+            latest["framed"] = True
+        if in_process and latest["framed"]:
+            events.append((int(mk.utime), channel, bytes(data)))
+        if mk.event == dsm.demo_marker_t.EVENT_END:
+            latest["framed"] = False
 
     def on_task(channel: str, data: bytes) -> None:
         latest["task"] = dsm.task_status_t.decode(data)
 
     lc.subscribe(ch["state"], on_state)
+    lc.subscribe(ch["marker"], on_marker)
     lc.subscribe(ch["task"], on_task)
 
-    def wait(cond: Any, what: str, children: Children, watch: Sequence[str]) -> None:
+    def wait(cond: Callable[[], bool], what: str, children: Children, watch: Sequence[str],
+             poke: Callable[[], None] | None = None) -> None:
         t_end = time.monotonic() + BOOT_TIMEOUT_S
+        t_poke = 0.0
         while not cond():
-            if time.monotonic() > t_end:
+            now = time.monotonic()
+            if now > t_end:
                 raise SimError(f"timed out waiting for {what} ("
                                + "; ".join(f"{w}: {children.tail(w)}" for w in watch) + ")")
             children.check(watch)
+            if poke is not None and now >= t_poke:
+                poke()
+                t_poke = now + 0.05
             lc.handle_timeout(20)
 
     def control(command: int, **kw: Any) -> None:
@@ -104,21 +194,54 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             m.posture = post + [0.0] * (16 - len(post))
         lc.publish(ch["control"], m.encode())
 
-    def marker(event: int, index: int) -> None:
+    def marker(event: int, index: int, children: Children, watch: Sequence[str]) -> None:
         mk = dsm.demo_marker_t()
         mk.utime = int(latest["state"].utime)  # the joint server's clock: the log content is reproducible
         mk.event = event
         mk.index = index
+        m0 = latest["n_markers"]
         lc.publish(ch["marker"], mk.encode())
+        # received back from the bus (and, in-process, stored) before anything else is sent
+        wait(lambda: latest["n_markers"] > m0, f"demo marker {event} of demonstration {index}", children,
+             watch)
 
-    summary: dict[str, Any] = {"demos": [], "log": spec["out_log"]}
+    def logger_has(token: bytes) -> bool:
+        try:
+            return token in log_path.read_bytes()
+        except OSError:
+            return False
+
+    def probe_logged(token: bytes, children: Children, watch: Sequence[str]) -> None:
+        """lcm-logger mode: publish a probe until it is in the logger's file (flushed every 10 ms): the
+        logger is subscribed (first probe) or has written everything received before it (last probe)."""
+        wait(lambda: logger_has(token), "lcm-logger to write its probe message", children, watch,
+             poke=lambda: lc.publish(PROBE_CHANNEL, token))
+
+    def save_log() -> None:
+        def write(p: Path) -> None:
+            log = lcm.EventLog(str(p), "w", overwrite=True)
+            try:
+                for utime, channel, data in events:
+                    log.write_event(utime, channel, data)
+            finally:
+                log.close()
+
+        _write_atomic(log_path, write)
+
+    summary: dict[str, Any] = {"demos": [], "n": n, "complete": False, "logger": spec["logger"]}
+    _write_json(result_path, summary)
+    token = f"dsmod-record {os.getpid()} {time.time_ns()}".encode()
     with _signals_raise(), Children(work) as children:
-        children.start("lcm-logger", spec["logger_argv"])
-        time.sleep(0.3)  # the logger subscribes before anything is sent
+        watch: list[str] = []
+        if not in_process:
+            children.start("lcm-logger", spec["logger_argv"])
+            watch.append("lcm-logger")
+            probe_logged(token + b" start", children, watch)
         children.start("hoap2_sim", spec["sim_argv"])
-        watch = ["lcm-logger", "hoap2_sim"]
+        watch.append("hoap2_sim")
         wait(lambda: latest["n_states"] > 0, "the first joint state", children, watch)
-        for i, (plan, (_t, theta)) in enumerate(zip(plans, trajs, strict=True)):
+        for i, plan in enumerate(plans):
+            _t, theta = bucket_trajectory(plan, tick, robot)
             start = theta[0]
             n0 = latest["n_states"]
 
@@ -132,7 +255,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             control(dsm.sim_control_t.CMD_RESET, handle=plan.handle, posture=start)
             control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_PASSIVE)
             wait(reset_done, f"the reset before demonstration {i}", children, watch)
-            marker(dsm.demo_marker_t.EVENT_BEGIN, i)
+            marker(dsm.demo_marker_t.EVENT_BEGIN, i, children, watch)
             vel = np.vstack([np.diff(theta, axis=0), np.zeros((1, theta.shape[1]))]) / tick
             t_next = time.monotonic()
             for j in range(theta.shape[0]):
@@ -145,11 +268,13 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
                 v = vel[j - 1] if j > 0 else np.zeros(robot.n_joints)
                 cmd.position = list(theta[j]) + [0.0] * (16 - robot.n_joints)
                 cmd.velocity = list(v) + [0.0] * (16 - robot.n_joints)
-                n_before = latest["n_states"]
+                n_before = latest["n_fresh"]
                 lc.publish(ch["teach"], cmd.encode())
                 if lockstep:
-                    wait(lambda n_before=n_before: latest["n_states"] > n_before,
-                         f"the joint state of sample {j} of demonstration {i}", children, watch)
+                    def answered(n_before: int = n_before) -> bool:
+                        return bool(latest["n_fresh"] > n_before)
+
+                    wait(answered, f"the joint state of sample {j} of demonstration {i}", children, watch)
                 else:
                     t_next += tick
                     while time.monotonic() < t_next:
@@ -158,7 +283,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
                 t_end = time.monotonic() + 3 * tick
                 while time.monotonic() < t_end:
                     lc.handle_timeout(5)
-            marker(dsm.demo_marker_t.EVENT_END, i)
+            marker(dsm.demo_marker_t.EVENT_END, i, children, watch)
             tk = latest["task"]
             summary["demos"].append({
                 "index": i, "samples": int(theta.shape[0]), "duration_s": float(plan.duration),
@@ -167,10 +292,116 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
                 "max_penetration": float(tk.max_penetration) if tk else float("nan"),
                 "grasp": bool(tk.grasp) if tk else False,
             })
+            summary["complete"] = i == n - 1
+            _write_json(result_path, summary)
+            if in_process:
+                save_log()
+                say(f"demonstration {i} of {n} complete: {theta.shape[0]} samples (written)")
+            else:
+                say(f"demonstration {i} of {n} complete: {theta.shape[0]} samples (sent to lcm-logger)")
         control(dsm.sim_control_t.CMD_QUIT)
-        time.sleep(0.4)  # lcm-logger flushes every 100 ms
-        children.stop("lcm-logger", sig=2)  # SIGINT: the logger closes its file
+        children.stop("hoap2_sim")
+        if not in_process:
+            probe_logged(token + b" end", children, ["lcm-logger"])
+            rc = children.stop("lcm-logger", sig=2)  # SIGINT: the logger writes what it holds and closes
+            if rc not in (0, -2):
+                raise SimError(f"lcm-logger exited with status {rc}: {children.tail('lcm-logger')}")
     return summary
+
+
+# ---- read-back check, keeping what is good ---------------------------------------------------------
+def check_log(log: str | os.PathLike[str], recorded: Sequence[dict[str, Any]], lockstep: bool,
+              n: int | None = None) -> tuple[int, str | None]:
+    """Read ``log`` back (:func:`dsmod.demos.load_demos`) against the summary of what was ``recorded``:
+    returns (complete demonstrations read back, None) when they are the first of the recorded ones —
+    all ``n`` of them when ``n`` is given — each (in lockstep) with its number of samples; else (count,
+    what is wrong)."""
+    from .demos import load_demos
+
+    path = Path(log)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            demos = load_demos(path)
+        except ValueError as exc:
+            return 0, str(exc)
+    k = len(demos)
+    if n is not None:
+        if k != n:
+            return k, f"{k} demonstrations read back, {n} recorded"
+        if caught:  # a complete recording has no incomplete segment and no truncated tail
+            return k, str(caught[0].message)
+    if k > len(recorded):
+        return k, f"{k} demonstrations read back, {len(recorded)} recorded"
+    if lockstep:  # one joint state per teacher sample: a shorter demonstration lost messages on the way
+        short = [f"demonstration {i}: {len(d)} of {s['samples']} samples"
+                 for i, (d, s) in enumerate(zip(demos, recorded, strict=False)) if len(d) != s["samples"]]
+        if short:
+            return k, f"joint states lost ({'; '.join(short)})"
+    return k, None
+
+
+def _partial_path(out: Path) -> Path:
+    return out.with_name(out.name + ".partial")
+
+
+def _keep_partial(tmp_log: Path, out: Path, result: Path, lockstep: bool) -> str:
+    """After a failed or interrupted recording: the demonstrations completed so far go to OUT.partial
+    if they read back correctly; OUT itself is never touched. Says what happened."""
+    unchanged = f"; {out} unchanged" if out.exists() else ""
+    try:
+        recorded = json.loads(result.read_text())["demos"]
+    except (OSError, ValueError, KeyError):
+        recorded = []
+    if not recorded or not tmp_log.exists() or tmp_log.stat().st_size == 0:
+        return f"no demonstration was complete, nothing kept{unchanged}"
+    k, problem = check_log(tmp_log, recorded, lockstep)
+    if problem is not None or k == 0:
+        return f"nothing kept ({problem or 'no complete demonstration in the log'}){unchanged}"
+    partial = _partial_path(out)
+    _fsync(tmp_log)
+    os.replace(tmp_log, partial)
+    return f"the {k} complete demonstration{'s' if k != 1 else ''} recorded so far kept in {partial}{unchanged}"
+
+
+def _run_child(spec_path: Path, work: Path, say: Progress, timeout_s: float) -> None:
+    """Run the recorder in a fresh namespace; its progress lines are passed on as they come."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = _pythonpath(env)
+    err_path = work / "recorder.err"
+    with open(err_path, "w") as err:
+        proc = netns.popen([sys.executable, "-m", "dsmod.record", "--inside", str(spec_path)], env=env,
+                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err, text=True,
+                           start_new_session=True)
+    timed_out = threading.Event()
+
+    def on_timeout() -> None:
+        timed_out.set()
+        netns.stop_group(proc)
+
+    timer = threading.Timer(timeout_s, on_timeout)
+    timer.daemon = True
+    timer.start()
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            say(line.rstrip("\n"))
+        proc.wait()
+    except BaseException:
+        netns.stop_group(proc)
+        raise
+    finally:
+        timer.cancel()
+        if proc.stdout is not None:
+            proc.stdout.close()
+    if timed_out.is_set():
+        raise SimError(f"recording did not finish within {timeout_s:g} s")
+    rc = proc.returncode
+    if rc != 0:
+        lines = err_path.read_text(errors="replace").strip().splitlines()
+        why = lines[-1].removeprefix("dsmod demos record: ") if lines else "no message"
+        how = f"killed by signal {-rc}" if rc < 0 else ("interrupted" if rc == 130 else f"exit {rc}")
+        raise SimError(f"the recorder failed ({how}): {why}")
 
 
 def record_demos(
@@ -182,84 +413,89 @@ def record_demos(
     bucket_yaw: float = DEFAULT_BUCKET_YAW,
     lockstep: bool = True,
     tick: float = 0.01,
+    logger: str = "inprocess",
     sim_bin: str | os.PathLike[str] | None = None,
     lcm_url: str | None = None,
-    timeout_s: float = 300.0,
+    timeout_s: float | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Record ``n`` scripted bucket demonstrations (seed ``seed``) into the LCM log ``out``; returns a
-    summary (per demonstration: samples, duration, handle, contact ticks seen by the joint server)."""
+    summary (per demonstration: samples, duration, handle, contact ticks seen by the joint server).
+
+    ``out`` is replaced only by a complete recording that reads back correctly; a failure or an
+    interruption (KeyboardInterrupt, SIGTERM) leaves it as it was and keeps the demonstrations completed so
+    far in ``out.partial`` (see the module docstring). ``logger``: one of :data:`LOGGERS`. ``progress``
+    receives one line per completed demonstration as it happens. ``timeout_s``: for the whole recording
+    (default 120 s + 10 s per demonstration)."""
     if n < 1:
         raise ValueError(f"-n must be at least 1, got {n}")
+    if logger not in LOGGERS:
+        raise ValueError(f"--logger must be one of {', '.join(LOGGERS)}, got {logger!r}")
+    say = progress or (lambda _msg: None)
     out_path = Path(out).resolve()
+    if out_path.is_dir():
+        raise ValueError(f"{out_path}: is a folder, expected the LCM log to write")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     from .robot import load_robot
 
     robot = load_robot("hoap2")
-    # lcm-logger writes next to the output (OUT.partial), so that an interruption (Ctrl-C, a killed logger
-    # or recorder) leaves the demonstrations completed so far on disk; a complete recording replaces OUT
-    partial = out_path.with_name(out_path.name + ".partial")
-    with tempfile.TemporaryDirectory(prefix="dsmod-record-") as tmp:
-        work = Path(tmp)
-        spec = {
-            "workdir": str(work), "n": int(n), "seed": int(seed), "tick": float(tick),
-            "lockstep": lockstep, "handle": list(handle) if handle is not None else None,
-            "bucket_yaw": float(bucket_yaw), "lcm_url": lcm_url, "out_log": str(out_path),
-            "sim_argv": [str(find_binary("hoap2_sim", sim_bin)),
-                         *_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)]
-            + (["--utime-base", "0"] if lockstep else []),
-            # flushed every 10 ms: a killed logger loses at most that much of the log
-            "logger_argv": [_lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS, str(partial)]
-            + (["-l", lcm_url] if lcm_url else []),
-        }
-        spec_path = work / "spec.json"
-        res_path = work / "result.json"
-        spec["result"] = str(res_path)
-        spec_path.write_text(json.dumps(spec))
-        try:
-            if not netns.inside():
-                env = dict(os.environ)
-                env["PYTHONPATH"] = _pythonpath(env)
-                try:
-                    r = netns.run([sys.executable, "-m", "dsmod.record", "--inside", str(spec_path)], env=env,
-                                  timeout=timeout_s, capture_output=True)
-                except subprocess.TimeoutExpired:
-                    raise SimError(f"recording did not finish within {timeout_s:g} s") from None
-                if r.returncode != 0 or not res_path.exists():
-                    msg = (r.stderr or "").strip().splitlines()
-                    raise SimError(f"recording failed (exit {r.returncode}): {msg[-1] if msg else 'no message'}")
+    fd, tmp_name = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".recording")
+    os.close(fd)
+    tmp_log = Path(tmp_name)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_log, 0o666 & ~umask)  # the output gets a new file's usual mode, not mkstemp's 0600
+    try:
+        with tempfile.TemporaryDirectory(prefix="dsmod-record-") as tmp:
+            work = Path(tmp)
+            res_path = work / "result.json"
+            spec = {
+                "workdir": str(work), "n": int(n), "seed": int(seed), "tick": float(tick),
+                "lockstep": lockstep, "handle": list(handle) if handle is not None else None,
+                "bucket_yaw": float(bucket_yaw), "lcm_url": lcm_url, "logger": logger,
+                "log": str(tmp_log), "result": str(res_path),
+                "sim_argv": [str(find_binary("hoap2_sim", sim_bin)),
+                             *_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)]
+                + (["--utime-base", "0"] if lockstep else []),
+            }
+            if logger == "lcm-logger":
+                spec["logger_argv"] = ([_lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS,
+                                        str(tmp_log)] + (["-l", lcm_url] if lcm_url else []))
+            spec_path = work / "spec.json"
+            spec_path.write_text(json.dumps(spec))
+            try:
+                with _signals_raise():  # SIGTERM too: the partial recording is dealt with below
+                    if netns.inside():
+                        _inside(spec, say)
+                    else:
+                        _run_child(spec_path, work, say,
+                                   timeout_s if timeout_s is not None else 120.0 + 10.0 * n)
                 summary = json.loads(res_path.read_text())
-            else:
-                summary = _inside(spec)
-        except KeyboardInterrupt:
-            kept = _salvage(partial, out_path)
-            print(f"dsmod demos record: interrupted: {kept}", file=sys.stderr, flush=True)
-            raise
-        except SimError as exc:
-            raise SimError(f"{exc}; {_salvage(partial, out_path)}") from None
-        if not partial.exists():
-            raise SimError("lcm-logger wrote no log")
-        os.replace(partial, out_path)
-    # check: dsmod reads it back
-    from .demos import load_demos
-
-    demos = load_demos(out_path, robot="hoap2")
-    if len(demos) != n:
-        raise SimError(f"{out_path}: {len(demos)} demonstrations read back, {n} recorded")
-    if lockstep:  # one joint state per teacher sample: a shorter demonstration lost messages on the way
-        short = [f"demonstration {i}: {len(d)} of {s['samples']} samples"
-                 for i, (d, s) in enumerate(zip(demos, summary["demos"], strict=True)) if len(d) != s["samples"]]
-        if short:
-            raise SimError(f"{out_path}: lcm-logger lost joint states ({'; '.join(short)}): record again on a "
-                           "less loaded machine")
-    summary["read_back"] = len(demos)
+                if not summary.get("complete"):
+                    raise SimError(f"the recorder stopped after {len(summary['demos'])} of {n} demonstrations")
+                k, problem = check_log(tmp_log, summary["demos"], lockstep, n)
+                if problem is not None:
+                    raise SimError(f"{out_path}: the recording did not read back ({problem})")
+            except KeyboardInterrupt:
+                kept = _keep_partial(tmp_log, out_path, res_path, lockstep)
+                print(f"dsmod demos record: interrupted: {kept}", file=sys.stderr, flush=True)
+                raise
+            except SimError as exc:
+                raise SimError(f"{exc}; {_keep_partial(tmp_log, out_path, res_path, lockstep)}") from None
+        _fsync(tmp_log)
+        os.replace(tmp_log, out_path)
+    finally:
+        for p in (tmp_log, tmp_log.with_name(tmp_log.name + ".next")):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+    summary["read_back"] = k
     summary["bytes"] = out_path.stat().st_size
+    summary["log"] = str(out_path)
     return summary
 
 
 def complete_demonstrations(log: str | os.PathLike[str]) -> int:
     """How many complete demonstrations (BEGIN ... END markers, whole events) an LCM log holds."""
-    import warnings
-
     from .demos import load_demos
 
     with warnings.catch_warnings():
@@ -270,25 +506,14 @@ def complete_demonstrations(log: str | os.PathLike[str]) -> int:
             return 0
 
 
-def _salvage(partial: Path, out: Path) -> str:
-    """After an interruption: keep the partial log as the output if it holds a complete demonstration."""
-    if not partial.exists():
-        return "no log was written"
-    k = complete_demonstrations(partial)
-    if k == 0:
-        partial.unlink()
-        return "no demonstration was complete, nothing kept"
-    os.replace(partial, out)
-    return f"the {k} complete demonstration{'s' if k != 1 else ''} recorded so far kept in {out}"
-
-
 def add_record_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``record`` on the subparsers of ``dsmod demos`` (``dsmod demos record``)."""
     p = subparsers.add_parser(
         "record", help="record scripted kinesthetic bucket demonstrations from the joint server (LCM log)",
         description="Drive hoap2_sim in passive mode with the scripted bucket teacher and record the joint "
-        "states with lcm-logger, each demonstration framed by demo markers (inside a private network "
-        "namespace).")
+        "states, each demonstration framed by demo markers (inside a private network namespace). OUTPUT is "
+        "replaced only by a complete recording that reads back correctly; an interrupted or failed run "
+        "keeps the demonstrations completed so far in OUTPUT.partial.")
     p.add_argument("-n", type=int, default=DEFAULT_N, help=f"number of demonstrations (default {DEFAULT_N})")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"teacher seed (default {DEFAULT_SEED})")
     p.add_argument("-o", "--output", required=True, help="LCM log to write (e.g. data/bucket/demos.lcmlog)")
@@ -298,6 +523,9 @@ def add_record_parser(subparsers: Any) -> argparse.ArgumentParser:
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="one server tick per teacher sample (default; deterministic)")
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="play on the wall clock")
+    p.add_argument("--logger", choices=LOGGERS, default="inprocess",
+                   help="who writes the log: the recorder itself (default; lossless in lockstep) or an "
+                   "lcm-logger child, as next to a real robot")
     p.add_argument("--sim-bin", help="hoap2_sim executable")
     p.add_argument("--json", dest="json_path", help="write the summary as JSON here")
     p.set_defaults(func=run_record_cli)
@@ -306,8 +534,12 @@ def add_record_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run_record_cli(args: argparse.Namespace) -> int:
     handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
+
+    def say(msg: str) -> None:
+        print(f"dsmod demos record: {msg}", file=sys.stderr, flush=True)
+
     summary = record_demos(args.output, args.n, args.seed, handle=handle, bucket_yaw=args.bucket_yaw,
-                           lockstep=args.lockstep, sim_bin=args.sim_bin)
+                           lockstep=args.lockstep, logger=args.logger, sim_bin=args.sim_bin, progress=say)
     for d in summary["demos"]:
         print(f"demo {d['index']}: {d['samples']} samples, {d['duration_s']:.2f} s, handle "
               f"({', '.join(f'{v:.3f}' for v in d['handle'])}), contact ticks {d['contact_ticks']}, "
@@ -322,14 +554,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--inside"] and len(argv) == 2:
         spec = json.loads(Path(argv[1]).read_text())
+
+        def say(msg: str) -> None:  # the outer process passes these lines on
+            print(msg, flush=True)
+
         try:
-            summary = _inside(spec)
+            _inside(spec, say)
         except KeyboardInterrupt:
             return 130
         except (SimError, ValueError) as exc:
             print(f"dsmod demos record: {exc}", file=sys.stderr)
             return 1
-        Path(spec["result"]).write_text(json.dumps(summary))
         return 0
     parser = argparse.ArgumentParser(prog="dsmod demos")
     sub = parser.add_subparsers(dest="command", required=True)

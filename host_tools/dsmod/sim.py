@@ -436,16 +436,21 @@ def _resolve_model(model: Any, demos: str | os.PathLike[str] | None, K: int | No
     return model
 
 
-def _export_blob(model: Any, path: Path) -> None:
+def _export_blob(model: Any, path: Path, real: str = "f64") -> None:
     from .export import to_blob
 
-    path.write_bytes(to_blob(model, real="f64"))
+    path.write_bytes(to_blob(model, real="f32" if real == "f32" else "f64"))
 
 
-def _model_T_from_blob(blob: bytes) -> int:
-    if len(blob) < 64 or blob[:4] != b"DSMB":
-        raise ValueError("blob: not a dsmod parameter blob (bad magic)")
-    return int.from_bytes(blob[28:32], "little")
+def _node_real(node: Path) -> str | None:
+    """The dsm_real ("f32"/"f64") the node was built with, from its build's facts
+    (``<build>/firmware/dsm_build.json`` next to ``<build>/firmware/desktop/dsm_node``); None if unknown."""
+    facts = node.parent.parent / "dsm_build.json"
+    try:
+        real = json.loads(facts.read_text()).get("real")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return real if real in ("f32", "f64") else None
 
 
 # ---- the inside: runs in the namespace ---------------------------------------------------------------
@@ -963,21 +968,29 @@ def run_sim(
     with tempfile.TemporaryDirectory(prefix="dsmod-sim-") as tmp:
         work = Path(tmp)
         blob_path = work / "params.bin"
+        node = find_binary("dsm_node", node_bin)
+        node_real = _node_real(node)
         if blob is not None:
             blob_path = Path(blob)
             if not blob_path.is_file():
                 raise ValueError(f"{blob_path}: no such blob file")
         else:
             model = _resolve_model(model, demos, n_components, say)
-            _export_blob(model, blob_path)
-            say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, f64)")
-        raw = blob_path.read_bytes()
-        T = _model_T_from_blob(raw)
-        tick = float(np.frombuffer(raw, dtype="<f8", count=1, offset=_scalars_offset(raw))[0])
+            _export_blob(model, blob_path, node_real or "f64")
+            say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, {node_real or 'f64'})")
+        from .export import load_blob
+
+        params = load_blob(blob_path)  # the format's one reader: every rule, either real size
+        if node_real is not None and params.real != node_real:
+            raise ValueError(f"{blob_path}: an {params.real} blob, but {node} is built for {node_real} (the "
+                             f"node would reject it: DSM_E_REAL); export it with --real {node_real}")
+        T, tick = params.T, params.tick
+        if params.real == "f32":  # the decimal the float stands for (0.01, not 0.0099999998): the rates divide
+            tick = float(np.format_float_positional(np.float32(tick), unique=True))
         period = period_ms if period_ms is not None else 1000.0 * tick
         ch = dict(CHANNELS)
         gate_on = lockstep and gate
-        node_argv = [str(find_binary("dsm_node", node_bin)), "--blob", str(blob_path.resolve()),
+        node_argv = [str(node), "--blob", str(blob_path.resolve()),
                      "--channel-state", ch["state"], "--channel-goal", ch["goal"],
                      "--channel-command", ch["gate"] if gate_on else ch["command"],
                      "--channel-status", ch["status"], "--period-ms", f"{period:.17g}"]
@@ -1139,14 +1152,6 @@ def compare_table(cmp: dict[str, Any]) -> str:
 def _pythonpath(env: dict[str, str]) -> str:
     """PYTHONPATH for the re-executed orchestrator: this package first."""
     return os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
-
-
-def _scalars_offset(blob: bytes) -> int:
-    """Byte offset of the real scalars (tick first) in a blob (docs/blob-format.md)."""
-    n = int.from_bytes(blob[20:24], "little")
-    e = int.from_bytes(blob[24:28], "little")
-    off = 64 + 4 * (n + e)
-    return off + (-off) % 8
 
 
 def _sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None) -> list[str]:
