@@ -88,6 +88,16 @@ class Bus:
             self.lc.handle_timeout(max(1, int(1000 * (t_end - time.monotonic()))))
 
 
+def stalls(send_times: list[float], timeout_s: float, exclude: tuple[float, ...] = ()) -> int:
+    """How many gaps between consecutive sends (monotonic seconds) were long enough that the node may have
+    timed out in them: longer than half the timeout (the node measures from its receipt, which can be late
+    on a loaded machine). Gaps that start at a time in ``exclude`` (an intended silence) are not counted.
+    On a quiet machine this is 0, so a count of timeouts asserted as ``expected <= n <= expected +
+    stalls(...)`` is exact there and stays true where the test itself was descheduled."""
+    return sum(1 for a, b in zip(send_times, send_times[1:], strict=False)
+               if b - a > 0.5 * timeout_s and a not in exclude)
+
+
 def start_node(argv: list[str]) -> subprocess.Popen:
     return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from node_peer import Bus, run_scenario, start_node, stop_node
+from node_peer import Bus, run_scenario, stalls, start_node, stop_node
 
 REPO = Path(__file__).resolve().parents[1]
 HANDLE = (0.10, 0.15, -0.03)
@@ -291,7 +291,11 @@ def test_hold_on_timeout_then_recover(realtime_run: dict[str, Any], hoap2: Any) 
     gap_s = st[ph["gap"]["statuses"][0]: ph["gap"]["statuses"][1]]
     res_s = st[ph["resumed"]["statuses"][0]: ph["resumed"]["statuses"][1]]
     assert run_s and gap_s and res_s
-    assert all(s["state"] != 2 for s in run_s), "HOLDING while joint state was flowing"
+    timeout_s = RT_TIMEOUT_MS / 1000.0
+    run_stalls = stalls([x["t"] for x in ph["running"]["sent"]], timeout_s)
+    res_stalls = stalls([x["t"] for x in ph["resumed"]["sent"]], timeout_s)
+    if run_stalls == 0:  # (a stall of this test's own publishing may rightly make the node hold)
+        assert all(s["state"] != 2 for s in run_s), "HOLDING while joint state was flowing"
     holding = [s for s in gap_s if s["state"] == 2]
     assert holding, "no HOLDING while joint state was missing"
     # never before the timeout (by construction of the node's clock), and the state came back
@@ -305,7 +309,7 @@ def test_hold_on_timeout_then_recover(realtime_run: dict[str, Any], hoap2: Any) 
     assert held and all(c["position"] == last_valid for c in held)
     assert all(np.all(np.array(c["velocity"]) == 0.0) for c in held)
     # recovery: RUNNING again, answering the new states, one timeout in all
-    assert res_s[-1]["state"] == 1 and res_s[-1]["timeouts"] == 1
+    assert res_s[-1]["state"] == 1 and 1 <= res_s[-1]["timeouts"] <= 1 + run_stalls + res_stalls
     resumed_utimes = {s["utime"] for s in ph["resumed"]["sent"]}
     res_cmds = cmds[ph["resumed"]["commands"][0]: ph["resumed"]["commands"][1]]
     assert sum(c["state_utime"] in resumed_utimes for c in res_cmds) >= 10

@@ -341,9 +341,10 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         out = {"demos": demos}
     elif name == "control":
         c = SimClient(binary)
+        # the start guard republishes the first state (every --guard-ms) until a command: two repeats
         guard = [c.first]
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end:
+        end = time.monotonic() + 5.0
+        while len(c.states) < 2 and time.monotonic() < end:
             c.lc.handle_timeout(20)
         guard += c.states
         c.states.clear()
@@ -652,7 +653,7 @@ def test_shipped_teacher_demonstrations_grasp(ns: Any) -> None:
 def test_start_guard_reset_validation_and_quit(ns: Any) -> None:
     r = run(ns, "control")
     g = r["guard"]
-    assert len(g) >= 2 and len({u for u, _ in g}) == 1 and all(p == g[0][1] for _, p in g)
+    assert len(g) >= 3 and len({u for u, _ in g}) == 1 and all(p == g[0][1] for _, p in g)
     s = r["reset"]
     np.testing.assert_allclose(s["q"], s["posture"], atol=0)
     np.testing.assert_allclose(s["handle"], s["set_handle"], atol=0)
