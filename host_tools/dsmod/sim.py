@@ -464,14 +464,14 @@ class _Loop:
     """The orchestrator's LCM side: subscriptions, the lockstep gate, schedules, outcome."""
 
     def __init__(self, spec: dict[str, Any], children: Children, robot: Robot) -> None:
-        import lcm
+        from . import lcmbus  # not lcm.LCM: its receiver dies of one malformed datagram (dsmod.lcmbus)
 
         self.dsm = _lcm_types()
         self.spec = spec
         self.ch = {**CHANNELS, **spec.get("channels", {})}
         self.children = children
         self.robot = robot
-        self.lc = lcm.LCM(spec.get("lcm_url") or "")
+        self.lc = lcmbus.LCM(spec.get("lcm_url") or "")
         self.lockstep = bool(spec["lockstep"])
         self.gate = self.lockstep and bool(spec.get("gate", True))
         self.tick_s = float(spec["tick"])
@@ -839,6 +839,8 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             loop.send_control(dsm.sim_control_t.CMD_QUIT)
         if spec.get("log"):
             time.sleep(0.25)  # lcm-logger flushes every 100 ms
+    if loop.lc.dropped:
+        loop.notes.append(f"{loop.lc.dropped} malformed LCM datagrams dropped (dsmod.lcmbus)")
     nan = float("nan")
     iv = np.array(loop.intervals[5:], dtype=float)  # past the start
     period_us = 1e6 * loop.tick_s
