@@ -3,12 +3,20 @@
  * Every check abort()s on violation after printing what broke, so that libFuzzer reports the input as a
  * crash and keeps it (crash-<sha1>). The invariants are the safety contract of dsm_controller.h:
  *   - every status is a known dsm_status (0..DSM_E_WORKSPACE) and one the called function may return;
- *   - θ_cmd is always finite and within [lower + margin, upper − margin] (also the held command);
- *   - a successful tick from a valid measured posture θ* (finite, within the limits with margin) moves
- *     each joint by at most vmax·tick (plus the round-off of θ* + θ̇*);
+ *   - θ_cmd is always finite (also the held command); the initial command is within [lower + margin,
+ *     upper − margin];
+ *   - the step bound, for every measured posture θ* a tick succeeds on (inside the limits or not): each
+ *     joint moves by at most vmax·tick (plus the round-off of θ* ± vmax·tick), and ends no farther outside
+ *     [lower + margin, upper − margin] than max(0, θ*'s distance outside − vmax·tick): inside whenever θ*
+ *     is, moved back towards the limits by vmax·tick when θ* is farther outside, never away from them;
  *   - a successful tick has a finite Eq. 21 solution (dtheta_raw): "any non-finite intermediate" must give
  *     DSM_E_NONFINITE, never a clamped NaN;
- *   - a failed tick holds the last valid command, outputs θ̇* = 0 and does not advance k. */
+ *   - a failed tick holds the last valid command, outputs θ̇* = 0 and does not advance k;
+ *   - a node's acceptance (fz_node_tick, the rule of dsm_state_check as dsm_node applies it): an accepted
+ *     state is within the limits widened by the state tolerance and, unless it follows a timeout, within
+ *     vmax·dt + the jump tolerance of the last accepted one; a clearly plausible one is accepted; so two
+ *     commands answering consecutive accepted states differ by at most 2·vmax·tick + vmax·dt + the jump
+ *     tolerance. */
 #ifndef DSM_FUZZ_COMMON_H
 #define DSM_FUZZ_COMMON_H
 
@@ -49,16 +57,6 @@ static inline void fz_known_status(dsm_status st, const char *what)
 static inline dsm_real fz_lo(const dsm_model *md, int32_t i) { return md->lower[i] + md->limit_margin; }
 static inline dsm_real fz_hi(const dsm_model *md, int32_t i) { return md->upper[i] - md->limit_margin; }
 
-static inline int fz_posture_valid(const dsm_model *md, const dsm_real *th)
-{
-    for (int32_t i = 0; i < md->n; ++i) {
-        if (!isfinite(th[i]) || !(th[i] >= fz_lo(md, i)) || !(th[i] <= fz_hi(md, i))) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
 static inline void fz_check_command(const dsm_model *md, const dsm_real *cmd, const char *what)
 {
     for (int32_t i = 0; i < md->n; ++i) {
@@ -68,6 +66,38 @@ static inline void fz_check_command(const dsm_model *md, const dsm_real *cmd, co
         if (!(cmd[i] >= fz_lo(md, i)) || !(cmd[i] <= fz_hi(md, i))) {
             FZ_FAIL("%s: theta_cmd[%d] = %.17g outside [%.17g, %.17g]", what, (int)i, (double)cmd[i],
                     (double)fz_lo(md, i), (double)fz_hi(md, i));
+        }
+    }
+}
+
+/* How far x is outside [lo, hi] (0 inside), in double. */
+static inline double fz_outside(double x, double lo, double hi) { return x < lo ? lo - x : (x > hi ? x - hi : 0.0); }
+
+/* The step bound for one successful tick (see the top of this file). */
+static inline void fz_check_step(const dsm_model *md, const dsm_real *theta, const dsm_real *cmd,
+                                 const dsm_real *dth)
+{
+    for (int32_t i = 0; i < md->n; ++i) {
+        const double v = (double)(md->vmax[i] * md->tick), t = (double)theta[i], c = (double)cmd[i];
+        const double lo = (double)fz_lo(md, i), hi = (double)fz_hi(md, i);
+        /* θ* ± vmax·tick and θ_cmd − θ* are each rounded once in dsm_real */
+        const double slack = 4.0 * FZ_EPS * (fabs(t) + v);
+        if (!isfinite(c)) {
+            FZ_FAIL("step output: theta_cmd[%d] = %g is not finite", (int)i, c);
+        }
+        const double step = fabs(c - t);
+        if (!(step <= v + slack) || !(fabs((double)dth[i]) <= v + slack)) {
+            FZ_FAIL("joint %d: |theta_cmd - theta*| = %.17g, |dtheta| = %.17g > vmax*tick = %.17g (theta* %.17g)",
+                    (int)i, step, (double)dth[i], v, t);
+        }
+        const double out_t = fz_outside(t, lo, hi), out_c = fz_outside(c, lo, hi);
+        const double allowed = out_t == 0.0 ? 0.0 : (out_t > v ? out_t - v : 0.0) + slack;
+        if (!(out_c <= allowed)) {
+            FZ_FAIL("joint %d: theta_cmd %.17g is %.17g outside [%.17g, %.17g] for theta* %.17g (%.17g outside; "
+                    "at most %.17g allowed)", (int)i, c, out_c, lo, hi, t, out_t, allowed);
+        }
+        if (out_c > 0.0 && (c < lo) != (t < lo)) {
+            FZ_FAIL("joint %d: theta_cmd %.17g outside on the other side of theta* %.17g", (int)i, c, t);
         }
     }
 }
@@ -111,11 +141,14 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
     if (c->last_status != (int32_t)st) {
         FZ_FAIL("last_status %d != returned %d", (int)c->last_status, (int)st);
     }
-    fz_check_command(md, cmd, "step output");
-    fz_check_command(md, c->last_cmd, "last_cmd");
     for (int32_t i = 0; i < n; ++i) {
-        if (cmd[i] != c->theta_cmd[i]) {
-            FZ_FAIL("theta_cmd out %.17g != struct %.17g", (double)cmd[i], (double)c->theta_cmd[i]);
+        if (!isfinite(cmd[i]) || !isfinite(c->last_cmd[i])) {
+            FZ_FAIL("%s tick: joint %d theta_cmd %g, last_cmd %g (must be finite)", dsm_status_name(st), (int)i,
+                    (double)cmd[i], (double)c->last_cmd[i]);
+        }
+        if (cmd[i] != c->theta_cmd[i] || cmd[i] != c->last_cmd[i]) {
+            FZ_FAIL("theta_cmd out %.17g != struct %.17g / last_cmd %.17g", (double)cmd[i],
+                    (double)c->theta_cmd[i], (double)c->last_cmd[i]);
         }
     }
     if (st != DSM_OK) {
@@ -140,29 +173,119 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
     if (skip_nan_clip < 0) {
         skip_nan_clip = fz_known("nan-clip");
     }
-    const int valid = fz_posture_valid(md, theta);
     for (int32_t i = 0; i < n; ++i) {
-        const double vlim = (double)(md->vmax[i] * md->tick);
         if (!isfinite(dth[i]) || (!skip_nan_clip && !isfinite(c->dtheta_raw[i]))) {
             FZ_FAIL("successful tick with a non-finite velocity: joint %d dtheta %g, Eq. 21 solution %g "
                     "(a non-finite intermediate must give DSM_E_NONFINITE)",
                     (int)i, (double)dth[i], (double)c->dtheta_raw[i]);
         }
-        if (valid) {
-            /* θ̇* is θ_cmd − θ*: within vmax·tick up to the round-off of that difference */
-            const double dtol = vlim * (1.0 + 4.0 * FZ_EPS) + 2.0 * FZ_EPS * fabs((double)theta[i]);
-            if (!(fabs((double)dth[i]) <= dtol)) {
-                FZ_FAIL("joint %d: |dtheta| = %.17g > vmax*tick = %.17g", (int)i, (double)dth[i], vlim);
-            }
-            const double step = fabs((double)cmd[i] - (double)theta[i]);
-            const double tol = vlim * (1.0 + 4.0 * FZ_EPS) + 2.0 * FZ_EPS * fabs((double)theta[i]);
-            if (!(step <= tol)) {
-                FZ_FAIL("joint %d: |theta_cmd - theta*| = %.17g > vmax*tick = %.17g (theta* %.17g valid)",
-                        (int)i, step, vlim, (double)theta[i]);
+        if (!isfinite(theta[i])) {
+            FZ_FAIL("successful tick on a non-finite measurement: joint %d = %g", (int)i, (double)theta[i]);
+        }
+    }
+    fz_check_step(md, theta, cmd, dth);
+    return st;
+}
+
+/* A node in front of the controller, as dsm_node runs it: a measured state goes to the tick only when
+ * dsm_state_check accepts it (limits widened by FZ_STATE_TOL; during the run no jump larger than
+ * vmax·dt + FZ_JUMP_TOL since the last accepted state, dt = the ticks since then, at least one); a state
+ * that follows more than FZ_TIMEOUT_TICKS rejected ones is a resync (no jump check), as after the node's
+ * timeout. The published command is the last successful tick's. */
+#define FZ_STATE_TOL 0.1
+#define FZ_JUMP_TOL 0.2
+#define FZ_TIMEOUT_TICKS 10
+
+typedef struct fz_node {
+    int have_ref;                /* a state was accepted */
+    int ticks;                   /* ticks since it was */
+    int pub_answers_ref;         /* pub is the command of a successful tick on ref */
+    dsm_real ref[DSM_MAX_JOINTS];
+    dsm_real pub[DSM_MAX_JOINTS];
+} fz_node;
+
+/* Whether a node accepts theta: dsm_state_check, checked against an independent computation in double
+ * (a clearly implausible state must be rejected, a clearly plausible one accepted). */
+static inline int fz_node_accepts(const dsm_model *md, fz_node *nd, const dsm_real *theta, double *dt_out)
+{
+    const int resync = nd->have_ref && nd->ticks > FZ_TIMEOUT_TICKS;
+    const int jump_check = nd->have_ref && !resync;
+    const double dt = (double)md->tick * (double)(nd->ticks < 1 ? 1 : nd->ticks);
+    *dt_out = dt;
+    const dsm_status st = dsm_state_check(md, theta, jump_check ? nd->ref : NULL, (dsm_real)dt,
+                                          (dsm_real)FZ_STATE_TOL, (dsm_real)FZ_JUMP_TOL);
+    fz_known_status(st, "dsm_state_check");
+    if (st != DSM_OK && st != DSM_E_ARG && st != DSM_E_NONFINITE) {
+        FZ_FAIL("dsm_state_check returned %s (%d)", dsm_status_name(st), (int)st);
+    }
+    /* the oracle: the margin by which theta is inside every bound (negative: outside), relative */
+    int finite = 1;
+    double worst = INFINITY;
+    for (int32_t i = 0; i < md->n; ++i) {
+        const double t = (double)theta[i];
+        if (!isfinite(t)) {
+            finite = 0;
+            continue;
+        }
+        const double lo = (double)md->lower[i] - FZ_STATE_TOL, hi = (double)md->upper[i] + FZ_STATE_TOL;
+        double in = fmin(t - lo, hi - t) / (1.0 + fabs(lo) + fabs(hi) + fabs(t));
+        if (jump_check) {
+            const double allowed = (double)md->vmax[i] * dt + FZ_JUMP_TOL;
+            const double r = (double)nd->ref[i];
+            const double j = (allowed - fabs(t - r)) / (1.0 + allowed + fabs(t) + fabs(r));
+            in = fmin(in, j);
+        }
+        worst = fmin(worst, in);
+    }
+    const double fuzz = 64.0 * FZ_EPS;
+    if (!finite && st != DSM_E_NONFINITE) {
+        FZ_FAIL("dsm_state_check on a non-finite state returned %s", dsm_status_name(st));
+    }
+    if (finite && worst > fuzz && st != DSM_OK) {
+        FZ_FAIL("dsm_state_check rejected a plausible state (%s; margin %g)", dsm_status_name(st), worst);
+    }
+    if (finite && worst < -fuzz && st == DSM_OK) {
+        FZ_FAIL("dsm_state_check accepted an implausible state (margin %g)", worst);
+    }
+    if (resync && st == DSM_OK) {
+        nd->pub_answers_ref = 0; /* after a timeout the node may start again from wherever the arm is */
+    }
+    return st == DSM_OK;
+}
+
+/* One measured state through the node: if accepted, one checked tick (fz_step) and the bound between the
+ * commands of consecutive accepted states; if rejected, time passes and nothing is commanded. Returns 1
+ * when a new command was published (the plant may follow it), 0 after a failed tick (the node holds), -1
+ * when the state was rejected (the controller was not called). */
+static inline int fz_node_tick(dsm_controller *c, fz_node *nd, const dsm_real *theta)
+{
+    const dsm_model *md = c->model;
+    double dt = 0.0;
+    if (!fz_node_accepts(md, nd, theta, &dt)) {
+        nd->ticks++;
+        return -1;
+    }
+    const dsm_status st = fz_step(c, theta);
+    if (st == DSM_OK && nd->pub_answers_ref) {
+        for (int32_t i = 0; i < md->n; ++i) {
+            const double v = (double)(md->vmax[i] * md->tick);
+            const double bound = 2.0 * v + (double)md->vmax[i] * dt + FZ_JUMP_TOL;
+            const double change = fabs((double)c->theta_cmd[i] - (double)nd->pub[i]);
+            const double slack = 16.0 * FZ_EPS * (fabs((double)nd->pub[i]) + bound);
+            if (!(change <= bound + slack)) {
+                FZ_FAIL("joint %d: the command changed by %.17g between consecutive accepted states "
+                        "(at most %.17g)", (int)i, change, bound);
             }
         }
     }
-    return st;
+    memcpy(nd->ref, theta, sizeof(dsm_real) * (size_t)md->n);
+    nd->have_ref = 1;
+    nd->ticks = 1;
+    nd->pub_answers_ref = st == DSM_OK;
+    if (st == DSM_OK) {
+        memcpy(nd->pub, c->theta_cmd, sizeof(dsm_real) * (size_t)md->n);
+    }
+    return st == DSM_OK ? 1 : 0;
 }
 
 /* dsm_controller_set_goal with its contract checked: a non-finite goal changes nothing; an applied goal

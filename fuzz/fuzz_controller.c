@@ -2,8 +2,10 @@
  * demonstrations trained and exported by `dsmod export`, embedded at build time: fz_models_*.c), driven by
  * fuzzed measurements (ideal plant plus perturbations, NaN, ±inf, huge, raw bit patterns, exact and
  * just-outside limits) and fuzzed goals (task, joint, both, none; reachable postures, raw and non-finite
- * values), with resets and bursts of ideal ticks past T. Every tick and goal is checked against the
- * invariants of fuzz_common.h; a violation abort()s.
+ * values), with resets and bursts of ideal ticks past T. Every measurement also goes through a model of
+ * the node's acceptance (fz_node_tick: limits widened by a tolerance, no jumps): the plant follows the
+ * commands the node would publish. Every tick and goal is checked against the invariants of
+ * fuzz_common.h; a violation abort()s.
  *
  * Input: byte 0 picks the model, byte 1 the configuration (modulation override, gamma0), then a stream of
  * operations, each an opcode byte followed by its operands (reads past the end give 0). */
@@ -111,6 +113,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     dsm_real theta[DSM_MAX_JOINTS], meas[DSM_MAX_JOINTS], gx[DSM_MAX_TASK], gt[DSM_MAX_JOINTS];
     dsm_real post[DSM_MAX_JOINTS];
     memcpy(theta, c.last_cmd, sizeof theta); /* the plant starts at the initial command */
+    fz_node node;
+    memset(&node, 0, sizeof node);
     int ticks = 0;
     while (r.i < r.n && ticks < FZ_MAX_TICKS) {
         const uint8_t op = rd8(&r);
@@ -119,19 +123,23 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             for (int32_t i = 0; i < n; ++i) {
                 meas[i] = rd_value(&r, theta[i], fz_lo(&md, i), fz_hi(&md, i));
             }
-            st = fz_step(&c, meas);
             ++ticks;
-            /* the plant follows the command when the measurement was a valid posture (else: a sensor
-             * glitch, the plant stays where it was) */
-            if (st == DSM_OK && fz_posture_valid(&md, meas)) {
+            const int out = fz_node_tick(&c, &node, meas);
+            if (out == 1) {
+                /* the node published the command: the plant goes there (a plant measured outside the
+                 * limits comes back at vmax) */
                 memcpy(theta, c.theta_cmd, sizeof theta);
+            } else if (out < 0) {
+                /* not accepted: the bare controller gets it all the same (its own error contract, and the
+                 * step bound for any finite measurement); the node model publishes nothing */
+                (void)fz_step(&c, meas);
             }
             break;
         }
         case 4: { /* a burst of ideal-plant ticks (gets k past T) */
             const int burst = 1 + 2 * (int)rd8(&r);
             for (int b = 0; b < burst && ticks < FZ_MAX_TICKS; ++b, ++ticks) {
-                if (fz_step(&c, theta) == DSM_OK) {
+                if (fz_node_tick(&c, &node, theta) == 1) {
                     memcpy(theta, c.theta_cmd, sizeof theta);
                 }
             }

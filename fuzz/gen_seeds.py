@@ -31,6 +31,7 @@ MODELS: dict[str, tuple[str | None, list[str], list[str]]] = {
     "bimanual_random": (None, [], []),
 }
 REALS = ("f64", "f32")
+JOINTS = {"hoap2": 5, "hoap2_accel_moment": 5, "seed1d": 1, "shape_s_accel": 2, "bimanual_random": 9}
 
 
 def _run(args: list[str]) -> None:
@@ -135,6 +136,27 @@ def make_corpus(blobs: dict[str, dict[str, bytes]]) -> None:
         ctrl.joinpath(f"goals_{i}").write_bytes(bytes([i, 1]) + goals)
         limits = bytes([0] + [14] * 9) + bytes([1] + [30] * 9) + bytes([2] + [15, 5] * 9) + bytes([3] + [31, 5] * 9)
         ctrl.joinpath(f"limits_{i}").write_bytes(bytes([i, 2 | (8 << 2)]) + limits + bytes([4, 100]))
+        for name, data in controller_seeds(i, JOINTS[list(MODELS)[i]]).items():
+            ctrl.joinpath(name).write_bytes(data)
+
+
+def controller_seeds(i: int, n: int) -> dict[str, bytes]:
+    """Controller seeds for model i with n joints: postures measured outside the limits, jumping states."""
+    def tick(*joints: tuple[int, int]) -> bytes:  # (tag, operand) per joint, the rest unperturbed
+        js = list(joints) + [(0, 0)] * (n - len(joints))
+        return bytes([0] + [b for j in js[:n] for b in j])
+
+    ideal = tick()
+    # joint 0 measured 0.1 rad below its limit (shrunk by the margin; tag 15: lo - (99 + 1)·1e-3), the plant
+    # then follows the commands back; the last joint 0.1 rad above (tag 31); then joint 0 0.2 rad below
+    # (beyond the node's tolerance: the bare controller only)
+    last_above = tick(*([(0, 0)] * (n - 1) + [(31, 99)]))
+    outside = (tick((15, 99)) + ideal * 3 + last_above + ideal * 3 + tick((15, 199)) + bytes([4, 20]))
+    # joint 0 jumps by +1 rad for one tick (tag 0: s·0.01 rad), then the last joint by -1 rad for 12 ticks
+    # (past the node's timeout: accepted again after it)
+    jump_last = tick(*([(0, 0)] * (n - 1) + [(0, 156)]))
+    jump = ideal * 2 + tick((0, 100)) + ideal * 2 + jump_last * 12 + bytes([4, 20])
+    return {f"outside_{i}": bytes([i, 0]) + outside, f"jump_{i}": bytes([i, 0]) + jump}
 
 
 def main(argv: list[str]) -> int:

@@ -9,7 +9,11 @@
  * rejected_goals). A joint state: joint count = the model's n, finite values, every position within the
  * joint limits widened by --state-tolerance (0.1 rad) and every speed within 10 vmax (a huge but finite
  * reading such as 1e300 is as wrong as a NaN: accepted, it would drive the command to a joint limit in one
- * tick), utime going forward. A goal: the model's counts, finite values, every end-effector target within
+ * tick), utime going forward, and during a movement no joint farther from the last accepted state than
+ * vmax·dt + --jump-tolerance (0.2 rad; dsm_state_check): a state that jumps is a glitch or a forgery, not
+ * the arm. It is not answered: the node keeps publishing its last command (real time) or waits (lockstep);
+ * a jump that persists ends in the state timeout, and after a timeout the next valid state is accepted
+ * wherever it is. A goal: the model's counts, finite values, every end-effector target within
  * twice the robot's longest chain of the base (farther is a unit or frame error, not a goal), a joint target
  * within the joint limits; a sane goal the arm cannot reach is applied (the nearest reachable posture,
  * last_status DSM_E_WORKSPACE), as the runtime's contract says. Tested by tests/test_faults.py. An exact repeat of the newest state (same utime, same positions: a
@@ -18,14 +22,18 @@
  * timeout the next valid state is accepted whatever its utime (the source may have restarted). Nothing is commanded before a valid joint state AND a goal with start = 1
  * have arrived; the controller is then reset and the first command is computed from the measured state.
  * When joint state goes missing for longer than --timeout-ms the node holds (publishes the last valid
- * command, state HOLDING) and resumes when joint state comes back. A command that is not finite or not
- * within the joint limits is never published: the last valid one is published instead.
+ * command, state HOLDING) and resumes when joint state comes back. Every command is within vmax·tick of the
+ * state it answers and within the joint limits shrunk by the margin, except that a joint measured farther
+ * than vmax·tick outside them is commanded back towards them by vmax·tick per tick (the step bound of
+ * dsm_controller.h); a command that breaks this is never published: the last valid one is published
+ * instead.
  *
  * Threads (real-time mode): one receives LCM messages into a latest-only inbox under a mutex; the main
  * thread sleeps to each absolute deadline and runs the tick. Lockstep mode runs everything in one thread. */
 #define _POSIX_C_SOURCE 200809L
 
 #include <errno.h>
+#include <float.h>
 #include <getopt.h>
 #include <math.h>
 #include <pthread.h>
@@ -59,6 +67,8 @@ typedef struct node_options {
     int modulation;     /* -1 = the blob's; 0 velocity, 1 acceleration */
     long max_ticks;     /* 0 = unlimited: controller steps after start */
     double state_tol;   /* rad: a measured joint farther than this outside its limits is rejected */
+    double jump_tol;    /* rad: during a movement, a joint that moved farther than vmax·dt + this since the
+                         * last accepted state is rejected */
     int lockstep;
     int quiet;
 } node_options;
@@ -76,6 +86,8 @@ static void usage(FILE *f) {
           "  --modulation M         velocity | acceleration (default: the blob's)\n"
           "  --max-ticks N          exit after N controller ticks (default: run until SIGINT/SIGTERM)\n"
           "  --state-tolerance R    reject joint states more than R rad outside the joint limits (default 0.1)\n"
+          "  --jump-tolerance R     during a movement, reject joint states that moved more than vmax*dt + R rad\n"
+          "                         since the last accepted one (default 0.2)\n"
           "  --lockstep             one command per received joint state, no timer\n"
           "  --quiet                no messages on stderr except errors\n",
           f);
@@ -92,7 +104,7 @@ static int parse_double(const char *s, double *out) {
 
 static int parse_options(int argc, char **argv, node_options *o) {
     enum { O_BLOB = 1, O_URL, O_CST, O_CGO, O_CCM, O_CSS, O_PER, O_TMO, O_GAM, O_MOD, O_MAX, O_LCK, O_QUI, O_HLP,
-           O_TOL };
+           O_TOL, O_JMP };
     static const struct option longopts[] = {
         {"blob", required_argument, NULL, O_BLOB},          {"lcm-url", required_argument, NULL, O_URL},
         {"channel-state", required_argument, NULL, O_CST},  {"channel-goal", required_argument, NULL, O_CGO},
@@ -101,12 +113,12 @@ static int parse_options(int argc, char **argv, node_options *o) {
         {"gamma0", required_argument, NULL, O_GAM},         {"modulation", required_argument, NULL, O_MOD},
         {"max-ticks", required_argument, NULL, O_MAX},      {"lockstep", no_argument, NULL, O_LCK},
         {"quiet", no_argument, NULL, O_QUI},                {"help", no_argument, NULL, O_HLP},
-        {"state-tolerance", required_argument, NULL, O_TOL},
+        {"state-tolerance", required_argument, NULL, O_TOL}, {"jump-tolerance", required_argument, NULL, O_JMP},
         {NULL, 0, NULL, 0}};
     *o = (node_options){.blob_path = NULL, .lcm_url = NULL, .ch_state = "DSM_JOINT_STATE",
                         .ch_goal = "DSM_GOAL", .ch_command = "DSM_JOINT_COMMAND",
                         .ch_status = "DSM_CONTROLLER_STATUS", .period_ms = 0.0, .timeout_ms = 100.0,
-                        .gamma0 = -1.0, .modulation = -1, .max_ticks = 0, .state_tol = 0.1, .lockstep = 0,
+                        .gamma0 = -1.0, .modulation = -1, .max_ticks = 0, .state_tol = 0.1, .jump_tol = 0.2, .lockstep = 0,
                         .quiet = 0};
     int c;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
@@ -159,6 +171,12 @@ static int parse_options(int argc, char **argv, node_options *o) {
         case O_TOL:
             if (parse_double(optarg, &o->state_tol) != 0 || o->state_tol < 0.0) {
                 fprintf(stderr, "dsm_node: --state-tolerance must be a number >= 0, got '%s'\n", optarg);
+                return -1;
+            }
+            break;
+        case O_JMP:
+            if (parse_double(optarg, &o->jump_tol) != 0 || o->jump_tol < 0.0) {
+                fprintf(stderr, "dsm_node: --jump-tolerance must be a number >= 0, got '%s'\n", optarg);
                 return -1;
             }
             break;
@@ -225,21 +243,30 @@ static void install_signals(void) {
 typedef struct inbox {
     pthread_mutex_t mutex;
     int32_t n, m;              /* the model's sizes, for validation */
-    /* plausibility bounds, from the model: a joint within [lo, hi] (the limits widened by the state
-     * tolerance), a speed at most vbound (10 vmax), a goal position within xbound of the base (twice the
-     * longest chain: anything farther is no goal for this robot but a unit or frame error) */
-    double lo[DSM_MAX_JOINTS], hi[DSM_MAX_JOINTS], vbound[DSM_MAX_JOINTS];
+    const dsm_model *model;    /* positions: dsm_state_check (limits widened by state_tol, jumps) */
+    double state_tol, jump_tol;
+    double min_dt_s;           /* one tick (the longer of the blob's tick and the period): the least time a
+                                * state is allowed to have moved for */
+    /* plausibility bounds, from the model: a speed at most vbound (10 vmax), a goal position within xbound
+     * of the base (twice the longest chain: anything farther is no goal for this robot but a unit or frame
+     * error) */
+    double vbound[DSM_MAX_JOINTS];
     double glo[DSM_MAX_JOINTS], ghi[DSM_MAX_JOINTS]; /* joint goals: within the limits */
     double xbound;
     /* joint state */
     int have_state;            /* a valid state was ever accepted */
     uint64_t state_seq;        /* incremented per accepted state */
     int64_t state_utime;       /* utime of the newest accepted state */
-    int64_t state_rx_ns;       /* monotonic time it arrived */
+    int64_t state_rx_ns;       /* monotonic time it (or an exact repeat of it) last arrived */
+    int64_t accepted_rx_ns;    /* monotonic time the newest accepted state first arrived */
     double position[DSM_MAX_JOINTS];
     int resync;                /* accept the next state whatever its utime (source restarted) */
     int strict;                /* a movement runs: a same-utime state must be an exact repeat */
     int32_t rejected_states;
+    /* the newest state rejected only for jumping (taken as the posture after a timeout) */
+    int jump_pending;
+    int64_t jump_utime;
+    double jump_position[DSM_MAX_JOINTS];
     /* goal */
     int goal_pending;
     int goal_start;            /* a pending goal asked for a (re)start */
@@ -254,12 +281,21 @@ static int all_finite(const double *v, int count) {
     return 1;
 }
 
-/* 1 if every v[i] is finite and within [lo[i], hi[i]] */
+/* 1 if every v[i] is finite and within [lo[i], hi[i]] (joint goals) */
 static int all_within(const double *v, const double *lo, const double *hi, int count) {
     for (int i = 0; i < count; ++i) {
         if (!isfinite(v[i]) || v[i] < lo[i] || v[i] > hi[i]) return 0;
     }
     return 1;
+}
+
+/* A received double as dsm_real: a value outside the dsm_real range (a float build) becomes NaN, which every
+ * check rejects, instead of an out-of-range conversion. */
+static dsm_real to_real(double v) {
+#ifdef DSM_REAL_FLOAT
+    if (!(fabs(v) <= (double)FLT_MAX)) return (dsm_real)NAN;
+#endif
+    return (dsm_real)v;
 }
 
 static int speeds_plausible(const double *v, const double *bound, int count) {
@@ -275,10 +311,12 @@ static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_
     inbox *ib = (inbox *)user;
     int64_t now = mono_ns();
     pthread_mutex_lock(&ib->mutex);
-    /* the joint count, finite values, positions within the limits (widened by the tolerance) and
-     * plausible speeds: a huge but finite reading (1e300) is as wrong as a NaN */
-    int ok = msg->num_joints == ib->n && all_within(msg->position, ib->lo, ib->hi, ib->n) &&
-             speeds_plausible(msg->velocity, ib->vbound, ib->n);
+    /* the joint count, plausible speeds (a huge but finite reading, 1e300, is as wrong as a NaN) and
+     * positions finite and within the limits widened by the state tolerance */
+    dsm_real th[DSM_MAX_JOINTS];
+    for (int32_t i = 0; i < ib->n && i < DSM_MAX_JOINTS; ++i) th[i] = to_real(msg->position[i]);
+    int ok = msg->num_joints == ib->n && speeds_plausible(msg->velocity, ib->vbound, ib->n) &&
+             dsm_state_check(ib->model, th, NULL, 0, (dsm_real)ib->state_tol, 0) == DSM_OK;
     if (ok && ib->have_state && !ib->resync && msg->utime <= ib->state_utime) {
         if (msg->utime < ib->state_utime) {
             ok = 0; /* time going back */
@@ -294,15 +332,48 @@ static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_
         /* else: before a movement, a state re-published with the same time after a scene reset
          * replaces the previous one */
     }
+    /* During a movement, no joint farther from the last accepted state than vmax·dt + the jump tolerance.
+     * dt is the time between the two states by their utimes, but never more than the node saw pass between
+     * their arrivals (a forged utime does not widen the bound) and never less than one tick (a state may
+     * always have moved one tick's worth). Not before a movement (nothing is commanded; a scene reset may
+     * move the arm) nor after a timeout (resync: the source may have restarted). A state rejected only for
+     * its jump is kept aside: if no acceptable state comes for the timeout, the node takes it as the arm's
+     * posture (node_tick), so a real push beyond the tolerance costs a hold, not a dead loop. Its exact
+     * repeats are neither counted again nor proof of life. */
+    if (ok && ib->have_state && ib->strict && !ib->resync) {
+        const double du = 1e-6 * (double)(msg->utime - ib->state_utime);
+        const double drx = 1e-9 * (double)(now - ib->accepted_rx_ns);
+        double dt = du < drx ? du : drx;
+        if (dt < ib->min_dt_s) dt = ib->min_dt_s;
+        dsm_real ref[DSM_MAX_JOINTS];
+        for (int32_t i = 0; i < ib->n; ++i) ref[i] = (dsm_real)ib->position[i];
+        if (dsm_state_check(ib->model, th, ref, (dsm_real)dt, (dsm_real)ib->state_tol, (dsm_real)ib->jump_tol) !=
+            DSM_OK) {
+            const int repeat = ib->jump_pending && msg->utime == ib->jump_utime &&
+                               memcmp(msg->position, ib->jump_position, sizeof(double) * (size_t)ib->n) == 0;
+            if (!repeat) {
+                ib->rejected_states++;
+                if (!ib->jump_pending || msg->utime > ib->jump_utime) {
+                    ib->jump_pending = 1;
+                    ib->jump_utime = msg->utime;
+                    memcpy(ib->jump_position, msg->position, sizeof(double) * (size_t)ib->n);
+                }
+            }
+            pthread_mutex_unlock(&ib->mutex);
+            return;
+        }
+    }
     if (!ok) {
         ib->rejected_states++;
     } else {
         memcpy(ib->position, msg->position, sizeof(double) * (size_t)ib->n);
         ib->state_utime = msg->utime;
         ib->state_rx_ns = now;
+        ib->accepted_rx_ns = now;
         ib->state_seq++;
         ib->have_state = 1;
         ib->resync = 0;
+        ib->jump_pending = 0;
     }
     pthread_mutex_unlock(&ib->mutex);
 }
@@ -346,7 +417,7 @@ typedef struct node {
     int32_t last_status;
     int32_t timeouts, deadline_misses;
     double max_abs_error;
-    double last_cmd[DSM_MAX_JOINTS];    /* last valid command: finite and within the limits */
+    double last_cmd[DSM_MAX_JOINTS];    /* last valid command: finite, safe for the state it answered */
     double last_vel[DSM_MAX_JOINTS];    /* rad/s of that command */
     long steps;                         /* controller steps since the first start */
     int64_t last_hold_pub_ns;           /* lockstep: when the hold command was last published */
@@ -406,11 +477,22 @@ static void publish_command(node *nd, int64_t state_utime) {
     dsm_joint_command_t_publish(nd->lcm, nd->opt.ch_command, &cmd);
 }
 
-/* 1 if cmd is finite and within [lower + margin, upper - margin] (the controller's own clamp). */
-static int command_safe(const dsm_model *m, const dsm_real *cmd) {
+/* 1 if cmd answers the measured posture th safely (the step bound of dsm_controller.h, checked here again
+ * in double): every joint finite, within vmax·tick of th (up to the round-off of th ± vmax·tick), and no
+ * farther outside [lower + margin, upper - margin] than max(0, th's distance outside - vmax·tick) (inside
+ * whenever th is; a joint measured outside moves back towards the limits). */
+static int command_safe(const dsm_model *m, const dsm_real *th, const dsm_real *cmd) {
+    const double eps = sizeof(dsm_real) == sizeof(float) ? (double)FLT_EPSILON : DBL_EPSILON;
     for (int32_t i = 0; i < m->n; ++i) {
-        dsm_real lo = m->lower[i] + m->limit_margin, hi = m->upper[i] - m->limit_margin;
-        if (!isfinite(cmd[i]) || cmd[i] < lo || cmd[i] > hi) return 0;
+        const double lo = (double)(m->lower[i] + m->limit_margin), hi = (double)(m->upper[i] - m->limit_margin);
+        const double v = (double)(m->vmax[i] * m->tick), t = (double)th[i], c = (double)cmd[i];
+        const double slack = 2.0 * eps * (fabs(t) + v);
+        if (!isfinite(c) || fabs(c - t) > v + slack) return 0;
+        const double out_t = t < lo ? lo - t : (t > hi ? t - hi : 0.0);
+        const double out_c = c < lo ? lo - c : (c > hi ? c - hi : 0.0);
+        const double allowed = out_t > v ? out_t - v + slack : 0.0;
+        if (out_c > allowed) return 0;
+        if (out_c > 0.0 && (c < lo) != (t < lo)) return 0; /* never across to the other side */
     }
     return 1;
 }
@@ -474,9 +556,11 @@ static int node_tick(node *nd, int64_t now) {
             dsm_controller_reset(&nd->ctrl);
             apply_goal(nd, &goal);
             if (nd->last_status == DSM_OK || nd->last_status == DSM_E_WORKSPACE) {
+                /* the hold command until the first tick succeeds: the measured posture, or (outside the
+                 * limits) one safety step back towards them */
                 dsm_real th[DSM_MAX_JOINTS], cl[DSM_MAX_JOINTS];
                 for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)pos[i];
-                dsm_clamp_joints(&nd->model, th, cl);
+                dsm_safety_step(&nd->model, th, NULL, cl);
                 for (int32_t i = 0; i < n; ++i) {
                     nd->last_cmd[i] = (double)cl[i];
                     nd->last_vel[i] = 0.0;
@@ -517,6 +601,16 @@ static int node_tick(node *nd, int64_t now) {
             nd->timeouts++;
             pthread_mutex_lock(&ib->mutex);
             ib->resync = 1; /* the source may come back with a restarted clock */
+            if (ib->jump_pending && ib->jump_utime > ib->state_utime) {
+                /* a jump that stood for the whole timeout is the arm's posture: answered next tick (a
+                 * lockstep server waits for that answer; it republishes nothing new) */
+                memcpy(ib->position, ib->jump_position, sizeof ib->position);
+                ib->state_utime = ib->jump_utime;
+                ib->state_rx_ns = now;
+                ib->accepted_rx_ns = now;
+                ib->state_seq++;
+            }
+            ib->jump_pending = 0;
             pthread_mutex_unlock(&ib->mutex);
             for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
             if (!nd->opt.quiet) fprintf(stderr, "dsm_node: joint state missing: HOLDING\n");
@@ -549,7 +643,7 @@ static int node_tick(node *nd, int64_t now) {
     nd->stepped_seq = seq;
     nd->answered_utime = utime;
     nd->steps++;
-    if (st == DSM_OK && command_safe(&nd->model, cmd)) {
+    if (st == DSM_OK && command_safe(&nd->model, th, cmd)) {
         double tick_s = (double)nd->model.tick;
         for (int32_t i = 0; i < n; ++i) {
             nd->last_cmd[i] = (double)cmd[i];
@@ -647,13 +741,16 @@ int main(int argc, char **argv) {
     pthread_mutex_init(&nd.ib.mutex, NULL);
     nd.ib.n = nd.model.n;
     nd.ib.m = nd.model.m;
+    nd.ib.model = &nd.model;
+    nd.ib.state_tol = nd.opt.state_tol;
+    nd.ib.jump_tol = nd.opt.jump_tol;
+    nd.ib.min_dt_s = 1e-9 * (double)nd.period_ns;
+    if ((double)nd.model.tick > nd.ib.min_dt_s) nd.ib.min_dt_s = (double)nd.model.tick;
     {
         double chain = 0.0, tip = 0.0;
         for (int32_t i = 0; i < nd.model.n; ++i) {
             const dsm_real *t = nd.model.trans[i];
             chain += sqrt((double)(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]));
-            nd.ib.lo[i] = (double)nd.model.lower[i] - nd.opt.state_tol;
-            nd.ib.hi[i] = (double)nd.model.upper[i] + nd.opt.state_tol;
             nd.ib.glo[i] = (double)nd.model.lower[i];
             nd.ib.ghi[i] = (double)nd.model.upper[i];
             nd.ib.vbound[i] = 10.0 * (double)nd.model.vmax[i];

@@ -696,7 +696,10 @@ class _Loop:
         while time.monotonic() < t_end:  # keep listening: the node holds meanwhile
             self.lc.handle_timeout(20)
         self.notes.append(f"joint server killed at tick {kill_tick}, restarted {self.restart_gap:g} s later")
-        self.children.start("hoap2_sim", self.spec["sim_argv"])
+        argv = list(self.spec["sim_argv"])
+        if posture is not None:  # it comes up where the arm is (a posture that jumps is no joint state)
+            argv += ["--start-posture", ",".join(f"{v:.17g}" for v in posture)]
+        self.children.start("hoap2_sim", argv)
         n_before = self.state_msgs
         self.wait_for(lambda: self.state_msgs > n_before, BOOT_TIMEOUT_S, "restarted joint server",
                       ["hoap2_sim"])
