@@ -120,6 +120,15 @@ def make_corpus(blobs: dict[str, dict[str, bytes]]) -> None:
         nan[off:off + (8 if real == "f64" else 4)] = (struct.pack("<d", float("nan")) if real == "f64"
                                                       else struct.pack("<f", float("nan")))
         (loader / f"nan_tick_{real}").write_bytes(_fix_crc(nan))
+        # the bounds of a movement (dsm_model.h): T past DSM_BLOB_MAX_T, the tick out of range or infinite
+        for name, t_steps in (("T_int32_max", 2**31 - 1), ("T_over_max", 1_000_001)):
+            b = bytearray(blob)
+            struct.pack_into("<I", b, 28, t_steps)
+            (loader / f"{name}_{real}").write_bytes(_fix_crc(b))
+        for name, tick in (("tick_inf", float("inf")), ("tick_under_min", 5e-5)):
+            b = bytearray(blob)
+            struct.pack_into("<d" if real == "f64" else "<f", b, off, tick)
+            (loader / f"{name}_{real}").write_bytes(_fix_crc(b))
     (loader / "empty").write_bytes(b"")
     (loader / "magic_only").write_bytes(b"DSMB")
     # controller: [model, config, ops...]; ops: 0-3 tick (a tag byte + operand per joint), 4 burst,

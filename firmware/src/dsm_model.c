@@ -171,7 +171,7 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
         return DSM_E_CRC;
     }
     /* header fields whose rule is DSM_E_FORMAT */
-    if ((flags & ~(DSM_FLAG_ACCELERATION | DSM_FLAG_MOMENT)) != 0u || uT < 1u || uT > (uint32_t)INT32_MAX ||
+    if ((flags & ~(DSM_FLAG_ACCELERATION | DSM_FLAG_MOMENT)) != 0u || uT < 1u || uT > DSM_BLOB_MAX_T ||
         uik > DSM_BLOB_MAX_IK_ITERS) {
         return DSM_E_FORMAT;
     }
@@ -221,7 +221,8 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
     model->ik_mu = sc[5];
     model->ik_damping = sc[6];
     model->limit_margin = sc[7];
-    if (!(model->tick > 0) || !(model->alpha > 0) || !(model->beta > 0) || !(model->t_ref > 0) ||
+    if (!(model->tick >= (dsm_real)DSM_BLOB_MIN_TICK) || !(model->tick <= (dsm_real)DSM_BLOB_MAX_TICK) ||
+        !(model->alpha > 0) || !(model->beta > 0) || !(model->t_ref > 0) ||
         !(model->gamma0 >= 0) || !(model->ik_mu >= 0) || !(model->ik_damping > 0) ||
         !(model->limit_margin >= 0)) {
         return DSM_E_FORMAT;

@@ -7,7 +7,7 @@ The function receives the argparse sub-parsers object, adds its parser and sets 
 that does not exist yet is skipped silently, one that fails to import is skipped with a warning.
 
 Errors (ValueError, OSError, BlobError) are printed as ``dsmod: error: <one line>`` and exit with status 2,
-without a traceback; ``dsmod info`` on a corrupt blob prints the reason and exits with 1.
+without a traceback; ``dsmod info`` on a corrupt blob or model file prints the reason and exits with 1.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import argparse
 import importlib
 import sys
 import warnings
+import zipfile
 from collections.abc import Sequence
 from importlib.util import resolve_name
 from pathlib import Path
@@ -69,8 +70,10 @@ def _k_range(text: str) -> tuple[int, int]:
 # ---- train -------------------------------------------------------------------------------------------
 def _cmd_train(args: argparse.Namespace) -> int:
     from .demos import load_demos
-    from .train import train
+    from .train import check_limits, train
 
+    check_limits(n_components=args.K, k_range=None if args.K is not None else args.k_range, n_steps=args.steps,
+                 tick=args.tick)  # before reading anything
     demos = load_demos(args.demos, channel=args.channel)
     progress = None if args.quiet else (lambda msg: print(f"[train] {msg}", file=sys.stderr, flush=True))
     model = train(
@@ -171,11 +174,20 @@ def _cmd_info(args: argparse.Namespace) -> int:
         return 0
     if head[:2] == b"PK":
         try:
-            model = Model.load(path)
-        except ValueError:
+            with zipfile.ZipFile(path) as zf:
+                is_model = "meta.npy" in zf.namelist()
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+            _err(f"error: {path}: not a readable .npz archive (truncated or corrupt: {_one_line(exc)})")
+            return 1
+        if not is_model:
             demos = load_demos(path)  # an .npz of demonstrations
             print(f"{len(demos)} demonstration(s) in {path}: n={demos[0].n}, m={demos[0].m}")
             return 0
+        try:
+            model = Model.load(path)
+        except ValueError as exc:  # a corrupt model: the reason, as for a corrupt blob
+            _err(f"error: {_one_line(exc)}")
+            return 1
         print(model.describe())
         return 0
     try:

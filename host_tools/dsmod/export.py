@@ -36,7 +36,9 @@ from .controller import (
     DEFAULT_IK_MU,
     DEFAULT_T_REF,
 )
-from .model import MODULATIONS, Model
+from .gmr import gmr_tables
+from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_IK_ITERS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
+from .model import MODULATIONS, Model, ModelError
 
 __all__ = [
     "Blob",
@@ -58,11 +60,9 @@ __all__ = [
 MAGIC = b"DSMB"
 VERSION = 1
 HEADER_SIZE = 64
-MAX_IK_ITERS = 1000
 FLAG_ACCELERATION = 0x1
 FLAG_MOMENT = 0x2
 UNBOUNDED = 1e30  # limits and velocity limit of robotless (joint-only) models
-MAX_COMPONENTS, MAX_JOINTS, MAX_EFFECTORS = 16, 16, 2  # firmware/include/dsm/dsm_types.h defaults
 
 STATUS_CODES = {
     "DSM_OK": 0, "DSM_E_ARG": 1, "DSM_E_MAGIC": 2, "DSM_E_VERSION": 3, "DSM_E_REAL": 4, "DSM_E_SIZE": 5,
@@ -191,11 +191,18 @@ def to_blob(
     ik_damping: float = DEFAULT_IK_DAMPING,
     modulation: str | None = None,
     variance: str | None = None,
+    check: bool = True,
 ) -> bytes:
     """The blob of ``model`` (modulation / variance default to the model's). Raises ValueError (BlobError
     with the loader's code) if the model cannot be represented, e.g. K over DSM_MAX_COMPONENTS, or a value
-    that turns to 0 or inf in float."""
+    that turns to 0 or inf in float: the model is validated first (``Model.validate``), the blob is parsed
+    after. ``check=False`` writes the bytes whatever the model holds, unchecked (for tests of the loaders)."""
     rsize = _real_arg(real)
+    if check:
+        try:
+            model.validate()
+        except ModelError as exc:
+            raise BlobError(exc.code, exc.message) from None
     modulation = model.modulation if modulation is None else modulation
     variance = model.variance if variance is None else variance
     if modulation not in MODULATIONS:
@@ -206,7 +213,7 @@ def to_blob(
     if m % 3:
         raise ValueError(f"task dimension m={m} is not 3 per end-effector")
     e = m // 3
-    if not (1 <= k <= MAX_COMPONENTS and 1 <= n <= MAX_JOINTS and 0 <= e <= MAX_EFFECTORS):
+    if check and not (1 <= k <= MAX_COMPONENTS and 1 <= n <= MAX_JOINTS and 0 <= e <= MAX_EFFECTORS):
         raise BlobError("DSM_E_DIMENSION", f"K={k}, n={n}, E={e} outside 1..{MAX_COMPONENTS}, "
                                            f"1..{MAX_JOINTS}, 0..{MAX_EFFECTORS}")
     if not 0 <= int(ik_iters) <= MAX_IK_ITERS:
@@ -227,12 +234,12 @@ def to_blob(
         trans, axes, tips = rob.translations, rob.axes, rob.tips
         lower, upper, vmax = rob.lower, rob.upper, rob.vmax
         margin = rob.limit_margin
-    tab = model.tables
+    tab = model.tables if check else gmr_tables(model.priors, model.means, model.covs, check=False)
     flags = (FLAG_ACCELERATION if modulation == "acceleration" else 0) | (
         FLAG_MOMENT if variance == "moment" else 0)
     length = blob_length(k, n, e, rsize)
-    header = struct.pack("<4s9I24x", MAGIC, VERSION, rsize, flags, k, n, e, int(model.n_steps), int(ik_iters),
-                         length)
+    header = struct.pack("<4s9I24x", MAGIC, VERSION, rsize, flags, k, n, e,
+                         int(model.n_steps) & 0xFFFFFFFF, int(ik_iters), length)
     ints = np.concatenate([parents, eff]).astype("<i4").tobytes()
     pad = b"\0" * (_real_offset(n, e) - HEADER_SIZE - len(ints))
     scalars = [model.tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin]
@@ -242,14 +249,15 @@ def to_blob(
         tab.prior, tab.mu_t, tab.var_t, tab.mu_out, tab.slope, tab.sighat,
     ]
     flat = np.concatenate([np.asarray(p, dtype=float).reshape(-1) for p in parts])
-    if not np.all(np.isfinite(flat)):
+    if check and not np.all(np.isfinite(flat)):
         raise BlobError("DSM_E_NONFINITE", "the model holds a NaN or infinite number")
-    with np.errstate(over="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):
         reals = flat.astype(_DTYPE[rsize]).tobytes()
     body = header + ints + pad + reals
     out = body + struct.pack("<I", zlib.crc32(body))
     assert len(out) == length
-    parse_blob(out, real=real)  # the exporter never writes a blob the loader rejects
+    if check:
+        parse_blob(out, real=real)  # the exporter never writes a blob the loader rejects
     return out
 
 
@@ -285,8 +293,8 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         raise BlobError("DSM_E_CRC", f"CRC-32 mismatch (stored 0x{stored:08x}, computed 0x{computed:08x})")
     if flags & ~(FLAG_ACCELERATION | FLAG_MOMENT):
         raise BlobError("DSM_E_FORMAT", f"unknown flag bits 0x{flags:08x}")
-    if not 1 <= t_steps <= 0x7FFFFFFF:
-        raise BlobError("DSM_E_FORMAT", f"T={t_steps} ticks (must be at least 1)")
+    if not 1 <= t_steps <= MAX_T:
+        raise BlobError("DSM_E_FORMAT", f"T={t_steps} ticks (must be 1..{MAX_T})")
     if ik_iters > MAX_IK_ITERS:
         raise BlobError("DSM_E_FORMAT", f"ik_iters={ik_iters} over {MAX_IK_ITERS}")
     if any(buf[40:HEADER_SIZE]):
@@ -317,10 +325,11 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         pos += count
     sc = tables["scalars"]
     tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin = (float(v) for v in sc)
-    if not (sc[0] > 0 and sc[1] > 0 and sc[2] > 0 and sc[3] > 0 and sc[4] >= 0 and sc[5] >= 0
-            and sc[6] > 0 and sc[7] >= 0):
-        raise BlobError("DSM_E_FORMAT", "scalar out of range (need tick, alpha, beta, t_ref, ik_damping > 0; "
-                                        "gamma0, ik_mu, limit_margin >= 0)")
+    rt = _DTYPE[rsize].type
+    if not (rt(MIN_TICK) <= sc[0] <= rt(MAX_TICK) and sc[1] > 0 and sc[2] > 0 and sc[3] > 0 and sc[4] >= 0
+            and sc[5] >= 0 and sc[6] > 0 and sc[7] >= 0):
+        raise BlobError("DSM_E_FORMAT", f"scalar out of range (need tick in {MIN_TICK:g}..{MAX_TICK:g} s; "
+                                        "alpha, beta, t_ref, ik_damping > 0; gamma0, ik_mu, limit_margin >= 0)")
     axes = tables["axes"].reshape(n, 3)
     norms = np.sqrt(np.sum(axes * axes, axis=1, dtype=_DTYPE[rsize]), dtype=_DTYPE[rsize])
     for i, nv in enumerate(norms):

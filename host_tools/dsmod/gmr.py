@@ -49,17 +49,19 @@ class GmrResult:
     mh: NDArray[np.float64]  # (N, K, d) per-component conditional means
 
 
-def gmr_tables(priors: ArrayLike, means: ArrayLike, covs: ArrayLike) -> GmrTables:
-    """Precompute the conditional terms of a GMM whose first dimension is the input t."""
+def gmr_tables(priors: ArrayLike, means: ArrayLike, covs: ArrayLike, check: bool = True) -> GmrTables:
+    """Precompute the conditional terms of a GMM whose first dimension is the input t. ``check=False``
+    computes them whatever the numbers (for validation, which then judges the tables)."""
     priors = np.asarray(priors, dtype=float)
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
     var_t = covs[:, 0, 0].copy()
-    if np.any(~(var_t > 0)):
+    if check and np.any(~(var_t > 0)):
         raise ValueError("GMM component with non-positive variance in t")
     cross = covs[:, 1:, 0]
-    slope = cross / var_t[:, None]
-    sighat = np.diagonal(covs[:, 1:, 1:], axis1=1, axis2=2) - cross**2 / var_t[:, None]
+    with np.errstate() if check else np.errstate(all="ignore"):
+        slope = cross / var_t[:, None]
+        sighat = np.diagonal(covs[:, 1:, 1:], axis1=1, axis2=2) - cross**2 / var_t[:, None]
     return GmrTables(
         prior=priors.copy(),
         mu_t=means[:, 0].copy(),

@@ -2,28 +2,50 @@
 
 ``Model.save``/``Model.load`` round-trip losslessly through one ``.npz`` (arrays stored as float64,
 metadata as a JSON string; no pickles).
+
+``Model.validate`` is the one check of a model: it applies to the model the rules the firmware's blob loader
+(``firmware/src/dsm_model.c``, docs/blob-format.md) applies to the blob the model exports to, in the loader's
+order and with its status names (:class:`ModelError` ``code``), so that a model the Python reference accepts
+is one the C runtime accepts. ``Model.load`` validates every model file (and turns any malformed content into
+one line naming the file); training, export and reproduction validate the model they use.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import zipfile
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .gmr import GmrResult, GmrTables, Variance, gmr, gmr_tables
+from .gmr import VARIANCE_MODES, GmrResult, GmrTables, Variance, gmr, gmr_tables
+from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
 from .robot import Robot
 
-__all__ = ["Model", "MODEL_FORMAT", "MODULATIONS", "random_model"]
+__all__ = ["Model", "ModelError", "MODEL_FORMAT", "MODULATIONS", "random_model"]
 
 MODEL_FORMAT = "dsmod-model-1"
 MODULATIONS = ("velocity", "acceleration")
 Modulation = Literal["velocity", "acceleration"]
+PRIOR_SUM_TOL = 1e-9  # the f64 loader's tolerance on the sum of the priors
+AXIS_TOL = 1e-3  # the loader's tolerance on the length of a joint axis
+_ARRAYS = ("priors", "means", "covs", "start", "end", "var_data")
+
+
+class ModelError(ValueError):
+    """A model breaks a rule of the firmware's loader; ``code`` names the status the loader gives the blob
+    of this model (``"DSM_E_WEIGHTS"`` ...)."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(f"{message} ({code})")
+        self.code = code
+        self.message = message
 
 
 @dataclass(eq=False)
@@ -90,6 +112,87 @@ class Model:
         """GMR at ticks ``tau`` with this model's variance form unless ``variance`` is given."""
         return gmr(self.tables, tau, variance or self.variance)
 
+    # ---- validation ------------------------------------------------------------------------------
+    def validate(self, robot: Robot | None = None) -> None:
+        """Raise :class:`ModelError` unless the firmware's loader accepts this model's blob (f64): every
+        rule of docs/blob-format.md that the model's numbers decide, in the loader's order. ``robot``
+        replaces the model's robot description (as ``dsmod reproduce --robot`` does)."""
+        k, n, m = self.n_components, self.n, self.m
+        rob = robot if robot is not None else self.robot
+        if m % 3 or not (1 <= k <= MAX_COMPONENTS and 1 <= n <= MAX_JOINTS and 0 <= m // 3 <= MAX_EFFECTORS):
+            raise ModelError("DSM_E_DIMENSION", f"K={k} components, n={n} joints, m={m} task dimensions: the "
+                             f"firmware takes K 1..{MAX_COMPONENTS} (DSM_MAX_COMPONENTS), n 1..{MAX_JOINTS} "
+                             f"(DSM_MAX_JOINTS), m = 3 per end-effector, 0..{MAX_EFFECTORS} (DSM_MAX_EFFECTORS)")
+        if m > 0 and rob is None:
+            raise ModelError("DSM_E_FORMAT", f"a model with m={m} task dimensions needs its robot description")
+        t_steps = self.n_steps
+        if isinstance(t_steps, bool) or not isinstance(t_steps, (int, np.integer)) or not 1 <= t_steps <= MAX_T:
+            raise ModelError("DSM_E_FORMAT", f"T={t_steps!r} ticks, must be an integer in 1..{MAX_T}")
+        if self.modulation not in MODULATIONS or self.variance not in VARIANCE_MODES:
+            raise ModelError("DSM_E_FORMAT", f"modulation {self.modulation!r} / variance {self.variance!r}: "
+                             f"must be one of {MODULATIONS} / {VARIANCE_MODES}")
+        if rob is not None:
+            for i, p in enumerate(rob.parents):
+                if not -1 <= p < i:
+                    raise ModelError("DSM_E_FORMAT", f"robot: joint {i} has parent {p} (must be -1..{i - 1})")
+            for e, j in enumerate(rob.effector_joints):
+                if not 0 <= j < n:
+                    raise ModelError("DSM_E_FORMAT", f"robot: end-effector {e} hangs from joint {j} (n={n})")
+        try:
+            tick = float(self.tick)
+        except (TypeError, ValueError):
+            raise ModelError("DSM_E_FORMAT", f"tick {self.tick!r} is not a number") from None
+        with np.errstate(all="ignore"):
+            tab = gmr_tables(self.priors, self.means, self.covs, check=False)
+            var_floor = self.var_floor
+            reals: list[tuple[str, NDArray[np.float64]]] = [("tick", np.array([tick]))]
+            if rob is not None:
+                reals += [("robot limit margin", np.array([rob.limit_margin])),
+                          ("robot translations", rob.translations), ("robot axes", rob.axes),
+                          ("robot lower limits", rob.lower), ("robot upper limits", rob.upper),
+                          ("robot velocity limits", rob.vmax), ("robot tips", rob.tips)]
+            reals += [("start", self.start), ("end", self.end), ("variance floor (eps_rel * var_data)", var_floor),
+                      ("priors", tab.prior), ("means", self.means), ("covariances", tab.var_t),
+                      ("covariances", tab.slope), ("covariances", tab.sighat)]
+            for name, arr in reals:
+                if not np.all(np.isfinite(np.asarray(arr, dtype=float))):
+                    raise ModelError("DSM_E_NONFINITE", f"{name}: a NaN or infinite number")
+            if not MIN_TICK <= tick <= MAX_TICK:
+                raise ModelError("DSM_E_FORMAT", f"tick {tick:g} s outside {MIN_TICK:g}..{MAX_TICK:g} s")
+            if rob is not None:
+                margin = float(rob.limit_margin)
+                if not margin >= 0:
+                    raise ModelError("DSM_E_FORMAT", f"robot: limit margin {margin:g} is negative")
+                norms = np.sqrt(np.sum(rob.axes * rob.axes, axis=1))
+                for i, nv in enumerate(norms):
+                    if not abs(nv - 1.0) <= AXIS_TOL:
+                        raise ModelError("DSM_E_FORMAT", f"robot: axis of joint {i} has length {nv:.6g}, not 1")
+                for i in range(n):
+                    if not (rob.upper[i] - rob.lower[i] > 2 * margin) or not rob.vmax[i] > 0:
+                        raise ModelError("DSM_E_FORMAT", f"robot: joint {i} has limits [{rob.lower[i]:g}, "
+                                         f"{rob.upper[i]:g}] with margin {margin:g} and vmax {rob.vmax[i]:g} "
+                                         "(needs upper - lower > 2 margin, vmax > 0)")
+            bad = np.flatnonzero(~(var_floor > 0))
+            if bad.size:
+                raise ModelError("DSM_E_VARIANCE", f"variance floor eps_rel * var_data of output {int(bad[0])} is "
+                                 f"{float(var_floor[bad[0]]):g}, not positive")
+            bad = np.flatnonzero(~(tab.prior > 0))
+            if bad.size:
+                raise ModelError("DSM_E_WEIGHTS", f"prior of component {int(bad[0])} is "
+                                 f"{float(tab.prior[bad[0]]):g}, not positive")
+            psum = math.fsum(float(p) for p in tab.prior)
+            if not abs(psum - 1.0) <= PRIOR_SUM_TOL:
+                raise ModelError("DSM_E_WEIGHTS", f"priors sum to {psum:.12g}, not 1 (tolerance {PRIOR_SUM_TOL:g})")
+            bad = np.flatnonzero(~(tab.var_t > 0))
+            if bad.size:
+                raise ModelError("DSM_E_VARIANCE", f"variance in t of component {int(bad[0])} is "
+                                 f"{float(tab.var_t[bad[0]]):g}, not positive")
+            if not np.all(tab.sighat >= 0):
+                raise ModelError("DSM_E_VARIANCE", "a conditional variance is negative")
+            lw0 = np.log(tab.prior) - 0.5 * np.log(2.0 * np.pi * tab.var_t)
+            if not np.all(np.isfinite(lw0)):
+                raise ModelError("DSM_E_VARIANCE", "log(prior) - log(2 pi var_t)/2 overflows")
+
     # ---- persistence -----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
         meta = {
@@ -121,41 +224,73 @@ class Model:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Model:
+        """Read and validate a model file; ValueError (ModelError for a rule of the loader) with one line
+        naming the file and the problem otherwise."""
         try:
             with open(path, "rb") as fh:
                 magic = fh.read(4)
         except FileNotFoundError:
             raise ValueError(f"{path}: no such model file") from None
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot read ({exc.strerror or exc})") from None
         if magic == b"DSMB":
             raise ValueError(f"{path}: is a parameter blob (dsmod export), not a model file (dsmod train)")
         if magic != b"PK\x03\x04":
             raise ValueError(f"{path}: not a dsmod model file (not an .npz archive)")
+        missing: list[str] = []
         try:
             with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                arrays = {k: z[k] for k in ("priors", "means", "covs", "start", "end", "var_data")}
-        except FileNotFoundError:
-            raise ValueError(f"{path}: no such model file") from None
-        except (KeyError, ValueError, OSError) as exc:
-            raise ValueError(f"{path}: not a dsmod model file ({exc})") from None
+                names = set(z.files)
+                missing = [key for key in ("meta", *_ARRAYS) if key not in names]
+                if not missing:
+                    raw_meta = str(z["meta"])
+                    arrays = {key: np.asarray(z[key], dtype=float) for key in _ARRAYS}
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError) as exc:
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            raise ValueError(f"{path}: not a readable dsmod model file (truncated or corrupt: {why})") from None
+        if missing:
+            raise ValueError(f"{path}: not a dsmod model file (no {missing[0]!r} in the archive)")
+        try:
+            meta = json.loads(raw_meta)
+        except ValueError as exc:
+            raise ValueError(f"{path}: model metadata is not valid JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"{path}: model metadata is a JSON {type(meta).__name__}, not an object")
         if meta.get("format") != MODEL_FORMAT:
             raise ValueError(f"{path}: not a dsmod model file (format {meta.get('format')!r})")
-        robot = None if meta["robot"] is None else Robot.from_json(meta["robot"])
-        return cls(
-            n_steps=int(meta["n_steps"]),
-            m=int(meta["m"]),
-            n=int(meta["n"]),
-            tick=float(meta["tick"]),
-            robot=robot,
-            variance=meta["variance"],
-            modulation=meta["modulation"],
-            eps_rel=float(meta["eps_rel"]),
-            reg=float(meta["reg"]),
-            log_likelihood=float(meta["log_likelihood"]),
-            bic=float(meta["bic"]),
-            info=meta.get("info", {}),
-            **arrays,
+
+        def entry(key: str, kind: str, default: object = None) -> Any:
+            if key not in meta:
+                if default is not None:
+                    return default
+                raise ValueError(f"{path}: model metadata has no {key!r}")
+            v = meta[key]
+            ok = {"integer": isinstance(v, int) and not isinstance(v, bool),
+                  "number": isinstance(v, (int, float)) and not isinstance(v, bool),
+                  "string": isinstance(v, str), "object": isinstance(v, dict)}[kind]
+            if not ok:
+                raise ValueError(f"{path}: model metadata {key!r} is {json.dumps(v)[:40]}, not a JSON {kind}")
+            return v
+
+        fields_ = dict(
+            n_steps=entry("n_steps", "integer"), m=entry("m", "integer"), n=entry("n", "integer"),
+            tick=entry("tick", "number"), variance=entry("variance", "string"),
+            modulation=entry("modulation", "string"), eps_rel=entry("eps_rel", "number"),
+            reg=entry("reg", "number"), log_likelihood=entry("log_likelihood", "number"),
+            bic=entry("bic", "number"), info=entry("info", "object", default={}),
         )
+        if "robot" not in meta:
+            raise ValueError(f"{path}: model metadata has no 'robot' (null for a model without one)")
+        robot = None if meta["robot"] is None else _robot_from_meta(path, meta["robot"])
+        try:
+            model = cls(robot=robot, **fields_, **arrays)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        try:
+            model.validate()
+        except ModelError as exc:
+            raise ModelError(exc.code, f"{path}: {exc.message}") from None
+        return model
 
     def describe(self) -> str:
         """A few human-readable lines."""
@@ -169,6 +304,25 @@ class Model:
                 f"  mean log-likelihood per sample: {self.log_likelihood:.4f}; BIC: {self.bic:.1f}",
             ]
         )
+
+
+def _robot_from_meta(path: str | os.PathLike[str], text: object) -> Robot:
+    """The robot description stored in a model file's metadata (ValueError in one line if malformed)."""
+    if not isinstance(text, str):
+        raise ValueError(f"{path}: model metadata 'robot' is a JSON {type(text).__name__}, not a description")
+    try:
+        d = json.loads(text)
+    except ValueError as exc:
+        raise ValueError(f"{path}: robot description is not valid JSON ({exc})") from None
+    if not isinstance(d, dict) or not isinstance(d.get("name"), str) or not isinstance(d.get("robot"), dict):
+        raise ValueError(f"{path}: robot description is not an object with 'name' and 'robot'")
+    try:
+        return Robot.from_dict(d["name"], d["robot"])
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    except (KeyError, TypeError, IndexError, AttributeError) as exc:
+        raise ValueError(f"{path}: robot description {d['name']!r} is malformed ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())})") from None
 
 
 def random_model(rng: np.random.Generator, robot: Robot | None, n: int | None = None, K: int = 4,

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .controller import Controller
+from .limits import MAX_RUN_TICKS
 from .model import Model
 from .robot import Robot, load_robot
 
@@ -286,10 +287,13 @@ def reproduce(
     "theta": ...}) or a list of them. ``modulation`` None takes the model's. ``controller_factory``
     overrides ``engine``.
     """
-    n, m, T = model.n, model.m, model.n_steps
-    factory = controller_factory if controller_factory is not None else _engine(engine)
     if robot is None:
         robot = model.robot
+    model.validate(robot=robot)  # the loader's rules, whatever the engine
+    if n_ticks is not None and not 1 <= n_ticks <= MAX_RUN_TICKS:
+        raise ValueError(f"the number of ticks must be in 1..{MAX_RUN_TICKS}, got {n_ticks}")
+    n, m, T = model.n, model.m, model.n_steps
+    factory = controller_factory if controller_factory is not None else _engine(engine)
     ctrl = factory(model, robot=robot, gamma0=gamma0, modulation=modulation)
     mod = getattr(ctrl, "modulation", modulation or model.modulation)
     theta = model.start[m:].copy() if start_theta is None else _vector(start_theta, n, "start theta")
@@ -301,8 +305,6 @@ def reproduce(
     for _, g in switches:
         if not isinstance(g, dict) or not set(g) <= {"x", "theta"}:
             raise ValueError(f"goal switch must be a dict with keys 'x' and/or 'theta', got {g!r}")
-    if n_ticks is not None and n_ticks < 0:
-        raise ValueError(f"n_ticks must be >= 0, got {n_ticks}")
     last_event = max([e[0] for e in perts] + [e[0] for e in switches] + [0]) + 1
     limit = int(n_ticks) if n_ticks is not None else MAX_TICKS_FACTOR * T
     if m > 0 and robot is None:
@@ -434,7 +436,8 @@ def add_reproduce_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--robot", help="robot description (name or FILE.json:NAME); default the model's")
     p.add_argument("--gamma0", type=float, default=2.0, help="modulation gain gamma0 (default 2)")
     p.add_argument("--modulation", choices=("velocity", "acceleration"), help="default: the model's")
-    p.add_argument("--ticks", type=int, help="number of ticks (default: until settled, at most 20 T)")
+    p.add_argument("--ticks", type=int,
+                   help=f"number of ticks, 1..{MAX_RUN_TICKS} (default: until settled, at most 20 T)")
     p.add_argument(
         "--perturb", action="append", metavar="TICK:D0,D1,...", help="add dtheta at TICK (repeatable)"
     )

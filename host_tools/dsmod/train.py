@@ -1,6 +1,10 @@
 """Training: demonstrations → resampled, differentiated data (numerics.md §1) → GMM by MAP-EM (§2) → Model.
 
 Every demonstration is used (none is dropped silently): a demonstration that cannot be used is an error.
+The firmware's limits (:mod:`dsmod.limits`) are checked before anything is allocated: K at most
+DSM_MAX_COMPONENTS, T in 1..DSM_BLOB_MAX_T ticks (whether given or from the durations: a demonstration with a
+long gap makes a long T), the tick within DSM_BLOB_MIN_TICK..DSM_BLOB_MAX_TICK; the trained model is
+validated as the loader would (``Model.validate``).
 Velocity dimensions whose data variance is zero (a joint that never moves) get the variance floor
 ``gmm.MIN_VAR`` in ``var_data`` and in the EM prior, so that the exported variance floor stays positive.
 """
@@ -16,10 +20,11 @@ from numpy.typing import NDArray
 from .demos import Demonstration
 from .gmm import MIN_VAR, GmmFit, Init, fit_gmm, select_k
 from .gmr import VARIANCE_MODES, Variance
+from .limits import MAX_COMPONENTS, MAX_T, MAX_TICK, MIN_TICK
 from .model import MODULATIONS, Model, Modulation
 from .robot import Robot, load_robot
 
-__all__ = ["train", "training_data", "TrainingData", "default_n_steps"]
+__all__ = ["train", "training_data", "TrainingData", "default_n_steps", "check_limits"]
 
 Progress = Callable[[str], None]
 
@@ -61,7 +66,28 @@ def _as_robot(robot: Robot | str | None) -> Robot | None:
 
 def default_n_steps(demos: Sequence[Demonstration], tick: float = 0.01) -> int:
     """T = round(mean duration / tick), at least 1."""
-    return max(1, int(round(float(np.mean([d.duration for d in demos])) / tick)))
+    t = float(np.mean([d.duration for d in demos])) / tick
+    if not t <= MAX_T:  # before int(): the number may be huge
+        raise ValueError(f"the demonstrations last {t * tick:.6g} s on average: T = {t:.4g} ticks of {tick:g} s, "
+                         f"over the firmware's maximum of {MAX_T} (DSM_BLOB_MAX_T); give --steps or a longer "
+                         "--tick, or check the demonstrations' time stamps")
+    return max(1, int(round(t)))
+
+
+def check_limits(n_components: int | None = None, k_range: tuple[int, int] | None = None,
+                 n_steps: int | None = None, tick: float | None = None) -> None:
+    """ValueError (one line, naming the firmware's limit) unless the training options fit the firmware."""
+    if n_components is not None and not 1 <= n_components <= MAX_COMPONENTS:
+        raise ValueError(f"K={n_components} components: the firmware takes 1..{MAX_COMPONENTS} "
+                         "(DSM_MAX_COMPONENTS)")
+    if k_range is not None and not 1 <= k_range[0] <= k_range[1] <= MAX_COMPONENTS:
+        raise ValueError(f"K range {k_range[0]}:{k_range[1]}: the firmware takes K in 1..{MAX_COMPONENTS} "
+                         "(DSM_MAX_COMPONENTS)")
+    if n_steps is not None and not 1 <= n_steps <= MAX_T:
+        raise ValueError(f"T={n_steps} ticks: must be in 1..{MAX_T} (DSM_BLOB_MAX_T)")
+    if tick is not None and not MIN_TICK <= tick <= MAX_TICK:
+        raise ValueError(f"tick {tick:g} s: must be in {MIN_TICK:g}..{MAX_TICK:g} s "
+                         "(DSM_BLOB_MIN_TICK..DSM_BLOB_MAX_TICK)")
 
 
 def _check(demos: Sequence[Demonstration], robot: Robot | None) -> int:
@@ -106,9 +132,8 @@ def training_data(
     """Resample and differentiate per numerics.md §1. ``n_steps`` defaults to round(mean duration / tick)."""
     rob = _as_robot(robot)
     m = _check(demos, rob)
+    check_limits(n_steps=n_steps, tick=tick)
     t_steps = default_n_steps(demos, tick) if n_steps is None else int(n_steps)
-    if t_steps < 1:
-        raise ValueError(f"n_steps must be at least 1, got {n_steps}")
     n = demos[0].n
     pos = np.empty((len(demos), t_steps + 1, m + n))
     for i, d in enumerate(demos):
@@ -153,8 +178,8 @@ def train(
         raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
     if modulation not in MODULATIONS:
         raise ValueError(f"modulation must be one of {MODULATIONS}, got {modulation!r}")
-    if not tick > 0:
-        raise ValueError(f"tick must be positive, got {tick}")
+    check_limits(n_components=n_components, k_range=None if n_components is not None else (k_range[0], k_range[1]),
+                 n_steps=n_steps, tick=tick)
     if not eps_rel > 0:
         raise ValueError(f"eps_rel must be positive, got {eps_rel}")
     rob = _as_robot(robot)
@@ -182,7 +207,7 @@ def train(
         "init": init,
         "seed": int(seed),
     }
-    return Model(
+    model = Model(
         priors=fit.priors,
         means=fit.means,
         covs=fit.covs,
@@ -202,3 +227,5 @@ def train(
         bic=fit.bic,
         info=info,
     )
+    model.validate()  # never write a model the loader would reject
+    return model

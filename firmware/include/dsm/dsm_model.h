@@ -13,6 +13,12 @@ extern "C" {
 #define DSM_BLOB_VERSION 1u
 #define DSM_BLOB_HEADER_SIZE 64u
 #define DSM_BLOB_MAX_IK_ITERS 1000u
+/* Bounds of a movement: T ticks of the movement, the tick in seconds. A blob (and a model file, in the host
+ * tools) outside them is rejected (DSM_E_FORMAT): T = 10^6 ticks is 100 s at the shortest tick, 2.8 h at
+ * 10 ms; no controller ticks faster than 10 kHz or slower than once per 10 s. */
+#define DSM_BLOB_MAX_T 1000000u
+#define DSM_BLOB_MIN_TICK 1e-4
+#define DSM_BLOB_MAX_TICK 10.0
 #define DSM_FLAG_ACCELERATION 0x1u /* bit 0: modulation 0 velocity, 1 acceleration */
 #define DSM_FLAG_MOMENT 0x2u       /* bit 1: variance 0 paper, 1 moment */
 
@@ -93,10 +99,12 @@ size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
  *   K, n, E out of range             DSM_E_DIMENSION
  *   total length != computed or > len DSM_E_SIZE
  *   CRC-32                           DSM_E_CRC
- *   flags, T, ik_iters, reserved     DSM_E_FORMAT   (header fields, checked after the CRC)
+ *   flags, T (1..DSM_BLOB_MAX_T), ik_iters, reserved
+ *                                    DSM_E_FORMAT   (header fields, checked after the CRC)
  *   parents, effector joints, pad    DSM_E_FORMAT
  *   any real non-finite              DSM_E_NONFINITE
- *   scalars, axes, limits, vmax      DSM_E_FORMAT
+ *   scalars (tick within DSM_BLOB_MIN_TICK..DSM_BLOB_MAX_TICK), axes, limits, vmax
+ *                                    DSM_E_FORMAT
  *   variance floor <= 0              DSM_E_VARIANCE
  *   prior <= 0 or sum off            DSM_E_WEIGHTS
  *   var_t <= 0, sighat < 0           DSM_E_VARIANCE
