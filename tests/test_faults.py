@@ -5,8 +5,10 @@ state is the last command) and injects faults: joint states with NaN, ±inf, hug
 outside the joint range, wrong joint counts (0, n+1, 17, 100, negative), utime going backwards, same utime
 with another state, exact duplicates, bursts at 10× the rate and silence; goals with wrong counts, non-finite
 or absurd values, joint goals outside the limits, goals outside the workspace and goals that jump every
-tick; the node killed (SIGKILL) and restarted mid-motion. Then, through the whole loop (``dsmod.sim``), the
-joint server and the node each killed and restarted mid-motion.
+tick; the node killed (SIGKILL) and restarted mid-motion; in-limit joint states that jump (rejected during a
+movement, a jump that stands taken after the timeout) and a start from a posture outside the joint limits
+(moved back at vmax). Then, through the whole loop (``dsmod.sim``), the joint server and the node each
+killed and restarted mid-motion.
 
 Every command the node publishes is checked: finite, within the joint limits with the model's margin,
 within vmax·tick of the measured state it answers (its ``state_utime``) and, with the ideal plant, of the
@@ -35,6 +37,7 @@ REPO = Path(__file__).resolve().parents[1]
 HANDLE = (0.10, 0.15, -0.03)
 TICK = 0.01
 RT_TIMEOUT_MS = 100.0
+OUTSIDE_TIMEOUT_MS = 300.0
 NAN, INF = math.nan, math.inf
 
 
@@ -142,6 +145,12 @@ def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
             elif k == 44:
                 prev = out["valid"][-1]
                 bus.state(prev["utime"], prev["position"])  # exact duplicate: not an error, not answered
+            elif k in (46, 48):  # states within the limits that jump: 1 rad, and just beyond vmax·tick + 0.2
+                j, size = (2, 1.0) if k == 46 else (3, 0.3)
+                jumped = np.array(cmd, dtype=float)
+                jumped[j] += size if jumped[j] < (rob.lower[j] + rob.upper[j]) / 2 else -size
+                bus.state(utime - 5000, jumped)
+                out["bad_states"].append([f"joint {j} jumps {size:g} rad", k])
             if 60 <= k < 100:  # a goal that jumps every tick (target switches), some outside the workspace
                 if k % 5 == 0:
                     g = (0.25, 0.20, 0.05)  # 0.33 m from the shoulder: out of reach, but a plausible goal
@@ -248,6 +257,11 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
             if i % 7 == 3:
                 bus.state(clock["utime"] - 20_000, clock["pos"])  # time going back
                 out["bad_states"] += 1
+            if i % 5 == 2:  # within the limits, but 1 rad from the state just before
+                jumped = np.array(clock["pos"], dtype=float)
+                jumped[2] += 1.0 if jumped[2] < (rob.lower[2] + rob.upper[2]) / 2 else -1.0
+                bus.state(clock["utime"] + 2, jumped)
+                out["bad_states"] += 1
 
         phase("faulty states", 0.5, faulty)
         bus.drain(0.05)
@@ -306,7 +320,61 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
     return out
 
 
-_SCENARIOS = {"lockstep": _scenario_lockstep, "realtime": _scenario_realtime}
+def _scenario_outside(node: str, blob: str) -> dict[str, Any]:
+    """Lockstep, ideal plant: the movement starts from a posture outside the joint limits (joint 0 0.1 rad
+    outside the box, 0.09 rad beyond its limit; joint 4 0.04 rad outside the box), then a push within the
+    jump tolerance (answered), then a jump beyond it that stands (answered only after the timeout)."""
+    from dsmod.robot import load_robot
+
+    rob = load_robot("hoap2")
+    p0 = [float(v) for v in rob.rest]
+    p0[0] = float(rob.lower[0]) - 0.09
+    p0[4] = float(rob.upper[4]) + 0.03
+    bus = Bus()
+    proc = start_node([node, "--blob", blob, "--lockstep", "--timeout-ms", f"{OUTSIDE_TIMEOUT_MS:g}"])
+    out: dict[str, Any] = {"valid": [], "p0": p0}
+    try:
+        utime = 1000
+
+        def up() -> bool:
+            bus.state(utime, p0)
+            bus.drain(0.02)
+            return bool(bus.statuses)
+
+        bus.pump(up, 20.0, "the node's first status")
+        out["valid"].append({"utime": utime, "position": p0})
+        bus.goal(x=HANDLE, start=True, goal_id=1)
+        bus.pump(lambda: len(bus.commands) == 1, what="the first command")
+
+        def tick(position: Any, what: str) -> None:
+            nonlocal utime
+            utime += 10_000
+            n0 = len(bus.commands)
+            bus.state(utime, position)
+            out["valid"].append({"utime": utime, "position": [float(v) for v in position]})
+            bus.pump(lambda: len(bus.commands) > n0 and bus.commands[-1]["state_utime"] == utime, what=what)
+
+        for k in range(5):
+            tick(bus.commands[-1]["position"], f"the command of tick {k + 1}")
+        push = np.array(bus.commands[-1]["position"]) + [0.0, 0.15, 0.0, 0.0, 0.0]
+        out["push_utime"] = utime + 10_000
+        tick(push, "the answer to a push within the jump tolerance")
+        for k in range(3):
+            tick(bus.commands[-1]["position"], f"the command after the push, {k + 1}")
+        jump = np.array(bus.commands[-1]["position"]) + [0.0, 0.0, 0.0, -0.5, 0.0]
+        out["jump_utime"] = utime + 10_000
+        out["commands_before_jump"] = len(bus.commands)
+        tick(jump, "the answer to a jump that stands (after the timeout)")
+        for k in range(10):
+            tick(bus.commands[-1]["position"], f"the command after the jump, {k + 1}")
+        bus.drain(0.05)
+    finally:
+        rc, err = stop_node(proc)
+    out.update(commands=bus.commands, statuses=bus.statuses, exit_code=rc, stderr=err)
+    return out
+
+
+_SCENARIOS = {"lockstep": _scenario_lockstep, "realtime": _scenario_realtime, "outside": _scenario_outside}
 
 
 def _main(argv: list[str]) -> int:
@@ -384,7 +452,7 @@ def test_lockstep_faulty_states_are_rejected_counted_and_never_answered(lockstep
     assert [c["state_utime"] for c in cmds] == [v["utime"] for v in valid[-len(cmds):]]
     assert len(cmds) == r["n_ticks"] + 1
     labels = [b[0] for b in r["bad_states"]]
-    assert len(labels) == len(_bad_states([0.0] * 5, 5)) + 2
+    assert len(labels) == len(_bad_states([0.0] * 5, 5)) + 4
     final = r["final_status"]
     assert final["rejected_states"] == len(labels), (final, labels)
     assert final["rejected_goals"] == len(r["bad_goals"])
@@ -402,6 +470,72 @@ def test_lockstep_jumping_and_unreachable_goals_then_reaches_the_goal(lockstep_r
     assert r["n_ticks"] < 800, "did not come to rest"
     x = hoap2.fk(np.array(r["commands"][-1]["position"]))
     assert np.linalg.norm(x - HANDLE) < 1e-3
+
+
+# ---- lockstep: a posture outside the limits, a push, a jump that stands ----------------------------------
+@pytest.fixture(scope="module")
+def outside_run(node_bin: Path, blob_file: Path, need_netns: None,
+                tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return run_scenario(__file__, "outside", node_bin, blob_file, tmp_path_factory.mktemp("outside"))
+
+
+def _check_step_bound(commands: list[dict[str, Any]], states: dict[int, Any], robot: Any) -> None:
+    """The step bound of every command against the state it answers: within vmax·tick of it, inside the
+    box (the limits shrunk by the margin) unless the state is farther than vmax·tick outside, and then no
+    farther outside than the state's distance − vmax·tick; the velocity is the step commanded."""
+    lo, hi = robot.lower + robot.limit_margin, robot.upper - robot.limit_margin
+    v = robot.vmax * TICK
+
+    def outside(x: np.ndarray) -> np.ndarray:
+        return np.maximum(np.maximum(lo - x, x - hi), 0.0)
+
+    for i, c in enumerate(commands):
+        p, s = np.array(c["position"]), np.array(states[c["state_utime"]])
+        assert np.all(np.abs(p - s) <= v + 1e-12), f"command {i}: {np.max(np.abs(p - s)):.3g} rad from its state"
+        assert np.all(outside(p) <= np.maximum(outside(s) - v, 0.0) + 1e-12), f"command {i} outside: {p}"
+        assert np.all(np.abs(np.array(c["velocity"])) * TICK <= v + 1e-12), f"command {i}: velocity over vmax"
+
+
+def test_outside_posture_is_moved_back_at_vmax(outside_run: dict[str, Any], hoap2: Any) -> None:
+    r = outside_run
+    states = {v["utime"]: v["position"] for v in r["valid"]}
+    cmds = r["commands"]
+    _check_step_bound(cmds, states, hoap2)
+    lo, hi = hoap2.lower + hoap2.limit_margin, hoap2.upper - hoap2.limit_margin
+    v = hoap2.vmax * TICK
+    p0, first = np.array(r["p0"]), np.array(cmds[0]["position"])
+    assert cmds[0]["state_utime"] == 1000
+    assert lo[0] - p0[0] == pytest.approx(0.1) and p0[4] - hi[4] == pytest.approx(0.04)
+    assert first[0] - p0[0] == pytest.approx(v[0], abs=1e-12)  # back at vmax, not into the box at once
+    assert cmds[0]["velocity"][0] == pytest.approx(hoap2.vmax[0], abs=1e-9)  # the step commanded
+    assert lo[4] <= first[4] <= hi[4]  # 0.04 rad outside: inside after one step
+    assert all(lo[0] <= c["position"][0] for c in cmds[1:])  # the next step ends inside
+
+
+def test_push_within_the_jump_tolerance_is_answered_a_standing_jump_after_the_timeout(
+        outside_run: dict[str, Any], hoap2: Any) -> None:
+    r = outside_run
+    cmds, statuses = r["commands"], r["statuses"]
+    answered = [c["state_utime"] for c in cmds]
+    # the push (0.15 rad in one tick, within vmax·tick + 0.2): answered at once, like any state
+    i_push = answered.index(r["push_utime"])
+    assert answered[i_push - 1] == r["push_utime"] - 10_000
+    # the jump (0.5 rad): not answered until the timeout; meanwhile only the held command
+    i0 = r["commands_before_jump"]
+    i_jump = answered.index(r["jump_utime"])
+    held = cmds[i0:i_jump]
+    assert held and all(c["state_utime"] == r["jump_utime"] - 10_000 for c in held)
+    assert all(c["position"] == cmds[i0 - 1]["position"] and not any(c["velocity"]) for c in held)
+    t_answer = cmds[i_jump]["t"]
+    before = [s for s in statuses if s["t"] < t_answer]
+    assert before[-1]["state"] == 2 and before[-1]["timeouts"] == 1 and before[-1]["rejected_states"] == 1
+    jump = np.array(next(v["position"] for v in r["valid"] if v["utime"] == r["jump_utime"]))
+    assert np.all(np.abs(np.array(cmds[i_jump]["position"]) - jump) <= hoap2.vmax * TICK + 1e-12)
+    # then normal operation: one command per state, nothing else rejected, RUNNING
+    assert len(cmds) == i_jump + 1 + 10
+    final = statuses[-1]
+    assert final["state"] == 1 and final["timeouts"] == 1 and final["rejected_states"] == 1
+    assert r["exit_code"] == 0, r["stderr"]
 
 
 # ---- real time: bursts, duplicates, faults, silence, jumping goals, node killed and restarted -------------

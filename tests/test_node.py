@@ -145,7 +145,9 @@ def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
                                     "statuses": [first_status, len(bus.statuses)], "sent": sent}
 
         publish_for(50, "running")
-        # joint state stops: the node must hold
+        # joint state stops: the node must hold (the gap starts once the last state sent is answered)
+        bus.pump(lambda: bool(bus.commands) and bus.commands[-1]["state_utime"] == utime, 5.0,
+                 "the answer to the last state before the gap")
         gap_start = len(bus.statuses), len(bus.commands)
         bus.drain(5 * RT_TIMEOUT_MS / 1000.0)
         out["phases"]["gap"] = {"statuses": [gap_start[0], len(bus.statuses)],
