@@ -26,7 +26,8 @@
  * state it answers and within the joint limits shrunk by the margin, except that a joint measured farther
  * than vmax·tick outside them is commanded back towards them by vmax·tick per tick (the step bound of
  * dsm_controller.h); a command that breaks this is never published: the last valid one is published
- * instead.
+ * instead (FAULT), or, when that is not within vmax·tick of the state, the state itself (one safety step
+ * back towards the limits if it is outside them).
  *
  * Threads (real-time mode): one receives LCM messages into a latest-only inbox under a mutex; the main
  * thread sleeps to each absolute deadline and runs the tick. Lockstep mode runs everything in one thread. */
@@ -653,6 +654,12 @@ static int node_tick(node *nd, int64_t now) {
         update_error(nd);
     } else {
         if (st == DSM_OK) nd->last_status = (int32_t)DSM_E_NONFINITE; /* unsafe output */
+        /* the held command answers this state: if the arm moved too far from it, hold where the arm is */
+        dsm_real held[DSM_MAX_JOINTS];
+        for (int32_t i = 0; i < n; ++i) held[i] = (dsm_real)nd->last_cmd[i];
+        if (!command_safe(&nd->model, th, held) && dsm_safety_step(&nd->model, th, NULL, held) == DSM_OK) {
+            for (int32_t i = 0; i < n; ++i) nd->last_cmd[i] = (double)held[i];
+        }
         for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
         nd->state = DSM_CONTROLLER_STATUS_T_STATE_FAULT;
     }
