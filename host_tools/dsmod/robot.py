@@ -166,6 +166,16 @@ class Robot:
                 jac[..., 3 * e : 3 * e + 3, i] = np.cross(waxes[..., i, :], pe - origins[..., i, :])
         return jac
 
+    def reach(self) -> NDArray[np.float64]:
+        """Per end-effector, an upper bound of its distance from the base origin over every posture: the
+        lengths of the translations along its chain plus its tip offset (rotations preserve lengths). A
+        point farther away is out of reach whatever the joints do."""
+        out = np.zeros(self.n_effectors)
+        for e, j in enumerate(self.effector_joints):
+            out[e] = float(np.linalg.norm(self.tips[e])) + sum(
+                float(np.linalg.norm(self.translations[i])) for i in self.ancestors(int(j)))
+        return out
+
     def clamp(self, theta: ArrayLike) -> NDArray[np.float64]:
         """Clamp to the joint limits shrunk by the limit margin."""
         return np.clip(np.asarray(theta, dtype=float), self.lower + self.limit_margin, self.upper - self.limit_margin)

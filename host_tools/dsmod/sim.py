@@ -19,8 +19,12 @@ on loopback multicast a message is queued at its receivers when it is sent, and 
 exists after the forwarded command. In real time (``lockstep=False``) the node runs on its own timer and
 events are sent when the controller status reports the tick: the same, give or take a tick.
 
-Stopping: every child runs in its own process group with a parent-death signal; on exit, Ctrl-C, SIGTERM
-or an exception, each gets SIGTERM, then SIGKILL after a grace period.
+Stopping: every child runs in its own process group with a parent-death signal; on exit, Ctrl-C (SIGINT),
+SIGTERM, SIGHUP or an exception, each gets SIGTERM, then SIGKILL after a grace period. The orchestrator that
+runs inside the namespace has a parent-death signal too: when ``dsmod sim`` itself dies (even of SIGKILL), it
+stops every child the same way. With ``$DSMOD_SIM_REPORT`` set to a file (a FIFO, for a supervisor or a test),
+the orchestrator writes one line per event as it happens: ``orchestrator PID``, ``child NAME PID`` for each
+child started, ``goal ID`` when the movement's goal is sent.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from . import netns
+from .limits import MAX_RUN_TICKS
 from .robot import ROBOT_FILE, Robot, load_robot
 
 __all__ = [
@@ -95,6 +100,9 @@ CONVERGED_DTHETA = 1e-6  # rad per tick: the loop has come to rest
 DEFAULT_MAX_TICKS_FACTOR = 4  # tick limit = factor · T
 BOOT_TIMEOUT_S = 20.0
 STALL_TIMEOUT_S = 10.0  # lockstep: no progress for this long is a failure
+# lockstep: the node answers a start goal it takes with a command at once; the joint server republishes its
+# state every 50 ms until then (its start guard). This many republished states without an answer: not taken.
+GOAL_ANSWER_STATES = 100
 
 
 class SimError(RuntimeError):
@@ -156,6 +164,8 @@ def parse_perturb(text: str, robot: Robot | None = None) -> Perturbation:
             duration = float(dur)
         except ValueError:
             raise ValueError(f"--perturb: duration must be a number, got {dur!r}") from None
+        if not (math.isfinite(duration) and duration >= 0):
+            raise ValueError(f"--perturb: duration must be a finite number of seconds >= 0, got {dur!r}")
     offsets: dict[int, float] = {}
     names = list(robot.joint_names) if robot is not None else []
     for item in rest.split(","):
@@ -175,7 +185,19 @@ def parse_perturb(text: str, robot: Robot | None = None) -> Perturbation:
             offsets[j] = float(delta)
         except ValueError:
             raise ValueError(f"--perturb: delta must be a number, got {delta!r}") from None
+        if not math.isfinite(offsets[j]):
+            raise ValueError(f"--perturb: delta must be finite, got {delta!r}")
     return Perturbation(tick, offsets, duration)
+
+
+def check_goal_reach(x: Sequence[float], robot: Robot, what: str) -> None:
+    """ValueError (one line) if the goal x is out of reach of the robot's first end-effector whatever the
+    joints do (:meth:`Robot.reach`): the node would reject it, or drive towards it for ever."""
+    d = float(np.linalg.norm(np.asarray(x, dtype=float)))
+    reach = float(robot.reach()[0])
+    if not d <= reach:
+        raise ValueError(f"{what} ({', '.join(f'{v:g}' for v in x)}) is {d:.3g} m from the base of {robot.name}, "
+                         f"out of the arm's reach ({reach:.3g} m)")
 
 
 def parse_switch(text: str) -> Switch:
@@ -295,6 +317,15 @@ def find_binary(name: str, explicit: str | os.PathLike[str] | None = None) -> Pa
 
 
 def _lcm_logger() -> str:
+    """The lcm-logger executable of the lcm wheel (its own binary, not the Python launcher in the venv's bin/,
+    which would run it as a grandchild that signals to the launcher do not reach)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("lcm")
+    if spec is not None and spec.origin is not None:
+        real = Path(spec.origin).resolve().parent.parent / "bin" / "lcm-logger"
+        if real.is_file() and os.access(real, os.X_OK):
+            return str(real)
     cand = Path(sys.executable).parent / "lcm-logger"
     if cand.is_file():
         return str(cand)
@@ -305,10 +336,29 @@ def _lcm_logger() -> str:
 
 
 # ---- children ----------------------------------------------------------------------------------------
-def _parent_death_signal() -> None:  # runs in the child between fork and exec
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int) -> None:
+    """SIGTERM to this process when its parent thread dies (prctl PR_SET_PDEATHSIG); if the parent is gone
+    already (it died before the call), exit at once."""
     with contextlib.suppress(Exception):
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(143)
+
+
+def _report(line: str) -> None:
+    """One line to $DSMOD_SIM_REPORT, if set (see the module docstring); never fails the run."""
+    path = os.environ.get("DSMOD_SIM_REPORT")
+    if path:
+        with contextlib.suppress(OSError), open(path, "a") as fh:
+            fh.write(line + "\n")
+
+
+_STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+_PARENT_ENV = "DSMOD_SIM_PARENT"  # pid of the dsmod sim process that re-executed the orchestrator
 
 
 class Children:
@@ -327,16 +377,24 @@ class Children:
             raise SimError(f"{name} is already running")
         log = self.workdir / f"{name}.log"
         self._logs[name] = log
-        with open(log, "ab") as fh:
-            proc = subprocess.Popen(
-                list(argv),
-                stdin=subprocess.DEVNULL,
-                stdout=fh,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-                preexec_fn=_parent_death_signal,
-            )
-        self.procs[name] = proc
+        parent = os.getpid()
+        # no stop signal between the fork and the bookkeeping: a child is either unknown or stopped on exit
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        try:
+            with open(log, "ab") as fh:
+                proc = subprocess.Popen(
+                    list(argv),
+                    stdin=subprocess.DEVNULL,
+                    stdout=fh,
+                    stderr=subprocess.STDOUT,
+                    start_new_session=True,
+                    preexec_fn=lambda: (signal.pthread_sigmask(signal.SIG_SETMASK, blocked),
+                                        _die_with_parent(parent)),
+                )
+            self.procs[name] = proc
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        _report(f"child {name} {proc.pid}")
         return proc
 
     def alive(self, name: str) -> bool:
@@ -391,13 +449,18 @@ class Children:
 
 @contextlib.contextmanager
 def _signals_raise() -> Iterator[None]:
-    """SIGTERM (and SIGINT, SIGHUP) raise KeyboardInterrupt, so that try/finally cleans up."""
+    """SIGTERM, SIGINT and SIGHUP raise KeyboardInterrupt, so that try/finally cleans up. Only the first one:
+    a signal that arrives while the cleanup runs is ignored, so that the cleanup is never cut short."""
+    fired = [False]
 
     def handler(signum: int, frame: object) -> None:
+        if fired[0]:
+            return
+        fired[0] = True
         raise KeyboardInterrupt(f"signal {signum}")
 
     old = {}
-    for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+    for s in _STOP_SIGNALS:
         with contextlib.suppress(ValueError, OSError):
             old[s] = signal.signal(s, handler)
     try:
@@ -485,6 +548,8 @@ class _Loop:
         self.progress_t = time.monotonic()
         self.holding_ticks = 0
         self.max_timeouts = 0
+        self.rejected_goals_seen = 0  # the node's count (a restarted node counts from 0 again)
+        self.goal_failure: str | None = None  # set when the node rejects or cannot apply a goal we sent
         # schedules: tick -> list
         self.switches: dict[int, list[Switch]] = {}
         for s in spec.get("switch", []):
@@ -558,6 +623,7 @@ class _Loop:
         self.last_status = msg
         self.status_msgs += 1
         self.max_timeouts = max(self.max_timeouts, int(msg.timeouts))
+        self._check_goal(msg)
         if msg.state == self.dsm.controller_status_t.STATE_HOLDING:
             self.holding_ticks += 1
         if self.record and self.started:
@@ -565,6 +631,25 @@ class _Loop:
             self.trace["status_state"].append(int(msg.state))
         if not self.lockstep:
             self._events_for(int(msg.tick) + 1)
+
+    def _check_goal(self, msg: Any) -> None:
+        """A goal we sent was rejected (the node's rejected_goals count grew) or could not be applied (the
+        node waits with our goal's id and a runtime error): the run cannot do what was asked."""
+        if self.goal_failure is not None or self.goal_id == 0:
+            return
+        from .export import STATUS_CODES
+
+        x = ", ".join(f"{v:g}" for v in self.goal)
+        if int(msg.rejected_goals) > self.rejected_goals_seen:
+            self.goal_failure = (f"the controller node rejected goal {self.goal_id} (x = {x}): counts, finite "
+                                 f"values and a target within its bound are required (rejected goals: "
+                                 f"{int(msg.rejected_goals)})")
+        elif (msg.state == self.dsm.controller_status_t.STATE_WAITING and int(msg.goal_id) == self.goal_id
+              and int(msg.last_status) not in (0, STATUS_CODES["DSM_E_WORKSPACE"])):
+            names = {v: k for k, v in STATUS_CODES.items()}
+            self.goal_failure = (f"the controller node could not apply goal {self.goal_id} (x = {x}): "
+                                 f"{names.get(int(msg.last_status), int(msg.last_status))}")
+        self.rejected_goals_seen = max(self.rejected_goals_seen, int(msg.rejected_goals))
 
     def _on_command(self, channel: str, data: bytes) -> None:
         msg = self.dsm.joint_command_t.decode(data)
@@ -713,6 +798,7 @@ class _Loop:
         self.node_restart_pending = False
         kill_tick = self.commands
         self.children.stop("dsm_node", sig=signal.SIGKILL)
+        self.rejected_goals_seen = 0  # the new node counts from 0
         t_end = time.monotonic() + self.restart_gap
         while time.monotonic() < t_end:  # the joint server holds meanwhile (nothing commands it)
             self.lc.handle_timeout(20)
@@ -756,6 +842,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
     robot = load_robot(spec.get("robot", "hoap2"))
     workdir = Path(spec["workdir"])
     with _signals_raise(), Children(workdir, quiet=spec.get("quiet", True)) as children:
+        _report(f"orchestrator {os.getpid()}")
         loop = _Loop(spec, children, robot)
         dsm = loop.dsm
         watch: list[str] = []
@@ -792,6 +879,8 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             loop.wait_for(reset_done, BOOT_TIMEOUT_S, "the scene reset", watch)
         loop.mark_started()
         loop.send_goal(spec["handle"], start=True)
+        states_at_goal = loop.state_msgs
+        _report(f"goal {loop.goal_id}")
         max_ticks = int(spec["max_ticks"])
         min_ticks = int(spec.get("min_ticks") or 0)
         outcome = "tick_limit"
@@ -804,6 +893,14 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             if loop.node_restart_pending:
                 loop._restart_node()
             children.check(watch)
+            if loop.goal_failure is not None:
+                raise SimError(loop.goal_failure)
+            if loop.lockstep and loop.commands == 0 and loop.state_msgs - states_at_goal > GOAL_ANSWER_STATES:
+                rej = int(loop.last_status.rejected_goals) if loop.last_status is not None else 0
+                raise SimError(f"the controller node did not start the movement: goal {loop.goal_id} (x = "
+                               f"{', '.join(f'{v:g}' for v in loop.goal)}) unanswered over "
+                               f"{GOAL_ANSWER_STATES} joint states (rejected goals when last reported: {rej}; "
+                               f"dsm_node: {children.tail('dsm_node', 2)})")
             st = loop.last_status
             k = int(st.tick) if st is not None else 0
             task = loop.last_task
@@ -935,6 +1032,7 @@ def run_sim(
     quiet: bool = True,
     progress: Callable[[str], None] | None = None,
     min_ticks: int | None = None,
+    check_goals: bool = True,
 ) -> SimResult:
     """Run the loop once and return its :class:`SimResult`.
 
@@ -949,26 +1047,34 @@ def run_sim(
     was. ``min_ticks``: the run does not end at rest before that many node ticks (long runs: load, soak).
     ``restart_node_at``: the controller node is killed (SIGKILL) after its command of that tick and
     restarted ``restart_gap_s`` later; it gets the current goal with start = 1. ``progress`` receives
-    one-line messages (training, exporting, running).
+    one-line messages (training, exporting, running). The handle and every switch position must be within
+    the arm's reach (:func:`check_goal_reach`; ``check_goals=False`` sends them as given, to exercise the
+    node's own checks); a goal the node rejects or cannot apply ends the run at once with a SimError.
     """
     t_start = time.monotonic()
     say = progress or (lambda _msg: None)
     robot = load_robot("hoap2")
     if network not in ("netns", "real"):
         raise ValueError(f"network must be 'netns' or 'real', got {network!r}")
-    if network == "netns" and not netns.inside():
-        why = netns.reason_unavailable()
-        if why is not None:
-            raise SimError(f"cannot make a private network namespace ({why}); use network='real' "
-                           "(--network real) on a machine with a multicast route")
     handle_t = tuple(float(v) for v in (handle if handle is not None else DEFAULT_HANDLE))
-    if len(handle_t) != 3:
-        raise ValueError(f"handle needs 3 numbers, got {len(handle_t)}")
+    if len(handle_t) != 3 or not all(math.isfinite(v) for v in handle_t):
+        raise ValueError(f"handle needs 3 finite numbers, got {handle_t}")
     posture = [float(v) for v in (start_posture if start_posture is not None else robot.rest)]
     if len(posture) != robot.n_joints:
         raise ValueError(f"start posture needs {robot.n_joints} joint angles, got {len(posture)}")
     perturbs = [p if isinstance(p, Perturbation) else parse_perturb(p, robot) for p in perturb]
     switches = [s if isinstance(s, Switch) else parse_switch(s) for s in switch]
+    if max_ticks is not None and not 1 <= max_ticks <= MAX_RUN_TICKS:
+        raise ValueError(f"--max-ticks must be in 1..{MAX_RUN_TICKS}, got {max_ticks}")
+    if check_goals:
+        check_goal_reach(handle_t, robot, "--handle")
+        for sw in switches:
+            check_goal_reach(sw.x, robot, f"--switch at tick {sw.tick}")
+    if network == "netns" and not netns.inside():
+        why = netns.reason_unavailable()
+        if why is not None:
+            raise SimError(f"cannot make a private network namespace ({why}); use network='real' "
+                           "(--network real) on a machine with a multicast route")
 
     with tempfile.TemporaryDirectory(prefix="dsmod-sim-") as tmp:
         work = Path(tmp)
@@ -1051,8 +1157,10 @@ def run_sim(
             argv = [sys.executable, "-m", "dsmod.sim", "--inside", str(spec_path)]
             env = dict(os.environ)
             env["PYTHONPATH"] = _pythonpath(env)
+            env[_PARENT_ENV] = str(os.getpid())  # the orchestrator dies with this process
             try:
-                r = netns.run(argv, env=env, timeout=timeout_s, capture_output=True)
+                with _signals_raise():  # SIGTERM / SIGHUP too stop the orchestrator (netns.run's cleanup)
+                    r = netns.run(argv, env=env, timeout=timeout_s, capture_output=True)
             except subprocess.TimeoutExpired:
                 raise SimError(f"the simulation loop did not finish within {timeout_s:g} s") from None
             if r.returncode != 0 or not out_path.exists():
@@ -1263,6 +1371,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if len(argv) != 2:
             print("usage: python -m dsmod.sim --inside SPEC.json", file=sys.stderr)
             return 2
+        if os.environ.get(_PARENT_ENV):
+            _die_with_parent(int(os.environ[_PARENT_ENV]))  # dsmod sim dies: SIGTERM here, children stopped
         spec = json.loads(Path(argv[1]).read_text())
         try:
             result = _inside(spec)
