@@ -244,7 +244,7 @@ class Model:
                 missing = [key for key in ("meta", *_ARRAYS) if key not in names]
                 if not missing:
                     raw_meta = str(z["meta"])
-                    arrays = {key: np.asarray(z[key], dtype=float) for key in _ARRAYS}
+                    arrays: dict[str, Any] = {key: np.asarray(z[key], dtype=float) for key in _ARRAYS}
         except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError) as exc:
             why = " ".join(str(exc).split()) or type(exc).__name__
             raise ValueError(f"{path}: not a readable dsmod model file (truncated or corrupt: {why})") from None
@@ -272,7 +272,7 @@ class Model:
                 raise ValueError(f"{path}: model metadata {key!r} is {json.dumps(v)[:40]}, not a JSON {kind}")
             return v
 
-        fields_ = dict(
+        fields_: dict[str, Any] = dict(
             n_steps=entry("n_steps", "integer"), m=entry("m", "integer"), n=entry("n", "integer"),
             tick=entry("tick", "number"), variance=entry("variance", "string"),
             modulation=entry("modulation", "string"), eps_rel=entry("eps_rel", "number"),

@@ -380,6 +380,11 @@ class Children:
         parent = os.getpid()
         # no stop signal between the fork and the bookkeeping: a child is either unknown or stopped on exit
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+
+        def in_child() -> None:  # between fork and exec: the old signal mask, and die with this process
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            _die_with_parent(parent)
+
         try:
             with open(log, "ab") as fh:
                 proc = subprocess.Popen(
@@ -388,8 +393,7 @@ class Children:
                     stdout=fh,
                     stderr=subprocess.STDOUT,
                     start_new_session=True,
-                    preexec_fn=lambda: (signal.pthread_sigmask(signal.SIG_SETMASK, blocked),
-                                        _die_with_parent(parent)),
+                    preexec_fn=in_child,
                 )
             self.procs[name] = proc
         finally:
