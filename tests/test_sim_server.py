@@ -79,6 +79,9 @@ class SimClient:
                     self.last = s
                     return s
             if self.proc.poll() is not None:
+                self.drain()  # what it published before it exited may still be in the socket
+                if self.states:
+                    continue
                 raise RuntimeError(f"hoap2_sim exited: {self.proc.stderr.read() if self.proc.stderr else ''}")
             self.lc.handle_timeout(50)
         raise TimeoutError("no joint state from hoap2_sim")
@@ -96,8 +99,16 @@ class SimClient:
     def task(self, s: Any = None) -> Any:
         return self.tasks[(s or self.last).utime]
 
+    def drain(self) -> None:
+        """Read everything already received. While the driver computes (an IK path), the start guard's
+        repeats pile up in the socket; a full socket buffer would drop the state that answers the next
+        command, and lockstep would wait for it forever."""
+        while self.lc.handle_timeout(0) > 0:
+            pass
+
     def send(self, q: Any, v: Any = None, channel: str = "DSM_JOINT_COMMAND", state_utime: int | None = None,
              num: int | None = None) -> None:
+        self.drain()
         m = self.dsm.joint_command_t()
         m.utime = self.last.utime
         m.state_utime = self.last.utime if state_utime is None else state_utime
@@ -114,6 +125,7 @@ class SimClient:
 
     def control(self, command: int, mode: int = 0, handle: Any = HANDLE, yaw: float = math.pi / 2,
                 posture: Any = None) -> None:
+        self.drain()
         m = self.dsm.sim_control_t()
         m.command = command
         m.mode = mode

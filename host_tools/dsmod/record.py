@@ -180,7 +180,15 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
                 t_poke = now + 0.05
             lc.handle_timeout(20)
 
+    def drain() -> None:
+        # everything already received is handled before anything that is answered is sent: while the
+        # recorder computes a trajectory the start guard's repeats pile up, and a full socket buffer would
+        # drop the answer (in lockstep, a wait that never ends)
+        while lc.handle_timeout(0) > 0:
+            pass
+
     def control(command: int, **kw: Any) -> None:
+        drain()
         m = dsm.sim_control_t()
         m.utime = int(time.time() * 1e6)
         m.command = command
@@ -199,6 +207,7 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
         mk.utime = int(latest["state"].utime)  # the joint server's clock: the log content is reproducible
         mk.event = event
         mk.index = index
+        drain()
         m0 = latest["n_markers"]
         lc.publish(ch["marker"], mk.encode())
         # received back from the bus (and, in-process, stored) before anything else is sent
@@ -268,6 +277,7 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
                 v = vel[j - 1] if j > 0 else np.zeros(robot.n_joints)
                 cmd.position = list(theta[j]) + [0.0] * (16 - robot.n_joints)
                 cmd.velocity = list(v) + [0.0] * (16 - robot.n_joints)
+                drain()
                 n_before = latest["n_fresh"]
                 lc.publish(ch["teach"], cmd.encode())
                 if lockstep:
