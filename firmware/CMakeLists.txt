@@ -14,7 +14,8 @@ set(DSM_SOURCES
   src/dsm_gmr.c
   src/dsm_dynamics.c
   src/dsm_linalg.c
-  src/dsm_controller.c)
+  src/dsm_controller.c
+  src/dsm_math.c)
 
 # Warnings are errors in both precisions.
 set(DSM_C_WARNINGS -Wall -Wextra -Werror -Wconversion -Wdouble-promotion -Wshadow -Wvla -Wpedantic
@@ -26,6 +27,24 @@ set(DSM_PUBLIC_DEFS
   DSM_MAX_EFFECTORS=${DSM_MAX_EFFECTORS})
 if(DSM_REAL_FLOAT)
   list(APPEND DSM_PUBLIC_DEFS DSM_REAL_FLOAT=1)
+endif()
+
+# The tick's sources get their own optimisation level (after the build type's flags, so it wins): speed for
+# the controller tick while the rest (loader, info) keeps the build type's. Default: -O3 on Release builds
+# (the host presets); MinSizeRel (the Cortex-M4F image) keeps -Os, which there gives the fewest instructions
+# per tick (-O2 and -O3 measured more, and 3-12 KiB more flash); Debug (sanitizer builds) keeps -O0. Set
+# DSM_TICK_OPT to override ("none" for the build type's own).
+set(DSM_TICK_SOURCES src/dsm_gmr.c src/dsm_kinematics.c src/dsm_linalg.c src/dsm_dynamics.c src/dsm_controller.c
+    src/dsm_math.c)
+set(DSM_TICK_OPT "" CACHE STRING "Optimisation flag of the tick's sources (empty: by build type, none: off)")
+set(_dsm_tick_opt "${DSM_TICK_OPT}")
+if(_dsm_tick_opt STREQUAL "")
+  if(CMAKE_BUILD_TYPE STREQUAL "Release")
+    set(_dsm_tick_opt -O3)
+  endif()
+endif()
+if(_dsm_tick_opt AND NOT _dsm_tick_opt STREQUAL "none")
+  set_source_files_properties(${DSM_TICK_SOURCES} PROPERTIES COMPILE_OPTIONS "${_dsm_tick_opt}")
 endif()
 
 add_library(dsm_obj OBJECT ${DSM_SOURCES})

@@ -1,10 +1,89 @@
 /* dsm_gmr.c - GMR on τ (docs/numerics.md §3), operation order of host_tools/dsmod/gmr.py.
  *
- * Cost O(K·d), fixed: K log-weights, K exps, then one pass over the component tables. The tables are
- * walked component by component, two components per pass over the outputs (the sums over k stay in
- * ascending k, so the rounding is that of the plain loop), with the variance form chosen outside the loop. */
+ * Cost O(K·d), fixed for given K, d and τ: K log-weights; the components whose log-weight is more than
+ * DSM_GMR_LOG_MARGIN below the largest are skipped (weight 0; their exp is below one ulp of the normaliser,
+ * numerics.md §3), the others get the runtime's own exp (dsm_math.h) and enter the sums over k in ascending
+ * order. For d = DSM_FAST_OUT (the shipped shape) the sums are compiled for that d, with the 2·d running
+ * sums held in registers across the components; other d take the general loop, four components per pass
+ * over the outputs. Both give the same numbers. */
 #include "dsm/dsm_gmr.h"
 #include "dsm_math.h"
+
+/* mean = Σ_k h_k·mh_k, var = Σ_k h_k²·sighat_k (paper) or Σ_k h_k·(sighat_k + mh_k²) (moment) over the
+ * active components act[0..na), ascending. */
+DSM_INLINE void sums_fixed(const dsm_model *md, int32_t d, int moment, const uint8_t *act, int32_t na,
+                           const dsm_real *hk, const dsm_real *dts, dsm_real *mean, dsm_real *vs)
+{
+    dsm_real am[DSM_MAX_OUT], av[DSM_MAX_OUT];
+    DSM_UNROLL
+    for (int32_t i = 0; i < d; ++i) {
+        am[i] = 0;
+        av[i] = 0;
+    }
+    for (int32_t a = 0; a < na; ++a) {
+        const int32_t k = act[a];
+        const dsm_real h = hk[k], t = dts[k], q = h * h;
+        const dsm_real *mu = md->mu_out[k], *sl = md->slope[k], *sg = md->sighat[k];
+        DSM_UNROLL
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real m = mu[i] + sl[i] * t;
+            am[i] = am[i] + h * m;
+            av[i] = av[i] + (moment ? h * (sg[i] + m * m) : q * sg[i]);
+        }
+    }
+    DSM_UNROLL
+    for (int32_t i = 0; i < d; ++i) {
+        mean[i] = am[i];
+        vs[i] = av[i];
+    }
+}
+
+/* the same sums for any d: four components per pass over the outputs (one load and store of each sum per
+ * four terms) */
+static void sums_general(const dsm_model *md, int32_t d, int moment, const uint8_t *act, int32_t na,
+                         const dsm_real *hk, const dsm_real *dts, dsm_real *mean, dsm_real *vs)
+{
+    for (int32_t i = 0; i < d; ++i) {
+        mean[i] = 0;
+        vs[i] = 0;
+    }
+    int32_t a = 0;
+    for (; a + 4 <= na; a += 4) {
+        const int32_t k0 = act[a], k1 = act[a + 1], k2 = act[a + 2], k3 = act[a + 3];
+        const dsm_real h0 = hk[k0], h1 = hk[k1], h2 = hk[k2], h3 = hk[k3];
+        const dsm_real t0 = dts[k0], t1 = dts[k1], t2 = dts[k2], t3 = dts[k3];
+        const dsm_real *mu0 = md->mu_out[k0], *mu1 = md->mu_out[k1], *mu2 = md->mu_out[k2], *mu3 = md->mu_out[k3];
+        const dsm_real *sl0 = md->slope[k0], *sl1 = md->slope[k1], *sl2 = md->slope[k2], *sl3 = md->slope[k3];
+        const dsm_real *sg0 = md->sighat[k0], *sg1 = md->sighat[k1], *sg2 = md->sighat[k2], *sg3 = md->sighat[k3];
+        if (!moment) {
+            const dsm_real q0 = h0 * h0, q1 = h1 * h1, q2 = h2 * h2, q3 = h3 * h3;
+            for (int32_t i = 0; i < d; ++i) {
+                mean[i] = (((mean[i] + h0 * (mu0[i] + sl0[i] * t0)) + h1 * (mu1[i] + sl1[i] * t1)) +
+                           h2 * (mu2[i] + sl2[i] * t2)) +
+                          h3 * (mu3[i] + sl3[i] * t3);
+                vs[i] = (((vs[i] + q0 * sg0[i]) + q1 * sg1[i]) + q2 * sg2[i]) + q3 * sg3[i];
+            }
+        } else {
+            for (int32_t i = 0; i < d; ++i) {
+                const dsm_real m0 = mu0[i] + sl0[i] * t0, m1 = mu1[i] + sl1[i] * t1;
+                const dsm_real m2 = mu2[i] + sl2[i] * t2, m3 = mu3[i] + sl3[i] * t3;
+                mean[i] = (((mean[i] + h0 * m0) + h1 * m1) + h2 * m2) + h3 * m3;
+                vs[i] = (((vs[i] + h0 * (sg0[i] + m0 * m0)) + h1 * (sg1[i] + m1 * m1)) + h2 * (sg2[i] + m2 * m2)) +
+                        h3 * (sg3[i] + m3 * m3);
+            }
+        }
+    }
+    for (; a < na; ++a) {
+        const int32_t k = act[a];
+        const dsm_real h0 = hk[k], t0 = dts[k], q0 = h0 * h0;
+        const dsm_real *mu = md->mu_out[k], *sl = md->slope[k], *sg = md->sighat[k];
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real m0 = mu[i] + sl[i] * t0;
+            mean[i] = mean[i] + h0 * m0;
+            vs[i] = vs[i] + (moment ? h0 * (sg[i] + m0 * m0) : q0 * sg[i]);
+        }
+    }
+}
 
 dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_real *h, dsm_real *mean,
                    dsm_real *var)
@@ -22,10 +101,11 @@ dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_r
         return DSM_E_NONFINITE;
     }
     const int32_t K = model->K, d = model->d;
-    if (K < 1) {
-        return DSM_E_NOT_INIT; /* a loaded model has K >= 1 */
+    if (K < 1 || K > DSM_MAX_COMPONENTS) {
+        return DSM_E_NOT_INIT; /* a loaded model has 1 <= K <= DSM_MAX_COMPONENTS */
     }
     dsm_real hbuf[DSM_MAX_COMPONENTS], dts[DSM_MAX_COMPONENTS];
+    uint8_t act[DSM_MAX_COMPONENTS];
     dsm_real *hk = h != NULL ? h : hbuf;
     dsm_real lwmax = 0;
     for (int32_t k = 0; k < K; ++k) {
@@ -35,58 +115,38 @@ dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_r
         hk[k] = lw;
         lwmax = (k == 0 || lw > lwmax) ? lw : lwmax;
     }
+    /* weights exp(lw − max) of the components within the margin (ascending k), 0 for the others; the
+     * argument lies in [−margin, 0] (NaN only if every lw is −inf, which then reaches the outputs) */
+    const dsm_real lwlo = lwmax - DSM_GMR_LOG_MARGIN;
     dsm_real sum = 0;
+    int32_t na = 0;
     for (int32_t k = 0; k < K; ++k) {
-        const dsm_real ek = DSM_EXP(hk[k] - lwmax);
+        const dsm_real lw = hk[k];
+        dsm_real ek = 0;
+        if (!(lw < lwlo)) {
+            ek = dsm_exp_r(lw - lwmax);
+            sum += ek;
+            act[na++] = (uint8_t)k;
+        }
         hk[k] = ek;
-        sum += ek;
     }
-    for (int32_t k = 0; k < K; ++k) {
-        hk[k] = hk[k] / sum;
+    for (int32_t a = 0; a < na; ++a) {
+        hk[act[a]] = hk[act[a]] / sum;
     }
-    /* mean = Σ_k h_k·mh_k, var = Σ_k h_k²·sighat_k (paper) or Σ_k h_k·(sighat_k + mh_k²) (moment), the sums
-     * over k in ascending order from 0, four components per pass over the outputs (one load and store of
-     * each sum per four terms); var == NULL computes the variance into a scratch buffer */
     dsm_real vbuf[DSM_MAX_OUT];
     dsm_real *vs = var != NULL ? var : vbuf;
     const int moment = variance == DSM_VARIANCE_MOMENT;
-    for (int32_t i = 0; i < d; ++i) {
-        mean[i] = 0;
-        vs[i] = 0;
-    }
-    int32_t k = 0;
-    for (; k + 4 <= K; k += 4) {
-        const dsm_real h0 = hk[k], h1 = hk[k + 1], h2 = hk[k + 2], h3 = hk[k + 3];
-        const dsm_real t0 = dts[k], t1 = dts[k + 1], t2 = dts[k + 2], t3 = dts[k + 3];
-        const dsm_real *mu = model->mu_out[k], *sl = model->slope[k], *sg = model->sighat[k];
-        enum { S = DSM_MAX_OUT };
-        if (!moment) {
-            const dsm_real q0 = h0 * h0, q1 = h1 * h1, q2 = h2 * h2, q3 = h3 * h3;
-            for (int32_t i = 0; i < d; ++i) {
-                mean[i] = (((mean[i] + h0 * (mu[i] + sl[i] * t0)) + h1 * (mu[S + i] + sl[S + i] * t1)) +
-                           h2 * (mu[2 * S + i] + sl[2 * S + i] * t2)) +
-                          h3 * (mu[3 * S + i] + sl[3 * S + i] * t3);
-                vs[i] = (((vs[i] + q0 * sg[i]) + q1 * sg[S + i]) + q2 * sg[2 * S + i]) + q3 * sg[3 * S + i];
-            }
+#if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
+    if (d == DSM_FAST_OUT) {
+        if (moment) {
+            sums_fixed(model, DSM_FAST_OUT, 1, act, na, hk, dts, mean, vs);
         } else {
-            for (int32_t i = 0; i < d; ++i) {
-                const dsm_real m0 = mu[i] + sl[i] * t0, m1 = mu[S + i] + sl[S + i] * t1;
-                const dsm_real m2 = mu[2 * S + i] + sl[2 * S + i] * t2, m3 = mu[3 * S + i] + sl[3 * S + i] * t3;
-                mean[i] = (((mean[i] + h0 * m0) + h1 * m1) + h2 * m2) + h3 * m3;
-                vs[i] = (((vs[i] + h0 * (sg[i] + m0 * m0)) + h1 * (sg[S + i] + m1 * m1)) +
-                         h2 * (sg[2 * S + i] + m2 * m2)) +
-                        h3 * (sg[3 * S + i] + m3 * m3);
-            }
+            sums_fixed(model, DSM_FAST_OUT, 0, act, na, hk, dts, mean, vs);
         }
-    }
-    for (; k < K; ++k) {
-        const dsm_real h0 = hk[k], t0 = dts[k], q0 = h0 * h0;
-        const dsm_real *mu = model->mu_out[k], *sl = model->slope[k], *sg = model->sighat[k];
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real m0 = mu[i] + sl[i] * t0;
-            mean[i] = mean[i] + h0 * m0;
-            vs[i] = vs[i] + (moment ? h0 * (sg[i] + m0 * m0) : q0 * sg[i]);
-        }
+    } else
+#endif
+    {
+        sums_general(model, d, moment, act, na, hk, dts, mean, vs);
     }
     if (var != NULL && moment) {
         for (int32_t i = 0; i < d; ++i) {

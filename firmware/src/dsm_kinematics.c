@@ -98,6 +98,207 @@ DSM_INLINE void rotate_coord(const dsm_real *rp, uint8_t kind, dsm_real s, dsm_r
     }
 }
 
+/* A serial chain of coordinate axes (parent of joint i is i − 1, every axis ±e_q) with one end-effector on
+ * its last joint: every joint is an ancestor of the effector, R_i and o_i are carried from joint to joint
+ * (no rotation slots), the rotation update only combines two columns (rotate_coord's formulas). Same
+ * numbers as the general path (up to the sign of a zero). */
+static int is_coord_chain(const dsm_model *md)
+{
+    const int32_t n = md->n;
+    if (md->E != 1 || md->eff_joint[0] != n - 1) {
+        return 0;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        if (md->parent[i] != i - 1 || md->axis_kind[i] == DSM_AXIS_GENERAL) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* R ← R·Rot(±e_q, θ) for an axis kind, and the world axis a = ±R[:, q] (before the update) */
+#define CHAIN_ROT_ROW(r, q, u, v)                                                                           \
+    do {                                                                                                    \
+        const dsm_real pu = R[3 * (r) + (u)], pv = R[3 * (r) + (v)];                                        \
+        a[r] = R[3 * (r) + (q)] * sign;                                                                     \
+        R[3 * (r) + (u)] = pu * cc + pv * ss;                                                               \
+        R[3 * (r) + (v)] = pu * (-ss) + pv * cc;                                                            \
+    } while (0)
+#define CHAIN_ROT(q, u, v)                                                                                  \
+    do {                                                                                                    \
+        CHAIN_ROT_ROW(0, q, u, v);                                                                          \
+        CHAIN_ROT_ROW(1, q, u, v);                                                                          \
+        CHAIN_ROT_ROW(2, q, u, v);                                                                          \
+    } while (0)
+
+/* out = base + R·v as madd3, every index of R a constant (so that R can live in registers) */
+DSM_INLINE void madd3_c(uint8_t kind, const dsm_real *r, const dsm_real *v, const dsm_real *base, dsm_real *out)
+{
+    switch (kind) {
+    case DSM_VEC_ZERO:
+        out[0] = base[0];
+        out[1] = base[1];
+        out[2] = base[2];
+        break;
+    case DSM_VEC_AXIS + 0u:
+        out[0] = base[0] + r[0] * v[0];
+        out[1] = base[1] + r[3] * v[0];
+        out[2] = base[2] + r[6] * v[0];
+        break;
+    case DSM_VEC_AXIS + 1u:
+        out[0] = base[0] + r[1] * v[1];
+        out[1] = base[1] + r[4] * v[1];
+        out[2] = base[2] + r[7] * v[1];
+        break;
+    case DSM_VEC_AXIS + 2u:
+        out[0] = base[0] + r[2] * v[2];
+        out[1] = base[1] + r[5] * v[2];
+        out[2] = base[2] + r[8] * v[2];
+        break;
+    default:
+        madd3(DSM_VEC_FULL, r, v, base, out);
+        break;
+    }
+}
+
+/* R = Rot(±e_q, θ) = I·Rot of the first joint, a = ±e_q */
+#define CHAIN_ROT0(q, u, v)                                                                                 \
+    do {                                                                                                    \
+        R[3 * (q) + (q)] = DSM_R(1.0);                                                                      \
+        R[3 * (q) + (u)] = DSM_R(0.0);                                                                      \
+        R[3 * (q) + (v)] = DSM_R(0.0);                                                                      \
+        R[3 * (u) + (q)] = DSM_R(0.0);                                                                      \
+        R[3 * (v) + (q)] = DSM_R(0.0);                                                                      \
+        R[3 * (u) + (u)] = cc;                                                                              \
+        R[3 * (v) + (u)] = ss;                                                                              \
+        R[3 * (u) + (v)] = -ss;                                                                             \
+        R[3 * (v) + (v)] = cc;                                                                              \
+        a[q] = sign;                                                                                        \
+        a[u] = DSM_R(0.0);                                                                                  \
+        a[v] = DSM_R(0.0);                                                                                  \
+    } while (0)
+
+/* Joint i of the chain, axis kind `kind` (±e_q) and offset kind `tkind`: o ← o_p + R_p·trans_i (o_0 = trans_0),
+ * a_i = ±R_p[:, q] (into a), R ← R_p·Rot(±e_q, θ_i); sin θ_i and cos θ_i come in org[i][0..1], o_i replaces
+ * them. Every index of R is a constant, so R and o can stay in registers. */
+DSM_INLINE void chain_joint(const dsm_model *md, int32_t i, uint8_t kind, uint8_t tkind, dsm_real *R, dsm_real *o,
+                            dsm_real org[][3], dsm_real *a)
+{
+    const dsm_real s = org[i][0], c = org[i][1];
+    const int neg = kind >= DSM_AXIS_NEG;
+    const dsm_real ss = neg ? -s : s, sign = neg ? DSM_R(-1.0) : DSM_R(1.0);
+    const dsm_real cc = DSM_R(1.0) - (DSM_R(1.0) - c);
+    const int q = (int)kind - (neg ? (int)DSM_AXIS_NEG : (int)DSM_AXIS_POS);
+    if (i == 0) { /* o_p = 0, R_p = I */
+        o[0] = md->trans[0][0];
+        o[1] = md->trans[0][1];
+        o[2] = md->trans[0][2];
+        if (q == 0) {
+            CHAIN_ROT0(0, 1, 2);
+        } else if (q == 1) {
+            CHAIN_ROT0(1, 2, 0);
+        } else {
+            CHAIN_ROT0(2, 0, 1);
+        }
+    } else {
+        madd3_c(tkind, R, md->trans[i], o, o);
+        if (q == 0) {
+            CHAIN_ROT(0, 1, 2);
+        } else if (q == 1) {
+            CHAIN_ROT(1, 2, 0);
+        } else {
+            CHAIN_ROT(2, 0, 1);
+        }
+    }
+    org[i][0] = o[0];
+    org[i][1] = o[1];
+    org[i][2] = o[2];
+}
+
+/* p_e = o_{n-1} + R_{n-1}·tip, also into x */
+DSM_INLINE void chain_end(const dsm_model *md, uint8_t tip_kind, const dsm_real *R, const dsm_real *o, dsm_real *pe,
+                          dsm_real *x)
+{
+    madd3_c(tip_kind, R, md->tip[0], o, pe);
+    if (x != NULL) {
+        x[0] = pe[0];
+        x[1] = pe[1];
+        x[2] = pe[2];
+    }
+}
+
+/* J[:, i] = a × (p_e − o_i) */
+DSM_INLINE void chain_column(int32_t n, int32_t i, const dsm_real *a, const dsm_real *pe, const dsm_real *oi,
+                             dsm_real *J)
+{
+    const dsm_real a0 = a[0], a1 = a[1], a2 = a[2];
+    const dsm_real b0 = pe[0] - oi[0], b1 = pe[1] - oi[1], b2 = pe[2] - oi[2];
+    J[i] = a1 * b2 - a2 * b1;
+    J[n + i] = a2 * b0 - a0 * b2;
+    J[2 * n + i] = a0 * b1 - a1 * b0;
+}
+
+/* any coordinate chain: the kinds read from the model, joint by joint (a_i parked in column i of J) */
+static void fk_chain(const dsm_model *md, dsm_real org[][3], dsm_real *x, dsm_real *J)
+{
+    const int32_t n = md->n;
+    dsm_real R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, o[3] = {0, 0, 0}, pe[3]; /* R, o: set by joint 0 (n >= 1) */
+    for (int32_t i = 0; i < n; ++i) {
+        dsm_real a[3];
+        chain_joint(md, i, md->axis_kind[i], md->trans_kind[i], R, o, org, a);
+        if (J != NULL) {
+            J[i] = a[0];
+            J[n + i] = a[1];
+            J[2 * n + i] = a[2];
+        }
+    }
+    chain_end(md, md->tip_kind[0], R, o, pe, x);
+    if (J != NULL) {
+        for (int32_t i = 0; i < n; ++i) {
+            const dsm_real a[3] = {J[i], J[n + i], J[2 * n + i]};
+            chain_column(n, i, a, pe, org[i], J);
+        }
+    }
+}
+
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
+/* The shipped chain, structure compiled in (dsm_math.h): its kinds are constants, the code straight-line. */
+static const uint8_t k_fast_axes[] = {DSM_FAST_CHAIN_AXES};
+static const uint8_t k_fast_trans[] = {DSM_FAST_CHAIN_TRANS};
+_Static_assert(sizeof k_fast_axes == DSM_FAST_JOINTS && sizeof k_fast_trans == DSM_FAST_JOINTS,
+               "DSM_FAST_CHAIN_AXES / _TRANS need DSM_FAST_JOINTS entries");
+
+static int is_fast_chain(const dsm_model *md)
+{
+    if (md->n != DSM_FAST_JOINTS || md->tip_kind[0] != DSM_FAST_CHAIN_TIP) {
+        return 0;
+    }
+    for (int32_t i = 0; i < DSM_FAST_JOINTS; ++i) {
+        if (md->axis_kind[i] != k_fast_axes[i] || md->trans_kind[i] != k_fast_trans[i]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static void fk_chain_fixed(const dsm_model *md, dsm_real org[][3], dsm_real *x, dsm_real *J)
+{
+    enum { N = DSM_FAST_JOINTS };
+    dsm_real R[9], o[3], pe[3], a[N][3];
+    DSM_UNROLL
+    for (int32_t i = 0; i < N; ++i) {
+        chain_joint(md, i, k_fast_axes[i], k_fast_trans[i], R, o, org, a[i]);
+    }
+    chain_end(md, DSM_FAST_CHAIN_TIP, R, o, pe, x);
+    if (J != NULL) {
+        DSM_UNROLL
+        for (int32_t i = 0; i < N; ++i) {
+            chain_column(N, i, a[i], pe, org[i], J);
+        }
+    }
+}
+#endif
+
 dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *x, dsm_real *J)
 {
     if (model == NULL || theta == NULL) {
@@ -111,16 +312,24 @@ dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_re
         return DSM_OK;
     }
     dsm_real org[DSM_MAX_JOINTS][3];
+    /* pass 1: sin and cos of every joint angle, parked in org[i][0..1] until joint i's origin replaces them
+     * (keeps the sincos code out of the passes below, which then hold the frame in registers) */
+    for (int32_t i = 0; i < n; ++i) {
+        dsm_sincos_r(theta[i], &org[i][0], &org[i][1]);
+    }
+    if (is_coord_chain(model)) {
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
+        if (is_fast_chain(model)) {
+            fk_chain_fixed(model, org, x, J);
+            return DSM_OK;
+        }
+#endif
+        fk_chain(model, org, x, J);
+        return DSM_OK;
+    }
     dsm_real slots[DSM_MAX_ROT_SLOTS][9];
     dsm_real rtmp[9];
-    dsm_real pe[DSM_MAX_EFFECTORS][3];
-    /* pass 1: sin and cos of every joint angle, parked in org[i][0..1] until joint i's origin replaces them
-     * (keeps the libm calls out of the pass below, which then needs no register spills around calls) */
-    for (int32_t i = 0; i < n; ++i) {
-        const dsm_real th = theta[i];
-        org[i][0] = DSM_SIN(th);
-        org[i][1] = DSM_COS(th);
-    }
+    dsm_real pe[DSM_MAX_EFFECTORS][3] = {{0}}; /* every effector is set below (its joint is one of 0..n-1) */
     /* pass 2: frames in index order (parent first) */
     for (int32_t i = 0; i < n; ++i) {
         const int32_t p = model->parent[i];

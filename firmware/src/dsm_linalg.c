@@ -143,6 +143,105 @@ DSM_INLINE void jt_mul(const dsm_real *J, int32_t m, int32_t n, const dsm_real *
     }
 }
 
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+/* Eq. 21 for m = DSM_FAST_TASK, n = DSM_FAST_JOINTS: the operations of the general path below (jt_mul, the
+ * packed factor and solves) in the same order, every loop unrolled, the matrix in registers. */
+static dsm_status eq21_fixed(const dsm_real *J, const dsm_real *w_x, const dsm_real *w_theta, const dsm_real *xd_x,
+                             const dsm_real *xd_theta, dsm_real *dtheta)
+{
+    enum { M = DSM_FAST_TASK, N = DSM_FAST_JOINTS, M3 = DSM_FAST_TASK / 3 * 3 };
+    dsm_real a[N][N], l[N][N], x[N], wv[M];
+    /* A = W_θ + Jᵀ W_x J (lower triangle, column by column; rows three at a time, then one at a time) */
+    DSM_UNROLL
+    for (int32_t j = 0; j < N; ++j) {
+        DSM_UNROLL
+        for (int32_t r = 0; r < M; ++r) {
+            wv[r] = w_x[r] * J[r * N + j];
+        }
+        DSM_UNROLL
+        for (int32_t i = j; i < N; ++i) {
+            dsm_real y = 0;
+            DSM_UNROLL
+            for (int32_t r = 0; r < M3; r += 3) {
+                const dsm_real t = (J[r * N + i] * wv[r] + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
+                y = r == 0 ? t : ((y + J[r * N + i] * wv[r]) + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
+            }
+            DSM_UNROLL
+            for (int32_t r = M3; r < M; ++r) {
+                y = r == 0 ? J[r * N + i] * wv[r] : y + J[r * N + i] * wv[r];
+            }
+            a[i][j] = i == j ? w_theta[j] + y : y;
+        }
+    }
+    /* L Lᵀ = A */
+    DSM_UNROLL
+    for (int32_t j = 0; j < N; ++j) {
+        dsm_real s = a[j][j];
+        DSM_UNROLL
+        for (int32_t k = 0; k < j; ++k) {
+            s -= l[j][k] * l[j][k];
+        }
+        if (!(s > 0) || !DSM_ISFINITE(s)) {
+            return DSM_E_NOT_SPD;
+        }
+        const dsm_real ljj = dsm_sqrt_pos(s);
+        l[j][j] = ljj;
+        DSM_UNROLL
+        for (int32_t i = j + 1; i < N; ++i) {
+            dsm_real t = a[i][j];
+            DSM_UNROLL
+            for (int32_t k = 0; k < j; ++k) {
+                t -= l[i][k] * l[j][k];
+            }
+            l[i][j] = t / ljj;
+        }
+    }
+    /* b = W_θ θ̇_d + Jᵀ W_x ẋ_d */
+    DSM_UNROLL
+    for (int32_t r = 0; r < M; ++r) {
+        wv[r] = w_x[r] * xd_x[r];
+    }
+    DSM_UNROLL
+    for (int32_t i = 0; i < N; ++i) {
+        dsm_real y = 0;
+        DSM_UNROLL
+        for (int32_t r = 0; r < M3; r += 3) {
+            const dsm_real t = (J[r * N + i] * wv[r] + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
+            y = r == 0 ? t : ((y + J[r * N + i] * wv[r]) + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
+        }
+        DSM_UNROLL
+        for (int32_t r = M3; r < M; ++r) {
+            y = r == 0 ? J[r * N + i] * wv[r] : y + J[r * N + i] * wv[r];
+        }
+        x[i] = w_theta[i] * xd_theta[i] + y;
+    }
+    /* L y = b, Lᵀ x = y */
+    DSM_UNROLL
+    for (int32_t i = 0; i < N; ++i) {
+        dsm_real s = x[i];
+        DSM_UNROLL
+        for (int32_t k = 0; k < i; ++k) {
+            s -= l[i][k] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    DSM_UNROLL
+    for (int32_t i = N - 1; i >= 0; --i) {
+        dsm_real s = x[i];
+        DSM_UNROLL
+        for (int32_t k = i + 1; k < N; ++k) {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    DSM_UNROLL
+    for (int32_t i = 0; i < N; ++i) {
+        dtheta[i] = x[i];
+    }
+    return DSM_OK;
+}
+#endif
+
 dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x,
                           const dsm_real *w_theta, const dsm_real *xd_x, const dsm_real *xd_theta,
                           dsm_real *dtheta)
@@ -157,6 +256,11 @@ dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_rea
         }
         return DSM_OK;
     }
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+    if (m == DSM_FAST_TASK && n == DSM_FAST_JOINTS) {
+        return eq21_fixed(J, w_x, w_theta, xd_x, xd_theta, dtheta);
+    }
+#endif
     /* A = W_θ + Jᵀ W_x J, lower triangle packed, column by column: A_ij = [i = j]·w_θi + Σ_r J_ri·(w_r·J_rj),
      * the sum over r in ascending order, three rows (one effector) at a time */
     dsm_real ap[PACKED(DSM_MAX_JOINTS)];

@@ -4,6 +4,7 @@
 #define DSM_MATH_H
 
 #include <math.h>
+#include <string.h>
 
 #include "dsm/dsm_types.h"
 
@@ -68,6 +69,172 @@ DSM_INLINE dsm_real dsm_nonfinite_acc(dsm_real acc, const dsm_real *v, int32_t c
         acc += v[i] - v[i];
     }
     return acc;
+}
+
+/* The shipped shape (Hoap2, 5 joints, one end-effector): the tick's stages have a copy compiled for these
+ * sizes (loops unrolled, sums in registers), every other shape takes the general code, with the same
+ * numbers. 0 turns a copy off. */
+#ifndef DSM_FAST_JOINTS
+#define DSM_FAST_JOINTS 5
+#endif
+#ifndef DSM_FAST_TASK
+#define DSM_FAST_TASK 3
+#endif
+#define DSM_FAST_OUT (DSM_FAST_JOINTS > 0 ? DSM_FAST_TASK + DSM_FAST_JOINTS : 0)
+/* ... and the structure of its chain (joint i's parent is i − 1, the effector on the last joint), in the loader's
+ * kinds (dsm_model.h): axes +y +y +z +x +y, offsets 0, general, 0, 0, along x; tip along x. A model with this
+ * structure gets a straight-line FK (its numbers are those of the general code). */
+#ifndef DSM_FAST_CHAIN_AXES
+#define DSM_FAST_CHAIN_AXES                                                                                 \
+    DSM_AXIS_POS + 1u, DSM_AXIS_POS + 1u, DSM_AXIS_POS + 2u, DSM_AXIS_POS + 0u, DSM_AXIS_POS + 1u
+#define DSM_FAST_CHAIN_TRANS DSM_VEC_ZERO, DSM_VEC_FULL, DSM_VEC_ZERO, DSM_VEC_ZERO, DSM_VEC_AXIS + 0u
+#define DSM_FAST_CHAIN_TIP (DSM_VEC_AXIS + 0u)
+#endif
+#if defined(__GNUC__) && !defined(__clang__)
+#define DSM_UNROLL _Pragma("GCC unroll 32")
+#else
+#define DSM_UNROLL
+#endif
+
+/* ---- the runtime's own exp and sincos (docs/numerics.md §7) ----------------------------------------------
+ * Inline, so that the tick's loops call no library. Both are written in the precision of dsm_real, in IEEE
+ * arithmetic without contraction (ISO C mode: no FMA), so that the float build computes the same bits on
+ * the host and on the Cortex-M4F. Coefficients: minimax (Remez, relative error) fits, cmake/dsm_math_coeffs.py.
+ * The bounds are measured over the whole domain by tests/test_firmware_math.py. */
+
+/* GMR skips a component whose log-weight is more than this below the largest (numerics.md §3): its weight
+ * exp(lw − max) < e^−margin ≤ 2^−57 (double) / 2^−28 (float), so the K − 1 ≤ 15 skipped weights together are
+ * below one ulp of the normaliser (≥ 1). The skipped exps would also be the only subnormals of the tick. */
+#ifdef DSM_REAL_FLOAT
+#define DSM_GMR_LOG_MARGIN DSM_R(20.0)
+#else
+#define DSM_GMR_LOG_MARGIN DSM_R(40.0)
+#endif
+/* Domain of dsm_exp_r: [DSM_EXP_MIN, 0] (the GMR calls it on [−margin, 0]); NaN gives NaN. */
+#define DSM_EXP_MIN DSM_R(-64.0)
+/* dsm_sincos_r reduces |x| <= DSM_SINCOS_MAX itself (Cody-Waite, three parts of π/2; k·P1 and k·P2 exact for
+ * |k| < 2^20 / 2^12), larger |x| (and NaN, inf) go to libm (dsm_sincos_libm, out of line). */
+#ifdef DSM_REAL_FLOAT
+#define DSM_SINCOS_MAX DSM_R(4096.0)
+#else
+#define DSM_SINCOS_MAX DSM_R(1048576.0)
+#endif
+
+#ifdef DSM_REAL_FLOAT
+typedef uint32_t dsm_bits;
+#else
+typedef uint64_t dsm_bits;
+#endif
+DSM_INLINE dsm_bits dsm_to_bits(dsm_real x)
+{
+    dsm_bits b;
+    memcpy(&b, &x, sizeof b);
+    return b;
+}
+DSM_INLINE dsm_real dsm_from_bits(dsm_bits b)
+{
+    dsm_real x;
+    memcpy(&x, &b, sizeof x);
+    return x;
+}
+
+#ifndef DSM_REAL_FLOAT
+/* 2^(j/32), j = 0..31, correctly rounded, as bit patterns (dsm_math.c) */
+extern const uint64_t dsm_exp2_table[32];
+#endif
+
+/* exp(x) for x in [DSM_EXP_MIN, 0]. double: x = (32k' + j)·ln2/32 + r, |r| <= ln2/64, exp(x) =
+ * 2^k'·2^(j/32)·(1 + r + r²q(r)), q of degree 4; float: x = k·ln2 + r, |r| <= ln2/2, exp(x) =
+ * 2^k·(1 + r + r²q(r)), q of degree 4. The reduction is exact (k·L1 exact, x − k·L1 exact by Sterbenz).
+ * The integer of k is taken from the bits of the shifted sum (no float-to-int conversion, so NaN is safe:
+ * a NaN r makes the polynomial, and the product, NaN). */
+DSM_INLINE dsm_real dsm_exp_r(dsm_real x)
+{
+#ifdef DSM_REAL_FLOAT
+    const float shift = 0x1.8p23f;
+    float kd = x * 0x1.715476p+0f + shift;
+    const uint32_t kb = dsm_to_bits(kd);
+    kd = kd - shift;
+    const float r = (x - kd * 0x1.62e4p-1f) - kd * 0x1.7f7d1cp-20f;
+    const float q = 0x1p-1f + r * (0x1.5554dep-3f + r * (0x1.5555bap-5f + r * (0x1.120b1cp-7f + r * 0x1.6c69f2p-10f)));
+    const float p = r + (r * r) * q;
+    const float scale = dsm_from_bits((kb << 23) + 0x3f800000u); /* 2^k: the low bits of kb are k */
+    return scale + scale * p;
+#else
+    const double shift = 0x1.8p52;
+    double kd = x * 0x1.71547652b82fep+5 + shift;
+    const uint64_t kb = dsm_to_bits(kd);
+    kd = kd - shift;
+    const double r = (x - kd * 0x1.62e42fefa4000p-6) - kd * -0x1.8432a1b0e2634p-48;
+    const double q = 0x1p-1 + r * (0x1.555555554dd45p-3 + r * (0x1.555555555b95fp-5 +
+                                                                r * (0x1.11114f8a75ebfp-7 + r * 0x1.6c16d64005fecp-10)));
+    const double p = r + (r * r) * q;
+    /* 2^(k>>5)·2^(j/32): the exponent field of the table entry raised by k >> 5 (the low bits of kb are k) */
+    const double t = dsm_from_bits(dsm_exp2_table[kb & 31u] + ((kb & ~(uint64_t)31u) << 47));
+    return t + t * p;
+#endif
+}
+
+/* sin and cos of |x| > DSM_SINCOS_MAX, inf and NaN: libm (dsm_math.c, out of line). */
+void dsm_sincos_libm(dsm_real x, dsm_real *s, dsm_real *c);
+
+/* sin(x) and cos(x): x = k·π/2 + r, |r| <= π/4 (+ rounding), sin r = r + r³P(r²), P of degree 5 (double) /
+ * 2 (float), cos r = 1 − r²/2 + r⁴Q(r²), Q of degree 5 / 2 (1 − r²/2 with its rounding error carried,
+ * as in fdlibm), then the quadrant k mod 4. */
+DSM_INLINE void dsm_sincos_r(dsm_real x, dsm_real *s, dsm_real *c)
+{
+    if (!(DSM_FABS(x) <= DSM_SINCOS_MAX)) {
+        dsm_sincos_libm(x, s, c);
+        return;
+    }
+#ifdef DSM_REAL_FLOAT
+    const float shift = 0x1.8p23f;
+    float kd = x * 0x1.45f306p-1f + shift;
+    const uint32_t q = dsm_to_bits(kd) & 3u;
+    kd = kd - shift;
+    const float r = ((x - kd * 0x1.922p+0f) - kd * -0x1.2aep-18f) - kd * -0x1.de973ep-31f;
+    const float z = r * r;
+    const float sp = r + (r * z) * (-0x1.555552p-3f + z * (0x1.110c22p-7f + z * -0x1.9ac6d8p-13f));
+    const float hz = 0.5f * z, w = 1.0f - hz;
+    const float cp = w + (((1.0f - w) - hz) + (z * z) * (0x1.555554p-5f + z * (-0x1.6c12d0p-10f + z * 0x1.9bd72cp-16f)));
+#else
+    const double shift = 0x1.8p52;
+    double kd = x * 0x1.45f306dc9c883p-1 + shift;
+    const uint32_t q = (uint32_t)dsm_to_bits(kd) & 3u;
+    kd = kd - shift;
+    const double r = ((x - kd * 0x1.921fb54400000p+0) - kd * 0x1.0b4611a600000p-34) - kd * 0x1.3198a2e037073p-69;
+    const double z = r * r;
+    const double sp =
+        r + (r * z) * (-0x1.5555555555555p-3 +
+                       z * (0x1.1111111110ba5p-7 +
+                            z * (-0x1.a01a019e80e56p-13 +
+                                 z * (0x1.71de379365fb2p-19 + z * (-0x1.ae60081a933d4p-26 + z * 0x1.5e0a28e328a27p-33)))));
+    const double hz = 0.5 * z, w = 1.0 - hz;
+    const double cp =
+        w + (((1.0 - w) - hz) +
+             (z * z) * (0x1.5555555555555p-5 +
+                        z * (-0x1.6c16c16c16962p-10 +
+                             z * (0x1.a01a019f4dca3p-16 +
+                                  z * (-0x1.27e4fa16d5746p-22 + z * (0x1.1eeb67f80236cp-29 + z * -0x1.907d0711b167fp-37))))));
+#endif
+    switch (q) {
+    case 0u:
+        *s = sp;
+        *c = cp;
+        break;
+    case 1u:
+        *s = cp;
+        *c = -sp;
+        break;
+    case 2u:
+        *s = -sp;
+        *c = -cp;
+        break;
+    default:
+        *s = -cp;
+        *c = sp;
+        break;
+    }
 }
 
 static inline dsm_real dsm_min_r(dsm_real a, dsm_real b) { return a < b ? a : b; }
