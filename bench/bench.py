@@ -215,9 +215,9 @@ def chain_robot_file(path: Path, n: int = 16) -> Path:
 
 
 def synthetic_model(robot: Any, k: int, T: int = 230, seed: int = 0) -> Any:
-    """A well-formed random model on [t, ẋ, θ̇] (dsmod.model.random_model): K components spread over t,
+    """A well-formed random model on [t, ẋ, θ̇] (dsmod.core.model.random_model): K components spread over t,
     start and end postures near the rest posture (the tick's cost depends only on K, n, m)."""
-    from dsmod.model import random_model
+    from dsmod.core.model import random_model
 
     return random_model(np.random.default_rng(seed), robot, K=k, T=T, spread=(0.1, 0.3))
 
@@ -225,8 +225,8 @@ def synthetic_model(robot: Any, k: int, T: int = 230, seed: int = 0) -> Any:
 # ---- section: tick ---------------------------------------------------------------------------------------
 def python_tick(model_path: Path, reps: int) -> dict[str, Any]:
     """dsmod.Controller.step in closed loop (ideal plant), same goal as tick_bench.c; median ns per tick."""
-    from dsmod.controller import Controller
-    from dsmod.model import Model
+    from dsmod.core.controller import Controller
+    from dsmod.core.model import Model
 
     model = Model.load(model_path)
     c = Controller(model)
@@ -252,7 +252,7 @@ def gmr_queries(model_path: Path, calls: int) -> dict[str, Any]:
     """One GMR query (input t → mean of the outputs) of the ``gmr`` package on the model's mixture, against
     dsmod's own vectorised GMR (mean and variance) at the same τ; median ns per query."""
     import gmr as gmr_pkg
-    from dsmod.model import Model
+    from dsmod.core.model import Model
 
     model = Model.load(model_path)
     g = gmr_pkg.GMM(n_components=model.n_components, priors=model.priors, means=model.means,
@@ -345,7 +345,7 @@ def render_tick(r: dict[str, Any]) -> list[str]:
         f"the C double driver's last command differs from the Python reference's by "
         f"{r['c_vs_python_max_abs']:.1e} rad, and the goal g2 = [x; IK(x)] that each computed at reset by "
         f"{r['c_vs_python_g2']:.1e}"
-        + (" (a difference of the goal IK, dsm_ik against dsmod.controller.ik, carries into the command)."
+        + (" (a difference of the goal IK, dsm_ik against dsmod.core.controller.ik, carries into the command)."
            if r["c_vs_python_g2"] > 1e-9 else "."),
     ]
     return out
@@ -353,8 +353,8 @@ def render_tick(r: dict[str, Any]) -> list[str]:
 
 # ---- section: scaling ------------------------------------------------------------------------------------
 def section_scaling(work: Path, smoke: bool) -> dict[str, Any]:
-    from dsmod.export import to_blob
-    from dsmod.robot import load_robot
+    from dsmod.core.export import to_blob
+    from dsmod.core.robot import load_robot
 
     exe = build_tick_bench("f64")
     chain = chain_robot_file(work / "chain16.json", 16)
@@ -477,9 +477,9 @@ def section_training(work: Path, smoke: bool) -> dict[str, Any]:
 
 def _training(smoke: bool) -> dict[str, Any]:
     import gmr as gmr_pkg
-    from dsmod.demos import load_demos
-    from dsmod.gmm import fit_gmm, prior_psi
-    from dsmod.train import training_data
+    from dsmod import load_demos
+    from dsmod.core.gmm import fit_gmm, prior_psi
+    from dsmod.core.train import training_data
     from sklearn.mixture import GaussianMixture
 
     k = 8
@@ -547,7 +547,7 @@ def _training(smoke: bool) -> dict[str, Any]:
 def render_training(r: dict[str, Any]) -> list[str]:
     d, s, g = r["dsmod"], r["sklearn"], r["gmr"]
     out = [
-        f"Rows of data/demos/hoap2_reach via dsmod.train.training_data (N = {r['N']}, D = {r['D']}: t and 8 "
+        f"Rows of data/demos/hoap2_reach via dsmod.core.train.training_data (N = {r['N']}, D = {r['D']}: t and 8 "
         f"velocities), K = {r['K']}, at most 500 iterations, the same initialisation for all three (dsmod's "
         f"default: {r['K']} equal time slices). Wall time = median of {r['runs']} fits; log-likelihood = the "
         "bare mean log-likelihood per row of the final mixture on the raw rows, by one evaluator (scipy). "
@@ -555,7 +555,7 @@ def render_training(r: dict[str, Any]) -> list[str]:
         "",
         "| implementation | wall time [ms] | × dsmod | mean log-likelihood per row | iterations | stopping rule |",
         "|---|---:|---:|---:|---:|---|",
-        f"| dsmod.gmm.fit_gmm (MAP-EM, log-domain) | {d['time_s'] * 1e3:,.1f} | 1.00 | {d['mean_ll']:.4f} | "
+        f"| dsmod.core.gmm.fit_gmm (MAP-EM, log-domain) | {d['time_s'] * 1e3:,.1f} | 1.00 | {d['mean_ll']:.4f} | "
         f"{d['iters']} | \\|ΔL\\| ≤ {r['tol']:g}·\\|L\\|{'' if d['converged'] else ' (not converged)'} |",
         f"| scikit-learn GaussianMixture (full) | {s['time_s'] * 1e3:,.1f} | {s['time_s'] / d['time_s']:.2f} | "
         f"{s['mean_ll']:.4f} | {s['iters']} | \\|Δ mean bound\\| < {r['tol_sklearn']:.2g} (= tol·\\|L/N\\|), "
@@ -594,17 +594,17 @@ def render_lcm(r: dict[str, Any]) -> list[str]:
 
 # ---- section: soak (issue 6, item 5) -----------------------------------------------------------------------
 def section_soak(work: Path, smoke: bool) -> dict[str, Any]:
-    from dsmod.soak import run_soak
+    from dsmod.loop.soak import run_soak
 
     _, blobs = trained_model(work, 8)
     return run_soak(5.0 if smoke else 300.0, 500.0, hog=True, blob=blobs["f64"], progress=log)
 
 
 def render_soak(r: dict[str, Any]) -> list[str]:
-    from dsmod.soak import soak_markdown
+    from dsmod.loop.soak import soak_markdown
 
     return ["The same loop for 5 minutes with a CPU-bound process beside it and the goal alternating between two "
-            "handles every 2 s (`dsmod.soak`, as `scripts/soak.sh`); the load test (tests/test_load.py) asserts "
+            "handles every 2 s (`dsmod.loop.soak`, as `scripts/soak.sh`); the load test (tests/test_load.py) asserts "
             "only safety.", "", *soak_markdown(r).split("\n", 2)[2].splitlines()]
 
 

@@ -1,5 +1,5 @@
 """The LCM loop in real time: hoap2_sim --realtime and dsm_node on their own timers at 500 Hz for 30 s, inside
-a private network namespace (dsmod.netns: LCM's udpm never leaves the machine).
+a private network namespace (dsmod.loop.netns: LCM's udpm never leaves the machine).
 
 ``measure()`` (outside) re-runs this file inside a namespace (``python bench/lcm_loop.py --inside ...``). Inside,
 it starts the joint server and the node, sends one goal (start = 1: the demonstrated end, moved 1 cm), and
@@ -36,9 +36,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _inside(blob: str, duration_s: float, period_ms: float) -> dict[str, Any]:
     import lcm
-    from dsm import controller_status_t, goal_t, joint_command_t
-    from dsmod.export import load_blob
-    from dsmod.sim import find_binary
+    from dsmod.core.export import load_blob
+    from dsmod.loop.process import find_binary
+    from dsmod.msg import controller_status_t, goal_t, joint_command_t
 
     node_bin = find_binary("dsm_node")
     sim_bin = find_binary("hoap2_sim")
@@ -127,8 +127,8 @@ def _inside(blob: str, duration_s: float, period_ms: float) -> dict[str, Any]:
 
 def measure(blob: Path, duration_s: float = 30.0, period_ms: float = 2.0,
             log: Callable[[str], None] = print) -> dict[str, Any]:
-    from dsmod import netns
-    from dsmod.sim import find_binary
+    from dsmod.loop import netns
+    from dsmod.loop.process import find_binary
 
     for name in ("dsm_node", "hoap2_sim"):
         find_binary(name)  # a clear "not found, build it with ..." before the namespace

@@ -42,7 +42,7 @@ def _bimanual_model(path: Path) -> None:
     """A random but well-formed 9-DOF, two-effector model (no shipped bimanual demonstrations)."""
     sys.path.insert(0, str(REPO / "host_tools"))
     from dsmod import load_robot
-    from dsmod.model import Model
+    from dsmod.core.model import Model
 
     rng = np.random.default_rng(6)
     robot = load_robot("hoap2_bimanual")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from dsmod.teacher import make_shipped_sets
+from dsmod.loop.teacher import make_shipped_sets
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import dsmod
 import pytest
-from dsmod.demos import Demonstration, load_demos
-from dsmod.train import train
+from dsmod import load_demos
+from dsmod.core.demos import Demonstration
+from dsmod.core.train import train
 from require_all import pytest_make_collect_report, pytest_runtest_makereport  # noqa: F401  (DSM_REQUIRE_ALL=1)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -85,7 +86,7 @@ def model_shape_loop(shape_loop_demos: list[Demonstration]) -> dsmod.Model:
 # ---- the LCM loop: binaries and the private network namespace (skip with the reason, never pass silently) --
 @pytest.fixture(scope="session")
 def node_bin() -> Path:
-    from dsmod.sim import find_binary
+    from dsmod.loop.process import find_binary
 
     try:
         return find_binary("dsm_node")
@@ -95,7 +96,7 @@ def node_bin() -> Path:
 
 @pytest.fixture(scope="session")
 def need_netns() -> None:
-    from dsmod import netns
+    from dsmod.loop import netns
 
     why = netns.reason_unavailable()
     if why is not None:
@@ -105,7 +106,7 @@ def need_netns() -> None:
 @pytest.fixture(scope="session")
 def loop_binaries(node_bin: Path, need_netns: None) -> None:
     """The whole loop can run: controller node, joint server and a private network namespace."""
-    from dsmod.sim import find_binary
+    from dsmod.loop.process import find_binary
 
     try:
         find_binary("hoap2_sim")

@@ -8,7 +8,7 @@ import zlib
 
 import pytest
 from dsmod import cruntime
-from dsmod.model import random_model  # noqa: F401  (re-exported for the firmware tests)
+from dsmod.core.model import random_model  # noqa: F401  (re-exported for the firmware tests)
 
 # float build tolerance: relative to the movement's range (the bound)
 F32_REL = 1e-4

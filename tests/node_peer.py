@@ -21,8 +21,8 @@ class Bus:
     node restart)."""
 
     def __init__(self) -> None:
-        import dsm
         import lcm
+        from dsmod import msg as dsm
 
         self.dsm = dsm
         self.lc = lcm.LCM()
@@ -117,7 +117,7 @@ def stop_node(p: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[int, str]
 
 def run_scenario(script: str, name: str, node: Path, blob: Path, tmp: Path) -> dict[str, Any]:
     """Run ``python SCRIPT NAME NODE BLOB OUT.json`` inside a private network namespace; its JSON result."""
-    from dsmod import netns
+    from dsmod.loop import netns
 
     out = tmp / f"{name}.json"
     env = dict(os.environ)

@@ -68,9 +68,9 @@ def test_python_and_gmr_queries(blobs: tuple[Path, dict[str, Path]]) -> None:
 
 
 def test_loglik_evaluator_matches_em() -> None:
-    from dsmod.demos import load_demos
-    from dsmod.gmm import fit_gmm
-    from dsmod.train import training_data
+    from dsmod import load_demos
+    from dsmod.core.gmm import fit_gmm
+    from dsmod.core.train import training_data
 
     rows = training_data(load_demos(bench.DEMOS), robot="hoap2").rows[::3]
     fit = fit_gmm(rows, 3)
@@ -79,8 +79,8 @@ def test_loglik_evaluator_matches_em() -> None:
 
 
 def test_scaling_model_and_chain_robot(tmp_path: Path) -> None:
-    from dsmod.export import parse_blob, to_blob
-    from dsmod.robot import load_robot
+    from dsmod.core.export import parse_blob, to_blob
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("chain16", bench.chain_robot_file(tmp_path / "c.json", 16))
     assert rob.n_joints == 16 and rob.m == 3
@@ -100,8 +100,8 @@ def test_m4_instruction_count_under_qemu() -> None:
 
 
 def test_lcm_loop_short(blobs: tuple[Path, dict[str, Path]]) -> None:
-    from dsmod import netns
-    from dsmod.sim import find_binary
+    from dsmod.loop import netns
+    from dsmod.loop.process import find_binary
 
     try:
         find_binary("dsm_node")

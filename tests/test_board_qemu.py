@@ -11,10 +11,10 @@ import subprocess
 
 import numpy as np
 import pytest
-from dsmod.controller import Controller
+from dsmod.core.controller import Controller
+from dsmod.core.export import parse_blob
+from dsmod.core.model import Model
 from dsmod.cruntime import CController
-from dsmod.export import parse_blob
-from dsmod.model import Model
 from firmware_util import F32_REL, runtime
 
 BOARD = "build/cortex-m4/firmware/board"

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from dsmod.cli import main
-from dsmod.export import parse_blob, to_blob
-from dsmod.model import Model
+from dsmod.core.export import parse_blob, to_blob
+from dsmod.core.model import Model
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -119,28 +119,31 @@ def test_demos_make(tmp_path, demos_dir, capsys):
     np.testing.assert_allclose(made, shipped, rtol=2e-6, atol=1e-12)
 
 
-def test_subcommand_registry_skips_missing_modules(monkeypatch, capsys):
+SUBCOMMANDS = ("train", "export", "info", "demos", "reproduce", "sim", "figures", "experiment")
+
+
+def test_every_subcommand_module_is_listed_and_parses():
+    """Every module of dsmod/cli but the shared helpers is a subcommand, listed in SUBCOMMANDS in the order of
+    ``dsmod --help``; each one's --help works."""
     import dsmod.cli as cli
 
-    monkeypatch.setattr(cli, "SUBCOMMANDS", [*cli.SUBCOMMANDS, (".does_not_exist", "add_parser")])
-    parser = cli.build_parser()
-    assert "does_not_exist" not in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--help"])
-    assert "train" in capsys.readouterr().out
+    modules = {p.stem for p in Path(cli.__file__).parent.glob("*.py") if not p.stem.startswith("_")}
+    assert modules - {"common"} == set(SUBCOMMANDS)
+    assert [m.__name__.rsplit(".", 1)[1] for m in cli.SUBCOMMANDS] == list(SUBCOMMANDS)
+    for name in SUBCOMMANDS:
+        with pytest.raises(SystemExit) as exc:
+            cli.build_parser().parse_args([name, "--help"])
+        assert exc.value.code == 0
 
 
-def test_subcommands_register_without_importlib_util_loaded_elsewhere(monkeypatch, capsys):
-    """The registry resolves module names itself: it works in a process where nothing else has imported
-    importlib.util (the CLI used to reach it as an attribute that only other imports had set)."""
-    import importlib
+def test_a_missing_subcommand_module_fails_loudly(tmp_path):
+    """A subcommand module that cannot be imported stops the CLI (no registry that skips it silently)."""
+    import shutil
 
-    import dsmod.cli as cli
-
-    monkeypatch.delitem(sys.modules, "importlib.util")
-    monkeypatch.delattr(importlib, "util")
-    parser = cli.build_parser()
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--help"])
-    out = capsys.readouterr().out
-    assert "reproduce" in out and "sim" in out
+    pkg = tmp_path / "dsmod"
+    shutil.copytree(Path(__import__("dsmod").__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (pkg / "cli" / "figures.py").unlink()
+    r = subprocess.run([sys.executable, "-m", "dsmod.cli", "--help"], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(tmp_path)}, cwd=tmp_path)
+    assert r.returncode != 0
+    assert "figures" in r.stderr and "Error" in r.stderr

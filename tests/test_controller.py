@@ -6,7 +6,7 @@ from __future__ import annotations
 import dsmod
 import numpy as np
 import pytest
-from dsmod.controller import (
+from dsmod.core.controller import (
     STATUS_ARG,
     STATUS_NONFINITE,
     STATUS_WORKSPACE,
@@ -17,7 +17,7 @@ from dsmod.controller import (
     ik,
     solve_eq21,
 )
-from dsmod.gmr import weights
+from dsmod.core.gmr import weights
 
 
 # ---- Eq. 21 against the equality-constrained problem (Eq. 18-19) -----------------------------------
@@ -120,7 +120,7 @@ def test_gains_scaled_to_model_T(model_seed1d: dsmod.Model) -> None:
 def contract_ticks(
     model: dsmod.Model, thetas: list[np.ndarray], g2: np.ndarray, mode: str, gamma0: float = 2.0
 ):
-    """A literal transcription of numerics.md §5 (independent of dsmod.controller), run on given θ*_k."""
+    """A literal transcription of numerics.md §5 (independent of dsmod.core.controller), run on given θ*_k."""
     T, m = model.n_steps, model.m
     a, b = 0.08 * 100 / T, 0.02 * 100 / T
     g1 = model.end

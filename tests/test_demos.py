@@ -10,9 +10,9 @@ from pathlib import Path
 import lcm
 import numpy as np
 import pytest
-from dsm import demo_marker_t, joint_state_t
-from dsmod.demos import Demonstration, load_demos, save_demos_csv, save_demos_npz
-from dsmod.teacher import (
+from dsmod import load_demos
+from dsmod.core.demos import Demonstration, save_demos_csv, save_demos_npz
+from dsmod.loop.teacher import (
     bucket_clearance,
     bucket_trajectory,
     make_shipped_sets,
@@ -21,6 +21,7 @@ from dsmod.teacher import (
     teach_seed1d,
     teach_shape2d,
 )
+from dsmod.msg import demo_marker_t, joint_state_t
 from scipy.signal import find_peaks
 
 

@@ -8,15 +8,17 @@ import json
 
 import numpy as np
 import pytest
-from dsmod import experiment as E
-from dsmod.demos import load_demos
-from dsmod.robot import load_robot
-from dsmod.sim import DEFAULT_DEMOS, find_binary
-from dsmod.train import train
+from dsmod import load_demos
+from dsmod.apps import experiment as E
+from dsmod.cli import experiment as experiment_cli
+from dsmod.core.robot import load_robot
+from dsmod.core.train import train
+from dsmod.loop.process import find_binary
+from dsmod.loop.sim import DEFAULT_DEMOS
 
 
 def _loop_available() -> str | None:
-    from dsmod import netns
+    from dsmod.loop import netns
 
     for name in ("dsm_node", "hoap2_sim"):
         try:
@@ -64,7 +66,7 @@ def test_tiny_grid_through_the_lcm_loop(tmp_path, capsys) -> None:
     model_path = tmp_path / "bucket.npz"
     model.save(model_path)
     parser = argparse.ArgumentParser()
-    E.add_experiment_parser(parser.add_subparsers())
+    experiment_cli.add_parser(parser.add_subparsers())
     out, js = tmp_path / "t.md", tmp_path / "t.json"
     args = parser.parse_args(["experiment", "bucket", "--grid", "2x1", "--starts", "1", "--model", str(model_path),
                               "--conditions", "modulated,unmodulated", "-o", str(out), "--json", str(js)])

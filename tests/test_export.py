@@ -9,7 +9,7 @@ import zlib
 
 import numpy as np
 import pytest
-from dsmod.export import (
+from dsmod.core.export import (
     HEADER_SIZE,
     STATUS_CODES,
     UNBOUNDED,
@@ -20,7 +20,7 @@ from dsmod.export import (
     to_blob,
     write_header,
 )
-from dsmod.model import Model
+from dsmod.core.model import Model
 
 
 def reseal(buf: bytearray) -> bytes:

@@ -7,7 +7,7 @@ with another state, exact duplicates, bursts at 10× the rate and silence; goals
 or absurd values, joint goals outside the limits, goals outside the workspace and goals that jump every
 tick; the node killed (SIGKILL) and restarted mid-motion; in-limit joint states that jump (rejected during a
 movement, a jump that stands taken after the timeout) and a start from a posture outside the joint limits
-(moved back at vmax). Then, through the whole loop (``dsmod.sim``), the joint server and the node each
+(moved back at vmax). Then, through the whole loop (``dsmod.loop.sim``), the joint server and the node each
 killed and restarted mid-motion.
 
 Every command the node publishes is checked: finite, within the joint limits with the model's margin,
@@ -16,7 +16,7 @@ previous command. The status must count exactly the rejected states and goals, h
 timeout, and the node must return to normal operation (reach the goal) afterwards.
 
 Like tests/test_node.py this file is also the scenario script (``python tests/test_faults.py SCENARIO NODE
-BLOB OUT.json``), run by pytest inside a namespace with ``dsmod.netns.run``. The lockstep scenario is
+BLOB OUT.json``), run by pytest inside a namespace with ``dsmod.loop.netns.run``. The lockstep scenario is
 deterministic; the real-time one asserts only safety, counts and generous outcomes.
 """
 
@@ -90,7 +90,7 @@ def _bad_goals(rest: list[float], n: int) -> list[tuple[str, dict[str, Any]]]:
 
 def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
     """Deterministic: the node answers every accepted state with one command (--lockstep)."""
-    from dsmod.robot import load_robot
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
     n = rob.n_joints
@@ -182,7 +182,7 @@ def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
 def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
     """Real time (10 ms ticks, 100 ms timeout): the publisher echoes every command as the next state (an
     ideal plant), in phases of faults; then the node is killed and restarted mid-motion."""
-    from dsmod.robot import load_robot
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
     n = rob.n_joints
@@ -324,7 +324,7 @@ def _scenario_outside(node: str, blob: str) -> dict[str, Any]:
     """Lockstep, ideal plant: the movement starts from a posture outside the joint limits (joint 0 0.1 rad
     outside the box, 0.09 rad beyond its limit; joint 4 0.04 rad outside the box), then a push within the
     jump tolerance (answered), then a jump beyond it that stands (answered only after the timeout)."""
-    from dsmod.robot import load_robot
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
     p0 = [float(v) for v in rob.rest]
@@ -391,10 +391,10 @@ if __name__ == "__main__":
 # The pytest side
 # ======================================================================================================
 import pytest  # noqa: E402
-from dsmod.demos import load_demos  # noqa: E402
-from dsmod.export import to_blob  # noqa: E402
-from dsmod.sim import run_sim  # noqa: E402
-from dsmod.train import train  # noqa: E402
+from dsmod import load_demos  # noqa: E402
+from dsmod.core.export import to_blob  # noqa: E402
+from dsmod.core.train import train  # noqa: E402
+from dsmod.loop.sim import run_sim  # noqa: E402
 
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
 

@@ -9,10 +9,11 @@ import argparse
 import dsmod
 import numpy as np
 import pytest
-from dsmod import figures as F
-from dsmod.controller import gamma
-from dsmod.reproduce import reproduce
-from dsmod.shape import generalised_path
+from dsmod.apps import figures as F
+from dsmod.cli import figures as figures_cli
+from dsmod.core.controller import gamma
+from dsmod.core.reproduce import reproduce
+from dsmod.core.shape import generalised_path
 
 PNG = b"\x89PNG\r\n\x1a\n"
 MAX_BYTES = 200_000
@@ -135,7 +136,7 @@ def test_bucket_scene_python_preview(tmp_path, model_hoap2: dsmod.Model, hoap2_d
 
 def test_cli_rejects_unknown_figure(tmp_path) -> None:
     parser = argparse.ArgumentParser()
-    F.add_figures_parser(parser.add_subparsers())
+    figures_cli.add_parser(parser.add_subparsers())
     args = parser.parse_args(["figures", "-o", str(tmp_path), "--only", "ds,nope"])
     with pytest.raises(ValueError, match="unknown figure"):
         args.func(args)

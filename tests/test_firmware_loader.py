@@ -1,5 +1,5 @@
 """Every rejection path of the C loader (dsm_model_load) against the blob rules, each with its own status,
-and agreement with the Python parser (dsmod.export.parse_blob, the oracle) on the same bytes. The C side
+and agreement with the Python parser (dsmod.core.export.parse_blob, the oracle) on the same bytes. The C side
 gets each blob in a buffer of exactly its length (run under the asan build by test_firmware_asan.py)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 from dsmod import load_robot
-from dsmod.export import STATUS_CODES, BlobError, blob_length, parse_blob, to_blob
+from dsmod.core.export import STATUS_CODES, BlobError, blob_length, parse_blob, to_blob
 from firmware_util import fix_crc, random_model, runtime
 
 S = STATUS_CODES

@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from dsmod import load_robot
-from dsmod.controller import Controller, ControllerError
+from dsmod.core.controller import Controller, ControllerError
+from dsmod.core.export import to_blob
+from dsmod.core.reproduce import reproduce
 from dsmod.cruntime import CController, reproduce_c
-from dsmod.export import to_blob
-from dsmod.reproduce import reproduce
 from firmware_util import F32_REL, random_model, runtime
 
 MODES = ["velocity", "acceleration"]

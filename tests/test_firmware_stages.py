@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 from dsmod import load_robot
-from dsmod.controller import ds_update, gamma, ik, solve_eq21
-from dsmod.export import to_blob
-from dsmod.gmr import gmr, weights
+from dsmod.core.controller import ds_update, gamma, ik, solve_eq21
+from dsmod.core.export import to_blob
+from dsmod.core.gmr import gmr, weights
 from firmware_util import random_model, runtime
 
 REALS = ["f64", "f32"]

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from dsmod.demos import Demonstration
-from dsmod.gmm import GmmError, fit_gmm, n_parameters, prior_psi, select_k
-from dsmod.model import Model
-from dsmod.train import default_n_steps, train, training_data
+from dsmod.core.demos import Demonstration
+from dsmod.core.gmm import GmmError, fit_gmm, n_parameters, prior_psi, select_k
+from dsmod.core.model import Model
+from dsmod.core.train import default_n_steps, train, training_data
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.stats import multivariate_normal

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from dsmod.gmr import gmr, gmr_tables, weights
+from dsmod.core.gmr import gmr, gmr_tables, weights
 from gmr import GMM
 
 

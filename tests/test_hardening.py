@@ -3,7 +3,7 @@
 - The Python validation of a model (``Model.validate``) against the C loader, rule by rule: each mutation of
   a valid model is rejected by both, with the same status (the C side loads the bytes the exporter writes for
   the mutated model, unchecked, through cffi), and the boundary values are accepted by both.
-- The limits the host tools share with the firmware (``dsmod.limits``) against the headers they mirror.
+- The limits the host tools share with the firmware (``dsmod.core.limits``) against the headers they mirror.
 - Corrupt model files through every command that reads one (``dsmod reproduce`` with both engines,
   ``export``, ``info``, ``sim --model``): exit status non-zero, one line on stderr.
 - Bounds on T, the tick, ``train --steps`` / ``--tick`` / ``-K``, a demonstration with a huge gap (run under a
@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from dsmod import cli, limits
-from dsmod.export import BlobError, parse_blob, to_blob
-from dsmod.model import Model, ModelError, random_model
+from dsmod import cli
+from dsmod.core import limits
+from dsmod.core.export import BlobError, parse_blob, to_blob
+from dsmod.core.model import Model, ModelError, random_model
 from firmware_util import fix_crc, runtime
 
 REPO = Path(__file__).resolve().parents[1]
@@ -404,7 +405,8 @@ def test_a_demonstration_gap_is_refused_before_allocating(tmp_path: Path) -> Non
 # ---- dsmod info on npz files ------------------------------------------------------------------------------
 def test_info_tells_a_model_from_demonstrations(tmp_path: Path, model_file: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmod.demos import load_demos, save_demos_npz
+    from dsmod import load_demos
+    from dsmod.core.demos import save_demos_npz
 
     demos = tmp_path / "demos.npz"
     save_demos_npz(load_demos(REPO / "data/demos/seed1d"), demos)
@@ -465,7 +467,8 @@ def test_sim_refuses_an_unreachable_handle_up_front(capsys: pytest.CaptureFixtur
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
 def test_sim_stops_at_once_when_the_node_rejects_the_goal(loop_binaries: None, model_hoap2: Model,
                                                            tmp_path: Path, lockstep: bool) -> None:
-    from dsmod.sim import SimError, run_sim
+    from dsmod.loop.process import SimError
+    from dsmod.loop.sim import run_sim
 
     blob = tmp_path / "p.bin"
     blob.write_bytes(to_blob(model_hoap2))

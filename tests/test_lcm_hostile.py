@@ -3,16 +3,16 @@
 The datagram that matters: 8 bytes, LCM's short-message magic ``LC02`` and a sequence number, no channel
 name. liblcm 1.5.3 takes the channel name from stale bytes of its ring buffer and hands the subscriber a
 payload of about 4 GiB; the ``lcm`` wheel's Python binding copies it and dies (SIGSEGV,
-docs/lcm-python-segfault.md). dsmod's receiver (:mod:`dsmod.lcmbus`) drops such deliveries.
+docs/lcm-python-segfault.md). dsmod's receiver (:mod:`dsmod.loop.lcmbus`) drops such deliveries.
 
-Checked here: a :class:`dsmod.lcmbus.LCM` subscriber gets every real message and survives such datagrams
+Checked here: a :class:`dsmod.loop.lcmbus.LCM` subscriber gets every real message and survives such datagrams
 interleaved with them (and truncated / garbage datagrams of every length up to 80 bytes); ``dsmod sim`` under
 a flood of them completes its run, grasps, publishes no unsafe command and reports the dropped deliveries.
 The stock binding dying on the same bytes is the oracle that the datagrams are the lethal ones (skipped,
 with the reason, once a wheel no longer has the bug).
 
 This file is also the scenario script: ``python tests/test_lcm_hostile.py SCENARIO OUT.json [ARGS]``, run by
-pytest inside a namespace with ``dsmod.netns.run``.
+pytest inside a namespace with ``dsmod.loop.netns.run``.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def scenario_subscriber(out: Path, which: str) -> None:
 
         lc: Any = lcm.LCM(URL)
     else:
-        from dsmod.lcmbus import LCM
+        from dsmod.loop.lcmbus import LCM
 
         lc = LCM(URL)
     got: list[bytes] = []
@@ -94,7 +94,7 @@ def scenario_sim(out: Path, blob: str) -> None:
     """``dsmod sim`` in this namespace (it runs here without a namespace of its own) while a thread floods
     the bus with lethal datagrams until the run has ended (at most 200,000 of them)."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "host_tools"), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen([sys.executable, "-m", "dsmod.sim", "--blob", blob, "--json", str(out) + ".sim"],
+    proc = subprocess.Popen([sys.executable, "-m", "dsmod.cli", "sim", "--blob", blob, "--json", str(out) + ".sim"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     done = threading.Event()
     sent = [0]
@@ -118,7 +118,7 @@ def scenario_sim(out: Path, blob: str) -> None:
 # pytest side
 # ======================================================================================================
 def _run(tmp_path: Path, *args: str, timeout: float = 120) -> dict[str, Any]:
-    from dsmod import netns
+    from dsmod.loop import netns
 
     out = tmp_path / "out.json"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "host_tools"), os.environ.get("PYTHONPATH", "")]))
@@ -145,13 +145,13 @@ def test_stock_binding_dies_on_the_same_datagrams(need_netns: None, tmp_path: Pa
     """The oracle: the datagrams of the test above are the ones that kill the wheel's binding."""
     r = _run(tmp_path, "subscriber", "stock")
     if r["_returncode"] == 0:
-        pytest.skip("this lcm wheel survives the channel-less datagram: dsmod.lcmbus is no longer needed")
+        pytest.skip("this lcm wheel survives the channel-less datagram: dsmod.loop.lcmbus is no longer needed")
     assert r["_returncode"] == -11  # SIGSEGV
     assert r.get("rounds", 0) < N_ROUNDS
 
 
 def test_dsmod_sim_completes_under_a_flood(loop_binaries: None, tmp_path: Path, model_hoap2: Any) -> None:
-    from dsmod.export import to_blob
+    from dsmod.core.export import to_blob
 
     blob = tmp_path / "params.bin"
     blob.write_bytes(to_blob(model_hoap2))

@@ -1,31 +1,33 @@
-"""The committed Python LCM types (host_tools/dsm) are what lcm-gen makes from lcm_types/*.lcm today,
+"""The committed Python LCM types (host_tools/dsmod/msg) are what lcm-gen makes from lcm_types/*.lcm today,
 and every message type round-trips and carries a utime."""
 
 from __future__ import annotations
 
 import filecmp
+import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import dsm
 import pytest
+from dsmod import msg as dsm
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def test_generated_python_types_are_current(tmp_path: Path) -> None:
-    lcm_gen = shutil.which("lcm-gen", path=str(Path(sys.executable).parent))
-    if lcm_gen is None:
+    if shutil.which("lcm-gen", path=str(Path(sys.executable).parent)) is None:
         pytest.fail("lcm-gen not found beside the Python interpreter: the lcm wheel is not installed")
-    subprocess.run([lcm_gen, "-p", "--ppath", str(tmp_path), *sorted(map(str, (REPO / "lcm_types").glob("*.lcm")))],
-                   check=True)
-    generated = sorted(p.name for p in (tmp_path / "dsm").glob("*.py"))
-    committed = sorted(p.name for p in (REPO / "host_tools" / "dsm").glob("*.py"))
+    subprocess.run(["bash", str(REPO / "scripts" / "gen_lcm_types.sh"), str(tmp_path)], check=True,
+                   env={**os.environ, "PYTHON": sys.executable})
+    generated = sorted(p.name for p in tmp_path.glob("*.py"))
+    committed = sorted(p.name for p in (REPO / "host_tools" / "dsmod" / "msg").glob("*.py"))
     assert generated == committed
-    match, mismatch, errors = filecmp.cmpfiles(tmp_path / "dsm", REPO / "host_tools" / "dsm", generated, shallow=False)
-    assert not mismatch and not errors, f"regenerate host_tools/dsm with lcm-gen: {mismatch + errors}"
+    assert "joint_state_t.py" in generated
+    match, mismatch, errors = filecmp.cmpfiles(tmp_path, REPO / "host_tools" / "dsmod" / "msg", generated,
+                                               shallow=False)
+    assert not mismatch and not errors, f"run scripts/gen_lcm_types.sh: {mismatch + errors} differ"
 
 
 @pytest.mark.parametrize("name", [n for n in dir(dsm) if n.endswith("_t")])

@@ -1,7 +1,7 @@
 """The real-time loop under load (issue 6 item 5): joint server and controller node at 500 Hz (node
 ``--period-ms 2``, hoap2_sim ``--rate 500``) for 5 minutes in CI (20 s in a local run; ``DSM_LOAD_SECONDS``
 overrides) in a private network namespace, with a CPU-bound
-process beside it and the goal alternating between two handles every 2 s (``dsmod.soak.run_soak``, the
+process beside it and the goal alternating between two handles every 2 s (``dsmod.loop.soak.run_soak``, the
 same run as ``scripts/soak.sh``, which goes on for 5 minutes and writes the timing figures).
 
 Asserted: safety only — no unsafe command (every command checked as it arrived: finite, within the joint
@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 
 import pytest
-from dsmod.soak import run_soak
+from dsmod.loop.soak import run_soak
 
 SECONDS = float(os.environ.get("DSM_LOAD_SECONDS", "300" if os.environ.get("CI") else "20"))
 RATE = 500.0

@@ -2,7 +2,7 @@
 server written here, inside a private network namespace.
 
 The LCM side of each scenario runs in a namespace of its own: this file is also a script
-(``python tests/test_node.py SCENARIO NODE BLOB OUT.json``) that pytest runs with ``dsmod.netns.run``; it
+(``python tests/test_node.py SCENARIO NODE BLOB OUT.json``) that pytest runs with ``dsmod.loop.netns.run``; it
 starts the node, plays the joint server (an ideal plant: the next measured state is the last command),
 injects faults, and writes everything it saw to OUT.json for the assertions here. The oracle for the
 commands is the Python reference controller (``dsmod.Controller``) run on the same joint states with the
@@ -34,7 +34,7 @@ RT_TIMEOUT_MS = 200.0
 # The scenario side (runs inside the namespace; no pytest here)
 # ======================================================================================================
 def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
-    from dsmod.robot import load_robot
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
     bus = Bus()
@@ -107,7 +107,7 @@ def _scenario_lockstep(node: str, blob: str) -> dict[str, Any]:
 
 
 def _scenario_realtime(node: str, blob: str) -> dict[str, Any]:
-    from dsmod.robot import load_robot
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
     bus = Bus()
@@ -178,10 +178,10 @@ if __name__ == "__main__":
 # The pytest side
 # ======================================================================================================
 import pytest  # noqa: E402
-from dsmod.controller import Controller  # noqa: E402
-from dsmod.demos import load_demos  # noqa: E402
-from dsmod.export import parse_blob, to_blob  # noqa: E402
-from dsmod.train import train  # noqa: E402
+from dsmod import load_demos  # noqa: E402
+from dsmod.core.controller import Controller  # noqa: E402
+from dsmod.core.export import parse_blob, to_blob  # noqa: E402
+from dsmod.core.train import train  # noqa: E402
 
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
 

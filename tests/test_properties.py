@@ -21,11 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from dsmod.controller import Controller, solve_eq21
-from dsmod.export import to_blob
-from dsmod.gmr import gmr, gmr_tables, weights
-from dsmod.model import Model
-from dsmod.reproduce import reproduce
+from dsmod.core.controller import Controller, solve_eq21
+from dsmod.core.export import to_blob
+from dsmod.core.gmr import gmr, gmr_tables, weights
+from dsmod.core.model import Model
+from dsmod.core.reproduce import reproduce
 from firmware_util import runtime
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -238,7 +238,7 @@ def test_gmr_responsibilities_variances_weights(engine: str, K: int, d: int, T: 
         assert np.max(w) == 1.0
 
 
-# REGRESSION (finding P1), fails until host_tools/dsmod/gmr.py follows numerics.md §3 (h = exp(lw − max) /
+# REGRESSION (finding P1), fails until host_tools/dsmod/core/gmr.py follows numerics.md §3 (h = exp(lw − max) /
 # Σ exp(lw − max)): the reference's exp(lw − logsumexp(lw)) makes Σh − 1 grow with |lw|.
 def test_regression_py_gmr_h_sums_to_one_as_numerics_md() -> None:
     K = 2

@@ -18,10 +18,10 @@ from pathlib import Path
 import lcm
 import numpy as np
 import pytest
-from dsm import demo_marker_t, joint_state_t
-from dsmod.demos import load_demos
-from dsmod.record import _keep_partial, check_log, record_demos
-from dsmod.sim import SimError
+from dsmod import load_demos
+from dsmod.loop.process import SimError
+from dsmod.loop.record import _keep_partial, check_log, record_demos
+from dsmod.msg import demo_marker_t, joint_state_t
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dsmod.demos import load_demos
+from dsmod import load_demos
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
@@ -34,14 +34,14 @@ PROGRESS = re.compile(r"demonstration (\d+) of (\d+) complete: (\d+) samples \((
 
 
 class Recorder:
-    """``python -m dsmod.record`` in a session of its own (SIGINT to its group is what a terminal's Ctrl-C
+    """``python -m dsmod.loop.record`` in a session of its own (SIGINT to its group is what a terminal's Ctrl-C
     does); its stderr lines are collected by a thread as they come."""
 
     def __init__(self, out: Path, *extra: str) -> None:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
-        self.proc = subprocess.Popen([sys.executable, "-m", "dsmod.record", "-n", str(N), "-o", str(out), *extra],
-                                     env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+        argv = [sys.executable, "-m", "dsmod.cli", "demos", "record", "-n", str(N), "-o", str(out), *extra]
+        self.proc = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE, text=True, start_new_session=True)
         self.lines: list[str] = []
         self._q: queue.Queue[str | None] = queue.Queue()
@@ -168,12 +168,12 @@ def test_killed_recorder_keeps_completed_demonstrations_apart(loop_binaries: Non
     try:
         rec.wait_completed(1)
         inside = [p for p in _children(rec.proc.pid) if b"--inside" in _cmdline(p)]
-        assert len(inside) == 1, "the recorder child (dsmod.record --inside) was not found"
+        assert len(inside) == 1, "the recorder child (dsmod.loop.record --inside) was not found"
         os.kill(inside[0], signal.SIGKILL)  # no chance to clean up
         rc, err = rec.finish()
     finally:
         rec.kill()
-    assert rc == 1, err
+    assert rc == 2, err  # dsmod: error: ... (the exit status of every user-facing failure)
     assert "killed by signal 9" in err and "kept in" in err, err
     _assert_output_untouched(out, before)
     k = _assert_completed_equal_shipped(out.with_name(out.name + ".partial"))
@@ -193,7 +193,7 @@ def test_killed_lcm_logger_never_touches_the_output(loop_binaries: None, tmp_pat
         rc, err = rec.finish()
     finally:
         rec.kill()
-    assert rc == 1, err
+    assert rc == 2, err
     assert "lcm-logger exited" in err, err
     _assert_output_untouched(out, before)
     partial = out.with_name(out.name + ".partial")

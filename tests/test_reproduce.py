@@ -9,8 +9,9 @@ import argparse
 import dsmod
 import numpy as np
 import pytest
-from dsmod.reproduce import SETTLE_DTHETA, add_reproduce_parser, register_engine, reproduce
-from dsmod.shape import generalised_path, shape_error
+from dsmod.cli import reproduce as reproduce_cli
+from dsmod.core.reproduce import SETTLE_DTHETA, register_engine, reproduce
+from dsmod.core.shape import generalised_path, shape_error
 from scipy.signal import find_peaks
 
 MODES = ("velocity", "acceleration")
@@ -216,7 +217,7 @@ def test_plot_writes_png(model_shape_s: dsmod.Model, tmp_path) -> None:
 
 def _cli(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="dsmod")
-    add_reproduce_parser(parser.add_subparsers(dest="command"))
+    reproduce_cli.add_parser(parser.add_subparsers(dest="command"))
     return parser.parse_args(argv)
 
 

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from dsmod.controller import Controller
-from dsmod.export import to_blob
-from dsmod.model import Model
+from dsmod.core.controller import Controller
+from dsmod.core.export import to_blob
+from dsmod.core.model import Model
 from firmware_util import runtime
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st

@@ -1,4 +1,4 @@
-"""``dsmod sim`` reads the blob with the format's one parser (dsmod.export.load_blob): an f32 blob is
+"""``dsmod sim`` reads the blob with the format's one parser (dsmod.core.export.load_blob): an f32 blob is
 recognised as f32 (its tick is 0.01 s, not the bytes of a float read as a double) and is rejected up front
 against a double-precision node, in one line that names the file and both real types; a node whose build
 is unknown rejects it itself (DSM_E_REAL), and that reason reaches the user."""
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import dsmod
 import pytest
-from dsmod.export import load_blob, to_blob
-from dsmod.sim import _node_real
+from dsmod.core.export import load_blob, to_blob
+from dsmod.loop.sim import _node_real
 
 REPO = Path(__file__).resolve().parents[1]
 

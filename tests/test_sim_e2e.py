@@ -1,5 +1,5 @@
 """End to end over real LCM between separate processes (hoap2_sim + dsm_node + the orchestrator), in
-lockstep, inside a private network namespace (``dsmod.sim.run_sim``): trained on the shipped recorded
+lockstep, inside a private network namespace (``dsmod.loop.sim.run_sim``): trained on the shipped recorded
 demonstrations (data/bucket/demos.lcmlog), the node grasps the bucket at new handle positions with the
 modulation, and without it (γ0 = 0) it runs into the bucket (seed Fig. 8); its commands equal the Python
 reference controller's, tick by tick, on the same joint states; a target switch, a push and a restart of
@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from dsmod.controller import Controller
-from dsmod.demos import load_demos
-from dsmod.export import parse_blob, to_blob
-from dsmod.sim import SimResult, run_sim
-from dsmod.train import train
+from dsmod import load_demos
+from dsmod.core.controller import Controller
+from dsmod.core.export import parse_blob, to_blob
+from dsmod.core.train import train
+from dsmod.loop.sim import SimResult, run_sim
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
@@ -62,7 +62,7 @@ def test_shipped_log_is_read_by_dsmod() -> None:
 
 
 def test_recording_regenerates_the_shipped_log(loop_binaries: None, tmp_path: Path) -> None:
-    from dsmod.record import record_demos
+    from dsmod.loop.record import record_demos
 
     out = tmp_path / "two.lcmlog"
     summary = record_demos(out, n=2, seed=7)
@@ -165,7 +165,7 @@ def test_joint_server_restart_holds_then_continues(loop_binaries: None, blob: Pa
 # ---- the command line -------------------------------------------------------------------------------------
 def test_dsmod_sim_default_run(loop_binaries: None, blob: Path, tmp_path: Path) -> None:
     out = tmp_path / "r.json"
-    r = subprocess.run([sys.executable, "-m", "dsmod.sim", "--blob", str(blob), "--json", str(out)],
+    r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--blob", str(blob), "--json", str(out)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads(out.read_text())
@@ -178,7 +178,7 @@ def test_dsmod_sim_compare_default_path(loop_binaries: None, tmp_path: Path) -> 
     # the README's main command: no options but --compare (and --json here): train on the shipped log,
     # export, run the moved handle with and without modulation, side by side
     out = tmp_path / "cmp.json"
-    r = subprocess.run([sys.executable, "-m", "dsmod.sim", "--compare", "--json", str(out)],
+    r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--compare", "--json", str(out)],
                        capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stdout + r.stderr
     for step in ("training on", "exported the parameter blob", "running the loop"):

@@ -1,4 +1,4 @@
-"""The simulator's kinematics (Eigen, host_tools/hoap2_sim) equals dsmod.robot's FK (numpy) for random
+"""The simulator's kinematics (Eigen, host_tools/hoap2_sim) equals dsmod.core.robot's FK (numpy) for random
 postures, both shipped robots; and the --fk mode rejects malformed input with a one-line error."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from dsmod.robot import ROBOT_FILE, load_robot
+from dsmod.core.robot import ROBOT_FILE, load_robot
 from test_sim_server import find_binary
 
 BINARY = find_binary()

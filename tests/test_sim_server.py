@@ -4,7 +4,7 @@ network namespace.
 This file is both the pytest suite and the driver: each scenario runs as ``python test_sim_server.py
 SCENARIO BINARY`` inside one shared namespace (tests/netns.py), starts its own server, talks to it with the
 ``lcm`` module and prints a JSON record; the tests assert on that record against independent oracles
-(closed-form servo responses, dsmod.robot's FK and frames, a numpy model of the bucket geometry).
+(closed-form servo responses, dsmod.core.robot's FK and frames, a numpy model of the bucket geometry).
 
 The binary is found under $DSM_BUILD_DIR (default build/host, then build/sim-dev).
 """
@@ -46,8 +46,8 @@ class SimClient:
     """One hoap2_sim process in lockstep and an LCM endpoint talking to it."""
 
     def __init__(self, binary: str, *args: str, robot: str = "hoap2") -> None:
-        import dsm
         import lcm
+        from dsmod import msg as dsm
         from netns import LCM_URL
 
         self.dsm = dsm
@@ -172,7 +172,7 @@ def min_jerk(s: np.ndarray) -> np.ndarray:
 
 def ik_path(points: list[np.ndarray], ticks_per_segment: list[int], start: np.ndarray) -> np.ndarray:
     """Joint postures (K+1, n) of a hand path through ``points`` (minimum-jerk segments), damped LS IK."""
-    from dsmod.robot import load_robot
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
     xs = [rob.fk(start)]
@@ -211,8 +211,8 @@ def above_path(rest_hand: np.ndarray, handle: np.ndarray) -> list[np.ndarray]:
 
 
 def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispatch of small scenarios
-    import dsm
-    from dsmod.robot import load_robot
+    from dsmod import msg as dsm
+    from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
     rest = rob.rest.copy()
@@ -333,7 +333,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
             got.append({"k": k, "q": list(s.position[:5])})
         out = {"states": got, "q0": list(q0)}
     elif name == "teacher":
-        from dsmod.teacher import bucket_trajectory, plan_bucket
+        from dsmod.loop.teacher import bucket_trajectory, plan_bucket
 
         rng = np.random.default_rng(7)
         c = SimClient(binary)

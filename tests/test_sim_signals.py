@@ -89,8 +89,8 @@ def _zombie(pid: int) -> bool:
 
 @pytest.fixture(scope="module")
 def long_blob(tmp_path_factory: pytest.TempPathFactory, model_hoap2: Any) -> Path:
-    from dsmod.export import to_blob
-    from dsmod.model import Model
+    from dsmod.core.export import to_blob
+    from dsmod.core.model import Model
 
     m = model_hoap2
     long = Model(priors=m.priors, means=m.means, covs=m.covs, n_steps=T_LONG, m=m.m, n=m.n, start=m.start,

@@ -26,14 +26,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dsmod.export import to_blob
-from dsmod.model import Model
-from dsmod.reproduce import reproduce
+from dsmod.core.export import to_blob
+from dsmod.core.model import Model
+from dsmod.core.reproduce import reproduce
 
 REPO = Path(__file__).resolve().parents[1]
 MIN_SETUPTOOLS = (77, 0, 1)  # the build-system requirement of pyproject.toml (PEP 639 license fields)
-PACKAGES = ("dsmod", "dsm")  # host_tools/<name>: what [tool.setuptools.packages.find] picks up
-ROBOT_DATA = "dsmod/robots/hoap2.json"
+PACKAGES = ("dsmod",)  # host_tools/<name>: what [tool.setuptools.packages.find] picks up
+ROBOT_DATA = "dsmod/core/robots/hoap2.json"
 
 
 def _run(argv: list[str | Path], cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
@@ -105,7 +105,7 @@ def test_installed_package_trains_exports_and_reproduces_outside_the_checkout(
     env = _env()
     # dsmod, its robot descriptions and the console script are the venv's, not the checkout's
     where = _run([venv / "python", "-c",
-                  "import sys, dsmod, dsmod.robot as r; print(dsmod.__file__); print(r.ROBOT_FILE); "
+                  "import sys, dsmod, dsmod.core.robot as r; print(dsmod.__file__); print(r.ROBOT_FILE); "
                   "print(r.load_robot('hoap2').n_joints, r.load_robot('hoap2_bimanual').n_joints); "
                   "print('\\n'.join(sys.path))"], cwd=work, env=env).stdout.splitlines()
     prefix = str(venv.parent.resolve())

@@ -9,7 +9,7 @@ set(_b "${CMAKE_CURRENT_BINARY_DIR}")
 set(DSM_BOARD_DEMOS "${CMAKE_SOURCE_DIR}/data/demos/hoap2_reach" CACHE PATH "Demonstrations of the board's model")
 set(DSM_BOARD_K 6 CACHE STRING "GMM components of the board's model")
 file(GLOB _demo_files CONFIGURE_DEPENDS "${DSM_BOARD_DEMOS}/*")
-file(GLOB _dsmod_py CONFIGURE_DEPENDS "${CMAKE_SOURCE_DIR}/host_tools/dsmod/*.py")
+file(GLOB_RECURSE _dsmod_py CONFIGURE_DEPENDS "${CMAKE_SOURCE_DIR}/host_tools/dsmod/*.py")
 
 add_custom_command(
   OUTPUT "${_b}/hoap2_reach.npz"

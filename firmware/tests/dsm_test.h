@@ -58,7 +58,7 @@ typedef struct test_spec {
     double sighat[DSM_MAX_COMPONENTS][DSM_MAX_OUT];
 } test_spec;
 
-/* The Hoap2 5-DOF arm (host_tools/dsmod/robots/hoap2.json) with a K-component model of a reach (T ticks). */
+/* The Hoap2 5-DOF arm (host_tools/dsmod/core/robots/hoap2.json) with a K-component model of a reach (T ticks). */
 void test_spec_hoap2(test_spec *s, uint32_t K, uint32_t T);
 /* Serialise; returns the length (0 if cap is too small). */
 size_t test_write_blob(const test_spec *s, uint8_t *buf, size_t cap);

@@ -15,7 +15,7 @@ target_compile_features(hoap2_sim PRIVATE cxx_std_17)
 target_compile_options(hoap2_sim PRIVATE -Wall -Wextra -Werror -Wshadow -Wpedantic -Wconversion
   -Wdouble-promotion -Wold-style-cast)
 target_compile_definitions(hoap2_sim PRIVATE
-  HOAP2_DEFAULT_ROBOT_FILE="${CMAKE_SOURCE_DIR}/host_tools/dsmod/robots/hoap2.json")
+  HOAP2_DEFAULT_ROBOT_FILE="${CMAKE_SOURCE_DIR}/host_tools/dsmod/core/robots/hoap2.json")
 target_link_libraries(hoap2_sim PRIVATE dsm_lcmtypes_cpp Eigen3::Eigen nlohmann_json::nlohmann_json)
 # lcm-gen's C++ headers do not pass -Wshadow (a field named `offset`): include them as system headers.
 get_target_property(_dsm_lcm_inc dsm_lcmtypes_cpp INTERFACE_INCLUDE_DIRECTORIES)

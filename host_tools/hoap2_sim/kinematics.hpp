@@ -1,4 +1,4 @@
-// Robot description (host_tools/dsmod/robots/hoap2.json) and forward kinematics, computed with Eigen independently
+// Robot description (host_tools/dsmod/core/robots/hoap2.json) and forward kinematics, computed with Eigen independently
 // of the Python tools; the composition rule is docs/numerics.md §4:
 //   T_i = T_parent(i) · Translation(trans_i) · AngleAxis(θ_i, axis_i),   p_e = T_joint(e) · tip_e.
 #pragma once

@@ -8,7 +8,7 @@
 #include <stdexcept>
 
 #ifndef HOAP2_DEFAULT_ROBOT_FILE
-#define HOAP2_DEFAULT_ROBOT_FILE "host_tools/dsmod/robots/hoap2.json"
+#define HOAP2_DEFAULT_ROBOT_FILE "host_tools/dsmod/core/robots/hoap2.json"
 #endif
 
 namespace hoap2 {
@@ -41,7 +41,7 @@ std::vector<double> to_list(const std::string& opt, const std::string& s) {
 std::string usage() {
   return R"(usage: hoap2_sim [options]
 Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
-  --robot-file PATH       robot description file (default: the repository's host_tools/dsmod/robots/hoap2.json)
+  --robot-file PATH       robot description file (default: the repository's host_tools/dsmod/core/robots/hoap2.json)
   --robot NAME            hoap2 | hoap2_bimanual (default hoap2)
   --fk                    no LCM: read postures from stdin (one per line, numbers separated by spaces or
                           commas), print the end-effector positions (%.17g), one line each

@@ -1,6 +1,6 @@
 """``dsmod experiment bucket``: the seed's §5.2 experiment over a grid of bucket positions, as a table.
 
-Every run goes through the LCM loop (:func:`dsmod.sim.run_sim`, lockstep, each in a private network
+Every run goes through the LCM loop (:func:`dsmod.loop.sim.run_sim`, lockstep, each in a private network
 namespace of its own): the simulated Hoap2 joint server judges contact and grasp, the C controller node
 runs the model's parameter blob. For each bucket handle position of the grid (``--grid NXxNY`` positions
 ``--spacing`` apart in x and y around the teacher's handle, z fixed) and each of ``--starts`` start
@@ -26,23 +26,20 @@ is replaced (so a hand-written discussion around the table survives regeneration
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
-import json
 import os
 import platform
-import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .robot import Robot, load_robot
+from ..core.robot import Robot, load_robot
 
 __all__ = [
     "BEGIN",
@@ -50,19 +47,17 @@ __all__ = [
     "RunSpec",
     "RunOutcome",
     "START_OFFSETS",
-    "add_experiment_parser",
     "bucket_grid",
     "demonstrated_box",
     "render_markdown",
     "run_bucket_experiment",
-    "run_experiment_cli",
     "start_postures",
     "write_markdown",
 ]
 
 BEGIN = "<!-- BEGIN GENERATED -->"
 END = "<!-- END GENERATED -->"
-GRID_CENTER = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.teacher.HANDLE)
+GRID_CENTER = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.loop.teacher.HANDLE)
 DEFAULT_SPACING = 0.03
 DEFAULT_NEAR = 0.025
 REACH_TOL = 0.005
@@ -209,13 +204,13 @@ def run_bucket_experiment(
 ) -> dict[str, Any]:
     """Run the experiment; returns ``{"runs": [RunOutcome...], "meta": {...}}``. ``model``: a Model or a
     model file (default: trained from ``demos``, default the shipped ``data/bucket/demos.lcmlog``).
-    ``run`` replaces :func:`dsmod.sim.run_sim` (same keywords) — for tests of the bookkeeping only."""
-    from .controller import ik
-    from .demos import load_demos
-    from .export import to_blob
-    from .model import Model
-    from .sim import DEFAULT_DEMOS, SimError, run_sim
-    from .train import train
+    ``run`` replaces :func:`dsmod.loop.sim.run_sim` (same keywords) — for tests of the bookkeeping only."""
+    from ..core.controller import ik
+    from ..core.export import to_blob
+    from ..core.model import Model
+    from ..core.train import train
+    from ..loop.lcmlog import load_demos
+    from ..loop.sim import DEFAULT_DEMOS, SimError, run_sim
 
     say = progress or (lambda msg: None)
     t0 = time.monotonic()
@@ -297,7 +292,7 @@ def run_bucket_experiment(
 
 def _rel(path: str) -> str:
     """A path relative to the repository when it lies inside it."""
-    repo = Path(__file__).resolve().parents[2]
+    repo = Path(__file__).resolve().parents[3]
     try:
         return str(Path(path).resolve().relative_to(repo))
     except ValueError:
@@ -416,72 +411,3 @@ def write_markdown(path: str | Path, generated: str, title: str = "# The bucket 
             return
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(f"{title}\n\n{block}")
-
-
-def _to_json(result: dict[str, Any]) -> dict[str, Any]:
-    return {"meta": result["meta"], "runs": [{**asdict(r), "failure": r.failure} for r in result["runs"]]}
-
-
-# ---- CLI --------------------------------------------------------------------------------------------------
-def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``dsmod experiment``."""
-    p = subparsers.add_parser(
-        "experiment", help="run the seed's experiments through the LCM loop and tabulate them",
-        description="Run an experiment through the LCM loop (dsmod sim, lockstep, private network namespaces) "
-        "and write a markdown table.")
-    sub = p.add_subparsers(dest="experiment", required=True)
-    b = sub.add_parser("bucket", help="the bucket grasp (seed §5.2) over a grid of bucket positions",
-                       description=__doc__.split("\n\n")[1] if __doc__ else None)
-    b.add_argument("-o", "--output", help="markdown file to write (default: print to stdout)")
-    b.add_argument("--grid", default="5x5", help="NXxNY handle positions (default 5x5)")
-    b.add_argument("--spacing", type=float, default=DEFAULT_SPACING,
-                   help=f"grid spacing in x and y [m] (default {DEFAULT_SPACING:g})")
-    b.add_argument("--starts", type=int, default=3, help="number of start postures (default 3; 0 = rest)")
-    b.add_argument("--near", type=float, default=DEFAULT_NEAR,
-                   help=f"'near' region: up to this far outside the demonstrated box [m] (default {DEFAULT_NEAR:g})")
-    b.add_argument("--demos", help="demonstrations to train on (default data/bucket/demos.lcmlog)")
-    b.add_argument("--model", help="model file (.npz) instead of training")
-    b.add_argument("-j", "--jobs", type=int, default=2, help="runs at a time (default 2, at most the cores)")
-    b.add_argument("--conditions", default=",".join(c[0] for c in CONDITIONS),
-                   help="comma-separated subset of " + ", ".join(f"{c[0]}" for c in CONDITIONS) + " (default all: "
-                   "the seed's modulation γ0 = 2, none γ0 = 0, and acceleration mode)")
-    b.add_argument("--json", dest="json_path", help="also write every run as JSON here")
-    b.set_defaults(func=run_experiment_cli)
-    return p
-
-
-def run_experiment_cli(args: argparse.Namespace) -> int:
-    grid = parse_grid(args.grid)
-    if args.starts < 1:
-        raise ValueError(f"--starts must be >= 1, got {args.starts}")
-    known = {c[0]: c for c in CONDITIONS}
-    names = [c.strip() for c in args.conditions.split(",") if c.strip()]
-    bad = [c for c in names if c not in known]
-    if bad or not names:
-        raise ValueError(f"--conditions: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(known)}")
-    result = run_bucket_experiment(
-        grid=grid, n_starts=args.starts, spacing=args.spacing, near=args.near, demos=args.demos,
-        model=args.model, jobs=args.jobs, conditions=[known[c] for c in names],
-        progress=lambda msg: print(f"[experiment] {msg}", flush=True))
-    cmd = "dsmod experiment bucket " + " ".join(
-        a for a in [f"--grid {args.grid}", f"--starts {args.starts}",
-                    f"--spacing {args.spacing:g}" if args.spacing != DEFAULT_SPACING else "",
-                    f"--model {args.model}" if args.model else "", f"--demos {args.demos}" if args.demos else "",
-                    f"--conditions {','.join(names)}" if len(names) != len(CONDITIONS) else "",
-                    f"-o {args.output}" if args.output else ""] if a)
-    md = render_markdown(result, cmd)
-    if args.output:
-        write_markdown(args.output, md)
-        print(f"[experiment] table -> {args.output}")
-    else:
-        sys.stdout.write(md)
-    if args.json_path:
-        Path(args.json_path).write_text(json.dumps(_to_json(result), indent=1) + "\n")
-        print(f"[experiment] runs -> {args.json_path}")
-    runs = result["runs"]
-    for name in names:
-        sel = [r for r in runs if r.condition == name]
-        if sel:
-            print(f"[experiment] {name}: {sum(r.success for r in sel)}/{len(sel)} grasps")
-    print(f"[experiment] {len(runs)} runs in {result['meta']['wall_time_s']:.1f} s")
-    return 0

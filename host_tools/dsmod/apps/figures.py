@@ -1,9 +1,9 @@
 """``dsmod figures``: the seed's figures (and a few beyond it), computed by the real code paths.
 
-Every curve comes from the code that runs the robot: the DS stage :func:`dsmod.controller.ds_update`, the
+Every curve comes from the code that runs the robot: the DS stage :func:`dsmod.core.controller.ds_update`, the
 reference :class:`dsmod.Controller` through :func:`dsmod.reproduce` (its tick records give γ, W, the GMR
 mean), :func:`dsmod.training_data` and the trained :class:`dsmod.Model` (GMR, mixture components), and for
-the bucket scene (Fig. 8) the LCM loop itself: :func:`dsmod.sim.run_sim` with the simulated Hoap2 joint
+the bucket scene (Fig. 8) the LCM loop itself: :func:`dsmod.loop.sim.run_sim` with the simulated Hoap2 joint
 server and the C controller node, the hand positions as the joint server reports them. Nothing is drawn
 by hand.
 
@@ -18,8 +18,6 @@ Figures (``--only`` names): ``ds`` (Fig. 2), ``gamma`` (Fig. 3), ``seed1d`` (Fig
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,18 +28,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .controller import DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA0, ds_update
-from .demos import Demonstration, load_demos
-from .model import Model
-from .reproduce import reproduce
-from .shape import generalised_path, shape_error
-from .train import train, training_data
+from ..core.controller import DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA0, ds_update
+from ..core.demos import Demonstration
+from ..core.model import Model
+from ..core.reproduce import reproduce
+from ..core.shape import generalised_path, shape_error
+from ..core.train import train, training_data
+from ..loop.lcmlog import load_demos
 
 __all__ = [
     "FIGURES",
     "FigureResult",
     "SceneRuns",
-    "add_figures_parser",
     "bucket_demos_path",
     "fig_bucket_scene",
     "fig_bucket_velocity",
@@ -54,12 +52,11 @@ __all__ = [
     "fig_switch",
     "fig_weights",
     "make_figures",
-    "run_figures",
     "scene_runs",
     "velocity_peaks",
 ]
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 DEMOS = REPO / "data" / "demos"
 BUCKET_LOG = REPO / "data" / "bucket" / "demos.lcmlog"
 DPI = 100
@@ -429,10 +426,10 @@ class SceneRuns:
 
 def scene_runs(model: Model, handle: Sequence[float] | None = None,
                start_posture: Sequence[float] | None = None, engine: str = "sim") -> SceneRuns:
-    """Run the bucket scene with and without modulation. ``engine="sim"``: :func:`dsmod.sim.run_sim`
+    """Run the bucket scene with and without modulation. ``engine="sim"``: :func:`dsmod.loop.sim.run_sim`
     (lockstep, inside a private network namespace, per-tick trace recorded; the hand positions are the
     joint server's task status); ``engine="python"``: :func:`dsmod.reproduce` (ideal plant)."""
-    from .sim import DEFAULT_HANDLE
+    from ..loop.sim import DEFAULT_HANDLE
 
     if model.robot is None:
         raise ValueError("the bucket scene needs a model with a robot")
@@ -440,7 +437,7 @@ def scene_runs(model: Model, handle: Sequence[float] | None = None,
     start = np.asarray(start_posture if start_posture is not None
                        else model.robot.clamp(model.robot.rest + np.asarray(SCENE_START_OFFSET)), dtype=float)
     if engine == "sim":
-        from .sim import SimError, run_sim
+        from ..loop.sim import SimError, run_sim
 
         out = {}
         for g0 in (DEFAULT_GAMMA0, 0.0):
@@ -464,7 +461,7 @@ def scene_runs(model: Model, handle: Sequence[float] | None = None,
 
 def _bucket_surfaces(ax: Any, handle: NDArray[np.float64], yaw: float = np.pi / 2) -> None:
     """Bucket body (cylinder below the rim) and handle bar, with the joint server's default geometry."""
-    from .teacher import BUCKET_RADIUS, RIM_DROP
+    from ..loop.teacher import BUCKET_RADIUS, RIM_DROP
 
     height, bar = 0.06, 0.05  # hoap2_sim SceneParams: bucket_height, handle_length
     a = np.linspace(0.0, 2.0 * np.pi, 40)
@@ -486,7 +483,7 @@ def _draw_scene(ax: Any, model: Model, demos: Sequence[Demonstration], runs: Sce
         ax.plot(*demo_x[j].T, color=LIGHT, lw=0.9, label="demonstrations" if j == 0 else None)
     ref = generalised_path(model)[:, :3]
     ax.plot(*ref.T, "k", lw=2.0, label="model (generalised demonstration)")
-    from .teacher import BUCKET_RADIUS, RIM_DROP
+    from ..loop.teacher import BUCKET_RADIUS, RIM_DROP
 
     shown = demo_x[:, -1, :].mean(axis=0)  # the demonstrated handle (mean of the demonstrations' ends)
     a = np.linspace(0.0, 2.0 * np.pi, 40)
@@ -530,7 +527,7 @@ def fig_bucket_scene(path: str | Path, model: Model, demos: Sequence[Demonstrati
     extra = _draw_scene(ax, model, demos, runs)
     ax.view_init(elev=22, azim=-125)
     if side is not None:
-        from .teacher import BUCKET_RADIUS, RIM_DROP
+        from ..loop.teacher import BUCKET_RADIUS, RIM_DROP
 
         h = runs.handle
         for j in range(extra["demo_x"].shape[0]):
@@ -648,41 +645,3 @@ def make_figures(out_dir: str | Path, only: Sequence[str] | None = None, scene_e
             say(f"  {note}")
         results.append(res)
     return results
-
-
-def add_figures_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``dsmod figures``."""
-    p = subparsers.add_parser(
-        "figures", help="write the seed's figures (and more) as PNG, from the real code paths",
-        description="Train on the shipped demonstrations and write the figures: " + ", ".join(FIGURES) + ". "
-        "Fig. 8 and the overview run the LCM loop (dsmod sim) twice, inside a private network namespace.")
-    p.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the PNG files")
-    p.add_argument("--only", metavar="NAME,...", help="only these figures (comma-separated)")
-    p.add_argument("--scene-engine", choices=("sim", "python"), default="sim",
-                   help="Fig. 8/overview: the LCM loop (default) or the Python reference with an ideal plant "
-                   "(a preview: the figure says so)")
-    p.add_argument("--engine", default="python",
-                   help="controller for the offline figures: python (reference, default) or c (cffi)")
-    p.set_defaults(func=run_figures)
-    return p
-
-
-def run_figures(args: argparse.Namespace) -> int:
-    only = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else None
-    t0 = time.monotonic()
-    res = make_figures(args.output, only, scene_engine=args.scene_engine, engine=args.engine,
-                       progress=lambda msg: print(f"[figures] {msg}", flush=True))
-    print(f"[figures] wrote {len(res)} figure(s) to {args.output} in {time.monotonic() - t0:.1f} s")
-    return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="dsmod")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_figures_parser(sub)
-    args = parser.parse_args(["figures", *(sys.argv[1:] if argv is None else argv)])
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

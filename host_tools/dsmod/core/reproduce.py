@@ -10,18 +10,17 @@ path ends a little off ξ̄_T) is not taken for rest, and it must come after the
 or goal switch.
 
 Engines. ``engine="python"`` runs :class:`dsmod.Controller`. Another engine (the C runtime through cffi)
-plugs in with :func:`register_engine` (``from dsmod.reproduce import register_engine``); an engine named
+plugs in with :func:`register_engine` (``from dsmod.core.reproduce import register_engine``); an engine named
 in ``_ENGINE_MODULES`` is imported on first use, and that module registers itself. ``reproduce`` also
 takes any ``controller_factory`` directly. A factory is called as
 ``factory(model, robot=..., gamma0=..., modulation=...)`` and returns an object with
 ``set_goal(x=None, theta=None)`` and ``step(theta) -> (theta_cmd, dtheta)``; if it also has ``last``
-(a :class:`~dsmod.controller.TickRecord`-like record) and ``g2``, the trajectory records γ, e, W, the GMR
+(a :class:`~dsmod.core.controller.TickRecord`-like record) and ``g2``, the trajectory records γ, e, W, the GMR
 mean and ξ̇^d, and the goal, else NaN.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,14 +33,12 @@ from numpy.typing import ArrayLike, NDArray
 from .controller import Controller
 from .limits import MAX_RUN_TICKS
 from .model import Model
-from .robot import Robot, load_robot
+from .robot import Robot
 
 __all__ = [
     "Trajectory",
     "reproduce",
     "register_engine",
-    "add_reproduce_parser",
-    "run_reproduce",
     "SETTLE_DTHETA",
 ]
 
@@ -377,101 +374,3 @@ def reproduce(
         engine=engine if controller_factory is None else getattr(controller_factory, "__name__", "custom"),
         events=events,
     )
-
-
-# ---- CLI ---------------------------------------------------------------------------------------------
-def _floats(text: str, what: str) -> list[float]:
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip() != ""]
-    except ValueError:
-        raise ValueError(f"{what}: expected comma-separated numbers, got {text!r}") from None
-    if not vals:
-        raise ValueError(f"{what}: no numbers in {text!r}")
-    return vals
-
-
-def _tick_prefix(text: str, what: str) -> tuple[int, str]:
-    tick, sep, rest = text.partition(":")
-    if not sep:
-        raise ValueError(f"{what}: expected TICK:..., got {text!r}")
-    try:
-        k = int(tick)
-    except ValueError:
-        raise ValueError(f"{what}: tick must be an integer, got {tick!r}") from None
-    return k, rest
-
-
-def _parse_perturb(text: str) -> tuple[int, list[float]]:
-    k, rest = _tick_prefix(text, "--perturb")
-    return k, _floats(rest, "--perturb")
-
-
-def _parse_switch(text: str) -> tuple[int, dict[str, list[float]]]:
-    k, rest = _tick_prefix(text, "--switch")
-    goal: dict[str, list[float]] = {}
-    for part in rest.split(":"):
-        key, sep, val = part.partition("=")
-        key = key.strip()
-        if not sep or key not in ("x", "theta"):
-            raise ValueError(f"--switch: expected TICK:x=a,b,c and/or :theta=a,b,..., got {text!r}")
-        goal[key] = _floats(val, f"--switch {key}")
-    return k, goal
-
-
-def add_reproduce_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``dsmod reproduce`` on an argparse subparsers object; the handler is ``args.func(args)``
-    (returns the exit status; raises ValueError with one line on bad input)."""
-    p = subparsers.add_parser(
-        "reproduce",
-        help="run the reference controller against an ideal plant",
-        description="Reproduce a trained model from a start posture to a goal against the ideal plant "
-        "(theta*_{k+1} = theta_cmd,k) and write the trajectory as CSV.",
-    )
-    p.add_argument("model", help="model file (.npz from dsmod train)")
-    p.add_argument(
-        "--start-theta", metavar="A,B,...", help="start posture [rad]; default the mean demonstrated start"
-    )
-    p.add_argument("--goal-x", metavar="X,Y,Z,...", help="end-effector goal [m] (joint goal by IK)")
-    p.add_argument("--goal-theta", metavar="A,B,...", help="joint goal [rad]")
-    p.add_argument("--robot", help="robot description (name or FILE.json:NAME); default the model's")
-    p.add_argument("--gamma0", type=float, default=2.0, help="modulation gain gamma0 (default 2)")
-    p.add_argument("--modulation", choices=("velocity", "acceleration"), help="default: the model's")
-    p.add_argument("--ticks", type=int,
-                   help=f"number of ticks, 1..{MAX_RUN_TICKS} (default: until settled, at most 20 T)")
-    p.add_argument(
-        "--perturb", action="append", metavar="TICK:D0,D1,...", help="add dtheta at TICK (repeatable)"
-    )
-    p.add_argument(
-        "--switch", action="append", metavar="TICK:x=..|theta=..", help="new goal at TICK (repeatable)"
-    )
-    p.add_argument("--engine", default="python", help="python (reference) or c (the C runtime via cffi)")
-    p.add_argument("-o", "--output", required=True, help="trajectory CSV to write")
-    p.add_argument("--plot", metavar="PNG", help="also write a plot")
-    p.set_defaults(func=run_reproduce)
-    return p
-
-
-def run_reproduce(args: argparse.Namespace) -> int:
-    """Handler of ``dsmod reproduce``: prints a one-line summary."""
-    from .shape import generalised_path
-
-    model = Model.load(args.model)
-    robot = load_robot(args.robot) if args.robot else None
-    traj = reproduce(
-        model,
-        start_theta=None if args.start_theta is None else _floats(args.start_theta, "--start-theta"),
-        goal_x=None if args.goal_x is None else _floats(args.goal_x, "--goal-x"),
-        goal_theta=None if args.goal_theta is None else _floats(args.goal_theta, "--goal-theta"),
-        robot=robot,
-        gamma0=args.gamma0,
-        modulation=args.modulation,
-        n_ticks=args.ticks,
-        perturb=[_parse_perturb(s) for s in args.perturb or []] or None,
-        goal_switch=[_parse_switch(s) for s in args.switch or []] or None,
-        engine=args.engine,
-    )
-    traj.save(args.output)
-    if args.plot:
-        traj.plot(args.plot, reference=generalised_path(model))
-    print(f"reproduced {traj.summary()} -> {args.output}")
-    return 0

@@ -1,6 +1,6 @@
 """Robot descriptions: trees of revolute joints, forward kinematics and the position Jacobian.
 
-The description file (``hoap2.json`` in the package data folder ``dsmod/robots``, found by
+The description file (``hoap2.json`` in the package data folder ``dsmod/core/robots``, found by
 ``importlib.resources``: a checkout and an installed package have it alike) is the single source of truth:
 the Python tools read it, the exporter writes it into the parameter blob, the simulator reads it with its
 own (Eigen) kinematics.
@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = ["Robot", "load_robot", "ROBOT_FILE", "rotation"]
 
 # A path on disk (the simulator reads it too): dsmod is installed as files, never run from a zip archive.
-ROBOT_FILE = Path(str(resources.files("dsmod") / "robots" / "hoap2.json"))
+ROBOT_FILE = Path(str(resources.files("dsmod.core") / "robots" / "hoap2.json"))
 _FORMAT = "dsmod-robot-1"
 
 

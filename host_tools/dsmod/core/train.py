@@ -1,7 +1,7 @@
 """Training: demonstrations → resampled, differentiated data (numerics.md §1) → GMM by MAP-EM (§2) → Model.
 
 Every demonstration is used (none is dropped silently): a demonstration that cannot be used is an error.
-The firmware's limits (:mod:`dsmod.limits`) are checked before anything is allocated: K at most
+The firmware's limits (:mod:`dsmod.core.limits`) are checked before anything is allocated: K at most
 DSM_MAX_COMPONENTS, T in 1..DSM_BLOB_MAX_T ticks (whether given or from the durations: a demonstration with a
 long gap makes a long T), the tick within DSM_BLOB_MIN_TICK..DSM_BLOB_MAX_TICK; the trained model is
 validated as the loader would (``Model.validate``).

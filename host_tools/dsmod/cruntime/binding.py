@@ -29,13 +29,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .controller import ControllerError, TickRecord
-from .export import STATUS_CODES, Real, to_blob
-from .model import Model
-from .robot import Robot
+from ..core.controller import ControllerError, TickRecord
+from ..core.export import STATUS_CODES, Real, to_blob
+from ..core.model import Model
+from ..core.robot import Robot
 
 if TYPE_CHECKING:
-    from .reproduce import ControllerFactory, Trajectory
+    from ..core.reproduce import ControllerFactory, Trajectory
 
 __all__ = [
     "CRuntime",
@@ -48,7 +48,7 @@ __all__ = [
     "REPO",
 ]
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 STATUS_NAMES = {v: k for k, v in STATUS_CODES.items()}
 _DEFAULT_BUILD = {"f64": "host", "f32": "host-float"}
 _HEADERS = ("dsm_types.h", "dsm_model.h", "dsm_gmr.h", "dsm_dynamics.h", "dsm_kinematics.h", "dsm_linalg.h",
@@ -372,7 +372,7 @@ class CRuntime:
 
 
 class CModel:
-    """A dsm_model loaded from blob bytes (raises :class:`dsmod.export.BlobError`-like ValueError)."""
+    """A dsm_model loaded from blob bytes (raises :class:`dsmod.core.export.BlobError`-like ValueError)."""
 
     def __init__(self, rt: CRuntime, blob: bytes) -> None:
         self.rt = rt
@@ -617,7 +617,7 @@ def reproduce_c(model: Model, *, real: Real = "f64", **kwargs: Any) -> Trajector
 
     ``kwargs`` are those of :func:`dsmod.reproduce` by name, except ``engine`` and ``controller_factory``
     (the controller is the C runtime's): TypeError if one of them is given."""
-    from .reproduce import reproduce
+    from ..core.reproduce import reproduce
 
     for name in ("engine", "controller_factory"):
         if name in kwargs:
@@ -629,7 +629,7 @@ def reproduce_c(model: Model, *, real: Real = "f64", **kwargs: Any) -> Trajector
 
 def _register() -> None:
     try:
-        from .reproduce import register_engine
+        from ..core.reproduce import register_engine
     except ImportError:  # pragma: no cover - reproduce.py not present
         return
     register_engine("c", _factory("f64"))

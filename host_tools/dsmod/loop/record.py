@@ -1,8 +1,8 @@
 """``dsmod demos record``: kinesthetic demonstrations recorded from the joint server, as an LCM log.
 
 The joint server (``hoap2_sim``) is put in passive mode (``dsm.sim_control_t`` CMD_MODE passive): its
-joints follow a teacher. The scripted teacher of :mod:`dsmod.teacher` (:func:`~dsmod.teacher.plan_bucket`
-and :func:`~dsmod.teacher.bucket_trajectory`: via-points above the handle, natural variability of timing,
+joints follow a teacher. The scripted teacher of :mod:`dsmod.loop.teacher` (:func:`~dsmod.loop.teacher.plan_bucket`
+and :func:`~dsmod.loop.teacher.bucket_trajectory`: via-points above the handle, natural variability of timing,
 path and start posture) publishes its joint trajectory on ``DSM_TEACH`` at the tick rate, one
 ``dsm.joint_command_t`` per tick; each demonstration is framed by ``dsm.demo_marker_t`` BEGIN / END on
 ``DSM_DEMO_MARKER``. Before each demonstration the scene is reset (CMD_RESET) to the bucket pose and the
@@ -30,20 +30,19 @@ Who writes the log (``logger``):
   messages when lockstep publishes at thousands of states per second; the read-back check then fails.
 
 Where the output goes: the log is written to a hidden temporary file next to the output
-(``.OUT.XXXX.recording``); when the recording is done it is read back (:func:`dsmod.demos.load_demos`:
+(``.OUT.XXXX.recording``); when the recording is done it is read back (:func:`dsmod.load_demos`:
 the number of demonstrations and, in lockstep, the number of samples of each), and only then renamed onto
 the output. A failed or interrupted recording never touches the output: the demonstrations completed so
 far, if they read back correctly, are kept in ``OUT.partial`` (replacing an older one), otherwise nothing
 is kept.
 
-Everything runs in a private network namespace (:mod:`dsmod.netns`), like ``dsmod sim``. Progress (one
+Everything runs in a private network namespace (:mod:`dsmod.loop.netns`), like ``dsmod sim``. Progress (one
 line per completed demonstration: ``demonstration I of N complete: S samples (written)``) goes to the
 ``progress`` callback (the CLI prints it on stderr as it happens).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import os
@@ -60,22 +59,10 @@ from typing import Any
 import numpy as np
 
 from . import netns
-from .sim import (
-    BOOT_TIMEOUT_S,
-    CHANNELS,
-    DEFAULT_BUCKET_YAW,
-    Children,
-    SimError,
-    _lcm_logger,
-    _pythonpath,
-    _signals_raise,
-    _sim_options,
-    find_binary,
-    parse_vector,
-)
+from .process import Children, SimError, find_binary, lcm_logger, pythonpath, signals_raise
+from .sim import BOOT_TIMEOUT_S, CHANNELS, DEFAULT_BUCKET_YAW, hoap2_sim_options
 
-__all__ = ["LOGGERS", "add_record_parser", "check_log", "complete_demonstrations", "record_demos",
-           "run_record_cli"]
+__all__ = ["DEFAULT_N", "DEFAULT_SEED", "LOGGERS", "check_log", "complete_demonstrations", "record_demos"]
 
 DEFAULT_SEED = 7
 DEFAULT_N = 6
@@ -111,10 +98,10 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
     """The recording itself (inside the namespace). After each completed demonstration the summary so far
     goes to ``spec["result"]`` and (in-process logger) the log so far to ``spec["log"]``, both atomically:
     the summary first, so the log on disk never holds more demonstrations than the summary."""
-    import dsm
     import lcm
 
-    from .robot import load_robot
+    from .. import msg as dsm  # the message types of the LCM package dsm
+    from ..core.robot import load_robot
     from .teacher import HANDLE, bucket_trajectory, plan_bucket
 
     say = progress or (lambda _msg: None)
@@ -240,7 +227,7 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
     summary: dict[str, Any] = {"demos": [], "n": n, "complete": False, "logger": spec["logger"]}
     _write_json(result_path, summary)
     token = f"dsmod-record {os.getpid()} {time.time_ns()}".encode()
-    with _signals_raise(), Children(work) as children:
+    with signals_raise(), Children(work) as children:
         watch: list[str] = []
         if not in_process:
             children.start("lcm-logger", spec["logger_argv"])
@@ -322,11 +309,11 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
 # ---- read-back check, keeping what is good ---------------------------------------------------------
 def check_log(log: str | os.PathLike[str], recorded: Sequence[dict[str, Any]], lockstep: bool,
               n: int | None = None) -> tuple[int, str | None]:
-    """Read ``log`` back (:func:`dsmod.demos.load_demos`) against the summary of what was ``recorded``:
+    """Read ``log`` back (:func:`dsmod.load_demos`) against the summary of what was ``recorded``:
     returns (complete demonstrations read back, None) when they are the first of the recorded ones —
     all ``n`` of them when ``n`` is given — each (in lockstep) with its number of samples; else (count,
     what is wrong)."""
-    from .demos import load_demos
+    from .lcmlog import load_demos
 
     path = Path(log)
     with warnings.catch_warnings(record=True) as caught:
@@ -377,10 +364,10 @@ def _keep_partial(tmp_log: Path, out: Path, result: Path, lockstep: bool) -> str
 def _run_child(spec_path: Path, work: Path, say: Progress, timeout_s: float) -> None:
     """Run the recorder in a fresh namespace; its progress lines are passed on as they come."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = _pythonpath(env)
+    env["PYTHONPATH"] = pythonpath(env)
     err_path = work / "recorder.err"
     with open(err_path, "w") as err:
-        proc = netns.popen([sys.executable, "-m", "dsmod.record", "--inside", str(spec_path)], env=env,
+        proc = netns.popen([sys.executable, "-m", "dsmod.loop.record", "--inside", str(spec_path)], env=env,
                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err, text=True,
                            start_new_session=True)
     timed_out = threading.Event()
@@ -446,7 +433,7 @@ def record_demos(
     if out_path.is_dir():
         raise ValueError(f"{out_path}: is a folder, expected the LCM log to write")
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    from .robot import load_robot
+    from ..core.robot import load_robot
 
     robot = load_robot("hoap2")
     fd, tmp_name = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".recording")
@@ -465,16 +452,16 @@ def record_demos(
                 "bucket_yaw": float(bucket_yaw), "lcm_url": lcm_url, "logger": logger,
                 "log": str(tmp_log), "result": str(res_path),
                 "sim_argv": [str(find_binary("hoap2_sim", sim_bin)),
-                             *_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)]
+                             *hoap2_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)]
                 + (["--utime-base", "0"] if lockstep else []),
             }
             if logger == "lcm-logger":
-                spec["logger_argv"] = ([_lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS,
+                spec["logger_argv"] = ([lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS,
                                         str(tmp_log)] + (["-l", lcm_url] if lcm_url else []))
             spec_path = work / "spec.json"
             spec_path.write_text(json.dumps(spec))
             try:
-                with _signals_raise():  # SIGTERM too: the partial recording is dealt with below
+                with signals_raise():  # SIGTERM too: the partial recording is dealt with below
                     if netns.inside():
                         _inside(spec, say)
                     else:
@@ -506,7 +493,7 @@ def record_demos(
 
 def complete_demonstrations(log: str | os.PathLike[str]) -> int:
     """How many complete demonstrations (BEGIN ... END markers, whole events) an LCM log holds."""
-    from .demos import load_demos
+    from .lcmlog import load_demos
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the incomplete last one and a truncated tail are expected here
@@ -516,77 +503,27 @@ def complete_demonstrations(log: str | os.PathLike[str]) -> int:
             return 0
 
 
-def add_record_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``record`` on the subparsers of ``dsmod demos`` (``dsmod demos record``)."""
-    p = subparsers.add_parser(
-        "record", help="record scripted kinesthetic bucket demonstrations from the joint server (LCM log)",
-        description="Drive hoap2_sim in passive mode with the scripted bucket teacher and record the joint "
-        "states, each demonstration framed by demo markers (inside a private network namespace). OUTPUT is "
-        "replaced only by a complete recording that reads back correctly; an interrupted or failed run "
-        "keeps the demonstrations completed so far in OUTPUT.partial.")
-    p.add_argument("-n", type=int, default=DEFAULT_N, help=f"number of demonstrations (default {DEFAULT_N})")
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"teacher seed (default {DEFAULT_SEED})")
-    p.add_argument("-o", "--output", required=True, help="LCM log to write (e.g. data/bucket/demos.lcmlog)")
-    p.add_argument("--handle", help="demonstrated handle position x,y,z (default the teacher's)")
-    p.add_argument("--bucket-yaw", type=float, default=DEFAULT_BUCKET_YAW, help="handle bar direction [rad]")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                      help="one server tick per teacher sample (default; deterministic)")
-    mode.add_argument("--realtime", dest="lockstep", action="store_false", help="play on the wall clock")
-    p.add_argument("--logger", choices=LOGGERS, default="inprocess",
-                   help="who writes the log: the recorder itself (default; lossless in lockstep) or an "
-                   "lcm-logger child, as next to a real robot")
-    p.add_argument("--sim-bin", help="hoap2_sim executable")
-    p.add_argument("--json", dest="json_path", help="write the summary as JSON here")
-    p.set_defaults(func=run_record_cli)
-    return p
-
-
-def run_record_cli(args: argparse.Namespace) -> int:
-    handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
-
-    def say(msg: str) -> None:
-        print(f"dsmod demos record: {msg}", file=sys.stderr, flush=True)
-
-    summary = record_demos(args.output, args.n, args.seed, handle=handle, bucket_yaw=args.bucket_yaw,
-                           lockstep=args.lockstep, logger=args.logger, sim_bin=args.sim_bin, progress=say)
-    for d in summary["demos"]:
-        print(f"demo {d['index']}: {d['samples']} samples, {d['duration_s']:.2f} s, handle "
-              f"({', '.join(f'{v:.3f}' for v in d['handle'])}), contact ticks {d['contact_ticks']}, "
-              f"grasp {'yes' if d['grasp'] else 'no'}")
-    print(f"wrote {args.output}: {summary['read_back']} demonstrations, {summary['bytes']} bytes")
-    if args.json_path:
-        Path(args.json_path).write_text(json.dumps(summary, indent=1) + "\n")
-    return 0
-
-
 def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dsmod.loop.record --inside SPEC.json``: the recorder inside the namespace (the command
+    line is :mod:`dsmod.cli.demos`)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["--inside"] and len(argv) == 2:
-        spec = json.loads(Path(argv[1]).read_text())
+    if argv[:1] != ["--inside"] or len(argv) != 2:
+        print("usage: python -m dsmod.loop.record --inside SPEC.json (the command line is dsmod demos record)",
+              file=sys.stderr)
+        return 2
+    spec = json.loads(Path(argv[1]).read_text())
 
-        def say(msg: str) -> None:  # the outer process passes these lines on
-            print(msg, flush=True)
+    def say(msg: str) -> None:  # the outer process passes these lines on
+        print(msg, flush=True)
 
-        try:
-            _inside(spec, say)
-        except KeyboardInterrupt:
-            return 130
-        except (SimError, ValueError) as exc:
-            print(f"dsmod demos record: {exc}", file=sys.stderr)
-            return 1
-        return 0
-    parser = argparse.ArgumentParser(prog="dsmod demos")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_record_parser(sub)
-    args = parser.parse_args(["record", *argv])
     try:
-        return int(args.func(args))
+        _inside(spec, say)
     except KeyboardInterrupt:
         return 130
     except (SimError, ValueError) as exc:
         print(f"dsmod demos record: {exc}", file=sys.stderr)
         return 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ grasp target), waits for the outcome (by default the loop at rest after the gras
 ``stop_on_grasp``: the first grasp flag), stops every child, and returns a :class:`SimResult`; every node
 command is checked for safety as it arrives. :func:`run_compare` (``dsmod sim --compare``) runs the same
 scene with and without modulation, side by side. Everything runs inside one private network namespace of
-its own by default (:mod:`dsmod.netns`): the orchestrator re-executes itself there (``python -m dsmod.sim
+its own by default (:mod:`dsmod.loop.netns`): the orchestrator re-executes itself there (``python -m dsmod.loop.sim
 --inside SPEC``), so LCM's ``udpm`` never leaves the machine. ``network="real"`` uses the real network (a
 real robot): then only the node is started unless ``with_sim``.
 
@@ -29,56 +29,61 @@ child started, ``goal ID`` when the movement's goal is sent.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
-import ctypes
 import json
 import math
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
 from collections import OrderedDict
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..core.limits import MAX_RUN_TICKS
+from ..core.robot import ROBOT_FILE, Robot, load_robot
 from . import netns
-from .limits import MAX_RUN_TICKS
-from .robot import ROBOT_FILE, Robot, load_robot
+from .process import (
+    PARENT_ENV,
+    REPO,
+    Children,
+    SimError,
+    die_with_parent,
+    find_binary,
+    lcm_logger,
+    pythonpath,
+    report,
+    signals_raise,
+)
 
 __all__ = [
+    "BOOT_TIMEOUT_S",
     "CHANNELS",
+    "DEFAULT_BUCKET_YAW",
     "DEFAULT_DEMOS",
     "DEFAULT_HANDLE",
     "DEFAULT_HANDLE_SHIFT",
     "Perturbation",
-    "SimError",
     "SimResult",
     "Switch",
-    "Children",
-    "add_sim_parser",
-    "find_binary",
     "parse_perturb",
     "parse_switch",
     "parse_vector",
     "compare_table",
     "compare_to_dict",
+    "hoap2_sim_options",
     "run_compare",
     "run_sim",
-    "run_sim_cli",
 ]
 
-REPO = Path(__file__).resolve().parents[2]
 DEFAULT_DEMOS = REPO / "data" / "bucket" / "demos.lcmlog"
-DEMONSTRATED_HANDLE = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.teacher.HANDLE)
+DEMONSTRATED_HANDLE = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.loop.teacher.HANDLE)
 DEFAULT_HANDLE_SHIFT = (0.0, 0.03, 0.0)  # "a position moved from the demonstrated one"
 DEFAULT_HANDLE = tuple(float(a + b) for a, b in zip(DEMONSTRATED_HANDLE, DEFAULT_HANDLE_SHIFT, strict=True))
 
@@ -103,10 +108,6 @@ STALL_TIMEOUT_S = 10.0  # lockstep: no progress for this long is a failure
 # lockstep: the node answers a start goal it takes with a command at once; the joint server republishes its
 # state every 50 ms until then (its start guard). This many republished states without an answer: not taken.
 GOAL_ANSWER_STATES = 100
-
-
-class SimError(RuntimeError):
-    """The loop could not run (a child failed to start or died, nothing answered)."""
 
 
 # ---- schedules ---------------------------------------------------------------------------------------
@@ -279,206 +280,10 @@ class SimResult:
         )
 
 
-# ---- binaries ----------------------------------------------------------------------------------------
-_BINARIES = {
-    "dsm_node": ("DSMOD_NODE", "firmware/desktop/dsm_node"),
-    "hoap2_sim": ("DSMOD_HOAP2_SIM", "host_tools/hoap2_sim/hoap2_sim"),
-}
-
-
-def find_binary(name: str, explicit: str | os.PathLike[str] | None = None) -> Path:
-    """Locate ``dsm_node`` or ``hoap2_sim``: the explicit path, $DSMOD_NODE / $DSMOD_HOAP2_SIM,
-    $DSM_BUILD_DIR, the double-precision host build (build/host, then other build/* except host-float),
-    then PATH."""
-    env, rel = _BINARIES[name]
-    cands: list[Path] = []
-    if explicit:
-        cands.append(Path(explicit))
-    elif os.environ.get(env):
-        cands.append(Path(os.environ[env]))
-    else:
-        if os.environ.get("DSM_BUILD_DIR"):
-            cands.append(Path(os.environ["DSM_BUILD_DIR"]) / rel)
-        build = REPO / "build"
-        cands.append(build / "host" / rel)
-        if build.is_dir():
-            cands += sorted(p / rel for p in build.iterdir() if p.name not in ("host", "host-float"))
-            cands.append(build / rel)
-        found = shutil.which(name)
-        if found:
-            cands.append(Path(found))
-    for c in cands:
-        if c.is_file() and os.access(c, os.X_OK):
-            return c.resolve()
-    raise ValueError(
-        f"{name} not found (looked at {', '.join(str(c) for c in cands) or 'nothing'}); build it with "
-        f"'cmake --preset host && cmake --build --preset host' or set ${env}"
-    )
-
-
-def _lcm_logger() -> str:
-    """The lcm-logger executable of the lcm wheel (its own binary, not the Python launcher in the venv's bin/,
-    which would run it as a grandchild that signals to the launcher do not reach)."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("lcm")
-    if spec is not None and spec.origin is not None:
-        real = Path(spec.origin).resolve().parent.parent / "bin" / "lcm-logger"
-        if real.is_file() and os.access(real, os.X_OK):
-            return str(real)
-    cand = Path(sys.executable).parent / "lcm-logger"
-    if cand.is_file():
-        return str(cand)
-    found = shutil.which("lcm-logger")
-    if not found:
-        raise ValueError("lcm-logger not found (it comes with the pip 'lcm' wheel)")
-    return found
-
-
-# ---- children ----------------------------------------------------------------------------------------
-PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent(parent: int) -> None:
-    """SIGTERM to this process when its parent thread dies (prctl PR_SET_PDEATHSIG); if the parent is gone
-    already (it died before the call), exit at once."""
-    with contextlib.suppress(Exception):
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    if os.getppid() != parent:
-        os._exit(143)
-
-
-def _report(line: str) -> None:
-    """One line to $DSMOD_SIM_REPORT, if set (see the module docstring); never fails the run."""
-    path = os.environ.get("DSMOD_SIM_REPORT")
-    if path:
-        with contextlib.suppress(OSError), open(path, "a") as fh:
-            fh.write(line + "\n")
-
-
-_STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-_PARENT_ENV = "DSMOD_SIM_PARENT"  # pid of the dsmod sim process that re-executed the orchestrator
-
-
-class Children:
-    """Child processes, each in its own process group; :meth:`stop_all` signals every group
-    (SIGTERM, then SIGKILL after ``grace`` seconds). A context manager: stops everything on exit."""
-
-    def __init__(self, workdir: Path, grace: float = 3.0, quiet: bool = True) -> None:
-        self.workdir = workdir
-        self.grace = grace
-        self.quiet = quiet
-        self.procs: dict[str, subprocess.Popen] = {}
-        self._logs: dict[str, Path] = {}
-
-    def start(self, name: str, argv: Sequence[str]) -> subprocess.Popen:
-        if name in self.procs and self.procs[name].poll() is None:
-            raise SimError(f"{name} is already running")
-        log = self.workdir / f"{name}.log"
-        self._logs[name] = log
-        parent = os.getpid()
-        # no stop signal between the fork and the bookkeeping: a child is either unknown or stopped on exit
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
-
-        def in_child() -> None:  # between fork and exec: the old signal mask, and die with this process
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-            _die_with_parent(parent)
-
-        try:
-            with open(log, "ab") as fh:
-                proc = subprocess.Popen(
-                    list(argv),
-                    stdin=subprocess.DEVNULL,
-                    stdout=fh,
-                    stderr=subprocess.STDOUT,
-                    start_new_session=True,
-                    preexec_fn=in_child,
-                )
-            self.procs[name] = proc
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-        _report(f"child {name} {proc.pid}")
-        return proc
-
-    def alive(self, name: str) -> bool:
-        p = self.procs.get(name)
-        return p is not None and p.poll() is None
-
-    def check(self, names: Sequence[str]) -> None:
-        for name in names:
-            p = self.procs.get(name)
-            if p is not None and p.poll() is not None:
-                raise SimError(f"{name} exited with status {p.returncode}: {self.tail(name)}")
-
-    def tail(self, name: str, lines: int = 5) -> str:
-        log = self._logs.get(name)
-        if log is None or not log.exists():
-            return "(no output)"
-        text = log.read_text(errors="replace").strip().splitlines()
-        return " | ".join(text[-lines:]) if text else "(no output)"
-
-    def stop(self, name: str, sig: int = signal.SIGTERM) -> int | None:
-        p = self.procs.get(name)
-        if p is None:
-            return None
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(p.pid, sig)
-            try:
-                p.wait(timeout=self.grace)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.pid, signal.SIGKILL)  # anything left in the group
-        return p.returncode
-
-    def stop_all(self) -> None:
-        # signal all first (so they stop in parallel), then wait for each
-        for p in self.procs.values():
-            if p.poll() is None:
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(p.pid, signal.SIGTERM)
-        for name in list(self.procs):
-            self.stop(name)
-
-    def __enter__(self) -> Children:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop_all()
-
-
-@contextlib.contextmanager
-def _signals_raise() -> Iterator[None]:
-    """SIGTERM, SIGINT and SIGHUP raise KeyboardInterrupt, so that try/finally cleans up. Only the first one:
-    a signal that arrives while the cleanup runs is ignored, so that the cleanup is never cut short."""
-    fired = [False]
-
-    def handler(signum: int, frame: object) -> None:
-        if fired[0]:
-            return
-        fired[0] = True
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    old = {}
-    for s in _STOP_SIGNALS:
-        with contextlib.suppress(ValueError, OSError):
-            old[s] = signal.signal(s, handler)
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            with contextlib.suppress(ValueError, OSError):
-                signal.signal(s, h)
-
-
 # ---- model / blob --------------------------------------------------------------------------------------
 def _train_default(demos: Path, K: int | None, say: Callable[[str], None] | None = None) -> Any:
-    from .demos import load_demos
-    from .train import train
+    from ..core.train import train
+    from .lcmlog import load_demos
 
     say = say or (lambda _msg: None)
     t0 = time.monotonic()
@@ -496,7 +301,7 @@ def _resolve_model(model: Any, demos: str | os.PathLike[str] | None, K: int | No
     if model is None:
         return _train_default(Path(demos) if demos else DEFAULT_DEMOS, K, say)
     if isinstance(model, (str, os.PathLike)):
-        from .model import Model
+        from ..core.model import Model
 
         say(f"loading the model {model}")
         return Model.load(model)
@@ -504,7 +309,7 @@ def _resolve_model(model: Any, demos: str | os.PathLike[str] | None, K: int | No
 
 
 def _export_blob(model: Any, path: Path, real: str = "f64") -> None:
-    from .export import to_blob
+    from ..core.export import to_blob
 
     path.write_bytes(to_blob(model, real="f32" if real == "f32" else "f64"))
 
@@ -522,16 +327,16 @@ def _node_real(node: Path) -> str | None:
 
 # ---- the inside: runs in the namespace ---------------------------------------------------------------
 def _lcm_types() -> Any:
-    import dsm
+    from .. import msg  # the message types of the LCM package dsm
 
-    return dsm
+    return msg
 
 
 class _Loop:
     """The orchestrator's LCM side: subscriptions, the lockstep gate, schedules, outcome."""
 
     def __init__(self, spec: dict[str, Any], children: Children, robot: Robot) -> None:
-        from . import lcmbus  # not lcm.LCM: its receiver dies of one malformed datagram (dsmod.lcmbus)
+        from . import lcmbus  # not lcm.LCM: its receiver dies of one malformed datagram (dsmod.loop.lcmbus)
 
         self.dsm = _lcm_types()
         self.spec = spec
@@ -641,7 +446,7 @@ class _Loop:
         node waits with our goal's id and a runtime error): the run cannot do what was asked."""
         if self.goal_failure is not None or self.goal_id == 0:
             return
-        from .export import STATUS_CODES
+        from ..core.export import STATUS_CODES
 
         x = ", ".join(f"{v:g}" for v in self.goal)
         if int(msg.rejected_goals) > self.rejected_goals_seen:
@@ -845,8 +650,8 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
     t0 = time.monotonic()
     robot = load_robot(spec.get("robot", "hoap2"))
     workdir = Path(spec["workdir"])
-    with _signals_raise(), Children(workdir, quiet=spec.get("quiet", True)) as children:
-        _report(f"orchestrator {os.getpid()}")
+    with signals_raise(), Children(workdir, quiet=spec.get("quiet", True)) as children:
+        report(f"orchestrator {os.getpid()}")
         loop = _Loop(spec, children, robot)
         dsm = loop.dsm
         watch: list[str] = []
@@ -884,7 +689,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         loop.mark_started()
         loop.send_goal(spec["handle"], start=True)
         states_at_goal = loop.state_msgs
-        _report(f"goal {loop.goal_id}")
+        report(f"goal {loop.goal_id}")
         max_ticks = int(spec["max_ticks"])
         min_ticks = int(spec.get("min_ticks") or 0)
         outcome = "tick_limit"
@@ -944,7 +749,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         if spec.get("log"):
             time.sleep(0.25)  # lcm-logger flushes every 100 ms
     if loop.lc.dropped:
-        loop.notes.append(f"{loop.lc.dropped} malformed LCM datagrams dropped (dsmod.lcmbus)")
+        loop.notes.append(f"{loop.lc.dropped} malformed LCM datagrams dropped (dsmod.loop.lcmbus)")
     nan = float("nan")
     iv = np.array(loop.intervals[5:], dtype=float)  # past the start
     period_us = 1e6 * loop.tick_s
@@ -1093,7 +898,7 @@ def run_sim(
             model = _resolve_model(model, demos, n_components, say)
             _export_blob(model, blob_path, node_real or "f64")
             say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, {node_real or 'f64'})")
-        from .export import load_blob
+        from ..core.export import load_blob
 
         params = load_blob(blob_path)  # the format's one reader: every rule, either real size
         if node_real is not None and params.real != node_real:
@@ -1127,11 +932,11 @@ def run_sim(
         sim_argv: list[str] = []
         if with_sim:
             sim_argv = [str(find_binary("hoap2_sim", sim_bin)),
-                        *_sim_options(robot, period, lockstep, lcm_url),
+                        *hoap2_sim_options(robot, period, lockstep, lcm_url),
                         *sim_args]
         logger_argv: list[str] = []
         if log is not None:
-            logger_argv = [_lcm_logger(), "-f", "-q", str(Path(log).resolve())]
+            logger_argv = [lcm_logger(), "-f", "-q", str(Path(log).resolve())]
             if lcm_url:
                 logger_argv += ["-l", lcm_url]
         spec: dict[str, Any] = {
@@ -1158,12 +963,12 @@ def run_sim(
             f"({', '.join(f'{v:.3f}' for v in handle_t)})"
             + (", private network namespace" if network == "netns" else ", real network"))
         if network == "netns" and not netns.inside():
-            argv = [sys.executable, "-m", "dsmod.sim", "--inside", str(spec_path)]
+            argv = [sys.executable, "-m", "dsmod.loop.sim", "--inside", str(spec_path)]
             env = dict(os.environ)
-            env["PYTHONPATH"] = _pythonpath(env)
-            env[_PARENT_ENV] = str(os.getpid())  # the orchestrator dies with this process
+            env["PYTHONPATH"] = pythonpath(env)
+            env[PARENT_ENV] = str(os.getpid())  # the orchestrator dies with this process
             try:
-                with _signals_raise():  # SIGTERM / SIGHUP too stop the orchestrator (netns.run's cleanup)
+                with signals_raise():  # SIGTERM / SIGHUP too stop the orchestrator (netns.run's cleanup)
                     r = netns.run(argv, env=env, timeout=timeout_s, capture_output=True)
             except subprocess.TimeoutExpired:
                 raise SimError(f"the simulation loop did not finish within {timeout_s:g} s") from None
@@ -1203,7 +1008,7 @@ def run_compare(
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from .export import parse_blob
+    from ..core.export import parse_blob
 
     say = progress or (lambda _msg: None)
     with tempfile.TemporaryDirectory(prefix="dsmod-compare-") as tmp:
@@ -1266,12 +1071,7 @@ def compare_table(cmp: dict[str, Any]) -> str:
     return f"bucket handle at ({h}) m, {'lockstep' if a.lockstep else 'real time'}\n" + "\n".join(lines)
 
 
-def _pythonpath(env: dict[str, str]) -> str:
-    """PYTHONPATH for the re-executed orchestrator: this package first."""
-    return os.pathsep.join(filter(None, [str(REPO / "host_tools"), env.get("PYTHONPATH")]))
-
-
-def _sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None) -> list[str]:
+def hoap2_sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None) -> list[str]:
     """Command-line options of hoap2_sim for this run (see ``hoap2_sim --help``)."""
     opts = ["--robot-file", str(ROBOT_FILE), "--robot", robot.name,
             "--rate", f"{1000.0 / period_ms:.17g}"]
@@ -1281,125 +1081,29 @@ def _sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | 
     return opts
 
 
-# ---- CLI ---------------------------------------------------------------------------------------------
-def add_sim_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``dsmod sim`` on an argparse subparsers object."""
-    p = subparsers.add_parser(
-        "sim", help="run the LCM loop: joint server + controller node, grasp the bucket",
-        description="Start the Hoap2 joint server and the controller node (inside a private network "
-        "namespace by default), send the bucket handle as the goal, wait for the outcome and print it.")
-    src = p.add_argument_group("controller parameters (default: train on data/bucket/demos.lcmlog)")
-    src.add_argument("--blob", help="parameter blob (dsmod export, f64)")
-    src.add_argument("--model", help="model file (.npz, dsmod train): exported here")
-    src.add_argument("--demos", help="demonstrations to train on when neither --blob nor --model is given")
-    src.add_argument("-K", "--components", type=int, default=None, help="GMM components for that training")
-    p.add_argument("--handle", help=f"bucket handle x,y,z in the chest frame [m] (default "
-                   f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)}: moved from the demonstrated one)")
-    p.add_argument("--bucket-yaw", type=float, default=DEFAULT_BUCKET_YAW,
-                   help="direction of the handle bar about z [rad] (default pi/2: along y)")
-    p.add_argument("--start-posture", help="start joint angles, comma-separated [rad] (default: rest)")
-    p.add_argument("--gamma0", type=float, default=None, help="modulation gain (0 = no modulation)")
-    p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None)
-    p.add_argument("--perturb", action="append", default=[], metavar="TICK:joint=delta,...",
-                   help="push the arm at a tick (joint = index or name, delta in rad); repeatable")
-    p.add_argument("--switch", action="append", default=[], metavar="TICK:x,y,z",
-                   help="move the target (goal x) at a tick; repeatable")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                      help="joint server advances one tick per command: deterministic, fast (default)")
-    mode.add_argument("--realtime", dest="lockstep", action="store_false", help="run on the wall clock")
-    p.add_argument("--max-ticks", type=int, default=None, help="tick limit (default 4 T)")
-    p.add_argument("--timeout-ms", type=float, default=None, help="node's joint-state timeout")
-    p.add_argument("--network", choices=["netns", "real"], default="netns",
-                   help="netns: private network namespace (default); real: the real network (real robot)")
-    p.add_argument("--with-sim", action="store_true",
-                   help="with --network real: start the simulated joint server too")
-    p.add_argument("--lcm-url", default=None, help="LCM URL for every process")
-    p.add_argument("--json", dest="json_path", help="write the result as JSON here")
-    p.add_argument("--log", help="record every message with lcm-logger into this file")
-    p.add_argument("--stop-on-grasp", dest="stop_on_grasp", action="store_true", default=False,
-                   help="stop at the first grasp flag (default: go on to rest and report the end)")
-    p.add_argument("--no-stop-on-grasp", dest="stop_on_grasp", action="store_false",
-                   help=argparse.SUPPRESS)  # the default; kept for old command lines
-    p.add_argument("--compare", action="store_true",
-                   help="run the scene twice, with modulation (the model's gamma0, or --gamma0) and without "
-                   "(gamma0 = 0), and print both side by side (--json: both)")
-    p.add_argument("--record", action="store_true", help="with --json: include the per-tick trace")
-    p.add_argument("--node-bin", help="dsm_node executable")
-    p.add_argument("--sim-bin", help="hoap2_sim executable")
-    p.add_argument("--verbose", action="store_true", help="children print to their logs")
-    p.set_defaults(func=run_sim_cli)
-    return p
-
-
-def run_sim_cli(args: argparse.Namespace) -> int:
-    robot = load_robot("hoap2")
-    handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
-    posture = (parse_vector(args.start_posture, robot.n_joints, "--start-posture")
-               if args.start_posture else None)
-    perturbs = [parse_perturb(s, robot) for s in args.perturb]
-    switches = [parse_switch(s) for s in args.switch]
-    with_sim = args.network == "netns" or args.with_sim
-
-    def say(msg: str) -> None:
-        print(f"dsmod sim: {msg}", file=sys.stderr, flush=True)
-
-    common: dict[str, Any] = dict(
-        demos=args.demos, n_components=args.components, handle=handle,
-        bucket_yaw=args.bucket_yaw, start_posture=posture, modulation=args.modulation,
-        perturb=perturbs, switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks,
-        timeout_ms=args.timeout_ms, network=args.network, with_sim=with_sim, lcm_url=args.lcm_url,
-        json_path=args.json_path, record=args.record, stop_on_grasp=args.stop_on_grasp,
-        node_bin=args.node_bin, sim_bin=args.sim_bin, quiet=not args.verbose, progress=say)
-    if args.compare:
-        if args.log:
-            raise ValueError("--compare: --log is for one run (run without --compare to record it)")
-        cmp = run_compare(blob=args.blob, model=args.model, gamma0=args.gamma0, **common)
-        print(compare_table(cmp))
-        for name in ("modulated", "unmodulated"):
-            for note in cmp[name].notes:
-                print(f"  note ({name}): {note}")
-        if args.json_path:
-            say(f"wrote {args.json_path}")
-        return 0 if cmp["modulated"].success else 1
-    res = run_sim(blob=args.blob, model=args.model, gamma0=args.gamma0, log=args.log, **common)
-    print(res.summary())
-    for note in res.notes:
-        print(f"  note: {note}")
-    return 0 if res.success else 1
+# ---- entry point inside the namespace ----------------------------------------------------------------
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dsmod.loop.sim --inside SPEC.json``: the orchestrator inside the namespace (the command
+    line is :mod:`dsmod.cli.sim`)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["--inside"]:
-        if len(argv) != 2:
-            print("usage: python -m dsmod.sim --inside SPEC.json", file=sys.stderr)
-            return 2
-        if os.environ.get(_PARENT_ENV):
-            _die_with_parent(int(os.environ[_PARENT_ENV]))  # dsmod sim dies: SIGTERM here, children stopped
-        spec = json.loads(Path(argv[1]).read_text())
-        try:
-            result = _inside(spec)
-        except KeyboardInterrupt:
-            print("dsmod sim: interrupted", file=sys.stderr)
-            return 130
-        except (SimError, ValueError) as exc:
-            print(f"dsmod sim: {exc}", file=sys.stderr)
-            return 1
-        Path(spec["out"]).write_text(json.dumps(result))
-        return 0
-    parser = argparse.ArgumentParser(prog="dsmod")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_sim_parser(sub)
-    args = parser.parse_args(["sim", *argv])
+    if argv[:1] != ["--inside"] or len(argv) != 2:
+        print("usage: python -m dsmod.loop.sim --inside SPEC.json (the command line is dsmod sim)", file=sys.stderr)
+        return 2
+    if os.environ.get(PARENT_ENV):
+        die_with_parent(int(os.environ[PARENT_ENV]))  # dsmod sim dies: SIGTERM here, children stopped
+    spec = json.loads(Path(argv[1]).read_text())
     try:
-        return int(args.func(args))
+        result = _inside(spec)
     except KeyboardInterrupt:
         print("dsmod sim: interrupted", file=sys.stderr)
         return 130
     except (SimError, ValueError) as exc:
         print(f"dsmod sim: {exc}", file=sys.stderr)
         return 1
+    Path(spec["out"]).write_text(json.dumps(result))
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
-"""Load and soak runs of the real-time loop (issue 6 item 5): ``python -m dsmod.soak`` / ``scripts/soak.sh``.
+"""Load and soak runs of the real-time loop: ``python -m dsmod.loop.soak`` / ``scripts/soak.sh``.
 
-The real-time loop (``dsmod.sim.run_sim`` with ``lockstep=False``: the joint server on its own clock, the
+The real-time loop (``dsmod.loop.sim.run_sim`` with ``lockstep=False``: the joint server on its own clock, the
 controller node on its own timer with absolute deadlines, in a private network namespace) runs at
 ``rate_hz`` (default 500 Hz: node ``--period-ms 2``, joint server ``--rate 500``) for ``seconds``, with a
 CPU-bound process beside it (a busy loop that stops by itself), while the goal alternates between two
@@ -46,10 +46,10 @@ def run_soak(
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """One long real-time run (see the module docstring); returns its figures as a dict."""
-    from .demos import load_demos
-    from .export import to_blob
+    from ..core.export import to_blob
+    from ..core.train import train
+    from .lcmlog import load_demos
     from .sim import DEFAULT_DEMOS, Switch, run_sim
-    from .train import train
 
     if not seconds > 0 or not rate_hz > 0:
         raise ValueError(f"seconds and rate must be positive, got {seconds} s at {rate_hz} Hz")
@@ -130,14 +130,14 @@ def soak_markdown(r: dict[str, Any]) -> str:
         ("commands checked / unsafe", f"{r['commands_checked']} / {r['unsafe_commands']}"),
     ]
     lines = ["| figure | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
-    return ("# Real-time loop under load (dsmod.soak)\n\n" + "\n".join(lines) + "\n\n"
+    return ("# Real-time loop under load (dsmod.loop.soak)\n\n" + "\n".join(lines) + "\n\n"
             "Jitter = |interval between two node commands − period|, from the node's own clock stamp of each "
             "command. Unsafe = not finite, outside the joint limits with margin, or farther than vmax·tick from "
             "the joint state it answers.\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m dsmod.soak", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m dsmod.loop.soak", description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=300.0, help="duration (default 300)")
     p.add_argument("--rate", type=float, default=500.0, help="loop rate in Hz (default 500)")
     p.add_argument("--no-hog", dest="hog", action="store_false", help="without the CPU-bound process")

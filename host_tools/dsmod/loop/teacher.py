@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .demos import Demonstration, save_demos_csv
-from .robot import Robot, load_robot
+from ..core.demos import Demonstration, save_demos_csv
+from ..core.robot import Robot, load_robot
 
 __all__ = [
     "minimum_jerk",

@@ -1,0 +1,60 @@
+"""``dsmod info``: describe a model, a parameter blob or a demonstration set."""
+
+from __future__ import annotations
+
+import argparse
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from ..core.export import BlobError, describe_blob, load_blob
+from ..core.model import Model
+from ..loop.lcmlog import LCM_LOG_MAGIC, load_demos
+from .common import err, one_line
+
+
+def run(args: argparse.Namespace) -> int:
+    path = Path(args.file)
+    if not path.exists():
+        raise ValueError(f"{path}: no such file or folder")
+    head = b"" if path.is_dir() else path.open("rb").read(4)
+    if path.is_dir() or path.suffix.lower() in (".csv", ".lcmlog") or head == LCM_LOG_MAGIC.to_bytes(4, "big"):
+        demos = load_demos(path)
+        durations = [d.duration for d in demos]
+        print(f"{len(demos)} demonstration(s): n={demos[0].n} joints, m={demos[0].m} task columns, "
+              f"{sum(len(d) for d in demos)} samples, durations {min(durations):.3g}-{max(durations):.3g} s")
+        return 0
+    if head[:2] == b"PK":
+        try:
+            with zipfile.ZipFile(path) as zf:
+                is_model = "meta.npy" in zf.namelist()
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+            err(f"error: {path}: not a readable .npz archive (truncated or corrupt: {one_line(exc)})")
+            return 1
+        if not is_model:
+            demos = load_demos(path)  # an .npz of demonstrations
+            print(f"{len(demos)} demonstration(s) in {path}: n={demos[0].n}, m={demos[0].m}")
+            return 0
+        try:
+            model = Model.load(path)
+        except ValueError as exc:  # a corrupt model: the reason, as for a corrupt blob
+            err(f"error: {one_line(exc)}")
+            return 1
+        print(model.describe())
+        return 0
+    try:
+        blob = load_blob(path)
+    except BlobError as exc:
+        err(f"error: {one_line(exc)}")
+        return 1
+    print(describe_blob(blob))
+    return 0
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser("info", help="describe a model, a parameter blob or demonstrations",
+                       description="Describe a model (.npz), a blob (rejected with the reason if corrupt) or "
+                                   "a demonstration set.")
+    p.add_argument("file")
+    p.set_defaults(func=run)
+    return p

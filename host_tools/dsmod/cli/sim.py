@@ -1,0 +1,106 @@
+"""``dsmod sim``: the LCM simulation loop (:mod:`dsmod.loop.sim`) from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from ..core.robot import load_robot
+from ..loop.sim import (
+    DEFAULT_BUCKET_YAW,
+    DEFAULT_HANDLE,
+    compare_table,
+    parse_perturb,
+    parse_switch,
+    parse_vector,
+    run_compare,
+    run_sim,
+)
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``dsmod sim`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "sim", help="run the LCM loop: joint server + controller node, grasp the bucket",
+        description="Start the Hoap2 joint server and the controller node (inside a private network "
+        "namespace by default), send the bucket handle as the goal, wait for the outcome and print it.")
+    src = p.add_argument_group("controller parameters (default: train on data/bucket/demos.lcmlog)")
+    src.add_argument("--blob", help="parameter blob (dsmod export, f64)")
+    src.add_argument("--model", help="model file (.npz, dsmod train): exported here")
+    src.add_argument("--demos", help="demonstrations to train on when neither --blob nor --model is given")
+    src.add_argument("-K", "--components", type=int, default=None, help="GMM components for that training")
+    p.add_argument("--handle", help=f"bucket handle x,y,z in the chest frame [m] (default "
+                   f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)}: moved from the demonstrated one)")
+    p.add_argument("--bucket-yaw", type=float, default=DEFAULT_BUCKET_YAW,
+                   help="direction of the handle bar about z [rad] (default pi/2: along y)")
+    p.add_argument("--start-posture", help="start joint angles, comma-separated [rad] (default: rest)")
+    p.add_argument("--gamma0", type=float, default=None, help="modulation gain (0 = no modulation)")
+    p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None)
+    p.add_argument("--perturb", action="append", default=[], metavar="TICK:joint=delta,...",
+                   help="push the arm at a tick (joint = index or name, delta in rad); repeatable")
+    p.add_argument("--switch", action="append", default=[], metavar="TICK:x,y,z",
+                   help="move the target (goal x) at a tick; repeatable")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="joint server advances one tick per command: deterministic, fast (default)")
+    mode.add_argument("--realtime", dest="lockstep", action="store_false", help="run on the wall clock")
+    p.add_argument("--max-ticks", type=int, default=None, help="tick limit (default 4 T)")
+    p.add_argument("--timeout-ms", type=float, default=None, help="node's joint-state timeout")
+    p.add_argument("--network", choices=["netns", "real"], default="netns",
+                   help="netns: private network namespace (default); real: the real network (real robot)")
+    p.add_argument("--with-sim", action="store_true",
+                   help="with --network real: start the simulated joint server too")
+    p.add_argument("--lcm-url", default=None, help="LCM URL for every process")
+    p.add_argument("--json", dest="json_path", help="write the result as JSON here")
+    p.add_argument("--log", help="record every message with lcm-logger into this file")
+    p.add_argument("--stop-on-grasp", dest="stop_on_grasp", action="store_true", default=False,
+                   help="stop at the first grasp flag (default: go on to rest and report the end)")
+    p.add_argument("--no-stop-on-grasp", dest="stop_on_grasp", action="store_false",
+                   help=argparse.SUPPRESS)  # the default; kept for old command lines
+    p.add_argument("--compare", action="store_true",
+                   help="run the scene twice, with modulation (the model's gamma0, or --gamma0) and without "
+                   "(gamma0 = 0), and print both side by side (--json: both)")
+    p.add_argument("--record", action="store_true", help="with --json: include the per-tick trace")
+    p.add_argument("--node-bin", help="dsm_node executable")
+    p.add_argument("--sim-bin", help="hoap2_sim executable")
+    p.add_argument("--verbose", action="store_true", help="children print to their logs")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    robot = load_robot("hoap2")
+    handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
+    posture = (parse_vector(args.start_posture, robot.n_joints, "--start-posture")
+               if args.start_posture else None)
+    perturbs = [parse_perturb(s, robot) for s in args.perturb]
+    switches = [parse_switch(s) for s in args.switch]
+    with_sim = args.network == "netns" or args.with_sim
+
+    def say(msg: str) -> None:
+        print(f"dsmod sim: {msg}", file=sys.stderr, flush=True)
+
+    common: dict[str, Any] = dict(
+        demos=args.demos, n_components=args.components, handle=handle,
+        bucket_yaw=args.bucket_yaw, start_posture=posture, modulation=args.modulation,
+        perturb=perturbs, switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks,
+        timeout_ms=args.timeout_ms, network=args.network, with_sim=with_sim, lcm_url=args.lcm_url,
+        json_path=args.json_path, record=args.record, stop_on_grasp=args.stop_on_grasp,
+        node_bin=args.node_bin, sim_bin=args.sim_bin, quiet=not args.verbose, progress=say)
+    if args.compare:
+        if args.log:
+            raise ValueError("--compare: --log is for one run (run without --compare to record it)")
+        cmp = run_compare(blob=args.blob, model=args.model, gamma0=args.gamma0, **common)
+        print(compare_table(cmp))
+        for name in ("modulated", "unmodulated"):
+            for note in cmp[name].notes:
+                print(f"  note ({name}): {note}")
+        if args.json_path:
+            say(f"wrote {args.json_path}")
+        return 0 if cmp["modulated"].success else 1
+    res = run_sim(blob=args.blob, model=args.model, gamma0=args.gamma0, log=args.log, **common)
+    print(res.summary())
+    for note in res.notes:
+        print(f"  note: {note}")
+    return 0 if res.success else 1

@@ -1,0 +1,72 @@
+"""``dsmod train``: demonstrations in, a model file (.npz) out."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..core.train import check_limits, train
+from ..loop.lcmlog import load_demos
+
+
+def _k_range(text: str) -> tuple[int, int]:
+    try:
+        lo, hi = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO:HI (e.g. 2:10), got {text!r}") from None
+    if lo < 1 or hi < lo:
+        raise argparse.ArgumentTypeError(f"need 1 <= LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def run(args: argparse.Namespace) -> int:
+    check_limits(n_components=args.K, k_range=None if args.K is not None else args.k_range, n_steps=args.steps,
+                 tick=args.tick)  # before reading anything
+    demos = load_demos(args.demos, channel=args.channel)
+    progress = None if args.quiet else (lambda msg: print(f"[train] {msg}", file=sys.stderr, flush=True))
+    model = train(
+        demos,
+        n_components=args.K,
+        k_range=args.k_range,
+        n_steps=args.steps,
+        robot=args.robot,
+        seed=args.seed,
+        tick=args.tick,
+        init=args.init,
+        variance=args.variance,
+        modulation=args.modulation,
+        eps_rel=args.eps_rel,
+        reg=args.reg,
+        progress=progress,
+    )
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    model.save(args.output)
+    print(model.describe())
+    print(f"wrote {args.output}")
+    return 0
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser("train", help="train a model from demonstrations",
+                       description="Resample, differentiate, fit a GMM by EM (BIC over a K range unless -K).")
+    p.add_argument("demos", nargs="+", help="folders of CSV files, CSV files, .npz archives or LCM logs")
+    p.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
+    k = p.add_mutually_exclusive_group()
+    k.add_argument("-K", "--components", dest="K", type=int, default=None, help="number of components")
+    k.add_argument("--k-range", type=_k_range, default=(2, 10), help="BIC search range LO:HI (default 2:10)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="T, ticks of the movement (default: mean duration / tick)")
+    p.add_argument("--robot", default=None, help="robot name (hoap2, hoap2_bimanual) or FILE.json:NAME")
+    p.add_argument("--seed", type=int, default=0, help="seed of the k-means++ initialisation")
+    p.add_argument("--init", choices=("slices", "kmeans++"), default="slices")
+    p.add_argument("--modulation", choices=("velocity", "acceleration"), default="velocity")
+    p.add_argument("--variance", choices=("paper", "moment"), default="paper")
+    p.add_argument("--tick", type=float, default=0.01, help="controller period in seconds (default 0.01)")
+    p.add_argument("--eps-rel", type=float, default=1e-4, help="relative variance floor of the weights")
+    p.add_argument("--reg", type=float, default=1e-3, help="covariance prior, relative to the data variance")
+    p.add_argument("--channel", default="DSM_JOINT_STATE", help="joint-state channel of LCM logs")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+    return p
