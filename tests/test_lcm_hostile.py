@@ -7,7 +7,8 @@ docs/lcm-python-segfault.md). dsmod's receiver (:mod:`dsmod.loop.lcmbus`) drops 
 
 Checked here: a :class:`dsmod.loop.lcmbus.LCM` subscriber gets every real message and survives such datagrams
 interleaved with them (and truncated / garbage datagrams of every length up to 80 bytes); ``dsmod sim`` under
-a flood of them completes its run, grasps, publishes no unsafe command and reports the dropped deliveries.
+a flood of them completes its run, grasps, publishes no unsafe command and reports the dropped deliveries;
+``dsmod demos record`` under the same flood records what it records without it (the shipped log).
 The stock binding dying on the same bytes is the oracle that the datagrams are the lethal ones (skipped,
 with the reason, once a wheel no longer has the bug).
 
@@ -114,6 +115,31 @@ def scenario_sim(out: Path, blob: str) -> None:
     out.write_text(json.dumps({"returncode": proc.returncode, "stdout": so, "stderr": se, "sent": sent[0]}))
 
 
+def scenario_record(out: Path, log: str) -> None:
+    """``dsmod demos record -n 2`` in this namespace (it records here, in-process) while a thread floods the bus
+    with lethal datagrams until the recording has ended."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "host_tools"), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, "-m", "dsmod.cli", "demos", "record", "-n", "2", "-o", log,
+                             "--json", str(out) + ".record"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    done = threading.Event()
+    sent = [0]
+
+    def flood() -> None:
+        tx = _sender()
+        while not done.is_set() and sent[0] < 200_000:
+            tx.sendto(lethal(sent[0]), (GROUP, PORT))
+            sent[0] += 1
+            done.wait(0.0002)
+
+    t = threading.Thread(target=flood, daemon=True)
+    t.start()
+    so, se = proc.communicate(timeout=240)
+    done.set()
+    t.join()
+    out.write_text(json.dumps({"returncode": proc.returncode, "stdout": so, "stderr": se, "sent": sent[0]}))
+
+
 # ======================================================================================================
 # pytest side
 # ======================================================================================================
@@ -166,11 +192,33 @@ def test_dsmod_sim_completes_under_a_flood(loop_binaries: None, tmp_path: Path, 
     assert dropped and int(dropped[0].split()[0]) >= 1, res["notes"]
 
 
+def test_dsmod_demos_record_is_unchanged_by_a_flood(loop_binaries: None, tmp_path: Path) -> None:
+    import numpy as np
+    from dsmod import load_demos
+
+    log = tmp_path / "demos.lcmlog"
+    r = _run(tmp_path, "record", str(log), timeout=300)
+    assert r["_returncode"] == 0, r["_stderr"][-2000:]
+    assert r["returncode"] == 0, (r["stdout"] + r["stderr"])[-2000:]
+    assert r["sent"] > 100
+    summary = json.loads((tmp_path / "out.json.record").read_text())
+    assert summary["read_back"] == 2
+    assert summary["dropped_datagrams"] >= 1
+    recorded = load_demos(log)
+    shipped = load_demos(REPO / "data" / "bucket" / "demos.lcmlog")[:2]  # the same seed, recorded without a flood
+    assert len(recorded) == 2
+    for a, b in zip(recorded, shipped, strict=True):
+        np.testing.assert_array_equal(a.t, b.t)
+        np.testing.assert_array_equal(a.theta, b.theta)
+
+
 if __name__ == "__main__":
     scenario, out_path, *rest = sys.argv[1:]
     if scenario == "subscriber":
         scenario_subscriber(Path(out_path), rest[0])
     elif scenario == "sim":
         scenario_sim(Path(out_path), rest[0])
+    elif scenario == "record":
+        scenario_record(Path(out_path), rest[0])
     else:
         raise SystemExit(f"unknown scenario {scenario!r}")

@@ -61,6 +61,8 @@ def _run_record(args: argparse.Namespace) -> int:
               f"({', '.join(f'{v:.3f}' for v in d['handle'])}), contact ticks {d['contact_ticks']}, "
               f"grasp {'yes' if d['grasp'] else 'no'}")
     print(f"wrote {args.output}: {summary['read_back']} demonstrations, {summary['bytes']} bytes")
+    if summary["dropped_datagrams"]:
+        print(f"  note: {summary['dropped_datagrams']} malformed LCM datagrams dropped (dsmod.loop.lcmbus)")
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(summary, indent=1) + "\n")
     return 0

@@ -36,7 +36,9 @@ the output. A failed or interrupted recording never touches the output: the demo
 far, if they read back correctly, are kept in ``OUT.partial`` (replacing an older one), otherwise nothing
 is kept.
 
-Everything runs in a private network namespace (:mod:`dsmod.loop.netns`), like ``dsmod sim``. Progress (one
+Everything runs in a private network namespace (:mod:`dsmod.loop.netns`), like ``dsmod sim``, and receives
+through :class:`dsmod.loop.lcmbus.LCM`, which refuses malformed datagrams (counted in the summary's
+``dropped_datagrams``) instead of dying of them. Progress (one
 line per completed demonstration: ``demonstration I of N complete: S samples (written)``) goes to the
 ``progress`` callback (the CLI prints it on stderr as it happens).
 """
@@ -102,6 +104,7 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
 
     from .. import msg as dsm  # the message types of the LCM package dsm
     from ..core.robot import load_robot
+    from . import lcmbus
     from .teacher import HANDLE, bucket_trajectory, plan_bucket
 
     say = progress or (lambda _msg: None)
@@ -117,7 +120,7 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
     handle = tuple(spec["handle"]) if spec.get("handle") else HANDLE
     plans = [plan_bucket(rng, handle, robot) for _ in range(n)]  # the trajectories are made one at a time
     ch = CHANNELS
-    lc = lcm.LCM(spec.get("lcm_url") or "")
+    lc = lcmbus.LCM(spec.get("lcm_url") or "")  # not lcm.LCM: its receiver dies of one malformed datagram
     # n_states: every joint state; n_fresh: those that are not a repeat of the previous one (lockstep: the
     # server's start guard republishes its state, same utime, until the first command after a reset)
     latest: dict[str, Any] = {"state": None, "n_states": 0, "n_fresh": 0, "task": None, "n_markers": 0,
@@ -224,7 +227,8 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
 
         _write_atomic(log_path, write)
 
-    summary: dict[str, Any] = {"demos": [], "n": n, "complete": False, "logger": spec["logger"]}
+    summary: dict[str, Any] = {"demos": [], "n": n, "complete": False, "logger": spec["logger"],
+                               "dropped_datagrams": 0}
     _write_json(result_path, summary)
     token = f"dsmod-record {os.getpid()} {time.time_ns()}".encode()
     with signals_raise(), Children(work) as children:
@@ -290,6 +294,7 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
                 "grasp": bool(tk.grasp) if tk else False,
             })
             summary["complete"] = i == n - 1
+            summary["dropped_datagrams"] = lc.dropped  # malformed deliveries refused (dsmod.loop.lcmbus)
             _write_json(result_path, summary)
             if in_process:
                 save_log()
