@@ -1,4 +1,4 @@
-/* dsm_gmr.c - GMR on τ (docs/numerics.md §3), operation order of host_tools/dsmod/gmr.py.
+/* dsm_gmr.c - GMR on τ (docs/numerics.md §3), operation order of host_tools/dsmod/core/gmr.py.
  *
  * Cost O(K·d), fixed for given K, d and τ: K log-weights; the components whose log-weight is more than
  * DSM_GMR_LOG_MARGIN below the largest are skipped (weight 0; their exp is below one ulp of the normaliser,

@@ -1,6 +1,6 @@
 /* dsm_kinematics.c - FK and the position Jacobian of a revolute joint tree (docs/numerics.md §4).
  *
- * The formulas and their operation order are those of host_tools/dsmod/robot.py:
+ * The formulas and their operation order are those of host_tools/dsmod/core/robot.py:
  *   o_i = o_p + R_p·trans_i,  a_i = R_p·axis_i,  R_i = R_p·Rot(axis_i, θ_i),  Rot = (I + s·K) + (1 − c)·K²,
  *   p_e = o_j + R_j·tip_e,    J[:, i] = a_i × (p_e − o_i) for the ancestors i of the effector's joint j.
  * The loader classifies every axis and offset (dsm_model.axis_kind / trans_kind / tip_kind): for an axis
