@@ -166,8 +166,8 @@ DSM_INLINE dsm_real dsm_exp_r(dsm_real x)
     const uint64_t kb = dsm_to_bits(kd);
     kd = kd - shift;
     const double r = (x - kd * 0x1.62e42fefa4000p-6) - kd * -0x1.8432a1b0e2634p-48;
-    const double q = 0x1p-1 + r * (0x1.555555554dd45p-3 + r * (0x1.555555555b95fp-5 +
-                                                                r * (0x1.11114f8a75ebfp-7 + r * 0x1.6c16d64005fecp-10)));
+    const double q = 0x1p-1 + r * (0x1.555555554dd45p-3 + r * (0x1.555555555b961p-5 +
+                                                                r * (0x1.11114f8a74c37p-7 + r * 0x1.6c16d63fbd76dp-10)));
     const double p = r + (r * r) * q;
     /* 2^(k>>5)·2^(j/32): the exponent field of the table entry raised by k >> 5 (the low bits of kb are k) */
     const double t = dsm_from_bits(dsm_exp2_table[kb & 31u] + ((kb & ~(uint64_t)31u) << 47));
@@ -207,15 +207,15 @@ DSM_INLINE void dsm_sincos_r(dsm_real x, dsm_real *s, dsm_real *c)
     const double sp =
         r + (r * z) * (-0x1.5555555555555p-3 +
                        z * (0x1.1111111110ba5p-7 +
-                            z * (-0x1.a01a019e80e56p-13 +
-                                 z * (0x1.71de379365fb2p-19 + z * (-0x1.ae60081a933d4p-26 + z * 0x1.5e0a28e328a27p-33)))));
+                            z * (-0x1.a01a019e80e58p-13 +
+                                 z * (0x1.71de379366122p-19 + z * (-0x1.ae60081aa3840p-26 + z * 0x1.5e0a28e72de6dp-33)))));
     const double hz = 0.5 * z, w = 1.0 - hz;
     const double cp =
         w + (((1.0 - w) - hz) +
              (z * z) * (0x1.5555555555555p-5 +
                         z * (-0x1.6c16c16c16962p-10 +
                              z * (0x1.a01a019f4dca3p-16 +
-                                  z * (-0x1.27e4fa16d5746p-22 + z * (0x1.1eeb67f80236cp-29 + z * -0x1.907d0711b167fp-37))))));
+                                  z * (-0x1.27e4fa16d5705p-22 + z * (0x1.1eeb67f7fcac0p-29 + z * -0x1.907d070d39d6fp-37))))));
 #endif
     switch (q) {
     case 0u:
