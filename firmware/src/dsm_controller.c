@@ -235,6 +235,21 @@ dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const d
     return st;
 }
 
+dsm_status dsm_controller_set_gamma0(dsm_controller *c, dsm_real gamma0)
+{
+    if (c == NULL) {
+        return DSM_E_ARG;
+    }
+    if (c->initialised != DSM_CONTROLLER_INIT || c->model == NULL || c->model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    if (!DSM_ISFINITE(gamma0) || !(gamma0 >= 0) || !(gamma0 <= DSM_GAMMA0_MAX)) {
+        return DSM_E_ARG;
+    }
+    c->cfg.gamma0 = gamma0;
+    return DSM_OK;
+}
+
 /* §5 step 7 for joint i: the step clamped to ±vmax·tick, the target clamped into the limit box shrunk by the
  * margin, and the result clamped again to within vmax·tick of θ. For θ inside the box the last clamp changes
  * nothing (the box clamp only moves θ + s back towards θ); for θ outside it, the command moves back towards

@@ -123,6 +123,40 @@ int main(void)
         for (int i = 0; i < 8; ++i) CHECK(ctl.g2[i] == model.end[i]);
     }
 
+    /* γ0 at run time: the same ticks as a controller configured with it; bad values refused, γ0 kept */
+    {
+        static dsm_controller c2;
+        dsm_real th2[DSM_MAX_JOINTS], cmd2[DSM_MAX_JOINTS];
+        CHECK_EQ_INT(dsm_controller_set_gamma0(NULL, 1), DSM_E_ARG);
+        CHECK_EQ_INT(dsm_controller_set_gamma0(&raw, 1), DSM_E_NOT_INIT);
+        CHECK_EQ_INT(dsm_controller_init(&ctl, &model, NULL), DSM_OK);
+        CHECK_EQ_INT(dsm_controller_config_default(&model, &cfg), DSM_OK);
+        cfg.gamma0 = DSM_R(3.25);
+        CHECK_EQ_INT(dsm_controller_init(&c2, &model, &cfg), DSM_OK);
+        const dsm_real bad_g[4] = {DSM_R(-0.5), (dsm_real)NAN, (dsm_real)INFINITY, DSM_GAMMA0_MAX * 2};
+        for (int j = 0; j < 4; ++j) {
+            CHECK_EQ_INT(dsm_controller_set_gamma0(&ctl, bad_g[j]), DSM_E_ARG);
+            CHECK(ctl.cfg.gamma0 == model.gamma0);
+        }
+        CHECK_EQ_INT(dsm_controller_set_gamma0(&ctl, DSM_GAMMA0_MAX), DSM_OK);
+        CHECK_EQ_INT(dsm_controller_set_gamma0(&ctl, DSM_R(3.25)), DSM_OK);
+        for (int i = 0; i < 5; ++i) th[i] = th2[i] = model.start[3 + i];
+        for (int k = 0; k < 60; ++k) {
+            CHECK_EQ_INT(dsm_controller_step(&ctl, th, cmd, dth), DSM_OK);
+            CHECK_EQ_INT(dsm_controller_step(&c2, th2, cmd2, NULL), DSM_OK);
+            CHECK(ctl.gamma == dsm_gamma(DSM_R(3.25), k, model.T));
+            for (int i = 0; i < 5; ++i) {
+                CHECK(cmd[i] == cmd2[i]);
+                th[i] = cmd[i];
+                th2[i] = cmd2[i];
+            }
+        }
+        CHECK(ctl.gamma > 0);
+        CHECK_EQ_INT(dsm_controller_set_gamma0(&ctl, 0), DSM_OK); /* from the next tick on */
+        CHECK_EQ_INT(dsm_controller_step(&ctl, th, cmd, dth), DSM_OK);
+        CHECK(ctl.gamma == 0);
+    }
+
     /* the step bound for postures measured outside the limits (shrunk by the margin): within vmax·tick of
      * them the command lands inside, farther out it moves back by exactly vmax·tick; never a jump */
     CHECK_EQ_INT(dsm_controller_init(&ctl, &model, NULL), DSM_OK);

@@ -39,6 +39,12 @@ extern "C" {
 #define DSM_IK_RESIDUAL_MAX DSM_R(0.01)
 #endif
 
+/* Largest modulation factor γ0 that dsm_controller_set_gamma0 accepts (γ0 = 2 is the paper's;
+ * far above every useful value, it keeps γ·e finite for any finite GMR mean). */
+#ifndef DSM_GAMMA0_MAX
+#define DSM_GAMMA0_MAX DSM_R(100.0)
+#endif
+
 typedef enum dsm_modulation { DSM_MODULATION_VELOCITY = 0, DSM_MODULATION_ACCELERATION = 1 } dsm_modulation;
 
 /* Unscaled gains (per tick for a movement of t_ref ticks: the controller uses gain · t_ref / T). */
@@ -95,6 +101,11 @@ dsm_status dsm_controller_reset(dsm_controller *c);
 /* g1 = ξ̄_T always; g2: both given → as given; θ only → x = FK(θ); x only → θ = IK(x); none → g1.
  * x has m values, theta n values. m = 0: x is ignored. Tick counter and states go on (target switch). */
 dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
+
+/* The modulation factor γ0 of the following ticks (cfg.gamma0), e.g. sent with a new goal: the blob is not
+ * touched; tick counter and states go on (call before the first tick of a movement for a clean run). Only
+ * the velocity mode uses γ0. 0 <= gamma0 <= DSM_GAMMA0_MAX and finite, else DSM_E_ARG and γ0 is unchanged. */
+dsm_status dsm_controller_set_gamma0(dsm_controller *c, dsm_real gamma0);
 
 /* One tick with the measured joints θ*_k (n values): θ_cmd (n) and θ̇* (n, rad per tick) out. Either
  * output pointer may be NULL (then read c->theta_cmd / c->dtheta). See the error contract above. */

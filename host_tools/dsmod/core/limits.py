@@ -7,6 +7,9 @@ on the Python side; tests/test_hardening.py checks each against the header it co
   ``firmware/include/dsm/dsm_model.h`` (DSM_BLOB_MAX_IK_ITERS, DSM_BLOB_MAX_T, DSM_BLOB_MIN_TICK,
   DSM_BLOB_MAX_TICK): a model file or blob outside them is rejected by both loaders.
 
+- ``MAX_GAMMA0``: the largest modulation factor γ0 settable at run time (DSM_GAMMA0_MAX of
+  ``firmware/include/dsm/dsm_controller.h``; ``Controller.set_gamma0``, the goal message's ``gamma0``).
+
 Host-side bounds derived from them: ``MAX_RUN_TICKS`` bounds an offline reproduction (``dsmod reproduce
 --ticks``) and a loop run (``dsmod sim --max-ticks``): 20 T at the largest T.
 """
@@ -14,7 +17,7 @@ Host-side bounds derived from them: ``MAX_RUN_TICKS`` bounds an offline reproduc
 from __future__ import annotations
 
 __all__ = ["MAX_COMPONENTS", "MAX_JOINTS", "MAX_EFFECTORS", "MAX_IK_ITERS", "MAX_T", "MIN_TICK", "MAX_TICK",
-           "MAX_RUN_TICKS"]
+           "MAX_RUN_TICKS", "MAX_GAMMA0"]
 
 MAX_COMPONENTS = 16
 MAX_JOINTS = 16
@@ -24,3 +27,4 @@ MAX_T = 1_000_000  # ticks of a movement
 MIN_TICK = 1e-4  # s
 MAX_TICK = 10.0  # s
 MAX_RUN_TICKS = 20 * MAX_T
+MAX_GAMMA0 = 100.0
