@@ -7,9 +7,6 @@ import dsmod
 import numpy as np
 import pytest
 from dsmod.core.controller import (
-    STATUS_ARG,
-    STATUS_NONFINITE,
-    STATUS_WORKSPACE,
     Controller,
     ControllerError,
     ds_update,
@@ -18,6 +15,7 @@ from dsmod.core.controller import (
     solve_eq21,
 )
 from dsmod.core.gmr import weights
+from dsmod.core.status import Status
 
 
 # ---- Eq. 21 against the equality-constrained problem (Eq. 18-19) -----------------------------------
@@ -254,13 +252,13 @@ def test_set_goal_variants(model_hoap2: dsmod.Model) -> None:
     np.testing.assert_array_equal(c.g2, model.end)
     with pytest.raises(ControllerError) as ei:
         c.set_goal(x=[np.nan, 0, 0])
-    assert ei.value.status == STATUS_NONFINITE
+    assert ei.value.status == Status.DSM_E_NONFINITE
     with pytest.raises(ControllerError):
         c.set_goal(theta=[0.0, 1.0])
     far = Controller(model, ik_tol=1e-2)
     with pytest.raises(ControllerError) as ei:
         far.set_goal(x=[1.0, 1.0, 1.0])  # 1.7 m away: out of reach
-    assert ei.value.status == STATUS_WORKSPACE
+    assert ei.value.status == Status.DSM_E_WORKSPACE
     # as in the C runtime, the goal is applied all the same (the closest posture found), residual kept
     np.testing.assert_array_equal(far.g2[:3], [1.0, 1.0, 1.0])
     assert far.ik_residual > 1.0
@@ -300,18 +298,18 @@ def test_nan_measurement_raises_and_does_not_advance(model_hoap2: dsmod.Model) -
     bad[2] = np.nan
     with pytest.raises(ControllerError) as ei:
         c.step(bad)
-    assert ei.value.status == STATUS_NONFINITE
+    assert ei.value.status == Status.DSM_E_NONFINITE
     after = c.state()
     for key, val in before.items():
         np.testing.assert_array_equal(after[key], val)
     with pytest.raises(ControllerError) as ei:
         c.step(th[:3])
-    assert ei.value.status == STATUS_ARG
+    assert ei.value.status == Status.DSM_E_ARG
     # hold: last valid command, zero velocity, status recorded
     cmd, dth = c.step(bad, hold_on_error=True)
     np.testing.assert_array_equal(cmd, th)
     np.testing.assert_array_equal(dth, np.zeros(5))
-    assert c.last.status == STATUS_NONFINITE and c.k == 10
+    assert c.last.status == Status.DSM_E_NONFINITE and c.k == 10
     # the next valid tick is the one an undisturbed controller would have computed
     ref = Controller(model)
     t2 = model.start[3:].copy()

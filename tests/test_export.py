@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from dsmod.core.export import (
     HEADER_SIZE,
-    STATUS_CODES,
     UNBOUNDED,
     BlobError,
     blob_length,
@@ -21,6 +20,7 @@ from dsmod.core.export import (
     write_header,
 )
 from dsmod.core.model import Model
+from dsmod.core.status import Status
 
 
 def reseal(buf: bytearray) -> bytes:
@@ -118,7 +118,7 @@ def test_flags_and_joint_only_robot(model_seed1d):
 def code_of(data: bytes, **kw) -> str:
     with pytest.raises(BlobError) as exc:
         parse_blob(data, **kw)
-    assert exc.value.status == STATUS_CODES[exc.value.code]
+    assert exc.value.status == Status[exc.value.code]
     assert "\n" not in str(exc.value)
     return exc.value.code
 

@@ -9,10 +9,11 @@ import struct
 import numpy as np
 import pytest
 from dsmod import load_robot
-from dsmod.core.export import STATUS_CODES, BlobError, blob_length, parse_blob, to_blob
+from dsmod.core.export import BlobError, blob_length, parse_blob, to_blob
+from dsmod.core.status import Status
 from firmware_util import fix_crc, random_model, runtime
 
-S = STATUS_CODES
+S = Status
 REALS = ["f64", "f32"]
 
 

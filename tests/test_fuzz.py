@@ -144,7 +144,7 @@ def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(r
 
 def test_regression_p2_python_nonfinite_desired_velocity_is_nonfinite_status(model_hoap2) -> None:  # noqa: ANN001
     """REGRESSION (finding P2), fails until host_tools/dsmod/core/controller.py is fixed. F1's model in the
-    Python reference: the tick is held (correct), but reported as STATUS_NOT_SPD (12): scipy's cho_solve
+    Python reference: the tick is held (correct), but reported as DSM_E_NOT_SPD (12): scipy's cho_solve
     rejects the non-finite right-hand side with a ValueError that step() maps to "not positive definite".
     numerics.md §5 / dsm_controller.h: a non-finite intermediate is DSM_E_NONFINITE (9)."""
     import dsmod

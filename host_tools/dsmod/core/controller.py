@@ -6,7 +6,7 @@ plain functions (:func:`ds_update`, :func:`gamma`, :func:`solve_eq21`, :func:`ik
 C parity tests can check each of them, and :attr:`Controller.last` records every intermediate of the
 last tick.
 
-Status codes are those of ``firmware/include/dsm/dsm_types.h`` (``STATUS_OK`` = ``DSM_OK`` and so on).
+Status codes are :class:`dsmod.core.status.Status` (the ``dsm_status`` of ``firmware/include/dsm/dsm_types.h``).
 
 Joint-only models (m = 0) need no robot. Without one there are no joint limits: the clamps of step 7 use
 lower = −inf, upper = +inf, margin = 0 and vmax = +inf, so they are the identity (the arithmetic stays
@@ -23,9 +23,9 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from .gmr import weights
-from .limits import MAX_GAMMA0
 from .model import MODULATIONS, Model
 from .robot import Robot
+from .status import Status
 
 __all__ = [
     "Controller",
@@ -35,19 +35,7 @@ __all__ = [
     "gamma",
     "ik",
     "solve_eq21",
-    "STATUS_OK",
-    "STATUS_ARG",
-    "STATUS_NONFINITE",
-    "STATUS_NOT_SPD",
-    "STATUS_WORKSPACE",
 ]
-
-# The firmware's dsm_status values for the failures the controller can report.
-STATUS_OK = 0  # DSM_OK
-STATUS_ARG = 1  # DSM_E_ARG: wrong number of joint angles
-STATUS_NONFINITE = 9  # DSM_E_NONFINITE: NaN or infinity in a measurement, a goal or a result
-STATUS_NOT_SPD = 12  # DSM_E_NOT_SPD: Cholesky of Eq. 21 failed
-STATUS_WORKSPACE = 14  # DSM_E_WORKSPACE: IK residual above the requested tolerance
 
 
 #: Controller defaults shared by the reference, the exporter (blob scalars) and the CLI (numerics.md §5).
@@ -63,7 +51,7 @@ DEFAULT_IK_DAMPING = 1e-3
 class ControllerError(ValueError):
     """A tick or a goal the controller cannot process; ``status`` is the firmware's dsm_status code."""
 
-    def __init__(self, message: str, status: int = STATUS_ARG) -> None:
+    def __init__(self, message: str, status: int = Status.DSM_E_ARG) -> None:
         super().__init__(message)
         self.status = status
 
@@ -119,10 +107,10 @@ def ik(
     if gx.shape != (robot.m,) or seed.shape != (robot.n_joints,):
         raise ControllerError(
             f"ik: robot {robot.name!r} needs a goal of {robot.m} and a seed of {robot.n_joints} values",
-            STATUS_ARG,
+            Status.DSM_E_ARG,
         )
     if not (np.all(np.isfinite(gx)) and np.all(np.isfinite(seed))):
-        raise ControllerError("ik: non-finite goal or seed", STATUS_NONFINITE)
+        raise ControllerError("ik: non-finite goal or seed", Status.DSM_E_NONFINITE)
     reg = (mu + damping) * np.eye(robot.n_joints)
     th = seed.copy()
     for _ in range(int(iters)):
@@ -167,7 +155,7 @@ class TickRecord:
     dtheta_raw: NDArray[np.float64]  # (n,) [6] θ̇* before the velocity clamp
     dtheta: NDArray[np.float64]  # (n,) [7] clamped θ̇* (rad per tick)
     theta_cmd: NDArray[np.float64]  # (n,) [7]
-    status: int = STATUS_OK
+    status: int = Status.DSM_OK
     message: str = field(default="", compare=False)
 
     @classmethod
@@ -207,7 +195,7 @@ class Controller:
     ``"velocity"`` (the seed's) or ``"acceleration"``; None takes the model's. The robot comes from
     ``model.robot`` unless given; joint-only models (m = 0) need none, and then there are no joint or
     velocity limits (see the module docstring). ``ik_tol``, when given, makes :meth:`set_goal` raise for a
-    task goal whose IK residual ‖FK(g2_θ) − g2_x‖ exceeds it (status ``STATUS_WORKSPACE``) *after* applying
+    task goal whose IK residual ‖FK(g2_θ) − g2_x‖ exceeds it (status ``Status.DSM_E_WORKSPACE``) *after* applying
     the goal, as the C runtime does with DSM_IK_RESIDUAL_MAX; by default the residual is only reported in
     :attr:`ik_residual`.
 
@@ -232,20 +220,20 @@ class Controller:
         self.robot = robot if robot is not None else model.robot
         if model.m > 0 and self.robot is None:
             raise ControllerError(
-                f"model has m={model.m} task dimensions but no robot: give robot=", STATUS_ARG
+                f"model has m={model.m} task dimensions but no robot: give robot=", Status.DSM_E_ARG
             )
         if self.robot is not None and (self.robot.m != model.m or self.robot.n_joints != model.n):
             raise ControllerError(
                 f"robot {self.robot.name!r} has m={self.robot.m}, n={self.robot.n_joints}; "
                 f"model has m={model.m}, n={model.n}",
-                STATUS_ARG,
+                Status.DSM_E_ARG,
             )
         mod = model.modulation if modulation is None else modulation
         if mod not in MODULATIONS:
-            raise ControllerError(f"modulation must be one of {MODULATIONS}, got {mod!r}", STATUS_ARG)
+            raise ControllerError(f"modulation must be one of {MODULATIONS}, got {mod!r}", Status.DSM_E_ARG)
         if not (alpha > 0 and beta > 0 and t_ref > 0 and gamma0 >= 0 and model.n_steps >= 1):
             raise ControllerError(
-                "alpha, beta, t_ref must be > 0, gamma0 >= 0 and the model's T >= 1", STATUS_ARG
+                "alpha, beta, t_ref must be > 0, gamma0 >= 0 and the model's T >= 1", Status.DSM_E_ARG
             )
         self.modulation: str = mod
         self.alpha, self.beta, self.gamma0, self.t_ref = (
@@ -347,16 +335,16 @@ class Controller:
         gt = None if theta is None else np.asarray(theta, dtype=float).reshape(-1)
         if gx is not None:
             if m == 0:
-                raise ControllerError("goal x given but the model is joint-only (m = 0)", STATUS_ARG)
+                raise ControllerError("goal x given but the model is joint-only (m = 0)", Status.DSM_E_ARG)
             if gx.shape != (m,):
-                raise ControllerError(f"goal x needs {m} values, got {gx.size}", STATUS_ARG)
+                raise ControllerError(f"goal x needs {m} values, got {gx.size}", Status.DSM_E_ARG)
             if not np.all(np.isfinite(gx)):
-                raise ControllerError("goal x is not finite", STATUS_NONFINITE)
+                raise ControllerError("goal x is not finite", Status.DSM_E_NONFINITE)
         if gt is not None:
             if gt.shape != (n,):
-                raise ControllerError(f"goal theta needs {n} values, got {gt.size}", STATUS_ARG)
+                raise ControllerError(f"goal theta needs {n} values, got {gt.size}", Status.DSM_E_ARG)
             if not np.all(np.isfinite(gt)):
-                raise ControllerError("goal theta is not finite", STATUS_NONFINITE)
+                raise ControllerError("goal theta is not finite", Status.DSM_E_NONFINITE)
         residual = 0.0
         if gx is None and gt is None:
             g2 = self._g1.copy()
@@ -375,17 +363,8 @@ class Controller:
             # as the C runtime: the goal IS applied (closest posture found), and the caller is told
             raise ControllerError(
                 f"goal x out of reach: IK residual {residual:.3g} m > {self.ik_tol:.3g} m (goal applied)",
-                STATUS_WORKSPACE,
+                Status.DSM_E_WORKSPACE,
             )
-
-    def set_gamma0(self, gamma0: float) -> None:
-        """The modulation factor γ0 of the following ticks (velocity mode), as dsm_controller_set_gamma0:
-        finite and 0 <= γ0 <= ``limits.MAX_GAMMA0``, else ControllerError (DSM_E_ARG) and γ0 is unchanged.
-        Tick counter and states go on."""
-        g = float(gamma0)
-        if not (np.isfinite(g) and 0.0 <= g <= MAX_GAMMA0):
-            raise ControllerError(f"gamma0 must be finite and in [0, {MAX_GAMMA0:g}], got {g!r}")  # DSM_E_ARG
-        self.gamma0 = g
 
     # ---- the tick ----------------------------------------------------------------------------------
     def _fail(self, status: int, message: str, hold: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -406,10 +385,10 @@ class Controller:
         th = np.asarray(theta_measured, dtype=float)
         if th.shape != (n,):
             return self._fail(
-                STATUS_ARG, f"measurement needs {n} joint angles, got shape {th.shape}", hold_on_error
+                Status.DSM_E_ARG, f"measurement needs {n} joint angles, got shape {th.shape}", hold_on_error
             )
         if not np.all(np.isfinite(th)):
-            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite joint measurement", hold_on_error)
+            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint measurement", hold_on_error)
         a, b = self.alpha_eff, self.beta_eff
         tau = float(min(k, T))
         x = self.fk(th)
@@ -419,7 +398,7 @@ class Controller:
         mean, var = g.mean[0], g.var[0]
         w = weights(var, self.floor)
         if not np.all(np.isfinite(w)):
-            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite GMR weights", hold_on_error)
+            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite GMR weights", hold_on_error)
         # 2-5.
         v_s1, xi_s1, xi_o, xdo_prev = self._v_s1, self._xi_s1, self._xi_o, self._xdo_prev
         if self.modulation == "velocity":
@@ -442,20 +421,20 @@ class Controller:
         # 6. Eq. 21 (a non-finite desired velocity is reported as such, as the C runtime does, not as a
         # failed factorisation)
         if not np.all(np.isfinite(xdd)):
-            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite desired velocity", hold_on_error)
+            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite desired velocity", hold_on_error)
         if m > 0:
             jac = self.robot.jacobian(th)  # type: ignore[union-attr]  # m > 0: __init__ made sure of a robot
             try:
                 dth_raw = solve_eq21(w[m:], w[:m], jac, xdd[m:], xdd[:m])
             except (np.linalg.LinAlgError, ValueError):
                 return self._fail(
-                    STATUS_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite", hold_on_error
+                    Status.DSM_E_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite", hold_on_error
                 )
         else:
             jac = np.zeros((0, n))
             dth_raw = xdd.copy()
         if not np.all(np.isfinite(dth_raw)):
-            return self._fail(STATUS_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
+            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
         # 7. safety: the step within ±vmax·tick, the target into the limit box, then the command within
         # ±vmax·tick of θ* again (a posture measured outside the box moves back by at most vmax·tick)
         cmd = np.clip(th + np.clip(dth_raw, -self.vstep, self.vstep), self.lower, self.upper)

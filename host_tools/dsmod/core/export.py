@@ -39,11 +39,11 @@ from .controller import (
 from .gmr import gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_IK_ITERS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
 from .model import MODULATIONS, Model, ModelError
+from .status import Status
 
 __all__ = [
     "Blob",
     "BlobError",
-    "STATUS_CODES",
     "to_blob",
     "parse_blob",
     "load_blob",
@@ -64,12 +64,6 @@ FLAG_ACCELERATION = 0x1
 FLAG_MOMENT = 0x2
 UNBOUNDED = 1e30  # limits and velocity limit of robotless (joint-only) models
 
-STATUS_CODES = {
-    "DSM_OK": 0, "DSM_E_ARG": 1, "DSM_E_MAGIC": 2, "DSM_E_VERSION": 3, "DSM_E_REAL": 4, "DSM_E_SIZE": 5,
-    "DSM_E_CRC": 6, "DSM_E_DIMENSION": 7, "DSM_E_FORMAT": 8, "DSM_E_NONFINITE": 9, "DSM_E_VARIANCE": 10,
-    "DSM_E_WEIGHTS": 11, "DSM_E_NOT_SPD": 12, "DSM_E_NOT_INIT": 13, "DSM_E_WORKSPACE": 14,
-}
-
 Real = Literal["f32", "f64"]
 _REAL_SIZE = {"f32": 4, "f64": 8}
 _DTYPE: dict[int, np.dtype[np.float32] | np.dtype[np.float64]] = {4: np.dtype("<f4"), 8: np.dtype("<f8")}
@@ -79,16 +73,16 @@ class BlobError(ValueError):
     """A blob breaks a rule of docs/blob-format.md; ``code`` names the C status (e.g. ``"DSM_E_CRC"``)."""
 
     def __init__(self, code: str, message: str) -> None:
-        if code not in STATUS_CODES:
+        if code not in Status.__members__:
             raise KeyError(code)
         super().__init__(f"{code}: {message}")
         self.code = code
         self.message = message
 
     @property
-    def status(self) -> int:
-        """The numeric dsm_status."""
-        return STATUS_CODES[self.code]
+    def status(self) -> Status:
+        """The dsm_status."""
+        return Status[self.code]
 
 
 @dataclass(frozen=True, eq=False)

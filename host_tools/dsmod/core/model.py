@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from .gmr import VARIANCE_MODES, GmrResult, GmrTables, Variance, gmr, gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
 from .robot import Robot
+from .status import Status
 
 __all__ = ["Model", "ModelError", "MODEL_FORMAT", "MODULATIONS", "random_model"]
 
@@ -40,12 +41,19 @@ _ARRAYS = ("priors", "means", "covs", "start", "end", "var_data")
 
 class ModelError(ValueError):
     """A model breaks a rule of the firmware's loader; ``code`` names the status the loader gives the blob
-    of this model (``"DSM_E_WEIGHTS"`` ...)."""
+    of this model (``"DSM_E_WEIGHTS"`` ..., a member name of :class:`~dsmod.core.status.Status`)."""
 
     def __init__(self, code: str, message: str) -> None:
+        if code not in Status.__members__:
+            raise KeyError(code)
         super().__init__(f"{message} ({code})")
         self.code = code
         self.message = message
+
+    @property
+    def status(self) -> Status:
+        """The dsm_status."""
+        return Status[self.code]
 
 
 @dataclass(eq=False)

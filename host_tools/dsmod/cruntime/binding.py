@@ -30,9 +30,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..core.controller import ControllerError, TickRecord
-from ..core.export import STATUS_CODES, Real, to_blob
+from ..core.export import Real, to_blob
 from ..core.model import Model
 from ..core.robot import Robot
+from ..core.status import Status, status_name
 
 if TYPE_CHECKING:
     from ..core.reproduce import ControllerFactory, Trajectory
@@ -44,12 +45,10 @@ __all__ = [
     "CRuntimeError",
     "load",
     "reproduce_c",
-    "STATUS_NAMES",
     "REPO",
 ]
 
 REPO = Path(__file__).resolve().parents[3]
-STATUS_NAMES = {v: k for k, v in STATUS_CODES.items()}
 _DEFAULT_BUILD = {"f64": "host", "f32": "host-float"}
 _HEADERS = ("dsm_types.h", "dsm_model.h", "dsm_gmr.h", "dsm_dynamics.h", "dsm_kinematics.h", "dsm_linalg.h",
             "dsm_controller.h", "dsm_crc32.h", "dsm_info.h", "dsm.h")
@@ -157,7 +156,6 @@ dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_
 dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg);
 dsm_status dsm_controller_reset(dsm_controller *c);
 dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
-dsm_status dsm_controller_set_gamma0(dsm_controller *c, dsm_real gamma0);
 dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                dsm_real *dtheta);
 dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out, dsm_real *residual);
@@ -307,7 +305,7 @@ class CRuntime:
 
     @staticmethod
     def status_name(status: int) -> str:
-        return STATUS_NAMES.get(int(status), f"status {int(status)}")
+        return status_name(status)
 
     # stages
     def crc32(self, data: bytes) -> int:
@@ -544,16 +542,9 @@ class CController:
         tp, _ta = (ffi.NULL, None) if theta is None else rt._in(theta, self.n)
         st = int(rt.lib.dsm_controller_set_goal(self.ptr, xp, tp))
         self.goal_status = st
-        if st not in (0, STATUS_CODES["DSM_E_WORKSPACE"]):
+        if st not in (Status.DSM_OK, Status.DSM_E_WORKSPACE):
             raise ControllerError(f"dsm_controller_set_goal: {rt.status_name(st)}", st)
         return st
-
-    def set_gamma0(self, gamma0: float) -> None:
-        """dsm_controller_set_gamma0: γ0 of the following ticks; ControllerError (DSM_E_ARG) outside
-        [0, DSM_GAMMA0_MAX] or not finite, γ0 unchanged."""
-        st = int(self.rt.lib.dsm_controller_set_gamma0(self.ptr, float(gamma0)))
-        if st != 0:
-            raise ControllerError(f"dsm_controller_set_gamma0: {self.rt.status_name(st)}", st)
 
     def step(self, theta_measured: ArrayLike, hold_on_error: bool = False
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
