@@ -23,6 +23,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from .gmr import weights
+from .limits import MAX_GAMMA0
 from .model import MODULATIONS, Model
 from .robot import Robot
 from .status import Status
@@ -365,6 +366,15 @@ class Controller:
                 f"goal x out of reach: IK residual {residual:.3g} m > {self.ik_tol:.3g} m (goal applied)",
                 Status.DSM_E_WORKSPACE,
             )
+
+    def set_gamma0(self, gamma0: float) -> None:
+        """The modulation factor γ0 of the following ticks (velocity mode), as dsm_controller_set_gamma0:
+        finite and 0 <= γ0 <= ``limits.MAX_GAMMA0``, else ControllerError (DSM_E_ARG) and γ0 is unchanged.
+        Tick counter and states go on."""
+        g = float(gamma0)
+        if not (np.isfinite(g) and 0.0 <= g <= MAX_GAMMA0):
+            raise ControllerError(f"gamma0 must be finite and in [0, {MAX_GAMMA0:g}], got {g!r}")  # DSM_E_ARG
+        self.gamma0 = g
 
     # ---- the tick ----------------------------------------------------------------------------------
     def _fail(self, status: int, message: str, hold: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -156,6 +156,7 @@ dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_
 dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg);
 dsm_status dsm_controller_reset(dsm_controller *c);
 dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
+dsm_status dsm_controller_set_gamma0(dsm_controller *c, dsm_real gamma0);
 dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                dsm_real *dtheta);
 dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out, dsm_real *residual);
@@ -545,6 +546,13 @@ class CController:
         if st not in (Status.DSM_OK, Status.DSM_E_WORKSPACE):
             raise ControllerError(f"dsm_controller_set_goal: {rt.status_name(st)}", st)
         return st
+
+    def set_gamma0(self, gamma0: float) -> None:
+        """dsm_controller_set_gamma0: γ0 of the following ticks; ControllerError (DSM_E_ARG) outside
+        [0, DSM_GAMMA0_MAX] or not finite, γ0 unchanged."""
+        st = int(self.rt.lib.dsm_controller_set_gamma0(self.ptr, float(gamma0)))
+        if st != 0:
+            raise ControllerError(f"dsm_controller_set_gamma0: {self.rt.status_name(st)}", st)
 
     def step(self, theta_measured: ArrayLike, hold_on_error: bool = False
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
