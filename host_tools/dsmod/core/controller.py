@@ -29,12 +29,14 @@ from .robot import Robot
 from .status import Status
 
 __all__ = [
+    "CLOCKS",
     "Controller",
     "ControllerError",
     "TickRecord",
     "ds_update",
     "gamma",
     "ik",
+    "phase_rate",
     "solve_eq21",
 ]
 
@@ -47,6 +49,15 @@ DEFAULT_T_REF = 100.0
 DEFAULT_IK_ITERS = 40
 DEFAULT_IK_MU = 1e-6
 DEFAULT_IK_DAMPING = 1e-3
+
+#: The clocks that index the modulation (numerics.md §5, "The phase clock"): ``"time"`` (τ = min(k, T)) or
+#: ``"phase"`` (τ = min(s, T), s advancing as fast as the robot follows its commands).
+CLOCKS = ("time", "phase")
+DEFAULT_CLOCK = "time"
+#: Projection ρ of the step made on the step commanded at which the phase runs at full rate.
+DEFAULT_RHO_FULL = 0.8
+#: ‖θ̇*_out‖ (rad per tick) below which the previous tick asked for nothing: the phase runs on time.
+PHASE_MIN_STEP = 1e-6
 
 
 class ControllerError(ValueError):
@@ -64,10 +75,23 @@ def ds_update(v: ArrayLike, xi: ArrayLike, goal: ArrayLike, alpha: float, beta: 
     return v + alpha * (-v + beta * (np.asarray(goal, dtype=float) - np.asarray(xi, dtype=float)))
 
 
-def gamma(k: int, T: int, gamma0: float = 2.0) -> float:
-    """Modulation factor γ_k = γ0 · (max(T − k, 0) / T)² (the seed's misprinted formula, corrected)."""
+def gamma(k: float, T: int, gamma0: float = 2.0) -> float:
+    """Modulation factor γ_k = γ0 · (max(T − k, 0) / T)² (the seed's misprinted formula, corrected); k is
+    the tick or, with the phase clock, the phase s."""
     r = max(T - k, 0) / T
     return float(gamma0 * (r * r))
+
+
+def phase_rate(step_made: ArrayLike, step_commanded: ArrayLike, rho_full: float) -> float:
+    """Δs = clamp(ρ / ρ_full, 0, 1) with ρ = ⟨a, c⟩ / ⟨c, c⟩, a the step made (θ*_k − θ*_{k−1}), c the step
+    commanded (θ̇*_out of tick k − 1); 1 when ‖c‖ ≤ PHASE_MIN_STEP (numerics.md §5, the phase clock)."""
+    a = np.asarray(step_made, dtype=float)
+    c = np.asarray(step_commanded, dtype=float)
+    cc = float(np.dot(c, c))
+    if not cc > PHASE_MIN_STEP * PHASE_MIN_STEP:
+        return 1.0
+    rho = float(np.dot(a, c)) / cc
+    return min(max(rho / rho_full, 0.0), 1.0)
 
 
 def solve_eq21(
@@ -138,7 +162,7 @@ class TickRecord:
     """
 
     k: int  # tick index of this tick (before the k ← k + 1)
-    tau: float  # min(k, T)
+    tau: float  # min(k, T), or min(s, T) with the phase clock
     theta: NDArray[np.float64]  # (n,) measured θ*_k
     x: NDArray[np.float64]  # (m,) FK(θ*_k)
     mean: NDArray[np.float64]  # (d,) [1] GMR mean ξ̇^o(τ)
@@ -156,17 +180,22 @@ class TickRecord:
     dtheta_raw: NDArray[np.float64]  # (n,) [6] θ̇* before the velocity clamp
     dtheta: NDArray[np.float64]  # (n,) [7] clamped θ̇* (rad per tick)
     theta_cmd: NDArray[np.float64]  # (n,) [7]
+    phase: float = float("nan")  # s of this tick (before s ← s + Δs); = k with the time clock
+    dphase: float = float("nan")  # Δs of this tick
     status: int = Status.DSM_OK
     message: str = field(default="", compare=False)
 
     @classmethod
     def failed(
-        cls, k: int, T: int, m: int, n: int, held: NDArray[np.float64], status: int, message: str
+        cls, k: int, T: int, m: int, n: int, held: NDArray[np.float64], status: int, message: str,
+        phase: float | None = None,
     ) -> TickRecord:
         d = m + n
+        s = float(k) if phase is None else phase
         return cls(
             k=k,
-            tau=float(min(k, T)),
+            tau=float(min(s, T)),
+            phase=s,
             theta=_nan(n),
             x=_nan(m),
             mean=_nan(d),
@@ -216,6 +245,8 @@ class Controller:
         ik_mu: float = DEFAULT_IK_MU,
         ik_damping: float = DEFAULT_IK_DAMPING,
         ik_tol: float | None = None,
+        clock: str = DEFAULT_CLOCK,
+        rho_full: float = DEFAULT_RHO_FULL,
     ) -> None:
         self.model = model
         self.robot = robot if robot is not None else model.robot
@@ -236,7 +267,13 @@ class Controller:
             raise ControllerError(
                 "alpha, beta, t_ref must be > 0, gamma0 >= 0 and the model's T >= 1", Status.DSM_E_ARG
             )
+        if clock not in CLOCKS:
+            raise ControllerError(f"clock must be one of {CLOCKS}, got {clock!r}")
+        if not (0 < rho_full <= 1):
+            raise ControllerError(f"rho_full must be in (0, 1], got {rho_full!r}")
         self.modulation: str = mod
+        self.clock: str = clock
+        self.rho_full = float(rho_full)
         self.alpha, self.beta, self.gamma0, self.t_ref = (
             float(alpha),
             float(beta),
@@ -279,6 +316,11 @@ class Controller:
         return self._k
 
     @property
+    def phase(self) -> float:
+        """Phase s of the next tick (= k with the time clock)."""
+        return self._s
+
+    @property
     def g1(self) -> NDArray[np.float64]:
         """Goal of the unmodulated replay: the mean demonstrated end ξ̄_T."""
         return self._g1.copy()
@@ -305,6 +347,9 @@ class Controller:
         """A copy of the controller state (for parity checks)."""
         return {
             "k": self._k,
+            "phase": self._s,
+            "prev_theta": self._prev_theta.copy(),
+            "prev_step": self._prev_step.copy(),
             "xi_s1": self._xi_s1.copy(),
             "v_s1": self._v_s1.copy(),
             "v_s2": self._v_s2.copy(),
@@ -316,10 +361,13 @@ class Controller:
         }
 
     def reset(self) -> None:
-        """k = 0, ξ^s1 = ξ̄_0, v^s1 = v^s2 = 0, ξ^o = ξ̄_0, ξ̇^o_prev = 0, last command = clamp(θ̄_0).
+        """k = 0, s = 0, ξ^s1 = ξ̄_0, v^s1 = v^s2 = 0, ξ^o = ξ̄_0, ξ̇^o_prev = 0, last command = clamp(θ̄_0).
         The goal is kept."""
         start = self.model.start
         self._k = 0
+        self._s = 0.0
+        self._prev_theta = np.zeros(self.n)  # θ*_{k−1} and θ̇*_out of tick k − 1 (phase clock)
+        self._prev_step = np.zeros(self.n)
         self._xi_s1 = start.copy()
         self._v_s1 = np.zeros(self.d)
         self._v_s2 = np.zeros(self.d)
@@ -378,7 +426,8 @@ class Controller:
 
     # ---- the tick ----------------------------------------------------------------------------------
     def _fail(self, status: int, message: str, hold: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        self.last = TickRecord.failed(self._k, self.T, self.m, self.n, self._last_cmd, status, message)
+        self.last = TickRecord.failed(self._k, self.T, self.m, self.n, self._last_cmd, status, message,
+                                      self._s)
         if not hold:
             raise ControllerError(message, status)
         return self._last_cmd.copy(), np.zeros(self.n)
@@ -400,7 +449,13 @@ class Controller:
         if not np.all(np.isfinite(th)):
             return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint measurement", hold_on_error)
         a, b = self.alpha_eff, self.beta_eff
-        tau = float(min(k, T))
+        s = self._s
+        if self.clock == "phase" and k > 0:
+            ds = phase_rate(th - self._prev_theta, self._prev_step, self.rho_full)
+        else:
+            ds = 1.0
+        a_s = ds * a  # the replay's gain this tick: Δs·α (= α with Δs = 1)
+        tau = float(min(s, T))
         x = self.fk(th)
         xi = np.concatenate([x, th])
         # 1. GMR
@@ -413,15 +468,15 @@ class Controller:
         v_s1, xi_s1, xi_o, xdo_prev = self._v_s1, self._xi_s1, self._xi_o, self._xdo_prev
         if self.modulation == "velocity":
             e = mean - v_s1
-            v_s1 = ds_update(v_s1, xi_s1, self._g1, a, b)
-            xi_s1 = xi_s1 + v_s1
+            v_s1 = ds_update(v_s1, xi_s1, self._g1, a_s, b)
+            xi_s1 = xi_s1 + ds * v_s1
             v_s2 = ds_update(self._v_s2, xi, self._g2, a, b)
-            gam = gamma(k, T, self.gamma0)
+            gam = gamma(s, T, self.gamma0)
             xdd = v_s2 + gam * e
         else:
-            if k < T:
-                e = (mean - xdo_prev) - a * (-xdo_prev + b * (self._g1 - xi_o))
-                xi_o = xi_o + mean
+            if s < T:
+                e = (mean - xdo_prev) - a_s * (-xdo_prev + b * (self._g1 - xi_o))
+                xi_o = xi_o + ds * mean
                 xdo_prev = mean.copy()
             else:
                 e = np.zeros(self.d)
@@ -453,6 +508,7 @@ class Controller:
         # commit
         self._v_s1, self._xi_s1, self._v_s2, self._xi_o, self._xdo_prev = v_s1, xi_s1, v_s2, xi_o, xdo_prev
         self._last_cmd = cmd
+        self._prev_theta, self._prev_step = th.copy(), dth.copy()
         self.last = TickRecord(
             k=k,
             tau=tau,
@@ -473,6 +529,9 @@ class Controller:
             dtheta_raw=dth_raw,
             dtheta=dth,
             theta_cmd=cmd.copy(),
+            phase=s,
+            dphase=ds,
         )
         self._k = k + 1
+        self._s = s + ds
         return cmd.copy(), dth.copy()

@@ -1,7 +1,9 @@
 """Offline reproduction against the ideal plant (docs/numerics.md §6) and the ``dsmod reproduce`` command.
 
-θ*_0 = start; each tick θ*_{k+1} = θ_cmd,k. A perturbation at tick k adds Δθ to θ*_k before the tick; a
-goal switch at tick k calls ``set_goal`` before the tick (switches first, then perturbations). With
+θ*_0 = start; each tick θ*_{k+1} = θ_cmd,k, except during a hold (an obstruction: for ``hold`` =
+(tick, count) the plant ignores the commands of ticks tick .. tick + count − 1, θ*_{k+1} = θ*_k). A
+perturbation at tick k adds Δθ to θ*_k before the tick; a goal switch at tick k calls ``set_goal`` before
+the tick (switches first, then perturbations). With
 ``n_ticks=None`` it runs at least T + 1 ticks and stops after the first tick k ≥ T with
 max|θ̇*| < 1e-7 rad/tick, or after 20·T ticks, with two additions to numerics.md §6 (which only this loop
 uses, whatever the engine): the tick must also satisfy max|θ̇*_k − θ̇*_{k−1}| < 1e-9 rad/tick², so that a
@@ -13,10 +15,11 @@ Engines. ``engine="python"`` runs :class:`dsmod.Controller`. Another engine (the
 plugs in with :func:`register_engine` (``from dsmod.core.reproduce import register_engine``); an engine named
 in ``_ENGINE_MODULES`` is imported on first use, and that module registers itself. ``reproduce`` also
 takes any ``controller_factory`` directly. A factory is called as
-``factory(model, robot=..., gamma0=..., modulation=...)`` and returns an object with
+``factory(model, robot=..., gamma0=..., modulation=...)`` (plus ``clock=...`` when a clock is asked for)
+and returns an object with
 ``set_goal(x=None, theta=None)`` and ``step(theta) -> (theta_cmd, dtheta)``; if it also has ``last``
 (a :class:`~dsmod.core.controller.TickRecord`-like record) and ``g2``, the trajectory records γ, e, W, the GMR
-mean and ξ̇^d, and the goal, else NaN.
+mean and ξ̇^d, the phase, and the goal, else NaN.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .controller import Controller
+from .controller import DEFAULT_CLOCK, DEFAULT_RHO_FULL, Controller
 from .limits import MAX_RUN_TICKS
 from .model import Model
 from .robot import Robot
@@ -57,9 +60,14 @@ ControllerFactory = Callable[..., ControllerLike]
 
 
 def _python_engine(
-    model: Model, robot: Robot | None = None, gamma0: float = 2.0, modulation: str | None = None
+    model: Model,
+    robot: Robot | None = None,
+    gamma0: float = 2.0,
+    modulation: str | None = None,
+    clock: str = DEFAULT_CLOCK,
+    rho_full: float = DEFAULT_RHO_FULL,
 ) -> Controller:
-    return Controller(model, robot=robot, gamma0=gamma0, modulation=modulation)
+    return Controller(model, robot=robot, gamma0=gamma0, modulation=modulation, clock=clock, rho_full=rho_full)
 
 
 _ENGINES: dict[str, ControllerFactory] = {"python": _python_engine}
@@ -91,7 +99,8 @@ class Trajectory:
 
     ``theta`` (N+1, n) is the measured θ*_k the controller saw (after any perturbation of that tick; the
     last row is the final state), ``x`` (N+1, m) = FK(theta); per tick (N rows): ``dtheta`` θ̇* (rad/tick),
-    ``gamma``, ``goal`` g2 (d), ``e``, ``W`` ([W_x; W_θ]), ``mean`` (GMR ξ̇^o), ``xi_dot_d`` (d each).
+    ``gamma``, ``goal`` g2 (d), ``e``, ``W`` ([W_x; W_θ]), ``mean`` (GMR ξ̇^o), ``xi_dot_d`` (d each),
+    ``phase`` (the phase s of each tick; = the tick with the time clock; NaN if the engine does not say).
     """
 
     ticks: NDArray[np.int64]
@@ -111,6 +120,8 @@ class Trajectory:
     modulation: str = "velocity"
     engine: str = "python"
     events: list[str] = field(default_factory=list)
+    phase: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    clock: str = DEFAULT_CLOCK
 
     @property
     def n_ticks(self) -> int:
@@ -276,13 +287,17 @@ def reproduce(
     goal_switch: Any = None,
     engine: str = "python",
     controller_factory: ControllerFactory | None = None,
+    clock: str | None = None,
+    hold: Any = None,
 ) -> Trajectory:
     """Run the controller against the ideal plant (numerics.md §6) and return the :class:`Trajectory`.
 
     ``start_theta`` defaults to the mean demonstrated start θ̄_0; without a goal it reaches for the mean
     demonstrated end. ``perturb`` = (tick, Δθ) or a list of them; ``goal_switch`` = (tick, {"x": ...,
-    "theta": ...}) or a list of them. ``modulation`` None takes the model's. ``controller_factory``
-    overrides ``engine``.
+    "theta": ...}) or a list of them; ``hold`` = (tick, count) or a list of them: the plant stays where it is
+    for ``count`` ticks from ``tick`` on. ``modulation`` None takes the model's, ``clock`` (``"time"`` /
+    ``"phase"``) None the engine's default (the Python engine: time; the C engine: the blob's).
+    ``controller_factory`` overrides ``engine``.
     """
     if robot is None:
         robot = model.robot
@@ -291,7 +306,8 @@ def reproduce(
         raise ValueError(f"the number of ticks must be in 1..{MAX_RUN_TICKS}, got {n_ticks}")
     n, m, T = model.n, model.m, model.n_steps
     factory = controller_factory if controller_factory is not None else _engine(engine)
-    ctrl = factory(model, robot=robot, gamma0=gamma0, modulation=modulation)
+    ctrl = (factory(model, robot=robot, gamma0=gamma0, modulation=modulation) if clock is None else
+            factory(model, robot=robot, gamma0=gamma0, modulation=modulation, clock=clock))
     mod = getattr(ctrl, "modulation", modulation or model.modulation)
     theta = model.start[m:].copy() if start_theta is None else _vector(start_theta, n, "start theta")
     ctrl.set_goal(x=goal_x, theta=goal_theta)
@@ -302,7 +318,12 @@ def reproduce(
     for _, g in switches:
         if not isinstance(g, dict) or not set(g) <= {"x", "theta"}:
             raise ValueError(f"goal switch must be a dict with keys 'x' and/or 'theta', got {g!r}")
-    last_event = max([e[0] for e in perts] + [e[0] for e in switches] + [0]) + 1
+    held: set[int] = set()
+    for t0, count in _events(hold, "hold"):
+        if not (isinstance(count, (int, np.integer)) and count >= 0):
+            raise ValueError(f"hold at tick {t0} needs a tick count >= 0, got {count!r}")
+        held.update(range(t0, t0 + int(count)))
+    last_event = max([e[0] for e in perts] + [e[0] for e in switches] + [k + 1 for k in held] + [0]) + 1
     limit = int(n_ticks) if n_ticks is not None else MAX_TICKS_FACTOR * T
     if m > 0 and robot is None:
         raise ValueError(f"the model has m={m} task dimensions but no robot")
@@ -310,6 +331,7 @@ def reproduce(
 
     d = m + n
     th_rows, dth_rows, gam, goal, e_rows, w_rows, mean_rows, xdd_rows = [], [], [], [], [], [], [], []
+    phase: list[float] = []
     events: list[str] = []
     ip = isw = 0
     nan_d = np.full(d, np.nan)
@@ -328,6 +350,7 @@ def reproduce(
         cmd, dth = ctrl.step(theta)
         rec = getattr(ctrl, "last", None)
         dth_rows.append(np.asarray(dth, dtype=float))
+        phase.append(float(getattr(rec, "phase", np.nan)) if rec is not None else np.nan)
         if rec is not None:
             gam.append(float(rec.gamma))
             e_rows.append(np.asarray(rec.e, dtype=float))
@@ -340,7 +363,10 @@ def reproduce(
             w_rows += [nan_d]
             mean_rows += [nan_d]
             xdd_rows += [nan_d]
-        theta = np.asarray(cmd, dtype=float).copy()
+        if k in held:
+            events.append(f"held at tick {k}")
+        else:
+            theta = np.asarray(cmd, dtype=float).copy()
         if (
             n_ticks is None
             and k >= max(T, last_event)
@@ -373,4 +399,6 @@ def reproduce(
         modulation=str(mod),
         engine=engine if controller_factory is None else getattr(controller_factory, "__name__", "custom"),
         events=events,
+        phase=np.array(phase, dtype=float),
+        clock=str(getattr(ctrl, "clock", clock or DEFAULT_CLOCK)),
     )

@@ -1,0 +1,115 @@
+"""The phase clock of numerics.md §5: its rate, the unobstructed run equal to the time-anchored one (to the
+bit, with the ideal plant), and a hold that stops the phase, after which the movement resumes and ends at
+the goal."""
+
+from __future__ import annotations
+
+import dsmod
+import numpy as np
+import pytest
+from dsmod.core.controller import DEFAULT_RHO_FULL, PHASE_MIN_STEP, Controller, ControllerError, phase_rate
+from dsmod.core.reproduce import reproduce
+
+MODES = ("velocity", "acceleration")
+
+
+# ---- the rate --------------------------------------------------------------------------------------
+def test_phase_rate_is_the_clamped_projection() -> None:
+    c = np.array([0.0078125, -0.015625, 0.00390625])  # powers of two: the projections are exact
+    assert phase_rate(c, c, 0.8) == 1.0  # followed
+    assert phase_rate(np.zeros(3), c, 0.8) == 0.0  # held
+    assert phase_rate(-c, c, 0.8) == 0.0  # pushed back: never negative
+    assert phase_rate(0.4 * c, c, 0.8) == pytest.approx(0.5, abs=1e-15)  # ρ = 0.4 → 0.4 / 0.8
+    assert phase_rate(2.0 * c, c, 0.8) == 1.0  # never faster than time
+    # a step orthogonal to the command does not count as following
+    orth = np.array([0.015625, 0.0078125, 0.0])
+    assert float(np.dot(orth, c)) == 0.0 and phase_rate(orth, c, 1.0) == 0.0
+    # nothing commanded: the clock runs on time
+    tiny = np.full(3, 0.5 * PHASE_MIN_STEP / np.sqrt(3))
+    assert phase_rate(np.zeros(3), tiny, 0.8) == 1.0
+
+
+def test_bad_clock_options_are_refused(model_seed1d: dsmod.Model) -> None:
+    with pytest.raises(ControllerError, match="clock"):
+        Controller(model_seed1d, clock="wall")
+    for rho in (0.0, -0.5, 1.5, float("nan")):
+        with pytest.raises(ControllerError, match="rho_full"):
+            Controller(model_seed1d, clock="phase", rho_full=rho)
+
+
+# ---- unobstructed: the time-anchored trajectory -----------------------------------------------------
+@pytest.mark.parametrize("mode", MODES)
+def test_unobstructed_phase_run_is_the_time_anchored_run(mode: str, model_hoap2: dsmod.Model) -> None:
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    a = reproduce(model_hoap2, goal_x=gx, modulation=mode, clock="time")
+    b = reproduce(model_hoap2, goal_x=gx, modulation=mode, clock="phase")
+    assert b.clock == "phase" and a.clock == "time"
+    assert a.n_ticks == b.n_ticks
+    np.testing.assert_array_equal(a.theta, b.theta)  # Δs = 1 exactly: the same arithmetic
+    np.testing.assert_array_equal(a.dtheta, b.dtheta)
+    np.testing.assert_array_equal(b.phase, np.arange(b.n_ticks, dtype=float))
+    np.testing.assert_array_equal(a.phase, np.arange(a.n_ticks, dtype=float))
+
+
+# ---- held: the phase waits --------------------------------------------------------------------------
+@pytest.mark.parametrize("mode", MODES)
+def test_held_phase_waits_then_the_run_resumes_and_reaches_the_goal(mode: str, model_hoap2: dsmod.Model) -> None:
+    T = model_hoap2.n_steps
+    h0, count = int(0.3 * T), int(round(0.6 / model_hoap2.tick))
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    free = reproduce(model_hoap2, goal_x=gx, modulation=mode, clock="phase")
+    run = {clock: reproduce(model_hoap2, goal_x=gx, modulation=mode, clock=clock, hold=(h0, count))
+           for clock in ("time", "phase")}
+    held = run["phase"]
+    # the plant stood still for count ticks ...
+    assert np.all(held.theta[h0 + 1 : h0 + count + 1] == held.theta[h0])
+    # ... and the phase stood with it: Δs = 0 on every tick that saw the frozen state after a command
+    steps = np.diff(held.phase)
+    np.testing.assert_array_equal(steps[:h0], 1.0)
+    np.testing.assert_array_equal(held.phase[h0 + 1 : h0 + count + 1], held.phase[h0 + 1])
+    assert held.phase[h0 + 1] == h0 + 1
+    # the time clock ran on through the hold
+    np.testing.assert_array_equal(run["time"].phase, np.arange(run["time"].n_ticks, dtype=float))
+    # released, the movement resumes and ends at the goal
+    assert np.all(steps[h0 + count + 1 :] >= 0) and np.all(steps <= 1.0)
+    assert held.phase[-1] >= T
+    for traj in run.values():
+        assert traj.final_error < 1e-4, traj.final_error
+    # it resumes the demonstrated shape: with the held ticks cut out, the hand path of the phase clock is
+    # closer to the unobstructed one than the time-anchored path is (numerics.md §5 gives the numbers)
+    dev = {}
+    for clock, traj in run.items():
+        x = np.delete(traj.x, range(h0 + 1, h0 + count + 1), axis=0)
+        nn = min(len(x), len(free.x))
+        dev[clock] = float(np.max(np.linalg.norm(x[:nn] - free.x[:nn], axis=1)))
+    assert dev["phase"] < 0.6 * dev["time"], dev
+
+
+def test_a_partial_follower_slows_the_phase(model_seed1d: dsmod.Model) -> None:
+    """A plant that makes a fixed fraction f of every commanded step gives Δs = f / ρ_full each tick."""
+    c = Controller(model_seed1d, clock="phase")
+    theta = model_seed1d.start.copy()
+    f = 0.5
+    prev = np.zeros(model_seed1d.n)
+    for k in range(20):
+        cmd, dth = c.step(theta)
+        assert c.last is not None
+        if k == 0:
+            assert c.last.dphase == 1.0
+        elif np.linalg.norm(prev) > PHASE_MIN_STEP:
+            assert c.last.dphase == pytest.approx(f / DEFAULT_RHO_FULL, rel=1e-12)
+        prev = dth
+        theta = theta + f * dth
+    assert 1 + 19 * f / DEFAULT_RHO_FULL - 1e-9 <= c.phase <= 20
+
+
+def test_reset_restarts_the_phase(model_seed1d: dsmod.Model) -> None:
+    c = Controller(model_seed1d, clock="phase")
+    th = model_seed1d.start.copy()
+    for _ in range(5):
+        c.step(th)  # held at the start
+    assert 1.0 <= c.phase < 5.0
+    c.reset()
+    assert c.phase == 0.0
+    c.step(th)
+    assert c.last is not None and c.last.dphase == 1.0 and c.phase == 1.0
