@@ -555,13 +555,6 @@ class CController:
             raise ControllerError(f"dsm_controller_set_gamma0: {self.rt.status_name(st)}", st)
 
     def step(self, theta_measured: ArrayLike, hold_on_error: bool = False
-    def set_gamma0(self, gamma0: float) -> None:
-        """dsm_controller_set_gamma0: γ0 of the following ticks; ControllerError (DSM_E_ARG) outside
-        [0, DSM_GAMMA0_MAX] or not finite, γ0 unchanged."""
-        st = int(self.rt.lib.dsm_controller_set_gamma0(self.ptr, float(gamma0)))
-        if st != 0:
-            raise ControllerError(f"dsm_controller_set_gamma0: {self.rt.status_name(st)}", st)
-
              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         rt = self.rt
         th = np.asarray(theta_measured, dtype=float).reshape(-1)
