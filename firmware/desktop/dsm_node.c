@@ -391,6 +391,9 @@ static void on_goal(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_g
         if (sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]) > ib->xbound) ok = 0; /* no goal for this robot */
     }
     if (msg->has_theta && (msg->num_joints != ib->n || !all_within(msg->theta, ib->glo, ib->ghi, ib->n))) ok = 0;
+    if (msg->has_gamma0 && !(isfinite(msg->gamma0) && msg->gamma0 >= 0.0 && msg->gamma0 <= (double)DSM_GAMMA0_MAX)) {
+        ok = 0;
+    }
     if (!ok) {
         ib->rejected_goals++;
     } else {
@@ -409,6 +412,7 @@ typedef struct node {
     inbox ib;
     dsm_model model;
     dsm_controller ctrl;
+    dsm_real gamma0_default; /* γ0 of a start goal without has_gamma0: --gamma0 or the blob's */
     int64_t period_ns, timeout_ns;
     int8_t state;                       /* dsm_controller_status_t STATE_* */
     int started;                        /* a movement was started (RUNNING, HOLDING or FAULT) */
@@ -504,6 +508,13 @@ static void apply_goal(node *nd, const dsm_goal_t *g) {
     for (int32_t i = 0; i < nd->model.n && g->has_theta; ++i) th[i] = (dsm_real)g->theta[i];
     dsm_status st = dsm_controller_set_goal(&nd->ctrl, (g->has_x && nd->model.m > 0) ? x : NULL,
                                             g->has_theta ? th : NULL);
+    if (st == DSM_OK || st == DSM_E_WORKSPACE) {
+        /* γ0 of the goal; a start without one runs at the node's, a target switch keeps the one in use */
+        const dsm_status sg = g->has_gamma0 ? dsm_controller_set_gamma0(&nd->ctrl, (dsm_real)g->gamma0)
+                              : g->start     ? dsm_controller_set_gamma0(&nd->ctrl, nd->gamma0_default)
+                                             : DSM_OK;
+        if (sg != DSM_OK) st = sg;
+    }
     nd->last_status = (int32_t)st;
     nd->goal_id = g->goal_id;
     if (st != DSM_OK && st != DSM_E_WORKSPACE && !nd->opt.quiet) {
@@ -731,6 +742,7 @@ int main(int argc, char **argv) {
     dsm_controller_config_default(&nd.model, &cfg);
     if (nd.opt.gamma0 >= 0.0) cfg.gamma0 = (dsm_real)nd.opt.gamma0;
     if (nd.opt.modulation >= 0) cfg.modulation = nd.opt.modulation;
+    nd.gamma0_default = cfg.gamma0;
     dsm_status st = dsm_controller_init(&nd.ctrl, &nd.model, &cfg);
     if (st != DSM_OK) {
         fprintf(stderr, "dsm_node: controller init failed: %s\n", dsm_status_name(st));

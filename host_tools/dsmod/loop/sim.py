@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.limits import MAX_RUN_TICKS
+from ..core.limits import MAX_GAMMA0, MAX_RUN_TICKS
 from ..core.robot import ROBOT_FILE, Robot, load_robot
 from . import netns
 from .process import (
@@ -381,7 +381,7 @@ class _Loop:
         self.record = bool(spec.get("record"))
         self.trace: dict[str, Any] = {  # per-message lists, and the index of a node restart
             "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
-            "command_velocity": [], "status_tick": [], "status_state": [], "hand": [], "contact": [],
+            "command_velocity": [], "status_tick": [], "status_state": [], "status_gamma": [], "hand": [], "contact": [],
         }
         self.recent_states: OrderedDict[int, Any] = OrderedDict()
         self.model_tick = float(spec.get("model_tick", self.tick_s))
@@ -438,6 +438,7 @@ class _Loop:
         if self.record and self.started:
             self.trace["status_tick"].append(int(msg.tick))
             self.trace["status_state"].append(int(msg.state))
+            self.trace["status_gamma"].append(float(msg.gamma))
         if not self.lockstep:
             self._events_for(int(msg.tick) + 1)
 
@@ -549,6 +550,9 @@ class _Loop:
         g.has_theta = 0
         g.num_joints = 0
         g.start = 1 if start else 0
+        gamma0 = self.spec.get("gamma0")
+        g.has_gamma0 = 0 if gamma0 is None else 1  # γ0 travels with the goal (no blob re-export)
+        g.gamma0 = 0.0 if gamma0 is None else float(gamma0)
         self.goal = tuple(float(v) for v in x)
         self.lc.publish(self.ch["goal"], g.encode())
 
@@ -848,7 +852,8 @@ def run_sim(
     :class:`~dsmod.Model` or a model file, exported here), else a model is trained from ``demos`` (default:
     the shipped ``data/bucket/demos.lcmlog``). ``handle``: the bucket handle (default
     :data:`DEFAULT_HANDLE`, moved from the demonstrated one); ``start_posture``: default the robot's rest
-    posture. ``gamma0`` None keeps the blob's (0 = no modulation). ``perturb``, ``switch``: schedules
+    posture. ``gamma0`` None keeps the blob's (0 = no modulation); it is sent with every goal (goal_t
+    ``has_gamma0``/``gamma0``; finite, 0..``limits.MAX_GAMMA0``). ``perturb``, ``switch``: schedules
     (objects or the CLI strings). ``record=True`` fills ``trace`` with every joint state and node command
     of the movement, the task and controller status. ``restart_sim_at``: fault injection, the joint server
     is killed at that tick and restarted ``restart_gap_s`` later (default three node timeouts) where the arm
@@ -872,6 +877,8 @@ def run_sim(
         raise ValueError(f"start posture needs {robot.n_joints} joint angles, got {len(posture)}")
     perturbs = [p if isinstance(p, Perturbation) else parse_perturb(p, robot) for p in perturb]
     switches = [s if isinstance(s, Switch) else parse_switch(s) for s in switch]
+    if gamma0 is not None and not (math.isfinite(gamma0) and 0.0 <= gamma0 <= MAX_GAMMA0):
+        raise ValueError(f"--gamma0 must be finite and in [0, {MAX_GAMMA0:g}], got {gamma0:g}")
     if max_ticks is not None and not 1 <= max_ticks <= MAX_RUN_TICKS:
         raise ValueError(f"--max-ticks must be in 1..{MAX_RUN_TICKS}, got {max_ticks}")
     if check_goals:
@@ -918,8 +925,6 @@ def run_sim(
         node_argv += ["--timeout-ms", f"{node_timeout_ms:g}"]
         if restart_gap_s is None:
             restart_gap_s = 3.0 * node_timeout_ms / 1000.0  # long enough for the node to hold
-        if gamma0 is not None:
-            node_argv += ["--gamma0", f"{float(gamma0):.17g}"]
         if modulation is not None:
             node_argv += ["--modulation", modulation]
         if lockstep:

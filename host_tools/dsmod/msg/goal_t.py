@@ -11,14 +11,16 @@ class goal_t(object):
     """
     A reaching goal: end-effector targets and/or a joint target. start = 1 restarts the movement
     (tick counter to 0, dynamical systems re-initialised from the measured state); start = 0 moves the
-    goal of the running movement (a target switch).
+    goal of the running movement (a target switch). has_gamma0 = 1 sets the modulation factor γ0 of the
+    movement (finite, 0 <= gamma0 <= DSM_GAMMA0_MAX of dsm_controller.h, else the goal is rejected); a start
+    without it runs at the node's γ0 (--gamma0 or the blob's), a target switch without it keeps the γ0 in use.
     """
 
-    __slots__ = ["utime", "goal_id", "has_x", "num_x", "x", "has_theta", "num_joints", "theta", "start"]
+    __slots__ = ["utime", "goal_id", "has_x", "num_x", "x", "has_theta", "num_joints", "theta", "start", "has_gamma0", "gamma0"]
 
-    __typenames__ = ["int64_t", "int32_t", "int8_t", "int16_t", "double", "int8_t", "int16_t", "double", "int8_t"]
+    __typenames__ = ["int64_t", "int32_t", "int8_t", "int16_t", "double", "int8_t", "int16_t", "double", "int8_t", "int8_t", "double"]
 
-    __dimensions__ = [None, None, None, None, [6], None, None, [16], None]
+    __dimensions__ = [None, None, None, None, [6], None, None, [16], None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -51,6 +53,10 @@ class goal_t(object):
         LCM Type: int8_t
         """
 
+        self.has_gamma0 = 0
+        """ LCM Type: int8_t """
+        self.gamma0 = 0.0
+        """ LCM Type: double """
 
     def encode(self):
         buf = BytesIO()
@@ -63,7 +69,7 @@ class goal_t(object):
         buf.write(struct.pack('>6d', *self.x[:6]))
         buf.write(struct.pack(">bh", self.has_theta, self.num_joints))
         buf.write(struct.pack('>16d', *self.theta[:16]))
-        buf.write(struct.pack(">b", self.start))
+        buf.write(struct.pack(">bbd", self.start, self.has_gamma0, self.gamma0))
 
     @staticmethod
     def decode(data: bytes):
@@ -82,13 +88,13 @@ class goal_t(object):
         self.x = struct.unpack('>6d', buf.read(48))
         self.has_theta, self.num_joints = struct.unpack(">bh", buf.read(3))
         self.theta = struct.unpack('>16d', buf.read(128))
-        self.start = struct.unpack(">b", buf.read(1))[0]
+        self.start, self.has_gamma0, self.gamma0 = struct.unpack(">bbd", buf.read(10))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if goal_t in parents: return 0
-        tmphash = (0xcc3f23575839be36) & 0xffffffffffffffff
+        tmphash = (0x8987bf4379302276) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
