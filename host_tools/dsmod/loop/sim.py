@@ -113,12 +113,14 @@ GOAL_ANSWER_STATES = 100
 # ---- schedules ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Perturbation:
-    """A push at controller tick ``tick``: joint offsets (rad), added once (``duration_s`` = 0) or held
-    as an offset for ``duration_s`` (the joint server's perturbation semantics)."""
+    """A push at controller tick ``tick``: joint offsets (rad), added once (``duration_s`` = 0) or spread
+    over ``duration_s`` (the joint server's KIND_OFFSET). With ``hold`` (joint indices) the joint server
+    instead freezes those joints where they are for ``duration_s`` (KIND_HOLD; ``offsets`` unused)."""
 
     tick: int
     offsets: dict[int, float]
     duration_s: float = 0.0
+    hold: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -156,8 +158,20 @@ def _split_tick(text: str, what: str) -> tuple[int, str]:
 
 
 def parse_perturb(text: str, robot: Robot | None = None) -> Perturbation:
-    """'TICK:joint=delta,...[@DURATION]' (joint = index or name, delta in rad) → :class:`Perturbation`."""
+    """'TICK:joint=delta,...[@DURATION]' (joint = index or name, delta in rad) → :class:`Perturbation`;
+    'TICK:hold@DURATION' holds every joint of the arm for DURATION seconds."""
     tick, rest = _split_tick(text, "--perturb")
+    if rest.partition("@")[0].strip() == "hold":
+        if robot is None:
+            raise ValueError("--perturb: hold needs the robot (its joints)")
+        dur = rest.partition("@")[2]
+        try:
+            duration = float(dur)
+        except ValueError:
+            raise ValueError(f"--perturb: hold needs @DURATION in seconds, got {dur!r}") from None
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"--perturb: hold duration must be a finite number of seconds > 0, got {dur!r}")
+        return Perturbation(tick, {}, duration, tuple(range(robot.n_joints)))
     duration = 0.0
     if "@" in rest:
         rest, _, dur = rest.partition("@")
@@ -367,7 +381,7 @@ class _Loop:
         self.perturbs: dict[int, list[Perturbation]] = {}
         for p in spec.get("perturb", []):
             pt = Perturbation(int(p["tick"]), {int(k): float(v) for k, v in p["offsets"].items()},
-                              float(p.get("duration_s", 0.0)))
+                              float(p.get("duration_s", 0.0)), tuple(int(j) for j in p.get("hold", ())))
             self.perturbs.setdefault(pt.tick, []).append(pt)
         self.restart_at: int | None = spec.get("restart_sim_at")
         self.restart_node_at: int | None = spec.get("restart_node_at")
@@ -559,13 +573,14 @@ class _Loop:
     def send_perturbation(self, p: Perturbation) -> None:
         m = self.dsm.perturbation_t()
         m.utime = int(time.time() * 1e6)
-        m.kind = self.dsm.perturbation_t.KIND_OFFSET
+        m.kind = self.dsm.perturbation_t.KIND_HOLD if p.hold else self.dsm.perturbation_t.KIND_OFFSET
         n = self.robot.n_joints
         m.num_joints = n
         off = [0.0] * 16
         for j, v in p.offsets.items():
             off[j] = v
         m.offset = off
+        m.hold = [1 if j in p.hold else 0 for j in range(16)]
         m.duration_s = p.duration_s
         self.lc.publish(self.ch["perturbation"], m.encode())
 
@@ -950,7 +965,7 @@ def run_sim(
             "max_ticks": max_ticks if max_ticks is not None else DEFAULT_MAX_TICKS_FACTOR * T,
             "min_ticks": min_ticks, "model_tick": tick,
             "perturb": [{"tick": p.tick, "offsets": {str(k): v for k, v in p.offsets.items()},
-                         "duration_s": p.duration_s} for p in perturbs],
+                         "duration_s": p.duration_s, "hold": list(p.hold)} for p in perturbs],
             "switch": [{"tick": s.tick, "x": list(s.x)} for s in switches],
             "record": record, "stop_on_grasp": stop_on_grasp, "restart_sim_at": restart_sim_at,
             "restart_node_at": restart_node_at,
