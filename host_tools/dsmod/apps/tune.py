@@ -1,0 +1,184 @@
+"""γ0 by trial and error (the paper's §6): run one task situation (blob, start posture, handle/goal) through
+the LCM loop, read the outcome, update γ0, reset, repeat until it succeeds or ``max_trials`` are spent.
+
+The outcome of a trial is one of :data:`OUTCOMES`. From the simulator it is read from ``dsm.task_status_t``
+(the fields :class:`~dsmod.loop.sim.SimResult` carries: grasp, contact since the reset, at the handle, from
+above, the hand at the end); with ``ask`` from an operator (:func:`ask_outcome`).
+
+The update rule uses *why* a trial failed:
+
+- ``side_contact`` / ``not_from_above``: the hand did not keep the demonstrated lift over the rim → more
+  modulation: the trial's γ0 is a lower bound;
+- ``overshoot`` / ``short`` / ``out_of_reach``: the modulation pulled the hand off its goal → less: the
+  trial's γ0 is an upper bound;
+- with only lower bounds, γ0 grows by :data:`STEP` (×1.5), with only upper bounds it shrinks by it; once
+  bracketed (a lower bound below an upper bound) the next γ0 is their geometric mean (bisection in log γ0,
+  as γ0 scales the modulation multiplicatively). When a bound would leave [:data:`GAMMA_MIN`,
+  :data:`GAMMA_MAX`], the search turns and explores the other side of the start γ0 (the reason may have
+  been misread: contact from too much modulation looks like contact from too little).
+
+γ0 is sent with each goal (``goal_t.gamma0``): the blob is never re-exported.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+__all__ = ["OUTCOMES", "MORE", "LESS", "Trial", "TuneResult", "classify", "next_gamma0", "tune_gamma",
+           "ask_outcome", "STEP", "GAMMA_MIN", "GAMMA_MAX", "DEFAULT_MAX_TRIALS"]
+
+OUTCOMES = ("success", "side_contact", "not_from_above", "short", "overshoot", "out_of_reach")
+MORE = ("side_contact", "not_from_above")  # → more modulation
+LESS = ("short", "overshoot", "out_of_reach")  # → less modulation
+STEP = 1.5
+GAMMA_MIN = 0.25
+GAMMA_MAX = 8.0
+DEFAULT_MAX_TRIALS = 8
+AT_HANDLE_M = 0.01  # the hand ends within this of the handle, else short / overshoot / out of reach
+
+
+@dataclass
+class Trial:
+    gamma0: float
+    outcome: str  # one of OUTCOMES
+    why: str  # one line: what the outcome was read from
+    success: bool
+
+
+@dataclass
+class TuneResult:
+    handle: tuple[float, ...]
+    start_posture: tuple[float, ...]
+    gamma0: float | None  # the γ0 that succeeded (None: none within max_trials)
+    trials: list[Trial] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.gamma0 is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def classify(res: Any, start_hand: Sequence[float] | None = None) -> tuple[str, str]:
+    """(outcome, why) of a :class:`~dsmod.loop.sim.SimResult` (its task status at the end)."""
+    if res.success:
+        return "success", "grasp: at the handle, from above, no contact since the reset"
+    if res.contact_ticks > 0 and not res.from_above:
+        return "side_contact", f"{res.contact_ticks} ticks in contact with the bucket, not from above"
+    if res.contact_ticks > 0:
+        return "side_contact", f"{res.contact_ticks} ticks in contact with the bucket"
+    if res.at_handle and not res.from_above:
+        return "not_from_above", "at the handle, but the last approach did not come down from above"
+    if not math.isfinite(res.goal_error) or res.goal_error > AT_HANDLE_M:
+        return "out_of_reach", f"the controller ends {1000 * res.goal_error:.1f} mm from its goal"
+    hand, handle = np.asarray(res.hand_final, float), np.asarray(res.handle, float)
+    if start_hand is not None and hand.size == 3:
+        approach = handle - np.asarray(start_hand, float)
+        along = float(np.dot(hand - handle, approach) / (np.linalg.norm(approach) + 1e-12))
+        if along > 0:
+            return "overshoot", f"the hand ends {1000 * along:.1f} mm past the handle"
+    return "short", f"the hand ends {1000 * res.final_error:.1f} mm from the handle"
+
+
+def next_gamma0(trials: Sequence[Trial], start: float) -> float | None:
+    """The update rule of the module docstring; None when nothing is left to try."""
+    lo = [t.gamma0 for t in trials if t.outcome in MORE]
+    hi = [t.gamma0 for t in trials if t.outcome in LESS]
+    tried = [t.gamma0 for t in trials]
+    low, high = (max(lo) if lo else None), (min(hi) if hi else None)
+    if low is not None and high is not None and low < high:
+        g = math.sqrt(low * high)
+    elif low is not None and (high is None or low >= high):
+        g = max(tried) * STEP
+        if g > GAMMA_MAX:  # turn: below everything tried
+            g = min(tried) / STEP
+    else:
+        assert high is not None
+        g = min(tried) / STEP
+        if g < GAMMA_MIN:
+            g = max(tried) * STEP
+    if not GAMMA_MIN <= g <= GAMMA_MAX or any(abs(g - t) <= 1e-9 * t for t in tried):
+        return None
+    return g
+
+
+def ask_outcome(gamma0: float, stdin: IO[str] | None = None, stdout: IO[str] | None = None) -> tuple[str, str]:
+    """Ask the operator for the outcome of a trial (a number or the name); EOF → ValueError."""
+    inp, out = stdin or sys.stdin, stdout or sys.stdout
+    menu = ", ".join(f"{i} {name}" for i, name in enumerate(OUTCOMES))
+    while True:
+        print(f"trial with gamma0 = {gamma0:.4g}: outcome? [{menu}] ", end="", file=out, flush=True)
+        line = inp.readline()
+        if not line:
+            raise ValueError("--ask: no answer (end of input)")
+        a = line.strip().lower().replace(" ", "_").replace("-", "_")
+        if a.isdigit() and int(a) < len(OUTCOMES):
+            return OUTCOMES[int(a)], "operator"
+        if a in OUTCOMES:
+            return a, "operator"
+        print(f"  not an outcome: {line.strip()!r}", file=out)
+
+
+TrialRunner = Callable[[float], tuple[str, str]]
+
+
+def tune_gamma(
+    run_trial: TrialRunner,
+    start_gamma0: float,
+    *,
+    max_trials: int = DEFAULT_MAX_TRIALS,
+    handle: Sequence[float] = (),
+    start_posture: Sequence[float] = (),
+    report: Callable[[Trial, int], None] | None = None,
+) -> TuneResult:
+    """Run trials (``run_trial(γ0) → (outcome, why)``) from ``start_gamma0`` until one succeeds, at most
+    ``max_trials``; ``report(trial, index)`` after each."""
+    if not 1 <= max_trials <= 100:
+        raise ValueError(f"--max-trials must be in 1..100, got {max_trials}")
+    if not (math.isfinite(start_gamma0) and start_gamma0 > 0):
+        raise ValueError(f"the start gamma0 must be finite and > 0, got {start_gamma0}")
+    res = TuneResult(tuple(float(v) for v in handle), tuple(float(v) for v in start_posture), None)
+    g: float | None = float(start_gamma0)
+    while g is not None and len(res.trials) < max_trials:
+        outcome, why = run_trial(g)
+        if outcome not in OUTCOMES:
+            raise ValueError(f"unknown outcome {outcome!r}")
+        t = Trial(g, outcome, why, outcome == "success")
+        res.trials.append(t)
+        if report is not None:
+            report(t, len(res.trials))
+        if t.success:
+            res.gamma0 = g
+            break
+        g = next_gamma0(res.trials, float(start_gamma0))
+    return res
+
+
+def sim_trial_runner(blob: str | Path, handle: Sequence[float], start_posture: Sequence[float] | None,
+                     ask: bool = False, stdin: IO[str] | None = None, stdout: IO[str] | None = None,
+                     **sim_kw: Any) -> TrialRunner:
+    """A trial through the LCM loop (:func:`dsmod.loop.sim.run_sim`, lockstep, private namespace): the
+    scene is reset to ``start_posture`` and the goal sent with γ0; the outcome is read from the
+    simulator's task status, or with ``ask`` from the operator."""
+    from ..core.robot import load_robot
+    from ..loop.sim import run_sim
+
+    robot = load_robot("hoap2")
+    posture = list(start_posture) if start_posture is not None else list(robot.rest)
+    start_hand = robot.fk(np.asarray(posture, float))[:3]
+
+    def run(g: float) -> tuple[str, str]:
+        res = run_sim(blob, handle=handle, start_posture=posture, gamma0=g, **sim_kw)
+        if ask:
+            return ask_outcome(g, stdin, stdout)
+        return classify(res, start_hand)
+
+    return run

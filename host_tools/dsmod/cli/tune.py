@@ -1,0 +1,60 @@
+"""``dsmod tune-gamma``: γ0 by trial and error for one task situation (:mod:`dsmod.apps.tune`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from ..apps.tune import DEFAULT_MAX_TRIALS, Trial, sim_trial_runner, tune_gamma
+from ..core.robot import load_robot
+from ..loop.sim import DEFAULT_HANDLE, parse_vector
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``dsmod tune-gamma`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "tune-gamma", help="find a modulation gain gamma0 for one situation by trial and error",
+        description="Run the situation (blob, start posture, handle) through the LCM loop from the blob's "
+        "gamma0, read the outcome (the simulator's task status, or --ask), update gamma0 by why the trial "
+        "failed (contact / not from above: more; short / overshoot / out of reach: less; bisect once "
+        "bracketed), until it succeeds or --max-trials are spent. Prints every trial.")
+    p.add_argument("--blob", required=True, help="parameter blob (dsmod export, f64)")
+    p.add_argument("--handle", help="bucket handle / goal x,y,z [m] (default "
+                   f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)})")
+    p.add_argument("--start-posture", help="start joint angles, comma-separated [rad] (default: rest)")
+    p.add_argument("--gamma0", type=float, default=None, help="first gamma0 (default: the blob's)")
+    p.add_argument("--max-trials", type=int, default=DEFAULT_MAX_TRIALS)
+    p.add_argument("--ask", action="store_true", help="ask the operator for each trial's outcome on stdin")
+    p.add_argument("--json", dest="json_path", help="write the trials as JSON here")
+    p.add_argument("--node-bin", help="dsm_node executable")
+    p.add_argument("--sim-bin", help="hoap2_sim executable")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.export import load_blob
+
+    robot = load_robot("hoap2")
+    handle = parse_vector(args.handle, 3, "--handle") if args.handle else list(DEFAULT_HANDLE)
+    posture = (parse_vector(args.start_posture, robot.n_joints, "--start-posture")
+               if args.start_posture else None)
+    g0 = float(load_blob(args.blob).gamma0) if args.gamma0 is None else float(args.gamma0)
+    runner = sim_trial_runner(args.blob, handle, posture, ask=args.ask, node_bin=args.node_bin,
+                              sim_bin=args.sim_bin)
+
+    def report(t: Trial, i: int) -> None:
+        print(f"trial {i}: gamma0 {t.gamma0:.4g}: {t.outcome} ({t.why})", flush=True)
+
+    res = tune_gamma(runner, g0, max_trials=args.max_trials, handle=handle,
+                     start_posture=posture if posture is not None else robot.rest, report=report)
+    if res.gamma0 is not None:
+        print(f"tuned: gamma0 {res.gamma0:.4g} after {len(res.trials)} trials")
+    else:
+        print(f"not tuned: no success in {len(res.trials)} trials")
+    if args.json_path:
+        with open(args.json_path, "w") as f:
+            json.dump(res.to_dict(), f, indent=1)
+            f.write("\n")
+    return 0 if res.gamma0 is not None else 1
