@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import math
+from pathlib import Path
 
 import pytest
 from dsmod.apps.tune import GAMMA_MAX, STEP, Trial, ask_outcome, next_gamma0, tune_gamma
@@ -55,3 +56,28 @@ def test_ask_reads_answers_from_stdin() -> None:
     assert res.success and [t.outcome for t in res.trials] == ["overshoot", "side_contact", "success"]
     g1 = 2.0 / STEP
     assert res.trials[1].gamma0 == pytest.approx(g1) and res.gamma0 == pytest.approx(math.sqrt(2.0 * g1) * 1.0)
+
+
+@pytest.mark.usefixtures("loop_binaries")
+def test_cli_tunes_through_the_simulator(tmp_path) -> None:
+    """Start 2 of the experiment, handle (0.16, 0.12, -0.03), from γ0 = 1 (contact at 1 and 1.5): the tuner
+    raises γ0 and the simulator's task status reports a grasp within 8 trials."""
+    import json
+
+    from dsmod import load_demos, load_robot
+    from dsmod.apps.experiment import start_postures
+    from dsmod.cli import main
+    from dsmod.core.export import to_blob
+    from dsmod.core.train import train
+
+    repo = Path(__file__).resolve().parents[1]
+    blob = tmp_path / "params.bin"
+    blob.write_bytes(to_blob(train(load_demos(repo / "data/bucket/demos.lcmlog", robot="hoap2"), robot="hoap2")))
+    st = start_postures(3, load_robot("hoap2"))[2]
+    out = tmp_path / "t.json"
+    rc = main(["tune-gamma", "--blob", str(blob), "--handle", "0.16,0.12,-0.03", "--start-posture",
+               ",".join(f"{v:.17g}" for v in st), "--gamma0", "1", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert rc == 0 and res["gamma0"] is not None and res["gamma0"] > 1.0
+    assert [t["outcome"] for t in res["trials"]][-1] == "success"
+    assert all(t["outcome"] == "side_contact" for t in res["trials"][:-1]) and len(res["trials"]) >= 2
