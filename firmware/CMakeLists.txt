@@ -45,6 +45,11 @@ if(_dsm_tick_opt STREQUAL "")
 endif()
 if(_dsm_tick_opt AND NOT _dsm_tick_opt STREQUAL "none")
   set_source_files_properties(${DSM_TICK_SOURCES} PROPERTIES COMPILE_OPTIONS "${_dsm_tick_opt}")
+  # the FK's straight-line chain: the SLP vectorizer's pairing costs more shuffles than it saves (measured
+  # -80 instructions per tick without it on x86-64)
+  if(_dsm_tick_opt STREQUAL "-O3" AND CMAKE_C_COMPILER_ID STREQUAL "GNU")
+    set_source_files_properties(src/dsm_kinematics.c PROPERTIES COMPILE_OPTIONS "-O3;-fno-tree-slp-vectorize")
+  endif()
 endif()
 
 add_library(dsm_obj OBJECT ${DSM_SOURCES})

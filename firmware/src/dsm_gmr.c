@@ -3,40 +3,49 @@
  * Cost O(K·d), fixed for given K, d and τ: K log-weights; the components whose log-weight is more than
  * DSM_GMR_LOG_MARGIN below the largest are skipped (weight 0; their exp is below one ulp of the normaliser,
  * numerics.md §3), the others get the runtime's own exp (dsm_math.h) and enter the sums over k in ascending
- * order. For d = DSM_FAST_OUT (the shipped shape) the sums are compiled for that d, with the 2·d running
- * sums held in registers across the components; other d take the general loop, four components per pass
- * over the outputs. Both give the same numbers. */
+ * order. For d = DSM_FAST_OUT (the shipped shape) and the paper variance the sums are compiled for that d,
+ * with the 2·d running sums held in registers across the components; other d and the moment variance take
+ * the general loop, four components per pass over the outputs. Both give the same numbers. */
 #include "dsm/dsm_gmr.h"
 #include "dsm_math.h"
 
-/* mean = Σ_k h_k·mh_k, var = Σ_k h_k²·sighat_k (paper) or Σ_k h_k·(sighat_k + mh_k²) (moment) over the
- * active components act[0..na), ascending. */
-DSM_INLINE void sums_fixed(const dsm_model *md, int32_t d, int moment, const uint8_t *act, int32_t na,
-                           const dsm_real *hk, const dsm_real *dts, dsm_real *mean, dsm_real *vs)
+/* mean = Σ_k h_k·mh_k and the paper variance Σ_k h_k²·sighat_k over the active components act[0..na),
+ * ascending, for d = DSM_FAST_OUT: every output's running sums in registers across the components; with
+ * SSE2, DSM_VLANES outputs per instruction (the same operations element by element, so the same numbers). */
+#if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
+#if defined(__GNUC__) && defined(__SSE2__) && (DSM_FAST_OUT % (16 / DSM_REAL_SIZE)) == 0
+#define DSM_VLANES (16 / DSM_REAL_SIZE)
+typedef dsm_real dsm_vec __attribute__((vector_size(16)));
+#else
+#define DSM_VLANES 1
+typedef dsm_real dsm_vec;
+#endif
+DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, const dsm_real *hk,
+                           const dsm_real *dts, dsm_real *mean, dsm_real *vs)
 {
-    dsm_real am[DSM_MAX_OUT], av[DSM_MAX_OUT];
-    DSM_UNROLL
-    for (int32_t i = 0; i < d; ++i) {
-        am[i] = 0;
-        av[i] = 0;
-    }
+    enum { NV = DSM_FAST_OUT / DSM_VLANES };
+    dsm_vec am[NV], av[NV];
+    memset(am, 0, sizeof am);
+    memset(av, 0, sizeof av);
     for (int32_t a = 0; a < na; ++a) {
         const int32_t k = act[a];
         const dsm_real h = hk[k], t = dts[k], q = h * h;
         const dsm_real *mu = md->mu_out[k], *sl = md->slope[k], *sg = md->sighat[k];
         DSM_UNROLL
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real m = mu[i] + sl[i] * t;
-            am[i] = am[i] + h * m;
-            av[i] = av[i] + (moment ? h * (sg[i] + m * m) : q * sg[i]);
+        for (int32_t v = 0; v < NV; ++v) {
+            dsm_vec mv, sv, gv;
+            memcpy(&mv, mu + v * DSM_VLANES, sizeof mv);
+            memcpy(&sv, sl + v * DSM_VLANES, sizeof sv);
+            memcpy(&gv, sg + v * DSM_VLANES, sizeof gv);
+            const dsm_vec m = mv + sv * t;
+            am[v] = am[v] + h * m;
+            av[v] = av[v] + q * gv;
         }
     }
-    DSM_UNROLL
-    for (int32_t i = 0; i < d; ++i) {
-        mean[i] = am[i];
-        vs[i] = av[i];
-    }
+    memcpy(mean, am, sizeof am);
+    memcpy(vs, av, sizeof av);
 }
+#endif
 
 /* the same sums for any d: four components per pass over the outputs (one load and store of each sum per
  * four terms) */
@@ -137,12 +146,8 @@ dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_r
     dsm_real *vs = var != NULL ? var : vbuf;
     const int moment = variance == DSM_VARIANCE_MOMENT;
 #if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
-    if (d == DSM_FAST_OUT) {
-        if (moment) {
-            sums_fixed(model, DSM_FAST_OUT, 1, act, na, hk, dts, mean, vs);
-        } else {
-            sums_fixed(model, DSM_FAST_OUT, 0, act, na, hk, dts, mean, vs);
-        }
+    if (d == DSM_FAST_OUT && !moment) {
+        sums_fixed(model, act, na, hk, dts, mean, vs);
     } else
 #endif
     {
@@ -156,6 +161,38 @@ dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_r
     return DSM_OK;
 }
 
+/* W_i = 1/max(var_i, floor_i), then W / max W; a copy of the loops for d = DSM_FAST_OUT (unrolled) */
+DSM_INLINE void weights_d(const dsm_real *floor, int32_t d, const dsm_real *var, dsm_real *w)
+{
+    dsm_real wmax = 0;
+    for (int32_t i = 0; i < d; ++i) {
+        const dsm_real wi = DSM_R(1.0) / dsm_max_r(var[i], floor[i]);
+        w[i] = wi;
+        wmax = (i == 0 || wi > wmax) ? wi : wmax;
+    }
+    for (int32_t i = 0; i < d; ++i) {
+        w[i] = w[i] / wmax;
+    }
+}
+
+#if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
+static void weights_fixed(const dsm_real *floor, const dsm_real *var, dsm_real *w)
+{
+    dsm_real wt[DSM_FAST_OUT];
+    dsm_real wmax = 0;
+    DSM_UNROLL
+    for (int32_t i = 0; i < DSM_FAST_OUT; ++i) {
+        const dsm_real wi = DSM_R(1.0) / dsm_max_r(var[i], floor[i]);
+        wt[i] = wi;
+        wmax = (i == 0 || wi > wmax) ? wi : wmax;
+    }
+    DSM_UNROLL
+    for (int32_t i = 0; i < DSM_FAST_OUT; ++i) {
+        w[i] = wt[i] / wmax;
+    }
+}
+#endif
+
 dsm_status dsm_gmr_weights(const dsm_model *model, const dsm_real *var, dsm_real *w)
 {
     if (model == NULL || var == NULL || w == NULL) {
@@ -164,15 +201,12 @@ dsm_status dsm_gmr_weights(const dsm_model *model, const dsm_real *var, dsm_real
     if (model->loaded != DSM_MODEL_LOADED) {
         return DSM_E_NOT_INIT;
     }
-    const int32_t d = model->d;
-    dsm_real wmax = 0;
-    for (int32_t i = 0; i < d; ++i) {
-        const dsm_real wi = DSM_R(1.0) / dsm_max_r(var[i], model->var_floor[i]);
-        w[i] = wi;
-        wmax = (i == 0 || wi > wmax) ? wi : wmax;
+#if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
+    if (model->d == DSM_FAST_OUT) {
+        weights_fixed(model->var_floor, var, w);
+        return DSM_OK;
     }
-    for (int32_t i = 0; i < d; ++i) {
-        w[i] = w[i] / wmax;
-    }
+#endif
+    weights_d(model->var_floor, model->d, var, w);
     return DSM_OK;
 }

@@ -98,24 +98,6 @@ DSM_INLINE void rotate_coord(const dsm_real *rp, uint8_t kind, dsm_real s, dsm_r
     }
 }
 
-/* A serial chain of coordinate axes (parent of joint i is i − 1, every axis ±e_q) with one end-effector on
- * its last joint: every joint is an ancestor of the effector, R_i and o_i are carried from joint to joint
- * (no rotation slots), the rotation update only combines two columns (rotate_coord's formulas). Same
- * numbers as the general path (up to the sign of a zero). */
-static int is_coord_chain(const dsm_model *md)
-{
-    const int32_t n = md->n;
-    if (md->E != 1 || md->eff_joint[0] != n - 1) {
-        return 0;
-    }
-    for (int32_t i = 0; i < n; ++i) {
-        if (md->parent[i] != i - 1 || md->axis_kind[i] == DSM_AXIS_GENERAL) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
 /* R ← R·Rot(±e_q, θ) for an axis kind, and the world axis a = ±R[:, q] (before the update) */
 #define CHAIN_ROT_ROW(r, q, u, v)                                                                           \
     do {                                                                                                    \
@@ -268,19 +250,6 @@ static const uint8_t k_fast_trans[] = {DSM_FAST_CHAIN_TRANS};
 _Static_assert(sizeof k_fast_axes == DSM_FAST_JOINTS && sizeof k_fast_trans == DSM_FAST_JOINTS,
                "DSM_FAST_CHAIN_AXES / _TRANS need DSM_FAST_JOINTS entries");
 
-static int is_fast_chain(const dsm_model *md)
-{
-    if (md->n != DSM_FAST_JOINTS || md->tip_kind[0] != DSM_FAST_CHAIN_TIP) {
-        return 0;
-    }
-    for (int32_t i = 0; i < DSM_FAST_JOINTS; ++i) {
-        if (md->axis_kind[i] != k_fast_axes[i] || md->trans_kind[i] != k_fast_trans[i]) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
 static void fk_chain_fixed(const dsm_model *md, dsm_real org[][3], dsm_real *x, dsm_real *J)
 {
     enum { N = DSM_FAST_JOINTS };
@@ -298,6 +267,37 @@ static void fk_chain_fixed(const dsm_model *md, dsm_real org[][3], dsm_real *x, 
     }
 }
 #endif
+
+/* A serial chain of coordinate axes (parent of joint i is i − 1, every axis ±e_q) with one end-effector on
+ * its last joint: every joint is an ancestor of the effector, R_i and o_i are carried from joint to joint
+ * (no rotation slots), the rotation update only combines two columns (rotate_coord's formulas). Same
+ * numbers as the general path (up to the sign of a zero). */
+enum { FK_GENERAL = 0, FK_CHAIN = 1, FK_FAST_CHAIN = 2 };
+static int chain_kind(const dsm_model *md)
+{
+    const int32_t n = md->n;
+    if (md->E != 1 || md->eff_joint[0] != n - 1) {
+        return FK_GENERAL;
+    }
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
+    if (n == DSM_FAST_JOINTS && md->tip_kind[0] == DSM_FAST_CHAIN_TIP) {
+        int same = 1;
+        DSM_UNROLL
+        for (int32_t i = 0; i < DSM_FAST_JOINTS; ++i) {
+            same &= md->parent[i] == i - 1 && md->axis_kind[i] == k_fast_axes[i] && md->trans_kind[i] == k_fast_trans[i];
+        }
+        if (same) {
+            return FK_FAST_CHAIN;
+        }
+    }
+#endif
+    for (int32_t i = 0; i < n; ++i) {
+        if (md->parent[i] != i - 1 || md->axis_kind[i] == DSM_AXIS_GENERAL) {
+            return FK_GENERAL;
+        }
+    }
+    return FK_CHAIN;
+}
 
 dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *x, dsm_real *J)
 {
@@ -317,13 +317,14 @@ dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_re
     for (int32_t i = 0; i < n; ++i) {
         dsm_sincos_r(theta[i], &org[i][0], &org[i][1]);
     }
-    if (is_coord_chain(model)) {
+    const int path = chain_kind(model);
 #if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
-        if (is_fast_chain(model)) {
-            fk_chain_fixed(model, org, x, J);
-            return DSM_OK;
-        }
+    if (path == FK_FAST_CHAIN) {
+        fk_chain_fixed(model, org, x, J);
+        return DSM_OK;
+    }
 #endif
+    if (path == FK_CHAIN) {
         fk_chain(model, org, x, J);
         return DSM_OK;
     }

@@ -121,8 +121,10 @@ DSM_INLINE dsm_real dsm_nonfinite_acc(dsm_real acc, const dsm_real *v, int32_t c
 #endif
 
 #ifdef DSM_REAL_FLOAT
+#define DSM_REAL_SIZE 4
 typedef uint32_t dsm_bits;
 #else
+#define DSM_REAL_SIZE 8
 typedef uint64_t dsm_bits;
 #endif
 DSM_INLINE dsm_bits dsm_to_bits(dsm_real x)
