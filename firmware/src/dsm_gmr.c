@@ -25,8 +25,11 @@ DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, 
 {
     enum { NV = DSM_FAST_OUT / DSM_VLANES };
     dsm_vec am[NV], av[NV];
-    memset(am, 0, sizeof am);
-    memset(av, 0, sizeof av);
+    DSM_UNROLL
+    for (int32_t v = 0; v < NV; ++v) {
+        am[v] = (dsm_vec){0};
+        av[v] = (dsm_vec){0};
+    }
     for (int32_t a = 0; a < na; ++a) {
         const int32_t k = act[a];
         const dsm_real h = hk[k], t = dts[k], q = h * h;
@@ -42,8 +45,11 @@ DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, 
             av[v] = av[v] + q * gv;
         }
     }
-    memcpy(mean, am, sizeof am);
-    memcpy(vs, av, sizeof av);
+    DSM_UNROLL
+    for (int32_t v = 0; v < NV; ++v) {
+        memcpy(mean + v * DSM_VLANES, &am[v], sizeof am[v]);
+        memcpy(vs + v * DSM_VLANES, &av[v], sizeof av[v]);
+    }
 }
 #endif
 
