@@ -1,23 +1,32 @@
-"""``dsmod experiment bucket``: the seed's §5.2 experiment over a grid of bucket positions, as a table.
+"""``dsmod experiment bucket``: the seed's §5.2 experiment over bucket positions and start postures, as tables.
 
 Every run goes through the LCM loop (:func:`dsmod.loop.sim.run_sim`, lockstep, each in a private network
-namespace of its own): the simulated Hoap2 joint server judges contact and grasp, the C controller node
-runs the model's parameter blob. For each bucket handle position of the grid (``--grid NXxNY`` positions
-``--spacing`` apart in x and y around the teacher's handle, z fixed) and each of ``--starts`` start
-postures, the run is made with modulation (γ0 = 2, the seed's) and without (γ0 = 0: the bare reaching DS,
-the "straight path"), and beyond the seed with the acceleration-mode modulation (``--conditions``). One
-model is trained once from the shipped LCM-recorded demonstrations (K by BIC,
-what ``dsmod sim`` trains by default) and exported once; at most ``--jobs`` runs (default 2) at a time.
+namespace of its own): the simulated Hoap2 joint server judges contact and grasp, the C controller node runs
+the model's parameter blob. One model is trained once from the shipped LCM-recorded demonstrations (K by
+BIC, what ``dsmod sim`` trains by default) and exported once per clock; at most ``--jobs`` runs at a time.
+
+Design. Handle positions: a ``--grid NXxNY`` of positions ``--spacing`` apart in x and y around the
+demonstrated handle (z fixed). Start postures: the rest posture (reported separately: the demonstrations
+start about there) and ``--starts`` new ones, drawn with a fixed seed from rest + uniform joint offsets
+(waist ±:data:`START_WAIST`, the other joints ±:data:`START_SPREAD` rad), clamped to the joint limits, and
+redrawn until each is at least :data:`START_MIN_DIST` rad (largest joint difference) from the mean
+demonstrated start. A (position, start) pair is *feasible* when the controller's IK reaches the handle
+within :data:`REACH_TOL` and the start hand is not over the bucket body (within its radius plus
+:data:`FEASIBLE_MARGIN`) below the rim: from there every way up goes through the bucket.
+
+Parts (``--parts``): ``rows`` — unmodulated (γ0 = 0), velocity (γ0 = 2), acceleration, each with the
+time-anchored and the phase clock, and velocity with γ0 tuned by trial; ``peer`` — a DMP of the
+``movement_primitives`` package (:mod:`dsmod.apps.peer`); ``sweep`` — γ0 ∈ :data:`SWEEP_GAMMAS` in both
+modes; ``obstruction`` — the arm held (the joint server's KIND_HOLD) for :data:`HOLD_SECONDS` at
+:data:`HOLD_AT` of T, time-anchored vs phase clock; ``push`` — :data:`PUSH_RAD` on joint :data:`PUSH_JOINT`
+at :data:`PUSH_AT` of T. ``rows`` and ``peer`` run on the grid, the other parts on ``--sub-grid`` (same
+spacing and centre, so an odd sub-grid is the grid's centre) with the same starts. A run is made once and
+shared by every table that needs it.
 
 Outcome of a run (as the joint server reports it): *success* = the grasp flag (hand within the grasp radius
 of the handle, arrived from above, hand orientation right, no contact since the reset), still up when the
-loop has come to rest. *final error* = hand-to-handle distance at rest (or at the tick limit). *contact* =
-any contact of hand or forearm with the bucket body, or of the forearm (or a hand not coming down from
-above) with the bar, counted in ticks over the whole run.
-Regions: each handle position's distance (Chebyshev, in x–y) from the box of the
-demonstrated handle positions (the demonstrations' final hand positions): ``inside`` (in the box), ``near``
-(up to ``--near`` outside it, default 2.5 cm) and ``far``. ``reachable``: the controller's own IK for the
-handle leaves a residual below 5 mm.
+loop has come to rest. *contact* = any contact of hand or forearm with the bucket body, or of the forearm
+(or a hand not coming down from above) with the bar, counted in ticks over the whole run.
 
 The markdown output carries the command, the date, the wall time and the machine. If the output file exists
 and holds the markers ``<!-- BEGIN GENERATED -->`` / ``<!-- END GENERATED -->``, only the text between them
@@ -27,12 +36,14 @@ is replaced (so a hand-written discussion around the table survives regeneration
 from __future__ import annotations
 
 import datetime as _dt
+import inspect
 import os
 import platform
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,15 +51,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.robot import Robot, load_robot
+from ..loop.teacher import BUCKET_RADIUS, HANDLE, bucket_clearance
 
 __all__ = [
     "BEGIN",
     "END",
-    "RunSpec",
+    "GRID_CENTER",
+    "PARTS",
     "RunOutcome",
-    "START_OFFSETS",
+    "RunSpec",
     "bucket_grid",
     "demonstrated_box",
+    "feasible_pair",
+    "parse_grid",
     "render_markdown",
     "run_bucket_experiment",
     "start_postures",
@@ -57,25 +72,30 @@ __all__ = [
 
 BEGIN = "<!-- BEGIN GENERATED -->"
 END = "<!-- END GENERATED -->"
-GRID_CENTER = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.loop.teacher.HANDLE)
+GRID_CENTER = HANDLE
 DEFAULT_SPACING = 0.03
 DEFAULT_NEAR = 0.025
-REACH_TOL = 0.005
-#: (name, γ0, modulation mode): the seed's modulation, none (the straight path), and beyond the seed the
-#: acceleration-mode modulation of DESIGN.md (γ0 does not enter it).
-CONDITIONS: tuple[tuple[str, float, str], ...] = (
-    ("modulated", 2.0, "velocity"),
+REACH_TOL = 0.005  # m: IK residual below which a handle is reachable
+FEASIBLE_MARGIN = 0.01  # m: beyond the bucket radius (the hand's own size)
+START_SEED = 11
+START_SPREAD = 0.35  # rad, shoulder pitch / roll / yaw, elbow
+START_WAIST = 0.1  # rad
+START_MIN_DIST = 0.15  # rad, largest joint difference from the mean demonstrated start
+DEFAULT_GAMMA0 = 2.0  # the seed's
+SWEEP_GAMMAS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
+HOLD_SECONDS = (0.3, 0.6, 1.0)
+HOLD_AT = (0.3, 0.6)
+PUSH_RAD = 0.1
+PUSH_JOINT = 1  # shoulder pitch
+PUSH_AT = 0.5
+CLOCKS = ("time", "phase")
+MODES = ("velocity", "acceleration")
+PARTS = ("rows", "peer", "sweep", "obstruction", "push")
+#: the main rows: (name, γ0, modulation mode); the tuned row and the peer are added by their parts
+ROWS: tuple[tuple[str, float, str], ...] = (
     ("unmodulated", 0.0, "velocity"),
-    ("acceleration", 2.0, "acceleration"),
-)
-#: Start postures as offsets from the robot's rest posture (waist, shoulder pitch, roll, yaw, elbow; rad):
-#: the rest posture itself, then postures away from it (the demonstrations start within ±0.12 rad of rest).
-START_OFFSETS: tuple[tuple[float, ...], ...] = (
-    (0.0, 0.0, 0.0, 0.0, 0.0),
-    (0.0, -0.25, 0.15, 0.0, 0.15),
-    (0.05, 0.2, -0.1, 0.15, -0.25),
-    (0.0, 0.35, 0.25, -0.2, -0.1),
-    (0.1, -0.4, 0.05, 0.2, 0.3),
+    ("velocity", DEFAULT_GAMMA0, "velocity"),
+    ("acceleration", DEFAULT_GAMMA0, "acceleration"),
 )
 
 Progress = Callable[[str], None]
@@ -105,16 +125,23 @@ def bucket_grid(nx: int, ny: int, spacing: float = DEFAULT_SPACING,
     return np.round(pts, 12)
 
 
-def start_postures(n: int, robot: Robot, seed: int = 0) -> NDArray[np.float64]:
-    """``n`` start postures: rest + :data:`START_OFFSETS`, then (beyond five) rest plus seeded uniform
-    offsets of up to ±0.3 rad (waist ±0.1), clamped to the joint limits with margin."""
-    if n < 1:
-        raise ValueError(f"--starts must be >= 1, got {n}")
-    offs = [np.asarray(o, dtype=float) for o in START_OFFSETS[:n]]
+def start_postures(n_new: int, robot: Robot, mean_start: Sequence[float] | None = None,
+                   seed: int = START_SEED) -> NDArray[np.float64]:
+    """(1 + n_new, n): the rest posture, then ``n_new`` postures drawn from rest + uniform offsets (waist
+    ±START_WAIST, others ±START_SPREAD), clamped to the limits, redrawn while closer than START_MIN_DIST
+    (largest joint difference) to ``mean_start`` (default: rest)."""
+    if n_new < 0:
+        raise ValueError(f"--starts must be >= 0, got {n_new}")
+    ref = np.asarray(robot.rest if mean_start is None else mean_start, dtype=float)
+    scale = np.full(robot.n_joints, START_SPREAD)
+    scale[0] = START_WAIST
     rng = np.random.default_rng(seed)
-    while len(offs) < n:
-        offs.append(rng.uniform(-0.3, 0.3, robot.n_joints) * np.array([0.33, 1, 1, 1, 1])[: robot.n_joints])
-    return np.array([robot.clamp(robot.rest + o) for o in offs])
+    out = [robot.clamp(np.asarray(robot.rest, dtype=float))]
+    while len(out) < 1 + n_new:
+        q = robot.clamp(robot.rest + rng.uniform(-1.0, 1.0, robot.n_joints) * scale)
+        if float(np.max(np.abs(q - ref))) >= START_MIN_DIST:
+            out.append(q)
+    return np.array(out)
 
 
 def demonstrated_box(demos: Sequence[Any], robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -132,43 +159,57 @@ def region_of(handle: NDArray[np.float64], box: tuple[NDArray[np.float64], NDArr
     return ("inside" if dist == 0.0 else "near" if dist <= near + 1e-12 else "far"), dist
 
 
+def feasible_pair(robot: Robot, handle: Sequence[float], start: Sequence[float], ik_residual: float) -> str:
+    """'' when feasible, else why not: 'unreachable' (IK residual ≥ REACH_TOL) or 'start under the bucket'
+    (the start hand within the bucket radius + FEASIBLE_MARGIN of its axis, below the rim)."""
+    if ik_residual >= REACH_TOL:
+        return "unreachable"
+    hand = robot.fk(np.asarray(start, dtype=float))[:3]
+    if bucket_clearance(hand[None, :], handle, BUCKET_RADIUS + FEASIBLE_MARGIN) < 0.0:
+        return "start under the bucket"
+    return ""
+
+
 @dataclass(frozen=True)
 class RunSpec:
-    index: int
-    handle: tuple[float, float, float]
+    """One loop run; equal specs are run once."""
+
+    handle: tuple[float, ...]
     start: int
-    condition: str
-    gamma0: float
+    kind: str  # "dsmod", "tuned" (γ0 by trial from gamma0) or "dmp"
+    gamma0: float = 0.0
     modulation: str = "velocity"
+    clock: str = "time"
+    perturb: str = ""  # dsmod.loop.sim.parse_perturb syntax, '' = none
+    hold_ticks: int = 0
 
 
 @dataclass
 class RunOutcome:
-    """One run of the loop, flattened for the table and the JSON."""
+    """One run of the loop, flattened for the tables and the JSON."""
 
-    index: int
     handle: tuple[float, ...]
     start: int
-    condition: str
+    kind: str
     gamma0: float
     modulation: str
+    clock: str
+    perturb: str
     region: str
-    outside_by: float  # m, Chebyshev distance from the demonstrated handle box
-    reachable: bool
-    ik_residual: float
+    feasible: str  # '' = feasible, else why not
     success: bool
     outcome: str
     ticks: int
     grasp_tick: int | None
     final_error: float
-    contact_ticks: int  # up to the outcome (0 for a grasp, by the grasp flag's definition)
-    reported_contact_ticks: int  # as the loop reported them (may include the tick after a grasp)
+    contact_ticks: int
     max_penetration: float
     at_handle: bool
     from_above: bool
     orientation_ok: bool
     deadline_misses: int
     wall_time_s: float
+    trials: list[dict[str, Any]] = field(default_factory=list)  # tuned rows: every trial
 
     @property
     def failure(self) -> str:
@@ -177,8 +218,6 @@ class RunOutcome:
             return ""
         if self.contact_ticks > 0:
             return "contact"
-        if not self.reachable:
-            return "out of reach"
         if not self.at_handle:
             return "not at the handle"
         if not self.from_above:
@@ -188,30 +227,91 @@ class RunOutcome:
         return self.outcome
 
 
+def clock_available() -> bool:
+    """Whether the blob export knows the phase clock (``to_blob(..., clock=)``)."""
+    from ..core.export import to_blob
+
+    return "clock" in inspect.signature(to_blob).parameters
+
+
+def tuner() -> Any:
+    """The γ0-by-trial API (:mod:`dsmod.apps.tune`), or None where it is not there."""
+    try:
+        from . import tune
+    except ImportError:
+        return None
+    return tune
+
+
 # ---- running ----------------------------------------------------------------------------------------------
+@dataclass
+class Design:
+    handles: NDArray[np.float64]
+    sub_handles: NDArray[np.float64]
+    starts: NDArray[np.float64]
+    parts: tuple[str, ...]
+    clocks: tuple[str, ...]
+    T: int
+    tick: float
+    tuned: bool = True
+
+    def specs(self) -> dict[str, list[RunSpec]]:
+        """Part → its runs (a spec may appear in several parts)."""
+        T, n = self.T, len(self.starts)
+        main = [(tuple(float(v) for v in h), s) for h in self.handles for s in range(n)]
+        sub = [(tuple(float(v) for v in h), s) for h in self.sub_handles for s in range(n)]
+        out: dict[str, list[RunSpec]] = {}
+        if "rows" in self.parts:
+            out["rows"] = [RunSpec(h, s, "dsmod", g, m, c) for h, s in main for _n, g, m in ROWS
+                           for c in self.clocks]
+            if self.tuned:
+                out["tuned"] = [RunSpec(h, s, "tuned", DEFAULT_GAMMA0, "velocity", c) for h, s in main
+                                for c in self.clocks]
+        if "peer" in self.parts:
+            out["peer"] = [RunSpec(h, s, "dmp") for h, s in main]
+        if "sweep" in self.parts:
+            out["sweep"] = [RunSpec(h, s, "dsmod", g, m) for h, s in sub for m in MODES for g in SWEEP_GAMMAS]
+        if "obstruction" in self.parts:
+            hs = [(f"{int(round(a * T))}:hold@{d:g}", int(round(d / self.tick))) for a in HOLD_AT
+                  for d in HOLD_SECONDS]
+            out["obstruction"] = [RunSpec(h, s, "dsmod", DEFAULT_GAMMA0, m, c, p, k) for h, s in sub
+                                  for m in MODES for c in self.clocks for p, k in [("", 0), *hs]]
+        if "push" in self.parts:
+            p = f"{int(round(PUSH_AT * T))}:{PUSH_JOINT}={PUSH_RAD:g}"
+            out["push"] = [RunSpec(h, s, "dsmod", DEFAULT_GAMMA0, m, c, pp) for h, s in sub for m in MODES
+                           for c in self.clocks for pp in ("", p)]
+        return out
+
+
 def run_bucket_experiment(
     grid: tuple[int, int] = (5, 5),
-    n_starts: int = 3,
+    n_starts: int = 8,
+    sub_grid: tuple[int, int] = (3, 3),
     spacing: float = DEFAULT_SPACING,
     center: Sequence[float] = GRID_CENTER,
     near: float = DEFAULT_NEAR,
     demos: str | os.PathLike[str] | None = None,
     model: Any = None,
     jobs: int = 2,
-    conditions: Sequence[tuple[str, float, str]] = CONDITIONS,
+    parts: Sequence[str] = PARTS,
     progress: Progress | None = None,
     run: Callable[..., Any] | None = None,
+    run_peer: Callable[..., Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the experiment; returns ``{"runs": [RunOutcome...], "meta": {...}}``. ``model``: a Model or a
-    model file (default: trained from ``demos``, default the shipped ``data/bucket/demos.lcmlog``).
-    ``run`` replaces :func:`dsmod.loop.sim.run_sim` (same keywords) — for tests of the bookkeeping only."""
+    """Run the experiment; returns ``{"runs": {part: [RunOutcome...]}, "meta": {...}}``. ``model``: a Model
+    or a model file (default: trained from ``demos``, default the shipped ``data/bucket/demos.lcmlog``).
+    ``run`` / ``run_peer`` replace :func:`dsmod.loop.sim.run_sim` / :func:`dsmod.apps.peer.run_joint_trajectory`
+    (same keywords) — for tests of the bookkeeping only."""
     from ..core.controller import ik
     from ..core.export import to_blob
     from ..core.model import Model
     from ..core.train import train
     from ..loop.lcmlog import load_demos
-    from ..loop.sim import DEFAULT_DEMOS, SimError, run_sim
+    from ..loop.sim import DEFAULT_DEMOS, SimError, parse_perturb, run_sim
 
+    bad = [p for p in parts if p not in PARTS]
+    if bad or not parts:
+        raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
     say = progress or (lambda msg: None)
     t0 = time.monotonic()
     robot = load_robot("hoap2")
@@ -226,68 +326,134 @@ def run_bucket_experiment(
     if model.robot is None or model.m != 3:
         raise ValueError("the bucket experiment needs a Hoap2 model with one end-effector (m = 3)")
     box = demonstrated_box(demo_list, robot)
-    handles = bucket_grid(grid[0], grid[1], spacing, center)
-    starts = start_postures(n_starts, robot)
-    reach: dict[tuple[float, ...], float] = {}
-    for h in handles:
-        th = ik(robot, h, model.end[model.m:])
-        reach[(float(h[0]), float(h[1]), float(h[2]))] = float(np.linalg.norm(robot.fk(th) - h))
-    specs: list[RunSpec] = []
-    for h in handles:
-        for s in range(n_starts):
-            for name, g, mode in conditions:
-                specs.append(RunSpec(len(specs), (float(h[0]), float(h[1]), float(h[2])), s, name, float(g), mode))
+    mean_start = np.mean([np.asarray(d.theta[0], dtype=float) for d in demo_list], axis=0)
+    starts = start_postures(n_starts, robot, mean_start)
+    clocks = CLOCKS if clock_available() else ("time",)
+    tune = tuner()
+    design = Design(bucket_grid(*grid, spacing, center), bucket_grid(*sub_grid, spacing, center), starts,
+                    tuple(parts), clocks, int(model.n_steps), float(model.tick), tune is not None)
+    by_part = design.specs()
+    all_handles = {h for specs in by_part.values() for h in (s.handle for s in specs)}
+    goal_theta: dict[tuple[float, ...], NDArray[np.float64]] = {}
+    residual: dict[tuple[float, ...], float] = {}
+    for h in sorted(all_handles):
+        th = ik(robot, np.asarray(h), model.end[model.m:])
+        goal_theta[h] = th
+        residual[h] = float(np.linalg.norm(robot.fk(th)[:3] - np.asarray(h)))
+    feas = {(h, s): feasible_pair(robot, h, starts[s], residual[h]) for h in all_handles for s in range(len(starts))}
+    unique = list(dict.fromkeys(s for specs in by_part.values() for s in specs))
     jobs = max(1, min(int(jobs), os.cpu_count() or 1))
     runner = run or run_sim
-    workdir_blob = Path(os.environ.get("TMPDIR", "/tmp")) / f"dsmod-experiment-{os.getpid()}.bin"
-    workdir_blob.write_bytes(to_blob(model, real="f64"))
-    say(f"{len(handles)} handle positions x {n_starts} start postures x {len(conditions)} conditions = "
-        f"{len(specs)} runs through the LCM loop, {jobs} at a time")
+    tmp = Path(os.environ.get("TMPDIR", "/tmp"))
+    blobs: dict[str, Path] = {}
+    for c in clocks:
+        blobs[c] = tmp / f"dsmod-experiment-{os.getpid()}-{c}.bin"
+        kw: dict[str, Any] = {"clock": c} if c != "time" else {}
+        blobs[c].write_bytes(to_blob(model, real="f64", **kw))
+    peer = None
+    if any(s.kind == "dmp" for s in unique):
+        from .peer import fit_dmp, run_joint_trajectory
+
+        peer = fit_dmp(demo_list, int(model.n_steps), float(model.tick))
+        play = run_peer or run_joint_trajectory
+    say(f"{len(design.handles)} handle positions (sub-grid {len(design.sub_handles)}) x {len(starts)} start "
+        f"postures (rest + {n_starts}); parts {', '.join(parts)}; clocks {', '.join(clocks)}; "
+        f"{len(unique)} runs through the LCM loop, {jobs} at a time")
+
+    memo: dict[tuple[Any, ...], Any] = {}
+    memo_lock = threading.Lock()
+
+    def loop_run(spec: RunSpec, gamma0: float) -> Any:
+        """One run of the loop, made once per (situation, γ0, clock, perturbation)."""
+        key = (spec.handle, spec.start, float(gamma0), spec.modulation, spec.clock, spec.perturb)
+        with memo_lock:
+            if key in memo:
+                return memo[key]
+        pert = [parse_perturb(spec.perturb, robot)] if spec.perturb else []
+        min_ticks = (pert[0].tick + spec.hold_ticks + 1) if pert else None
+        res = runner(blob=blobs[spec.clock], handle=spec.handle, start_posture=starts[spec.start],
+                     gamma0=gamma0, modulation=spec.modulation, perturb=pert, min_ticks=min_ticks)
+        with memo_lock:
+            memo[key] = res
+        return res
 
     def one(spec: RunSpec) -> RunOutcome:
-        h = np.asarray(spec.handle)
+        region, _dist = region_of(np.asarray(spec.handle), box, near)
+        base: dict[str, Any] = {"handle": spec.handle, "start": spec.start, "kind": spec.kind, "gamma0": spec.gamma0,
+                "modulation": spec.modulation, "clock": spec.clock, "perturb": spec.perturb, "region": region,
+                "feasible": feas[(spec.handle, spec.start)]}
         try:
-            r = runner(blob=workdir_blob, handle=spec.handle, start_posture=starts[spec.start],
-                       gamma0=spec.gamma0, modulation=spec.modulation)
-        except SimError as exc:
-            raise ValueError(f"run {spec.index} (handle {spec.handle}, start {spec.start}, "
-                             f"{spec.condition}): {exc}") from None
-        region, dist = region_of(h, box, near)
-        res = reach[spec.handle]
-        return RunOutcome(
-            index=spec.index, handle=spec.handle, start=spec.start, condition=spec.condition,
-            gamma0=spec.gamma0, modulation=spec.modulation, region=region, outside_by=dist,
-            reachable=res < REACH_TOL, ik_residual=res,
-            success=bool(r.success), outcome=str(r.outcome), ticks=int(r.ticks), grasp_tick=r.grasp_tick,
-            final_error=float(r.final_error),
-            contact_ticks=int(r.contact_ticks), reported_contact_ticks=int(r.contact_ticks),
-            max_penetration=float(r.max_penetration), at_handle=bool(r.at_handle),
-            from_above=bool(r.from_above), orientation_ok=bool(r.orientation_ok),
-            deadline_misses=int(r.deadline_misses), wall_time_s=float(r.wall_time_s))
+            if spec.kind == "dmp":
+                assert peer is not None
+                t1 = time.monotonic()
+                traj = peer.trajectory(starts[spec.start], goal_theta[spec.handle])
+                r = play(traj, float(model.tick), spec.handle, starts[spec.start])
+                return RunOutcome(**base, success=bool(r["success"]), outcome="played", ticks=int(r["ticks"]),
+                                  grasp_tick=r["grasp_tick"], final_error=float(r["final_error"]),
+                                  contact_ticks=int(r["contact_ticks"]), max_penetration=float(r["max_penetration"]),
+                                  at_handle=bool(r["at_handle"]), from_above=bool(r["from_above"]),
+                                  orientation_ok=bool(r["orientation_ok"]), deadline_misses=0,
+                                  wall_time_s=time.monotonic() - t1)
+            trials: list[dict[str, Any]] = []
+            if spec.kind == "tuned":
+                last: list[Any] = []
+                start_hand = robot.fk(starts[spec.start])[:3]
 
-    out: list[RunOutcome] = []
+                def trial(g: float) -> tuple[str, str]:
+                    last[:] = [loop_run(spec, g)]
+                    outcome, why = tune.classify(last[0], start_hand)
+                    return str(outcome), str(why)
+
+                tr = tune.tune_gamma(trial, spec.gamma0, max_trials=tune.DEFAULT_MAX_TRIALS)
+                trials = [dict(gamma0=t.gamma0, outcome=t.outcome, why=t.why) for t in tr.trials]
+                res = last[0]
+            else:
+                res = loop_run(spec, spec.gamma0)
+        except SimError as exc:
+            raise ValueError(f"run (handle {spec.handle}, start {spec.start}, {spec.kind} {spec.modulation} "
+                             f"γ0 {spec.gamma0:g} clock {spec.clock} {spec.perturb}): {exc}") from None
+        return RunOutcome(**base, success=bool(res.success), outcome=str(res.outcome), ticks=int(res.ticks),
+                          grasp_tick=res.grasp_tick, final_error=float(res.final_error),
+                          contact_ticks=int(res.contact_ticks), max_penetration=float(res.max_penetration),
+                          at_handle=bool(res.at_handle), from_above=bool(res.from_above),
+                          orientation_ok=bool(res.orientation_ok), deadline_misses=int(res.deadline_misses),
+                          wall_time_s=float(res.wall_time_s), trials=trials)
+
+    done: dict[RunSpec, RunOutcome] = {}
+    lock = threading.Lock()
     try:
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            futs = {pool.submit(one, s): s for s in specs}
+            futs = {pool.submit(one, s): s for s in unique}
             for fut in as_completed(futs):
+                spec = futs[fut]
                 o = fut.result()
-                out.append(o)
-                say(f"{len(out):3d}/{len(specs)} handle ({o.handle[0]:.3f}, {o.handle[1]:.3f}, "
-                    f"{o.handle[2]:.3f}) start {o.start} {o.condition:12s}: "
-                    f"{'GRASP' if o.success else 'fail (' + o.failure + ')'}, {1000 * o.final_error:.1f} mm, "
-                    f"contact {o.contact_ticks} ticks ({o.wall_time_s:.1f} s)")
+                with lock:
+                    done[spec] = o
+                    k = len(done)
+                el = time.monotonic() - t0
+                eta = el / k * (len(unique) - k)
+                what = ("DMP peer" if o.kind == "dmp" else f"{o.modulation} γ0 tuned ({len(o.trials)} trials) "
+                        f"{o.clock}" if o.kind == "tuned" else f"{o.modulation} γ0 {o.gamma0:g} {o.clock}")
+                say(f"{k:4d}/{len(unique)} handle ({o.handle[0]:.3f}, {o.handle[1]:.3f}) start {o.start} "
+                    f"{what}{' ' + o.perturb if o.perturb else ''}: "
+                    f"{'GRASP' if o.success else 'fail (' + o.failure + ')'} "
+                    f"[{el:.0f} s, ~{eta:.0f} s left]")
     finally:
-        workdir_blob.unlink(missing_ok=True)
-    out.sort(key=lambda o: o.index)
+        for b in blobs.values():
+            b.unlink(missing_ok=True)
+    runs = {part: [done[s] for s in specs] for part, specs in by_part.items()}
     wall = time.monotonic() - t0
     meta = {
-        "grid": list(grid), "spacing": spacing, "center": list(center), "n_starts": n_starts,
-        "starts": starts.tolist(), "near": near, "jobs": jobs,
+        "grid": list(grid), "sub_grid": list(sub_grid), "spacing": spacing, "center": list(center),
+        "n_starts": n_starts, "starts": starts.tolist(), "mean_demo_start": mean_start.tolist(),
+        "start_hands": [robot.fk(s)[:3].tolist() for s in starts], "near": near, "jobs": jobs,
         "demonstrated_box": [box[0].tolist(), box[1].tolist()], "demos": str(demos_path),
-        "K": model.n_components, "T": model.n_steps, "wall_time_s": wall,
-        "conditions": [list(c) for c in conditions],
+        "K": model.n_components, "T": model.n_steps, "tick": float(model.tick), "wall_time_s": wall,
+        "n_runs": len(unique), "parts": list(parts), "clocks": list(clocks),
+        "clock_available": clock_available(), "tuner_available": tuner() is not None,
+        "infeasible": {f"{h[0]:.3f},{h[1]:.3f} start {s}": why for (h, s), why in feas.items() if why},
     }
-    return {"runs": out, "meta": meta}
+    return {"runs": runs, "meta": meta}
 
 
 def _rel(path: str) -> str:
@@ -299,102 +465,195 @@ def _rel(path: str) -> str:
         return str(path)
 
 
-# ---- the table ------------------------------------------------------------------------------------------
-def _stats(runs: Sequence[RunOutcome]) -> str:
+# ---- the tables -------------------------------------------------------------------------------------------
+def _rate(runs: Sequence[RunOutcome]) -> str:
     if not runs:
-        return "| – | – | – | – | – | – |"
-    n = len(runs)
-    succ = sum(r.success for r in runs)
-    err = np.array([r.final_error for r in runs]) * 1000
-    cont = [r for r in runs if r.contact_ticks > 0]
-    ct = np.mean([r.contact_ticks for r in runs])
-    pen = max(r.max_penetration for r in runs) * 1000
-    return (f"| {n} | {succ}/{n} = {100 * succ / n:.0f} % | {np.mean(err):.1f} (median {np.median(err):.1f}) | "
-            f"{len(cont)}/{n} = {100 * len(cont) / n:.0f} % | {ct:.0f} | {pen:.1f} |")
+        return "–"
+    k = sum(r.success for r in runs)
+    return f"{k}/{len(runs)} = {100 * k / len(runs):.0f} %"
+
+
+def _frac(runs: Sequence[RunOutcome]) -> float:
+    return sum(r.success for r in runs) / len(runs) if runs else float("nan")
+
+
+def _sel(runs: Sequence[RunOutcome], **kw: Any) -> list[RunOutcome]:
+    return [r for r in runs if all(getattr(r, k) == v for k, v in kw.items())]
+
+
+def _feasible_new(runs: Sequence[RunOutcome]) -> list[RunOutcome]:
+    return [r for r in runs if r.start > 0 and not r.feasible]
+
+
+def _row_cells(runs: Sequence[RunOutcome]) -> str:
+    new = [r for r in runs if r.start > 0]
+    rest = [r for r in runs if r.start == 0]
+    cont = sum(r.contact_ticks > 0 for r in new)
+    return (f"{_rate(_feasible_new(runs))} | {_rate(new)} | {_rate([r for r in rest if not r.feasible])} | "
+            f"{cont}/{len(new)}" if new else "– | – | – | –")
+
+
+def summary(result: dict[str, Any]) -> dict[str, float]:
+    """The numbers the targets are judged on (fractions of feasible new-start pairs)."""
+    runs = result["runs"]
+    out: dict[str, float] = {}
+    rows = runs.get("rows", [])
+    for name, g, m in ROWS:
+        for c in result["meta"]["clocks"]:
+            out[f"{name}/{c}"] = _frac(_feasible_new(_sel(rows, gamma0=g, modulation=m, clock=c)))
+    for c in result["meta"]["clocks"]:
+        if runs.get("tuned"):
+            out[f"velocity+tuned/{c}"] = _frac(_feasible_new(_sel(runs["tuned"], clock=c)))
+    if "peer" in runs:
+        out["dmp"] = _frac(_feasible_new(runs["peer"]))
+    return out
 
 
 def render_markdown(result: dict[str, Any], command: str = "dsmod experiment bucket") -> str:
     """The generated part of docs/experiment.md."""
-    runs: list[RunOutcome] = result["runs"]
+    runs: dict[str, list[RunOutcome]] = result["runs"]
     meta = result["meta"]
-    conds = [c[0] for c in meta["conditions"]]
-    gam = {c[0]: (f"γ0 = {c[1]:g}" if c[2] == "velocity" else f"{c[2]} mode") for c in meta["conditions"]}
+    clocks = meta["clocks"]
     lo, hi = meta["demonstrated_box"]
     date = _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
     cpu = platform.processor() or platform.machine()
+    n_pos = meta["grid"][0] * meta["grid"][1]
+    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
+    ns = meta["n_starts"]
     L = [
-        f"Generated by `{command}` on {date} — {len(runs)} runs through the LCM loop in "
+        f"Generated by `{command}` on {date} — {meta['n_runs']} runs through the LCM loop in "
         f"{meta['wall_time_s']:.0f} s wall time ({meta['jobs']} at a time; {os.cpu_count()} cores, {cpu}, "
         f"Python {platform.python_version()}).",
         "",
-        f"Model: trained on `{_rel(meta['demos'])}` "
-        f"(K = {meta['K']} by BIC, T = {meta['T']} ticks of 10 ms). Grid: {meta['grid'][0]} × {meta['grid'][1]} "
-        f"handle positions {100 * meta['spacing']:g} cm apart in x and y around "
-        f"({', '.join(f'{v:g}' for v in meta['center'])}) m, z fixed; demonstrated handles "
-        f"x {lo[0]:.3f}–{hi[0]:.3f}, y {lo[1]:.3f}–{hi[1]:.3f} m. {meta['n_starts']} start postures "
-        f"(0 = rest). Conditions: " + ", ".join(f"{c} ({gam[c]})" for c in conds) + ".",
+        f"Model: trained on `{_rel(meta['demos'])}` (K = {meta['K']} by BIC, T = {meta['T']} ticks of "
+        f"{1000 * meta['tick']:g} ms). Grid: {meta['grid'][0]} × {meta['grid'][1]} handle positions "
+        f"{100 * meta['spacing']:g} cm apart in x and y around ({', '.join(f'{v:g}' for v in meta['center'])}) m, "
+        f"z fixed (sweep, obstruction and push: the central {meta['sub_grid'][0]} × {meta['sub_grid'][1]}); "
+        f"demonstrated handles x {lo[0]:.3f}–{hi[0]:.3f}, y {lo[1]:.3f}–{hi[1]:.3f} m. Starts: the rest "
+        f"posture (start 0) and {ns} new ones (seed {START_SEED}: rest + uniform offsets, waist "
+        f"±{START_WAIST:g}, other joints ±{START_SPREAD:g} rad, each ≥ {START_MIN_DIST:g} rad from the mean "
+        f"demonstrated start in some joint).",
         "",
-        "### Per condition",
-        "",
-        "| condition | runs | success (grasp) | mean final error [mm] | runs with contact | mean contact ticks | "
-        "max penetration [mm] |",
-        "|---|---|---|---|---|---|---|",
+        "| start | posture (rad) | hand (m) | largest joint distance to the mean demonstrated start (rad) |",
+        "|---|---|---|---|",
     ]
-    for c in conds:
-        L.append(f"| {c} ({gam[c]}) " + _stats([r for r in runs if r.condition == c]))
-    L += ["", f"### Per region (distance of the handle outside the demonstrated box: inside, near ≤ "
-          f"{100 * meta['near']:g} cm, far)", "",
-          "| condition | region | positions | runs | success (grasp) | mean final error [mm] | runs with contact | "
-          "mean contact ticks | max penetration [mm] |", "|---|---|---|---|---|---|---|---|---|"]
-    for c in conds:
-        for reg in ("inside", "near", "far"):
-            sel = [r for r in runs if r.condition == c and r.region == reg]
-            npos = len({r.handle for r in sel})
-            L.append(f"| {c} | {reg} | {npos} " + _stats(sel))
-    L += ["", "### Per start posture", "",
-          "| condition | start | posture (rad) | runs | success (grasp) | mean final error [mm] | "
-          "runs with contact | mean contact ticks | max penetration [mm] |",
-          "|---|---|---|---|---|---|---|---|---|"]
-    for c in conds:
-        for s in range(meta["n_starts"]):
-            sel = [r for r in runs if r.condition == c and r.start == s]
-            post = ", ".join(f"{v:.2f}" for v in meta["starts"][s])
-            L.append(f"| {c} | {s} | {post} " + _stats(sel))
-    # map of successes
-    xs = sorted({r.handle[0] for r in runs})
-    ys = sorted({r.handle[1] for r in runs})
-    for c in conds:
-        L += ["", f"### Grasps per handle position, {c} (successes / start postures; * = not reachable, "
-              "[ ] = demonstrated box)", "",
-              "| x \\ y [m] | " + " | ".join(f"{y:.3f}" for y in ys) + " |",
-              "|---|" + "---|" * len(ys)]
-        for x in xs:
-            cells = []
-            for y in ys:
-                sel = [r for r in runs if r.condition == c and r.handle[0] == x and r.handle[1] == y]
-                if not sel:
-                    cells.append("–")
+    ms = np.asarray(meta["mean_demo_start"])
+    for i, (q, hand) in enumerate(zip(meta["starts"], meta["start_hands"], strict=True)):
+        L.append(f"| {i}{' (rest)' if i == 0 else ''} | {', '.join(f'{v:.2f}' for v in q)} | "
+                 f"{', '.join(f'{v:.3f}' for v in hand)} | {float(np.max(np.abs(np.asarray(q) - ms))):.2f} |")
+    inf = meta["infeasible"]
+    n_main = n_pos * (ns + 1)
+    L += ["", f"Feasible pairs: the controller's IK reaches the handle within {1000 * REACH_TOL:g} mm, and the "
+          f"start hand is not within {100 * (BUCKET_RADIUS + FEASIBLE_MARGIN):g} cm of the bucket axis below the "
+          f"rim. Infeasible: {len(inf)} of the pairs"
+          + (" (" + "; ".join(f"{k}: {v}" for k, v in sorted(inf.items())) + ")" if inf else "") + "."]
+    # main rows
+    rows = runs.get("rows", [])
+    if rows or "peer" in runs:
+        nf = len(_feasible_new(rows or runs.get("peer", [])))
+        L += ["", f"### Rows ({n_pos} positions × {ns} new starts = {n_pos * ns} pairs, {nf} feasible; "
+              "the rest-posture start separately)", "",
+              "| condition | clock | grasped, feasible new-start pairs | grasped, all new-start pairs | "
+              "grasped from rest (feasible) | new-start runs with contact |", "|---|---|---|---|---|---|"]
+        for name, g, m in ROWS:
+            label = {"unmodulated": "unmodulated (γ0 = 0)", "velocity": f"velocity (γ0 = {g:g})",
+                     "acceleration": "acceleration"}[name]
+            for c in CLOCKS:
+                if c not in clocks:
+                    L.append(f"| {label} | {c} | missing: the blob export has no phase clock yet | | | |")
                     continue
-                cell = f"{sum(r.success for r in sel)}/{len(sel)}"
-                if not sel[0].reachable:
-                    cell += "*"
-                if sel[0].region == "inside":
-                    cell = f"[{cell}]"
-                cells.append(cell)
-            L.append(f"| {x:.3f} | " + " | ".join(cells) + " |")
-    L += ["", "### Why runs failed", "", "| condition | " + " | ".join(
-        ["contact", "out of reach", "not at the handle", "not from above", "hand orientation", "other"]) + " |",
-        "|---|---|---|---|---|---|---|"]
-    for c in conds:
-        fails = [r.failure for r in runs if r.condition == c and not r.success]
-        known = ["contact", "out of reach", "not at the handle", "not from above", "hand orientation"]
-        counts = [sum(f == k for f in fails) for k in known] + [sum(f not in known for f in fails)]
-        L.append(f"| {c} | " + " | ".join(str(v) for v in counts) + " |")
-    misses = sum(r.deadline_misses for r in runs)
+                L.append(f"| {label} | {c} | " + _row_cells(_sel(rows, gamma0=g, modulation=m, clock=c)) + " |")
+        tuned = runs.get("tuned", [])
+        if not tuned:
+            L.append("| velocity + γ0 tuned by trial | | missing: dsmod.apps.tune is not there | | | |")
+        for c in clocks:
+            sel = _sel(tuned, clock=c)
+            if not sel:
+                continue
+            nt = [len(r.trials) for r in _feasible_new(sel)]
+            L.append(f"| velocity + γ0 tuned by trial (≤ 8 trials from γ0 = {DEFAULT_GAMMA0:g}; trials per "
+                     f"feasible pair: mean {np.mean(nt) if nt else float('nan'):.1f}, max {max(nt, default=0)}) "
+                     f"| {c} | " + _row_cells(sel) + " |")
+        if "peer" in runs:
+            L.append("| DMP (movement_primitives 0.9.1, joint space) | time | " + _row_cells(runs["peer"]) + " |")
+        L += ["", f"(The main rows: {n_main} pairs per condition including the rest start.)"]
+    if "sweep" in runs:
+        sw = runs["sweep"]
+        L += ["", f"### γ0 sweep ({n_sub} positions × {ns} new starts, time-anchored clock)", "",
+              "| γ0 | velocity: feasible | velocity: all | acceleration: feasible | acceleration: all |",
+              "|---|---|---|---|---|"]
+        for g in SWEEP_GAMMAS:
+            cells = []
+            for m in MODES:
+                sel = [r for r in _sel(sw, gamma0=g, modulation=m) if r.start > 0]
+                cells += [_rate([r for r in sel if not r.feasible]), _rate(sel)]
+            L.append(f"| {g:g} | " + " | ".join(cells) + " |")
+    if "obstruction" in runs:
+        ob = runs["obstruction"]
+        holds = sorted({r.perturb for r in ob if r.perturb}, key=lambda p: (int(p.split(":")[0]), p))
+        L += ["", f"### Obstruction: the arm held (feasible pairs of {n_sub} positions × {ns} new starts, "
+              f"γ0 = {DEFAULT_GAMMA0:g})", "",
+              "| mode | clock | unobstructed | " + " | ".join(
+                  f"hold {p.split('@')[1]} s at tick {p.split(':')[0]}" for p in holds) + " |",
+              "|---|---|---|" + "---|" * len(holds)]
+        for m in MODES:
+            for c in clocks:
+                sel = _feasible_new(_sel(ob, modulation=m, clock=c))
+                free = _frac([r for r in sel if not r.perturb])
+                cells = [_rate([r for r in sel if not r.perturb])]
+                for p in holds:
+                    ps = [r for r in sel if r.perturb == p]
+                    kept = _frac(ps) / free if free > 0 else float("nan")
+                    cells.append(f"{_rate(ps)} (kept {100 * kept:.0f} %)")
+                L.append(f"| {m} | {c} | " + " | ".join(cells) + " |")
+    if "push" in runs:
+        pu = runs["push"]
+        L += ["", f"### Push: {PUSH_RAD:g} rad on joint {PUSH_JOINT} at {100 * PUSH_AT:g} % of T (feasible pairs "
+              f"of {n_sub} positions × {ns} new starts, γ0 = {DEFAULT_GAMMA0:g})", "",
+              "| mode | clock | unpushed | pushed |", "|---|---|---|---|"]
+        for m in MODES:
+            for c in clocks:
+                sel = _feasible_new(_sel(pu, modulation=m, clock=c))
+                L.append(f"| {m} | {c} | {_rate([r for r in sel if not r.perturb])} | "
+                         f"{_rate([r for r in sel if r.perturb])} |")
+    # per position maps of the main rows (time clock)
+    if rows:
+        xs = sorted({r.handle[0] for r in rows})
+        ys = sorted({r.handle[1] for r in rows})
+        maps = [(f"{n} (time)", _sel(rows, gamma0=g, modulation=m, clock="time")) for n, g, m in ROWS[1:]]
+        if "peer" in runs:
+            maps.append(("DMP", runs["peer"]))
+        for title, sel_all in maps:
+            L += ["", f"### Grasps per handle position, {title} (new starts grasped / feasible new starts)", "",
+                  "| x \\ y [m] | " + " | ".join(f"{y:.3f}" for y in ys) + " |", "|---|" + "---|" * len(ys)]
+            for x in xs:
+                cells = []
+                for y in ys:
+                    sel = _feasible_new([r for r in sel_all if r.handle[0] == x and r.handle[1] == y])
+                    cells.append(f"{sum(r.success for r in sel)}/{len(sel)}")
+                L.append(f"| {x:.3f} | " + " | ".join(cells) + " |")
+    # why runs failed
+    known = ["contact", "not at the handle", "not from above", "hand orientation"]
+    L += ["", "### Why feasible new-start runs failed", "", "| part | condition | " + " | ".join(known)
+          + " | other |", "|---|---|" + "---|" * (len(known) + 1)]
+    for part, pr in runs.items():
+        groups: dict[str, list[RunOutcome]] = {}
+        for r in _feasible_new(pr):
+            g0 = "tuned" if r.kind == "tuned" else f"{r.gamma0:g}"
+            key = ("DMP" if r.kind == "dmp" else f"{r.modulation} γ0 {g0} {r.clock}"
+                   + (f" {r.perturb}" if r.perturb else ""))
+            groups.setdefault(key, []).append(r)
+        for key, grp in groups.items():
+            fails = [r.failure for r in grp if not r.success]
+            if not fails:
+                continue
+            counts = [sum(f == k for f in fails) for k in known] + [sum(f not in known for f in fails)]
+            L.append(f"| {part} | {key} | " + " | ".join(str(v) for v in counts) + " |")
+    misses = sum(r.deadline_misses for pr in runs.values() for r in pr)
     L += ["", f"Deadline misses over all runs: {misses} (lockstep). Success = the joint server's grasp flag "
           "(hand within 15 mm of the handle, arrived from above, orientation right, no contact since the "
-          "reset), still up when the loop has come to rest; final error = hand to handle at rest. "
-          "Contact = hand or forearm inside the bucket body below the rim, or touching the bar from the side."]
+          "reset), still up when the loop has come to rest. Contact = hand or forearm inside the bucket body "
+          "below the rim, or touching the bar from the side."]
     return "\n".join(L) + "\n"
 
 

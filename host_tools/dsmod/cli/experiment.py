@@ -11,18 +11,24 @@ from typing import Any
 
 from ..apps import experiment
 from ..apps.experiment import (
-    CONDITIONS,
     DEFAULT_NEAR,
     DEFAULT_SPACING,
+    PARTS,
     parse_grid,
     render_markdown,
     run_bucket_experiment,
     write_markdown,
 )
 
+DEFAULT_GRID = "3x3"
+DEFAULT_SUB_GRID = "1x1"
+DEFAULT_STARTS = 8
+QUICK = {"grid": "1x1", "sub_grid": "1x1", "starts": 1}
+
 
 def _to_json(result: dict[str, Any]) -> dict[str, Any]:
-    return {"meta": result["meta"], "runs": [{**asdict(r), "failure": r.failure} for r in result["runs"]]}
+    return {"meta": result["meta"],
+            "runs": {p: [{**asdict(r), "failure": r.failure} for r in rs] for p, rs in result["runs"].items()}}
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -32,45 +38,54 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         description="Run an experiment through the LCM loop (dsmod sim, lockstep, private network namespaces) "
         "and write a markdown table.")
     sub = p.add_subparsers(dest="experiment", required=True)
-    b = sub.add_parser("bucket", help="the bucket grasp (seed §5.2) over a grid of bucket positions",
-                       description=experiment.__doc__.split("\n\n")[1] if experiment.__doc__ else None)
+    b = sub.add_parser("bucket", help="the bucket grasp (seed §5.2) over bucket positions and start postures",
+                       description=experiment.__doc__.split("\n\n")[2] if experiment.__doc__ else None)
     b.add_argument("-o", "--output", help="markdown file to write (default: print to stdout)")
-    b.add_argument("--grid", default="5x5", help="NXxNY handle positions (default 5x5)")
+    b.add_argument("--grid", default=DEFAULT_GRID, help=f"NXxNY handle positions of the rows and the peer "
+                   f"(default {DEFAULT_GRID})")
+    b.add_argument("--sub-grid", default=DEFAULT_SUB_GRID, help="NXxNY positions of the sweep, obstruction and "
+                   f"push parts (default {DEFAULT_SUB_GRID}: the grid's centre; the complete design: "
+                   "--grid 5x5 --sub-grid 3x3)")
+    b.add_argument("--starts", type=int, default=DEFAULT_STARTS,
+                   help=f"new start postures besides the rest posture (default {DEFAULT_STARTS})")
+    b.add_argument("--quick", action="store_true", help="the smallest design (1x1 grid, 1 new start; for CI)")
+    b.add_argument("--parts", default=",".join(PARTS), help="comma-separated subset of " + ", ".join(PARTS)
+                   + " (default all)")
     b.add_argument("--spacing", type=float, default=DEFAULT_SPACING,
                    help=f"grid spacing in x and y [m] (default {DEFAULT_SPACING:g})")
-    b.add_argument("--starts", type=int, default=3, help="number of start postures (default 3; 0 = rest)")
     b.add_argument("--near", type=float, default=DEFAULT_NEAR,
                    help=f"'near' region: up to this far outside the demonstrated box [m] (default {DEFAULT_NEAR:g})")
     b.add_argument("--demos", help="demonstrations to train on (default data/bucket/demos.lcmlog)")
     b.add_argument("--model", help="model file (.npz) instead of training")
     b.add_argument("-j", "--jobs", type=int, default=2, help="runs at a time (default 2, at most the cores)")
-    b.add_argument("--conditions", default=",".join(c[0] for c in CONDITIONS),
-                   help="comma-separated subset of " + ", ".join(f"{c[0]}" for c in CONDITIONS) + " (default all: "
-                   "the seed's modulation γ0 = 2, none γ0 = 0, and acceleration mode)")
     b.add_argument("--json", dest="json_path", help="also write every run as JSON here")
     b.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.quick:
+        args.grid, args.sub_grid, args.starts = QUICK["grid"], QUICK["sub_grid"], QUICK["starts"]
     grid = parse_grid(args.grid)
+    sub_grid = parse_grid(args.sub_grid)
     if args.starts < 1:
         raise ValueError(f"--starts must be >= 1, got {args.starts}")
-    known = {c[0]: c for c in CONDITIONS}
-    names = [c.strip() for c in args.conditions.split(",") if c.strip()]
-    bad = [c for c in names if c not in known]
-    if bad or not names:
-        raise ValueError(f"--conditions: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(known)}")
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    parts = [c.strip() for c in args.parts.split(",") if c.strip()]
+    bad = [c for c in parts if c not in PARTS]
+    if bad or not parts:
+        raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
     result = run_bucket_experiment(
-        grid=grid, n_starts=args.starts, spacing=args.spacing, near=args.near, demos=args.demos,
-        model=args.model, jobs=args.jobs, conditions=[known[c] for c in names],
+        grid=grid, n_starts=args.starts, sub_grid=sub_grid, spacing=args.spacing, near=args.near,
+        demos=args.demos, model=args.model, jobs=args.jobs, parts=parts,
         progress=lambda msg: print(f"[experiment] {msg}", flush=True))
     cmd = "dsmod experiment bucket " + " ".join(
-        a for a in [f"--grid {args.grid}", f"--starts {args.starts}",
+        a for a in [f"--grid {args.grid}", f"--sub-grid {args.sub_grid}", f"--starts {args.starts}",
                     f"--spacing {args.spacing:g}" if args.spacing != DEFAULT_SPACING else "",
                     f"--model {args.model}" if args.model else "", f"--demos {args.demos}" if args.demos else "",
-                    f"--conditions {','.join(names)}" if len(names) != len(CONDITIONS) else "",
-                    f"-o {args.output}" if args.output else ""] if a)
+                    f"--parts {','.join(parts)}" if len(parts) != len(PARTS) else "",
+                    f"-j {args.jobs}", f"-o {args.output}" if args.output else ""] if a)
     md = render_markdown(result, cmd)
     if args.output:
         write_markdown(args.output, md)
@@ -80,10 +95,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(_to_json(result), indent=1) + "\n")
         print(f"[experiment] runs -> {args.json_path}")
-    runs = result["runs"]
-    for name in names:
-        sel = [r for r in runs if r.condition == name]
-        if sel:
-            print(f"[experiment] {name}: {sum(r.success for r in sel)}/{len(sel)} grasps")
-    print(f"[experiment] {len(runs)} runs in {result['meta']['wall_time_s']:.1f} s")
+    for key, frac in experiment.summary(result).items():
+        print(f"[experiment] {key}: {100 * frac:.0f} % of feasible new-start pairs grasped")
+    print(f"[experiment] {result['meta']['n_runs']} runs in {result['meta']['wall_time_s']:.1f} s")
     return 0
