@@ -81,3 +81,84 @@ def test_cli_tunes_through_the_simulator(tmp_path) -> None:
     assert rc == 0 and res["gamma0"] is not None and res["gamma0"] > 1.0
     assert [t["outcome"] for t in res["trials"]][-1] == "success"
     assert all(t["outcome"] == "side_contact" for t in res["trials"][:-1]) and len(res["trials"]) >= 2
+
+
+# ---- the γ table -----------------------------------------------------------------------------------------
+REST = (0.0, 1.5707963267948966, 0.17, -0.17, -0.44)
+A, B = (0.10, 0.12, -0.03), (0.14, 0.12, -0.03)
+
+
+def _table() -> list:
+    from dsmod.apps.tune import TableEntry
+
+    return [TableEntry(A, REST, 2.0, 1, "success"), TableEntry(B, REST, 3.0, 3, "success"),
+            TableEntry((0.11, 0.121, -0.03), REST, None, 8, "side_contact")]  # failed: takes no part
+
+
+def test_table_round_trip_and_update(tmp_path: Path) -> None:
+    from dsmod.apps.tune import TableEntry, TuneResult, load_table, record, save_table
+
+    f = tmp_path / "params.gamma.json"
+    assert load_table(f, missing_ok=True) == []
+    with pytest.raises(OSError):
+        load_table(f)
+    save_table(f, _table())
+    assert load_table(f) == _table()
+    # the same situation (goal and start) is replaced, another start is a new entry
+    res = TuneResult(A, REST, 2.25, [_t(1.5, "side_contact"), _t(2.25, "success")])
+    t = record(load_table(f), TableEntry.from_result(res))
+    assert len(t) == 3 and t[-1] == TableEntry(A, REST, 2.25, 2, "success")
+    other = (0.05, *REST[1:])
+    t = record(t, TableEntry(A, other, 1.5, 2, "success"))
+    assert len(t) == 4
+    save_table(f, t)
+    assert load_table(f) == t
+    f.write_text('{"format": "dsmod-gamma-table", "version": 1, "entries": [{"goal": [1, 2]}]}')
+    with pytest.raises(ValueError, match="gamma table"):
+        load_table(f)
+
+
+def test_lookup_inverse_distance_weighting() -> None:
+    from dsmod.apps.tune import lookup
+
+    t = _table()
+    # at a tuned goal: its γ0; 1 cm from A and 3 cm from B: weights 1/d² are 9 : 1 in log γ0
+    assert lookup(t, A, REST) == 2.0 and lookup(t, B) == 3.0
+    assert lookup(t, (0.11, 0.12, -0.03), REST) == pytest.approx(2.0 ** 0.9 * 3.0 ** 0.1, rel=1e-12)
+    # midway: the geometric mean
+    assert lookup(t, (0.12, 0.12, -0.03)) == pytest.approx(math.sqrt(6.0), rel=1e-12)
+    # entries of the same start posture are preferred; none of it: all entries
+    from dsmod.apps.tune import TableEntry
+
+    other = (0.05, *REST[1:])
+    t2 = [*t, TableEntry(B, other, 1.5, 2, "success")]
+    assert lookup(t2, A, other) == 1.5 and lookup(t2, A, REST) == 2.0
+    # a start with no entries: all three tuned entries, 2 cm each → the plain geometric mean
+    assert lookup(t2, (0.12, 0.12, -0.03), (0.3, *REST[1:])) == pytest.approx(9.0 ** (1 / 3), rel=1e-12)
+    assert lookup([e for e in t if e.gamma0 is None], A) is None
+
+
+@pytest.mark.usefixtures("loop_binaries")
+def test_sim_sends_the_tables_gamma0(tmp_path: Path, model_hoap2) -> None:
+    """dsmod sim --gamma-table: the node's controller_status γ of tick 0 is the table's γ0 for the handle."""
+    import json
+
+    from dsmod.apps.tune import save_table
+    from dsmod.cli import main
+    from dsmod.core.export import to_blob
+
+    blob = tmp_path / "params.bin"
+    blob.write_bytes(to_blob(model_hoap2, real="f64"))
+    table = tmp_path / "params.gamma.json"
+    save_table(table, _table())
+    out = tmp_path / "sim.json"
+    main(["sim", "--blob", str(blob), "--handle", "0.11,0.12,-0.03", "--gamma-table", str(table),
+          "--max-ticks", "20", "--record", "--json", str(out)])
+    res = json.loads(out.read_text())
+    expect = 2.0 ** 0.9 * 3.0 ** 0.1
+    assert res["gamma0"] == pytest.approx(expect, rel=1e-12)
+    tr = res["trace"]
+    first = [g for k, g in zip(tr["status_tick"], tr["status_gamma"], strict=True) if k == 1]
+    assert first and first[0] == pytest.approx(expect, rel=1e-12)  # status after tick 1: γ of tick 0 = γ0
+    with pytest.raises(SystemExit):
+        main(["sim", "--blob", str(blob), "--gamma-table", str(table), "--gamma0", "2"])

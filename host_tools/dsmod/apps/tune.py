@@ -18,11 +18,29 @@ The update rule uses *why* a trial failed:
   been misread: contact from too much modulation looks like contact from too little).
 
 γ0 is sent with each goal (``goal_t.gamma0``): the blob is never re-exported.
+
+What was learnt is kept in a γ table (:class:`TableEntry`, :func:`load_table` / :func:`save_table` /
+:func:`record` / :func:`lookup`): a small JSON file, by convention next to the blob (``params.gamma.json``
+beside ``params.bin``), one entry per situation (goal position, start posture, the tuned γ0 or None, the
+number of trials, the last outcome). ``dsmod tune-gamma --table FILE`` adds or replaces the entry of its
+situation; ``dsmod sim --gamma-table FILE`` picks γ0 for a new goal with :func:`lookup` and sends it with
+the goal (the firmware knows nothing of files).
+
+:func:`lookup` interpolates by inverse-distance weighting over goal positions (power 2, in log γ0), not
+by nearest neighbour: the band of γ0 that grasps moves with the goal (the needed lift changes with where
+the bucket stands relative to the demonstrated one), so between two tuned goals a blend of their values
+is the better guess, and IDW changes continuously where nearest neighbour jumps by the whole difference
+at the midpoint. At a tuned goal it returns that goal's γ0 exactly. It averages log γ0 (a weighted
+geometric mean) because γ0 scales the modulation multiplicatively, as the search does. Only entries that
+succeeded take part; when entries of the same start posture exist, only those (the band depends on the
+start as well as on the goal).
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -32,7 +50,9 @@ from typing import IO, Any
 import numpy as np
 
 __all__ = ["OUTCOMES", "MORE", "LESS", "Trial", "TuneResult", "classify", "next_gamma0", "tune_gamma",
-           "ask_outcome", "STEP", "GAMMA_MIN", "GAMMA_MAX", "DEFAULT_MAX_TRIALS"]
+           "ask_outcome", "STEP", "GAMMA_MIN", "GAMMA_MAX", "DEFAULT_MAX_TRIALS", "TableEntry", "load_table",
+           "save_table", "record", "lookup", "TABLE_FORMAT", "TABLE_VERSION", "IDW_POWER", "SAME_GOAL_M",
+           "SAME_START_RAD"]
 
 OUTCOMES = ("success", "side_contact", "not_from_above", "short", "overshoot", "out_of_reach")
 MORE = ("side_contact", "not_from_above")  # → more modulation
@@ -67,7 +87,7 @@ class TuneResult:
         return asdict(self)
 
 
-def classify(res: Any, start_hand: Sequence[float] | None = None) -> tuple[str, str]:
+def classify(res: Any, start_hand: Sequence[float] | np.ndarray | None = None) -> tuple[str, str]:
     """(outcome, why) of a :class:`~dsmod.loop.sim.SimResult` (its task status at the end)."""
     if res.success:
         return "success", "grasp: at the handle, from above, no contact since the reset"
@@ -182,3 +202,106 @@ def sim_trial_runner(blob: str | Path, handle: Sequence[float], start_posture: S
         return classify(res, start_hand)
 
     return run
+
+
+# ---- the γ table ---------------------------------------------------------------------------------------
+TABLE_FORMAT = "dsmod-gamma-table"
+TABLE_VERSION = 1
+IDW_POWER = 2.0
+SAME_GOAL_M = 1e-6  # goals closer than this are the same situation (and a lookup there is exact)
+SAME_START_RAD = 1e-6  # start postures whose largest joint difference is below this are the same
+
+
+@dataclass
+class TableEntry:
+    goal: tuple[float, ...]  # m, chest frame (the handle)
+    start_posture: tuple[float, ...]  # rad
+    gamma0: float | None  # the γ0 that grasped; None: no success within `trials`
+    trials: int
+    outcome: str  # the last trial's outcome (one of OUTCOMES)
+
+    @classmethod
+    def from_result(cls, res: TuneResult) -> TableEntry:
+        last = res.trials[-1].outcome if res.trials else "none"
+        return cls(res.handle, res.start_posture, res.gamma0, len(res.trials), last)
+
+
+def _vec(v: Any, n: int | None, what: str) -> tuple[float, ...]:
+    if not isinstance(v, list) or (n is not None and len(v) != n) or not v:
+        raise ValueError(f"{what}: expected a list of {n or 'some'} numbers, got {v!r}")
+    out = tuple(float(x) for x in v)
+    if not all(math.isfinite(x) for x in out):
+        raise ValueError(f"{what}: not finite: {v!r}")
+    return out
+
+
+def load_table(path: str | os.PathLike[str], missing_ok: bool = False) -> list[TableEntry]:
+    """The entries of a γ table file; a missing file is [] with ``missing_ok``, else OSError. A malformed
+    file is a ValueError naming the file."""
+    p = Path(path)
+    if missing_ok and not p.exists():
+        return []
+    try:
+        d = json.loads(p.read_text())
+        if not isinstance(d, dict) or d.get("format") != TABLE_FORMAT:
+            raise ValueError(f"not a {TABLE_FORMAT} file")
+        if d.get("version") != TABLE_VERSION:
+            raise ValueError(f"version {d.get('version')!r}, this dsmod reads {TABLE_VERSION}")
+        out = []
+        for i, e in enumerate(d["entries"]):
+            g = e["gamma0"]
+            if g is not None and not (isinstance(g, (int, float)) and math.isfinite(g) and g > 0):
+                raise ValueError(f"entry {i}: gamma0 must be null or finite and > 0, got {g!r}")
+            out.append(TableEntry(_vec(e["goal"], 3, f"entry {i}: goal"),
+                                  _vec(e["start_posture"], None, f"entry {i}: start_posture"),
+                                  None if g is None else float(g), int(e["trials"]), str(e["outcome"])))
+        return out
+    except (KeyError, TypeError, json.JSONDecodeError, ValueError) as exc:
+        raise ValueError(f"gamma table {p}: {exc}") from None
+
+
+def save_table(path: str | os.PathLike[str], entries: Sequence[TableEntry]) -> None:
+    """Write the table (atomically: a temporary file renamed over ``path``)."""
+    p = Path(path)
+    d = {"format": TABLE_FORMAT, "version": TABLE_VERSION,
+         "entries": [{"goal": list(e.goal), "start_posture": list(e.start_posture), "gamma0": e.gamma0,
+                      "trials": e.trials, "outcome": e.outcome} for e in entries]}
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(d, indent=1) + "\n")
+    os.replace(tmp, p)
+
+
+def _same_start(a: Sequence[float], b: Sequence[float]) -> bool:
+    return len(a) == len(b) and all(abs(x - y) <= SAME_START_RAD for x, y in zip(a, b, strict=True))
+
+
+def _goal_dist(a: Sequence[float], b: Sequence[float]) -> float:
+    return math.dist(a, b)
+
+
+def record(entries: Sequence[TableEntry], entry: TableEntry) -> list[TableEntry]:
+    """The table with ``entry``: it replaces the entry of the same situation (goal within SAME_GOAL_M,
+    start within SAME_START_RAD), else it is appended."""
+    out = [e for e in entries
+           if not (_goal_dist(e.goal, entry.goal) <= SAME_GOAL_M and _same_start(e.start_posture, entry.start_posture))]
+    out.append(entry)
+    return out
+
+
+def lookup(entries: Sequence[TableEntry], goal: Sequence[float],
+           start_posture: Sequence[float] | None = None) -> float | None:
+    """γ0 for ``goal`` by inverse-distance weighting (module docstring): exp(Σ w_i log γ0_i / Σ w_i),
+    w_i = 1 / |goal − goal_i|^IDW_POWER, over the entries that succeeded (of ``start_posture`` when it
+    has any); a goal within SAME_GOAL_M of one gets its γ0. None when no entry succeeded."""
+    ok = [e for e in entries if e.gamma0 is not None]
+    if start_posture is not None:
+        same = [e for e in ok if _same_start(e.start_posture, start_posture)]
+        ok = same or ok
+    if not ok:
+        return None
+    dists = [_goal_dist(e.goal, goal) for e in ok]
+    near = min(range(len(ok)), key=dists.__getitem__)
+    if dists[near] <= SAME_GOAL_M:
+        return ok[near].gamma0
+    w = [d ** -IDW_POWER for d in dists]
+    return math.exp(sum(wi * math.log(e.gamma0) for wi, e in zip(w, ok, strict=True) if e.gamma0) / sum(w))

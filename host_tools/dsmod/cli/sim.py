@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..core.robot import load_robot
@@ -35,7 +36,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--bucket-yaw", type=float, default=DEFAULT_BUCKET_YAW,
                    help="direction of the handle bar about z [rad] (default pi/2: along y)")
     p.add_argument("--start-posture", help="start joint angles, comma-separated [rad] (default: rest)")
-    p.add_argument("--gamma0", type=float, default=None, help="modulation gain (0 = no modulation)")
+    gain = p.add_mutually_exclusive_group()
+    gain.add_argument("--gamma0", type=float, default=None, help="modulation gain (0 = no modulation)")
+    gain.add_argument("--gamma-table", metavar="FILE",
+                      help="pick gamma0 for the handle from a gamma table (dsmod tune-gamma --table): "
+                      "inverse-distance weighting over the tuned goals (of the same start posture if any)")
     p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None)
     p.add_argument("--perturb", action="append", default=[], metavar="TICK:joint=delta,...",
                    help="push the arm at a tick (joint = index or name, delta in rad); repeatable")
@@ -69,6 +74,22 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+def gamma0_from_table(path: str, handle: Sequence[float] | None, posture: Sequence[float] | None,
+                      say: Callable[[str], None]) -> float:
+    """γ0 for this handle and start posture from a γ table (:func:`dsmod.apps.tune.lookup`)."""
+    from ..apps.tune import load_table, lookup
+
+    robot = load_robot("hoap2")
+    goal = list(handle) if handle is not None else list(DEFAULT_HANDLE)
+    start = list(posture) if posture is not None else list(robot.rest)
+    table = load_table(path)
+    g = lookup(table, goal, start)
+    if g is None:
+        raise ValueError(f"--gamma-table {path}: no entry with a tuned gamma0")
+    say(f"gamma0 {g:.6g} from the gamma table {path} ({len(table)} entries)")
+    return g
+
+
 def run(args: argparse.Namespace) -> int:
     robot = load_robot("hoap2")
     handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
@@ -80,6 +101,9 @@ def run(args: argparse.Namespace) -> int:
 
     def say(msg: str) -> None:
         print(f"dsmod sim: {msg}", file=sys.stderr, flush=True)
+
+    if args.gamma_table:
+        args.gamma0 = gamma0_from_table(args.gamma_table, handle, posture, say)
 
     common: dict[str, Any] = dict(
         demos=args.demos, n_components=args.components, handle=handle,

@@ -6,7 +6,16 @@ import argparse
 import json
 from typing import Any
 
-from ..apps.tune import DEFAULT_MAX_TRIALS, Trial, sim_trial_runner, tune_gamma
+from ..apps.tune import (
+    DEFAULT_MAX_TRIALS,
+    TableEntry,
+    Trial,
+    load_table,
+    record,
+    save_table,
+    sim_trial_runner,
+    tune_gamma,
+)
 from ..core.robot import load_robot
 from ..loop.sim import DEFAULT_HANDLE, parse_vector
 
@@ -27,6 +36,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--max-trials", type=int, default=DEFAULT_MAX_TRIALS)
     p.add_argument("--ask", action="store_true", help="ask the operator for each trial's outcome on stdin")
     p.add_argument("--json", dest="json_path", help="write the trials as JSON here")
+    p.add_argument("--table", help="gamma table (JSON, e.g. params.gamma.json next to the blob): add this "
+                   "situation's result, replacing an entry of the same goal and start (created if missing); "
+                   "dsmod sim --gamma-table reads it")
     p.add_argument("--node-bin", help="dsm_node executable")
     p.add_argument("--sim-bin", help="hoap2_sim executable")
     p.set_defaults(func=run)
@@ -41,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     posture = (parse_vector(args.start_posture, robot.n_joints, "--start-posture")
                if args.start_posture else None)
     g0 = float(load_blob(args.blob).gamma0) if args.gamma0 is None else float(args.gamma0)
+    table = load_table(args.table, missing_ok=True) if args.table else None  # a bad table: before any trial
     runner = sim_trial_runner(args.blob, handle, posture, ask=args.ask, node_bin=args.node_bin,
                               sim_bin=args.sim_bin)
 
@@ -48,11 +61,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"trial {i}: gamma0 {t.gamma0:.4g}: {t.outcome} ({t.why})", flush=True)
 
     res = tune_gamma(runner, g0, max_trials=args.max_trials, handle=handle,
-                     start_posture=posture if posture is not None else robot.rest, report=report)
+                     start_posture=tuple(posture if posture is not None else robot.rest), report=report)
     if res.gamma0 is not None:
         print(f"tuned: gamma0 {res.gamma0:.4g} after {len(res.trials)} trials")
     else:
         print(f"not tuned: no success in {len(res.trials)} trials")
+    if args.table and table is not None:
+        table = record(table, TableEntry.from_result(res))
+        save_table(args.table, table)
+        print(f"table {args.table}: {len(table)} entries")
     if args.json_path:
         with open(args.json_path, "w") as f:
             json.dump(res.to_dict(), f, indent=1)
