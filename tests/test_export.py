@@ -157,7 +157,7 @@ def test_header_codes(model_hoap2):
         return reseal(buf) if seal else bytes(buf)
 
     assert code_of(patch(0, "4s", b"DSMX")) == "DSM_E_MAGIC"
-    assert code_of(patch(4, "<I", 2)) == "DSM_E_VERSION"
+    assert code_of(patch(4, "<I", 3)) == "DSM_E_VERSION"
     assert code_of(patch(4, "<I", 0)) == "DSM_E_VERSION"
     assert code_of(patch(8, "<I", 2)) == "DSM_E_REAL"
     assert code_of(good, real="f32") == "DSM_E_REAL"
@@ -168,8 +168,9 @@ def test_header_codes(model_hoap2):
     assert code_of(good, max_components=4) == "DSM_E_DIMENSION"
     assert code_of(patch(36, "<I", len(good) + 8)) == "DSM_E_SIZE"
     assert code_of(patch(16, "<I", 4)) == "DSM_E_SIZE"  # K no longer matches the length
-    assert code_of(patch(12, "<I", 4, seal=False)) == "DSM_E_CRC"
-    assert code_of(patch(12, "<I", 4)) == "DSM_E_FORMAT"
+    assert code_of(patch(12, "<I", 8, seal=False)) == "DSM_E_CRC"
+    assert code_of(patch(12, "<I", 8)) == "DSM_E_FORMAT"
+    assert code_of(patch(40, "<I", 0)) == "DSM_E_FORMAT"  # ρ_full of the phase clock (version 2)
     assert code_of(patch(28, "<I", 0)) == "DSM_E_FORMAT"
     assert code_of(patch(32, "<I", 1001)) == "DSM_E_FORMAT"
     assert code_of(patch(50, "B", 1)) == "DSM_E_FORMAT"

@@ -104,8 +104,9 @@ def test_header_rules(blobs) -> None:
     rt, real, bs = blobs
     b = bs[0]
     _check(rt, b"XSMB" + b.data[4:], real, "DSM_E_MAGIC")
-    _check(rt, b.with_u32(4, 2, crc=False), real, "DSM_E_VERSION")
-    _check(rt, b.with_u32(4, 2), real, "DSM_E_VERSION")
+    _check(rt, b.with_u32(4, 3, crc=False), real, "DSM_E_VERSION")
+    _check(rt, b.with_u32(4, 3), real, "DSM_E_VERSION")
+    _check(rt, b.with_u32(4, 0), real, "DSM_E_VERSION")
     other = "f32" if real == "f64" else "f64"
     assert rt.load_status(b.with_u32(8, 12 - b.rsize)) == S["DSM_E_REAL"]
     assert _py_status(b.data, other) == S["DSM_E_REAL"]
@@ -113,7 +114,7 @@ def test_header_rules(blobs) -> None:
         _check(rt, b.with_u32(off, value), real, "DSM_E_DIMENSION")
     _check(rt, b.with_u32(36, len(b.data) + 8, crc=False), real, "DSM_E_SIZE")
     _check(rt, b.with_u32(36, len(b.data) - 8, crc=False), real, "DSM_E_SIZE")
-    for off, value in ((12, 4), (12, 0x80000000), (28, 0), (32, 1001)):
+    for off, value in ((12, 8), (12, 0x80000000), (28, 0), (32, 1001), (40, 0), (40, 1_000_001)):
         _check(rt, b.with_u32(off, value), real, "DSM_E_FORMAT")
     reserved = bytearray(b.data)
     reserved[47] = 1

@@ -113,3 +113,74 @@ def test_reset_restarts_the_phase(model_seed1d: dsmod.Model) -> None:
     assert c.phase == 0.0
     c.step(th)
     assert c.last is not None and c.last.dphase == 1.0 and c.phase == 1.0
+
+
+# ---- the C runtime: parity with the reference, the v1 blob ------------------------------------------
+@pytest.mark.parametrize("real", ["f64", "f32"])
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("hold", [None, (69, 60), [(30, 10), (120, 40)]])
+def test_c_phase_clock_matches_the_reference(model_hoap2: dsmod.Model, real: str, mode: str, hold) -> None:
+    from dsmod.cruntime import reproduce_c
+    from firmware_util import F32_REL, runtime
+
+    runtime(real)
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    kw = dict(goal_x=gx, modulation=mode, clock="phase", hold=hold, n_ticks=3 * model_hoap2.n_steps)
+    ref = reproduce(model_hoap2, **kw)
+    got = reproduce_c(model_hoap2, real=real, **kw)
+    assert got.clock == "phase"
+    span = float(np.max(np.ptp(ref.theta, axis=0)))
+    err = float(np.max(np.abs(got.theta - ref.theta)))
+    if hold is not None:
+        assert np.min(np.diff(ref.phase)) == 0.0  # the scenario does stop the phase
+    if real == "f64":
+        assert err <= 1e-9, err
+        assert float(np.max(np.abs(got.phase - ref.phase))) <= 1e-9
+        assert float(np.max(np.abs(got.gamma - ref.gamma))) <= 1e-9
+    else:
+        assert err <= F32_REL * span, (err, span)
+        assert float(np.max(np.abs(got.phase - ref.phase))) <= 1e-3 * model_hoap2.n_steps
+    if hold is None:  # the C phase run is the C time-anchored run to the bit
+        tim = reproduce_c(model_hoap2, real=real, **{**kw, "clock": "time"})
+        np.testing.assert_array_equal(tim.theta, got.theta)
+        np.testing.assert_array_equal(got.phase, np.arange(got.n_ticks, dtype=float))
+
+
+def test_a_version_1_blob_loads_and_means_the_time_clock(model_hoap2: dsmod.Model) -> None:
+    from dsmod.core.export import RHO_FULL_SCALE, parse_blob, to_blob
+    from dsmod.cruntime import CController
+    from firmware_util import runtime
+
+    runtime("f64")
+    v1 = to_blob(model_hoap2, version=1)
+    v2 = to_blob(model_hoap2, clock="phase", rho_full=0.7)
+    assert v1[4] == 1 and v2[4] == 2 and len(v1) == len(v2)
+    b1, b2 = parse_blob(v1), parse_blob(v2)
+    assert (b1.clock, b2.clock) == ("time", "phase") and b2.rho_full == 0.7
+    assert b1.rho_full == DEFAULT_RHO_FULL
+    c1, c2 = CController(v1), CController(v2)
+    assert (c1.clock, c2.clock) == ("time", "phase")
+    assert float(c2.ptr.cfg.rho_full) == 0.7 and float(c1.ptr.cfg.rho_full) == DEFAULT_RHO_FULL
+    # the header mirrors: the C default and scale are the Python ones
+    assert int(c1.cmodel.ptr.rho_full * RHO_FULL_SCALE + 0.5) == round(DEFAULT_RHO_FULL * RHO_FULL_SCALE)
+    with pytest.raises(ValueError, match="version-1"):
+        to_blob(model_hoap2, version=1, clock="phase")
+    # a v1 blob with a bit-2 flag, or a v2 blob with ρ_full 0, is refused by both loaders
+    import struct
+    import zlib
+
+    from dsmod.core.export import BlobError
+    from dsmod.cruntime import CModel
+
+    def patched(blob: bytes, off: int, value: int) -> bytes:
+        body = bytearray(blob[:-4])
+        struct.pack_into("<I", body, off, value)
+        return bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)))
+
+    for bad in (patched(v1, 12, 0x4), patched(v2, 40, 0), patched(v2, 40, RHO_FULL_SCALE + 1),
+                patched(v1, 40, 800000), patched(v2, 4, 3)):
+        with pytest.raises(BlobError) as exc:
+            parse_blob(bad)
+        with pytest.raises(ValueError) as cexc:
+            CModel(runtime("f64"), bad)
+        assert exc.value.code in str(cexc.value), (exc.value.code, str(cexc.value))

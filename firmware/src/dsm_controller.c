@@ -41,7 +41,9 @@ static int cfg_valid(const dsm_controller_config *cfg)
 {
     return DSM_ISFINITE(cfg->alpha) && DSM_ISFINITE(cfg->beta) && DSM_ISFINITE(cfg->gamma0) && cfg->alpha > 0 &&
            cfg->beta > 0 && cfg->gamma0 >= 0 &&
-           (cfg->modulation == DSM_MODULATION_VELOCITY || cfg->modulation == DSM_MODULATION_ACCELERATION);
+           (cfg->modulation == DSM_MODULATION_VELOCITY || cfg->modulation == DSM_MODULATION_ACCELERATION) &&
+           (cfg->clock == DSM_CLOCK_TIME || cfg->clock == DSM_CLOCK_PHASE) && DSM_ISFINITE(cfg->rho_full) &&
+           cfg->rho_full > 0 && cfg->rho_full <= 1;
 }
 
 dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg)
@@ -56,6 +58,8 @@ dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_
     cfg->beta = model->beta;
     cfg->gamma0 = model->gamma0;
     cfg->modulation = model->modulation;
+    cfg->clock = model->clock;
+    cfg->rho_full = model->rho_full;
     return DSM_OK;
 }
 
@@ -100,6 +104,8 @@ dsm_status dsm_controller_reset(dsm_controller *c)
     const dsm_model *md = c->model;
     const int32_t d = md->d, n = md->n, m = md->m, K = md->K;
     c->k = 0;
+    c->phase = 0;
+    c->dphase = 0;
     c->gamma = 0;
     c->tau = 0;
     copy_r(c->s1_xi, md->start, d);
@@ -109,6 +115,8 @@ dsm_status dsm_controller_reset(dsm_controller *c)
     zero_r(c->path_v_prev, d);
     (void)dsm_clamp_joints(md, md->start + m, c->last_cmd);
     copy_r(c->theta_cmd, c->last_cmd, n);
+    zero_r(c->prev_theta, n);
+    zero_r(c->prev_step, n);
     zero_r(c->dtheta, n);
     zero_r(c->dtheta_raw, n);
     zero_r(c->h, K);
@@ -313,6 +321,23 @@ dsm_status dsm_state_check(const dsm_model *model, const dsm_real *theta, const 
     return DSM_OK;
 }
 
+/* Δs of tick k > 0 with the phase clock: ρ = ⟨a, c⟩ / ⟨c, c⟩, a = θ*_k − prev_theta the step made, c =
+ * prev_step the step commanded; clamp(ρ / ρ_full, 0, 1), or 1 when ‖c‖ <= DSM_PHASE_MIN_STEP. */
+static dsm_real phase_rate(const dsm_controller *c, const dsm_real *theta, int32_t n)
+{
+    dsm_real ac = 0, cc = 0;
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real ci = c->prev_step[i];
+        ac += (theta[i] - c->prev_theta[i]) * ci;
+        cc += ci * ci;
+    }
+    if (!(cc > DSM_PHASE_MIN_STEP * DSM_PHASE_MIN_STEP)) {
+        return 1;
+    }
+    const dsm_real r = (ac / cc) / c->cfg.rho_full;
+    return r > 0 ? (r < 1 ? r : DSM_R(1.0)) : DSM_R(0.0);
+}
+
 static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cmd, dsm_real *dtheta)
 {
     const int32_t n = c->model->n;
@@ -330,13 +355,14 @@ static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cm
 }
 
 /* The end of a tick, after Eq. 21: the next unmodulated states (s1 in velocity mode, the path ξ^o, ξ̇^o_prev
- * in acceleration mode for k < T), then every new state, v^s2 (v2n) and the Eq. 21 solution checked finite;
+ * in acceleration mode for s < T; advanced by Δs = c->dphase), then every new state, v^s2 (v2n) and the
+ * Eq. 21 solution checked finite;
  * only then is anything committed. Out of line so that its buffers do not add to the FK / Eq. 21 frames. */
 static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *v2n)
 {
     const dsm_model *md = c->model;
     const int32_t d = md->d, n = md->n;
-    const dsm_real a = c->alpha, b = c->beta;
+    const dsm_real ds = c->dphase, a = ds * c->alpha, b = c->beta;
     dsm_real nx[DSM_MAX_OUT], nv[DSM_MAX_OUT];
     dsm_real acc = dsm_nonfinite_acc(0, v2n, d);
     acc = dsm_nonfinite_acc(acc, c->dtheta_raw, n);
@@ -348,17 +374,17 @@ static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *
         for (int32_t i = 0; i < d; ++i) {
             const dsm_real v = sv[i];
             const dsm_real v1 = v + a * (-v + b * (g1[i] - sx[i]));
-            const dsm_real x1 = sx[i] + v1;
+            const dsm_real x1 = sx[i] + ds * v1;
             nv[i] = v1;
             nx[i] = x1;
             acc += (v1 - v1) + (x1 - x1);
         }
-    } else if (c->k < md->T) {
+    } else if (c->phase < (dsm_real)md->T) {
         const dsm_real *xo = c->xi_dot_o;
         sx = c->path_xi;
         sv = c->path_v_prev;
         for (int32_t i = 0; i < d; ++i) {
-            const dsm_real x1 = sx[i] + xo[i];
+            const dsm_real x1 = sx[i] + ds * xo[i];
             nx[i] = x1;
             nv[i] = xo[i];
             acc += x1 - x1;
@@ -397,8 +423,14 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     if (!(dsm_nonfinite_acc(0, theta_measured, n) == 0)) {
         return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
     }
-    /* 1. GMR at τ = min(k, T) */
-    c->tau = (dsm_real)(k < T ? k : T);
+    /* the clock: Δs of this tick, τ = min(s, T) (s = k with the time clock) */
+    const dsm_real ds =
+        (c->cfg.clock == DSM_CLOCK_PHASE && k > 0) ? phase_rate(c, theta_measured, n) : DSM_R(1.0);
+    const dsm_real s = c->phase, Tr = (dsm_real)T;
+    const dsm_real as = ds * a;
+    c->dphase = ds;
+    /* 1. GMR at τ */
+    c->tau = s < Tr ? s : Tr;
     dsm_status st = dsm_gmr(md, c->tau, md->variance, c->h, c->xi_dot_o, c->var);
     if (st == DSM_OK) {
         st = dsm_gmr_weights(md, c->var, c->w);
@@ -415,7 +447,8 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     const dsm_real *xo = c->xi_dot_o, *g2 = c->g2, *xm = c->xi_meas, *v2 = c->s2_v;
     dsm_real *e = c->e, *xdd = c->xi_dot_d;
     if (c->cfg.modulation == DSM_MODULATION_VELOCITY) {
-        const dsm_real gam = dsm_gamma(c->cfg.gamma0, k, T);
+        const dsm_real r = s < Tr ? (Tr - s) / Tr : DSM_R(0.0);
+        const dsm_real gam = c->cfg.gamma0 * (r * r);
         const dsm_real *v1 = c->s1_v;
         c->gamma = gam;
         for (int32_t i = 0; i < d; ++i) {
@@ -430,7 +463,7 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
         const dsm_real *pv = c->path_v_prev, *px = c->path_xi, *g1 = c->g1;
         c->gamma = 0;
         for (int32_t i = 0; i < d; ++i) {
-            const dsm_real ei = k < T ? (xo[i] - pv[i]) - a * (-pv[i] + b * (g1[i] - px[i])) : DSM_R(0.0);
+            const dsm_real ei = s < Tr ? (xo[i] - pv[i]) - as * (-pv[i] + b * (g1[i] - px[i])) : DSM_R(0.0);
             const dsm_real v = v2[i];
             const dsm_real vn = (v + a * (-v + b * (g2[i] - xm[i]))) + ei;
             e[i] = ei;
@@ -452,6 +485,8 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
         c->dtheta[i] = cmd - theta_measured[i]; /* the step actually commanded (0 into a limit) */
         c->theta_cmd[i] = cmd;
         c->last_cmd[i] = cmd;
+        c->prev_theta[i] = theta_measured[i];
+        c->prev_step[i] = cmd - theta_measured[i];
     }
     if (theta_cmd != NULL) {
         copy_r(theta_cmd, c->theta_cmd, n);
@@ -460,6 +495,7 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
         copy_r(dtheta, c->dtheta, n);
     }
     c->k = k < INT32_MAX ? k + 1 : k;
+    c->phase = s + ds;
     c->last_status = DSM_OK;
     return DSM_OK;
 }

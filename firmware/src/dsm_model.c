@@ -144,7 +144,8 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
     if (memcmp(blob, DSM_BLOB_MAGIC, 4) != 0) {
         return DSM_E_MAGIC;
     }
-    if (rd_u32(blob + 4) != DSM_BLOB_VERSION) {
+    const uint32_t version = rd_u32(blob + 4);
+    if (version < DSM_BLOB_MIN_VERSION || version > DSM_BLOB_VERSION) {
         return DSM_E_VERSION;
     }
     if (rd_u32(blob + 8) != (uint32_t)sizeof(dsm_real)) {
@@ -171,11 +172,14 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
         return DSM_E_CRC;
     }
     /* header fields whose rule is DSM_E_FORMAT */
-    if ((flags & ~(DSM_FLAG_ACCELERATION | DSM_FLAG_MOMENT)) != 0u || uT < 1u || uT > DSM_BLOB_MAX_T ||
-        uik > DSM_BLOB_MAX_IK_ITERS) {
+    const int v2 = version >= 2u;
+    const uint32_t known = DSM_FLAG_ACCELERATION | DSM_FLAG_MOMENT | (v2 ? DSM_FLAG_PHASE : 0u);
+    const uint32_t rho_ppm = v2 ? rd_u32(blob + 40) : DSM_BLOB_DEFAULT_RHO_FULL;
+    if ((flags & ~known) != 0u || uT < 1u || uT > DSM_BLOB_MAX_T || uik > DSM_BLOB_MAX_IK_ITERS ||
+        rho_ppm < 1u || rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
         return DSM_E_FORMAT;
     }
-    for (size_t i = 40; i < DSM_BLOB_HEADER_SIZE; ++i) {
+    for (size_t i = v2 ? 44u : 40u; i < DSM_BLOB_HEADER_SIZE; ++i) {
         if (blob[i] != 0u) {
             return DSM_E_FORMAT;
         }
@@ -303,6 +307,8 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
     model->ik_iters = (int32_t)uik;
     model->modulation = (flags & DSM_FLAG_ACCELERATION) != 0u ? 1 : 0;
     model->variance = (flags & DSM_FLAG_MOMENT) != 0u ? 1 : 0;
+    model->clock = (flags & DSM_FLAG_PHASE) != 0u ? 1 : 0;
+    model->rho_full = (dsm_real)rho_ppm / (dsm_real)DSM_BLOB_RHO_FULL_SCALE;
     for (int32_t e = 0; e < E; ++e) {
         for (int32_t i = 0; i < n; ++i) {
             model->eff_ancestor[e][i] = 0u;

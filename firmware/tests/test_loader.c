@@ -77,7 +77,19 @@ int main(void)
     }
     /* wrong magic, future version, wrong real size */
     reset_work(); work[0] = 'X'; CHECK_EQ_INT(load_copy(good_len), DSM_E_MAGIC);
-    reset_work(); set_u32(4, 2u); CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
+    reset_work(); set_u32(4, DSM_BLOB_VERSION + 1u); CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
+    reset_work(); set_u32(4, 0u); CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
+    /* the test blob is version 1: the time clock, the default ρ_full; as version 2 it needs ρ_full */
+    reset_work(); CHECK_EQ_INT(load_copy(good_len), DSM_OK);
+    CHECK_EQ_INT(model.clock, DSM_CLOCK_TIME);
+    CHECK(model.rho_full == (dsm_real)DSM_BLOB_DEFAULT_RHO_FULL / (dsm_real)DSM_BLOB_RHO_FULL_SCALE);
+    reset_work(); set_u32(4, 2u); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work(); set_u32(4, 2u); set_u32(40, 700000u); set_u32(12, DSM_FLAG_PHASE); test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_OK);
+    CHECK_EQ_INT(model.clock, DSM_CLOCK_PHASE);
+    CHECK(model.rho_full == DSM_R(0.7));
+    reset_work(); set_u32(4, 2u); set_u32(40, DSM_BLOB_RHO_FULL_SCALE + 1u); test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
     reset_work(); set_u32(8, sizeof(dsm_real) == 8 ? 4u : 8u); CHECK_EQ_INT(load_copy(good_len), DSM_E_REAL);
     /* dimensions over the maxima (or zero) */
     reset_work(); set_u32(16, DSM_MAX_COMPONENTS + 1); CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);

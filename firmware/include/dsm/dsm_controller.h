@@ -47,10 +47,22 @@ extern "C" {
 
 typedef enum dsm_modulation { DSM_MODULATION_VELOCITY = 0, DSM_MODULATION_ACCELERATION = 1 } dsm_modulation;
 
+/* The clock that indexes the modulation (docs/numerics.md §5, "The phase clock"): the tick k, or the phase
+ * s that advances by Δs = clamp(ρ / ρ_full, 0, 1) per tick, ρ the projection of the step the robot made
+ * on the step commanded by the previous tick. */
+typedef enum dsm_clock { DSM_CLOCK_TIME = 0, DSM_CLOCK_PHASE = 1 } dsm_clock;
+
+/* ‖θ̇*_out‖ of the previous tick (rad per tick) at or below which nothing was asked: Δs = 1. */
+#ifndef DSM_PHASE_MIN_STEP
+#define DSM_PHASE_MIN_STEP DSM_R(1e-6)
+#endif
+
 /* Unscaled gains (per tick for a movement of t_ref ticks: the controller uses gain · t_ref / T). */
 typedef struct dsm_controller_config {
     dsm_real alpha, beta, gamma0;
     int32_t modulation; /* dsm_modulation */
+    int32_t clock;      /* dsm_clock */
+    dsm_real rho_full;  /* ρ at which the phase runs at full rate, 0 < rho_full <= 1 */
 } dsm_controller_config;
 
 /* Caller-owned controller state. Every field is readable; write none of them. */
@@ -61,6 +73,8 @@ typedef struct dsm_controller {
     int32_t k;               /* tick counter (ticks done) */
     dsm_real alpha, beta;    /* scaled per-tick gains: cfg.alpha·t_ref/T, cfg.beta·t_ref/T */
     dsm_real gamma;          /* γ of the last tick (0 in acceleration mode) */
+    dsm_real phase;          /* s of the next tick (= k with the time clock) */
+    dsm_real dphase;         /* Δs of the last tick (also of a failed one; s advances only on success) */
     dsm_real g1[DSM_MAX_OUT]; /* ξ̄_T */
     dsm_real g2[DSM_MAX_OUT]; /* current goal [x; θ] */
     dsm_real s1_xi[DSM_MAX_OUT], s1_v[DSM_MAX_OUT]; /* unmodulated replay (velocity mode) */
@@ -68,11 +82,13 @@ typedef struct dsm_controller {
     dsm_real path_xi[DSM_MAX_OUT];      /* ξ^o (acceleration mode) */
     dsm_real path_v_prev[DSM_MAX_OUT];  /* ξ̇^o_prev (acceleration mode) */
     dsm_real last_cmd[DSM_MAX_JOINTS];  /* last valid θ_cmd (reset: clamp(θ̄_0)) */
+    dsm_real prev_theta[DSM_MAX_JOINTS]; /* θ* of the last successful tick (phase clock) */
+    dsm_real prev_step[DSM_MAX_JOINTS];  /* θ̇*_out of the last successful tick (phase clock) */
     dsm_real ik_residual;               /* of the last set_goal with an x goal, else 0 */
     int32_t last_status;                /* status of the last step */
     uint32_t error_count;               /* failed steps */
     /* intermediates of the last tick (also of a failed one, as far as it got) */
-    dsm_real tau;                       /* min(k, T) */
+    dsm_real tau;                       /* min(k, T), or min(s, T) with the phase clock */
     dsm_real h[DSM_MAX_COMPONENTS];     /* GMR responsibilities */
     dsm_real xi_dot_o[DSM_MAX_OUT];     /* GMR mean ξ̇^o */
     dsm_real var[DSM_MAX_OUT];          /* GMR variance */
@@ -88,14 +104,15 @@ typedef struct dsm_controller {
 
 #define DSM_CONTROLLER_INIT 0x4354524Cu /* "CTRL" */
 
-/* cfg from the blob: alpha, beta, gamma0 scalars and the modulation flag. */
+/* cfg from the blob: alpha, beta, gamma0 scalars, the modulation and clock flags and ρ_full. */
 dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg);
 
 /* Bind to a loaded model (kept by pointer: it must outlive the controller), check cfg (NULL = default;
- * alpha, beta > 0, gamma0 >= 0, all finite, modulation 0/1, else DSM_E_ARG), reset, goal g2 = g1. */
+ * alpha, beta > 0, gamma0 >= 0, all finite, modulation 0/1, clock 0/1, 0 < rho_full <= 1, else DSM_E_ARG),
+ * reset, goal g2 = g1. */
 dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg);
 
-/* k = 0, s1 = ξ̄_0, v1 = v2 = 0, ξ^o = ξ̄_0, ξ̇^o_prev = 0, last command = clamp(θ̄_0). The goal is kept. */
+/* k = 0, s = 0, s1 = ξ̄_0, v1 = v2 = 0, ξ^o = ξ̄_0, ξ̇^o_prev = 0, last command = clamp(θ̄_0). The goal is kept. */
 dsm_status dsm_controller_reset(dsm_controller *c);
 
 /* g1 = ξ̄_T always; g2: both given → as given; θ only → x = FK(θ); x only → θ = IK(x); none → g1.

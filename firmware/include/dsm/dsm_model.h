@@ -10,7 +10,8 @@ extern "C" {
 #endif
 
 #define DSM_BLOB_MAGIC "DSMB"
-#define DSM_BLOB_VERSION 1u
+#define DSM_BLOB_VERSION 2u     /* the version written by the exporter */
+#define DSM_BLOB_MIN_VERSION 1u /* the oldest version the loader reads (v1: time clock, no ρ_full) */
 #define DSM_BLOB_HEADER_SIZE 64u
 #define DSM_BLOB_MAX_IK_ITERS 1000u
 /* Bounds of a movement: T ticks of the movement, the tick in seconds. A blob (and a model file, in the host
@@ -21,6 +22,11 @@ extern "C" {
 #define DSM_BLOB_MAX_TICK 10.0
 #define DSM_FLAG_ACCELERATION 0x1u /* bit 0: modulation 0 velocity, 1 acceleration */
 #define DSM_FLAG_MOMENT 0x2u       /* bit 1: variance 0 paper, 1 moment */
+#define DSM_FLAG_PHASE 0x4u        /* bit 2 (version 2): clock 0 time-anchored, 1 phase */
+/* Header offset 40 (version 2): ρ_full of the phase clock in millionths, 1..DSM_BLOB_RHO_FULL_SCALE. A
+ * version-1 blob has none and gets the default. */
+#define DSM_BLOB_RHO_FULL_SCALE 1000000u
+#define DSM_BLOB_DEFAULT_RHO_FULL 800000u
 
 /* Rotation scratch slots of the forward kinematics: a joint's rotation is kept only while a later child
  * still needs it (slots assigned at load, dsm_model.rot_slot); at most floor(n/2) + 1 are live at once. */
@@ -53,8 +59,10 @@ typedef struct dsm_model {
     int32_t ik_iters;  /* damped Gauss-Newton steps of the goal IK */
     int32_t modulation; /* dsm_modulation of the blob flags */
     int32_t variance;   /* dsm_variance of the blob flags */
+    int32_t clock;      /* dsm_clock of the blob flags (version 1: time) */
     /* scalars, in blob order */
     dsm_real tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, limit_margin;
+    dsm_real rho_full; /* header field / DSM_BLOB_RHO_FULL_SCALE */
     /* kinematics (docs/numerics.md §4) */
     int32_t parent[DSM_MAX_JOINTS];
     int32_t eff_joint[DSM_MAX_EFFECTORS];
@@ -88,18 +96,18 @@ typedef struct dsm_model {
 
 #define DSM_MODEL_LOADED 0x4D4F444Cu /* "MODL" */
 
-/* Length in bytes of a version-1 blob of these dimensions for this build's real size (CRC included). */
+/* Length in bytes of a blob (version 1 or 2: the same layout) of these dimensions for this build's real size (CRC included). */
 size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
 
 /* Parse and check a parameter blob (docs/blob-format.md, every rule, in the order stated there):
  *   len < 64                         DSM_E_SIZE
  *   magic                            DSM_E_MAGIC
- *   version != 1                     DSM_E_VERSION
+ *   version not 1..DSM_BLOB_VERSION  DSM_E_VERSION
  *   real size != sizeof(dsm_real)    DSM_E_REAL
  *   K, n, E out of range             DSM_E_DIMENSION
  *   total length != computed or > len DSM_E_SIZE
  *   CRC-32                           DSM_E_CRC
- *   flags, T (1..DSM_BLOB_MAX_T), ik_iters, reserved
+ *   flags, T (1..DSM_BLOB_MAX_T), ik_iters, ρ_full (v2), reserved
  *                                    DSM_E_FORMAT   (header fields, checked after the CRC)
  *   parents, effector joints, pad    DSM_E_FORMAT
  *   any real non-finite              DSM_E_NONFINITE

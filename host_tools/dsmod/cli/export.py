@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
 from ..core.export import describe_blob, parse_blob, to_blob, write_header
 from ..core.model import Model
 
@@ -13,7 +14,8 @@ from ..core.model import Model
 def run(args: argparse.Namespace) -> int:
     model = Model.load(args.model)
     blob = to_blob(model, real=args.real, alpha=args.alpha, beta=args.beta, gamma0=args.gamma0,
-                   ik_iters=args.ik_iters, modulation=args.modulation, variance=args.variance)
+                   ik_iters=args.ik_iters, modulation=args.modulation, variance=args.variance,
+                   clock=args.clock, rho_full=args.rho_full)
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_bytes(blob)
     if args.header:
@@ -38,5 +40,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="override the model's modulation")
     p.add_argument("--variance", choices=("paper", "moment"), default=None,
                    help="override the model's variance")
+    p.add_argument("--clock", choices=CLOCKS, default="time",
+                   help="clock of the modulation: time (tick k) or phase (waits while the robot is held)")
+    p.add_argument("--rho-full", type=float, default=DEFAULT_RHO_FULL,
+                   help=f"phase clock: following ratio that counts as full rate (0..1, default {DEFAULT_RHO_FULL})")
     p.set_defaults(func=run)
     return p

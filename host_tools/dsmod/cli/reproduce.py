@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from ..core.controller import CLOCKS
 from ..core.limits import MAX_RUN_TICKS
 from ..core.model import Model
 from ..core.reproduce import reproduce
@@ -36,6 +37,17 @@ def _tick_prefix(text: str, what: str) -> tuple[int, str]:
 def _parse_perturb(text: str) -> tuple[int, list[float]]:
     k, rest = _tick_prefix(text, "--perturb")
     return k, _floats(rest, "--perturb")
+
+
+def _parse_hold(text: str) -> tuple[int, int]:
+    k, rest = _tick_prefix(text, "--hold")
+    try:
+        count = int(rest)
+    except ValueError:
+        raise ValueError(f"--hold: expected TICK:COUNT (ticks), got {text!r}") from None
+    if count < 0:
+        raise ValueError(f"--hold: the tick count must be >= 0, got {count}")
+    return k, count
 
 
 def _parse_switch(text: str) -> tuple[int, dict[str, list[float]]]:
@@ -76,6 +88,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--switch", action="append", metavar="TICK:x=..|theta=..", help="new goal at TICK (repeatable)"
     )
+    p.add_argument("--hold", action="append", metavar="TICK:COUNT",
+                   help="the plant stays where it is for COUNT ticks from TICK (an obstruction; repeatable)")
+    p.add_argument("--clock", choices=CLOCKS,
+                   help="clock of the modulation: time (default) or phase (waits while the plant is held)")
     p.add_argument("--engine", default="python", help="python (reference) or c (the C runtime via cffi)")
     p.add_argument("-o", "--output", required=True, help="trajectory CSV to write")
     p.add_argument("--plot", metavar="PNG", help="also write a plot")
@@ -99,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
         perturb=[_parse_perturb(s) for s in args.perturb or []] or None,
         goal_switch=[_parse_switch(s) for s in args.switch or []] or None,
         engine=args.engine,
+        clock=args.clock,
+        hold=[_parse_hold(s) for s in args.hold or []] or None,
     )
     traj.save(args.output)
     if args.plot:

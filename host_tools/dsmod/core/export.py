@@ -1,4 +1,5 @@
-"""The parameter blob of docs/blob-format.md (version 1): writer, checking parser, C header, description.
+"""The parameter blob of docs/blob-format.md (version 2, version 1 still read): writer, checking parser, C
+header, description.
 
 ``to_blob`` is deterministic (same model and options → same bytes, no timestamps) and checks its own output
 with ``parse_blob``. ``parse_blob`` applies every rule of blob-format.md in the same order as the C loader
@@ -28,12 +29,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .controller import (
+    CLOCKS,
     DEFAULT_ALPHA,
     DEFAULT_BETA,
+    DEFAULT_CLOCK,
     DEFAULT_GAMMA0,
     DEFAULT_IK_DAMPING,
     DEFAULT_IK_ITERS,
     DEFAULT_IK_MU,
+    DEFAULT_RHO_FULL,
     DEFAULT_T_REF,
 )
 from .gmr import gmr_tables
@@ -58,10 +62,13 @@ __all__ = [
 ]
 
 MAGIC = b"DSMB"
-VERSION = 1
+VERSION = 2  # written; the reader takes MIN_VERSION..VERSION
+MIN_VERSION = 1  # version 1: no clock flag, no ρ_full (the time clock)
 HEADER_SIZE = 64
 FLAG_ACCELERATION = 0x1
 FLAG_MOMENT = 0x2
+FLAG_PHASE = 0x4  # version 2: the phase clock
+RHO_FULL_SCALE = 1_000_000  # header offset 40 (version 2): ρ_full in millionths
 UNBOUNDED = 1e30  # limits and velocity limit of robotless (joint-only) models
 
 Real = Literal["f32", "f64"]
@@ -109,6 +116,7 @@ class Blob:
     ik_mu: float
     ik_damping: float
     limit_margin: float
+    rho_full: float  # ρ_full of the phase clock (version 1: the default)
     translations: NDArray[np.float64]  # (n, 3)
     axes: NDArray[np.float64]  # (n, 3) as stored (the loader normalises them)
     lower: NDArray[np.float64]
@@ -144,6 +152,10 @@ class Blob:
     @property
     def variance(self) -> str:
         return "moment" if self.flags & FLAG_MOMENT else "paper"
+
+    @property
+    def clock(self) -> str:
+        return "phase" if self.flags & FLAG_PHASE else "time"
 
 
 # ---- layout ------------------------------------------------------------------------------------------
@@ -186,11 +198,16 @@ def to_blob(
     modulation: str | None = None,
     variance: str | None = None,
     check: bool = True,
+    clock: str = DEFAULT_CLOCK,
+    rho_full: float = DEFAULT_RHO_FULL,
+    version: int = VERSION,
 ) -> bytes:
     """The blob of ``model`` (modulation / variance default to the model's). Raises ValueError (BlobError
     with the loader's code) if the model cannot be represented, e.g. K over DSM_MAX_COMPONENTS, or a value
     that turns to 0 or inf in float: the model is validated first (``Model.validate``), the blob is parsed
-    after. ``check=False`` writes the bytes whatever the model holds, unchecked (for tests of the loaders)."""
+    after. ``check=False`` writes the bytes whatever the model holds, unchecked (for tests of the loaders).
+    ``clock`` / ``rho_full`` select the clock of the modulation (ρ_full is stored to 1e-6); ``version=1``
+    writes the old format, which has neither (time clock only)."""
     rsize = _real_arg(real)
     if check:
         try:
@@ -203,6 +220,15 @@ def to_blob(
         raise ValueError(f"modulation must be one of {MODULATIONS}, got {modulation!r}")
     if variance not in ("paper", "moment"):
         raise ValueError(f"variance must be 'paper' or 'moment', got {variance!r}")
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+    if version not in (MIN_VERSION, VERSION):
+        raise ValueError(f"version must be {MIN_VERSION} or {VERSION}, got {version!r}")
+    if version < 2 and clock != "time":
+        raise ValueError("a version-1 blob has no clock field: only the time clock")
+    rho_ppm = round(float(rho_full) * RHO_FULL_SCALE) if np.isfinite(rho_full) else 0
+    if version >= 2 and not 1 <= rho_ppm <= RHO_FULL_SCALE:
+        raise ValueError(f"rho_full must be in (0, 1] (stored to 1e-6), got {rho_full!r}")
     k, n, m = model.n_components, model.n, model.m
     if m % 3:
         raise ValueError(f"task dimension m={m} is not 3 per end-effector")
@@ -230,10 +256,11 @@ def to_blob(
         margin = rob.limit_margin
     tab = model.tables if check else gmr_tables(model.priors, model.means, model.covs, check=False)
     flags = (FLAG_ACCELERATION if modulation == "acceleration" else 0) | (
-        FLAG_MOMENT if variance == "moment" else 0)
+        FLAG_MOMENT if variance == "moment" else 0) | (FLAG_PHASE if clock == "phase" else 0)
     length = blob_length(k, n, e, rsize)
-    header = struct.pack("<4s9I24x", MAGIC, VERSION, rsize, flags, k, n, e,
+    header = struct.pack("<4s9I", MAGIC, version, rsize, flags, k, n, e,
                          int(model.n_steps) & 0xFFFFFFFF, int(ik_iters), length)
+    header += struct.pack("<I20x", rho_ppm) if version >= 2 else bytes(24)
     ints = np.concatenate([parents, eff]).astype("<i4").tobytes()
     pad = b"\0" * (_real_offset(n, e) - HEADER_SIZE - len(ints))
     scalars = [model.tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin]
@@ -268,8 +295,8 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     if buf[:4] != MAGIC:
         raise BlobError("DSM_E_MAGIC", f"magic {buf[:4]!r}, expected {MAGIC!r}")
     version, rsize, flags, k, n, e, t_steps, ik_iters, total = struct.unpack_from("<9I", buf, 4)
-    if version != VERSION:
-        raise BlobError("DSM_E_VERSION", f"format version {version}, this reader knows {VERSION}")
+    if not MIN_VERSION <= version <= VERSION:
+        raise BlobError("DSM_E_VERSION", f"format version {version}, this reader knows {MIN_VERSION}..{VERSION}")
     want_size = None if real is None else _real_arg(real)
     if rsize not in (4, 8) or (want_size is not None and rsize != want_size):
         expected = "4 or 8" if want_size is None else str(want_size)
@@ -285,13 +312,17 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     computed = zlib.crc32(buf[: length - 4])
     if stored != computed:
         raise BlobError("DSM_E_CRC", f"CRC-32 mismatch (stored 0x{stored:08x}, computed 0x{computed:08x})")
-    if flags & ~(FLAG_ACCELERATION | FLAG_MOMENT):
+    v2 = version >= 2
+    if flags & ~(FLAG_ACCELERATION | FLAG_MOMENT | (FLAG_PHASE if v2 else 0)):
         raise BlobError("DSM_E_FORMAT", f"unknown flag bits 0x{flags:08x}")
     if not 1 <= t_steps <= MAX_T:
         raise BlobError("DSM_E_FORMAT", f"T={t_steps} ticks (must be 1..{MAX_T})")
     if ik_iters > MAX_IK_ITERS:
         raise BlobError("DSM_E_FORMAT", f"ik_iters={ik_iters} over {MAX_IK_ITERS}")
-    if any(buf[40:HEADER_SIZE]):
+    rho_ppm = struct.unpack_from("<I", buf, 40)[0] if v2 else round(DEFAULT_RHO_FULL * RHO_FULL_SCALE)
+    if not 1 <= rho_ppm <= RHO_FULL_SCALE:
+        raise BlobError("DSM_E_FORMAT", f"rho_full {rho_ppm} millionths (must be 1..{RHO_FULL_SCALE})")
+    if any(buf[44 if v2 else 40 : HEADER_SIZE]):
         raise BlobError("DSM_E_FORMAT", "reserved header bytes are not zero")
     ints = np.frombuffer(buf, dtype="<i4", count=n + e, offset=HEADER_SIZE).astype(np.int64)
     parents, eff = ints[:n], ints[n:]
@@ -367,7 +398,7 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         version=version, real_size=rsize, flags=flags, K=k, n=n, E=e, T=t_steps, ik_iters=ik_iters,
         length=length, crc=stored, parents=parents.copy(), effector_joints=eff.copy(),
         tick=tick, alpha=alpha, beta=beta, t_ref=t_ref, gamma0=gamma0, ik_mu=ik_mu, ik_damping=ik_damping,
-        limit_margin=margin,
+        limit_margin=margin, rho_full=rho_ppm / RHO_FULL_SCALE,
         translations=f64("translations", (n, 3)), axes=f64("axes", (n, 3)), lower=f64("lower", (n,)),
         upper=f64("upper", (n,)), vmax=f64("vmax", (n,)), tips=f64("tips", (e, 3)),
         start=f64("start", (d,)), end=f64("end", (d,)), var_floor=f64("var_floor", (d,)),
@@ -482,7 +513,8 @@ def describe_blob(blob: Blob) -> str:
         f"CRC-32 0x{blob.crc:08x}",
         f"  K={blob.K} components, n={blob.n} joints, E={blob.E} ({kind}, m={blob.m}), T={blob.T} ticks of "
         f"{blob.tick * 1e3:g} ms",
-        f"  modulation: {blob.modulation}; variance: {blob.variance}",
+        f"  modulation: {blob.modulation}; variance: {blob.variance}; clock: {blob.clock}"
+        + (f" (rho_full={blob.rho_full:g})" if blob.clock == "phase" else ""),
         f"  gains: alpha={blob.alpha:g}, beta={blob.beta:g} at t_ref={blob.t_ref:g}, gamma0={blob.gamma0:g}; "
         f"IK: {blob.ik_iters} iterations, mu={blob.ik_mu:g}, damping={blob.ik_damping:g}",
         "  joints: unbounded (no robot)" if unbounded else

@@ -70,9 +70,10 @@ typedef enum dsm_status {{
 typedef struct dsm_model {{
     uint32_t loaded; uint32_t flags;
     int32_t K; int32_t n; int32_t E; int32_t m; int32_t d; int32_t T; int32_t ik_iters;
-    int32_t modulation; int32_t variance;
+    int32_t modulation; int32_t variance; int32_t clock;
     dsm_real tick; dsm_real alpha; dsm_real beta; dsm_real t_ref; dsm_real gamma0; dsm_real ik_mu;
     dsm_real ik_damping; dsm_real limit_margin;
+    dsm_real rho_full;
     int32_t parent[{J}];
     int32_t eff_joint[{E}];
     uint8_t eff_ancestor[{E}][{J}];
@@ -99,8 +100,8 @@ typedef struct dsm_model {{
     uint8_t eff_mask[{J}];
 }} dsm_model;
 
-typedef struct dsm_controller_config {{ dsm_real alpha; dsm_real beta; dsm_real gamma0; int32_t modulation; }}
-    dsm_controller_config;
+typedef struct dsm_controller_config {{ dsm_real alpha; dsm_real beta; dsm_real gamma0; int32_t modulation;
+    int32_t clock; dsm_real rho_full; }} dsm_controller_config;
 
 typedef struct dsm_controller {{
     const dsm_model *model;
@@ -109,12 +110,14 @@ typedef struct dsm_controller {{
     int32_t k;
     dsm_real alpha; dsm_real beta;
     dsm_real gamma;
+    dsm_real phase; dsm_real dphase;
     dsm_real g1[{D}]; dsm_real g2[{D}];
     dsm_real s1_xi[{D}]; dsm_real s1_v[{D}];
     dsm_real s2_v[{D}];
     dsm_real path_xi[{D}];
     dsm_real path_v_prev[{D}];
     dsm_real last_cmd[{J}];
+    dsm_real prev_theta[{J}]; dsm_real prev_step[{J}];
     dsm_real ik_residual;
     int32_t last_status;
     uint32_t error_count;
@@ -436,7 +439,8 @@ class CModel:
 class CController:
     """The firmware controller (dsm_controller) with the interface of :class:`dsmod.Controller`.
 
-    ``source`` is blob bytes or a :class:`CModel`. alpha/beta/gamma0/modulation None → the blob's.
+    ``source`` is blob bytes or a :class:`CModel`. alpha/beta/gamma0/modulation/clock/rho_full None → the
+    blob's.
     ``set_goal`` raises :class:`ControllerError` on a bad goal; an out-of-workspace goal (DSM_E_WORKSPACE)
     is applied and only reported in ``goal_status`` / ``ik_residual``, as the Python reference does by
     default. ``step`` raises on failure unless ``hold_on_error=True``.
@@ -444,7 +448,8 @@ class CController:
 
     def __init__(self, source: bytes | CModel, real: str = "f64", alpha: float | None = None,
                  beta: float | None = None, gamma0: float | None = None, modulation: str | int | None = None,
-                 runtime: CRuntime | None = None, build_dir: str | Path | None = None) -> None:
+                 runtime: CRuntime | None = None, build_dir: str | Path | None = None,
+                 clock: str | None = None, rho_full: float | None = None) -> None:
         if isinstance(source, CModel):
             self.cmodel = source
             rt = source.rt
@@ -466,10 +471,15 @@ class CController:
                 cfg.modulation = {"velocity": 0, "acceleration": 1}.get(modulation, modulation)
             else:
                 cfg.modulation = modulation
+        if clock is not None:
+            cfg.clock = {"time": 0, "phase": 1}.get(clock, -1)
+        if rho_full is not None:
+            cfg.rho_full = rho_full
         self.ptr = ffi.new("dsm_controller *")
         rt._check(lib.dsm_controller_init(self.ptr, self.cmodel.ptr, cfg), "dsm_controller_init")
         self.m, self.n, self.d, self.T = self.cmodel.m, self.cmodel.n, self.cmodel.d, self.cmodel.T
         self.modulation = "acceleration" if int(self.ptr.cfg.modulation) == 1 else "velocity"
+        self.clock = "phase" if int(self.ptr.cfg.clock) == 1 else "time"
         self.goal_status = 0
         self.last: TickRecord | None = None
 
@@ -481,6 +491,11 @@ class CController:
     @property
     def k(self) -> int:
         return int(self.ptr.k)
+
+    @property
+    def phase(self) -> float:
+        """Phase s of the next tick (= k with the time clock)."""
+        return float(self.ptr.phase)
 
     @property
     def g1(self) -> NDArray[np.float64]:
@@ -563,18 +578,18 @@ class CController:
         tp, _ta = rt._in(th, self.n)
         cp, ca = rt._out(self.n)
         dp, da = rt._out(self.n)
-        k = self.k
+        k, s = self.k, float(self.ptr.phase)
         st = int(rt.lib.dsm_controller_step(self.ptr, tp, cp, dp))
         cmd, dth = ca[: self.n].astype(float), da[: self.n].astype(float)
         if st != 0:
-            self.last = TickRecord.failed(k, self.T, self.m, self.n, cmd, st, rt.status_name(st))
+            self.last = TickRecord.failed(k, self.T, self.m, self.n, cmd, st, rt.status_name(st), s)
             if not hold_on_error:
                 raise ControllerError(f"tick {k}: {rt.status_name(st)}", st)
             return cmd, dth
-        self.last = self._record(k, th)
+        self.last = self._record(k, th, s)
         return cmd, dth
 
-    def _record(self, k: int, th: NDArray[np.float64]) -> TickRecord:
+    def _record(self, k: int, th: NDArray[np.float64], s: float) -> TickRecord:
         p, m, n, d = self.ptr, self.m, self.n, self.d
         w = self._vec(p.w, d)
         return TickRecord(
@@ -597,22 +612,25 @@ class CController:
             dtheta_raw=self._vec(p.dtheta_raw, n),
             dtheta=self._vec(p.dtheta, n),
             theta_cmd=self._vec(p.theta_cmd, n),
+            phase=s,
+            dphase=float(p.dphase),
         )
 
 
 # ---- reproduce hook ----------------------------------------------------------------------------------
-def _model_blob(model: Model, robot: Robot | None, real: Real, gamma0: float, modulation: str | None) -> bytes:
+def _model_blob(model: Model, robot: Robot | None, real: Real, gamma0: float, modulation: str | None,
+                clock: str = "time") -> bytes:
     """The blob the C engine runs: the reference controller's defaults (those of ``to_blob``) for
     everything the factory call does not give, so that engine="c" and engine="python" run the same numbers."""
     if robot is not None and robot is not model.robot:
         model = dataclasses.replace(model, robot=robot)
-    return to_blob(model, real=real, gamma0=gamma0, modulation=modulation)
+    return to_blob(model, real=real, gamma0=gamma0, modulation=modulation, clock=clock)
 
 
 def _factory(real: Real) -> ControllerFactory:
     def factory(model: Model, robot: Robot | None = None, gamma0: float = 2.0,
-                modulation: str | None = None) -> CController:
-        blob = _model_blob(model, robot, real, gamma0, modulation)
+                modulation: str | None = None, clock: str = "time") -> CController:
+        blob = _model_blob(model, robot, real, gamma0, modulation, clock)
         return CController(blob, real=real)
 
     factory.__name__ = f"c_engine_{real}"
