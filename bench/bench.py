@@ -287,6 +287,10 @@ def section_tick(work: Path, smoke: bool) -> dict[str, Any]:
         res[f"c_{real}_time"] = tick_time(exe, blobs[real], 3 if smoke else 300)
         log(f"tick: C {real} callgrind")
         res[f"c_{real}_instr"] = callgrind_per_tick(exe, blobs[real], 1 if smoke else 2)
+        log(f"tick: C {real} callgrind, phase clock")
+        phase_blob = work / f"hoap2_K8_{real}_phase.bin"
+        dsmod_cli("export", model, "-o", phase_blob, "--real", real, "--clock", "phase")
+        res[f"c_{real}_phase_instr"] = callgrind_per_tick(exe, phase_blob, 1 if smoke else 2)
     log("tick: Python reference")
     res["python"] = python_tick(model, 1 if smoke else 10)
     log("tick: gmr package")
@@ -324,6 +328,14 @@ def render_tick(r: dict[str, Any]) -> list[str]:
         w = f"{whole:,.0f}" if whole is not None else "–"
         s = f"{step:,.0f}" if step is not None else "–"
         out.append(f"| {name} | {ns:,.0f} | {ns / c64:,.2f} | {w} | {s} |")
+    for real, name in (("f64", "double"), ("f32", "float")):
+        ph, ta = r.get(f"c_{real}_phase_instr"), r[f"c_{real}_instr"]
+        if ph is not None:
+            out.append(
+                f"- Phase clock (`dsmod export --clock phase`), C {name}: {ph['step']:,.0f} vs {ta['step']:,.0f} "
+                f"instr / dsm_controller_step of the time-anchored tick, {100 * (ph['step'] / ta['step'] - 1):+.1f} % "
+                "(target ≤ +5 %; same loop, the ideal plant: Δs = 1 every tick, the projection is computed every "
+                "tick)")
     out += [
         "",
         f"- C timing: median over {f64t['reps']} movements of the mean ns per tick (no clock read inside a "
