@@ -43,7 +43,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +65,7 @@ __all__ = [
     "feasible_pair",
     "parse_grid",
     "render_markdown",
+    "result_from_json",
     "run_bucket_experiment",
     "start_postures",
     "write_markdown",
@@ -216,6 +217,8 @@ class RunOutcome:
         """Why a run failed ('' for a success): contact first, then what the grasp test missed."""
         if self.success:
             return ""
+        if self.outcome.startswith("error"):
+            return "loop error"
         if self.contact_ticks > 0:
             return "contact"
         if not self.at_handle:
@@ -378,6 +381,21 @@ def run_bucket_experiment(
         return res
 
     def one(spec: RunSpec) -> RunOutcome:
+        """The run, tried again once when the loop fails; a second failure is recorded as an error."""
+        try:
+            return attempt(spec)
+        except (SimError, ValueError):
+            pass
+        try:
+            return attempt(spec)
+        except (SimError, ValueError) as exc:
+            region, _dist = region_of(np.asarray(spec.handle), box, near)
+            return RunOutcome(spec.handle, spec.start, spec.kind, spec.gamma0, spec.modulation, spec.clock,
+                              spec.perturb, region, feas[(spec.handle, spec.start)], False,
+                              f"error: {str(exc)[:300]}", 0, None, float("nan"), 0, 0.0, False, False, False, 0,
+                              0.0)
+
+    def attempt(spec: RunSpec) -> RunOutcome:
         region, _dist = region_of(np.asarray(spec.handle), box, near)
         base: dict[str, Any] = {"handle": spec.handle, "start": spec.start, "kind": spec.kind, "gamma0": spec.gamma0,
                 "modulation": spec.modulation, "clock": spec.clock, "perturb": spec.perturb, "region": region,
@@ -410,8 +428,8 @@ def run_bucket_experiment(
             else:
                 res = loop_run(spec, spec.gamma0)
         except SimError as exc:
-            raise ValueError(f"run (handle {spec.handle}, start {spec.start}, {spec.kind} {spec.modulation} "
-                             f"γ0 {spec.gamma0:g} clock {spec.clock} {spec.perturb}): {exc}") from None
+            raise SimError(f"run (handle {spec.handle}, start {spec.start}, {spec.kind} {spec.modulation} "
+                           f"γ0 {spec.gamma0:g} clock {spec.clock} {spec.perturb}): {exc}") from None
         return RunOutcome(**base, success=bool(res.success), outcome=str(res.outcome), ticks=int(res.ticks),
                           grasp_tick=res.grasp_tick, final_error=float(res.final_error),
                           contact_ticks=int(res.contact_ticks), max_penetration=float(res.max_penetration),
@@ -426,7 +444,12 @@ def run_bucket_experiment(
             futs = {pool.submit(one, s): s for s in unique}
             for fut in as_completed(futs):
                 spec = futs[fut]
-                o = fut.result()
+                try:
+                    o = fut.result()
+                except BaseException:
+                    for f in futs:  # nothing more is started: the error ends the experiment now
+                        f.cancel()
+                    raise
                 with lock:
                     done[spec] = o
                     k = len(done)
@@ -507,6 +530,60 @@ def summary(result: dict[str, Any]) -> dict[str, float]:
     if "peer" in runs:
         out["dmp"] = _frac(_feasible_new(runs["peer"]))
     return out
+
+
+def result_from_json(data: dict[str, Any]) -> dict[str, Any]:
+    """The result of :func:`run_bucket_experiment` back from its JSON (``--json``), to render it again."""
+    names = {f.name for f in fields(RunOutcome)}
+
+    def outcome(r: dict[str, Any]) -> RunOutcome:
+        kw: dict[str, Any] = {k: (tuple(v) if k == "handle" else v) for k, v in r.items() if k in names}
+        return RunOutcome(**kw)
+
+    runs = {part: [outcome(r) for r in rs] for part, rs in data["runs"].items()}
+    return {"runs": runs, "meta": data["meta"]}
+
+
+TARGET_BEST = 0.90
+TARGET_TUNED = 0.80
+TARGET_KEPT = 0.90
+
+
+def _targets(result: dict[str, Any]) -> list[str]:
+    """The issue's targets, each with the measured number and met / missed by how much."""
+    runs, meta = result["runs"], result["meta"]
+    summ = summary(result)
+    L = ["", "### Targets (fractions of feasible new-start pairs)", "", "| target | measured | |", "|---|---|---|"]
+
+    def mark(v: float, t: float) -> str:
+        if not np.isfinite(v):
+            return "not measured"
+        return "**met**" if v >= t - 1e-12 else f"**missed** by {100 * (t - v):.0f} points"
+
+    dsm = {k: v for k, v in summ.items() if k != "dmp" and not k.startswith("unmodulated")}
+    if dsm:
+        best = max(dsm, key=lambda k: dsm[k])
+        L.append(f"| best mode dsmod ships ≥ {100 * TARGET_BEST:.0f} % | {best}: {100 * dsm[best]:.0f} % | "
+                 f"{mark(dsm[best], TARGET_BEST)} |")
+    tuned = {k: v for k, v in summ.items() if k.startswith("velocity+tuned")}
+    for k, v in tuned.items():
+        L.append(f"| velocity + γ0 tuned by trial ≥ {100 * TARGET_TUNED:.0f} % | {k}: {100 * v:.0f} % | "
+                 f"{mark(v, TARGET_TUNED)} |")
+    if not tuned:
+        L.append(f"| velocity + γ0 tuned by trial ≥ {100 * TARGET_TUNED:.0f} % | – | not measured |")
+    ob = runs.get("obstruction", [])
+    if "phase" in meta["clocks"] and ob:
+        T = meta["T"]
+        for m in MODES:
+            sel = _feasible_new(_sel(ob, modulation=m, clock="phase"))
+            free = _frac([r for r in sel if not r.perturb])
+            for a in HOLD_AT:
+                p = f"{int(round(a * T))}:hold@0.6"
+                kept = _frac([r for r in sel if r.perturb == p]) / free if free > 0 else float("nan")
+                L.append(f"| phase clock, {m}, 0.6 s hold at {100 * a:.0f} % of T: keeps ≥ "
+                         f"{100 * TARGET_KEPT:.0f} % of its unobstructed rate | {100 * kept:.0f} % | "
+                         f"{mark(kept, TARGET_KEPT)} |")
+    return L
 
 
 def render_markdown(result: dict[str, Any], command: str = "dsmod experiment bucket") -> str:
@@ -616,6 +693,7 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
                 sel = _feasible_new(_sel(pu, modulation=m, clock=c))
                 L.append(f"| {m} | {c} | {_rate([r for r in sel if not r.perturb])} | "
                          f"{_rate([r for r in sel if r.perturb])} |")
+    L += _targets(result)
     # per position maps of the main rows (time clock)
     if rows:
         xs = sorted({r.handle[0] for r in rows})
@@ -650,6 +728,10 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
             counts = [sum(f == k for f in fails) for k in known] + [sum(f not in known for f in fails)]
             L.append(f"| {part} | {key} | " + " | ".join(str(v) for v in counts) + " |")
     misses = sum(r.deadline_misses for pr in runs.values() for r in pr)
+    errors = [r.outcome for pr in runs.values() for r in pr if r.outcome.startswith("error")]
+    if errors:
+        L += ["", f"Runs that failed twice in the loop (counted as failures above): {len(errors)} — "
+              + "; ".join(sorted(set(errors))[:3])]
     L += ["", f"Deadline misses over all runs: {misses} (lockstep). Success = the joint server's grasp flag "
           "(hand within 15 mm of the handle, arrived from above, orientation right, no contact since the "
           "reset), still up when the loop has come to rest. Contact = hand or forearm inside the bucket body "

@@ -59,11 +59,26 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     b.add_argument("--model", help="model file (.npz) instead of training")
     b.add_argument("-j", "--jobs", type=int, default=2, help="runs at a time (default 2, at most the cores)")
     b.add_argument("--json", dest="json_path", help="also write every run as JSON here")
+    b.add_argument("--from-json", help="render the tables of an earlier run's --json file again (no runs)")
     b.set_defaults(func=run)
     return p
 
 
+def _render(args: argparse.Namespace) -> int:
+    data = json.loads(Path(args.from_json).read_text())
+    result = experiment.result_from_json(data)
+    md = render_markdown(result, data["meta"].get("command", "dsmod experiment bucket"))
+    if args.output:
+        write_markdown(args.output, md)
+        print(f"[experiment] table -> {args.output}")
+    else:
+        sys.stdout.write(md)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.from_json:
+        return _render(args)
     if args.quick:
         args.grid, args.sub_grid, args.starts = QUICK["grid"], QUICK["sub_grid"], QUICK["starts"]
     grid = parse_grid(args.grid)
@@ -86,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
                     f"--model {args.model}" if args.model else "", f"--demos {args.demos}" if args.demos else "",
                     f"--parts {','.join(parts)}" if len(parts) != len(PARTS) else "",
                     f"-j {args.jobs}", f"-o {args.output}" if args.output else ""] if a)
+    result["meta"]["command"] = cmd
     md = render_markdown(result, cmd)
     if args.output:
         write_markdown(args.output, md)
