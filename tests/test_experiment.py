@@ -112,7 +112,11 @@ def test_design_and_tables_with_a_scripted_loop() -> None:
     assert len(distinct) == len(calls) == res["meta"]["n_runs"] - 2 - 2 * nc  # minus the peer and tuned specs
     assert all(len(r.trials) == 1 and r.trials[0]["gamma0"] == 2.0 for r in res["runs"]["tuned"])
     md = E.render_markdown(res)
+    # the JSON of a run renders the same tables again (--from-json)
+    again = E.result_from_json(json.loads(json.dumps(experiment_cli._to_json(res))))
+    assert E.render_markdown(again).split("\n", 1)[1] == md.split("\n", 1)[1]  # (the date line aside)
     assert "| DMP (movement_primitives 0.9.1, joint space) | time | 0/1 = 0 % |" in md
+    assert "### Targets" in md
     assert "hold 1 s at tick" in md and "| 2 | " in md  # the sweep's γ0 = 2 row
     if "phase" in clocks:
         assert "| velocity | phase | 1/1 = 100 % | 1/1 = 100 % (kept 100 %) |" in md
