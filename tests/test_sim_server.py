@@ -321,16 +321,26 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         c = SimClient(binary, "--realtime")
         s0 = c.wait_state(-1)
         u0, q0 = s0.utime, np.array(s0.position[:5])
-        v = np.eye(5)[2] * 1.0
-        got = []
-        while len(got) < 60:
+        v = np.eye(5)[2] * RT_RAMP
+        got: list[dict[str, Any]] = []
+        # a command counts as on time when no newer state had been published by the time it was sent (what the
+        # client itself observes); on a loaded machine late ones spoil their segments, so collect until enough
+        # states follow a run of on-time answers (or give up at tick 130: 1.3 rad, inside the joint's range)
+        while sum(_anchor_judged(got)) < 30 and (not got or got[-1]["k"] < 130):
             s = c.wait_state(c.last.utime)
+            while c.lc.handle_timeout(0) > 0:  # answer the newest state: the server ignores older answers
+                pass
+            if c.states:
+                s = c.wait_state(max(x.utime for x in c.states) - 1)
             k = round((s.utime - u0) / 10_000)
             t_ans = time.monotonic() + 0.005
             while time.monotonic() < t_ans:
                 time.sleep(0.0005)
             c.send(q0 + v * H * (k + 1), v)
-            got.append({"k": k, "q": list(s.position[:5])})
+            while c.lc.handle_timeout(0) > 0:  # what has arrived by now
+                pass
+            on_time = not any(x.utime > s.utime for x in c.states)
+            got.append({"k": k, "q": list(s.position[:5]), "on_time": on_time})
         out = {"states": got, "q0": list(q0)}
     elif name == "teacher":
         from dsmod.loop.teacher import bucket_trajectory, plan_bucket
@@ -642,6 +652,16 @@ def test_forearm_on_the_bar_is_a_contact(ns: Any, hoap2: Any) -> None:
     assert last["contact_ticks"] > 0 and last["grasp"] == 0 and last["at"] == 0
 
 
+RT_RAMP = 1.0  # rad/s on joint 2 in the real-time anchoring scenario
+
+
+def _anchor_judged(states: list[dict[str, Any]]) -> list[bool]:
+    """Which states of the real-time ramp to judge: past the start-up (k >= 15) and following three consecutive
+    ticks whose commands were sent on time (so the servo had caught up with any earlier late one)."""
+    ks = {st["k"]: st["on_time"] for st in states}
+    return [st["k"] >= 15 and all(ks.get(st["k"] - j, False) for j in (1, 2, 3)) for st in states]
+
+
 def test_realtime_reference_is_anchored_to_the_state_answered(ns: Any) -> None:
     r = run(ns, "rt_anchor")
     q0 = r["q0"][2]
@@ -649,10 +669,13 @@ def test_realtime_reference_is_anchored_to_the_state_answered(ns: Any) -> None:
     q2 = np.array([s["q"][2] for s in r["states"]])
     # the line the commands describe is q0 + v·h·k at the state of tick k; a servo that started each
     # segment at the command's arrival would lag it by v·5 ms = 5 mrad
-    err = np.abs(q2 - (q0 + 1.0 * H * k))[k >= 15]
-    assert len(err) >= 30
-    # (real time on a shared machine: a late wake-up spoils single ticks, so judge the bulk, not each tick)
-    assert np.median(err) < 2e-4 and np.mean(err < 5e-4) >= 0.5, err
+    judged = np.array(_anchor_judged(r["states"]))
+    err = np.abs(q2 - (q0 + RT_RAMP * H * k))[judged]
+    assert len(err) >= 15, f"only {len(err)} of {len(k)} states followed on-time answers"
+    # (real time on a shared machine: a late wake-up of the server itself still spoils single ticks by a few
+    # ms, so judge the bulk of the states that followed on-time answers against the midpoint of the two
+    # anchorings: below 2.5 mrad is anchored to the state, not to the arrival; on an idle machine it is < 0.2 mrad)
+    assert np.median(err) < 2.5e-3 and np.mean(err < 2.5e-3) >= 0.6, err
 
 
 def test_shipped_teacher_demonstrations_grasp(ns: Any) -> None:
