@@ -58,22 +58,33 @@ def test_ask_reads_answers_from_stdin() -> None:
     assert res.trials[1].gamma0 == pytest.approx(g1) and res.gamma0 == pytest.approx(math.sqrt(2.0 * g1) * 1.0)
 
 
-@pytest.mark.usefixtures("loop_binaries")
-def test_cli_tunes_through_the_simulator(tmp_path) -> None:
-    """Start 2 of the experiment, handle (0.16, 0.12, -0.03), from γ0 = 1 (contact at 1 and 1.5): the tuner
-    raises γ0 and the simulator's task status reports a grasp within 8 trials."""
-    import json
-
-    from dsmod import load_demos, load_robot
-    from dsmod.apps.experiment import start_postures
-    from dsmod.cli import main
+@pytest.fixture(scope="module")
+def blob_default(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The blob of `dsmod train` with its defaults on the shipped demonstrations (K by BIC)."""
+    from dsmod import load_demos
     from dsmod.core.export import to_blob
     from dsmod.core.train import train
 
     repo = Path(__file__).resolve().parents[1]
-    blob = tmp_path / "params.bin"
+    blob = tmp_path_factory.mktemp("tune") / "params.bin"
     blob.write_bytes(to_blob(train(load_demos(repo / "data/bucket/demos.lcmlog", robot="hoap2"), robot="hoap2")))
-    st = start_postures(3, load_robot("hoap2"))[2]
+    return blob
+
+
+# start 2 of docs/experiment.md's 5 × 5 × 3 run (rest + (0.05, 0.2, -0.1, 0.15, -0.25) rad)
+START_2 = (0.05, 1.7707963267948965, 0.07, -0.020000000000000018, -0.69)
+
+
+@pytest.mark.usefixtures("loop_binaries")
+def test_cli_tunes_through_the_simulator(tmp_path: Path, blob_default: Path) -> None:
+    """Start 2 of docs/experiment.md, handle (0.16, 0.12, -0.03), from γ0 = 1 (contact at 1 and 1.5): the tuner
+    raises γ0 and the simulator's task status reports a grasp within 8 trials."""
+    import json
+
+    from dsmod.cli import main
+
+    blob = blob_default
+    st = START_2
     out = tmp_path / "t.json"
     rc = main(["tune-gamma", "--blob", str(blob), "--handle", "0.16,0.12,-0.03", "--start-posture",
                ",".join(f"{v:.17g}" for v in st), "--gamma0", "1", "--json", str(out)])
@@ -162,3 +173,47 @@ def test_sim_sends_the_tables_gamma0(tmp_path: Path, model_hoap2) -> None:
     assert first and first[0] == pytest.approx(expect, rel=1e-12)  # status after tick 1: γ of tick 0 = γ0
     with pytest.raises(SystemExit):
         main(["sim", "--blob", str(blob), "--gamma-table", str(table), "--gamma0", "2"])
+
+
+# ---- why a trial failed: the hand's way over the rim --------------------------------------------------------
+def test_classify_reads_the_descent_before_the_rim() -> None:
+    from types import SimpleNamespace
+
+    from dsmod.apps.tune import LESS, MORE, RIM_DESCENT_LESS_M, classify
+
+    def res(descent: float, contact: int = 300, over: bool = True) -> SimpleNamespace:
+        return SimpleNamespace(success=False, contact_ticks=contact, from_above=False, at_handle=False,
+                               over_rim=over, rim_height=0.002, rim_descent=descent, goal_error=0.0,
+                               final_error=0.0, hand_final=(), handle=())
+
+    assert classify(res(0.0))[0] in MORE
+    assert classify(res(RIM_DESCENT_LESS_M * 0.99))[0] in MORE
+    out, why = classify(res(RIM_DESCENT_LESS_M))
+    assert out == "early_descent" and out in LESS and "10.0 mm" in why
+    assert classify(res(0.03), rim=False)[0] == "side_contact"  # the contact-only reading
+    assert classify(res(0.03, over=False))[0] == "side_contact"  # never came over the rim: no descent known
+
+
+@pytest.mark.usefixtures("loop_binaries")
+def test_sim_reports_the_way_over_the_rim(blob_default: Path) -> None:
+    """hoap2_sim's task status (over_rim, rim_height, rim_descent) against the hand path of the trace
+    (per controller tick; the joint server observes every internal step, so within one tick of motion):
+    γ0 = 1 never lifts (no descent), γ0 = 4 lifts early and comes down before the rim."""
+    import numpy as np
+    from dsmod.apps.tune import classify
+    from dsmod.core.robot import load_robot
+    from dsmod.loop.sim import run_sim
+
+    handle = (0.16, 0.12, -0.03)
+    rim, reach = handle[2] - 0.015, 0.04 + 0.01  # hoap2_sim's defaults: rim drop, bucket + hand radius
+    out = {}
+    for g in (1.0, 4.0):
+        r = run_sim(blob_default, handle=handle, start_posture=START_2, gamma0=g, record=True)
+        hand = np.asarray(r.trace["hand"])
+        k = int(np.argmax(np.hypot(hand[:, 0] - handle[0], hand[:, 1] - handle[1]) <= reach))
+        z = hand[: k + 1, 2]
+        assert r.over_rim and not r.success
+        assert r.rim_height == pytest.approx(z[-1] - rim, abs=2e-3)
+        assert r.rim_descent == pytest.approx(z.max() - z[-1], abs=2e-3)
+        out[g] = classify(r, load_robot("hoap2").fk(np.asarray(START_2))[:3])[0]
+    assert out == {1.0: "side_contact", 4.0: "early_descent"}

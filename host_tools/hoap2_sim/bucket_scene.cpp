@@ -18,6 +18,7 @@ void BucketScene::reset(const Eigen::Vector3d& handle, double yaw) {
   contact_this_tick_ = false;
   any_contact_ = false;
   observed_ = false;
+  peak_z_ = 0.0;
   touch_.clear();
   path_.clear();
 }
@@ -86,6 +87,16 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
     const double s = path_.empty() ? 0.0 : path_.back().s + (hand.tip - path_.back().x).norm();
     path_.push_back({hand.tip, s});
     while (path_.size() > 2 && path_.back().s - path_[1].s >= p_.approach_length) path_.pop_front();
+  }
+  if (!state_.over_rim) {
+    const double z = hand.tip.z();
+    peak_z_ = observed_ ? std::max(peak_z_, z) : z;
+    const double radial = std::hypot(hand.tip.x() - p_.handle.x(), hand.tip.y() - p_.handle.y());
+    if (radial <= p_.bucket_radius + p_.hand_radius) {
+      state_.over_rim = true;
+      state_.rim_height = z - (p_.handle.z() - p_.rim_drop);
+      state_.rim_descent = peak_z_ - z;
+    }
   }
   state_.hand = hand.tip;
   state_.rotation = hand.rotation;

@@ -24,6 +24,10 @@
 // wrist) makes an angle of at least `min_bar_angle_deg` with the bar (the palm can close around it) and is
 // at most `max_elevation_deg` above the horizontal (the hand points forward/down onto the bar).
 // grasp = at_handle ∧ from_above ∧ orientation_ok ∧ no contact since the last reset.
+//
+// The way over the rim (limb 0): over_rim latches when the tip first comes within bucket_radius +
+// hand_radius of the bucket axis; rim_height is the tip's height above the rim there and rim_descent the
+// tip's highest point since the reset (up to there) minus that height.
 #pragma once
 
 #include <Eigen/Core>
@@ -72,6 +76,9 @@ struct TaskState {
   bool from_above = false;
   bool orientation_ok = false;
   bool grasp = false;
+  bool over_rim = false;
+  double rim_height = 0.0;   // m, above the rim where the tip came over it
+  double rim_descent = 0.0;  // m, highest tip point before that minus rim_height
 };
 
 class BucketScene {
@@ -110,6 +117,7 @@ class BucketScene {
   bool contact_this_tick_ = false;
   bool any_contact_ = false;
   bool observed_ = false;
+  double peak_z_ = 0.0;  // highest tip z since the reset, while not yet over the rim
   std::vector<std::int8_t> touch_;  // per sphere: 0 free, 1 touching the bar from above, 2 bar contact
   std::deque<PathPoint> path_;
 };

@@ -189,6 +189,9 @@ void LcmServer::publish() {
   ts.from_above = t.from_above ? 1 : 0;
   ts.orientation_ok = t.orientation_ok ? 1 : 0;
   ts.grasp = t.grasp ? 1 : 0;
+  ts.over_rim = t.over_rim ? 1 : 0;
+  ts.rim_height = t.rim_height;
+  ts.rim_descent = t.rim_descent;
   lcm_.publish(opt_.channels.task, &ts);
 }
 

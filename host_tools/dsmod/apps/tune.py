@@ -9,6 +9,11 @@ The update rule uses *why* a trial failed:
 
 - ``side_contact`` / ``not_from_above``: the hand did not keep the demonstrated lift over the rim → more
   modulation: the trial's γ0 is a lower bound;
+- ``early_descent``: contact or not from above, but the hand had come down :data:`RIM_DESCENT_LESS_M` or
+  more from its highest point before it came over the rim (task status ``rim_descent``): the lift was
+  spent before the rim → less modulation. In the simulator too little and too much modulation both end
+  in contact at the near side of the bucket; what tells them apart is when the lift happens: the descent
+  before the rim grows with γ0 in every situation measured (README, "γ by trial");
 - ``overshoot`` / ``short`` / ``out_of_reach``: the modulation pulled the hand off its goal → less: the
   trial's γ0 is an upper bound;
 - with only lower bounds, γ0 grows by :data:`STEP` (×1.5), with only upper bounds it shrinks by it; once
@@ -50,13 +55,18 @@ from typing import IO, Any
 import numpy as np
 
 __all__ = ["OUTCOMES", "MORE", "LESS", "Trial", "TuneResult", "classify", "next_gamma0", "tune_gamma",
-           "ask_outcome", "STEP", "GAMMA_MIN", "GAMMA_MAX", "DEFAULT_MAX_TRIALS", "TableEntry", "load_table",
+           "ask_outcome", "RIM_DESCENT_LESS_M", "STEP", "GAMMA_MIN", "GAMMA_MAX", "DEFAULT_MAX_TRIALS",
+           "TableEntry", "load_table",
            "save_table", "record", "lookup", "TABLE_FORMAT", "TABLE_VERSION", "IDW_POWER", "SAME_GOAL_M",
            "SAME_START_RAD"]
 
-OUTCOMES = ("success", "side_contact", "not_from_above", "short", "overshoot", "out_of_reach")
+OUTCOMES = ("success", "side_contact", "not_from_above", "short", "overshoot", "out_of_reach", "early_descent")
 MORE = ("side_contact", "not_from_above")  # → more modulation
-LESS = ("short", "overshoot", "out_of_reach")  # → less modulation
+LESS = ("short", "overshoot", "out_of_reach", "early_descent")  # → less modulation
+# a failed trial whose hand came down this far from its peak before it came over the rim had too much
+# modulation: chosen between the descents of failures from too little (≤ 9 mm) and too much (≥ 10.5 mm
+# but one) over 8 situations × γ0 1..6 (README, "γ by trial")
+RIM_DESCENT_LESS_M = 0.010
 STEP = 1.5
 GAMMA_MIN = 0.25
 GAMMA_MAX = 8.0
@@ -87,10 +97,18 @@ class TuneResult:
         return asdict(self)
 
 
-def classify(res: Any, start_hand: Sequence[float] | np.ndarray | None = None) -> tuple[str, str]:
-    """(outcome, why) of a :class:`~dsmod.loop.sim.SimResult` (its task status at the end)."""
+def classify(res: Any, start_hand: Sequence[float] | np.ndarray | None = None,
+             rim: bool = True) -> tuple[str, str]:
+    """(outcome, why) of a :class:`~dsmod.loop.sim.SimResult` (its task status at the end). With ``rim``
+    (default) a contact or an approach not from above after a descent of at least RIM_DESCENT_LESS_M before
+    the rim is ``early_descent``; without it, the reason is read from contact and approach only."""
     if res.success:
         return "success", "grasp: at the handle, from above, no contact since the reset"
+    failed_lift = res.contact_ticks > 0 or (res.at_handle and not res.from_above)
+    if rim and failed_lift and getattr(res, "over_rim", False) and res.rim_descent >= RIM_DESCENT_LESS_M:
+        what = f"{res.contact_ticks} ticks in contact" if res.contact_ticks > 0 else "not from above"
+        return "early_descent", (f"{what}; the hand came down {1000 * res.rim_descent:.1f} mm from its peak "
+                                 f"before the rim (over it {1000 * res.rim_height:.1f} mm high): lift spent early")
     if res.contact_ticks > 0 and not res.from_above:
         return "side_contact", f"{res.contact_ticks} ticks in contact with the bucket, not from above"
     if res.contact_ticks > 0:

@@ -255,6 +255,11 @@ class SimResult:
     T: int
     wall_time_s: float
     hand_final: tuple[float, ...] = ()
+    # the hand's way over the rim (task status): it came within bucket + hand radius of the bucket axis,
+    # its height above the rim there, and how far it had come down from its highest point before it [m]
+    over_rim: bool = False
+    rim_height: float = 0.0
+    rim_descent: float = 0.0
     # every node command checked as it arrived: finite, within the joint limits with margin, within
     # vmax·tick of the joint state it answers (state_utime); unsafe_commands counts those that are not
     commands_checked: int = 0
@@ -395,7 +400,8 @@ class _Loop:
         self.record = bool(spec.get("record"))
         self.trace: dict[str, Any] = {  # per-message lists, and the index of a node restart
             "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
-            "command_velocity": [], "status_tick": [], "status_state": [], "status_gamma": [], "hand": [], "contact": [],
+            "command_velocity": [], "status_tick": [], "status_state": [], "status_gamma": [], "hand": [],
+            "contact": [],
         }
         self.recent_states: OrderedDict[int, Any] = OrderedDict()
         self.model_tick = float(spec.get("model_tick", self.tick_s))
@@ -811,6 +817,9 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         T=loop.T,
         wall_time_s=time.monotonic() - t0,
         hand_final=tuple(task.hand_position) if task else (),
+        over_rim=bool(task.over_rim) if task else False,
+        rim_height=float(task.rim_height) if task else 0.0,
+        rim_descent=float(task.rim_descent) if task else 0.0,
         trace=loop.trace if loop.record else {},
         notes=loop.notes,
         commands_checked=loop.checked,

@@ -10,11 +10,11 @@ import struct
 class task_status_t(object):
     """ Task status from the simulator's bucket scene. """
 
-    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp"]
+    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double"]
 
-    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -75,6 +75,24 @@ class task_status_t(object):
 
         self.grasp = 0
         """ LCM Type: int8_t """
+        self.over_rim = 0
+        """
+        at handle, from above, orientation ok, no contact on the way
+        The hand's way over the rim (since the last reset): over_rim once the hand tip has come within
+        bucket radius + hand radius of the bucket axis; then rim_height = its height above the rim there and
+        rim_descent = its highest point before that minus that height (0 while still rising). A hand that
+        never lifts clears the rim low with rim_descent 0; one whose lift is spent early came down before it.
+        LCM Type: int8_t
+        """
+
+        self.rim_height = 0.0
+        """ LCM Type: double """
+        self.rim_descent = 0.0
+        """
+        m, 0 until over_rim
+        LCM Type: double
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -87,7 +105,7 @@ class task_status_t(object):
         buf.write(struct.pack('>3d', *self.hand_position[:3]))
         buf.write(struct.pack('>9d', *self.hand_rotation[:9]))
         buf.write(struct.pack('>3d', *self.handle_position[:3]))
-        buf.write(struct.pack(">dbidbbbb", self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp))
+        buf.write(struct.pack(">dbidbbbbbdd", self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent))
 
     @staticmethod
     def decode(data: bytes):
@@ -106,13 +124,13 @@ class task_status_t(object):
         self.hand_position = struct.unpack('>3d', buf.read(24))
         self.hand_rotation = struct.unpack('>9d', buf.read(72))
         self.handle_position = struct.unpack('>3d', buf.read(24))
-        self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp = struct.unpack(">dbidbbbb", buf.read(25))
+        self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent = struct.unpack(">dbidbbbbbdd", buf.read(42))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if task_status_t in parents: return 0
-        tmphash = (0x90214750166fd0b7) & 0xffffffffffffffff
+        tmphash = (0x6fdfd594652240a5) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
