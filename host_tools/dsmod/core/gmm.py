@@ -6,9 +6,18 @@ The covariance floor enters as a prior on each covariance: ``Σ_k = (scatter_k +
     L = Σ_n log Σ_k π_k N(v_n; μ_k, Σ_k) − ½ Σ_k tr(Ψ Σ_k⁻¹)
 
 which never decreases from one iteration to the next (``GmmFit.objective`` holds it per iteration, the
-first entry being the initialisation). The E-step is in the log domain (``scipy.special.logsumexp``), the
-log-density comes from a Cholesky factor (LAPACK potrf/trtri through scipy.linalg.lapack: scipy's
-solve_triangular wrapper costs ~0.3 ms per call, more than the whole E-step).
+first entry being the initialisation). The E-step is in the log domain (log-sum-exp shifted by each row's
+largest term), the log-density comes from a Cholesky factor (LAPACK potrf/trtri through
+scipy.linalg.lapack: scipy's solve_triangular wrapper costs ~0.3 ms per call, more than the whole E-step).
+
+Cost and memory: both steps walk the rows in blocks (at most ``_BLOCK`` rows, at least two blocks) through
+buffers allocated once per step, so that beyond the data and the N × K responsibilities the memory is
+O(block · K · D), whatever N. The E-step computes every component's Mahalanobis terms of a block with one
+GEMM and turns the log-densities into responsibilities in place (one exp per entry: the log-sum-exp and
+the responsibilities share it); the M-step gets all K scatter
+matrices of a block from one GEMM of the responsibility-weighted, mean-centred rows, as raw second moments
+about the data mean x̄ minus N_k (μ_k − x̄)(μ_k − x̄)ᵀ (the same Σ_k as the centred sum; the rounding of the
+subtraction, ≲ ε·N_k·|μ_k − x̄|², is far below the prior Ψ that every Σ_k carries).
 
 Degenerate data: a dimension whose variance is (numerically) zero — a joint that never moves — would make
 Ψ singular there, so each entry of ``diag(var)`` is floored at ``min_var`` (default 1e-12 in data units,
@@ -26,12 +35,20 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dpotrf, dtrtri
-from scipy.special import logsumexp
 
 __all__ = ["GmmFit", "GmmError", "fit_gmm", "select_k", "log_densities", "n_parameters", "MIN_VAR"]
 
 MIN_VAR = 1e-12
 _EMPTY = 1e-8  # N_k below _EMPTY · N: the component cannot be estimated
+_BLOCK = 2048  # rows per block of the E- and M-step (bounds the temporaries to O(_BLOCK · K · D))
+_MIN_BLOCKS = 3  # from 64 rows on
+
+
+def _block_rows(n: int) -> int:
+    """Rows per block: at most _BLOCK, and at least _MIN_BLOCKS blocks from 64 rows on (the temporaries of
+    one block, 8·K·D bytes a row, then stay below 1/_MIN_BLOCKS of N·K·D)."""
+    blocks = max(_MIN_BLOCKS if n >= 64 else 1, -(-n // _BLOCK))
+    return -(-n // blocks)
 _LOG2PI = float(np.log(2.0 * np.pi))
 
 Init = Literal["slices", "kmeans++"]
@@ -75,21 +92,27 @@ def n_parameters(k: int, dim: int) -> int:
 
 
 def _factor(covs: NDArray[np.float64], k_total: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Lower Cholesky factors L_k of Σ_k (LAPACK potrf), their inverses (trtri) and log det Σ_k."""
+    """Lower Cholesky factors L_k of Σ_k (one batched potrf), their inverses (trtri) and log det Σ_k."""
     kk, dim, _ = covs.shape
+    if not np.all(np.isfinite(covs)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(covs.reshape(kk, -1)), axis=1))[0])
+        raise GmmError(k_total, f"covariance of component {bad} is not finite")
+    try:
+        low = np.linalg.cholesky(covs)
+    except np.linalg.LinAlgError:
+        low = np.empty_like(covs)
+        for k in range(kk):  # name the component
+            lk, info = dpotrf(covs[k], lower=1, clean=1)
+            if info != 0:
+                raise GmmError(k_total, f"covariance of component {k} is not positive definite") from None
+            low[k] = lk
     linv = np.empty_like(covs)
-    logdet = np.empty(kk)
     for k in range(kk):
-        if not np.all(np.isfinite(covs[k])):
-            raise GmmError(k_total, f"covariance of component {k} is not finite")
-        lk, info = dpotrf(covs[k], lower=1, clean=1)
-        if info != 0:
-            raise GmmError(k_total, f"covariance of component {k} is not positive definite")
-        li, info = dtrtri(lk, lower=1)
+        li, info = dtrtri(low[k], lower=1)
         if info != 0:
             raise GmmError(k_total, f"covariance of component {k} is singular")
         linv[k] = li
-        logdet[k] = 2.0 * np.sum(np.log(np.diag(lk)))
+    logdet = 2.0 * np.sum(np.log(np.diagonal(low, axis1=1, axis2=2)), axis=1)
     return linv, logdet
 
 
@@ -120,10 +143,13 @@ def _prior_term(psi: NDArray[np.float64], linv: NDArray[np.float64]) -> float:
 
 
 def _statistics(
-    data: NDArray[np.float64], resp: NDArray[np.float64], psi: NDArray[np.float64], k_total: int
+    data: NDArray[np.float64], resp: NDArray[np.float64], psi: NDArray[np.float64], k_total: int,
+    center: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """M-step: π, μ, Σ = (scatter + Ψ)/N_k from responsibilities (N, K)."""
-    n = data.shape[0]
+    """M-step: π, μ, Σ = (scatter + Ψ)/N_k from responsibilities (N, K); ``center`` = the data mean x̄ (the
+    scatter is summed about it, block by block, see the module docstring)."""
+    n, dim = data.shape
+    kk = resp.shape[1]
     nk = resp.sum(axis=0)
     small = np.flatnonzero(nk < _EMPTY * n)
     if small.size:
@@ -132,16 +158,55 @@ def _statistics(
             f"component {int(small[0])} has no data (N_k = {nk[small[0]]:.3g} of {n} rows): "
             "K is larger than the data supports",
         )
+    xbar = data.mean(axis=0) if center is None else center
     priors = nk / n
     means = (resp.T @ data) / nk[:, None]
-    covs = np.empty((resp.shape[1], data.shape[1], data.shape[1]))
-    for k in range(resp.shape[1]):
-        diff = data - means[k]
-        covs[k] = (diff.T * resp[:, k]) @ diff
-        covs[k] = 0.5 * (covs[k] + covs[k].T)
-        covs[k][np.diag_indices_from(covs[k])] += psi
-        covs[k] /= nk[k]
+    scatter = np.zeros((kk * dim, dim))
+    step = _block_rows(n)
+    xc_buf = np.empty((step, dim))
+    rw_buf = np.empty((step, kk, dim))
+    for s in range(0, n, step):
+        c = min(step, n - s)
+        xc = np.subtract(data[s:s + c], xbar, out=xc_buf[:c])
+        rw = np.multiply(resp[s:s + c, :, None], xc[:, None, :], out=rw_buf[:c])  # r_nk (x_n − x̄)
+        scatter += rw.reshape(c, kk * dim).T @ xc
+    covs = scatter.reshape(kk, dim, dim)
+    mc = means - xbar
+    covs -= nk[:, None, None] * (mc[:, :, None] * mc[:, None, :])
+    covs = 0.5 * (covs + np.transpose(covs, (0, 2, 1)))
+    covs[:, np.arange(dim), np.arange(dim)] += psi
+    covs /= nk[:, None, None]
     return priors, means, covs
+
+
+def _estep(data: NDArray[np.float64], priors: NDArray[np.float64], means: NDArray[np.float64],
+           linv: NDArray[np.float64], logdet: NDArray[np.float64], resp: NDArray[np.float64]) -> float:
+    """Responsibilities into ``resp`` (N, K), block by block; returns the total log-likelihood
+    Σ_n log Σ_k π_k N(v_n; μ_k, Σ_k)."""
+    n, dim = data.shape
+    kk = means.shape[0]
+    lt = np.ascontiguousarray(np.transpose(linv, (2, 0, 1)).reshape(dim, kk * dim))  # block k = L_k⁻ᵀ
+    offs = np.einsum("kd,ked->ke", means, linv).reshape(kk * dim)
+    const = np.log(priors) - 0.5 * (dim * _LOG2PI + logdet)
+    ll = 0.0
+    step = _block_rows(n)
+    z_buf = np.empty((step, kk * dim))
+    for s in range(0, n, step):
+        c = min(step, n - s)
+        z = np.matmul(data[s:s + c], lt, out=z_buf[:c])
+        z -= offs
+        z *= z
+        lp = resp[s:s + c]
+        np.sum(z.reshape(c, kk, dim), axis=2, out=lp)  # Mahalanobis terms
+        lp *= -0.5
+        lp += const  # log π_k + log N(v_n; μ_k, Σ_k)
+        top = lp.max(axis=1, keepdims=True)
+        lp -= top
+        np.exp(lp, out=lp)
+        tot = lp.sum(axis=1, keepdims=True)
+        ll += float(np.sum(np.log(tot))) + float(np.sum(top))
+        lp /= tot
+    return ll
 
 
 def _init_slices(data: NDArray[np.float64], k: int) -> NDArray[np.float64]:
@@ -241,17 +306,16 @@ def fit_gmm(
     if init not in ("slices", "kmeans++"):
         raise ValueError(f"init must be 'slices' or 'kmeans++', got {init!r}")
     psi = prior_psi(x, reg, min_var)
+    xbar = x.mean(axis=0)
     resp = _init_slices(x, k) if init == "slices" else _init_kmeanspp(x, k, seed, psi)
-    priors, means, covs = _statistics(x, resp, psi, k)
+    priors, means, covs = _statistics(x, resp, psi, k, xbar)
 
     history: list[float] = []
     converged = False
     n_iter = 0
     while True:
         linv, logdet = _factor(covs, k)
-        logp = _log_densities(x, means, linv, logdet) + np.log(priors)[None, :]
-        lse = logsumexp(logp, axis=1)
-        ll = float(np.sum(lse))
+        ll = _estep(x, priors, means, linv, logdet, resp)
         obj = ll + _prior_term(psi, linv)
         if not np.isfinite(obj):
             raise GmmError(k, "EM objective is not finite")
@@ -263,8 +327,7 @@ def fit_gmm(
             break
         if progress is not None and n_iter > 0 and n_iter % progress_every == 0:
             progress(f"K={k}: EM iteration {n_iter}, objective {obj:.6g}, log-likelihood {ll:.6g}")
-        resp = np.exp(logp - lse[:, None])
-        priors, means, covs = _statistics(x, resp, psi, k)
+        priors, means, covs = _statistics(x, resp, psi, k, xbar)
         n_iter += 1
 
     bic = -2.0 * ll + n_parameters(k, dim) * np.log(n)
