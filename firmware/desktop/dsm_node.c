@@ -38,10 +38,12 @@
 #include <getopt.h>
 #include <math.h>
 #include <pthread.h>
+#include <sched.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <time.h>
 
 #include <lcm/lcm.h>
@@ -72,6 +74,7 @@ typedef struct node_options {
                          * last accepted state is rejected */
     int lockstep;
     int quiet;
+    int rt_priority;    /* --realtime: SCHED_FIFO priority, 0 = the default scheduler */
 } node_options;
 
 static void usage(FILE *f) {
@@ -90,6 +93,8 @@ static void usage(FILE *f) {
           "  --jump-tolerance R     during a movement, reject joint states that moved more than vmax*dt + R rad\n"
           "                         since the last accepted one (default 0.2)\n"
           "  --lockstep             one command per received joint state, no timer\n"
+          "  --realtime[=PRIO]      lock all memory (mlockall) and run under SCHED_FIFO at PRIO (1..99, default\n"
+          "                         50); exits with the reason when the system does not permit it\n"
           "  --quiet                no messages on stderr except errors\n",
           f);
 }
@@ -103,9 +108,34 @@ static int parse_double(const char *s, double *out) {
     return 0;
 }
 
+/* --realtime: every page locked (no page fault inside a tick: MCL_FUTURE covers later allocations, the stack
+ * the loop uses is touched now), then SCHED_FIFO for this thread and the threads it starts. Either refusal is
+ * fatal, with the reason and what grants it: RLIMIT_MEMLOCK (ulimit -l) or CAP_IPC_LOCK for the lock,
+ * RLIMIT_RTPRIO (ulimit -r) >= the priority or CAP_SYS_NICE for the scheduler. */
+static int enter_realtime(int priority) {
+    if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+        fprintf(stderr, "dsm_node: --realtime: memory lock not permitted (mlockall: %s); it needs RLIMIT_MEMLOCK "
+                        "above the process size (ulimit -l) or CAP_IPC_LOCK\n", strerror(errno));
+        return -1;
+    }
+    struct sched_param sp;
+    memset(&sp, 0, sizeof sp);
+    sp.sched_priority = priority;
+    if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
+        const int e = errno;
+        (void)munlockall();
+        fprintf(stderr, "dsm_node: --realtime: SCHED_FIFO at priority %d not permitted (sched_setscheduler: %s); "
+                        "it needs RLIMIT_RTPRIO >= %d (ulimit -r) or CAP_SYS_NICE\n", priority, strerror(e), priority);
+        return -1;
+    }
+    volatile unsigned char stack[64 * 1024];
+    for (size_t i = 0; i < sizeof stack; i += 4096) stack[i] = 0;
+    return 0;
+}
+
 static int parse_options(int argc, char **argv, node_options *o) {
     enum { O_BLOB = 1, O_URL, O_CST, O_CGO, O_CCM, O_CSS, O_PER, O_TMO, O_GAM, O_MOD, O_MAX, O_LCK, O_QUI, O_HLP,
-           O_TOL, O_JMP };
+           O_TOL, O_JMP, O_RT };
     static const struct option longopts[] = {
         {"blob", required_argument, NULL, O_BLOB},          {"lcm-url", required_argument, NULL, O_URL},
         {"channel-state", required_argument, NULL, O_CST},  {"channel-goal", required_argument, NULL, O_CGO},
@@ -115,12 +145,12 @@ static int parse_options(int argc, char **argv, node_options *o) {
         {"max-ticks", required_argument, NULL, O_MAX},      {"lockstep", no_argument, NULL, O_LCK},
         {"quiet", no_argument, NULL, O_QUI},                {"help", no_argument, NULL, O_HLP},
         {"state-tolerance", required_argument, NULL, O_TOL}, {"jump-tolerance", required_argument, NULL, O_JMP},
-        {NULL, 0, NULL, 0}};
+        {"realtime", optional_argument, NULL, O_RT},        {NULL, 0, NULL, 0}};
     *o = (node_options){.blob_path = NULL, .lcm_url = NULL, .ch_state = "DSM_JOINT_STATE",
                         .ch_goal = "DSM_GOAL", .ch_command = "DSM_JOINT_COMMAND",
                         .ch_status = "DSM_CONTROLLER_STATUS", .period_ms = 0.0, .timeout_ms = 100.0,
                         .gamma0 = -1.0, .modulation = -1, .max_ticks = 0, .state_tol = 0.1, .jump_tol = 0.2, .lockstep = 0,
-                        .quiet = 0};
+                        .quiet = 0, .rt_priority = 0};
     int c;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
         switch (c) {
@@ -181,6 +211,16 @@ static int parse_options(int argc, char **argv, node_options *o) {
                 return -1;
             }
             break;
+        case O_RT: {
+            char *end = NULL;
+            long v = optarg == NULL ? 50 : strtol(optarg, &end, 10);
+            if (optarg != NULL && (end == optarg || *end != '\0' || v < 1 || v > 99)) {
+                fprintf(stderr, "dsm_node: --realtime priority must be an integer in 1..99, got '%s'\n", optarg);
+                return -1;
+            }
+            o->rt_priority = (int)v;
+            break;
+        }
         case O_LCK: o->lockstep = 1; break;
         case O_QUI: o->quiet = 1; break;
         case 'h':
@@ -804,6 +844,15 @@ int main(int argc, char **argv) {
                 nd.opt.lockstep ? "lockstep" : "real time", period_ms, nd.opt.timeout_ms);
     }
 
+    if (nd.opt.rt_priority > 0) {
+        if (enter_realtime(nd.opt.rt_priority) != 0) {
+            dsm_joint_state_t_unsubscribe(nd.lcm, sub_state);
+            dsm_goal_t_unsubscribe(nd.lcm, sub_goal);
+            lcm_destroy(nd.lcm);
+            return 1;
+        }
+        if (!nd.opt.quiet) fprintf(stderr, "dsm_node: SCHED_FIFO priority %d, memory locked\n", nd.opt.rt_priority);
+    }
     if (nd.opt.lockstep) {
         run_lockstep(&nd);
     } else {
