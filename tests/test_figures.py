@@ -114,6 +114,33 @@ def test_perturbation_recovers(tmp_path, model_hoap2: dsmod.Model) -> None:
     assert res.data["final_error"] < 1e-3
 
 
+def test_obstruction_is_the_held_reproductions(tmp_path, model_hoap2: dsmod.Model) -> None:
+    res = F.fig_obstruction(tmp_path / "obstruction.png", model_hoap2)
+    _png(res)
+    T = model_hoap2.n_steps
+    h0, count = res.data["hold"]
+    assert h0 == int(round(0.3 * T)) and count == int(round(0.6 / model_hoap2.tick))
+    # oracle: fresh reproductions with the same hold, each clock
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    for clock in ("time", "phase"):
+        again = reproduce(model_hoap2, goal_x=gx, clock=clock, hold=(h0, count))
+        np.testing.assert_array_equal(res.data[clock], again.x)
+        np.testing.assert_array_equal(res.data["phase_of"][clock], again.phase)
+    np.testing.assert_array_equal(res.data["free"], reproduce(model_hoap2, goal_x=gx, clock="phase").x)
+    # the time clock ran through the hold, the phase clock stood still for its ticks
+    s_time, s_phase = res.data["phase_of"]["time"], res.data["phase_of"]["phase"]
+    np.testing.assert_array_equal(s_time, np.arange(len(s_time), dtype=float))
+    np.testing.assert_array_equal(s_phase[h0 + 1 : h0 + count + 1], h0 + 1.0)
+    # the plotted deviation: the unheld path with the held states cut out, recomputed here
+    for clock in ("time", "phase"):
+        cut = np.delete(res.data[clock], range(h0 + 1, h0 + count + 1), axis=0)
+        nn = min(len(cut), len(res.data["free"]))
+        d = float(np.max(np.linalg.norm(cut[:nn] - res.data["free"][:nn], axis=1)))
+        assert res.data["deviation"][clock] == d
+    assert res.data["deviation"]["phase"] < 0.6 * res.data["deviation"]["time"]
+    assert max(res.data["final_error"].values()) < 1e-4
+
+
 def test_shapes_acceleration_keeps_shape(tmp_path, model_shape_s: dsmod.Model) -> None:
     res = F.fig_shapes(tmp_path / "shapes.png", {"s": model_shape_s}, offsets=((0.2, 0.0), (0.0, 0.2)))
     _png(res)

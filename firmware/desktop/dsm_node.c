@@ -508,6 +508,7 @@ static void publish_status(node *nd) {
     s.timeouts = nd->timeouts;
     s.deadline_misses = nd->deadline_misses;
     s.max_abs_error = nd->max_abs_error;
+    s.phase = (double)nd->ctrl.phase; /* s of the next tick: = tick with the time clock */
     dsm_controller_status_t_publish(nd->lcm, nd->opt.ch_status, &s);
 }
 

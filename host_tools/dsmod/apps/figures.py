@@ -12,8 +12,8 @@ Each ``fig_*`` function takes what it plots from (models, demonstrations), write
 :func:`make_figures` trains the models from the shipped demonstration sets and writes every figure.
 
 Figures (``--only`` names): ``ds`` (Fig. 2), ``gamma`` (Fig. 3), ``seed1d`` (Fig. 4), ``switch`` (Fig. 5),
-``bucket_velocity`` (Fig. 7), ``bucket_scene`` (Fig. 8), ``weights``, ``perturbation``, ``shapes``,
-``overview`` (the README's top picture, from the same LCM runs as Fig. 8).
+``bucket_velocity`` (Fig. 7), ``bucket_scene`` (Fig. 8), ``weights``, ``perturbation``, ``obstruction``,
+``shapes``, ``overview`` (the README's top picture, from the same LCM runs as Fig. 8).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ __all__ = [
     "fig_bucket_velocity",
     "fig_ds",
     "fig_gamma",
+    "fig_obstruction",
     "fig_overview",
     "fig_perturbation",
     "fig_seed1d",
@@ -355,6 +356,78 @@ def fig_perturbation(path: str | Path, model: Model, tick_fraction: float = 0.35
                                            "delta": dv, "final_error": pert.final_error})
 
 
+# ---- obstruction: time-anchored vs phase clock -------------------------------------------------------------
+def held_ticks_cut(pos: NDArray[np.float64], hold: tuple[int, int]) -> NDArray[np.float64]:
+    """The positions of a held reproduction with the held ticks (``hold`` = (tick, count): states
+    tick + 1 .. tick + count, where the plant stood still) cut out: what it did when it was free to move."""
+    h0, count = hold
+    return np.delete(pos, range(h0 + 1, h0 + count + 1), axis=0)
+
+
+def fig_obstruction(path: str | Path, model: Model, hold_fraction: float = 0.3, hold_s: float = 0.6,
+                    goal_shift: Sequence[float] | None = None, modulation: str | None = None,
+                    engine: str = "python") -> FigureResult:
+    """The arm held for ``hold_s`` seconds at ``hold_fraction``·T (the offline plant keeps θ* where it is,
+    ``reproduce(..., hold=)``), time-anchored vs phase clock, against the unobstructed reproduction: the
+    hand path (x, y, z over ticks), the phase s over ticks and the distance to the unobstructed path with
+    the held ticks cut out. The goal is the demonstrated end moved by ``goal_shift`` (default 2, −2, 1 cm;
+    joint-only models: the demonstrated goal). Data: ``hold`` (tick, count), ``free``, ``time``, ``phase``
+    (N+1, m or n) positions, ``phase_of`` {clock: phase per tick}, ``deviation`` {clock: max distance to the
+    unobstructed path, held ticks cut out}, ``final_error`` {clock: ...}."""
+    plt = _plt()
+    T = model.n_steps
+    hold = (int(round(hold_fraction * T)), int(round(hold_s / model.tick)))
+    m = model.m
+    kw: dict[str, Any] = {"modulation": modulation, "engine": engine}
+    if m:
+        shift = np.asarray(goal_shift if goal_shift is not None else (0.02, -0.02, 0.01), dtype=float)
+        kw["goal_x"] = model.end[:m] + shift
+    free = reproduce(model, clock="phase", **kw)
+    runs = {c: reproduce(model, clock=c, hold=hold, **kw) for c in ("time", "phase")}
+    pos = (lambda tr: tr.x) if m else (lambda tr: tr.theta)
+    dev: dict[str, float] = {}
+    for c, tr in runs.items():
+        cut = held_ticks_cut(pos(tr), hold)
+        nn = min(len(cut), len(pos(free)))
+        dev[c] = float(np.max(np.linalg.norm(cut[:nn] - pos(free)[:nn], axis=1)))
+    unit, scale = ("mm", 1000.0) if m else ("rad", 1.0)
+    labels = ["hand x", "hand y", "hand z"][:m] if m else [f"θ{i}" for i in range(model.n)]
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(6.8, 8.0), sharex=True,
+                                     gridspec_kw={"height_ratios": [2.0, 1.3, 1.0]})
+    span = (hold[0], hold[0] + hold[1])
+    for ax in (a1, a2, a3):
+        ax.axvspan(*span, color="C3", alpha=0.12, lw=0)
+    for i, lab in enumerate(labels):
+        (ln,) = a1.plot(pos(free)[:, i], "-", lw=3.0, alpha=0.25)
+        a1.plot(pos(runs["time"])[:, i], "--", lw=1.2, color=ln.get_color())
+        a1.plot(pos(runs["phase"])[:, i], "-", lw=1.4, color=ln.get_color(), label=lab)
+    a1.set(ylabel="m" if m else "rad",
+           title=f"Arm held {hold_s:g} s ({hold[1]} ticks) at tick {hold[0]} ({100 * hold_fraction:.0f} % of T), "
+                 f"{runs['phase'].modulation} mode ({engine})")
+    a1.title.set_fontsize(10)
+    a1.legend(fontsize=7, title="solid: phase clock; dashed: time-anchored; wide: not held", title_fontsize=7)
+    ink = {"time": ("--", "0.45"), "phase": ("-", "k")}
+    for c, (style, col) in ink.items():
+        a2.plot(runs[c].phase, style, color=col, lw=1.4, label=f"{c} clock")
+    a2.axhline(T, color="0.5", ls=":", lw=1.0)
+    a2.set(ylabel="phase s [ticks]", ylim=(0, 2.6 * T))
+    a2.legend(fontsize=7, loc="lower right")
+    for c, (style, col) in ink.items():
+        cut = held_ticks_cut(pos(runs[c]), hold)
+        nn = min(len(cut), len(pos(free)))
+        d = np.linalg.norm(cut[:nn] - pos(free)[:nn], axis=1)
+        ticks = np.arange(nn)
+        ticks[hold[0] + 1:] += hold[1]  # drawn at the tick it happened
+        a3.plot(ticks, scale * d, style, color=col, lw=1.4, label=f"{c} clock: max {scale * dev[c]:.1f} {unit}")
+    a3.set(xlabel="tick", ylabel=f"to the unheld path [{unit}]", xlim=(0, min(2.5 * T, len(pos(free)) + hold[1])))
+    a3.legend(fontsize=7)
+    fig.tight_layout()
+    return FigureResult(_save(fig, path), {
+        "hold": hold, "free": pos(free), "time": pos(runs["time"]), "phase": pos(runs["phase"]),
+        "phase_of": {c: tr.phase for c, tr in runs.items()}, "deviation": dev,
+        "final_error": {c: tr.final_error for c, tr in runs.items()}})
+
+
 # ---- acceleration vs velocity modulation on 2-D shapes --------------------------------------------------
 SHAPE_OFFSETS: tuple[tuple[float, float], ...] = ((0.2, 0.0), (0.0, 0.2), (-0.15, 0.15), (0.3, -0.1))
 
@@ -616,6 +689,7 @@ FIGURES: dict[str, tuple[str, _FigFn]] = {
     "switch": ("fig5_switch.png", lambda c, p: fig_switch(p, c.seed1d, engine=c.engine)),
     "weights": ("weights.png", lambda c, p: fig_weights(p, c.bucket, engine=c.engine)),
     "perturbation": ("perturbation.png", lambda c, p: fig_perturbation(p, c.bucket, engine=c.engine)),
+    "obstruction": ("obstruction.png", lambda c, p: fig_obstruction(p, c.bucket, engine=c.engine)),
     "shapes": ("shapes.png", lambda c, p: fig_shapes(p, c.shapes, c.shape_demos, engine=c.engine)),
     "bucket_velocity": ("fig7_bucket_velocity.png", lambda c, p: fig_bucket_velocity(
         p, c.bucket, c.bucket_demos, source=str(bucket_demos_path().relative_to(REPO)))),

@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
 from ..core.robot import load_robot
 from ..loop.sim import (
     DEFAULT_BUCKET_YAW,
@@ -42,6 +43,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                       help="pick gamma0 for the handle from a gamma table (dsmod tune-gamma --table): "
                       "inverse-distance weighting over the tuned goals (of the same start posture if any)")
     p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None)
+    p.add_argument("--clock", choices=CLOCKS, default=None,
+                   help="clock of the modulation: time (tick k) or phase (waits while the arm is held); the "
+                   "blob exported here gets it, a --blob with another clock is refused (default: the blob's, "
+                   "time when exporting)")
+    p.add_argument("--rho-full", type=float, default=None,
+                   help=f"phase clock: following ratio that counts as full rate (0..1, default "
+                   f"{DEFAULT_RHO_FULL}); like --clock, exported or checked against --blob")
     p.add_argument("--perturb", action="append", default=[], metavar="TICK:joint=delta,...",
                    help="push the arm at a tick (joint = index or name, delta in rad); repeatable")
     p.add_argument("--switch", action="append", default=[], metavar="TICK:x,y,z",
@@ -108,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
     common: dict[str, Any] = dict(
         demos=args.demos, n_components=args.components, handle=handle,
         bucket_yaw=args.bucket_yaw, start_posture=posture, modulation=args.modulation,
+        clock=args.clock, rho_full=args.rho_full,
         perturb=perturbs, switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks,
         timeout_ms=args.timeout_ms, network=args.network, with_sim=with_sim, lcm_url=args.lcm_url,
         json_path=args.json_path, record=args.record, stop_on_grasp=args.stop_on_grasp,

@@ -255,6 +255,8 @@ class SimResult:
     T: int
     wall_time_s: float
     hand_final: tuple[float, ...] = ()
+    clock: str = "time"  # the blob's clock of the modulation (numerics.md §5)
+    rho_full: float = 1.0  # and its ρ_full (phase clock)
     # the hand's way over the rim (task status): it came within bucket + hand radius of the bucket axis,
     # its height above the rim there, and how far it had come down from its highest point before it [m]
     over_rim: bool = False
@@ -327,10 +329,27 @@ def _resolve_model(model: Any, demos: str | os.PathLike[str] | None, K: int | No
     return model
 
 
-def _export_blob(model: Any, path: Path, real: str = "f64") -> None:
+def _export_blob(model: Any, path: Path, real: str = "f64", clock: str | None = None,
+                 rho_full: float | None = None) -> None:
+    from ..core.controller import DEFAULT_CLOCK, DEFAULT_RHO_FULL
     from ..core.export import to_blob
 
-    path.write_bytes(to_blob(model, real="f32" if real == "f32" else "f64"))
+    path.write_bytes(to_blob(model, real="f32" if real == "f32" else "f64", clock=clock or DEFAULT_CLOCK,
+                             rho_full=DEFAULT_RHO_FULL if rho_full is None else float(rho_full)))
+
+
+def check_blob_clock(params: Any, path: Path, clock: str | None, rho_full: float | None) -> None:
+    """ValueError (one line) if the blob's clock (or, for the phase clock, its ρ_full) is not the one asked
+    for: a blob given to ``dsmod sim`` is run as it is, never overridden."""
+    from ..core.export import RHO_FULL_SCALE
+
+    if clock is not None and params.clock != clock:
+        raise ValueError(f"{path}: a {params.clock}-clock blob, but --clock {clock} was asked for (export it "
+                         f"with dsmod export --clock {clock})")
+    if (rho_full is not None and params.clock == "phase"
+            and round(float(rho_full) * RHO_FULL_SCALE) != round(params.rho_full * RHO_FULL_SCALE)):
+        raise ValueError(f"{path}: rho_full {params.rho_full:g}, but --rho-full {rho_full:g} was asked for "
+                         "(export it with dsmod export --rho-full)")
 
 
 def _node_real(node: Path) -> str | None:
@@ -401,7 +420,7 @@ class _Loop:
         self.trace: dict[str, Any] = {  # per-message lists, and the index of a node restart
             "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
             "command_velocity": [], "status_tick": [], "status_state": [], "status_gamma": [], "hand": [],
-            "contact": [],
+            "contact": [], "status_phase": [],
         }
         self.recent_states: OrderedDict[int, Any] = OrderedDict()
         self.model_tick = float(spec.get("model_tick", self.tick_s))
@@ -459,6 +478,7 @@ class _Loop:
             self.trace["status_tick"].append(int(msg.tick))
             self.trace["status_state"].append(int(msg.state))
             self.trace["status_gamma"].append(float(msg.gamma))
+            self.trace["status_phase"].append(float(msg.phase))
         if not self.lockstep:
             self._events_for(int(msg.tick) + 1)
 
@@ -817,6 +837,8 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         T=loop.T,
         wall_time_s=time.monotonic() - t0,
         hand_final=tuple(task.hand_position) if task else (),
+        clock=str(spec.get("clock", "time")),
+        rho_full=float(spec.get("rho_full", 1.0)),
         over_rim=bool(task.over_rim) if task else False,
         rim_height=float(task.rim_height) if task else 0.0,
         rim_descent=float(task.rim_descent) if task else 0.0,
@@ -841,6 +863,8 @@ def run_sim(
     start_posture: Sequence[float] | None = None,
     gamma0: float | None = None,
     modulation: str | None = None,
+    clock: str | None = None,
+    rho_full: float | None = None,
     perturb: Sequence[Perturbation | str] = (),
     switch: Sequence[Switch | str] = (),
     lockstep: bool = True,
@@ -877,7 +901,9 @@ def run_sim(
     the shipped ``data/bucket/demos.lcmlog``). ``handle``: the bucket handle (default
     :data:`DEFAULT_HANDLE`, moved from the demonstrated one); ``start_posture``: default the robot's rest
     posture. ``gamma0`` None keeps the blob's (0 = no modulation); it is sent with every goal (goal_t
-    ``has_gamma0``/``gamma0``; finite, 0..``limits.MAX_GAMMA0``). ``perturb``, ``switch``: schedules
+    ``has_gamma0``/``gamma0``; finite, 0..``limits.MAX_GAMMA0``). ``clock`` / ``rho_full``: the clock of the
+    modulation (numerics.md §5) the blob exported here gets (default the time clock, ρ_full
+    ``DEFAULT_RHO_FULL``); a given ``blob`` whose clock or ρ_full differs is refused. ``perturb``, ``switch``: schedules
     (objects or the CLI strings). ``record=True`` fills ``trace`` with every joint state and node command
     of the movement, the task and controller status. ``restart_sim_at``: fault injection, the joint server
     is killed at that tick and restarted ``restart_gap_s`` later (default three node timeouts) where the arm
@@ -926,11 +952,13 @@ def run_sim(
                 raise ValueError(f"{blob_path}: no such blob file")
         else:
             model = _resolve_model(model, demos, n_components, say)
-            _export_blob(model, blob_path, node_real or "f64")
-            say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, {node_real or 'f64'})")
+            _export_blob(model, blob_path, node_real or "f64", clock, rho_full)
+            say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, {node_real or 'f64'}, "
+                f"{clock or 'time'} clock)")
         from ..core.export import load_blob
 
         params = load_blob(blob_path)  # the format's one reader: every rule, either real size
+        check_blob_clock(params, blob_path, clock, rho_full)
         if node_real is not None and params.real != node_real:
             raise ValueError(f"{blob_path}: an {params.real} blob, but {node} is built for {node_real} (the "
                              f"node would reject it: DSM_E_REAL); export it with --real {node_real}")
@@ -969,7 +997,7 @@ def run_sim(
                 logger_argv += ["-l", lcm_url]
         spec: dict[str, Any] = {
             "workdir": str(work), "robot": "hoap2", "handle": list(handle_t), "posture": posture,
-            "bucket_yaw": float(bucket_yaw),
+            "bucket_yaw": float(bucket_yaw), "clock": params.clock, "rho_full": float(params.rho_full),
             "gamma0": gamma0, "lockstep": lockstep, "gate": gate, "tick": period / 1000.0, "T": T,
             "max_ticks": max_ticks if max_ticks is not None else DEFAULT_MAX_TICKS_FACTOR * T,
             "min_ticks": min_ticks, "model_tick": tick,
@@ -1043,7 +1071,7 @@ def run_compare(
         if blob is None:
             m = _resolve_model(model, demos, n_components, say)
             blob = Path(tmp) / "params.bin"
-            _export_blob(m, Path(blob))
+            _export_blob(m, Path(blob), clock=kwargs.get("clock"), rho_full=kwargs.get("rho_full"))
             say(f"exported the parameter blob ({Path(blob).stat().st_size} bytes, f64)")
         elif not Path(blob).is_file():
             raise ValueError(f"{blob}: no such blob file")

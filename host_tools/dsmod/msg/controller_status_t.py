@@ -10,14 +10,14 @@ import struct
 class controller_status_t(object):
     """ Controller node status, published every tick. """
 
-    __slots__ = ["utime", "state", "tick", "goal_id", "gamma", "last_status", "rejected_states", "rejected_goals", "timeouts", "deadline_misses", "last_state_utime", "max_abs_error"]
+    __slots__ = ["utime", "state", "tick", "goal_id", "gamma", "last_status", "rejected_states", "rejected_goals", "timeouts", "deadline_misses", "last_state_utime", "max_abs_error", "phase"]
 
-    __typenames__ = ["int64_t", "int8_t", "int32_t", "int32_t", "double", "int32_t", "int32_t", "int32_t", "int32_t", "int32_t", "int64_t", "double"]
+    __typenames__ = ["int64_t", "int8_t", "int32_t", "int32_t", "double", "int32_t", "int32_t", "int32_t", "int32_t", "int32_t", "int64_t", "double", "double"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None]
 
     STATE_WAITING = 0
-    """ |x* - g2_x| (or |theta* - g2_theta| for joint-only models), last tick """
+    """ phase s of the next tick (= tick with the time clock; numerics.md §5) """
     STATE_RUNNING = 1
     """ no joint state yet or no goal """
     STATE_HOLDING = 2
@@ -81,6 +81,12 @@ class controller_status_t(object):
         LCM Type: double
         """
 
+        self.phase = 0.0
+        """
+        |x* - g2_x| (or |theta* - g2_theta| for joint-only models), last tick
+        LCM Type: double
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -89,7 +95,7 @@ class controller_status_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qbiidiiiiiqd", self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error))
+        buf.write(struct.pack(">qbiidiiiiiqdd", self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error, self.phase))
 
     @staticmethod
     def decode(data: bytes):
@@ -104,13 +110,13 @@ class controller_status_t(object):
     @staticmethod
     def _decode_one(buf):
         self = controller_status_t()
-        self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error = struct.unpack(">qbiidiiiiiqd", buf.read(61))
+        self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error, self.phase = struct.unpack(">qbiidiiiiiqdd", buf.read(69))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_status_t in parents: return 0
-        tmphash = (0xe16e86e4c7c532a7) & 0xffffffffffffffff
+        tmphash = (0xa04dfd64b29b9d4b) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
