@@ -4,19 +4,23 @@ Run it with ``bash bench/run.sh`` (which unsets OPENBLAS_CORETYPE / OPENBLAS_L2_
 calls ``python bench/bench.py``). Sections:
 
 - ``tick``: the controller tick of a Hoap2 5-DOF model with K = 8 trained from data/demos/hoap2_reach: the C
-  runtime (double and float, -O2, bench/tick_bench.c compiled against firmware/src) in median ns per tick and
-  callgrind instructions per tick; the Python reference tick (dsmod.Controller.step); one GMR query of the
-  ``gmr`` package on the same mixture; the ratios.
+  runtime (double and float, libdsm.a of the host presets, bench/tick_bench.c linked against it) in median ns
+  per tick and callgrind instructions per tick, beside the same figures of the baseline (bench/baseline.py:
+  the repository at BASELINE_REV, built by its own presets, its blobs from its own dsmod); the Python
+  reference tick (dsmod.Controller.step); one GMR query of the ``gmr`` package on the same mixture; the ratios.
 - ``scaling``: callgrind instructions per tick against K = 2, 4, 8, 16 and n = 5, 9, 16 joints (synthetic
-  models; a 16-joint chain robot written to a temporary description file), with a linear fit in K.
+  models; a 16-joint chain robot written to a temporary description file), now and at the baseline, with a
+  linear fit in K.
 - ``m4``: the Cortex-M4F build (cmake preset cortex-m4, built into build/bench/cortex-m4): flash and static
   RAM of the board image, text of the runtime's objects, worst tick stack from -fstack-usage and the call
   graph, and the instructions of one dsm_controller_step counted under QEMU by single-stepping it through
-  QEMU's gdb stub (bench/m4count.py, a minimal gdb remote-protocol client).
-- ``training``: dsmod's MAP-EM against scikit-learn's GaussianMixture and the gmr package's EM on the same
-  rows, same K, same initialisation, equivalent tolerance: wall time and final mean log-likelihood.
+  QEMU's gdb stub (bench/m4count.py, a minimal gdb remote-protocol client); the baseline's image beside it.
+- ``training``: dsmod's MAP-EM against scikit-learn's GaussianMixture, the gmr package's EM and the
+  baseline's dsmod EM on the same rows, same K, same initialisation, equivalent tolerance: wall time (runs
+  interleaved), final mean log-likelihood, peak memory (tracemalloc); and the scaling from 1 k to 100 k rows.
 - ``lcm``: the LCM loop (hoap2_sim --realtime + dsm_node) at 500 Hz for 30 s in a private network namespace
-  (bench/lcm_loop.py): deadline misses, tick jitter, command latency.
+  (bench/lcm_loop.py), idle, beside a CPU-bound process, and with ``dsm_node --realtime``: deadline misses,
+  tick jitter, command latency.
 
 ``--smoke`` runs everything tiny (for tests/test_bench_smoke.py); ``--only a,b`` runs some sections.
 No number here is asserted against a target by a test: targets are only reported (met / missed).
@@ -51,13 +55,14 @@ C_FLAGS = ["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-W
            "-Wvla", "-Wpedantic"]
 SECTIONS = ("tick", "scaling", "m4", "training", "lcm", "soak")
 
-# targets of issue 5 (reported, never asserted)
-TARGET_INSTR_F64 = 3000
+# targets (reported, never asserted)
+TARGET_INSTR_F64 = 2500
 TARGET_RUNTIME_TEXT = 12 * 1024
 TARGET_IMAGE_FLASH = 32 * 1024
 TARGET_STATIC_RAM = 8 * 1024
 TARGET_TICK_STACK = 1024
-TARGET_M4_INSTR = 4000
+TARGET_M4_INSTR = 3000
+TARGET_TRAIN_RATIO = 0.8  # dsmod wall time / scikit-learn's
 TARGET_JITTER_P99_US = 200.0
 
 
@@ -132,16 +137,32 @@ def machine() -> dict[str, Any]:
 
 
 # ---- C drivers -------------------------------------------------------------------------------------------
-def build_tick_bench(real: str, out_dir: Path = BUILD) -> Path:
-    """Compile bench/tick_bench.c with the firmware sources at -O2 (f64: double, f32: DSM_REAL_FLOAT)."""
+def build_runtime(src_root: Path, real: str, bdir: Path) -> tuple[Path, Path]:
+    """libdsm.a of ``src_root`` (this repository or the baseline's tree) by its own host preset (f64: host,
+    f32: host-float, without the LCM pieces) into ``bdir``; returns (library, include directory)."""
     if real not in ("f64", "f32"):
         raise ValueError(f"real must be f64 or f32, got {real!r}")
-    exe = out_dir / real / "tick_bench"
-    exe.parent.mkdir(parents=True, exist_ok=True)
-    srcs = sorted((FIRMWARE / "src").glob("*.c"))
+    preset = "host" if real == "f64" else "host-float"
+    run(["cmake", "--preset", preset, "-B", bdir, "-DDSM_BUILD_SIM=OFF", f"-DDSM_PYTHON={PY}"], cwd=src_root)
+    run(["cmake", "--build", bdir, "--target", "dsm"], timeout=900)
+    return bdir / "firmware" / "libdsm.a", src_root / "firmware" / "include"
+
+
+def build_tick_bench(real: str, out_dir: Path = BUILD, src_root: Path = REPO, tag: str = "current") -> Path:
+    """bench/tick_bench.c (-O2) linked against the libdsm.a of ``src_root``'s host preset in that precision
+    (built into ``out_dir``/TAG-REAL)."""
+    bdir = out_dir / f"{tag}-{real}"
+    lib, inc = build_runtime(src_root, real, bdir)
+    exe = bdir / "tick_bench"
     defs = ["-DDSM_REAL_FLOAT=1"] if real == "f32" else []
-    run(["gcc", *C_FLAGS, *defs, f"-I{FIRMWARE / 'include'}", *srcs, BENCH / "tick_bench.c", "-lm", "-o", exe])
+    run(["gcc", *C_FLAGS, *defs, f"-I{inc}", BENCH / "tick_bench.c", lib, "-lm", "-o", exe])
     return exe
+
+
+def baseline_tick_bench(real: str) -> Path:
+    import baseline  # bench/baseline.py
+
+    return build_tick_bench(real, BUILD, baseline.source(BUILD), f"baseline-{baseline.short()}")
 
 
 def _json_line(out: str) -> dict[str, Any]:
@@ -279,14 +300,23 @@ def gmr_queries(model_path: Path, calls: int) -> dict[str, Any]:
 
 
 def section_tick(work: Path, smoke: bool) -> dict[str, Any]:
+    import baseline
+
     model, blobs = trained_model(work, 8)
-    res: dict[str, Any] = {"model": "hoap2 5-DOF (m = 3), K = 8, trained from data/demos/hoap2_reach"}
+    log(f"tick: the baseline ({baseline.short()}): tree, blobs")
+    bsrc = baseline.source(BUILD)
+    bblobs = baseline.trained_blobs(bsrc, work, DEMOS, 8)
+    res: dict[str, Any] = {"model": "hoap2 5-DOF (m = 3), K = 8, trained from data/demos/hoap2_reach",
+                           "baseline": baseline.BASELINE_REV}
     for real in ("f64", "f32"):
         exe = build_tick_bench(real)
-        log(f"tick: C {real} timing")
+        bexe = baseline_tick_bench(real)
+        log(f"tick: C {real} timing (now, baseline)")
         res[f"c_{real}_time"] = tick_time(exe, blobs[real], 3 if smoke else 300)
-        log(f"tick: C {real} callgrind")
+        res[f"base_{real}_time"] = tick_time(bexe, bblobs[real], 3 if smoke else 300)
+        log(f"tick: C {real} callgrind (now, baseline)")
         res[f"c_{real}_instr"] = callgrind_per_tick(exe, blobs[real], 1 if smoke else 2)
+        res[f"base_{real}_instr"] = callgrind_per_tick(bexe, bblobs[real], 1 if smoke else 2)
         log(f"tick: C {real} callgrind, phase clock")
         phase_blob = work / f"hoap2_K8_{real}_phase.bin"
         dsmod_cli("export", model, "-o", phase_blob, "--real", real, "--clock", "phase")
@@ -308,9 +338,13 @@ def render_tick(r: dict[str, Any]) -> list[str]:
     f64i, f32i = r["c_f64_instr"], r["c_f32_instr"]
     c64 = f64t["median_ns"]
     py, gq = r["python"], r["gmr"]
+    b64t, b32t, b64i, b32i = r["base_f64_time"], r["base_f32_time"], r["base_f64_instr"], r["base_f32_instr"]
+    bl = r["baseline"][:7]
     rows = [
-        ("C double (-O2), dsm_controller_step", c64, f64i["whole"], f64i["step"]),
-        ("C float (-O2), dsm_controller_step", f32t["median_ns"], f32i["whole"], f32i["step"]),
+        ("C double, dsm_controller_step", c64, f64i["whole"], f64i["step"]),
+        ("C float, dsm_controller_step", f32t["median_ns"], f32i["whole"], f32i["step"]),
+        (f"baseline {bl}: C double", b64t["median_ns"], b64i["whole"], b64i["step"]),
+        (f"baseline {bl}: C float", b32t["median_ns"], b32i["whole"], b32i["step"]),
         ("Python reference, dsmod.Controller.step", py["median_ns"], None, None),
         ("gmr package: one GMM.predict query (mean only)", gq["predict_ns"], None, None),
         ("gmr package: one GMM.condition (conditional GMM)", gq["condition_ns"], None, None),
@@ -347,8 +381,16 @@ def render_tick(r: dict[str, Any]) -> list[str]:
         "same run with 0 ticks) / ticks, i.e. the tick plus the driver's plant copy, without start-up, "
         "blob load, reset and goal IK; *dsm_controller_step* = callgrind `--toggle-collect=dsm_controller_step` "
         "(callees, libm included) / ticks.",
-        f"- Target C double ≤ {TARGET_INSTR_F64:,} instructions per whole tick: {f64i['whole']:,.0f} — "
-        f"{verdict(f64i['whole'], TARGET_INSTR_F64)}.",
+        f"- Build: libdsm.a of the host presets (CMake Release, -O2, the tick's sources at -O3, "
+        "firmware/CMakeLists.txt), the driver at -O2; the baseline is the repository at "
+        f"{r['baseline'][:12]} built by its own presets (all at -O2), its blobs trained and exported by its own "
+        "dsmod.",
+        f"- Target C double ≤ {TARGET_INSTR_F64:,} instructions per whole tick: {f64i['whole']:,.0f} (baseline "
+        f"{b64i['whole']:,.0f}, {f64i['whole'] / b64i['whole']:.2f}×) — {verdict(f64i['whole'], TARGET_INSTR_F64)}.",
+        f"- Target float tick no slower than double on x86: {f32t['median_ns']:.0f} vs {c64:.0f} ns "
+        f"({f32t['median_ns'] / c64:.2f}×; baseline {b32t['median_ns']:.0f} vs {b64t['median_ns']:.0f} ns, "
+        f"{b32t['median_ns'] / b64t['median_ns']:.2f}×) — {verdict(f32t['median_ns'], c64)}; the tick produces no "
+        "subnormal number (numerics.md §3), no FTZ/DAZ mode is set.",
         f"- Ratios: Python reference / C double = {py['median_ns'] / c64:,.0f}×; one gmr-package query / one "
         f"whole C double tick = {gq['predict_ns'] / c64:,.0f}×; C float / C double time = "
         f"{f32t['median_ns'] / c64:.2f}, instructions {f32i['whole'] / f64i['whole']:.2f}.",
@@ -365,26 +407,38 @@ def render_tick(r: dict[str, Any]) -> list[str]:
 
 # ---- section: scaling ------------------------------------------------------------------------------------
 def section_scaling(work: Path, smoke: bool) -> dict[str, Any]:
+    import baseline
     from dsmod.core.export import to_blob
     from dsmod.core.robot import load_robot
 
     exe = build_tick_bench("f64")
+    bsrc = baseline.source(BUILD)
+    bexe = baseline_tick_bench("f64")
     chain = chain_robot_file(work / "chain16.json", 16)
     robots = {5: load_robot("hoap2"), 9: load_robot("hoap2_bimanual"), 16: load_robot("chain16", chain)}
+    names = {5: ("hoap2", None), 9: ("hoap2_bimanual", None), 16: ("chain16", str(chain))}
     ks = (2, 8) if smoke else (2, 4, 8, 16)
     joints = (5,) if smoke else (5, 9, 16)
     T = 40 if smoke else 230
     table: dict[int, dict[int, float]] = {}
+    base: dict[int, dict[int, float]] = {}
     m_of: dict[int, int] = {}
+    specs = []
+    for n in joints:
+        for k in ks:
+            specs.append({"robot": names[n][0], "path": names[n][1], "K": k, "T": T, "seed": k * 100 + n,
+                          "out": str(work / f"base_scale_n{n}_K{k}.bin")})
+    baseline.synthetic_blobs(bsrc, specs)  # the same models by the baseline's generator and exporter
     for n in joints:
         rob = robots[n]
         m_of[n] = rob.m
-        table[n] = {}
+        table[n], base[n] = {}, {}
         for k in ks:
             blob = work / f"scale_n{n}_K{k}.bin"
             blob.write_bytes(to_blob(synthetic_model(rob, k, T=T, seed=k * 100 + n), real="f64"))
             log(f"scaling: n={n} K={k}")
             table[n][k] = callgrind_per_tick(exe, blob, 1)["whole"]
+            base[n][k] = callgrind_per_tick(bexe, work / f"base_scale_n{n}_K{k}.bin", 1)["whole"]
     fits = {}
     for n in joints:
         x = np.array(ks, dtype=float)
@@ -395,15 +449,18 @@ def section_scaling(work: Path, smoke: bool) -> dict[str, Any]:
         ss_tot = float(np.sum((y - y.mean()) ** 2))
         fits[n] = {"slope": float(slope), "intercept": float(icpt),
                    "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0}
-    return {"ks": list(ks), "joints": list(joints), "m": m_of, "instr": table, "fit": fits, "T": T}
+    return {"ks": list(ks), "joints": list(joints), "m": m_of, "instr": table, "baseline_instr": base,
+            "fit": fits, "T": T, "baseline": baseline.BASELINE_REV}
 
 
 def render_scaling(r: dict[str, Any]) -> list[str]:
     ks, joints = r["ks"], r["joints"]
+    bl = r["baseline"][:7]
     out = [
         "C double, callgrind instructions per whole tick (difference method above), synthetic models with T = "
         f"{r['T']}: n = 5 is hoap2 (m = 3), n = 9 hoap2_bimanual (two arms, m = 6), n = 16 a 16-joint chain "
-        "(one end-effector, m = 3) written to a temporary robot file.",
+        "(one end-effector, m = 3) written to a temporary robot file. Each cell: now / baseline "
+        f"{bl} (the same models from the baseline's generator and exporter).",
         "",
         "| joints n (m) | " + " | ".join(f"K = {k}" for k in ks) + " | slope instr / component | "
         "intercept | R² of the linear fit |",
@@ -411,12 +468,15 @@ def render_scaling(r: dict[str, Any]) -> list[str]:
     ]
     for n in joints:
         f = r["fit"][n]
-        cells = " | ".join(f"{r['instr'][n][k]:,.0f}" for k in ks)
+        cells = " | ".join(f"{r['instr'][n][k]:,.0f} / {r['baseline_instr'][n][k]:,.0f}" for k in ks)
         out.append(f"| {n} ({r['m'][n]}) | {cells} | {f['slope']:,.0f} | {f['intercept']:,.0f} | "
                    f"{f['r2']:.5f} |")
     worst = min(f["r2"] for f in r["fit"].values())
+    ratio = max(r["instr"][n][k] / r["baseline_instr"][n][k] for n in joints for k in ks)
     out += ["", f"Linear in K: the lowest R² of the fits is {worst:.5f}"
-                + (" (linear)." if worst >= 0.99 else " — **not linear**.")]
+                + (" (linear)." if worst >= 0.99 else " — **not linear**."),
+            f"General shapes at the baseline's speed or better: the highest now / baseline ratio over the "
+            f"table is {ratio:.2f} — {verdict(ratio, 1.0)}."]
     if len(joints) > 1:
         k = ks[-1]
         base = r["instr"][joints[0]][k]
@@ -427,17 +487,30 @@ def render_scaling(r: dict[str, Any]) -> list[str]:
 
 # ---- section: m4 -----------------------------------------------------------------------------------------
 def section_m4(work: Path, smoke: bool) -> dict[str, Any]:
+    import baseline
     import m4count  # bench/m4count.py
 
-    return m4count.measure(REPO, BUILD / "cortex-m4", work, smoke=smoke, log=log)
+    res = m4count.measure(REPO, BUILD / "cortex-m4", work, smoke=smoke, log=log)
+    bsrc = baseline.source(BUILD)
+    try:
+        res["baseline"] = m4count.measure(bsrc, BUILD / f"cortex-m4-baseline-{baseline.short()}", work, smoke=smoke,
+                                          log=log, env=baseline.env(bsrc), python=PY)
+    except RuntimeError as exc:  # the current figures stand without it
+        res["baseline_error"] = str(exc)
+    res["baseline_rev"] = baseline.BASELINE_REV
+    return res
 
 
 def render_m4(r: dict[str, Any]) -> list[str]:
     import m4count
 
-    return m4count.render(r, {
+    out = m4count.render(r, {
         "runtime_text": TARGET_RUNTIME_TEXT, "image_flash": TARGET_IMAGE_FLASH, "static_ram": TARGET_STATIC_RAM,
-        "tick_stack": TARGET_TICK_STACK, "instr": TARGET_M4_INSTR}, verdict)
+        "tick_stack": TARGET_TICK_STACK, "instr": TARGET_M4_INSTR}, verdict, r.get("baseline"),
+        f"baseline {r['baseline_rev'][:7]}")
+    if "baseline_error" in r:
+        out.append(f"Baseline image not measured: {r['baseline_error']}")
+    return out
 
 
 # ---- section: training -----------------------------------------------------------------------------------
@@ -481,33 +554,63 @@ def _timed(fn: Callable[[], Any], runs: int) -> tuple[float, Any]:
 def section_training(work: Path, smoke: bool) -> dict[str, Any]:
     from threadpoolctl import threadpool_limits
 
-    # one BLAS thread for all three: on a 2-core machine shared with other work, threaded BLAS mostly
-    # measures contention
+    # one BLAS thread for all: on a 2-core machine shared with other work, threaded BLAS mostly measures
+    # contention
     with threadpool_limits(limits=1):
         return _training(smoke)
 
 
+def _peak_bytes(fn: Callable[[], Any]) -> int:
+    """Peak of the memory allocated during ``fn()`` (tracemalloc: numpy's buffers included)."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        fn()
+        return tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+
+
+def _interleaved(fns: dict[str, Callable[[], Any]], runs: int) -> tuple[dict[str, list[float]], dict[str, list[float]],
+                                                                        dict[str, Any]]:
+    """Run every function ``runs`` times, round by round (so that a slow phase of a shared machine hits all
+    alike); wall and CPU seconds of each run, and the last result of each."""
+    wall: dict[str, list[float]] = {name: [] for name in fns}
+    cpu: dict[str, list[float]] = {name: [] for name in fns}
+    last: dict[str, Any] = {}
+    for _ in range(runs):
+        for name, fn in fns.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            last[name] = fn()
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.process_time() - c0)
+    return wall, cpu, last
+
+
 def _training(smoke: bool) -> dict[str, Any]:
+    import warnings
+
+    import baseline
     import gmr as gmr_pkg
     from dsmod import load_demos
     from dsmod.core.gmm import fit_gmm, prior_psi
     from dsmod.core.train import training_data
+    from sklearn.exceptions import ConvergenceWarning
     from sklearn.mixture import GaussianMixture
 
+    old = baseline.gmm_module(baseline.source(BUILD))
     k = 8
     tol = 1e-8
     max_iter = 500
-    runs = 1 if smoke else 5
-    rows = training_data(load_demos(DEMOS), robot="hoap2").rows
+    runs = 1 if smoke else 7
+    demos = load_demos(DEMOS)
+    rows = training_data(demos, robot="hoap2").rows
     if smoke:
         rows = rows[::4]
     n, dim = rows.shape
-    res: dict[str, Any] = {"N": n, "D": dim, "K": k, "tol": tol, "runs": runs}
-
-    log("training: dsmod")
-    t, fit = _timed(lambda: fit_gmm(rows, k, tol=tol, max_iter=max_iter), runs)
-    ll_d = mean_loglik(rows, fit.priors, fit.means, fit.covs)
-    res["dsmod"] = {"time_s": t, "mean_ll": ll_d, "iters": fit.n_iter, "converged": bool(fit.converged)}
+    res: dict[str, Any] = {"N": n, "D": dim, "K": k, "tol": tol, "runs": runs, "baseline_rev": baseline.BASELINE_REV}
 
     # sklearn and gmr fit the standardised rows (their covariance floor is absolute, the columns differ by
     # ~10 orders of magnitude); their models are mapped back to the raw units and scored like dsmod's.
@@ -523,57 +626,108 @@ def _training(smoke: bool) -> dict[str, Any]:
 
     # dsmod stops at |ΔL| ≤ tol·|L| (L summed over rows); sklearn at |Δ mean lower bound| < tol_sk: equal when
     # tol_sk = tol·|L/N| (evaluated at dsmod's optimum, in the standardised units sklearn sees)
-    ll_dz = ll_d + float(np.sum(np.log(sd)))
-    tol_sk = tol * abs(ll_dz)
+    ref = fit_gmm(rows, k, tol=tol, max_iter=max_iter)
+    tol_sk = tol * abs(mean_loglik(rows, ref.priors, ref.means, ref.covs) + float(np.sum(np.log(sd))))
     res["tol_sklearn"] = tol_sk
-
-    def sk() -> Any:
-        g = GaussianMixture(n_components=k, covariance_type="full", tol=tol_sk, max_iter=max_iter,
-                            reg_covar=1e-6, weights_init=w0, means_init=m0z,
-                            precisions_init=np.linalg.inv(c0z), random_state=0)
-        return g.fit(z)
-
-    log("training: scikit-learn")
-    t, g = _timed(sk, runs)
-    res["sklearn"] = {"time_s": t, "mean_ll": mean_loglik(rows, *back(g.weights_, g.means_, g.covariances_)),
-                      "iters": int(g.n_iter_), "converged": bool(g.converged_), "reg_covar": 1e-6}
-
     r_diff = 1e-6
+
+    def sk(data: np.ndarray = z, iters: int = max_iter, t: float = tol_sk,
+           init: tuple[np.ndarray, np.ndarray, np.ndarray] = (w0, m0z, c0z)) -> Any:
+        g = GaussianMixture(n_components=k, covariance_type="full", tol=t, max_iter=iters, reg_covar=1e-6,
+                            random_state=0, weights_init=init[0], means_init=init[1],
+                            precisions_init=np.linalg.inv(init[2]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            return g.fit(data)
 
     def gm() -> Any:
         g2 = gmr_pkg.GMM(n_components=k, priors=w0.copy(), means=m0z.copy(), covariances=c0z.copy(),
                          random_state=0)
         return g2.from_samples(z, R_diff=r_diff, n_iter=max_iter)
 
-    log("training: gmr package")
-    t, g2 = _timed(gm, runs)
+    fns = {"dsmod": lambda: fit_gmm(rows, k, tol=tol, max_iter=max_iter), "sklearn": sk,
+           "baseline": lambda: old.fit_gmm(rows, k, tol=tol, max_iter=max_iter), "gmr": gm}
+    log(f"training: {runs} interleaved rounds of dsmod, scikit-learn, the baseline's dsmod, gmr")
+    wall, cpu, last = _interleaved(fns, runs)
+    log("training: peak memory (tracemalloc)")
+    peak = {name: _peak_bytes(fn) for name, fn in fns.items() if name != "gmr"}
+    fit, g, bfit, g2 = last["dsmod"], last["sklearn"], last["baseline"], last["gmr"]
+    for name, f in (("dsmod", fit), ("baseline", bfit)):
+        res[name] = {"mean_ll": mean_loglik(rows, f.priors, f.means, f.covs), "iters": f.n_iter,
+                     "converged": bool(f.converged)}
+    res["sklearn"] = {"mean_ll": mean_loglik(rows, *back(g.weights_, g.means_, g.covariances_)),
+                      "iters": int(g.n_iter_), "converged": bool(g.converged_), "reg_covar": 1e-6}
     try:
         ll_g = mean_loglik(rows, *back(g2.priors, g2.means, g2.covariances))
     except (ValueError, np.linalg.LinAlgError) as exc:
         ll_g = float("nan")
         res["gmr_error"] = str(exc).splitlines()[0]
-    res["gmr"] = {"time_s": t, "mean_ll": ll_g, "iters": None, "R_diff": r_diff}
+    res["gmr"] = {"mean_ll": ll_g, "iters": None, "R_diff": r_diff}
+    for name in fns:
+        res[name].update(time_s=statistics.median(wall[name]), cpu_s=statistics.median(cpu[name]),
+                         times_s=wall[name], peak_bytes=peak.get(name))
+
+    # scaling: the same demonstrations resampled finer (N = 6 (T + 1) rows), a fixed number of iterations
+    n_steps = (165, 499) if smoke else (165, 499, 1665, 4999, 16665)
+    iters = 5 if smoke else 20
+    log(f"training: scaling, N = {', '.join(str(6 * (t + 1)) for t in n_steps)} rows, {iters} iterations each")
+    scale = []
+    for t_steps in n_steps:
+        x = training_data(demos, n_steps=t_steps, robot="hoap2").rows
+        xm, xs = x.mean(axis=0), x.std(axis=0)
+        xz = (x - xm) / xs
+        wi, mi, ci = _slice_init(x, k, prior_psi(x))
+        ini = (wi, (mi - xm) / xs, ci / np.outer(xs, xs))
+        row: dict[str, Any] = {"N": int(x.shape[0])}
+        w, _c, out = _interleaved({"dsmod": lambda x=x: fit_gmm(x, k, tol=0.0, max_iter=iters),
+                                   "sklearn": lambda xz=xz, ini=ini: sk(xz, iters, 0.0, ini)}, 1 if smoke else 3)
+        row["dsmod_iter_ms"] = 1e3 * statistics.median(w["dsmod"]) / (out["dsmod"].n_iter + 1)
+        row["sklearn_iter_ms"] = 1e3 * statistics.median(w["sklearn"]) / out["sklearn"].n_iter_
+        row["dsmod_peak"] = _peak_bytes(lambda x=x: fit_gmm(x, k, tol=0.0, max_iter=2))
+        row["sklearn_peak"] = _peak_bytes(lambda xz=xz, ini=ini: sk(xz, 2, 0.0, ini))
+        scale.append(row)
+    ns = np.array([r["N"] for r in scale], dtype=float)
+    ts = np.array([r["dsmod_iter_ms"] for r in scale])
+    slope, icpt = np.polyfit(ns, ts, 1)
+    pred = slope * ns + icpt
+    r2 = 1.0 - float(np.sum((ts - pred) ** 2)) / float(np.sum((ts - ts.mean()) ** 2))
+    res["scaling"] = {"rows": scale, "iters": iters, "slope_us_per_row": 1e3 * float(slope),
+                      "intercept_ms": float(icpt), "r2": r2}
+    res["load"] = os.getloadavg()
     return res
 
 
 def render_training(r: dict[str, Any]) -> list[str]:
-    d, s, g = r["dsmod"], r["sklearn"], r["gmr"]
+    d, s, g, b = r["dsmod"], r["sklearn"], r["gmr"], r["baseline"]
+    bl = r["baseline_rev"][:7]
+    n = r["N"]
+
+    def mem(x: dict[str, Any]) -> str:
+        return "–" if x.get("peak_bytes") is None else f"{x['peak_bytes'] / n:,.0f}"
+
     out = [
-        f"Rows of data/demos/hoap2_reach via dsmod.core.train.training_data (N = {r['N']}, D = {r['D']}: t and 8 "
-        f"velocities), K = {r['K']}, at most 500 iterations, the same initialisation for all three (dsmod's "
-        f"default: {r['K']} equal time slices). Wall time = median of {r['runs']} fits; log-likelihood = the "
-        "bare mean log-likelihood per row of the final mixture on the raw rows, by one evaluator (scipy). "
-        "BLAS limited to one thread for all three (threadpoolctl).",
+        f"Rows of data/demos/hoap2_reach via dsmod.core.train.training_data (N = {n}, D = {r['D']}: t and 8 "
+        f"velocities), K = {r['K']}, at most 500 iterations, the same initialisation for all (dsmod's "
+        f"default: {r['K']} equal time slices). Wall and CPU time = medians of {r['runs']} fits each, the "
+        "implementations interleaved round by round; log-likelihood = the bare mean log-likelihood per row of the "
+        "final mixture on the raw rows, by one evaluator (scipy); peak memory = tracemalloc's peak during one "
+        "fit, per row. BLAS limited to one thread for all (threadpoolctl).",
         "",
-        "| implementation | wall time [ms] | × dsmod | mean log-likelihood per row | iterations | stopping rule |",
-        "|---|---:|---:|---:|---:|---|",
-        f"| dsmod.core.gmm.fit_gmm (MAP-EM, log-domain) | {d['time_s'] * 1e3:,.1f} | 1.00 | {d['mean_ll']:.4f} | "
-        f"{d['iters']} | \\|ΔL\\| ≤ {r['tol']:g}·\\|L\\|{'' if d['converged'] else ' (not converged)'} |",
-        f"| scikit-learn GaussianMixture (full) | {s['time_s'] * 1e3:,.1f} | {s['time_s'] / d['time_s']:.2f} | "
-        f"{s['mean_ll']:.4f} | {s['iters']} | \\|Δ mean bound\\| < {r['tol_sklearn']:.2g} (= tol·\\|L/N\\|), "
-        f"reg_covar {s['reg_covar']:g}{'' if s['converged'] else ' (not converged)'} |",
-        f"| gmr package GMM.from_samples | {g['time_s'] * 1e3:,.1f} | {g['time_s'] / d['time_s']:.2f} | "
-        f"{g['mean_ll']:.4f} | – | ‖ΔR‖_F < {g['R_diff']:g} (responsibilities; gmr has no likelihood rule) |",
+        "| implementation | wall time [ms] | CPU time [ms] | wall × dsmod | mean log-likelihood per row | "
+        "iterations | peak memory [B / row] | stopping rule |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
+        f"| dsmod.core.gmm.fit_gmm (MAP-EM, log-domain) | {d['time_s'] * 1e3:,.1f} | {d['cpu_s'] * 1e3:,.1f} | 1.00 | "
+        f"{d['mean_ll']:.4f} | {d['iters']} | {mem(d)} | \\|ΔL\\| ≤ {r['tol']:g}·\\|L\\|"
+        f"{'' if d['converged'] else ' (not converged)'} |",
+        f"| scikit-learn GaussianMixture (full) | {s['time_s'] * 1e3:,.1f} | {s['cpu_s'] * 1e3:,.1f} | "
+        f"{s['time_s'] / d['time_s']:.2f} | {s['mean_ll']:.4f} | {s['iters']} | {mem(s)} | \\|Δ mean bound\\| < "
+        f"{r['tol_sklearn']:.2g} (= tol·\\|L/N\\|), reg_covar {s['reg_covar']:g}"
+        f"{'' if s['converged'] else ' (not converged)'} |",
+        f"| baseline {bl}: dsmod.gmm.fit_gmm | {b['time_s'] * 1e3:,.1f} | {b['cpu_s'] * 1e3:,.1f} | "
+        f"{b['time_s'] / d['time_s']:.2f} | {b['mean_ll']:.4f} | {b['iters']} | {mem(b)} | as dsmod |",
+        f"| gmr package GMM.from_samples | {g['time_s'] * 1e3:,.1f} | {g['cpu_s'] * 1e3:,.1f} | "
+        f"{g['time_s'] / d['time_s']:.2f} | {g['mean_ll']:.4f} | – | – | ‖ΔR‖_F < {g['R_diff']:g} "
+        "(responsibilities; gmr has no likelihood rule) |",
         "",
         "sklearn and gmr fit the z-scored rows (their covariance floor is absolute and the columns differ by "
         "about ten orders of magnitude; dsmod's prior Ψ is relative to each column's variance, so it needs no "
@@ -581,12 +735,33 @@ def render_training(r: dict[str, Any]) -> list[str]:
     ]
     if "gmr_error" in r:
         out.append(f"gmr's final mixture could not be scored: {r['gmr_error']}.")
-    faster = d["time_s"] <= s["time_s"]
-    better = d["mean_ll"] >= s["mean_ll"] - 1e-9
-    out.append(f"Target (no slower than scikit-learn at an equal or higher log-likelihood): dsmod "
-               f"{d['time_s'] * 1e3:.1f} ms vs {s['time_s'] * 1e3:.1f} ms, log-likelihood {d['mean_ll']:.4f} vs "
-               f"{s['mean_ll']:.4f} — {'met' if faster and better else '**missed**'}"
-               + ("" if better else " (dsmod's MAP prior costs bare likelihood)") + ".")
+    ratio = d["time_s"] / s["time_s"]
+    out.append(f"- Target wall time ≤ {TARGET_TRAIN_RATIO:g}× scikit-learn's: {d['time_s'] * 1e3:.1f} vs "
+               f"{s['time_s'] * 1e3:.1f} ms = {ratio:.2f}× (CPU {d['cpu_s'] / s['cpu_s']:.2f}×; per run: dsmod "
+               + ", ".join(f"{t * 1e3:.0f}" for t in d["times_s"]) + " ms, scikit-learn "
+               + ", ".join(f"{t * 1e3:.0f}" for t in s["times_s"]) + f" ms) — {verdict(ratio, TARGET_TRAIN_RATIO)}.")
+    out.append(f"- Target log-likelihood per row ≥ scikit-learn's: {d['mean_ll']:.4f} vs {s['mean_ll']:.4f} — "
+               f"{verdict(d['mean_ll'], s['mean_ll'] - 1e-9, lower_is_better=False)}.")
+    if d.get("peak_bytes") is not None and s.get("peak_bytes") is not None:
+        out.append(f"- Target peak memory ≤ scikit-learn's: {d['peak_bytes'] / n:,.0f} vs {s['peak_bytes'] / n:,.0f} "
+                   f"B / row — {verdict(d['peak_bytes'], s['peak_bytes'])}.")
+    sc = r.get("scaling")
+    if sc:
+        out += ["", f"Scaling: the same demonstrations resampled finer (N = 6·(T + 1) rows), {sc['iters']} EM "
+                "iterations each (tol = 0), both from the equal-time-slice initialisation; time per iteration = "
+                "median wall time of the fit / iterations.", "",
+                "| rows N | dsmod ms / iteration | scikit-learn ms / iteration | dsmod / sklearn | dsmod peak "
+                "[B / row] | scikit-learn peak [B / row] |", "|---:|---:|---:|---:|---:|---:|"]
+        for row in sc["rows"]:
+            out.append(f"| {row['N']:,} | {row['dsmod_iter_ms']:,.2f} | {row['sklearn_iter_ms']:,.2f} | "
+                       f"{row['dsmod_iter_ms'] / row['sklearn_iter_ms']:.2f} | {row['dsmod_peak'] / row['N']:,.0f} | "
+                       f"{row['sklearn_peak'] / row['N']:,.0f} |")
+        out.append(f"Linear in N: dsmod's time per iteration = {sc['slope_us_per_row']:.2f} µs per row + "
+                   f"{sc['intercept_ms']:.2f} ms, R² = {sc['r2']:.4f}"
+                   + (" (linear)." if sc["r2"] >= 0.99 else " — **not linear**."))
+    load = r.get("load")
+    if load:
+        out.append(f"Load average at the end of the section: {', '.join(f'{v:.2f}' for v in load)}.")
     return out
 
 
@@ -595,7 +770,11 @@ def section_lcm(work: Path, smoke: bool) -> dict[str, Any]:
     import lcm_loop  # bench/lcm_loop.py
 
     _, blobs = trained_model(work, 8)
-    return lcm_loop.measure(blobs["f64"], duration_s=2.0 if smoke else 30.0, period_ms=2.0, log=log)
+    dur = 2.0 if smoke else 30.0
+    runs = {}
+    for name, hog, rt in (("idle", False, False), ("hog", True, False), ("realtime", False, True)):
+        runs[name] = lcm_loop.measure(blobs["f64"], duration_s=dur, period_ms=2.0, log=log, hog=hog, realtime=rt)
+    return runs
 
 
 def render_lcm(r: dict[str, Any]) -> list[str]:
@@ -639,7 +818,7 @@ RENDER = {"tick": ("Controller tick (Hoap2 5-DOF, K = 8)", render_tick),
           "scaling": ("Scaling of the C tick", render_scaling),
           "m4": ("Cortex-M4F image", render_m4),
           "training": ("Training (EM)", render_training),
-          "lcm": ("LCM loop in real time (500 Hz, 30 s)", render_lcm),
+          "lcm": ("LCM loop in real time (500 Hz, 30 s per scenario)", render_lcm),
           "soak": ("LCM loop under load (500 Hz, 5 minutes, CPU hog)", render_soak)}
 RUNNERS: dict[str, Callable[[Path, bool], dict[str, Any]]] = {
     "tick": section_tick, "scaling": section_scaling, "m4": section_m4, "training": section_training,

@@ -1,5 +1,7 @@
 """The LCM loop in real time: hoap2_sim --realtime and dsm_node on their own timers at 500 Hz for 30 s, inside
-a private network namespace (dsmod.loop.netns: LCM's udpm never leaves the machine).
+a private network namespace (dsmod.loop.netns: LCM's udpm never leaves the machine); optionally beside a
+CPU-bound process (``hog``) and with ``dsm_node --realtime`` (SCHED_FIFO + locked memory; where the system
+refuses it, the node's one-line reason is the result).
 
 ``measure()`` (outside) re-runs this file inside a namespace (``python bench/lcm_loop.py --inside ...``). Inside,
 it starts the joint server and the node, sends one goal (start = 1: the demonstrated end, moved 1 cm), and
@@ -34,7 +36,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _inside(blob: str, duration_s: float, period_ms: float) -> dict[str, Any]:
+def _cpu_seconds(pid: int) -> float:
+    """utime + stime of a live process (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _inside(blob: str, duration_s: float, period_ms: float, hog: bool = False,
+            realtime: bool = False) -> dict[str, Any]:
     import lcm
     from dsmod.core.export import load_blob
     from dsmod.loop.process import find_binary
@@ -44,12 +53,18 @@ def _inside(blob: str, duration_s: float, period_ms: float) -> dict[str, Any]:
     sim_bin = find_binary("hoap2_sim")
     rate = round(1000.0 / period_ms)
     b = load_blob(blob)
+    hog_proc = (subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
+                if hog else None)
+    node_argv = [str(node_bin), "--blob", blob, "--period-ms", f"{period_ms:g}", "--quiet"]
+    if realtime:
+        node_argv.append("--realtime")
     children = [
         subprocess.Popen([str(sim_bin), "--realtime", "--rate", str(rate), "--internal-rate", str(2 * rate)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True),
-        subprocess.Popen([str(node_bin), "--blob", blob, "--period-ms", f"{period_ms:g}", "--quiet"],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True),
+        subprocess.Popen(node_argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True),
     ]
+    hog_cpu = None
     lc = lcm.LCM()
     cmds: list[tuple[int, int]] = []
     status: list[Any] = []
@@ -91,9 +106,18 @@ def _inside(blob: str, duration_s: float, period_ms: float) -> dict[str, Any]:
                 lc.handle()
             for c in children:
                 if c.poll() is not None:
-                    raise RuntimeError(f"{Path(c.args[0]).name} exited early ({c.returncode}): "
-                                       f"{(c.stderr.read() if c.stderr else '').strip()[-200:]}")
+                    err = (c.stderr.read() if c.stderr else "").strip()
+                    refusal = [ln for ln in err.splitlines() if ln.startswith("dsm_node: --realtime:")]
+                    if realtime and c is children[1] and refusal:
+                        return {"realtime_refused": refusal[0], "hog": hog, "realtime": True,
+                                "duration_s": duration_s, "period_ms": period_ms, "load": os.getloadavg()}
+                    raise RuntimeError(f"{Path(c.args[0]).name} exited early ({c.returncode}): {err[-200:]}")
+        if hog_proc is not None:
+            hog_cpu = _cpu_seconds(hog_proc.pid)
     finally:
+        if hog_proc is not None:
+            hog_proc.kill()
+            hog_proc.wait()
         for c in children:
             if c.poll() is None:
                 os.killpg(c.pid, signal.SIGTERM)
@@ -121,12 +145,12 @@ def _inside(blob: str, duration_s: float, period_ms: float) -> dict[str, Any]:
         "node_tick": None if last is None else int(last.tick),
         "timeouts": None if last is None else int(last.timeouts),
         "rejected_states": None if last is None else int(last.rejected_states),
-        "load": os.getloadavg(),
+        "load": os.getloadavg(), "hog": hog, "hog_cpu_s": hog_cpu, "realtime": realtime,
     }
 
 
 def measure(blob: Path, duration_s: float = 30.0, period_ms: float = 2.0,
-            log: Callable[[str], None] = print) -> dict[str, Any]:
+            log: Callable[[str], None] = print, hog: bool = False, realtime: bool = False) -> dict[str, Any]:
     from dsmod.loop import netns
     from dsmod.loop.process import find_binary
 
@@ -135,9 +159,11 @@ def measure(blob: Path, duration_s: float = 30.0, period_ms: float = 2.0,
     why = netns.reason_unavailable()
     if why is not None:
         raise RuntimeError(f"no private network namespace: {why}")
-    log(f"lcm: {duration_s:g} s at {1000 / period_ms:g} Hz in a private network namespace")
+    what = ", ".join(w for w, on in (("beside a CPU-bound process", hog), ("dsm_node --realtime", realtime)) if on)
+    log(f"lcm: {duration_s:g} s at {1000 / period_ms:g} Hz in a private network namespace{', ' + what if what else ''}")
+    flags = (["--hog"] if hog else []) + (["--realtime"] if realtime else [])
     r = netns.run([sys.executable, str(Path(__file__).resolve()), "--inside", str(blob),
-                   "--duration", str(duration_s), "--period-ms", str(period_ms)],
+                   "--duration", str(duration_s), "--period-ms", str(period_ms), *flags],
                   timeout=duration_s + 90, capture_output=True, text=True)
     if r.returncode != 0:
         tail = (r.stderr.strip().splitlines() or ["(no output)"])[-1]
@@ -145,31 +171,59 @@ def measure(blob: Path, duration_s: float = 30.0, period_ms: float = 2.0,
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def render(r: dict[str, Any], target_p99_us: float, verdict: Callable[..., str]) -> list[str]:
-    j, lat = r["jitter_us"], r["latency_us"]
-    misses = r["deadline_misses"]
-    load = ", ".join(f"{v:.2f}" for v in r["load"])
-    return [
-        f"hoap2_sim --realtime --rate {1000 / r['period_ms']:g} and dsm_node --period-ms {r['period_ms']:g} (the K = 8 "
-        f"f64 blob), each on its own timer, LCM udpm inside a private network namespace, {r['duration_s']:g} s "
-        f"measured from the first command; load average at the end {load}.",
+SCENARIOS = {"idle": "idle machine", "hog": "beside a CPU-bound process", "realtime": "dsm_node --realtime"}
+
+
+def render(runs: dict[str, dict[str, Any]], target_p99_us: float, verdict: Callable[..., str]) -> list[str]:
+    """One column per scenario of ``runs`` (keys of SCENARIOS); a refused --realtime run shows the refusal."""
+    ok = {k: r for k, r in runs.items() if "realtime_refused" not in r}
+    if not ok:
+        return [f"Not measured: {r['realtime_refused']}" for r in runs.values()]
+    first = next(iter(ok.values()))
+    names = list(ok)
+    out = [
+        f"hoap2_sim --realtime --rate {1000 / first['period_ms']:g} and dsm_node --period-ms {first['period_ms']:g} "
+        f"(the K = 8 f64 blob), each on its own timer, LCM udpm inside a private network namespace, "
+        f"{first['duration_s']:g} s measured from the first command, per scenario: "
+        + "; ".join(f"{SCENARIOS[k]} (load average at the end {', '.join(f'{v:.2f}' for v in r['load'])})"
+                    for k, r in ok.items()) + ".",
         "",
-        "| figure | value | target | |",
-        "|---|---:|---:|---|",
-        f"| commands received / expected | {r['commands']:,} / {r['expected_commands']:,} | | |",
-        f"| deadline misses (node's count) | {misses} | 0 on an idle machine | "
-        f"{'met' if misses == 0 else '**missed**'} |",
-        f"| command intervals > 2 periods (seen by the listener) | {r['late_intervals']} | | |",
-        f"| tick jitter p50 / p99 / max [µs] | {j['p50']:.0f} / {j['p99']:.0f} / {j['max']:.0f} | p99 ≤ "
-        f"{target_p99_us:.0f} | {verdict(j['p99'], target_p99_us)} |",
-        f"| command latency joint state → joint command p50 / p99 / max [µs] | {lat['p50']:.0f} / "
-        f"{lat['p99']:.0f} / {lat['max']:.0f} | | |",
+        "| figure | " + " | ".join(SCENARIOS[k] for k in names) + " | target | |",
+        "|---|" + "---:|" * len(names) + "---:|---|",
+    ]
+
+    def row(label: str, cell: Callable[[dict[str, Any]], str], target: str = "", judge: str = "") -> None:
+        out.append(f"| {label} | " + " | ".join(cell(ok[k]) for k in names) + f" | {target} | {judge} |")
+
+    row("commands received / expected", lambda r: f"{r['commands']:,} / {r['expected_commands']:,}")
+    idle = ok.get("idle")
+    row("deadline misses (node's count)", lambda r: f"{r['deadline_misses']}", "0 on an idle machine",
+        "" if idle is None else ("met" if idle["deadline_misses"] == 0 else "**missed**"))
+    row("command intervals > 2 periods (seen by the listener)", lambda r: f"{r['late_intervals']}")
+    row("tick jitter p50 / p99 / max [µs]",
+        lambda r: f"{r['jitter_us']['p50']:.0f} / {r['jitter_us']['p99']:.0f} / {r['jitter_us']['max']:.0f}",
+        f"p99 ≤ {target_p99_us:.0f} (idle)",
+        "" if idle is None else verdict(idle["jitter_us"]["p99"], target_p99_us))
+    row("command latency joint state → joint command p50 / p99 / max [µs]",
+        lambda r: f"{r['latency_us']['p50']:.0f} / {r['latency_us']['p99']:.0f} / {r['latency_us']['max']:.0f}")
+    if "hog" in ok:
+        row("CPU time of the CPU-bound process [s]",
+            lambda r: "–" if r.get("hog_cpu_s") is None else f"{r['hog_cpu_s']:.1f}")
+    out += [
         "",
         "Jitter = |interval between successive command utimes − period|; latency = command.utime − "
-        "command.state_utime (includes the wait for the node's next tick, up to one period). Node at the end: "
-        f"state {r['node_state']}, tick {r['node_tick']}, timeouts {r['timeouts']}, rejected states "
-        f"{r['rejected_states']}. This machine is shared (2 vCPUs, a VM): the run is not on an idle machine.",
+        "command.state_utime (includes the wait for the node's next tick, up to one period). Node at the end "
+        "(state, tick, timeouts, rejected states): "
+        + "; ".join(f"{SCENARIOS[k]}: {r['node_state']}, {r['node_tick']}, {r['timeouts']}, {r['rejected_states']}"
+                    for k, r in ok.items())
+        + ". This machine is shared (2 vCPUs, a VM): no run is on a truly idle machine.",
     ]
+    for k, r in runs.items():
+        if "realtime_refused" in r:
+            out.append(f"{SCENARIOS[k]}: not measured here, the node refused to start: `{r['realtime_refused']}` "
+                       "(the benchmark's network namespace is an unprivileged user namespace: no CAP_SYS_NICE / "
+                       "CAP_IPC_LOCK there, and RLIMIT_RTPRIO / RLIMIT_MEMLOCK cannot be raised from it).")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -177,8 +231,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inside", required=True, help="parameter blob")
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--period-ms", type=float, default=2.0)
+    ap.add_argument("--hog", action="store_true", help="a CPU-bound process beside the loop")
+    ap.add_argument("--realtime", action="store_true", help="dsm_node --realtime")
     a = ap.parse_args(argv)
-    print(json.dumps(_inside(a.inside, a.duration, a.period_ms)))
+    print(json.dumps(_inside(a.inside, a.duration, a.period_ms, a.hog, a.realtime)))
     return 0
 
 

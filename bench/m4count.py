@@ -26,17 +26,20 @@ from typing import Any
 BOARD_K = 8
 
 
-def _run(argv: list[str], timeout: float = 600, cwd: Path | None = None) -> str:
-    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, cwd=cwd, check=False)
+def _run(argv: list[str], timeout: float = 600, cwd: Path | None = None, env: dict[str, str] | None = None) -> str:
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env, check=False)
     if r.returncode != 0:
         tail = (r.stderr.strip().splitlines() or r.stdout.strip().splitlines() or ["(no output)"])[-1]
         raise RuntimeError(f"{Path(argv[0]).name} exited with {r.returncode}: {tail}")
     return r.stdout
 
 
-def build(repo: Path, bdir: Path) -> None:
-    _run(["cmake", "--preset", "cortex-m4", "-B", str(bdir), f"-DDSM_BOARD_K={BOARD_K}"], cwd=repo)
-    _run(["cmake", "--build", str(bdir)], cwd=repo, timeout=900)
+def build(repo: Path, bdir: Path, env: dict[str, str] | None = None, python: Path | None = None) -> None:
+    """The cortex-m4 preset of ``repo`` (this repository or the baseline's tree) into ``bdir``; ``env`` and
+    ``python`` for the board's model training (the baseline trains with its own dsmod)."""
+    extra = [f"-DDSM_PYTHON={python}"] if python is not None else []
+    _run(["cmake", "--preset", "cortex-m4", "-B", str(bdir), f"-DDSM_BOARD_K={BOARD_K}", *extra], cwd=repo, env=env)
+    _run(["cmake", "--build", str(bdir)], cwd=repo, timeout=900, env=env)
 
 
 def size_berkeley(path: Path) -> list[dict[str, Any]]:
@@ -199,9 +202,10 @@ def _stack_report(report: Path) -> dict[str, Any]:
 
 
 def measure(repo: Path, bdir: Path, work: Path, smoke: bool = False,
-            log: Callable[[str], None] = print) -> dict[str, Any]:
-    log(f"m4: building the cortex-m4 preset into {bdir} (DSM_BOARD_K={BOARD_K})")
-    build(repo, bdir)
+            log: Callable[[str], None] = print, env: dict[str, str] | None = None,
+            python: Path | None = None) -> dict[str, Any]:
+    log(f"m4: building the cortex-m4 preset of {repo} into {bdir} (DSM_BOARD_K={BOARD_K})")
+    build(repo, bdir, env, python)
     res: dict[str, Any] = {"K": BOARD_K}
     lib = bdir / "firmware" / "libdsm.a"
     objs = [r for r in size_berkeley(lib) if not r["name"].startswith("(TOTALS)")]
@@ -222,37 +226,62 @@ def measure(repo: Path, bdir: Path, work: Path, smoke: bool = False,
     return res
 
 
-def render(r: dict[str, Any], tgt: dict[str, int], verdict: Callable[..., str]) -> list[str]:
-    out = [f"Built with `cmake --preset cortex-m4 -B build/bench/cortex-m4 -DDSM_BOARD_K={r['K']}` "
-           "(arm-none-eabi-gcc, -Os, Cortex-M4F hard float, dsm_real = float); the board image carries the same "
-           f"K = {r['K']} Hoap2 model as the tick section, compiled in (dsm_params.h).", "",
-           "| figure | value | target | |", "|---|---:|---:|---|"]
-    rt = r["runtime_text"]
-    out.append(f"| runtime's own code: text of libdsm.a's objects | {rt:,} B ({rt / 1024:.1f} KiB) | "
-               f"≤ {tgt['runtime_text'] // 1024} KiB | {verdict(rt, tgt['runtime_text'])} |")
+def _figures(r: dict[str, Any]) -> dict[str, int | None]:
+    """The table's figures of one measurement (None where not measured)."""
+    out: dict[str, int | None] = {"runtime_text": r["runtime_text"], "image_flash": None, "static_ram": None,
+                                  "tick_stack": None, "stack_qemu": None, "instr": None}
     if "image" in r:
         im = r["image"]
-        flash = im["text"] + im["data"]
-        ram = im["data"] + im["bss"]
-        out.append(f"| whole image flash (text + .data initialisers), libm and semihosting I/O included | "
-                   f"{flash:,} B ({flash / 1024:.1f} KiB) | ≤ {tgt['image_flash'] // 1024} KiB | "
-                   f"{verdict(flash, tgt['image_flash'])} |")
-        out.append(f"| static RAM (data + bss), default maxima (16 components, 16 joints, 2 effectors) | "
-                   f"{ram:,} B ({ram / 1024:.2f} KiB) | ≤ {tgt['static_ram'] // 1024} KiB | "
-                   f"{verdict(ram, tgt['static_ram'])} |")
+        out["image_flash"] = im["text"] + im["data"]
+        out["static_ram"] = im["data"] + im["bss"]
         st = r.get("stack", {}).get("dsm_controller_step")
-        if st:
-            out.append(f"| worst tick stack, static (-fstack-usage + call graph; libm not counted) | "
-                       f"{st['bytes']:,} B | ≤ {tgt['tick_stack']:,} B | {verdict(st['bytes'], tgt['tick_stack'])} |")
+        out["tick_stack"] = st["bytes"] if st else None
         q = r.get("qemu", {}).get("samples", [])
         if q:
-            worst_stack = max(s["stack_bytes"] for s in q)
-            instr = [s["instructions"] for s in q]
-            typical = sorted(instr)[len(instr) // 2]
-            out.append(f"| tick stack measured under QEMU (lowest SP while stepping, libm included) | "
-                       f"{worst_stack:,} B | ≤ {tgt['tick_stack']:,} B | {verdict(worst_stack, tgt['tick_stack'])} |")
-            out.append(f"| instructions per tick (float), median of the stepped calls | {typical:,} | "
-                       f"≤ {tgt['instr']:,} | {verdict(typical, tgt['instr'])} |")
+            out["stack_qemu"] = max(s["stack_bytes"] for s in q)
+            instr = sorted(s["instructions"] for s in q)
+            out["instr"] = instr[len(instr) // 2]
+    return out
+
+
+def render(r: dict[str, Any], tgt: dict[str, int], verdict: Callable[..., str],
+           base: dict[str, Any] | None = None, base_name: str = "baseline") -> list[str]:
+    out = [f"Built with `cmake --preset cortex-m4 -B build/bench/cortex-m4 -DDSM_BOARD_K={r['K']}` "
+           "(arm-none-eabi-gcc, -Os, Cortex-M4F hard float, dsm_real = float); the board image carries the same "
+           f"K = {r['K']} Hoap2 model as the tick section, compiled in (dsm_params.h)"
+           + (f"; {base_name}: the same preset of the baseline's tree, its model from its own dsmod." if base else ".")
+           , "", f"| figure | value | {base_name if base else ''} | target | |", "|---|---:|---:|---:|---|"]
+    now, old = _figures(r), (_figures(base) if base else {})
+    rows = [
+        ("runtime_text", "runtime's own code: text of libdsm.a's objects", "runtime_text", True),
+        ("image_flash", "whole image flash (text + .data initialisers), libm and semihosting I/O included",
+         "image_flash", True),
+        ("static_ram", "static RAM (data + bss), default maxima (16 components, 16 joints, 2 effectors)",
+         "static_ram", True),
+        ("tick_stack", "worst tick stack, static (-fstack-usage + call graph; libm not counted)", "tick_stack", False),
+        ("stack_qemu", "tick stack measured under QEMU (lowest SP while stepping, libm included)", "tick_stack",
+         False),
+        ("instr", "instructions per tick (float), median of the stepped calls", "instr", False),
+    ]
+
+    def cell(v: int | None, kib: bool, unit: str) -> str:
+        if v is None:
+            return "–"
+        return f"{v:,} B ({v / 1024:.1f} KiB)" if kib else f"{v:,}{unit}"
+
+    for key, label, tkey, kib in rows:
+        v = now.get(key)
+        if v is None:
+            continue
+        t = tgt[tkey]
+        unit = " B" if "stack" in key else ""
+        tcell = f"≤ {t // 1024} KiB" if kib else f"≤ {t:,}{unit}"
+        out.append(f"| {label} | {cell(v, kib, unit)} | {cell(old.get(key), kib, unit) if base else ''} | {tcell} | "
+                   f"{verdict(v, t)} |")
+    if "image" in r:
+        im = r["image"]
+        st = r.get("stack", {}).get("dsm_controller_step")
+        q = r.get("qemu", {}).get("samples", [])
         out.append("")
         out.append(f"Image sections (arm-none-eabi-size): text {im['text']:,} B, data {im['data']:,} B, bss "
                    f"{im['bss']:,} B; the linker kept {r['image_runtime_text']:,} B of dsm_* functions (gc-sections).")
