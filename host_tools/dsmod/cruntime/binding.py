@@ -4,7 +4,9 @@
 (``build/host`` for ``"f64"``, ``build/host-float`` for ``"f32"``; another build directory with
 ``build_dir=`` or the environment variable ``DSM_CRUNTIME_BUILD_F64`` / ``DSM_CRUNTIME_BUILD_F32``) into a
 cache directory ``build/cffi-<build name>/`` with the library's directory as rpath. The module is rebuilt
-when the headers or the build facts (``<build>/firmware/dsm_build.json``) change. Builds with
+when the headers or the build facts (``<build>/firmware/dsm_build.json``) change. Its declarations are
+not written here: :func:`cdef_source` preprocesses the public headers with the build's definitions and
+compiler, so a declaration added to a header is in the binding at the next import. Builds with
 ``DSM_SANITIZE=ON`` give a module compiled with ``-fsanitize=address,undefined``: the Python process must
 then run with the ASan runtime preloaded (``LD_PRELOAD=$(gcc -print-file-name=libasan.so)``).
 
@@ -21,6 +23,8 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
+import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -50,127 +54,97 @@ __all__ = [
 
 REPO = Path(__file__).resolve().parents[3]
 _DEFAULT_BUILD = {"f64": "host", "f32": "host-float"}
-_HEADERS = ("dsm_types.h", "dsm_model.h", "dsm_gmr.h", "dsm_dynamics.h", "dsm_kinematics.h", "dsm_linalg.h",
-            "dsm_controller.h", "dsm_crc32.h", "dsm_info.h", "dsm.h")
+_UMBRELLA = "dsm/dsm.h"
 
 
 class CRuntimeError(RuntimeError):
     """The C runtime cannot be used: library not built, or the binding does not match it."""
 
 
-# ---- the cdef: every public declaration, with the maxima of the build substituted -------------------
-_CDEF = """
-typedef {real} dsm_real;
-typedef enum dsm_status {{
-    DSM_OK = 0, DSM_E_ARG = 1, DSM_E_MAGIC = 2, DSM_E_VERSION = 3, DSM_E_REAL = 4, DSM_E_SIZE = 5,
-    DSM_E_CRC = 6, DSM_E_DIMENSION = 7, DSM_E_FORMAT = 8, DSM_E_NONFINITE = 9, DSM_E_VARIANCE = 10,
-    DSM_E_WEIGHTS = 11, DSM_E_NOT_SPD = 12, DSM_E_NOT_INIT = 13, DSM_E_WORKSPACE = 14
-}} dsm_status;
+# ---- the cdef: the public headers as the build's compiler sees them ----------------------------------
+def _defines(info: dict[str, Any]) -> list[tuple[str, str]]:
+    """The public compile definitions of the build (firmware/CMakeLists.txt DSM_PUBLIC_DEFS), from its facts."""
+    defines = [("DSM_MAX_COMPONENTS", str(int(info["max_components"]))),
+               ("DSM_MAX_JOINTS", str(int(info["max_joints"]))),
+               ("DSM_MAX_EFFECTORS", str(int(info["max_effectors"])))]
+    if info["real"] == "f32":
+        defines.append(("DSM_REAL_FLOAT", "1"))
+    return defines
 
-typedef struct dsm_model {{
-    uint32_t loaded; uint32_t flags;
-    int32_t K; int32_t n; int32_t E; int32_t m; int32_t d; int32_t T; int32_t ik_iters;
-    int32_t modulation; int32_t variance; int32_t clock;
-    dsm_real tick; dsm_real alpha; dsm_real beta; dsm_real t_ref; dsm_real gamma0; dsm_real ik_mu;
-    dsm_real ik_damping; dsm_real limit_margin;
-    dsm_real rho_full;
-    int32_t parent[{J}];
-    int32_t eff_joint[{E}];
-    uint8_t eff_ancestor[{E}][{J}];
-    dsm_real trans[{J}][3];
-    dsm_real axis[{J}][3];
-    dsm_real lower[{J}];
-    dsm_real upper[{J}];
-    dsm_real vmax[{J}];
-    dsm_real tip[{E}][3];
-    dsm_real start[{D}];
-    dsm_real end[{D}];
-    dsm_real var_floor[{D}];
-    dsm_real prior[{K}];
-    dsm_real mu_t[{K}];
-    dsm_real var_t[{K}];
-    dsm_real mu_out[{K}][{D}];
-    dsm_real slope[{K}][{D}];
-    dsm_real sighat[{K}][{D}];
-    dsm_real lw0[{K}];
-    uint8_t axis_kind[{J}];
-    uint8_t trans_kind[{J}];
-    uint8_t tip_kind[{E}];
-    int8_t rot_slot[{J}];
-    uint8_t eff_mask[{J}];
-}} dsm_model;
 
-typedef struct dsm_controller_config {{ dsm_real alpha; dsm_real beta; dsm_real gamma0; int32_t modulation;
-    int32_t clock; dsm_real rho_full; }} dsm_controller_config;
+_LINEMARKER = re.compile(r'^#\s*(?:line\s+)?\d+\s+"([^"]*)"')
+_DROP_KEYWORDS = re.compile(r"\b(?:__extension__|__inline__|__inline|__restrict__|__restrict|restrict)\b")
 
-typedef struct dsm_controller {{
-    const dsm_model *model;
-    dsm_controller_config cfg;
-    uint32_t initialised;
-    int32_t k;
-    dsm_real alpha; dsm_real beta;
-    dsm_real gamma;
-    dsm_real phase; dsm_real dphase;
-    dsm_real g1[{D}]; dsm_real g2[{D}];
-    dsm_real s1_xi[{D}]; dsm_real s1_v[{D}];
-    dsm_real s2_v[{D}];
-    dsm_real path_xi[{D}];
-    dsm_real path_v_prev[{D}];
-    dsm_real last_cmd[{J}];
-    dsm_real prev_theta[{J}]; dsm_real prev_step[{J}];
-    dsm_real ik_residual;
-    int32_t last_status;
-    uint32_t error_count;
-    dsm_real tau;
-    dsm_real h[{K}];
-    dsm_real xi_dot_o[{D}];
-    dsm_real var[{D}];
-    dsm_real w[{D}];
-    dsm_real e[{D}];
-    dsm_real xi_meas[{D}];
-    dsm_real jac[{TJ}];
-    dsm_real xi_dot_d[{D}];
-    dsm_real dtheta_raw[{J}];
-    dsm_real dtheta[{J}];
-    dsm_real theta_cmd[{J}];
-}} dsm_controller;
 
-uint32_t dsm_crc32(const uint8_t *data, size_t len);
-uint32_t dsm_crc32_update(uint32_t crc, const uint8_t *data, size_t len);
-size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
-dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len);
-dsm_status dsm_chol_factor(dsm_real *a, int32_t n);
-dsm_status dsm_chol_solve(const dsm_real *l, int32_t n, const dsm_real *b, dsm_real *x);
-dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x,
-                          const dsm_real *w_theta, const dsm_real *xd_x, const dsm_real *xd_theta,
-                          dsm_real *dtheta);
-dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *x, dsm_real *J);
-dsm_status dsm_fk(const dsm_model *model, const dsm_real *theta, dsm_real *x);
-dsm_status dsm_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *J);
-dsm_status dsm_clamp_joints(const dsm_model *model, const dsm_real *theta, dsm_real *out);
-dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_real *h, dsm_real *mean,
-                   dsm_real *var);
-dsm_status dsm_gmr_weights(const dsm_model *model, const dsm_real *var, dsm_real *w);
-dsm_status dsm_ds_update(int32_t d, dsm_real alpha, dsm_real beta, const dsm_real *goal, const dsm_real *xi,
-                         dsm_real *v);
-dsm_real dsm_gamma(dsm_real gamma0, int32_t k, int32_t T);
-dsm_real dsm_scale_gain(dsm_real gain, dsm_real t_ref, int32_t T);
-dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg);
-dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg);
-dsm_status dsm_controller_reset(dsm_controller *c);
-dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
-dsm_status dsm_controller_set_gamma0(dsm_controller *c, dsm_real gamma0);
-dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
-                               dsm_real *dtheta);
-dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out, dsm_real *residual);
-uint32_t dsm_info_real_size(void);
-uint32_t dsm_info_max_components(void);
-uint32_t dsm_info_max_joints(void);
-uint32_t dsm_info_max_effectors(void);
-size_t dsm_info_sizeof_model(void);
-size_t dsm_info_sizeof_controller(void);
-const char *dsm_status_name(dsm_status status);
-"""
+def _balanced_end(text: str, start: int, open_ch: str, close_ch: str) -> int:
+    """Index just past the bracket that closes the one at ``text[start]``."""
+    depth = 0
+    for i in range(start, len(text)):
+        if text[i] == open_ch:
+            depth += 1
+        elif text[i] == close_ch:
+            depth -= 1
+            if depth == 0:
+                return i + 1
+    raise CRuntimeError(f"unbalanced {open_ch}{close_ch} in the preprocessed headers")
+
+
+def _strip_calls(text: str, names: tuple[str, ...]) -> str:
+    """``text`` without every ``name(...)`` (balanced parentheses) of ``names``, and a ``;`` right after."""
+    pat = re.compile(r"\b(?:" + "|".join(map(re.escape, names)) + r")\s*\(")
+    while (m := pat.search(text)) is not None:
+        end = _balanced_end(text, m.end() - 1, "(", ")")
+        tail = re.match(r"\s*;", text[end:])
+        if tail is not None and names != ("__attribute__",):
+            end += tail.end()
+        text = text[: m.start()] + text[end:]
+    return text
+
+
+def _strip_bodies(text: str) -> str:
+    """Function definitions (inline functions of a header) reduced to their declarations: ``) {...}`` → ``);``.
+    Braces that open a struct, union or enum body are kept."""
+    out: list[str] = []
+    pos = 0
+    while (i := text.find("{", pos)) >= 0:
+        if re.search(r"\)\s*$", text[pos:i]):
+            out.append(text[pos:i].rstrip() + ";")
+            pos = _balanced_end(text, i, "{", "}")
+        else:
+            out.append(text[pos : i + 1])
+            pos = i + 1
+    out.append(text[pos:])
+    return "".join(out)
+
+
+def cdef_source(include: Path, defines: Sequence[tuple[str, str]], cc: str = "cc") -> str:
+    """The declarations of the public headers (``include``/dsm/dsm.h and what it includes from ``include``)
+    as the C compiler ``cc`` preprocesses them with ``defines``, in the form ``cffi.FFI.cdef`` parses: only
+    the text that comes from files under ``include`` (the system headers' typedefs are cffi's own), without
+    ``_Static_assert``, ``__attribute__((...))``, ``static``/``inline`` and function bodies."""
+    cmd = [cc, "-E", "-std=c11", "-I", str(include), *(f"-D{k}={v}" for k, v in defines), "-x", "c", "-"]
+    try:
+        res = subprocess.run(cmd, input=f'#include "{_UMBRELLA}"\n', capture_output=True, text=True, check=False)
+    except OSError as exc:
+        raise CRuntimeError(f"{cc}: cannot run the C preprocessor: {exc}") from None
+    if res.returncode != 0:
+        raise CRuntimeError(f"preprocessing {include / _UMBRELLA} failed: {res.stderr.strip()}")
+    root = include.resolve()
+    keep, lines = False, []
+    for line in res.stdout.splitlines():
+        m = _LINEMARKER.match(line)
+        if m is not None:
+            keep = Path(m.group(1)).resolve().is_relative_to(root)
+        elif keep and not line.startswith("#"):
+            lines.append(line)
+    text = "\n".join(lines)
+    text = _strip_calls(text, ("_Static_assert", "static_assert"))
+    text = _strip_calls(text, ("__attribute__",))
+    text = _strip_bodies(text)
+    text = _DROP_KEYWORDS.sub("", text)
+    text = re.sub(r"\b(?:static\s+)?inline\b", "", text)
+    text = re.sub(r"^\s*static\s+", "", text, flags=re.M)
+    return re.sub(r"\n\s*\n+", "\n", text).strip() + "\n"
 
 
 def _build_dir(real: str, build_dir: str | Path | None) -> Path:
@@ -196,16 +170,16 @@ def _compile(build: Path, info: dict[str, Any]) -> Any:
     import cffi
 
     real = info["real"]
-    ctype = "float" if real == "f32" else "double"
-    j, e, k = int(info["max_joints"]), int(info["max_effectors"]), int(info["max_components"])
-    cdef = _CDEF.format(real=ctype, J=j, E=e, K=k, D=3 * e + j, TJ=3 * e * j)
     include = Path(info["include"])
     lib_path = Path(info["library"])
+    defines = _defines(info)
+    cdef = cdef_source(include, defines, str(info.get("c_compiler") or "cc"))
     h = hashlib.sha256()
     h.update(cdef.encode())
     h.update(json.dumps(info, sort_keys=True).encode())
-    for name in _HEADERS:
-        h.update((include / "dsm" / name).read_bytes())
+    for header in sorted((include / "dsm").glob("*.h")):
+        h.update(header.name.encode())
+        h.update(header.read_bytes())
     tag = h.hexdigest()[:12]
     modname = f"_dsm_cffi_{real}_{tag}"
     cache = REPO / "build" / f"cffi-{build.name}"
@@ -213,19 +187,19 @@ def _compile(build: Path, info: dict[str, Any]) -> Any:
     existing = sorted(cache.glob(f"{modname}*.so"))
     if existing and existing[0].stat().st_mtime >= lib_path.stat().st_mtime:
         return _import_from(existing[0], modname)
-    defines = [("DSM_MAX_COMPONENTS", str(k)), ("DSM_MAX_JOINTS", str(j)), ("DSM_MAX_EFFECTORS", str(e))]
-    if real == "f32":
-        defines.append(("DSM_REAL_FLOAT", "1"))
     extra_c = ["-O1", "-std=c11"]
     extra_l: list[str] = []
     if info.get("sanitize"):
         extra_c += ["-fsanitize=address,undefined", "-fno-omit-frame-pointer"]
         extra_l += ["-fsanitize=address,undefined"]
     ffi = cffi.FFI()
-    ffi.cdef(cdef)
+    try:
+        ffi.cdef(cdef)
+    except (cffi.CDefError, cffi.FFIError) as exc:
+        raise CRuntimeError(f"cffi cannot parse the declarations of {include / _UMBRELLA}: {exc}") from None
     ffi.set_source(
         modname,
-        '#include "dsm/dsm.h"\n',
+        f'#include "{_UMBRELLA}"\n',
         include_dirs=[str(include)],
         library_dirs=[str(lib_path.parent)],
         runtime_library_dirs=[str(lib_path.parent)],
@@ -281,11 +255,6 @@ class CRuntime:
         self.ctype = "float" if real == "f32" else "double"
         if lib.dsm_info_real_size() != self.dtype.itemsize:
             raise CRuntimeError(f"{build}: library real size {lib.dsm_info_real_size()} != {real}")
-        for name in ("model", "controller"):
-            ours = ffi.sizeof(f"dsm_{name}")
-            theirs = getattr(lib, f"dsm_info_sizeof_{name}")()
-            if ours != theirs:
-                raise CRuntimeError(f"{build}: sizeof(dsm_{name}) is {theirs} in the library, {ours} here")
         self.max_components = int(lib.dsm_info_max_components())
         self.max_joints = int(lib.dsm_info_max_joints())
         self.max_effectors = int(lib.dsm_info_max_effectors())
