@@ -163,8 +163,9 @@ def test_duplicated_demonstrations(seed1d_demos):
 
 
 def test_k_larger_than_data_is_a_clear_error(seed1d_demos):
-    with pytest.raises(GmmError, match=r"K=40: time slice \d+ is empty"):
-        train(seed1d_demos, n_components=40, n_steps=20)
+    # T = 8: 9 distinct times, so 12 equal time slices leave some empty (K stays within DSM_MAX_COMPONENTS)
+    with pytest.raises(GmmError, match=r"K=12: time slice \d+ is empty"):
+        train(seed1d_demos, n_components=12, n_steps=8)
     with pytest.raises(GmmError, match="K=6: only 2 distinct rows"):
         fit_gmm(np.repeat([[0.0, 1.0], [1.0, 2.0]], 10, axis=0), 6, init="kmeans++")
     with pytest.raises(GmmError, match="more components than"):
@@ -173,9 +174,10 @@ def test_k_larger_than_data_is_a_clear_error(seed1d_demos):
 
 def test_k_search_skips_unsupported_k(seed1d_demos):
     msgs: list[str] = []
-    model = train(seed1d_demos, k_range=(2, 30), n_steps=20, progress=msgs.append)
+    # T = 8: 9 distinct times, so K > 9 equal time slices leave one empty (the search stays within 1..16)
+    model = train(seed1d_demos, k_range=(2, 16), n_steps=8, progress=msgs.append)
     skipped = [k for k, v in model.info["k_search"].items() if v is None]
-    assert skipped and all(int(k) > 21 for k in skipped)
+    assert skipped and all(int(k) > 9 for k in skipped)
     assert any(m.startswith("skipping K=") for m in msgs)
     well_conditioned(model)
 
