@@ -129,6 +129,16 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
     memcpy(held, c->last_cmd, sizeof held);
     const int32_t k0 = c->k;
     const uint32_t err0 = c->error_count;
+    /* the clock (numerics.md §5): s before the tick, and whether the arm stood still after a command */
+    const dsm_real s0 = c->phase;
+    double cc = 0.0;
+    int still = 1;
+    for (int32_t i = 0; i < n; ++i) {
+        cc += (double)c->prev_step[i] * (double)c->prev_step[i];
+        still = still && theta[i] == c->prev_theta[i];
+    }
+    const int held_after_command = c->cfg.clock == DSM_CLOCK_PHASE && k0 > 0 && still &&
+                                   cc > 4.0 * (double)DSM_PHASE_MIN_STEP * (double)DSM_PHASE_MIN_STEP;
     for (int32_t i = 0; i < n; ++i) {
         cmd[i] = (dsm_real)NAN; /* must be overwritten */
         dth[i] = (dsm_real)NAN;
@@ -155,6 +165,9 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
         if (c->k != k0) {
             FZ_FAIL("failed tick advanced k from %d to %d", (int)k0, (int)c->k);
         }
+        if (c->phase != s0) {
+            FZ_FAIL("failed tick moved the phase from %.17g to %.17g", (double)s0, (double)c->phase);
+        }
         if (c->error_count != err0 + 1u) {
             FZ_FAIL("failed tick: error_count %u, expected %u", (unsigned)c->error_count, (unsigned)(err0 + 1u));
         }
@@ -168,6 +181,18 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
     }
     if (c->k != k0 + 1 && k0 != INT32_MAX) {
         FZ_FAIL("successful tick: k %d -> %d", (int)k0, (int)c->k);
+    }
+    const dsm_real ds = c->dphase;
+    if (!(ds >= 0 && ds <= 1) || c->phase != s0 + ds || !(c->phase <= (dsm_real)c->k)) {
+        FZ_FAIL("successful tick: phase %.17g + %.17g -> %.17g at k %d (want 0 <= ds <= 1, s <= k)", (double)s0,
+                (double)ds, (double)c->phase, (int)c->k);
+    }
+    if ((c->cfg.clock == DSM_CLOCK_TIME || k0 == 0) && (ds != 1 || c->phase != (dsm_real)c->k)) {
+        FZ_FAIL("clock %d, tick %d: ds %.17g, phase %.17g (want 1 and s = k)", (int)c->cfg.clock, (int)k0,
+                (double)ds, (double)c->phase);
+    }
+    if (held_after_command && ds != 0) {
+        FZ_FAIL("phase clock: the arm stood still after a command, but ds = %.17g (want 0)", (double)ds);
     }
     static int skip_nan_clip = -1;
     if (skip_nan_clip < 0) {

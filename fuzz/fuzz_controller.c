@@ -7,8 +7,9 @@
  * commands the node would publish. Every tick and goal is checked against the invariants of
  * fuzz_common.h; a violation abort()s.
  *
- * Input: byte 0 picks the model, byte 1 the configuration (modulation override, gamma0), then a stream of
- * operations, each an opcode byte followed by its operands (reads past the end give 0). */
+ * Input: byte 0 picks the model (bits 0-2) and the clock (bit 3 flips the blob's clock; bits 4-7: 0 keeps
+ * the blob's ρ_full, v > 0 sets ρ_full = v / 15), byte 1 the configuration (modulation override, gamma0),
+ * then a stream of operations, each an opcode byte followed by its operands (reads past the end give 0). */
 #include <stdint.h>
 
 #include "fuzz_common.h"
@@ -91,7 +92,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     static dsm_model md;
     static dsm_controller c;
     reader r = {data, size, 0};
-    const int which = (int)(rd8(&r) % (uint8_t)fz_model_count);
+    const uint8_t mbyte = rd8(&r);
+    const int which = (int)((mbyte & 7u) % (uint8_t)fz_model_count);
     const dsm_status lst = dsm_model_load(&md, fz_model_blobs[which], fz_model_lens[which]);
     if (lst != DSM_OK) {
         FZ_FAIL("embedded model %s does not load: %s", fz_model_names[which], dsm_status_name(lst));
@@ -104,6 +106,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     }
     if (cbyte & 2u) {
         cfg.gamma0 = (dsm_real)(cbyte >> 2) * DSM_R(0.25); /* 0 .. 15.75 */
+    }
+    if (mbyte & 8u) {
+        cfg.clock = cfg.clock == DSM_CLOCK_PHASE ? DSM_CLOCK_TIME : DSM_CLOCK_PHASE;
+    }
+    if (mbyte >> 4) {
+        cfg.rho_full = (dsm_real)(mbyte >> 4) / DSM_R(15.0); /* 1/15 .. 1 */
     }
     dsm_status st = dsm_controller_init(&c, &md, &cfg);
     if (st != DSM_OK) {
@@ -136,10 +144,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             }
             break;
         }
-        case 4: { /* a burst of ideal-plant ticks (gets k past T) */
+        case 4: { /* a burst of ideal-plant ticks (gets k past T); opcodes >= 200: the arm held where it is */
+            const int held = op >= 200u;
             const int burst = 1 + 2 * (int)rd8(&r);
             for (int b = 0; b < burst && ticks < FZ_MAX_TICKS; ++b, ++ticks) {
-                if (fz_node_tick(&c, &node, theta) == 1) {
+                if (fz_node_tick(&c, &node, theta) == 1 && !held) {
                     memcpy(theta, c.theta_cmd, sizeof theta);
                 }
             }
@@ -185,9 +194,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             dsm_real g2[DSM_MAX_OUT];
             memcpy(g2, c.g2, sizeof g2);
             st = dsm_controller_reset(&c);
-            if (st != DSM_OK || c.k != 0 || memcmp(g2, c.g2, sizeof g2) != 0) {
-                FZ_FAIL("dsm_controller_reset: %s, k %d, goal kept %d", dsm_status_name(st), (int)c.k,
-                        memcmp(g2, c.g2, sizeof g2) == 0);
+            if (st != DSM_OK || c.k != 0 || c.phase != 0 || memcmp(g2, c.g2, sizeof g2) != 0) {
+                FZ_FAIL("dsm_controller_reset: %s, k %d, phase %g, goal kept %d", dsm_status_name(st), (int)c.k,
+                        (double)c.phase, memcmp(g2, c.g2, sizeof g2) == 0);
             }
             fz_check_command(&md, c.last_cmd, "last_cmd after reset");
             break;

@@ -131,8 +131,9 @@ def make_corpus(blobs: dict[str, dict[str, bytes]]) -> None:
             (loader / f"{name}_{real}").write_bytes(_fix_crc(b))
     (loader / "empty").write_bytes(b"")
     (loader / "magic_only").write_bytes(b"DSMB")
-    # controller: [model, config, ops...]; ops: 0-3 tick (a tag byte + operand per joint), 4 burst,
-    # 5 task goal, 6 joint goal, 7 both, 8 no goal, 9 reset
+    # controller: [model (bits 0-2) | clock flip (bit 3) | rho_full·15 (bits 4-7), config, ops...]; ops: 0-3
+    # tick (a tag byte + operand per joint), 4 burst (>= 200: held), 5 task goal, 6 joint goal, 7 both,
+    # 8 no goal, 9 reset
     n_models = len(MODELS)
     for i in range(n_models):
         ideal = bytes([0] + [0, 0] * 9)  # one tick, measurement = plant + 0
@@ -145,7 +146,7 @@ def make_corpus(blobs: dict[str, dict[str, bytes]]) -> None:
         ctrl.joinpath(f"goals_{i}").write_bytes(bytes([i, 1]) + goals)
         limits = bytes([0] + [14] * 9) + bytes([1] + [30] * 9) + bytes([2] + [15, 5] * 9) + bytes([3] + [31, 5] * 9)
         ctrl.joinpath(f"limits_{i}").write_bytes(bytes([i, 2 | (8 << 2)]) + limits + bytes([4, 100]))
-        for name, data in controller_seeds(i, JOINTS[list(MODELS)[i]]).items():
+        for name, data in {**controller_seeds(i, JOINTS[list(MODELS)[i]]), **phase_seeds(i)}.items():
             ctrl.joinpath(name).write_bytes(data)
 
 
@@ -166,6 +167,15 @@ def controller_seeds(i: int, n: int) -> dict[str, bytes]:
     jump_last = tick(*([(0, 0)] * (n - 1) + [(0, 156)]))
     jump = ideal * 2 + tick((0, 100)) + ideal * 2 + jump_last * 12 + bytes([4, 20])
     return {f"outside_{i}": bytes([i, 0]) + outside, f"jump_{i}": bytes([i, 0]) + jump}
+
+
+def phase_seeds(i: int) -> dict[str, bytes]:
+    """Controller seeds for model i on the other clock (the phase clock for the shipped time-clock blobs):
+    a run held for 30 ticks mid-movement at ρ_full = 12/15, then past T; a reset and a held burst right
+    after it at ρ_full = 1."""
+    held = bytes([204, 15])  # 31 ticks, the plant where it is
+    return {f"phase_hold_{i}": bytes([i | 8 | (12 << 4), 0]) + bytes([4, 30]) + held + bytes([4, 255, 4, 255]),
+            f"phase_reset_{i}": bytes([i | 8 | (15 << 4), 1]) + bytes([4, 10, 9]) + held + bytes([4, 100])}
 
 
 def main(argv: list[str]) -> int:
