@@ -82,6 +82,7 @@ class Approx:
         self.ffi.cdef(f"typedef {self.ctype} dsm_real;\n"
                       "dsm_real dsm_approx_exp(dsm_real x);\n"
                       "void dsm_approx_sincos(dsm_real x, dsm_real *s, dsm_real *c);\n"
+                      "void dsm_approx_sincos_n(const dsm_real *x, int32_t n, dsm_real *s, dsm_real *c);\n"
                       "dsm_real dsm_approx_exp_min(void); dsm_real dsm_approx_sincos_max(void);\n"
                       "dsm_real dsm_approx_gmr_margin(void);")
         self.lib: Any = self.ffi.dlopen(rt.info["library"])
@@ -163,6 +164,28 @@ def test_sincos_bound_over_its_domain(approx: Approx) -> None:
     for x in (math.inf, -math.inf, math.nan):
         s, c = approx.sincos(x)
         assert math.isnan(s) and math.isnan(c)
+
+
+def test_sincos_n_is_the_scalar_code_bit_for_bit(approx: Approx) -> None:
+    """The FK's several-angles-at-once sincos (SIMD lanes where the target has them) gives exactly the bits of
+    the scalar one, also when a lane is outside the reduction range or not finite."""
+    rng = np.random.default_rng(9)
+    big = float(approx.lib.dsm_approx_sincos_max())
+    xs = np.concatenate([rng.uniform(-7, 7, 997), rng.uniform(-big, big, 200), [big * 2, -1e9, 0.0, -0.0],
+                         [math.inf, 1.0, math.nan, -2.0, 3.0]]).astype(approx.np)
+    ffi = approx.ffi
+    for n in (1, 2, 3, 5, 16, len(xs)):
+        x = ffi.new("dsm_real[]", [float(v) for v in xs[:n]])
+        s, c = ffi.new("dsm_real[]", n), ffi.new("dsm_real[]", n)
+        approx.lib.dsm_approx_sincos_n(x, n, s, c)
+        for i in range(n):
+            rs, rc = approx.sincos(float(xs[i]))
+            got = (float(s[i]), float(c[i]))
+            if math.isnan(rs):
+                assert math.isnan(got[0]) and math.isnan(got[1])
+            else:
+                assert np.array([got[0], got[1]], dtype=approx.np).tobytes() == np.array(
+                    [rs, rc], dtype=approx.np).tobytes(), (n, i, xs[i])
 
 
 def _separated_model(K: int, T: int, sigma: float, variance: str = "paper"):

@@ -11,24 +11,24 @@
 
 /* mean = Σ_k h_k·mh_k and the paper variance Σ_k h_k²·sighat_k over the active components act[0..na),
  * ascending, for d = DSM_FAST_OUT: every output's running sums in registers across the components; with
- * SSE2, DSM_VLANES outputs per instruction (the same operations element by element, so the same numbers). */
+ * SSE2, GMR_LANES outputs per instruction (the same operations element by element, so the same numbers). */
 #if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
-#if defined(__GNUC__) && defined(__SSE2__) && (DSM_FAST_OUT % (16 / DSM_REAL_SIZE)) == 0
-#define DSM_VLANES (16 / DSM_REAL_SIZE)
-typedef dsm_real dsm_vec __attribute__((vector_size(16)));
+#if DSM_VLANES > 1 && (DSM_FAST_OUT % DSM_VLANES) == 0
+#define GMR_LANES DSM_VLANES
+typedef dsm_vec gmr_vec;
 #else
-#define DSM_VLANES 1
-typedef dsm_real dsm_vec;
+#define GMR_LANES 1
+typedef dsm_real gmr_vec;
 #endif
 DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, const dsm_real *hk,
                            const dsm_real *dts, dsm_real *mean, dsm_real *vs)
 {
-    enum { NV = DSM_FAST_OUT / DSM_VLANES };
-    dsm_vec am[NV], av[NV];
+    enum { NV = DSM_FAST_OUT / GMR_LANES };
+    gmr_vec am[NV], av[NV];
     DSM_UNROLL
     for (int32_t v = 0; v < NV; ++v) {
-        am[v] = (dsm_vec){0};
-        av[v] = (dsm_vec){0};
+        am[v] = (gmr_vec){0};
+        av[v] = (gmr_vec){0};
     }
     for (int32_t a = 0; a < na; ++a) {
         const int32_t k = act[a];
@@ -36,19 +36,19 @@ DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, 
         const dsm_real *mu = md->mu_out[k], *sl = md->slope[k], *sg = md->sighat[k];
         DSM_UNROLL
         for (int32_t v = 0; v < NV; ++v) {
-            dsm_vec mv, sv, gv;
-            memcpy(&mv, mu + v * DSM_VLANES, sizeof mv);
-            memcpy(&sv, sl + v * DSM_VLANES, sizeof sv);
-            memcpy(&gv, sg + v * DSM_VLANES, sizeof gv);
-            const dsm_vec m = mv + sv * t;
+            gmr_vec mv, sv, gv;
+            memcpy(&mv, mu + v * GMR_LANES, sizeof mv);
+            memcpy(&sv, sl + v * GMR_LANES, sizeof sv);
+            memcpy(&gv, sg + v * GMR_LANES, sizeof gv);
+            const gmr_vec m = mv + sv * t;
             am[v] = am[v] + h * m;
             av[v] = av[v] + q * gv;
         }
     }
     DSM_UNROLL
     for (int32_t v = 0; v < NV; ++v) {
-        memcpy(mean + v * DSM_VLANES, &am[v], sizeof am[v]);
-        memcpy(vs + v * DSM_VLANES, &av[v], sizeof av[v]);
+        memcpy(mean + v * GMR_LANES, &am[v], sizeof am[v]);
+        memcpy(vs + v * GMR_LANES, &av[v], sizeof av[v]);
     }
 }
 #endif

@@ -313,10 +313,25 @@ dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_re
     }
     dsm_real org[DSM_MAX_JOINTS][3];
     /* pass 1: sin and cos of every joint angle, parked in org[i][0..1] until joint i's origin replaces them
-     * (keeps the sincos code out of the passes below, which then hold the frame in registers) */
+     * (keeps the sincos code out of the passes below, which then hold the frame in registers); with SSE2
+     * DSM_VLANES angles at a time (the same bits) */
+#if DSM_VLANES > 1
+    for (int32_t i = 0; i < n; i += DSM_VLANES) {
+        dsm_real th[DSM_VLANES], sv[DSM_VLANES], cv[DSM_VLANES];
+        for (int l = 0; l < DSM_VLANES; ++l) {
+            th[l] = i + l < n ? theta[i + l] : DSM_R(0.0);
+        }
+        dsm_sincos_v(th, sv, cv);
+        for (int l = 0; l < DSM_VLANES && i + l < n; ++l) {
+            org[i + l][0] = sv[l];
+            org[i + l][1] = cv[l];
+        }
+    }
+#else
     for (int32_t i = 0; i < n; ++i) {
         dsm_sincos_r(theta[i], &org[i][0], &org[i][1]);
     }
+#endif
     const int path = chain_kind(model);
 #if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
     if (path == FK_FAST_CHAIN) {

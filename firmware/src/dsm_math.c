@@ -38,6 +38,28 @@ void dsm_approx_sincos(dsm_real x, dsm_real *s, dsm_real *c)
     }
 }
 
+void dsm_approx_sincos_n(const dsm_real *x, int32_t n, dsm_real *s, dsm_real *c)
+{
+    if (x == NULL || s == NULL || c == NULL) {
+        return;
+    }
+    for (int32_t i = 0; i < n; i += DSM_VLANES) {
+        dsm_real xv[DSM_VLANES], sv[DSM_VLANES], cv[DSM_VLANES];
+        for (int32_t l = 0; l < DSM_VLANES; ++l) {
+            xv[l] = i + l < n ? x[i + l] : DSM_R(0.0);
+        }
+#if DSM_VLANES > 1
+        dsm_sincos_v(xv, sv, cv);
+#else
+        dsm_sincos_r(xv[0], &sv[0], &cv[0]);
+#endif
+        for (int32_t l = 0; l < DSM_VLANES && i + l < n; ++l) {
+            s[i + l] = sv[l];
+            c[i + l] = cv[l];
+        }
+    }
+}
+
 dsm_real dsm_approx_exp_min(void) { return DSM_EXP_MIN; }
 dsm_real dsm_approx_sincos_max(void) { return DSM_SINCOS_MAX; }
 dsm_real dsm_approx_gmr_margin(void) { return DSM_GMR_LOG_MARGIN; }

@@ -182,43 +182,80 @@ void dsm_sincos_libm(dsm_real x, dsm_real *s, dsm_real *c);
 
 /* sin(x) and cos(x): x = k·π/2 + r, |r| <= π/4 (+ rounding), sin r = r + r³P(r²), P of degree 5 (double) /
  * 2 (float), cos r = 1 − r²/2 + r⁴Q(r²), Q of degree 5 / 2 (1 − r²/2 with its rounding error carried,
- * as in fdlibm), then the quadrant k mod 4. */
+ * as in fdlibm), then the quadrant k mod 4. The kernel is written once for a dsm_real or a dsm_vec x (the
+ * same operations lane by lane): DSM_SC_SHIFTED(K, x) = x·2/π + 1.5·2^(p−1), whose low bits are k, then
+ * DSM_SC_POLY(T, K, x, kd − shift) the reduced polynomials; K(NAME) is the constant DSM_SC_NAME as a T. */
+#ifdef DSM_REAL_FLOAT
+#define DSM_SC_INV 0x1.45f306p-1f
+#define DSM_SC_SHIFT 0x1.8p23f
+#define DSM_SC_P1 0x1.922p+0f
+#define DSM_SC_P2 -0x1.2aep-18f
+#define DSM_SC_P3 -0x1.de973ep-31f
+#define DSM_SC_S0 -0x1.555552p-3f
+#define DSM_SC_S1 0x1.110c22p-7f
+#define DSM_SC_S2 -0x1.9ac6d8p-13f
+#define DSM_SC_C0 0x1.555554p-5f
+#define DSM_SC_C1 -0x1.6c12d0p-10f
+#define DSM_SC_C2 0x1.9bd72cp-16f
+#define DSM_SC_HALF 0.5f
+#define DSM_SC_ONE 1.0f
+#define DSM_SC_POLY(T, K, x, kd, sp, cp)                                                                    \
+    const T r = (((x) - (kd) * K(P1)) - (kd) * K(P2)) - (kd) * K(P3);                                       \
+    const T z = r * r;                                                                                      \
+    const T sp = r + (r * z) * (K(S0) + z * (K(S1) + z * K(S2)));                                           \
+    const T hz_ = K(HALF) * z, w_ = K(ONE) - hz_;                                                           \
+    const T cp = w_ + (((K(ONE) - w_) - hz_) + (z * z) * (K(C0) + z * (K(C1) + z * K(C2))))
+#define DSM_SC_CONSTANTS(V)                                                                                 \
+    V(INV), V(SHIFT), V(P1), V(P2), V(P3), V(S0), V(S1), V(S2), V(C0), V(C1), V(C2), V(HALF), V(ONE)
+enum { DSM_SCI_INV, DSM_SCI_SHIFT, DSM_SCI_P1, DSM_SCI_P2, DSM_SCI_P3, DSM_SCI_S0, DSM_SCI_S1, DSM_SCI_S2,
+       DSM_SCI_C0, DSM_SCI_C1, DSM_SCI_C2, DSM_SCI_HALF, DSM_SCI_ONE, DSM_SCI_COUNT };
+#else
+#define DSM_SC_INV 0x1.45f306dc9c883p-1
+#define DSM_SC_SHIFT 0x1.8p52
+#define DSM_SC_P1 0x1.921fb54400000p+0
+#define DSM_SC_P2 0x1.0b4611a600000p-34
+#define DSM_SC_P3 0x1.3198a2e037073p-69
+#define DSM_SC_S0 -0x1.5555555555555p-3
+#define DSM_SC_S1 0x1.1111111110ba5p-7
+#define DSM_SC_S2 -0x1.a01a019e80e58p-13
+#define DSM_SC_S3 0x1.71de379366122p-19
+#define DSM_SC_S4 -0x1.ae60081aa3840p-26
+#define DSM_SC_S5 0x1.5e0a28e72de6dp-33
+#define DSM_SC_C0 0x1.5555555555555p-5
+#define DSM_SC_C1 -0x1.6c16c16c16962p-10
+#define DSM_SC_C2 0x1.a01a019f4dca3p-16
+#define DSM_SC_C3 -0x1.27e4fa16d5705p-22
+#define DSM_SC_C4 0x1.1eeb67f7fcac0p-29
+#define DSM_SC_C5 -0x1.907d070d39d6fp-37
+#define DSM_SC_HALF 0.5
+#define DSM_SC_ONE 1.0
+#define DSM_SC_POLY(T, K, x, kd, sp, cp)                                                                    \
+    const T r = (((x) - (kd) * K(P1)) - (kd) * K(P2)) - (kd) * K(P3);                                       \
+    const T z = r * r;                                                                                      \
+    const T sp = r + (r * z) * (K(S0) + z * (K(S1) + z * (K(S2) + z * (K(S3) + z * (K(S4) + z * K(S5)))))); \
+    const T hz_ = K(HALF) * z, w_ = K(ONE) - hz_;                                                           \
+    const T cp = w_ + (((K(ONE) - w_) - hz_) +                                                              \
+                       (z * z) * (K(C0) + z * (K(C1) + z * (K(C2) + z * (K(C3) + z * (K(C4) + z * K(C5)))))))
+#define DSM_SC_CONSTANTS(V)                                                                                 \
+    V(INV), V(SHIFT), V(P1), V(P2), V(P3), V(S0), V(S1), V(S2), V(S3), V(S4), V(S5), V(C0), V(C1), V(C2),   \
+        V(C3), V(C4), V(C5), V(HALF), V(ONE)
+enum { DSM_SCI_INV, DSM_SCI_SHIFT, DSM_SCI_P1, DSM_SCI_P2, DSM_SCI_P3, DSM_SCI_S0, DSM_SCI_S1, DSM_SCI_S2,
+       DSM_SCI_S3, DSM_SCI_S4, DSM_SCI_S5, DSM_SCI_C0, DSM_SCI_C1, DSM_SCI_C2, DSM_SCI_C3, DSM_SCI_C4,
+       DSM_SCI_C5, DSM_SCI_HALF, DSM_SCI_ONE, DSM_SCI_COUNT };
+#endif
+#define DSM_SC_SCALAR(name) (DSM_SC_##name)
+#define DSM_SC_SHIFTED(K, x) ((x) * K(INV) + K(SHIFT))
+
 DSM_INLINE void dsm_sincos_r(dsm_real x, dsm_real *s, dsm_real *c)
 {
     if (!(DSM_FABS(x) <= DSM_SINCOS_MAX)) {
         dsm_sincos_libm(x, s, c);
         return;
     }
-#ifdef DSM_REAL_FLOAT
-    const float shift = 0x1.8p23f;
-    float kd = x * 0x1.45f306p-1f + shift;
-    const uint32_t q = dsm_to_bits(kd) & 3u;
-    kd = kd - shift;
-    const float r = ((x - kd * 0x1.922p+0f) - kd * -0x1.2aep-18f) - kd * -0x1.de973ep-31f;
-    const float z = r * r;
-    const float sp = r + (r * z) * (-0x1.555552p-3f + z * (0x1.110c22p-7f + z * -0x1.9ac6d8p-13f));
-    const float hz = 0.5f * z, w = 1.0f - hz;
-    const float cp = w + (((1.0f - w) - hz) + (z * z) * (0x1.555554p-5f + z * (-0x1.6c12d0p-10f + z * 0x1.9bd72cp-16f)));
-#else
-    const double shift = 0x1.8p52;
-    double kd = x * 0x1.45f306dc9c883p-1 + shift;
+    dsm_real kd = DSM_SC_SHIFTED(DSM_SC_SCALAR, x);
     const uint32_t q = (uint32_t)dsm_to_bits(kd) & 3u;
-    kd = kd - shift;
-    const double r = ((x - kd * 0x1.921fb54400000p+0) - kd * 0x1.0b4611a600000p-34) - kd * 0x1.3198a2e037073p-69;
-    const double z = r * r;
-    const double sp =
-        r + (r * z) * (-0x1.5555555555555p-3 +
-                       z * (0x1.1111111110ba5p-7 +
-                            z * (-0x1.a01a019e80e58p-13 +
-                                 z * (0x1.71de379366122p-19 + z * (-0x1.ae60081aa3840p-26 + z * 0x1.5e0a28e72de6dp-33)))));
-    const double hz = 0.5 * z, w = 1.0 - hz;
-    const double cp =
-        w + (((1.0 - w) - hz) +
-             (z * z) * (0x1.5555555555555p-5 +
-                        z * (-0x1.6c16c16c16962p-10 +
-                             z * (0x1.a01a019f4dca3p-16 +
-                                  z * (-0x1.27e4fa16d5705p-22 + z * (0x1.1eeb67f7fcac0p-29 + z * -0x1.907d070d39d6fp-37))))));
-#endif
+    kd = kd - DSM_SC_SHIFT;
+    DSM_SC_POLY(dsm_real, DSM_SC_SCALAR, x, kd, sp, cp);
     switch (q) {
     case 0u:
         *s = sp;
@@ -238,6 +275,74 @@ DSM_INLINE void dsm_sincos_r(dsm_real x, dsm_real *s, dsm_real *c)
         break;
     }
 }
+
+/* SSE2: DSM_VLANES reals per 16-byte vector (GCC vector extensions; the operations are those of the scalar
+ * code, lane by lane, so the results are the same bits). Elsewhere DSM_VLANES is 1. */
+#if defined(__GNUC__) && defined(__SSE2__)
+#define DSM_VLANES (16 / DSM_REAL_SIZE)
+typedef dsm_real dsm_vec __attribute__((vector_size(16)));
+typedef dsm_bits dsm_bvec __attribute__((vector_size(16)));
+#ifdef DSM_REAL_FLOAT
+#define DSM_VINIT(c) {(c), (c), (c), (c)}
+#else
+#define DSM_VINIT(c) {(c), (c)}
+#endif
+#else
+#define DSM_VLANES 1
+typedef dsm_real dsm_vec;
+#endif
+
+#if DSM_VLANES > 1
+/* sin and cos of DSM_VLANES angles at once, the same bits as dsm_sincos_r lane by lane: the quadrant by
+ * bit operations (swap by mask, negation by the sign bit). A lane outside the reduction range (or not
+ * finite) sends the whole vector through dsm_sincos_r. */
+DSM_INLINE void dsm_sincos_v(const dsm_real *x, dsm_real *s, dsm_real *c)
+{
+    const unsigned top = 8u * DSM_REAL_SIZE - 2u; /* bit 1 of k to the sign bit */
+    dsm_vec xv, ax;
+    dsm_bvec xb, inr;
+    memcpy(&xv, x, sizeof xv);
+    memcpy(&xb, x, sizeof xb);
+    xb &= ~((dsm_bits)1u << (top + 1u)); /* |x| */
+    memcpy(&ax, &xb, sizeof ax);
+    {
+        const __typeof__(ax <= DSM_SINCOS_MAX) m = ax <= DSM_SINCOS_MAX; /* NaN: false */
+        memcpy(&inr, &m, sizeof inr);
+    }
+    int all_in = 1;
+    for (int l = 0; l < DSM_VLANES; ++l) {
+        all_in &= inr[l] != 0u;
+    }
+    if (!all_in) {
+        for (int l = 0; l < DSM_VLANES; ++l) {
+            dsm_sincos_r(x[l], &s[l], &c[l]);
+        }
+        return;
+    }
+    /* the constants from a table the compiler cannot see through (the empty asm): each is then one aligned
+     * memory operand, not a scalar load and a duplication per use */
+#define DSM_SC_VREP(name) DSM_VINIT(DSM_SC_##name)
+    static const dsm_vec k_scv[DSM_SCI_COUNT] = {DSM_SC_CONSTANTS(DSM_SC_VREP)};
+#undef DSM_SC_VREP
+    const dsm_vec *kv = k_scv;
+    __asm__("" : "+r"(kv));
+#define DSM_SC_VECTOR(name) (kv[DSM_SCI_##name])
+    dsm_vec kd = DSM_SC_SHIFTED(DSM_SC_VECTOR, xv);
+    dsm_bvec kb;
+    memcpy(&kb, &kd, sizeof kb);
+    kd = kd - DSM_SC_VECTOR(SHIFT);
+    DSM_SC_POLY(dsm_vec, DSM_SC_VECTOR, xv, kd, sp, cp);
+#undef DSM_SC_VECTOR
+    const dsm_bvec swap = -(kb & 1u);             /* all ones where k is odd */
+    dsm_bvec sb, cb;
+    memcpy(&sb, &sp, sizeof sb);
+    memcpy(&cb, &cp, sizeof cb);
+    const dsm_bvec a = (sb & ~swap) | (cb & swap), b = (cb & ~swap) | (sb & swap);
+    const dsm_bvec so = a ^ ((kb & 2u) << top), co = b ^ (((kb + 1u) & 2u) << top);
+    memcpy(s, &so, sizeof so);
+    memcpy(c, &co, sizeof co);
+}
+#endif
 
 static inline dsm_real dsm_min_r(dsm_real a, dsm_real b) { return a < b ? a : b; }
 static inline dsm_real dsm_max_r(dsm_real a, dsm_real b) { return a > b ? a : b; }

@@ -14,6 +14,9 @@ extern "C" {
 dsm_real dsm_approx_exp(dsm_real x);
 /* sin(x), cos(x) of any x (|x| > dsm_approx_sincos_max() and non-finite x: the C library's). */
 void dsm_approx_sincos(dsm_real x, dsm_real *s, dsm_real *c);
+/* the same for x[0..n), several angles per instruction where the target has vectors (the FK's way); the
+ * results are those of dsm_approx_sincos, bit for bit */
+void dsm_approx_sincos_n(const dsm_real *x, int32_t n, dsm_real *s, dsm_real *c);
 dsm_real dsm_approx_exp_min(void);
 dsm_real dsm_approx_sincos_max(void);
 /* GMR skips the components whose log-weight is more than this below the largest (numerics.md §3). */
