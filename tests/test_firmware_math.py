@@ -83,6 +83,7 @@ class Approx:
                       "dsm_real dsm_approx_exp(dsm_real x);\n"
                       "void dsm_approx_sincos(dsm_real x, dsm_real *s, dsm_real *c);\n"
                       "void dsm_approx_sincos_n(const dsm_real *x, int32_t n, dsm_real *s, dsm_real *c);\n"
+                      "void dsm_approx_exp_n(const dsm_real *x, int32_t n, dsm_real *y);\n"
                       "dsm_real dsm_approx_exp_min(void); dsm_real dsm_approx_sincos_max(void);\n"
                       "dsm_real dsm_approx_gmr_margin(void);")
         self.lib: Any = self.ffi.dlopen(rt.info["library"])
@@ -186,6 +187,21 @@ def test_sincos_n_is_the_scalar_code_bit_for_bit(approx: Approx) -> None:
             else:
                 assert np.array([got[0], got[1]], dtype=approx.np).tobytes() == np.array(
                     [rs, rc], dtype=approx.np).tobytes(), (n, i, xs[i])
+
+
+def test_exp_n_is_the_scalar_code_bit_for_bit(approx: Approx) -> None:
+    """The GMR's several-at-once exp (SIMD lanes where the target has them) gives exactly the scalar bits."""
+    lo = float(approx.lib.dsm_approx_exp_min())
+    xs = np.concatenate([np.random.default_rng(4).uniform(lo, 0.0, 4001), [0.0, -0.0, lo, math.nan]])
+    xs = xs.astype(approx.np)
+    ffi = approx.ffi
+    for n in (1, 2, 3, 7, len(xs)):
+        x = ffi.new("dsm_real[]", [float(v) for v in xs[:n]])
+        y = ffi.new("dsm_real[]", n)
+        approx.lib.dsm_approx_exp_n(x, n, y)
+        got = np.array([float(y[i]) for i in range(n)], dtype=approx.np)
+        ref = np.array([approx.exp(float(v)) for v in xs[:n]], dtype=approx.np)
+        assert got.tobytes() == ref.tobytes() or np.array_equal(got, ref, equal_nan=True), n
 
 
 def _separated_model(K: int, T: int, sigma: float, variance: str = "paper"):

@@ -123,7 +123,39 @@ dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_r
     uint8_t act[DSM_MAX_COMPONENTS];
     dsm_real *hk = h != NULL ? h : hbuf;
     dsm_real lwmax = 0;
-    for (int32_t k = 0; k < K; ++k) {
+    int32_t k0 = 0;
+#if DSM_VLANES > 1
+    /* the log-weights DSM_VLANES components at a time (the same operations as the loop below) */
+    if (K >= DSM_VLANES) {
+        dsm_vec vmax;
+        for (; k0 + DSM_VLANES <= K; k0 += DSM_VLANES) {
+            dsm_vec mu, vt, l0;
+            memcpy(&mu, model->mu_t + k0, sizeof mu);
+            memcpy(&vt, model->var_t + k0, sizeof vt);
+            memcpy(&l0, model->lw0 + k0, sizeof l0);
+            const dsm_vec dt = tau - mu;
+            const dsm_vec lw = l0 - DSM_R(0.5) * (dt * dt) / vt;
+            memcpy(dts + k0, &dt, sizeof dt);
+            memcpy(hk + k0, &lw, sizeof lw);
+            if (k0 == 0) {
+                vmax = lw;
+            } else {
+                dsm_bvec gt, a, b;
+                const __typeof__(lw > vmax) m = lw > vmax;
+                memcpy(&gt, &m, sizeof gt);
+                memcpy(&a, &lw, sizeof a);
+                memcpy(&b, &vmax, sizeof b);
+                const dsm_bvec sel = (a & gt) | (b & ~gt);
+                memcpy(&vmax, &sel, sizeof vmax);
+            }
+        }
+        lwmax = vmax[0];
+        for (int l = 1; l < DSM_VLANES; ++l) {
+            lwmax = vmax[l] > lwmax ? vmax[l] : lwmax;
+        }
+    }
+#endif
+    for (int32_t k = k0; k < K; ++k) {
         const dsm_real dt = tau - model->mu_t[k];
         const dsm_real lw = model->lw0[k] - DSM_R(0.5) * (dt * dt) / model->var_t[k];
         dts[k] = dt;
@@ -133,8 +165,35 @@ dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_r
     /* weights exp(lw − max) of the components within the margin (ascending k), 0 for the others; the
      * argument lies in [−margin, 0] (NaN only if every lw is −inf, which then reaches the outputs) */
     const dsm_real lwlo = lwmax - DSM_GMR_LOG_MARGIN;
-    dsm_real sum = 0;
     int32_t na = 0;
+    dsm_real sum = 0;
+#if DSM_VLANES > 1
+    /* the active list first, then their exps DSM_VLANES at a time, then the sum in ascending k */
+    for (int32_t k = 0; k < K; ++k) {
+        if (!(hk[k] < lwlo)) {
+            act[na++] = (uint8_t)k;
+        } else {
+            hk[k] = 0;
+        }
+    }
+    int32_t a0 = 0;
+    for (; a0 + DSM_VLANES <= na; a0 += DSM_VLANES) {
+        dsm_vec x;
+        for (int l = 0; l < DSM_VLANES; ++l) {
+            x[l] = hk[act[a0 + l]] - lwmax;
+        }
+        const dsm_vec e = dsm_exp_v(x);
+        for (int l = 0; l < DSM_VLANES; ++l) {
+            hk[act[a0 + l]] = e[l];
+        }
+    }
+    for (int32_t a = a0; a < na; ++a) {
+        hk[act[a]] = dsm_exp_r(hk[act[a]] - lwmax);
+    }
+    for (int32_t a = 0; a < na; ++a) {
+        sum += hk[act[a]];
+    }
+#else
     for (int32_t k = 0; k < K; ++k) {
         const dsm_real lw = hk[k];
         dsm_real ek = 0;
@@ -145,6 +204,7 @@ dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_r
         }
         hk[k] = ek;
     }
+#endif
     for (int32_t a = 0; a < na; ++a) {
         hk[act[a]] = hk[act[a]] / sum;
     }

@@ -38,6 +38,25 @@ void dsm_approx_sincos(dsm_real x, dsm_real *s, dsm_real *c)
     }
 }
 
+void dsm_approx_exp_n(const dsm_real *x, int32_t n, dsm_real *y)
+{
+    if (x == NULL || y == NULL) {
+        return;
+    }
+    int32_t i = 0;
+#if DSM_VLANES > 1
+    for (; i + DSM_VLANES <= n; i += DSM_VLANES) {
+        dsm_vec v;
+        memcpy(&v, x + i, sizeof v);
+        v = dsm_exp_v(v);
+        memcpy(y + i, &v, sizeof v);
+    }
+#endif
+    for (; i < n; ++i) {
+        y[i] = dsm_exp_r(x[i]);
+    }
+}
+
 void dsm_approx_sincos_n(const dsm_real *x, int32_t n, dsm_real *s, dsm_real *c)
 {
     if (x == NULL || s == NULL || c == NULL) {

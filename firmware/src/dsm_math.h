@@ -150,31 +150,52 @@ extern const uint64_t dsm_exp2_table[32];
  * 2^k·(1 + r + r²q(r)), q of degree 4. The reduction is exact (k·L1 exact, x − k·L1 exact by Sterbenz).
  * The integer of k is taken from the bits of the shifted sum (no float-to-int conversion, so NaN is safe:
  * a NaN r makes the polynomial, and the product, NaN). */
+#ifdef DSM_REAL_FLOAT
+#define DSM_EX_INV 0x1.715476p+0f
+#define DSM_EX_SHIFT 0x1.8p23f
+#define DSM_EX_L1 0x1.62e4p-1f
+#define DSM_EX_L2 0x1.7f7d1cp-20f
+#define DSM_EX_Q0 0x1p-1f
+#define DSM_EX_Q1 0x1.5554dep-3f
+#define DSM_EX_Q2 0x1.5555bap-5f
+#define DSM_EX_Q3 0x1.120b1cp-7f
+#define DSM_EX_Q4 0x1.6c69f2p-10f
+#else
+#define DSM_EX_INV 0x1.71547652b82fep+5
+#define DSM_EX_SHIFT 0x1.8p52
+#define DSM_EX_L1 0x1.62e42fefa4000p-6
+#define DSM_EX_L2 -0x1.8432a1b0e2634p-48
+#define DSM_EX_Q0 0x1p-1
+#define DSM_EX_Q1 0x1.555555554dd45p-3
+#define DSM_EX_Q2 0x1.555555555b961p-5
+#define DSM_EX_Q3 0x1.11114f8a74c37p-7
+#define DSM_EX_Q4 0x1.6c16d63fbd76dp-10
+#endif
+#define DSM_EX_CONSTANTS(V) V(INV), V(SHIFT), V(L1), V(L2), V(Q0), V(Q1), V(Q2), V(Q3), V(Q4)
+enum { DSM_EXI_INV, DSM_EXI_SHIFT, DSM_EXI_L1, DSM_EXI_L2, DSM_EXI_Q0, DSM_EXI_Q1, DSM_EXI_Q2, DSM_EXI_Q3,
+       DSM_EXI_Q4, DSM_EXI_COUNT };
+#define DSM_EX_SCALAR(name) (DSM_EX_##name)
+/* the kernel, for a dsm_real or a dsm_vec x: kd = x·(32 or 1)/ln2 + shift (its low bits are k), then the
+ * reduced argument r and p = r + r²q(r) (exp(x) = 2^k-part · (1 + p)) */
+#define DSM_EX_SHIFTED(K, x) ((x) * K(INV) + K(SHIFT))
+#define DSM_EX_POLY(T, K, x, kd, p)                                                                         \
+    const T r = ((x) - (kd) * K(L1)) - (kd) * K(L2);                                                        \
+    const T q_ = K(Q0) + r * (K(Q1) + r * (K(Q2) + r * (K(Q3) + r * K(Q4))));                                \
+    const T p = r + (r * r) * q_
+
 DSM_INLINE dsm_real dsm_exp_r(dsm_real x)
 {
+    dsm_real kd = DSM_EX_SHIFTED(DSM_EX_SCALAR, x);
+    const dsm_bits kb = dsm_to_bits(kd);
+    kd = kd - DSM_EX_SHIFT;
+    DSM_EX_POLY(dsm_real, DSM_EX_SCALAR, x, kd, p);
 #ifdef DSM_REAL_FLOAT
-    const float shift = 0x1.8p23f;
-    float kd = x * 0x1.715476p+0f + shift;
-    const uint32_t kb = dsm_to_bits(kd);
-    kd = kd - shift;
-    const float r = (x - kd * 0x1.62e4p-1f) - kd * 0x1.7f7d1cp-20f;
-    const float q = 0x1p-1f + r * (0x1.5554dep-3f + r * (0x1.5555bap-5f + r * (0x1.120b1cp-7f + r * 0x1.6c69f2p-10f)));
-    const float p = r + (r * r) * q;
-    const float scale = dsm_from_bits((kb << 23) + 0x3f800000u); /* 2^k: the low bits of kb are k */
-    return scale + scale * p;
+    const float t = dsm_from_bits((kb << 23) + 0x3f800000u); /* 2^k: the low bits of kb are k */
 #else
-    const double shift = 0x1.8p52;
-    double kd = x * 0x1.71547652b82fep+5 + shift;
-    const uint64_t kb = dsm_to_bits(kd);
-    kd = kd - shift;
-    const double r = (x - kd * 0x1.62e42fefa4000p-6) - kd * -0x1.8432a1b0e2634p-48;
-    const double q = 0x1p-1 + r * (0x1.555555554dd45p-3 + r * (0x1.555555555b961p-5 +
-                                                                r * (0x1.11114f8a74c37p-7 + r * 0x1.6c16d63fbd76dp-10)));
-    const double p = r + (r * r) * q;
     /* 2^(k>>5)·2^(j/32): the exponent field of the table entry raised by k >> 5 (the low bits of kb are k) */
     const double t = dsm_from_bits(dsm_exp2_table[kb & 31u] + ((kb & ~(uint64_t)31u) << 47));
-    return t + t * p;
 #endif
+    return t + t * p;
 }
 
 /* sin and cos of |x| > DSM_SINCOS_MAX, inf and NaN: libm (dsm_math.c, out of line). */
@@ -341,6 +362,33 @@ DSM_INLINE void dsm_sincos_v(const dsm_real *x, dsm_real *s, dsm_real *c)
     const dsm_bvec so = a ^ ((kb & 2u) << top), co = b ^ (((kb + 1u) & 2u) << top);
     memcpy(s, &so, sizeof so);
     memcpy(c, &co, sizeof co);
+}
+
+/* exp of DSM_VLANES arguments in [DSM_EXP_MIN, 0] at once, the bits of dsm_exp_r lane by lane (the table
+ * entries of the double build looked up lane by lane) */
+DSM_INLINE dsm_vec dsm_exp_v(dsm_vec x)
+{
+#define DSM_EX_VREP(name) DSM_VINIT(DSM_EX_##name)
+    static const dsm_vec k_exv[DSM_EXI_COUNT] = {DSM_EX_CONSTANTS(DSM_EX_VREP)};
+#undef DSM_EX_VREP
+    const dsm_vec *kv = k_exv;
+    __asm__("" : "+r"(kv));
+#define DSM_EX_VECTOR(name) (kv[DSM_EXI_##name])
+    dsm_vec kd = DSM_EX_SHIFTED(DSM_EX_VECTOR, x);
+    dsm_bvec kb;
+    memcpy(&kb, &kd, sizeof kb);
+    kd = kd - DSM_EX_VECTOR(SHIFT);
+    DSM_EX_POLY(dsm_vec, DSM_EX_VECTOR, x, kd, p);
+#undef DSM_EX_VECTOR
+#ifdef DSM_REAL_FLOAT
+    const dsm_bvec tb = (kb << 23) + 0x3f800000u;
+#else
+    const dsm_bvec tb = (dsm_bvec){dsm_exp2_table[kb[0] & 31u], dsm_exp2_table[kb[1] & 31u]} +
+                        ((kb & ~(uint64_t)31u) << 47);
+#endif
+    dsm_vec t;
+    memcpy(&t, &tb, sizeof t);
+    return t + t * p;
 }
 #endif
 
