@@ -137,26 +137,40 @@ def machine() -> dict[str, Any]:
 
 
 # ---- C drivers -------------------------------------------------------------------------------------------
-def build_runtime(src_root: Path, real: str, bdir: Path) -> tuple[Path, Path]:
+def build_runtime(src_root: Path, real: str, bdir: Path, cmake_args: Sequence[str] = ()) -> tuple[Path, Path]:
     """libdsm.a of ``src_root`` (this repository or the baseline's tree) by its own host preset (f64: host,
     f32: host-float, without the LCM pieces) into ``bdir``; returns (library, include directory)."""
     if real not in ("f64", "f32"):
         raise ValueError(f"real must be f64 or f32, got {real!r}")
     preset = "host" if real == "f64" else "host-float"
-    run(["cmake", "--preset", preset, "-B", bdir, "-DDSM_BUILD_SIM=OFF", f"-DDSM_PYTHON={PY}"], cwd=src_root)
+    run(["cmake", "--preset", preset, "-B", bdir, "-DDSM_BUILD_SIM=OFF", f"-DDSM_PYTHON={PY}", *cmake_args],
+        cwd=src_root)
     run(["cmake", "--build", bdir, "--target", "dsm"], timeout=900)
     return bdir / "firmware" / "libdsm.a", src_root / "firmware" / "include"
 
 
-def build_tick_bench(real: str, out_dir: Path = BUILD, src_root: Path = REPO, tag: str = "current") -> Path:
+def build_tick_bench(real: str, out_dir: Path = BUILD, src_root: Path = REPO, tag: str = "current",
+                     cmake_args: Sequence[str] = ()) -> Path:
     """bench/tick_bench.c (-O2) linked against the libdsm.a of ``src_root``'s host preset in that precision
     (built into ``out_dir``/TAG-REAL)."""
     bdir = out_dir / f"{tag}-{real}"
-    lib, inc = build_runtime(src_root, real, bdir)
+    lib, inc = build_runtime(src_root, real, bdir, cmake_args)
     exe = bdir / "tick_bench"
     defs = ["-DDSM_REAL_FLOAT=1"] if real == "f32" else []
     run(["gcc", *C_FLAGS, *defs, f"-I{inc}", BENCH / "tick_bench.c", lib, "-lm", "-o", exe])
     return exe
+
+
+V3_ARCH = "-march=x86-64-v3"
+
+
+def _has_avx2() -> bool:
+    """This CPU runs x86-64-v3 code (AVX2, FMA, BMI2)."""
+    try:
+        flags = next(ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags"))
+    except (OSError, StopIteration):
+        return False
+    return all(f in flags.split() for f in ("avx2", "fma", "bmi2", "movbe"))
 
 
 def baseline_tick_bench(real: str) -> Path:
@@ -189,6 +203,51 @@ def _callgrind_total(argv: Sequence[str | os.PathLike[str]], toggle: str | None 
         if not m:
             raise RuntimeError("callgrind wrote no summary line")
         return int(m.group(1))
+
+
+def _callgrind_self(argv: Sequence[str | os.PathLike[str]]) -> dict[str, int]:
+    """Exclusive instructions per function (callgrind_annotate --inclusive=no)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "cg.out"
+        run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", *argv])
+        text = run(["callgrind_annotate", "--inclusive=no", "--threshold=100", str(out)])
+    costs: dict[str, int] = {}
+    for line in text.splitlines():
+        m = re.match(r"\s*([\d,]+)\s+(?:\([^)]*\)\s+)?\S*?:([A-Za-z_][\w.]*)", line)
+        if m:
+            name = m.group(2).split(".")[0]  # dsm_fk_jacobian.part.0 → dsm_fk_jacobian
+            costs[name] = costs.get(name, 0) + int(m.group(1).replace(",", ""))
+    return costs
+
+
+# the tick's stages, by the functions that carry their own instructions
+TICK_PARTS = {"GMR (dsm_gmr)": ("dsm_gmr",), "weights (dsm_gmr_weights)": ("dsm_gmr_weights",),
+              "FK + Jacobian (dsm_fk_jacobian)": ("dsm_fk_jacobian",),
+              "Eq. 21 (dsm_eq21_solve, Cholesky)": ("dsm_eq21_solve", "dsm_chol_factor_packed",
+                                                    "dsm_chol_solve_packed"),
+              "dsm_controller_step's own code": ("dsm_controller_step", "dsm_gamma"),
+              "commit_states": ("commit_states",)}
+
+
+def tick_breakdown(exe: Path, blob: Path, reps: int = 1) -> dict[str, float]:
+    """Instructions per tick of each stage (TICK_PARTS; libm where called, e.g. by the baseline, under
+    'libm'): exclusive costs of a run minus those of the same run with 0 ticks, per tick."""
+    per = int(tick_count(exe, blob, 1)["ticks_per_movement"])
+    full = _callgrind_self([exe, blob, "count", str(reps)])
+    none = _callgrind_self([exe, blob, "count", str(reps), "0"])
+    diff = {k: full.get(k, 0) - none.get(k, 0) for k in set(full) | set(none)}
+    ticks = reps * per
+    out: dict[str, float] = {}
+    used: set[str] = set()
+    for label, fns in TICK_PARTS.items():
+        out[label] = sum(diff.get(f, 0) for f in fns) / ticks
+        used.update(fns)
+    libm = [k for k in diff if k.startswith(("__sin", "__cos", "__ieee754", "__kernel", "sin", "cos", "exp",
+                                             "__exp", "__sincos")) and k not in used]
+    out["libm (sin, cos, exp)"] = sum(diff[k] for k in libm) / ticks
+    out["the rest (driver loop, copies)"] = (sum(diff.values()) - sum(diff.get(f, 0) for f in used)
+                                             - sum(diff[k] for k in libm)) / ticks
+    return out
 
 
 def callgrind_per_tick(exe: Path, blob: Path, reps: int = 2) -> dict[str, Any]:
@@ -317,6 +376,14 @@ def section_tick(work: Path, smoke: bool) -> dict[str, Any]:
         log(f"tick: C {real} callgrind (now, baseline)")
         res[f"c_{real}_instr"] = callgrind_per_tick(exe, blobs[real], 1 if smoke else 2)
         res[f"base_{real}_instr"] = callgrind_per_tick(bexe, bblobs[real], 1 if smoke else 2)
+        res[f"c_{real}_parts"] = tick_breakdown(exe, blobs[real])
+        res[f"base_{real}_parts"] = tick_breakdown(bexe, bblobs[real])
+        if _has_avx2():
+            log(f"tick: C {real} callgrind, -DDSM_TICK_ARCH={V3_ARCH}")
+            vexe = build_tick_bench(real, tag="x86-64-v3", cmake_args=[f"-DDSM_TICK_ARCH={V3_ARCH}"])
+            res[f"v3_{real}_instr"] = callgrind_per_tick(vexe, blobs[real], 1 if smoke else 2)
+            res[f"v3_{real}_same"] = (tick_count(vexe, blobs[real], 1)["theta"]
+                                     == tick_count(exe, blobs[real], 1)["theta"])
         log(f"tick: C {real} callgrind, phase clock")
         phase_blob = work / f"hoap2_K8_{real}_phase.bin"
         dsmod_cli("export", model, "-o", phase_blob, "--real", real, "--clock", "phase")
@@ -331,6 +398,16 @@ def section_tick(work: Path, smoke: bool) -> dict[str, Any]:
     res["c_vs_python_max_abs"] = float(np.max(np.abs(np.asarray(c64["theta"]) - np.asarray(res["python"]["theta"]))))
     res["c_vs_python_g2"] = float(np.max(np.abs(np.asarray(c64["g2"]) - np.asarray(res["python"]["g2"]))))
     return res
+
+
+def _x86_reason(r: dict[str, Any]) -> str:
+    parts = r.get("c_f64_parts")
+    why = " (the default build targets the x86-64 baseline ISA, SSE2: two-operand instructions, no FMA"
+    if parts:
+        ctl = parts["dsm_controller_step's own code"] + parts["commit_states"]
+        why += (f"; dsm_controller_step's own code and commit_states, which this work left as they are, take "
+                f"{ctl:,.0f} of the {r['c_f64_instr']['whole']:,.0f}")
+    return why + ")"
 
 
 def render_tick(r: dict[str, Any]) -> list[str]:
@@ -362,6 +439,14 @@ def render_tick(r: dict[str, Any]) -> list[str]:
         w = f"{whole:,.0f}" if whole is not None else "–"
         s = f"{step:,.0f}" if step is not None else "–"
         out.append(f"| {name} | {ns:,.0f} | {ns / c64:,.2f} | {w} | {s} |")
+    if "c_f64_parts" in r:
+        out += ["", "Where the instructions of a whole tick go (callgrind, exclusive per function, the 0-tick run "
+                "subtracted), now / baseline:", "", "| stage | C double | C float |", "|---|---:|---:|"]
+        for label in r["c_f64_parts"]:
+            cells = " | ".join(f"{r[f'c_{x}_parts'][label]:,.0f} / {r[f'base_{x}_parts'].get(label, 0):,.0f}"
+                               for x in ("f64", "f32"))
+            out.append(f"| {label} | {cells} |")
+        out.append("")
     for real, name in (("f64", "double"), ("f32", "float")):
         ph, ta = r.get(f"c_{real}_phase_instr"), r[f"c_{real}_instr"]
         if ph is not None:
@@ -386,7 +471,13 @@ def render_tick(r: dict[str, Any]) -> list[str]:
         f"{r['baseline'][:12]} built by its own presets (all at -O2), its blobs trained and exported by its own "
         "dsmod.",
         f"- Target C double ≤ {TARGET_INSTR_F64:,} instructions per whole tick: {f64i['whole']:,.0f} (baseline "
-        f"{b64i['whole']:,.0f}, {f64i['whole'] / b64i['whole']:.2f}×) — {verdict(f64i['whole'], TARGET_INSTR_F64)}.",
+        f"{b64i['whole']:,.0f}, {f64i['whole'] / b64i['whole']:.2f}×) — {verdict(f64i['whole'], TARGET_INSTR_F64)}"
+        + ("" if f64i["whole"] <= TARGET_INSTR_F64 else _x86_reason(r)) + ".",
+        *([f"- Opt-in `-DDSM_TICK_ARCH={V3_ARCH}` (AVX2; the library then needs such a CPU): C double "
+           f"{r['v3_f64_instr']['whole']:,.0f}, C float {r['v3_f32_instr']['whole']:,.0f} instructions per whole tick "
+           f"— {verdict(r['v3_f64_instr']['whole'], TARGET_INSTR_F64)} for double; the same commands bit for bit as "
+           f"the default build: {'yes' if r['v3_f64_same'] and r['v3_f32_same'] else '**no**'}."]
+          if "v3_f64_instr" in r else []),
         f"- Target float tick no slower than double on x86: {f32t['median_ns']:.0f} vs {c64:.0f} ns "
         f"({f32t['median_ns'] / c64:.2f}×; baseline {b32t['median_ns']:.0f} vs {b64t['median_ns']:.0f} ns, "
         f"{b32t['median_ns'] / b64t['median_ns']:.2f}×) — {verdict(f32t['median_ns'], c64)}; the tick produces no "

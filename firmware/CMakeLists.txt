@@ -33,22 +33,29 @@ endif()
 # the controller tick while the rest (loader, info) keeps the build type's. Default: -O3 on Release builds
 # (the host presets); MinSizeRel (the Cortex-M4F image) keeps -Os, which there gives the fewest instructions
 # per tick (-O2 and -O3 measured more, and 3-12 KiB more flash); Debug (sanitizer builds) keeps -O0. Set
-# DSM_TICK_OPT to override ("none" for the build type's own).
+# DSM_TICK_OPT to override ("none" for the build type's own). DSM_TICK_ARCH adds target flags to the same
+# sources, e.g. -march=x86-64-v3 on an AVX2 machine: the same results bit for bit (ISO C, no contraction into
+# FMA), fewer instructions (three-operand forms), but the library then runs only on such CPUs.
 set(DSM_TICK_SOURCES src/dsm_gmr.c src/dsm_kinematics.c src/dsm_linalg.c src/dsm_dynamics.c src/dsm_controller.c
     src/dsm_math.c)
 set(DSM_TICK_OPT "" CACHE STRING "Optimisation flag of the tick's sources (empty: by build type, none: off)")
+set(DSM_TICK_ARCH "" CACHE STRING "Target flags of the tick's sources, e.g. -march=x86-64-v3 (empty: none)")
 set(_dsm_tick_opt "${DSM_TICK_OPT}")
 if(_dsm_tick_opt STREQUAL "")
   if(CMAKE_BUILD_TYPE STREQUAL "Release")
     set(_dsm_tick_opt -O3)
   endif()
+elseif(_dsm_tick_opt STREQUAL "none")
+  set(_dsm_tick_opt "")
 endif()
-if(_dsm_tick_opt AND NOT _dsm_tick_opt STREQUAL "none")
-  set_source_files_properties(${DSM_TICK_SOURCES} PROPERTIES COMPILE_OPTIONS "${_dsm_tick_opt}")
+set(_dsm_tick_flags ${_dsm_tick_opt} ${DSM_TICK_ARCH})
+if(_dsm_tick_flags)
+  set_source_files_properties(${DSM_TICK_SOURCES} PROPERTIES COMPILE_OPTIONS "${_dsm_tick_flags}")
   # the FK's straight-line chain: the SLP vectorizer's pairing costs more shuffles than it saves (measured
   # -80 instructions per tick without it on x86-64)
   if(_dsm_tick_opt STREQUAL "-O3" AND CMAKE_C_COMPILER_ID STREQUAL "GNU")
-    set_source_files_properties(src/dsm_kinematics.c PROPERTIES COMPILE_OPTIONS "-O3;-fno-tree-slp-vectorize")
+    set_source_files_properties(src/dsm_kinematics.c PROPERTIES
+                                COMPILE_OPTIONS "${_dsm_tick_flags};-fno-tree-slp-vectorize")
   endif()
 endif()
 
