@@ -601,6 +601,16 @@ def render_m4(r: dict[str, Any]) -> list[str]:
         f"baseline {r['baseline_rev'][:7]}")
     if "baseline_error" in r:
         out.append(f"Baseline image not measured: {r['baseline_error']}")
+    if r["runtime_text"] > TARGET_RUNTIME_TEXT:
+        objs = r["runtime_objects"]
+        base = r.get("baseline", {}).get("runtime_objects", {})
+        grown = ", ".join(f"{k.split('.')[0]} {objs[k] - base.get(k, 0):+,} B" for k in objs
+                          if objs[k] - base.get(k, 0) > 200)
+        out.append(f"The runtime's code misses its {TARGET_RUNTIME_TEXT // 1024} KiB: the compiled-in copies for "
+                   f"the shipped shape (unrolled GMR sums, straight-line FK, Eq. 21 for m = 3, n = 5) and the own "
+                   f"exp / sincos trade code for instructions ({grown}); the whole image stays within its "
+                   f"{TARGET_IMAGE_FLASH // 1024} KiB (libm's expf is gone from it; sinf / cosf remain for angles "
+                   "beyond the own reduction's ±4096 rad).")
     return out
 
 
@@ -847,8 +857,8 @@ def render_training(r: dict[str, Any]) -> list[str]:
             out.append(f"| {row['N']:,} | {row['dsmod_iter_ms']:,.2f} | {row['sklearn_iter_ms']:,.2f} | "
                        f"{row['dsmod_iter_ms'] / row['sklearn_iter_ms']:.2f} | {row['dsmod_peak'] / row['N']:,.0f} | "
                        f"{row['sklearn_peak'] / row['N']:,.0f} |")
-        out.append(f"Linear in N: dsmod's time per iteration = {sc['slope_us_per_row']:.2f} µs per row + "
-                   f"{sc['intercept_ms']:.2f} ms, R² = {sc['r2']:.4f}"
+        out.append(f"Linear in N: dsmod's time per iteration = {sc['slope_us_per_row']:.2f} µs per row "
+                   f"{'+' if sc['intercept_ms'] >= 0 else '−'} {abs(sc['intercept_ms']):.2f} ms, R² = {sc['r2']:.4f}"
                    + (" (linear)." if sc["r2"] >= 0.99 else " — **not linear**."))
     load = r.get("load")
     if load:
