@@ -780,10 +780,11 @@ def _training(smoke: bool) -> dict[str, Any]:
         wi, mi, ci = _slice_init(x, k, prior_psi(x))
         ini = (wi, (mi - xm) / xs, ci / np.outer(xs, xs))
         row: dict[str, Any] = {"N": int(x.shape[0])}
-        w, _c, out = _interleaved({"dsmod": lambda x=x: fit_gmm(x, k, tol=0.0, max_iter=iters),
-                                   "sklearn": lambda xz=xz, ini=ini: sk(xz, iters, 0.0, ini)}, 1 if smoke else 3)
-        row["dsmod_iter_ms"] = 1e3 * statistics.median(w["dsmod"]) / (out["dsmod"].n_iter + 1)
-        row["sklearn_iter_ms"] = 1e3 * statistics.median(w["sklearn"]) / out["sklearn"].n_iter_
+        w, c, out = _interleaved({"dsmod": lambda x=x: fit_gmm(x, k, tol=0.0, max_iter=iters),
+                                  "sklearn": lambda xz=xz, ini=ini: sk(xz, iters, 0.0, ini)}, 1 if smoke else 3)
+        row["dsmod_iter_ms"] = 1e3 * statistics.median(c["dsmod"]) / (out["dsmod"].n_iter + 1)
+        row["sklearn_iter_ms"] = 1e3 * statistics.median(c["sklearn"]) / out["sklearn"].n_iter_
+        row["dsmod_iter_wall_ms"] = 1e3 * statistics.median(w["dsmod"]) / (out["dsmod"].n_iter + 1)
         row["dsmod_peak"] = _peak_bytes(lambda x=x: fit_gmm(x, k, tol=0.0, max_iter=2))
         row["sklearn_peak"] = _peak_bytes(lambda xz=xz, ini=ini: sk(xz, 2, 0.0, ini))
         scale.append(row)
@@ -850,16 +851,19 @@ def render_training(r: dict[str, Any]) -> list[str]:
     if sc:
         out += ["", f"Scaling: the same demonstrations resampled finer (N = 6·(T + 1) rows), {sc['iters']} EM "
                 "iterations each (tol = 0), both from the equal-time-slice initialisation; time per iteration = "
-                "median wall time of the fit / iterations.", "",
-                "| rows N | dsmod ms / iteration | scikit-learn ms / iteration | dsmod / sklearn | dsmod peak "
-                "[B / row] | scikit-learn peak [B / row] |", "|---:|---:|---:|---:|---:|---:|"]
+                "median CPU time of the fit (3 interleaved rounds) / iterations (CPU time: on this shared machine "
+                "the wall time of one fit mostly measures the other work).", "",
+                "| rows N | dsmod ms / iteration | dsmod µs / row / iteration | scikit-learn ms / iteration | "
+                "dsmod / sklearn | dsmod peak [B / row] | scikit-learn peak [B / row] |",
+                "|---:|---:|---:|---:|---:|---:|---:|"]
         for row in sc["rows"]:
-            out.append(f"| {row['N']:,} | {row['dsmod_iter_ms']:,.2f} | {row['sklearn_iter_ms']:,.2f} | "
+            out.append(f"| {row['N']:,} | {row['dsmod_iter_ms']:,.2f} | {1e3 * row['dsmod_iter_ms'] / row['N']:.2f} | "
+                       f"{row['sklearn_iter_ms']:,.2f} | "
                        f"{row['dsmod_iter_ms'] / row['sklearn_iter_ms']:.2f} | {row['dsmod_peak'] / row['N']:,.0f} | "
                        f"{row['sklearn_peak'] / row['N']:,.0f} |")
         out.append(f"Linear in N: dsmod's time per iteration = {sc['slope_us_per_row']:.2f} µs per row "
-                   f"{'+' if sc['intercept_ms'] >= 0 else '−'} {abs(sc['intercept_ms']):.2f} ms, R² = {sc['r2']:.4f}"
-                   + (" (linear)." if sc["r2"] >= 0.99 else " — **not linear**."))
+                   f"{'+' if sc['intercept_ms'] >= 0 else '−'} {abs(sc['intercept_ms']):.2f} ms (least squares), "
+                   f"R² = {sc['r2']:.4f}" + (" (linear)." if sc["r2"] >= 0.99 else " — **not linear**."))
     load = r.get("load")
     if load:
         out.append(f"Load average at the end of the section: {', '.join(f'{v:.2f}' for v in load)}.")
