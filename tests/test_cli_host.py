@@ -119,7 +119,8 @@ def test_demos_make(tmp_path, demos_dir, capsys):
     np.testing.assert_allclose(made, shipped, rtol=2e-6, atol=1e-12)
 
 
-SUBCOMMANDS = ("train", "export", "info", "demos", "reproduce", "sim", "figures", "experiment")
+SUBCOMMANDS = ("train", "export", "info", "demos", "reproduce", "sim", "tune", "figures", "experiment")
+COMMAND_NAME = {"tune": "tune-gamma"}  # modules whose subcommand is named otherwise
 
 
 def test_every_subcommand_module_is_listed_and_parses():
@@ -132,7 +133,7 @@ def test_every_subcommand_module_is_listed_and_parses():
     assert [m.__name__.rsplit(".", 1)[1] for m in cli.SUBCOMMANDS] == list(SUBCOMMANDS)
     for name in SUBCOMMANDS:
         with pytest.raises(SystemExit) as exc:
-            cli.build_parser().parse_args([name, "--help"])
+            cli.build_parser().parse_args([COMMAND_NAME.get(name, name), "--help"])
         assert exc.value.code == 0
 
 
