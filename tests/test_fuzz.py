@@ -85,7 +85,7 @@ def _regressions() -> list[tuple[str, str, Path]]:
 
 @pytest.mark.parametrize(("harness", "real", "path"), _regressions(), ids=lambda v: getattr(v, "name", v))
 def test_regression_input_runs_clean(harnesses: Path, harness: str, real: str, path: Path) -> None:
-    """REGRESSION inputs: each broke an invariant once; fails until the runtime is fixed (see fuzz/README.md)."""
+    """Regression inputs: each broke an invariant once (see fuzz/README.md); every one must keep them now."""
     r = subprocess.run([str(harnesses / real / harness), str(path)], capture_output=True, text=True, env=_env(),
                        timeout=300)
     assert r.returncode == 0, f"{path.name}: {_finding(r.stderr)}"
@@ -114,7 +114,7 @@ def _set_real(blob: bytearray, real: str, index: int, value: float) -> None:
 
 @pytest.mark.parametrize("real", REALS)
 def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(real: str) -> None:
-    """REGRESSION (finding F1), fails until firmware/src/dsm_controller.c is fixed. A blob the loader
+    """Regression: a non-finite GMR mean is an error, never a full-speed command. A blob the loader
     accepts (every number finite) whose component 0 has mu_out = slope = huge on the first joint output:
     the GMR mean is -inf, Eq. 21 gives NaN, and dsm_clip_r(NaN) = -vmax·tick, so the tick returns DSM_OK
     and commands every joint at full speed. Contract (dsm_controller.h; the Python reference raises):
@@ -143,9 +143,9 @@ def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(r
 
 
 def test_regression_p2_python_nonfinite_desired_velocity_is_nonfinite_status(model_hoap2) -> None:  # noqa: ANN001
-    """REGRESSION (finding P2), fails until host_tools/dsmod/core/controller.py is fixed. F1's model in the
-    Python reference: the tick is held (correct), but reported as DSM_E_NOT_SPD (12): scipy's cho_solve
-    rejects the non-finite right-hand side with a ValueError that step() maps to "not positive definite".
+    """Regression: the model of the test above in the Python reference: the tick is held and reported as
+    DSM_E_NONFINITE, not as DSM_E_NOT_SPD (12) (scipy's cho_solve rejects a non-finite right-hand side with a
+    ValueError, which must not be read as "not positive definite").
     numerics.md §5 / dsm_controller.h: a non-finite intermediate is DSM_E_NONFINITE (9)."""
     import dsmod
     from dsmod.core.model import Model

@@ -219,10 +219,9 @@ def test_gmr_responsibilities_variances_weights(engine: str, K: int, d: int, T: 
             rows.append((h, mean, var, cm.weights(var), ref.mh[i]))
     for (h, mean, var, w, mh), tau in zip(rows, taus, strict=True):
         assert np.all(np.isfinite(h)) and np.all(h >= 0), f"τ={tau}: h = {h}"
-        # numerics.md §3 normalises by the sum: Σh = 1 within K·u. The Python reference computes
-        # exp(lw − logsumexp(lw)) instead, whose error grows with |logsumexp| (finding P1: see
-        # test_regression_py_gmr_h_sums_to_one_as_numerics_md); bounded here by that growth, so that this test
-        # checks everything else.
+        # numerics.md §3 normalises by the sum: Σh = 1 within K·u (the reference does the same:
+        # test_regression_py_gmr_h_sums_to_one_as_numerics_md); bounded here by a growth with |logsumexp| too,
+        # so that this test checks everything else.
         dt = tau - tables.mu_t
         lw = np.log(tables.prior) - 0.5 * np.log(2 * np.pi * tables.var_t) - 0.5 * dt**2 / tables.var_t
         tol = 4 * K * u + (2 * u * float(np.max(np.abs(lw))) if engine == "py" else 0.0)
@@ -238,8 +237,8 @@ def test_gmr_responsibilities_variances_weights(engine: str, K: int, d: int, T: 
         assert np.max(w) == 1.0
 
 
-# REGRESSION (finding P1), fails until host_tools/dsmod/core/gmr.py follows numerics.md §3 (h = exp(lw − max) /
-# Σ exp(lw − max)): the reference's exp(lw − logsumexp(lw)) makes Σh − 1 grow with |lw|.
+# Regression: the reference's GMR follows numerics.md §3 (h = exp(lw − max) / Σ exp(lw − max)); the earlier
+# exp(lw − logsumexp(lw)) made Σh − 1 grow with |lw|.
 def test_regression_py_gmr_h_sums_to_one_as_numerics_md() -> None:
     K = 2
     tables = gmr_tables(np.array([0.5, 0.5]), np.array([[0.0, 0.0], [1.0, 1.0]]), np.tile(np.eye(2), (K, 1, 1)))
