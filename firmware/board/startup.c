@@ -16,7 +16,9 @@ void Default_Handler(void);
 
 void Reset_Handler(void)
 {
-    /* CP10, CP11 full access: must come before any floating-point instruction */
+    /* CP10, CP11 full access: must come before any floating-point instruction. FPSCR keeps its IEEE default
+     * (no flush-to-zero): the runtime's tick produces no subnormal number (docs/numerics.md §3), and the
+     * results stay those of the host float build bit for bit. */
     volatile uint32_t *const cpacr = (volatile uint32_t *)0xE000ED88u;
     *cpacr |= (0xFu << 20);
     __asm volatile("dsb\n\tisb" ::: "memory");
