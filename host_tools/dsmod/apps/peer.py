@@ -219,25 +219,9 @@ def run_joint_trajectory(theta: NDArray[np.float64], tick: float, handle: Sequen
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m dsmod.apps.peer --inside SPEC.json`` (inside the namespace)."""
-    from ..loop.process import PARENT_ENV, SimError, die_with_parent
+    from ..loop.process import inside_main
 
-    args = list(sys.argv[1:] if argv is None else argv)
-    if args[:1] != ["--inside"] or len(args) != 2:
-        print("usage: python -m dsmod.apps.peer --inside SPEC.json", file=sys.stderr)
-        return 2
-    if os.environ.get(PARENT_ENV):
-        die_with_parent(int(os.environ[PARENT_ENV]))
-    spec = json.loads(Path(args[1]).read_text())
-    try:
-        result = _inside(spec)
-    except KeyboardInterrupt:
-        return 130
-    except (SimError, ValueError) as exc:
-        print(f"dsmod experiment (DMP peer): {exc}", file=sys.stderr)
-        return 1
-    Path(spec["out"]).write_text(json.dumps(result))
-    return 0
-
+    return inside_main(argv, "dsmod.apps.peer", "dsmod experiment (DMP peer)", _inside)
 
 if __name__ == "__main__":
     sys.exit(main())

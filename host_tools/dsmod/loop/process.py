@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import os
 import shutil
 import signal
 import subprocess
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "PARENT_ENV",
@@ -119,6 +121,33 @@ def report(line: str) -> None:
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 PARENT_ENV = "DSMOD_SIM_PARENT"  # pid of the dsmod sim process that re-executed the orchestrator
+
+
+def inside_main(argv: Sequence[str] | None, module: str, prog: str, run: Callable[[dict[str, Any]], Any],
+                *, say_interrupted: bool = False) -> int:
+    """The entry point a process re-executed inside the private namespace runs: ``python -m MODULE --inside
+    SPEC.json``. Dies with its parent when $DSMOD_SIM_PARENT names one; ``run(spec)`` does the work, and a result
+    other than None is written as JSON to ``spec["out"]``. SimError / ValueError: one line ``PROG: message``,
+    exit 1; Ctrl-C: exit 130."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] != ["--inside"] or len(args) != 2:
+        print(f"usage: python -m {module} --inside SPEC.json (the command line is {prog})", file=sys.stderr)
+        return 2
+    if os.environ.get(PARENT_ENV):
+        die_with_parent(int(os.environ[PARENT_ENV]))  # the outer process dies: SIGTERM here, children stopped
+    spec = json.loads(Path(args[1]).read_text())
+    try:
+        result = run(spec)
+    except KeyboardInterrupt:
+        if say_interrupted:
+            print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except (SimError, ValueError) as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 1
+    if result is not None:
+        Path(spec["out"]).write_text(json.dumps(result))
+    return 0
 
 
 class Children:

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from . import netns
-from .process import Children, SimError, find_binary, lcm_logger, pythonpath, signals_raise
+from .process import Children, SimError, find_binary, inside_main, lcm_logger, pythonpath, signals_raise
 from .sim import BOOT_TIMEOUT_S, CHANNELS, DEFAULT_BUCKET_YAW, hoap2_sim_options
 
 __all__ = ["DEFAULT_N", "DEFAULT_SEED", "LOGGERS", "check_log", "complete_demonstrations", "record_demos"]
@@ -511,25 +511,14 @@ def complete_demonstrations(log: str | os.PathLike[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m dsmod.loop.record --inside SPEC.json``: the recorder inside the namespace (the command
     line is :mod:`dsmod.cli.demos`)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] != ["--inside"] or len(argv) != 2:
-        print("usage: python -m dsmod.loop.record --inside SPEC.json (the command line is dsmod demos record)",
-              file=sys.stderr)
-        return 2
-    spec = json.loads(Path(argv[1]).read_text())
 
     def say(msg: str) -> None:  # the outer process passes these lines on
         print(msg, flush=True)
 
-    try:
+    def run(spec: dict[str, Any]) -> None:
         _inside(spec, say)
-    except KeyboardInterrupt:
-        return 130
-    except (SimError, ValueError) as exc:
-        print(f"dsmod demos record: {exc}", file=sys.stderr)
-        return 1
-    return 0
 
+    return inside_main(argv, "dsmod.loop.record", "dsmod demos record", run)
 
 if __name__ == "__main__":
     sys.exit(main())

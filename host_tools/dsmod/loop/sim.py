@@ -54,8 +54,8 @@ from .process import (
     REPO,
     Children,
     SimError,
-    die_with_parent,
     find_binary,
+    inside_main,
     lcm_logger,
     pythonpath,
     report,
@@ -1143,24 +1143,7 @@ def hoap2_sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: s
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m dsmod.loop.sim --inside SPEC.json``: the orchestrator inside the namespace (the command
     line is :mod:`dsmod.cli.sim`)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] != ["--inside"] or len(argv) != 2:
-        print("usage: python -m dsmod.loop.sim --inside SPEC.json (the command line is dsmod sim)", file=sys.stderr)
-        return 2
-    if os.environ.get(PARENT_ENV):
-        die_with_parent(int(os.environ[PARENT_ENV]))  # dsmod sim dies: SIGTERM here, children stopped
-    spec = json.loads(Path(argv[1]).read_text())
-    try:
-        result = _inside(spec)
-    except KeyboardInterrupt:
-        print("dsmod sim: interrupted", file=sys.stderr)
-        return 130
-    except (SimError, ValueError) as exc:
-        print(f"dsmod sim: {exc}", file=sys.stderr)
-        return 1
-    Path(spec["out"]).write_text(json.dumps(result))
-    return 0
-
+    return inside_main(argv, "dsmod.loop.sim", "dsmod sim", _inside, say_interrupted=True)
 
 if __name__ == "__main__":
     sys.exit(main())
