@@ -34,12 +34,12 @@
 #define FZ_EPS DBL_EPSILON
 #endif
 
-#define FZ_FAIL(...)                                                                                       \
-    do {                                                                                                   \
-        fprintf(stderr, "dsmod fuzz invariant violated (%s:%d): ", __FILE__, __LINE__);                   \
-        fprintf(stderr, __VA_ARGS__);                                                                      \
-        fprintf(stderr, "\n");                                                                             \
-        abort();                                                                                           \
+#define FZ_FAIL(...)                                                                    \
+    do {                                                                                \
+        fprintf(stderr, "dsmod fuzz invariant violated (%s:%d): ", __FILE__, __LINE__); \
+        fprintf(stderr, __VA_ARGS__);                                                   \
+        fprintf(stderr, "\n");                                                          \
+        abort();                                                                        \
     } while (0)
 
 static inline void fz_known_status(dsm_status st, const char *what)
@@ -74,8 +74,7 @@ static inline void fz_check_command(const dsm_model *md, const dsm_real *cmd, co
 static inline double fz_outside(double x, double lo, double hi) { return x < lo ? lo - x : (x > hi ? x - hi : 0.0); }
 
 /* The step bound for one successful tick (see the top of this file). */
-static inline void fz_check_step(const dsm_model *md, const dsm_real *theta, const dsm_real *cmd,
-                                 const dsm_real *dth)
+static inline void fz_check_step(const dsm_model *md, const dsm_real *theta, const dsm_real *cmd, const dsm_real *dth)
 {
     for (int32_t i = 0; i < md->n; ++i) {
         const double v = (double)(md->vmax[i] * md->tick), t = (double)theta[i], c = (double)cmd[i];
@@ -94,7 +93,8 @@ static inline void fz_check_step(const dsm_model *md, const dsm_real *theta, con
         const double allowed = out_t == 0.0 ? 0.0 : (out_t > v ? out_t - v : 0.0) + slack;
         if (!(out_c <= allowed)) {
             FZ_FAIL("joint %d: theta_cmd %.17g is %.17g outside [%.17g, %.17g] for theta* %.17g (%.17g outside; "
-                    "at most %.17g allowed)", (int)i, c, out_c, lo, hi, t, out_t, allowed);
+                    "at most %.17g allowed)",
+                    (int)i, c, out_c, lo, hi, t, out_t, allowed);
         }
         if (out_c > 0.0 && (c < lo) != (t < lo)) {
             FZ_FAIL("joint %d: theta_cmd %.17g outside on the other side of theta* %.17g", (int)i, c, t);
@@ -157,8 +157,8 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
                     (double)cmd[i], (double)c->last_cmd[i]);
         }
         if (cmd[i] != c->theta_cmd[i] || cmd[i] != c->last_cmd[i]) {
-            FZ_FAIL("theta_cmd out %.17g != struct %.17g / last_cmd %.17g", (double)cmd[i],
-                    (double)c->theta_cmd[i], (double)c->last_cmd[i]);
+            FZ_FAIL("theta_cmd out %.17g != struct %.17g / last_cmd %.17g", (double)cmd[i], (double)c->theta_cmd[i],
+                    (double)c->last_cmd[i]);
         }
     }
     if (st != DSM_OK) {
@@ -173,8 +173,8 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
         }
         for (int32_t i = 0; i < n; ++i) {
             if (cmd[i] != held[i] || dth[i] != 0) {
-                FZ_FAIL("failed tick (%s): joint %d cmd %.17g (held %.17g), dtheta %g (want 0)",
-                        dsm_status_name(st), (int)i, (double)cmd[i], (double)held[i], (double)dth[i]);
+                FZ_FAIL("failed tick (%s): joint %d cmd %.17g (held %.17g), dtheta %g (want 0)", dsm_status_name(st),
+                        (int)i, (double)cmd[i], (double)held[i], (double)dth[i]);
             }
         }
         return st;
@@ -188,8 +188,8 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
                 (double)ds, (double)c->phase, (int)c->k);
     }
     if ((c->cfg.clock == DSM_CLOCK_TIME || k0 == 0) && (ds != 1 || c->phase != (dsm_real)c->k)) {
-        FZ_FAIL("clock %d, tick %d: ds %.17g, phase %.17g (want 1 and s = k)", (int)c->cfg.clock, (int)k0,
-                (double)ds, (double)c->phase);
+        FZ_FAIL("clock %d, tick %d: ds %.17g, phase %.17g (want 1 and s = k)", (int)c->cfg.clock, (int)k0, (double)ds,
+                (double)c->phase);
     }
     if (held_after_command && ds != 0) {
         FZ_FAIL("phase clock: the arm stood still after a command, but ds = %.17g (want 0)", (double)ds);
@@ -237,8 +237,8 @@ static inline int fz_node_accepts(const dsm_model *md, fz_node *nd, const dsm_re
     const int jump_check = nd->have_ref && !resync;
     const double dt = (double)md->tick * (double)(nd->ticks < 1 ? 1 : nd->ticks);
     *dt_out = dt;
-    const dsm_status st = dsm_state_check(md, theta, jump_check ? nd->ref : NULL, (dsm_real)dt,
-                                          (dsm_real)FZ_STATE_TOL, (dsm_real)FZ_JUMP_TOL);
+    const dsm_status st = dsm_state_check(md, theta, jump_check ? nd->ref : NULL, (dsm_real)dt, (dsm_real)FZ_STATE_TOL,
+                                          (dsm_real)FZ_JUMP_TOL);
     fz_known_status(st, "dsm_state_check");
     if (st != DSM_OK && st != DSM_E_ARG && st != DSM_E_NONFINITE) {
         FZ_FAIL("dsm_state_check returned %s (%d)", dsm_status_name(st), (int)st);
@@ -299,7 +299,8 @@ static inline int fz_node_tick(dsm_controller *c, fz_node *nd, const dsm_real *t
             const double slack = 16.0 * FZ_EPS * (fabs((double)nd->pub[i]) + bound);
             if (!(change <= bound + slack)) {
                 FZ_FAIL("joint %d: the command changed by %.17g between consecutive accepted states "
-                        "(at most %.17g)", (int)i, change, bound);
+                        "(at most %.17g)",
+                        (int)i, change, bound);
             }
         }
     }

@@ -127,7 +127,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     while (r.i < r.n && ticks < FZ_MAX_TICKS) {
         const uint8_t op = rd8(&r);
         switch (op % 10u) {
-        case 0: case 1: case 2: case 3: { /* one tick, fuzzed measurement */
+        case 0:
+        case 1:
+        case 2:
+        case 3: { /* one tick, fuzzed measurement */
             for (int32_t i = 0; i < n; ++i) {
                 meas[i] = rd_value(&r, theta[i], fz_lo(&md, i), fz_hi(&md, i));
             }
@@ -187,9 +190,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             (void)fz_set_goal(&c, m > 0 ? gx : NULL, gt);
             break;
         }
-        case 8: /* no goal: back to g1 */
-            (void)fz_set_goal(&c, NULL, NULL);
-            break;
+        case 8: /* no goal: back to g1 */ (void)fz_set_goal(&c, NULL, NULL); break;
         default: { /* reset (the goal is kept) */
             dsm_real g2[DSM_MAX_OUT];
             memcpy(g2, c.g2, sizeof g2);

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Sets everything up (scripts/setup.sh), then runs every test:
-#   1. ruff on the Python sources, mypy on the package (configuration in pyproject.toml);
+#   1. ruff on the Python sources, mypy on the package (configuration in pyproject.toml), clang-format on the
+#      C sources of firmware/ and fuzz/ (style in .clang-format);
 #   2. the C unit tests (ctest) in the double and float builds;
 #   3. the sanitizer run: ASan + UBSan builds in both precisions, their ctest, and the cffi parity tests
 #      against them (scripts/sanitize.sh);
@@ -16,6 +17,8 @@ echo "[test] ruff"
 .venv/bin/ruff check host_tools tests scripts bench fuzz
 echo "[test] mypy"
 .venv/bin/mypy
+echo "[test] clang-format"
+git ls-files -z 'firmware/*.[ch]' 'fuzz/*.[ch]' | xargs -0 .venv/bin/clang-format --dry-run --Werror
 for preset in host host-float; do
   echo "[test] ctest ($preset)"
   ctest --preset "$preset"

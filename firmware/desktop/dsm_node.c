@@ -77,7 +77,8 @@ typedef struct node_options {
     int rt_priority;    /* --realtime: SCHED_FIFO priority, 0 = the default scheduler */
 } node_options;
 
-static void usage(FILE *f) {
+static void usage(FILE *f)
+{
     fputs("usage: dsm_node --blob PARAMS.bin [options]\n"
           "  --lcm-url URL          LCM provider (default: LCM's default / $LCM_DEFAULT_URL)\n"
           "  --channel-state CH     joint state in      (DSM_JOINT_STATE)\n"
@@ -99,7 +100,8 @@ static void usage(FILE *f) {
           f);
 }
 
-static int parse_double(const char *s, double *out) {
+static int parse_double(const char *s, double *out)
+{
     char *end = NULL;
     errno = 0;
     double v = strtod(s, &end);
@@ -112,10 +114,13 @@ static int parse_double(const char *s, double *out) {
  * the loop uses is touched now), then SCHED_FIFO for this thread and the threads it starts. Either refusal is
  * fatal, with the reason and what grants it: RLIMIT_MEMLOCK (ulimit -l) or CAP_IPC_LOCK for the lock,
  * RLIMIT_RTPRIO (ulimit -r) >= the priority or CAP_SYS_NICE for the scheduler. */
-static int enter_realtime(int priority) {
+static int enter_realtime(int priority)
+{
     if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
-        fprintf(stderr, "dsm_node: --realtime: memory lock not permitted (mlockall: %s); it needs RLIMIT_MEMLOCK "
-                        "above the process size (ulimit -l) or CAP_IPC_LOCK\n", strerror(errno));
+        fprintf(stderr,
+                "dsm_node: --realtime: memory lock not permitted (mlockall: %s); it needs RLIMIT_MEMLOCK "
+                "above the process size (ulimit -l) or CAP_IPC_LOCK\n",
+                strerror(errno));
         return -1;
     }
     struct sched_param sp;
@@ -124,8 +129,10 @@ static int enter_realtime(int priority) {
     if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
         const int e = errno;
         (void)munlockall();
-        fprintf(stderr, "dsm_node: --realtime: SCHED_FIFO at priority %d not permitted (sched_setscheduler: %s); "
-                        "it needs RLIMIT_RTPRIO >= %d (ulimit -r) or CAP_SYS_NICE\n", priority, strerror(e), priority);
+        fprintf(stderr,
+                "dsm_node: --realtime: SCHED_FIFO at priority %d not permitted (sched_setscheduler: %s); "
+                "it needs RLIMIT_RTPRIO >= %d (ulimit -r) or CAP_SYS_NICE\n",
+                priority, strerror(e), priority);
         return -1;
     }
     volatile unsigned char stack[64 * 1024];
@@ -133,24 +140,61 @@ static int enter_realtime(int priority) {
     return 0;
 }
 
-static int parse_options(int argc, char **argv, node_options *o) {
-    enum { O_BLOB = 1, O_URL, O_CST, O_CGO, O_CCM, O_CSS, O_PER, O_TMO, O_GAM, O_MOD, O_MAX, O_LCK, O_QUI, O_HLP,
-           O_TOL, O_JMP, O_RT };
-    static const struct option longopts[] = {
-        {"blob", required_argument, NULL, O_BLOB},          {"lcm-url", required_argument, NULL, O_URL},
-        {"channel-state", required_argument, NULL, O_CST},  {"channel-goal", required_argument, NULL, O_CGO},
-        {"channel-command", required_argument, NULL, O_CCM}, {"channel-status", required_argument, NULL, O_CSS},
-        {"period-ms", required_argument, NULL, O_PER},      {"timeout-ms", required_argument, NULL, O_TMO},
-        {"gamma0", required_argument, NULL, O_GAM},         {"modulation", required_argument, NULL, O_MOD},
-        {"max-ticks", required_argument, NULL, O_MAX},      {"lockstep", no_argument, NULL, O_LCK},
-        {"quiet", no_argument, NULL, O_QUI},                {"help", no_argument, NULL, O_HLP},
-        {"state-tolerance", required_argument, NULL, O_TOL}, {"jump-tolerance", required_argument, NULL, O_JMP},
-        {"realtime", optional_argument, NULL, O_RT},        {NULL, 0, NULL, 0}};
-    *o = (node_options){.blob_path = NULL, .lcm_url = NULL, .ch_state = "DSM_JOINT_STATE",
-                        .ch_goal = "DSM_GOAL", .ch_command = "DSM_JOINT_COMMAND",
-                        .ch_status = "DSM_CONTROLLER_STATUS", .period_ms = 0.0, .timeout_ms = 100.0,
-                        .gamma0 = -1.0, .modulation = -1, .max_ticks = 0, .state_tol = 0.1, .jump_tol = 0.2, .lockstep = 0,
-                        .quiet = 0, .rt_priority = 0};
+static int parse_options(int argc, char **argv, node_options *o)
+{
+    enum {
+        O_BLOB = 1,
+        O_URL,
+        O_CST,
+        O_CGO,
+        O_CCM,
+        O_CSS,
+        O_PER,
+        O_TMO,
+        O_GAM,
+        O_MOD,
+        O_MAX,
+        O_LCK,
+        O_QUI,
+        O_HLP,
+        O_TOL,
+        O_JMP,
+        O_RT
+    };
+    static const struct option longopts[] = {{"blob", required_argument, NULL, O_BLOB},
+                                             {"lcm-url", required_argument, NULL, O_URL},
+                                             {"channel-state", required_argument, NULL, O_CST},
+                                             {"channel-goal", required_argument, NULL, O_CGO},
+                                             {"channel-command", required_argument, NULL, O_CCM},
+                                             {"channel-status", required_argument, NULL, O_CSS},
+                                             {"period-ms", required_argument, NULL, O_PER},
+                                             {"timeout-ms", required_argument, NULL, O_TMO},
+                                             {"gamma0", required_argument, NULL, O_GAM},
+                                             {"modulation", required_argument, NULL, O_MOD},
+                                             {"max-ticks", required_argument, NULL, O_MAX},
+                                             {"lockstep", no_argument, NULL, O_LCK},
+                                             {"quiet", no_argument, NULL, O_QUI},
+                                             {"help", no_argument, NULL, O_HLP},
+                                             {"state-tolerance", required_argument, NULL, O_TOL},
+                                             {"jump-tolerance", required_argument, NULL, O_JMP},
+                                             {"realtime", optional_argument, NULL, O_RT},
+                                             {NULL, 0, NULL, 0}};
+    *o = (node_options){.blob_path = NULL,
+                        .lcm_url = NULL,
+                        .ch_state = "DSM_JOINT_STATE",
+                        .ch_goal = "DSM_GOAL",
+                        .ch_command = "DSM_JOINT_COMMAND",
+                        .ch_status = "DSM_CONTROLLER_STATUS",
+                        .period_ms = 0.0,
+                        .timeout_ms = 100.0,
+                        .gamma0 = -1.0,
+                        .modulation = -1,
+                        .max_ticks = 0,
+                        .state_tol = 0.1,
+                        .jump_tol = 0.2,
+                        .lockstep = 0,
+                        .quiet = 0,
+                        .rt_priority = 0};
     int c;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
         switch (c) {
@@ -241,19 +285,22 @@ static int parse_options(int argc, char **argv, node_options *o) {
 
 /* ---- clocks ---------------------------------------------------------------------------------------- */
 
-static int64_t mono_ns(void) {
+static int64_t mono_ns(void)
+{
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (int64_t)ts.tv_sec * NS_PER_S + (int64_t)ts.tv_nsec;
 }
 
-static int64_t wall_us(void) {
+static int64_t wall_us(void)
+{
     struct timespec ts;
     clock_gettime(CLOCK_REALTIME, &ts);
     return (int64_t)ts.tv_sec * 1000000LL + (int64_t)ts.tv_nsec / 1000;
 }
 
-static struct timespec ns_to_timespec(int64_t ns) {
+static struct timespec ns_to_timespec(int64_t ns)
+{
     struct timespec ts;
     ts.tv_sec = (time_t)(ns / NS_PER_S);
     ts.tv_nsec = (long)(ns % NS_PER_S);
@@ -264,12 +311,14 @@ static struct timespec ns_to_timespec(int64_t ns) {
 
 static volatile sig_atomic_t g_stop = 0;
 
-static void on_signal(int sig) {
+static void on_signal(int sig)
+{
     (void)sig;
     g_stop = 1;
 }
 
-static void install_signals(void) {
+static void install_signals(void)
+{
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_signal;
@@ -315,7 +364,8 @@ typedef struct inbox {
     int32_t rejected_goals;
 } inbox;
 
-static int all_finite(const double *v, int count) {
+static int all_finite(const double *v, int count)
+{
     for (int i = 0; i < count; ++i) {
         if (!isfinite(v[i])) return 0;
     }
@@ -323,7 +373,8 @@ static int all_finite(const double *v, int count) {
 }
 
 /* 1 if every v[i] is finite and within [lo[i], hi[i]] (joint goals) */
-static int all_within(const double *v, const double *lo, const double *hi, int count) {
+static int all_within(const double *v, const double *lo, const double *hi, int count)
+{
     for (int i = 0; i < count; ++i) {
         if (!isfinite(v[i]) || v[i] < lo[i] || v[i] > hi[i]) return 0;
     }
@@ -332,21 +383,24 @@ static int all_within(const double *v, const double *lo, const double *hi, int c
 
 /* A received double as dsm_real: a value outside the dsm_real range (a float build) becomes NaN, which every
  * check rejects, instead of an out-of-range conversion. */
-static dsm_real to_real(double v) {
+static dsm_real to_real(double v)
+{
 #ifdef DSM_REAL_FLOAT
     if (!(fabs(v) <= (double)FLT_MAX)) return (dsm_real)NAN;
 #endif
     return (dsm_real)v;
 }
 
-static int speeds_plausible(const double *v, const double *bound, int count) {
+static int speeds_plausible(const double *v, const double *bound, int count)
+{
     for (int i = 0; i < count; ++i) {
         if (!isfinite(v[i]) || fabs(v[i]) > bound[i]) return 0;
     }
     return 1;
 }
 
-static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_joint_state_t *msg, void *user) {
+static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_joint_state_t *msg, void *user)
+{
     (void)rbuf;
     (void)channel;
     inbox *ib = (inbox *)user;
@@ -419,7 +473,8 @@ static void on_state(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_
     pthread_mutex_unlock(&ib->mutex);
 }
 
-static void on_goal(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_goal_t *msg, void *user) {
+static void on_goal(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_goal_t *msg, void *user)
+{
     (void)rbuf;
     (void)channel;
     inbox *ib = (inbox *)user;
@@ -469,7 +524,8 @@ typedef struct node {
     int64_t last_step_pub_ns;           /* when the last computed command was published */
 } node;
 
-static int load_blob(const char *path, dsm_model *model) {
+static int load_blob(const char *path, dsm_model *model)
+{
     static uint8_t buf[NODE_MAX_BLOB];
     FILE *f = fopen(path, "rb");
     if (f == NULL) {
@@ -491,7 +547,8 @@ static int load_blob(const char *path, dsm_model *model) {
     return 0;
 }
 
-static void publish_status(node *nd) {
+static void publish_status(node *nd)
+{
     dsm_controller_status_t s;
     memset(&s, 0, sizeof s);
     pthread_mutex_lock(&nd->ib.mutex);
@@ -512,7 +569,8 @@ static void publish_status(node *nd) {
     dsm_controller_status_t_publish(nd->lcm, nd->opt.ch_status, &s);
 }
 
-static void publish_command(node *nd, int64_t state_utime) {
+static void publish_command(node *nd, int64_t state_utime)
+{
     dsm_joint_command_t cmd;
     memset(&cmd, 0, sizeof cmd);
     cmd.utime = wall_us();
@@ -527,7 +585,8 @@ static void publish_command(node *nd, int64_t state_utime) {
  * in double): every joint finite, within vmax·tick of th (up to the round-off of th ± vmax·tick), and no
  * farther outside [lower + margin, upper - margin] than max(0, th's distance outside - vmax·tick) (inside
  * whenever th is; a joint measured outside moves back towards the limits). */
-static int command_safe(const dsm_model *m, const dsm_real *th, const dsm_real *cmd) {
+static int command_safe(const dsm_model *m, const dsm_real *th, const dsm_real *cmd)
+{
     const double eps = sizeof(dsm_real) == sizeof(float) ? (double)FLT_EPSILON : DBL_EPSILON;
     for (int32_t i = 0; i < m->n; ++i) {
         const double lo = (double)(m->lower[i] + m->limit_margin), hi = (double)(m->upper[i] - m->limit_margin);
@@ -543,17 +602,18 @@ static int command_safe(const dsm_model *m, const dsm_real *th, const dsm_real *
     return 1;
 }
 
-static void apply_goal(node *nd, const dsm_goal_t *g) {
+static void apply_goal(node *nd, const dsm_goal_t *g)
+{
     dsm_real x[DSM_MAX_TASK], th[DSM_MAX_JOINTS];
     for (int32_t i = 0; i < nd->model.m && g->has_x; ++i) x[i] = (dsm_real)g->x[i];
     for (int32_t i = 0; i < nd->model.n && g->has_theta; ++i) th[i] = (dsm_real)g->theta[i];
-    dsm_status st = dsm_controller_set_goal(&nd->ctrl, (g->has_x && nd->model.m > 0) ? x : NULL,
-                                            g->has_theta ? th : NULL);
+    dsm_status st =
+        dsm_controller_set_goal(&nd->ctrl, (g->has_x && nd->model.m > 0) ? x : NULL, g->has_theta ? th : NULL);
     if (st == DSM_OK || st == DSM_E_WORKSPACE) {
         /* γ0 of the goal; a start without one runs at the node's, a target switch keeps the one in use */
         const dsm_status sg = g->has_gamma0 ? dsm_controller_set_gamma0(&nd->ctrl, (dsm_real)g->gamma0)
-                              : g->start     ? dsm_controller_set_gamma0(&nd->ctrl, nd->gamma0_default)
-                                             : DSM_OK;
+                              : g->start    ? dsm_controller_set_gamma0(&nd->ctrl, nd->gamma0_default)
+                                            : DSM_OK;
         if (sg != DSM_OK) st = sg;
     }
     nd->last_status = (int32_t)st;
@@ -563,7 +623,8 @@ static void apply_goal(node *nd, const dsm_goal_t *g) {
     }
 }
 
-static void update_error(node *nd) {
+static void update_error(node *nd)
+{
     const dsm_model *m = &nd->model;
     double e = 0.0;
     int32_t lo = 0, hi = m->m > 0 ? m->m : m->d; /* x error, or the joint error of a joint-only model */
@@ -575,7 +636,8 @@ static void update_error(node *nd) {
 }
 
 /* One tick. lockstep: called after every lcm_handle (returns 1 if a command was published). */
-static int node_tick(node *nd, int64_t now) {
+static int node_tick(node *nd, int64_t now)
+{
     const int32_t n = nd->model.n;
     inbox *ib = &nd->ib;
     int have_state, goal_pending, goal_start;
@@ -721,7 +783,8 @@ static int node_tick(node *nd, int64_t now) {
     return 1;
 }
 
-static void *receiver(void *arg) {
+static void *receiver(void *arg)
+{
     node *nd = (node *)arg;
     while (!g_stop) {
         if (lcm_handle_timeout(nd->lcm, 20) < 0) {
@@ -734,7 +797,8 @@ static void *receiver(void *arg) {
 
 static int done(const node *nd) { return nd->opt.max_ticks > 0 && nd->steps >= nd->opt.max_ticks; }
 
-static void run_realtime(node *nd) {
+static void run_realtime(node *nd)
+{
     pthread_t th;
     if (pthread_create(&th, NULL, receiver, nd) != 0) {
         fprintf(stderr, "dsm_node: cannot start the receiver thread\n");
@@ -759,7 +823,8 @@ static void run_realtime(node *nd) {
     pthread_join(th, NULL);
 }
 
-static void run_lockstep(node *nd) {
+static void run_lockstep(node *nd)
+{
     int wait_ms = (int)(nd->timeout_ns / NS_PER_MS / 4);
     if (wait_ms < 1) wait_ms = 1;
     if (wait_ms > 20) wait_ms = 20;
@@ -774,7 +839,8 @@ static void run_lockstep(node *nd) {
     }
 }
 
-int main(int argc, char **argv) {
+int main(int argc, char **argv)
+{
     static node nd; /* large: keep it off the stack */
     if (parse_options(argc, argv, &nd.opt) != 0) return 2;
     if (load_blob(nd.opt.blob_path, &nd.model) != 0) return 1;

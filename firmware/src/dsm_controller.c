@@ -11,7 +11,7 @@ _Static_assert(DSM_MAX_OUT == DSM_MAX_TASK + DSM_MAX_JOINTS, "DSM_MAX_OUT must b
  * in float) and every index product fits an int32_t */
 _Static_assert(sizeof(dsm_model) <= 64u * 1024u, "dsm_model too large: lower the DSM_MAX_* maxima");
 _Static_assert(sizeof(dsm_controller) <= 16u * 1024u, "dsm_controller too large: lower the DSM_MAX_* maxima");
-_Static_assert((long)DSM_MAX_COMPONENTS * DSM_MAX_OUT < 0x7FFFFFFFL, "maxima overflow int32_t");
+_Static_assert((long)DSM_MAX_COMPONENTS *DSM_MAX_OUT < 0x7FFFFFFFL, "maxima overflow int32_t");
 
 static int all_finite(const dsm_real *v, int32_t count)
 {
@@ -405,8 +405,7 @@ static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *
     return DSM_OK;
 }
 
-dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
-                               dsm_real *dtheta)
+dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd, dsm_real *dtheta)
 {
     if (c == NULL) {
         return DSM_E_ARG;
@@ -424,8 +423,7 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
         return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
     }
     /* the clock: Δs of this tick, τ = min(s, T) (s = k with the time clock) */
-    const dsm_real ds =
-        (c->cfg.clock == DSM_CLOCK_PHASE && k > 0) ? phase_rate(c, theta_measured, n) : DSM_R(1.0);
+    const dsm_real ds = (c->cfg.clock == DSM_CLOCK_PHASE && k > 0) ? phase_rate(c, theta_measured, n) : DSM_R(1.0);
     const dsm_real s = c->phase, Tr = (dsm_real)T;
     const dsm_real as = ds * a;
     c->dphase = ds;

@@ -20,8 +20,8 @@ typedef dsm_vec gmr_vec;
 #define GMR_LANES 1
 typedef dsm_real gmr_vec;
 #endif
-DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, const dsm_real *hk,
-                           const dsm_real *dts, dsm_real *mean, dsm_real *vs)
+DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, const dsm_real *hk, const dsm_real *dts,
+                           dsm_real *mean, dsm_real *vs)
 {
     enum { NV = DSM_FAST_OUT / GMR_LANES };
     gmr_vec am[NV], av[NV];
@@ -55,8 +55,8 @@ DSM_INLINE void sums_fixed(const dsm_model *md, const uint8_t *act, int32_t na, 
 
 /* the same sums for any d: four components per pass over the outputs (one load and store of each sum per
  * four terms) */
-static void sums_general(const dsm_model *md, int32_t d, int moment, const uint8_t *act, int32_t na,
-                         const dsm_real *hk, const dsm_real *dts, dsm_real *mean, dsm_real *vs)
+static void sums_general(const dsm_model *md, int32_t d, int moment, const uint8_t *act, int32_t na, const dsm_real *hk,
+                         const dsm_real *dts, dsm_real *mean, dsm_real *vs)
 {
     for (int32_t i = 0; i < d; ++i) {
         mean[i] = 0;
@@ -100,8 +100,7 @@ static void sums_general(const dsm_model *md, int32_t d, int moment, const uint8
     }
 }
 
-dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_real *h, dsm_real *mean,
-                   dsm_real *var)
+dsm_status dsm_gmr(const dsm_model *model, dsm_real tau, int32_t variance, dsm_real *h, dsm_real *mean, dsm_real *var)
 {
     if (model == NULL || mean == NULL) {
         return DSM_E_ARG;

@@ -49,10 +49,15 @@ static void rotate_general(const dsm_real *rp, const dsm_real axis[3], dsm_real 
     const dsm_real c1 = DSM_R(1.0) - c;
     /* K = [[0, -kz, ky], [kz, 0, -kx], [-ky, kx, 0]] */
     const dsm_real k01 = -kz, k02 = ky, k10 = kz, k12 = -kx, k20 = -ky, k21 = kx;
-    const dsm_real rot[9] = {
-        DSM_R(1.0) + c1 * (k01 * k10 + k02 * k20), s * k01 + c1 * (k02 * k21), s * k02 + c1 * (k01 * k12),
-        s * k10 + c1 * (k12 * k20), DSM_R(1.0) + c1 * (k10 * k01 + k12 * k21), s * k12 + c1 * (k10 * k02),
-        s * k20 + c1 * (k21 * k10), s * k21 + c1 * (k20 * k01), DSM_R(1.0) + c1 * (k20 * k02 + k21 * k12)};
+    const dsm_real rot[9] = {DSM_R(1.0) + c1 * (k01 * k10 + k02 * k20),
+                             s * k01 + c1 * (k02 * k21),
+                             s * k02 + c1 * (k01 * k12),
+                             s * k10 + c1 * (k12 * k20),
+                             DSM_R(1.0) + c1 * (k10 * k01 + k12 * k21),
+                             s * k12 + c1 * (k10 * k02),
+                             s * k20 + c1 * (k21 * k10),
+                             s * k21 + c1 * (k20 * k01),
+                             DSM_R(1.0) + c1 * (k20 * k02 + k21 * k12)};
     for (int i = 0; i < 3; ++i) {
         const dsm_real p0 = rp[3 * i], p1 = rp[3 * i + 1], p2 = rp[3 * i + 2];
         out[3 * i] = p0 * rot[0] + p1 * rot[3] + p2 * rot[6];
@@ -65,19 +70,19 @@ static void rotate_general(const dsm_real *rp, const dsm_real axis[3], dsm_real 
 /* Axis ±e_q: Rot[u][u] = Rot[v][v] = 1 − (1 − c), Rot[v][u] = σs, Rot[u][v] = −σs, Rot[q][q] = 1 (u, v the
  * next two indices after q, cyclically), so column u of R_p·Rot is R_p[:,u]·c' + R_p[:,v]·σs, column v is
  * R_p[:,u]·(−σs) + R_p[:,v]·c', column q is R_p[:,q]; the world axis is σ·R_p[:,q]. */
-#define ROT_COORD_ROW(r, q, u, v)                                                                           \
-    do {                                                                                                    \
-        const dsm_real pu = rp[3 * (r) + (u)], pv = rp[3 * (r) + (v)], pq = rp[3 * (r) + (q)];              \
-        out[3 * (r) + (u)] = pu * cc + pv * ss;                                                             \
-        out[3 * (r) + (v)] = pu * (-ss) + pv * cc;                                                          \
-        out[3 * (r) + (q)] = pq;                                                                            \
-        a[r] = pq * sign;                                                                                   \
+#define ROT_COORD_ROW(r, q, u, v)                                                              \
+    do {                                                                                       \
+        const dsm_real pu = rp[3 * (r) + (u)], pv = rp[3 * (r) + (v)], pq = rp[3 * (r) + (q)]; \
+        out[3 * (r) + (u)] = pu * cc + pv * ss;                                                \
+        out[3 * (r) + (v)] = pu * (-ss) + pv * cc;                                             \
+        out[3 * (r) + (q)] = pq;                                                               \
+        a[r] = pq * sign;                                                                      \
     } while (0)
-#define ROT_COORD(q, u, v)                                                                                  \
-    do {                                                                                                    \
-        ROT_COORD_ROW(0, q, u, v);                                                                          \
-        ROT_COORD_ROW(1, q, u, v);                                                                          \
-        ROT_COORD_ROW(2, q, u, v);                                                                          \
+#define ROT_COORD(q, u, v)         \
+    do {                           \
+        ROT_COORD_ROW(0, q, u, v); \
+        ROT_COORD_ROW(1, q, u, v); \
+        ROT_COORD_ROW(2, q, u, v); \
     } while (0)
 
 DSM_INLINE void rotate_coord(const dsm_real *rp, uint8_t kind, dsm_real s, dsm_real c, dsm_real *out, dsm_real *a)
@@ -86,31 +91,25 @@ DSM_INLINE void rotate_coord(const dsm_real *rp, uint8_t kind, dsm_real s, dsm_r
     const dsm_real ss = neg ? -s : s, sign = neg ? DSM_R(-1.0) : DSM_R(1.0);
     const dsm_real cc = DSM_R(1.0) - (DSM_R(1.0) - c);
     switch ((int)kind - (neg ? (int)DSM_AXIS_NEG : (int)DSM_AXIS_POS)) {
-    case 0:
-        ROT_COORD(0, 1, 2);
-        break;
-    case 1:
-        ROT_COORD(1, 2, 0);
-        break;
-    default:
-        ROT_COORD(2, 0, 1);
-        break;
+    case 0: ROT_COORD(0, 1, 2); break;
+    case 1: ROT_COORD(1, 2, 0); break;
+    default: ROT_COORD(2, 0, 1); break;
     }
 }
 
 /* R ← R·Rot(±e_q, θ) for an axis kind, and the world axis a = ±R[:, q] (before the update) */
-#define CHAIN_ROT_ROW(r, q, u, v)                                                                           \
-    do {                                                                                                    \
-        const dsm_real pu = R[3 * (r) + (u)], pv = R[3 * (r) + (v)];                                        \
-        a[r] = R[3 * (r) + (q)] * sign;                                                                     \
-        R[3 * (r) + (u)] = pu * cc + pv * ss;                                                               \
-        R[3 * (r) + (v)] = pu * (-ss) + pv * cc;                                                            \
+#define CHAIN_ROT_ROW(r, q, u, v)                                    \
+    do {                                                             \
+        const dsm_real pu = R[3 * (r) + (u)], pv = R[3 * (r) + (v)]; \
+        a[r] = R[3 * (r) + (q)] * sign;                              \
+        R[3 * (r) + (u)] = pu * cc + pv * ss;                        \
+        R[3 * (r) + (v)] = pu * (-ss) + pv * cc;                     \
     } while (0)
-#define CHAIN_ROT(q, u, v)                                                                                  \
-    do {                                                                                                    \
-        CHAIN_ROT_ROW(0, q, u, v);                                                                          \
-        CHAIN_ROT_ROW(1, q, u, v);                                                                          \
-        CHAIN_ROT_ROW(2, q, u, v);                                                                          \
+#define CHAIN_ROT(q, u, v)         \
+    do {                           \
+        CHAIN_ROT_ROW(0, q, u, v); \
+        CHAIN_ROT_ROW(1, q, u, v); \
+        CHAIN_ROT_ROW(2, q, u, v); \
     } while (0)
 
 /* out = base + R·v as madd3, every index of R a constant (so that R can live in registers) */
@@ -137,27 +136,25 @@ DSM_INLINE void madd3_c(uint8_t kind, const dsm_real *r, const dsm_real *v, cons
         out[1] = base[1] + r[5] * v[2];
         out[2] = base[2] + r[8] * v[2];
         break;
-    default:
-        madd3(DSM_VEC_FULL, r, v, base, out);
-        break;
+    default: madd3(DSM_VEC_FULL, r, v, base, out); break;
     }
 }
 
 /* R = Rot(±e_q, θ) = I·Rot of the first joint, a = ±e_q */
-#define CHAIN_ROT0(q, u, v)                                                                                 \
-    do {                                                                                                    \
-        R[3 * (q) + (q)] = DSM_R(1.0);                                                                      \
-        R[3 * (q) + (u)] = DSM_R(0.0);                                                                      \
-        R[3 * (q) + (v)] = DSM_R(0.0);                                                                      \
-        R[3 * (u) + (q)] = DSM_R(0.0);                                                                      \
-        R[3 * (v) + (q)] = DSM_R(0.0);                                                                      \
-        R[3 * (u) + (u)] = cc;                                                                              \
-        R[3 * (v) + (u)] = ss;                                                                              \
-        R[3 * (u) + (v)] = -ss;                                                                             \
-        R[3 * (v) + (v)] = cc;                                                                              \
-        a[q] = sign;                                                                                        \
-        a[u] = DSM_R(0.0);                                                                                  \
-        a[v] = DSM_R(0.0);                                                                                  \
+#define CHAIN_ROT0(q, u, v)            \
+    do {                               \
+        R[3 * (q) + (q)] = DSM_R(1.0); \
+        R[3 * (q) + (u)] = DSM_R(0.0); \
+        R[3 * (q) + (v)] = DSM_R(0.0); \
+        R[3 * (u) + (q)] = DSM_R(0.0); \
+        R[3 * (v) + (q)] = DSM_R(0.0); \
+        R[3 * (u) + (u)] = cc;         \
+        R[3 * (v) + (u)] = ss;         \
+        R[3 * (u) + (v)] = -ss;        \
+        R[3 * (v) + (v)] = cc;         \
+        a[q] = sign;                   \
+        a[u] = DSM_R(0.0);             \
+        a[v] = DSM_R(0.0);             \
     } while (0)
 
 /* Joint i of the chain, axis kind `kind` (±e_q) and offset kind `tkind`: o ← o_p + R_p·trans_i (o_0 = trans_0),
@@ -284,7 +281,8 @@ static int chain_kind(const dsm_model *md)
         int same = 1;
         DSM_UNROLL
         for (int32_t i = 0; i < DSM_FAST_JOINTS; ++i) {
-            same &= md->parent[i] == i - 1 && md->axis_kind[i] == k_fast_axes[i] && md->trans_kind[i] == k_fast_trans[i];
+            same &=
+                md->parent[i] == i - 1 && md->axis_kind[i] == k_fast_axes[i] && md->trans_kind[i] == k_fast_trans[i];
         }
         if (same) {
             return FK_FAST_CHAIN;

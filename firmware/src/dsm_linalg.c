@@ -163,8 +163,11 @@ static dsm_status eq21_fixed(const dsm_real *J, const dsm_real *w_x, const dsm_r
             dsm_real y = 0;
             DSM_UNROLL
             for (int32_t r = 0; r < M3; r += 3) {
-                const dsm_real t = (J[r * N + i] * wv[r] + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
-                y = r == 0 ? t : ((y + J[r * N + i] * wv[r]) + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
+                const dsm_real t =
+                    (J[r * N + i] * wv[r] + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
+                y = r == 0 ? t
+                           : ((y + J[r * N + i] * wv[r]) + J[(r + 1) * N + i] * wv[r + 1]) +
+                                 J[(r + 2) * N + i] * wv[r + 2];
             }
             DSM_UNROLL
             for (int32_t r = M3; r < M; ++r) {
@@ -207,7 +210,8 @@ static dsm_status eq21_fixed(const dsm_real *J, const dsm_real *w_x, const dsm_r
         DSM_UNROLL
         for (int32_t r = 0; r < M3; r += 3) {
             const dsm_real t = (J[r * N + i] * wv[r] + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
-            y = r == 0 ? t : ((y + J[r * N + i] * wv[r]) + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
+            y = r == 0 ? t
+                       : ((y + J[r * N + i] * wv[r]) + J[(r + 1) * N + i] * wv[r + 1]) + J[(r + 2) * N + i] * wv[r + 2];
         }
         DSM_UNROLL
         for (int32_t r = M3; r < M; ++r) {
@@ -242,9 +246,8 @@ static dsm_status eq21_fixed(const dsm_real *J, const dsm_real *w_x, const dsm_r
 }
 #endif
 
-dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x,
-                          const dsm_real *w_theta, const dsm_real *xd_x, const dsm_real *xd_theta,
-                          dsm_real *dtheta)
+dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x, const dsm_real *w_theta,
+                          const dsm_real *xd_x, const dsm_real *xd_theta, dsm_real *dtheta)
 {
     if (m < 0 || m > DSM_MAX_TASK || n < 1 || n > DSM_MAX_JOINTS || xd_theta == NULL || dtheta == NULL ||
         (m > 0 && (J == NULL || w_x == NULL || w_theta == NULL || xd_x == NULL))) {

@@ -85,7 +85,7 @@ DSM_INLINE dsm_real dsm_nonfinite_acc(dsm_real acc, const dsm_real *v, int32_t c
  * kinds (dsm_model.h): axes +y +y +z +x +y, offsets 0, general, 0, 0, along x; tip along x. A model with this
  * structure gets a straight-line FK (its numbers are those of the general code). */
 #ifndef DSM_FAST_CHAIN_AXES
-#define DSM_FAST_CHAIN_AXES                                                                                 \
+#define DSM_FAST_CHAIN_AXES \
     DSM_AXIS_POS + 1u, DSM_AXIS_POS + 1u, DSM_AXIS_POS + 2u, DSM_AXIS_POS + 0u, DSM_AXIS_POS + 1u
 #define DSM_FAST_CHAIN_TRANS DSM_VEC_ZERO, DSM_VEC_FULL, DSM_VEC_ZERO, DSM_VEC_ZERO, DSM_VEC_AXIS + 0u
 #define DSM_FAST_CHAIN_TIP (DSM_VEC_AXIS + 0u)
@@ -172,15 +172,25 @@ extern const uint64_t dsm_exp2_table[32];
 #define DSM_EX_Q4 0x1.6c16d63fbd76dp-10
 #endif
 #define DSM_EX_CONSTANTS(V) V(INV), V(SHIFT), V(L1), V(L2), V(Q0), V(Q1), V(Q2), V(Q3), V(Q4)
-enum { DSM_EXI_INV, DSM_EXI_SHIFT, DSM_EXI_L1, DSM_EXI_L2, DSM_EXI_Q0, DSM_EXI_Q1, DSM_EXI_Q2, DSM_EXI_Q3,
-       DSM_EXI_Q4, DSM_EXI_COUNT };
+enum {
+    DSM_EXI_INV,
+    DSM_EXI_SHIFT,
+    DSM_EXI_L1,
+    DSM_EXI_L2,
+    DSM_EXI_Q0,
+    DSM_EXI_Q1,
+    DSM_EXI_Q2,
+    DSM_EXI_Q3,
+    DSM_EXI_Q4,
+    DSM_EXI_COUNT
+};
 #define DSM_EX_SCALAR(name) (DSM_EX_##name)
 /* the kernel, for a dsm_real or a dsm_vec x: kd = x·(32 or 1)/ln2 + shift (its low bits are k), then the
  * reduced argument r and p = r + r²q(r) (exp(x) = 2^k-part · (1 + p)) */
 #define DSM_EX_SHIFTED(K, x) ((x) * K(INV) + K(SHIFT))
-#define DSM_EX_POLY(T, K, x, kd, p)                                                                         \
-    const T r = ((x) - (kd) * K(L1)) - (kd) * K(L2);                                                        \
-    const T q_ = K(Q0) + r * (K(Q1) + r * (K(Q2) + r * (K(Q3) + r * K(Q4))));                                \
+#define DSM_EX_POLY(T, K, x, kd, p)                                           \
+    const T r = ((x) - (kd) * K(L1)) - (kd) * K(L2);                          \
+    const T q_ = K(Q0) + r * (K(Q1) + r * (K(Q2) + r * (K(Q3) + r * K(Q4)))); \
     const T p = r + (r * r) * q_
 
 DSM_INLINE dsm_real dsm_exp_r(dsm_real x)
@@ -220,16 +230,30 @@ void dsm_sincos_libm(dsm_real x, dsm_real *s, dsm_real *c);
 #define DSM_SC_C2 0x1.9bd72cp-16f
 #define DSM_SC_HALF 0.5f
 #define DSM_SC_ONE 1.0f
-#define DSM_SC_POLY(T, K, x, kd, sp, cp)                                                                    \
-    const T r = (((x) - (kd) * K(P1)) - (kd) * K(P2)) - (kd) * K(P3);                                       \
-    const T z = r * r;                                                                                      \
-    const T sp = r + (r * z) * (K(S0) + z * (K(S1) + z * K(S2)));                                           \
-    const T hz_ = K(HALF) * z, w_ = K(ONE) - hz_;                                                           \
+#define DSM_SC_POLY(T, K, x, kd, sp, cp)                              \
+    const T r = (((x) - (kd) * K(P1)) - (kd) * K(P2)) - (kd) * K(P3); \
+    const T z = r * r;                                                \
+    const T sp = r + (r * z) * (K(S0) + z * (K(S1) + z * K(S2)));     \
+    const T hz_ = K(HALF) * z, w_ = K(ONE) - hz_;                     \
     const T cp = w_ + (((K(ONE) - w_) - hz_) + (z * z) * (K(C0) + z * (K(C1) + z * K(C2))))
-#define DSM_SC_CONSTANTS(V)                                                                                 \
+#define DSM_SC_CONSTANTS(V) \
     V(INV), V(SHIFT), V(P1), V(P2), V(P3), V(S0), V(S1), V(S2), V(C0), V(C1), V(C2), V(HALF), V(ONE)
-enum { DSM_SCI_INV, DSM_SCI_SHIFT, DSM_SCI_P1, DSM_SCI_P2, DSM_SCI_P3, DSM_SCI_S0, DSM_SCI_S1, DSM_SCI_S2,
-       DSM_SCI_C0, DSM_SCI_C1, DSM_SCI_C2, DSM_SCI_HALF, DSM_SCI_ONE, DSM_SCI_COUNT };
+enum {
+    DSM_SCI_INV,
+    DSM_SCI_SHIFT,
+    DSM_SCI_P1,
+    DSM_SCI_P2,
+    DSM_SCI_P3,
+    DSM_SCI_S0,
+    DSM_SCI_S1,
+    DSM_SCI_S2,
+    DSM_SCI_C0,
+    DSM_SCI_C1,
+    DSM_SCI_C2,
+    DSM_SCI_HALF,
+    DSM_SCI_ONE,
+    DSM_SCI_COUNT
+};
 #else
 #define DSM_SC_INV 0x1.45f306dc9c883p-1
 #define DSM_SC_SHIFT 0x1.8p52
@@ -257,12 +281,31 @@ enum { DSM_SCI_INV, DSM_SCI_SHIFT, DSM_SCI_P1, DSM_SCI_P2, DSM_SCI_P3, DSM_SCI_S
     const T hz_ = K(HALF) * z, w_ = K(ONE) - hz_;                                                           \
     const T cp = w_ + (((K(ONE) - w_) - hz_) +                                                              \
                        (z * z) * (K(C0) + z * (K(C1) + z * (K(C2) + z * (K(C3) + z * (K(C4) + z * K(C5)))))))
-#define DSM_SC_CONSTANTS(V)                                                                                 \
-    V(INV), V(SHIFT), V(P1), V(P2), V(P3), V(S0), V(S1), V(S2), V(S3), V(S4), V(S5), V(C0), V(C1), V(C2),   \
-        V(C3), V(C4), V(C5), V(HALF), V(ONE)
-enum { DSM_SCI_INV, DSM_SCI_SHIFT, DSM_SCI_P1, DSM_SCI_P2, DSM_SCI_P3, DSM_SCI_S0, DSM_SCI_S1, DSM_SCI_S2,
-       DSM_SCI_S3, DSM_SCI_S4, DSM_SCI_S5, DSM_SCI_C0, DSM_SCI_C1, DSM_SCI_C2, DSM_SCI_C3, DSM_SCI_C4,
-       DSM_SCI_C5, DSM_SCI_HALF, DSM_SCI_ONE, DSM_SCI_COUNT };
+#define DSM_SC_CONSTANTS(V)                                                                                      \
+    V(INV), V(SHIFT), V(P1), V(P2), V(P3), V(S0), V(S1), V(S2), V(S3), V(S4), V(S5), V(C0), V(C1), V(C2), V(C3), \
+        V(C4), V(C5), V(HALF), V(ONE)
+enum {
+    DSM_SCI_INV,
+    DSM_SCI_SHIFT,
+    DSM_SCI_P1,
+    DSM_SCI_P2,
+    DSM_SCI_P3,
+    DSM_SCI_S0,
+    DSM_SCI_S1,
+    DSM_SCI_S2,
+    DSM_SCI_S3,
+    DSM_SCI_S4,
+    DSM_SCI_S5,
+    DSM_SCI_C0,
+    DSM_SCI_C1,
+    DSM_SCI_C2,
+    DSM_SCI_C3,
+    DSM_SCI_C4,
+    DSM_SCI_C5,
+    DSM_SCI_HALF,
+    DSM_SCI_ONE,
+    DSM_SCI_COUNT
+};
 #endif
 #define DSM_SC_SCALAR(name) (DSM_SC_##name)
 #define DSM_SC_SHIFTED(K, x) ((x) * K(INV) + K(SHIFT))
@@ -383,8 +426,8 @@ DSM_INLINE dsm_vec dsm_exp_v(dsm_vec x)
 #ifdef DSM_REAL_FLOAT
     const dsm_bvec tb = (kb << 23) + 0x3f800000u;
 #else
-    const dsm_bvec tb = (dsm_bvec){dsm_exp2_table[kb[0] & 31u], dsm_exp2_table[kb[1] & 31u]} +
-                        ((kb & ~(uint64_t)31u) << 47);
+    const dsm_bvec tb =
+        (dsm_bvec){dsm_exp2_table[kb[0] & 31u], dsm_exp2_table[kb[1] & 31u]} + ((kb & ~(uint64_t)31u) << 47);
 #endif
     dsm_vec t;
     memcpy(&t, &tb, sizeof t);

@@ -175,8 +175,8 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
     const int v2 = version >= 2u;
     const uint32_t known = DSM_FLAG_ACCELERATION | DSM_FLAG_MOMENT | (v2 ? DSM_FLAG_PHASE : 0u);
     const uint32_t rho_ppm = v2 ? rd_u32(blob + 40) : DSM_BLOB_DEFAULT_RHO_FULL;
-    if ((flags & ~known) != 0u || uT < 1u || uT > DSM_BLOB_MAX_T || uik > DSM_BLOB_MAX_IK_ITERS ||
-        rho_ppm < 1u || rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
+    if ((flags & ~known) != 0u || uT < 1u || uT > DSM_BLOB_MAX_T || uik > DSM_BLOB_MAX_IK_ITERS || rho_ppm < 1u ||
+        rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
         return DSM_E_FORMAT;
     }
     for (size_t i = v2 ? 44u : 40u; i < DSM_BLOB_HEADER_SIZE; ++i) {
@@ -226,9 +226,8 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
     model->ik_damping = sc[6];
     model->limit_margin = sc[7];
     if (!(model->tick >= (dsm_real)DSM_BLOB_MIN_TICK) || !(model->tick <= (dsm_real)DSM_BLOB_MAX_TICK) ||
-        !(model->alpha > 0) || !(model->beta > 0) || !(model->t_ref > 0) ||
-        !(model->gamma0 >= 0) || !(model->ik_mu >= 0) || !(model->ik_damping > 0) ||
-        !(model->limit_margin >= 0)) {
+        !(model->alpha > 0) || !(model->beta > 0) || !(model->t_ref > 0) || !(model->gamma0 >= 0) ||
+        !(model->ik_mu >= 0) || !(model->ik_damping > 0) || !(model->limit_margin >= 0)) {
         return DSM_E_FORMAT;
     }
     for (int32_t i = 0; i < n; ++i) {

@@ -9,38 +9,38 @@
 #include "dsm/dsm.h"
 
 extern int dsm_test_failures;
-#define CHECK(cond)                                                                                          \
-    do {                                                                                                     \
-        if (!(cond)) {                                                                                       \
-            ++dsm_test_failures;                                                                             \
-            fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond);                         \
-        }                                                                                                    \
+#define CHECK(cond)                                                                  \
+    do {                                                                             \
+        if (!(cond)) {                                                               \
+            ++dsm_test_failures;                                                     \
+            fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond); \
+        }                                                                            \
     } while (0)
-#define CHECK_EQ_INT(a, b)                                                                                   \
-    do {                                                                                                     \
-        long _a = (long)(a), _b = (long)(b);                                                                 \
-        if (_a != _b) {                                                                                      \
-            ++dsm_test_failures;                                                                             \
-            fprintf(stderr, "%s:%d: %s == %ld, expected %s == %ld\n", __FILE__, __LINE__, #a, _a, #b, _b);   \
-        }                                                                                                    \
+#define CHECK_EQ_INT(a, b)                                                                                 \
+    do {                                                                                                   \
+        long _a = (long)(a), _b = (long)(b);                                                               \
+        if (_a != _b) {                                                                                    \
+            ++dsm_test_failures;                                                                           \
+            fprintf(stderr, "%s:%d: %s == %ld, expected %s == %ld\n", __FILE__, __LINE__, #a, _a, #b, _b); \
+        }                                                                                                  \
     } while (0)
-#define CHECK_NEAR(a, b, tol)                                                                                \
-    do {                                                                                                     \
-        double _a = (double)(a), _b = (double)(b);                                                           \
-        if (!(fabs(_a - _b) <= (double)(tol))) {                                                             \
-            ++dsm_test_failures;                                                                             \
-            fprintf(stderr, "%s:%d: %s = %.17g, expected %.17g (tol %g)\n", __FILE__, __LINE__, #a, _a, _b,  \
-                    (double)(tol));                                                                          \
-        }                                                                                                    \
+#define CHECK_NEAR(a, b, tol)                                                                               \
+    do {                                                                                                    \
+        double _a = (double)(a), _b = (double)(b);                                                          \
+        if (!(fabs(_a - _b) <= (double)(tol))) {                                                            \
+            ++dsm_test_failures;                                                                            \
+            fprintf(stderr, "%s:%d: %s = %.17g, expected %.17g (tol %g)\n", __FILE__, __LINE__, #a, _a, _b, \
+                    (double)(tol));                                                                         \
+        }                                                                                                   \
     } while (0)
-#define TEST_MAIN_END()                                                                                      \
-    do {                                                                                                     \
-        if (dsm_test_failures != 0) {                                                                        \
-            fprintf(stderr, "%d check(s) failed\n", dsm_test_failures);                                      \
-            return 1;                                                                                        \
-        }                                                                                                    \
-        printf("all checks passed\n");                                                                       \
-        return 0;                                                                                            \
+#define TEST_MAIN_END()                                                 \
+    do {                                                                \
+        if (dsm_test_failures != 0) {                                   \
+            fprintf(stderr, "%d check(s) failed\n", dsm_test_failures); \
+            return 1;                                                   \
+        }                                                               \
+        printf("all checks passed\n");                                  \
+        return 0;                                                       \
     } while (0)
 
 /* A model description the writer turns into a version-1 blob (doubles; written as dsm_real). */

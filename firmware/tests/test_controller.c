@@ -78,7 +78,8 @@ int main(void)
         CHECK_EQ_INT(dsm_controller_reset(&ctl), DSM_OK);
         CHECK_EQ_INT(ctl.k, 0);
         CHECK_EQ_INT(dsm_controller_set_goal(&ctl, gx, NULL), DSM_OK);
-        if (!(ctl.ik_residual < 1e-3 /* the μ prior biases the optimum by ~0.1 mm */)) fprintf(stderr, "ik residual %g\n", (double)ctl.ik_residual);
+        if (!(ctl.ik_residual < 1e-3 /* the μ prior biases the optimum by ~0.1 mm */))
+            fprintf(stderr, "ik residual %g\n", (double)ctl.ik_residual);
         CHECK(ctl.ik_residual < 1e-3 /* the μ prior biases the optimum by ~0.1 mm */);
         for (int i = 0; i < 5; ++i) th[i] = model.start[3 + i];
         run(&ctl, &model, 2000, th);

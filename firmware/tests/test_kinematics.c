@@ -96,7 +96,8 @@ static void random_spec(test_spec *s, int n, int worst)
     s->E = DSM_MAX_EFFECTORS >= 2 ? 2u : 1u;
     for (int i = 0; i < n; ++i) {
         if (worst) {
-            s->parent[i] = i < n / 2 ? i - 1 : i - n / 2; /* 0..n/2-1 a chain, then each later joint hangs below one of them */
+            s->parent[i] =
+                i < n / 2 ? i - 1 : i - n / 2; /* 0..n/2-1 a chain, then each later joint hangs below one of them */
         } else {
             s->parent[i] = i == 0 ? -1 : (urand() < 0.7 ? i - 1 : irand(i + 1) - 1);
         }
@@ -105,8 +106,8 @@ static void random_spec(test_spec *s, int n, int worst)
         if (ak == 2) {
             random_vec(s->axis[i], 2);
             if (fabs(s->axis[i][0]) + fabs(s->axis[i][1]) + fabs(s->axis[i][2]) < 1e-3) s->axis[i][0] = 0.05;
-            const double nrm = sqrt(s->axis[i][0] * s->axis[i][0] + s->axis[i][1] * s->axis[i][1] +
-                                    s->axis[i][2] * s->axis[i][2]);
+            const double nrm =
+                sqrt(s->axis[i][0] * s->axis[i][0] + s->axis[i][1] * s->axis[i][1] + s->axis[i][2] * s->axis[i][2]);
             for (int q = 0; q < 3; ++q) s->axis[i][q] /= nrm;
         } else {
             s->axis[i][0] = s->axis[i][1] = s->axis[i][2] = 0;
@@ -164,7 +165,8 @@ static void test_fk_trees(void)
             for (uint32_t r = 0; r < 3 * s.E; ++r) {
                 CHECK_NEAR(x[r], xr[r], TOL);
                 CHECK(x2[r] == x[r]);
-                for (int i = 0; i < n; ++i) CHECK_NEAR(J[r * (uint32_t)n + (uint32_t)i], Jr[r * (uint32_t)n + (uint32_t)i], TOL);
+                for (int i = 0; i < n; ++i)
+                    CHECK_NEAR(J[r * (uint32_t)n + (uint32_t)i], Jr[r * (uint32_t)n + (uint32_t)i], TOL);
             }
         }
     }

@@ -76,57 +76,126 @@ int main(void)
         }
     }
     /* wrong magic, future version, wrong real size */
-    reset_work(); work[0] = 'X'; CHECK_EQ_INT(load_copy(good_len), DSM_E_MAGIC);
-    reset_work(); set_u32(4, DSM_BLOB_VERSION + 1u); CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
-    reset_work(); set_u32(4, 0u); CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
+    reset_work();
+    work[0] = 'X';
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_MAGIC);
+    reset_work();
+    set_u32(4, DSM_BLOB_VERSION + 1u);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
+    reset_work();
+    set_u32(4, 0u);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
     /* the test blob is version 1: the time clock, the default ρ_full; as version 2 it needs ρ_full */
-    reset_work(); CHECK_EQ_INT(load_copy(good_len), DSM_OK);
+    reset_work();
+    CHECK_EQ_INT(load_copy(good_len), DSM_OK);
     CHECK_EQ_INT(model.clock, DSM_CLOCK_TIME);
     CHECK(model.rho_full == (dsm_real)DSM_BLOB_DEFAULT_RHO_FULL / (dsm_real)DSM_BLOB_RHO_FULL_SCALE);
-    reset_work(); set_u32(4, 2u); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
-    reset_work(); set_u32(4, 2u); set_u32(40, 700000u); set_u32(12, DSM_FLAG_PHASE); test_fix_crc(work, good_len);
+    reset_work();
+    set_u32(4, 2u);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    set_u32(4, 2u);
+    set_u32(40, 700000u);
+    set_u32(12, DSM_FLAG_PHASE);
+    test_fix_crc(work, good_len);
     CHECK_EQ_INT(load_copy(good_len), DSM_OK);
     CHECK_EQ_INT(model.clock, DSM_CLOCK_PHASE);
     CHECK(model.rho_full == DSM_R(0.7));
-    reset_work(); set_u32(4, 2u); set_u32(40, DSM_BLOB_RHO_FULL_SCALE + 1u); test_fix_crc(work, good_len);
+    reset_work();
+    set_u32(4, 2u);
+    set_u32(40, DSM_BLOB_RHO_FULL_SCALE + 1u);
+    test_fix_crc(work, good_len);
     CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
-    reset_work(); set_u32(8, sizeof(dsm_real) == 8 ? 4u : 8u); CHECK_EQ_INT(load_copy(good_len), DSM_E_REAL);
+    reset_work();
+    set_u32(8, sizeof(dsm_real) == 8 ? 4u : 8u);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_REAL);
     /* dimensions over the maxima (or zero) */
-    reset_work(); set_u32(16, DSM_MAX_COMPONENTS + 1); CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
-    reset_work(); set_u32(16, 0); CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
-    reset_work(); set_u32(20, DSM_MAX_JOINTS + 1); CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
-    reset_work(); set_u32(20, 0); CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
-    reset_work(); set_u32(24, DSM_MAX_EFFECTORS + 1); CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
-    reset_work(); set_u32(24, 0xFFFFFFFFu); CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
+    reset_work();
+    set_u32(16, DSM_MAX_COMPONENTS + 1);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
+    reset_work();
+    set_u32(16, 0);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
+    reset_work();
+    set_u32(20, DSM_MAX_JOINTS + 1);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
+    reset_work();
+    set_u32(20, 0);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
+    reset_work();
+    set_u32(24, DSM_MAX_EFFECTORS + 1);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
+    reset_work();
+    set_u32(24, 0xFFFFFFFFu);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_DIMENSION);
     /* length field inconsistent */
-    reset_work(); set_u32(36, (uint32_t)good_len + 8); CHECK_EQ_INT(load_copy(good_len + 8), DSM_E_SIZE);
-    reset_work(); set_u32(16, 2); CHECK_EQ_INT(load_copy(good_len), DSM_E_SIZE);
+    reset_work();
+    set_u32(36, (uint32_t)good_len + 8);
+    CHECK_EQ_INT(load_copy(good_len + 8), DSM_E_SIZE);
+    reset_work();
+    set_u32(16, 2);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_SIZE);
     /* header format fields (valid CRC) */
-    reset_work(); set_u32(12, 4u); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
-    reset_work(); set_u32(28, 0u); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
-    reset_work(); set_u32(32, 1001u); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
-    reset_work(); work[50] = 1; test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    set_u32(12, 4u);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    set_u32(28, 0u);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    set_u32(32, 1001u);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    work[50] = 1;
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
     /* int tables */
-    reset_work(); set_u32(64 + 4 * 2, 2u); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
-    reset_work(); set_u32(64 + 4 * 0, (uint32_t)-2); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
-    reset_work(); set_u32(64 + 4 * 5, 5u); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    set_u32(64 + 4 * 2, 2u);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    set_u32(64 + 4 * 0, (uint32_t)-2);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
+    reset_work();
+    set_u32(64 + 4 * 5, 5u);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_FORMAT);
     /* (n + E = 6: no padding in this layout; the pad rule is exercised by the Python loader tests) */
     /* real tables: index map for K=3, n=5, E=1, d=8 */
-    const size_t i_trans = 8, i_axis = i_trans + 15, i_lower = i_axis + 15, i_upper = i_lower + 5,
-                 i_vmax = i_upper + 5, i_tip = i_vmax + 5, i_start = i_tip + 3, i_end = i_start + 8,
-                 i_floor = i_end + 8, i_prior = i_floor + 8, i_mut = i_prior + 3, i_vart = i_mut + 3,
-                 i_muout = i_vart + 3, i_slope = i_muout + 24, i_sighat = i_slope + 24, i_stop = i_sighat + 24;
+    const size_t i_trans = 8, i_axis = i_trans + 15, i_lower = i_axis + 15, i_upper = i_lower + 5, i_vmax = i_upper + 5,
+                 i_tip = i_vmax + 5, i_start = i_tip + 3, i_end = i_start + 8, i_floor = i_end + 8,
+                 i_prior = i_floor + 8, i_mut = i_prior + 3, i_vart = i_mut + 3, i_muout = i_vart + 3,
+                 i_slope = i_muout + 24, i_sighat = i_slope + 24, i_stop = i_sighat + 24;
     CHECK_EQ_INT(real_off() + i_stop * sizeof(dsm_real) + 4, good_len);
     /* NaN / inf anywhere: DSM_E_NONFINITE */
     for (size_t i = 0; i < i_stop; ++i) {
-        reset_work(); set_real(i, NAN); test_fix_crc(work, good_len);
+        reset_work();
+        set_real(i, NAN);
+        test_fix_crc(work, good_len);
         CHECK_EQ_INT(load_copy(good_len), DSM_E_NONFINITE);
     }
-    reset_work(); set_real(i_sighat + 3, INFINITY); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_NONFINITE);
+    reset_work();
+    set_real(i_sighat + 3, INFINITY);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_NONFINITE);
     /* non-finite wins over a value rule seen earlier in the tables */
-    reset_work(); set_real(0, -1.0); set_real(i_sighat, NAN); test_fix_crc(work, good_len); CHECK_EQ_INT(load_copy(good_len), DSM_E_NONFINITE);
+    reset_work();
+    set_real(0, -1.0);
+    set_real(i_sighat, NAN);
+    test_fix_crc(work, good_len);
+    CHECK_EQ_INT(load_copy(good_len), DSM_E_NONFINITE);
     /* value rules */
-    struct { size_t index; double value; dsm_status want; } cases[] = {
+    struct {
+        size_t index;
+        double value;
+        dsm_status want;
+    } cases[] = {
         {0, 0.0, DSM_E_FORMAT},            /* tick */
         {1, -0.08, DSM_E_FORMAT},          /* alpha */
         {2, 0.0, DSM_E_FORMAT},            /* beta */
@@ -146,7 +215,9 @@ int main(void)
         {i_sighat + 7, -1e-9, DSM_E_VARIANCE}, /* sighat */
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; ++i) {
-        reset_work(); set_real(cases[i].index, cases[i].value); test_fix_crc(work, good_len);
+        reset_work();
+        set_real(cases[i].index, cases[i].value);
+        test_fix_crc(work, good_len);
         const dsm_status st = load_copy(good_len);
         if (st != cases[i].want) {
             fprintf(stderr, "value case %zu: %s\n", i, dsm_status_name(st));
@@ -154,7 +225,9 @@ int main(void)
         CHECK_EQ_INT(st, cases[i].want);
     }
     /* a slightly non-unit axis is accepted and normalised */
-    reset_work(); set_real(i_axis + 1, 1.0005); test_fix_crc(work, good_len);
+    reset_work();
+    set_real(i_axis + 1, 1.0005);
+    test_fix_crc(work, good_len);
     CHECK_EQ_INT(load_copy(good_len), DSM_OK);
     CHECK_NEAR(model.axis[0][1], 1.0, 1e-6);
     /* the good blob still loads after all that (no state leaks) */

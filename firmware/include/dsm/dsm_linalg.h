@@ -27,9 +27,8 @@ dsm_status dsm_chol_solve_packed(const dsm_real *lp, int32_t n, dsm_real *x);
 /* Eq. 21: θ̇ = (W_θ + Jᵀ W_x J)⁻¹ (W_θ θ̇_d + Jᵀ W_x ẋ_d), J m×n (row-major), w_x (m), w_theta (n) the
  * diagonal weights. m = 0: θ̇ = θ̇_d. m in 0..DSM_MAX_TASK, n in 1..DSM_MAX_JOINTS. DSM_E_NOT_SPD if the
  * normal matrix is not positive definite (dtheta is then untouched). */
-dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x,
-                          const dsm_real *w_theta, const dsm_real *xd_x, const dsm_real *xd_theta,
-                          dsm_real *dtheta);
+dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_real *w_x, const dsm_real *w_theta,
+                          const dsm_real *xd_x, const dsm_real *xd_theta, dsm_real *dtheta);
 
 #ifdef __cplusplus
 }
