@@ -1,4 +1,4 @@
-"""dsmod benchmarks (issue 5, "Benchmarks"): one run, every comparison side by side, written to RESULTS.md.
+"""dsmod benchmarks: one run, every comparison side by side, written to RESULTS.md.
 
 Run it with ``bash bench/run.sh`` (which unsets OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE for this command only and
 calls ``python bench/bench.py``). Sections:
@@ -888,7 +888,7 @@ def render_lcm(r: dict[str, Any]) -> list[str]:
     return lcm_loop.render(r, TARGET_JITTER_P99_US, verdict)
 
 
-# ---- section: soak (issue 6, item 5) -----------------------------------------------------------------------
+# ---- section: soak ----------------------------------------------------------------------------------------
 def section_soak(work: Path, smoke: bool) -> dict[str, Any]:
     from dsmod.loop.soak import run_soak
 

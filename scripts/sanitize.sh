@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Sanitizer run (issue 6, item 2): configures and builds the CMake presets `asan` (double) and `asan-float`
+# Sanitizer run: configures and builds the CMake presets `asan` (double) and `asan-float`
 # (float), AddressSanitizer + UndefinedBehaviorSanitizer, runs ctest in both, then the cffi parity tests
 # (tests/test_firmware_*.py and the C parts of tests/test_properties.py) against those sanitizer builds:
 # dsmod.cruntime picks the build from DSM_CRUNTIME_BUILD_F64 / DSM_CRUNTIME_BUILD_F32 and compiles its

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Soak of the real-time loop (issue 6 item 5): joint server + controller node at 500 Hz (node --period-ms 2,
+# Soak of the real-time loop: joint server + controller node at 500 Hz (node --period-ms 2,
 # hoap2_sim --rate 500) in a private network namespace, with a CPU-bound process beside it, the goal
 # alternating between two handle positions every 2 s.
 #

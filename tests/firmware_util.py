@@ -10,7 +10,7 @@ import pytest
 from dsmod import cruntime
 from dsmod.core.model import random_model  # noqa: F401  (re-exported for the firmware tests)
 
-# float build tolerance: relative to the movement's range (the bound)
+# float build tolerance: relative to the movement's range (the parity bound of the float build)
 F32_REL = 1e-4
 
 

@@ -140,7 +140,7 @@ def test_small_grid_through_the_lcm_loop_with_the_peer(tmp_path, capsys) -> None
     data = json.loads(js.read_text())
     rows, peer = data["runs"]["rows"], data["runs"]["peer"]
     assert len(peer) == 2 and len(rows) == 2 * 3 * len(data["meta"]["clocks"])
-    # the demonstrated handle from the rest posture: the seed's result, the modulated reproduction grasps
+    # the demonstrated handle from the rest posture: the paper's result, the modulated reproduction grasps
     # without touching the bucket, the straight path runs into it
     rest = [r for r in rows if r["start"] == 0]
     assert all(r["success"] and r["contact_ticks"] == 0 for r in rest if r["gamma0"] == 2.0)

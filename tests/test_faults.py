@@ -1,4 +1,4 @@
-"""Fault injection over LCM (issue 6 item 4), inside private network namespaces.
+"""Fault injection over LCM, inside private network namespaces.
 
 The controller node (``dsm_node``) against a test publisher that plays an ideal plant (the next measured
 state is the last command) and injects faults: joint states with NaN, ±inf, huge values (1e300), positions

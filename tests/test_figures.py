@@ -37,7 +37,7 @@ def test_fig2_ds_is_the_eq8_recurrence(tmp_path) -> None:
             s = A @ s + np.array([a * b, a * b])  # g = 1
             ref.append(s[0])
         np.testing.assert_allclose(xs, ref, rtol=0, atol=1e-12)
-    # the seed's gains are critically damped: no overshoot; the under-damped pair overshoots
+    # the paper's gains are critically damped: no overshoot; the under-damped pair overshoots
     x = res.data["x"]
     assert np.max(x[0]) <= 1.0 + 1e-12
     assert np.max(x[2]) > 1.05

@@ -1,6 +1,6 @@
 """Whole closed-loop reproductions of the C runtime against the Python reference (ideal plant), both
 modulation modes: double build max |θ_C − θ_py| ≤ 1e-9 rad over every tick, float build ≤ 1e-4 of the
-movement's range. Hoap2 reach with a new goal, the 1-D seed example, a joint-only 2-D model, a target
+movement's range. Hoap2 reach with a new goal, the paper's 1-D example, a joint-only 2-D model, a target
 switch, a perturbation, and seeded random models; plus the error contract (hold the last command)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The real-time loop under load (issue 6 item 5): joint server and controller node at 500 Hz (node
+"""The real-time loop under load: joint server and controller node at 500 Hz (node
 ``--period-ms 2``, hoap2_sim ``--rate 500``) for 5 minutes in CI (20 s in a local run; ``DSM_LOAD_SECONDS``
 overrides) in a private network namespace, with a CPU-bound
 process beside it and the goal alternating between two handles every 2 s (``dsmod.loop.soak.run_soak``, the

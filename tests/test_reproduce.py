@@ -1,4 +1,4 @@
-"""Reproduction against the ideal plant (numerics.md §6): the seed's qualitative results (Fig. 4, Fig. 5,
+"""Reproduction against the ideal plant (numerics.md §6): the paper's qualitative results (Fig. 4, Fig. 5,
 perturbations, the Hoap2 reach), acceleration mode's exact replay and shape keeping, safety limits, the
 trajectory file, the plot, the CLI and the engine hook."""
 
@@ -35,7 +35,7 @@ def test_acceleration_mode_replays_the_generalised_demonstration(
     ref = generalised_path(model)
     err = float(np.max(np.abs(traj.theta[: T + 1] - ref)))
     assert err < 1e-12, err
-    # and velocity mode does not (the seed: "somewhat different from the original")
+    # and velocity mode does not (the paper: "somewhat different from the original")
     vel = reproduce(model, modulation="velocity", n_ticks=T + 1)
     assert np.max(np.abs(vel.theta[: T + 1] - ref)) > 1e-3
 
@@ -92,7 +92,7 @@ def test_unmodulated_controller_reaches_goal_without_overshoot(model_shape_s: ds
     assert np.max(gap[-1]) < 1e-5
 
 
-# ---- the seed's qualitative results ---------------------------------------------------------------------
+# ---- the paper's qualitative results --------------------------------------------------------------------
 @pytest.mark.parametrize("mode", MODES)
 def test_fig4_four_starts_reach_goal_and_keep_two_peaks(model_seed1d: dsmod.Model, mode: str) -> None:
     model = model_seed1d

@@ -1,7 +1,7 @@
 """End to end over real LCM between separate processes (hoap2_sim + dsm_node + the orchestrator), in
 lockstep, inside a private network namespace (``dsmod.loop.sim.run_sim``): trained on the shipped recorded
 demonstrations (data/bucket/demos.lcmlog), the node grasps the bucket at new handle positions with the
-modulation, and without it (γ0 = 0) it runs into the bucket (seed Fig. 8); its commands equal the Python
+modulation, and without it (γ0 = 0) it runs into the bucket (the paper's Fig. 8); its commands equal the Python
 reference controller's, tick by tick, on the same joint states; a target switch, a push and a restart of
 the joint server mid-movement; the shipped log and its regeneration.
 """

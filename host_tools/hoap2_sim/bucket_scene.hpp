@@ -1,4 +1,4 @@
-// The bucket scene of the seed's grasping experiment (seed §5.2), chest frame, metres.
+// The bucket scene of the paper's grasping experiment (§5.2), chest frame, metres.
 //
 // Geometry. The handle point h is the grasp point. The handle is a horizontal bar of length
 // `handle_length` through h along d = (cos yaw, sin yaw, 0), modelled as a capsule of radius

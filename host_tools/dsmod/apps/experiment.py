@@ -1,4 +1,4 @@
-"""``dsmod experiment bucket``: the seed's §5.2 experiment over bucket positions and start postures, as tables.
+"""``dsmod experiment bucket``: the paper's §5.2 experiment over bucket positions and start postures, as tables.
 
 Every run goes through the LCM loop (:func:`dsmod.loop.sim.run_sim`, lockstep, each in a private network
 namespace of its own): the simulated Hoap2 joint server judges contact and grasp, the C controller node runs
@@ -82,7 +82,7 @@ START_SEED = 11
 START_SPREAD = 0.35  # rad, shoulder pitch / roll / yaw, elbow
 START_WAIST = 0.1  # rad
 START_MIN_DIST = 0.15  # rad, largest joint difference from the mean demonstrated start
-DEFAULT_GAMMA0 = 2.0  # the seed's
+DEFAULT_GAMMA0 = 2.0  # the paper's
 SWEEP_GAMMAS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
 HOLD_SECONDS = (0.3, 0.6, 1.0)
 HOLD_AT = (0.3, 0.6)
@@ -552,7 +552,7 @@ TARGET_KEPT = 0.90
 
 
 def _targets(result: dict[str, Any]) -> list[str]:
-    """The issue's targets, each with the measured number and met / missed by how much."""
+    """The experiment's targets (TARGET_*), each with the measured number and met / missed by how much."""
     runs, meta = result["runs"], result["meta"]
     summ = summary(result)
     L = ["", "### Targets (fractions of feasible new-start pairs)", "", "| target | measured | |", "|---|---|---|"]
@@ -746,7 +746,7 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
     return "\n".join(L) + "\n"
 
 
-def write_markdown(path: str | Path, generated: str, title: str = "# The bucket experiment (seed §5.2)") -> None:
+def write_markdown(path: str | Path, generated: str, title: str = "# The bucket experiment (the paper's §5.2)") -> None:
     """Write ``generated`` between the markers of an existing file, or a new file with a title."""
     p = Path(path)
     block = f"{BEGIN}\n{generated}{END}\n"

@@ -1,4 +1,4 @@
-"""``dsmod figures``: the seed's figures (and a few beyond it), computed by the real code paths.
+"""``dsmod figures``: the paper's figures (and a few beyond it), computed by the real code paths.
 
 Every curve comes from the code that runs the robot: the DS stage :func:`dsmod.core.controller.ds_update`, the
 reference :class:`dsmod.Controller` through :func:`dsmod.reproduce` (its tick records give γ, W, the GMR
@@ -61,7 +61,7 @@ REPO = Path(__file__).resolve().parents[3]
 DEMOS = REPO / "data" / "demos"
 BUCKET_LOG = REPO / "data" / "bucket" / "demos.lcmlog"
 DPI = 100
-LIGHT = "0.72"  # demonstrations: light grey, as in the seed
+LIGHT = "0.72"  # demonstrations: light grey, as in the paper
 #: Fig. 8: a start posture away from the rest posture (waist, shoulder pitch, roll, yaw, elbow; rad).
 SCENE_START_OFFSET = (0.0, -0.25, 0.15, 0.0, 0.15)
 
@@ -113,7 +113,7 @@ def velocity_peaks(v: NDArray[np.float64], rel_prominence: float = 0.1) -> NDArr
 
 # ---- Fig. 2: the DS of Eq. 8 -------------------------------------------------------------------------
 DS_PARAMS: tuple[tuple[float, float], ...] = (
-    (DEFAULT_ALPHA, DEFAULT_BETA),  # the seed's, critically damped (α = 4β)
+    (DEFAULT_ALPHA, DEFAULT_BETA),  # the paper's, critically damped (α = 4β)
     (DEFAULT_ALPHA, 0.005),
     (DEFAULT_ALPHA, 0.08),
     (0.04, 0.01),
@@ -434,7 +434,7 @@ SHAPE_OFFSETS: tuple[tuple[float, float], ...] = ((0.2, 0.0), (0.0, 0.2), (-0.15
 
 def fig_shapes(path: str | Path, models: dict[str, Model], demos: Mapping[str, Sequence[Demonstration]] | None = None,
                offsets: Sequence[tuple[float, float]] = SHAPE_OFFSETS, engine: str = "python") -> FigureResult:
-    """For each 2-D shape model (rows) and modulation mode (columns, velocity = the seed's, acceleration =
+    """For each 2-D shape model (rows) and modulation mode (columns, velocity = the paper's, acceleration =
     beyond it), the generalised demonstration and reproductions to the demonstrated goal from starts moved
     by ``offsets``, over ticks 0..T; the legend gives each :func:`dsmod.shape_error`. Data: ``errors``
     {shape: {mode: [..]}}, ``paths`` {shape: {mode: [(T+1, 2)]}}."""

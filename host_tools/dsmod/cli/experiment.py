@@ -34,11 +34,11 @@ def _to_json(result: dict[str, Any]) -> dict[str, Any]:
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dsmod experiment``."""
     p = subparsers.add_parser(
-        "experiment", help="run the seed's experiments through the LCM loop and tabulate them",
+        "experiment", help="run the paper's experiments through the LCM loop and tabulate them",
         description="Run an experiment through the LCM loop (dsmod sim, lockstep, private network namespaces) "
         "and write a markdown table.")
     sub = p.add_subparsers(dest="experiment", required=True)
-    b = sub.add_parser("bucket", help="the bucket grasp (seed §5.2) over bucket positions and start postures",
+    b = sub.add_parser("bucket", help="the bucket grasp (the paper's §5.2) over bucket positions and start postures",
                        description=experiment.__doc__.split("\n\n")[2] if experiment.__doc__ else None)
     b.add_argument("-o", "--output", help="markdown file to write (default: print to stdout)")
     b.add_argument("--grid", default=DEFAULT_GRID, help=f"NXxNY handle positions of the rows and the peer "

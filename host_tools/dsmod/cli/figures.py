@@ -12,7 +12,7 @@ from ..apps.figures import FIGURES, make_figures
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dsmod figures``."""
     p = subparsers.add_parser(
-        "figures", help="write the seed's figures (and more) as PNG, from the real code paths",
+        "figures", help="write the paper's figures (and more) as PNG, from the real code paths",
         description="Train on the shipped demonstrations and write the figures: " + ", ".join(FIGURES) + ". "
         "Fig. 8 and the overview run the LCM loop (dsmod sim) twice, inside a private network namespace.")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the PNG files")

@@ -76,7 +76,7 @@ def ds_update(v: ArrayLike, xi: ArrayLike, goal: ArrayLike, alpha: float, beta: 
 
 
 def gamma(k: float, T: int, gamma0: float = 2.0) -> float:
-    """Modulation factor γ_k = γ0 · (max(T − k, 0) / T)² (the seed's misprinted formula, corrected); k is
+    """Modulation factor γ_k = γ0 · (max(T − k, 0) / T)² (the paper's misprinted formula, corrected); k is
     the tick or, with the phase clock, the phase s."""
     r = max(T - k, 0) / T
     return float(gamma0 * (r * r))
@@ -222,7 +222,7 @@ class Controller:
     """The reference controller of docs/numerics.md §5 for a trained :class:`~dsmod.Model`.
 
     Gains are scaled to the model's T: α = alpha·t_ref/T, β = beta·t_ref/T. ``modulation`` is
-    ``"velocity"`` (the seed's) or ``"acceleration"``; None takes the model's. The robot comes from
+    ``"velocity"`` (the paper's) or ``"acceleration"``; None takes the model's. The robot comes from
     ``model.robot`` unless given; joint-only models (m = 0) need none, and then there are no joint or
     velocity limits (see the module docstring). ``ik_tol``, when given, makes :meth:`set_goal` raise for a
     task goal whose IK residual ‖FK(g2_θ) − g2_x‖ exceeds it (status ``Status.DSM_E_WORKSPACE``) *after* applying

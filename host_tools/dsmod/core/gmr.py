@@ -1,4 +1,4 @@
-"""Gaussian Mixture Regression on time (Eq. 6-7 of the seed), both variance forms, and the weights of Eq. 20.
+"""Gaussian Mixture Regression on time (Eq. 6-7 of the paper), both variance forms, and the weights of Eq. 20.
 
 Implements docs/numerics.md §3 exactly: the per-component conditional terms are precomputed once
 (``GmrTables``; the exporter writes these very numbers into the blob), then evaluated for one or many

@@ -6,7 +6,7 @@
   (the timing of human reaching), with damped least-squares IK per sample seeded at the previous sample,
   joints clamped to their limits. :func:`bucket_trajectory` is the per-demonstration joint trajectory
   generator (for driving the simulator in passive mode).
-* :func:`teach_seed1d` — the seed's 1-D example (Fig. 4): one free state from 0 to 1 with two velocity peaks.
+* :func:`teach_seed1d` — the paper's 1-D example (Fig. 4): one free state from 0 to 1 with two velocity peaks.
 * :func:`teach_shape2d` — handwriting-like 2-D shapes (``"s"``, ``"loop"``), joint-only n = 2.
 * :func:`make_shipped_sets` writes the sets shipped under ``data/demos/``.
 
@@ -177,7 +177,7 @@ def teach_bucket(n_demos: int = 6, seed: int = 0, handle: ArrayLike = HANDLE, ti
     return out
 
 
-# ---- the seed's 1-D example (Fig. 4) -----------------------------------------------------------------
+# ---- the paper's 1-D example (Fig. 4) ----------------------------------------------------------------
 def teach_seed1d(n_demos: int = 6, seed: int = 0, tick: float = 0.01) -> list[Demonstration]:
     """1-D movements from ≈0 to ≈1 made of two minimum-jerk strokes: two clear velocity peaks (the
     second larger), durations ≈1.2–1.8 s, with natural variability of timing, split point and end points."""
