@@ -102,9 +102,9 @@ static inline void fz_check_step(const dsm_model *md, const dsm_real *theta, con
     }
 }
 
-/* Known, reported findings can be skipped for exploratory runs (never in CI) so that the fuzzer looks for
- * other bugs: DSMOD_FUZZ_KNOWN="nan-clip" skips the check that a successful tick has a finite Eq. 21
- * solution (finding F1, see fuzz/README.md). */
+/* Checks named in DSMOD_FUZZ_KNOWN are skipped, for exploratory runs past a known violation (never in CI,
+ * where tests/test_fuzz.py clears it): "nan-clip" skips the check that a successful tick has a finite
+ * Eq. 21 solution. */
 static inline int fz_known(const char *tag)
 {
     const char *env = getenv("DSMOD_FUZZ_KNOWN");

@@ -2,7 +2,7 @@
 double and float, each run briefly and deterministically (a fixed -seed and -runs, on the seed corpus of
 fuzz/corpus/<harness>/, read-only); any finding fails. Every input in fuzz/regressions/<harness>/ (inputs
 that once broke an invariant, named ..._f64 / ..._f32 for their precision) must run clean, and a
-negative control shows a violation is reported. Plus the minimal cffi reproducers of the findings.
+negative control shows a violation is reported. Plus minimal cffi cases of the kept regressions.
 
 Budget: ``DSMOD_FUZZ_RUNS`` scales the runs (default 1: 20000 loader inputs, 400 controller runs, a few
 seconds each); ``DSMOD_FUZZ_SECONDS`` runs each harness for that long instead (fuzz/run.sh does the long
@@ -85,7 +85,7 @@ def _regressions() -> list[tuple[str, str, Path]]:
 
 @pytest.mark.parametrize(("harness", "real", "path"), _regressions(), ids=lambda v: getattr(v, "name", v))
 def test_regression_input_runs_clean(harnesses: Path, harness: str, real: str, path: Path) -> None:
-    """Regression inputs: each broke an invariant once (see fuzz/README.md); every one must keep them now."""
+    """Every kept regression input (fuzz/README.md) runs clean: no invariant violated, no sanitizer report."""
     r = subprocess.run([str(harnesses / real / harness), str(path)], capture_output=True, text=True, env=_env(),
                        timeout=300)
     assert r.returncode == 0, f"{path.name}: {_finding(r.stderr)}"
@@ -102,7 +102,7 @@ def test_negative_control_violation_is_reported(harnesses: Path, harness: str, t
     assert r.returncode != 0 and "invariant violated" in r.stderr
 
 
-# ---- minimal reproducers of the findings, through cffi ------------------------------------------------
+# ---- minimal cases of the kept regressions, through cffi ----------------------------------------------
 def _set_real(blob: bytearray, real: str, index: int, value: float) -> None:
     """Set the index-th real of the tables (docs/blob-format.md order) and fix the CRC."""
     n, e = struct.unpack_from("<2I", blob, 20)
@@ -114,11 +114,11 @@ def _set_real(blob: bytearray, real: str, index: int, value: float) -> None:
 
 @pytest.mark.parametrize("real", REALS)
 def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(real: str) -> None:
-    """Regression: a non-finite GMR mean is an error, never a full-speed command. A blob the loader
-    accepts (every number finite) whose component 0 has mu_out = slope = huge on the first joint output:
-    the GMR mean is -inf, Eq. 21 gives NaN, and dsm_clip_r(NaN) = -vmax·tick, so the tick returns DSM_OK
-    and commands every joint at full speed. Contract (dsm_controller.h; the Python reference raises):
-    DSM_E_NONFINITE, the last command held, θ̇* = 0."""
+    """A non-finite GMR mean is an error, never a full-speed command. A blob the loader accepts (every
+    number finite) whose component 0 has mu_out = slope = huge on the first joint output: the GMR mean is
+    -inf and Eq. 21 gives NaN, which the velocity clip alone would turn into -vmax·tick on every joint.
+    Contract (dsm_controller.h; the Python reference raises): DSM_E_NONFINITE, the last command held,
+    θ̇* = 0."""
     from dsmod import cruntime
 
     rt = runtime(real)
@@ -143,7 +143,7 @@ def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(r
 
 
 def test_regression_p2_python_nonfinite_desired_velocity_is_nonfinite_status(model_hoap2) -> None:  # noqa: ANN001
-    """Regression: the model of the test above in the Python reference: the tick is held and reported as
+    """The model of the test above in the Python reference: the tick is held and reported as
     DSM_E_NONFINITE, not as DSM_E_NOT_SPD (12) (scipy's cho_solve rejects a non-finite right-hand side with a
     ValueError, which must not be read as "not positive definite").
     numerics.md §5 / dsm_controller.h: a non-finite intermediate is DSM_E_NONFINITE (9)."""

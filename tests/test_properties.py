@@ -237,8 +237,8 @@ def test_gmr_responsibilities_variances_weights(engine: str, K: int, d: int, T: 
         assert np.max(w) == 1.0
 
 
-# Regression: the reference's GMR follows numerics.md §3 (h = exp(lw − max) / Σ exp(lw − max)); the earlier
-# exp(lw − logsumexp(lw)) made Σh − 1 grow with |lw|.
+# The reference's GMR follows numerics.md §3 (h = exp(lw − max) / Σ exp(lw − max)): Σh = 1 within 4·K·u at
+# inputs far from every component (exp(lw − logsumexp(lw)) would let Σh − 1 grow with |lw|).
 def test_regression_py_gmr_h_sums_to_one_as_numerics_md() -> None:
     K = 2
     tables = gmr_tables(np.array([0.5, 0.5]), np.array([[0.0, 0.0], [1.0, 1.0]]), np.tile(np.eye(2), (K, 1, 1)))

@@ -65,9 +65,9 @@ def _check_contract(engine: str, model: Model, theta: np.ndarray, cmd: np.ndarra
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_regression_posture_just_outside_a_limit_steps_at_most_vmax_tick(model_hoap2: Model, engine: str) -> None:
-    """REGRESSION: joint 0 measured at −0.1075 rad (its limit −0.0175, −0.0075 with the margin: 0.1 rad
-    outside the box, within the node's tolerance) was commanded straight into the box, a step of 0.1 rad
-    with vmax·tick = 0.05 (and a velocity feed-forward of 10 rad/s against vmax 5)."""
+    """Joint 0 measured at −0.1075 rad (its limit −0.0175, −0.0075 with the margin: 0.1 rad outside the
+    box, within the node's tolerance) is commanded back towards the box by vmax·tick = 0.05 rad, not
+    straight into it (a 0.1 rad step, a velocity feed-forward of 10 rad/s against vmax 5)."""
     lo, hi, v = _box(model_hoap2)
     theta = model_hoap2.start[model_hoap2.m:].copy()
     theta[0] = -0.1075
