@@ -1,6 +1,6 @@
 """Scripted teachers: synthetic, human-like demonstrations with a fixed seed.
 
-* :func:`teach_bucket` — the Hoap2 bucket task of DESIGN.md ("Bucket scene"): a kinesthetic teacher that
+* :func:`teach_bucket` — the Hoap2 bucket task of docs/design.md ("Bucket scene"): a kinesthetic teacher that
   moves the left *hand* through Cartesian via-points (start near the rest posture → lift above the rim →
   over the handle → down onto the handle), as a superposition of overlapping minimum-jerk sub-movements
   (the timing of human reaching), with damped least-squares IK per sample seeded at the previous sample,
