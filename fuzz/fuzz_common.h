@@ -340,7 +340,7 @@ static inline dsm_status fz_set_goal(dsm_controller *c, const dsm_real *x, const
             }
         }
         if (x != NULL && theta == NULL && md->m > 0 && md->ik_iters >= 1) {
-            /* IK posture within the limits (clamped after every step; 0 steps leave the seed θ̄_T) */
+            /* IK posture within the limits (clamped after every step; 0 steps leave the start θ̄_T) */
             for (int32_t i = 0; i < md->n; ++i) {
                 const dsm_real v = c->g2[md->m + i];
                 if (!(v >= fz_lo(md, i)) || !(v <= fz_hi(md, i))) {

@@ -1,4 +1,4 @@
-"""Kinematics (docs/numerics.md §4): FK of postures computed by hand from DESIGN.md's table, FK against an
+"""Kinematics (docs/numerics.md §4): FK of postures computed by hand from docs/design.md's table, FK against an
 independent composition with scipy's rotations, and the Jacobian against central finite differences."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 ROBOTS = ("hoap2", "hoap2_bimanual")
 
-# DESIGN.md table: shoulder at (-0.034, ±0.0995, 0.09), upper arm 0.101, forearm + hand 0.118.
+# docs/design.md table: shoulder at (-0.034, ±0.0995, 0.09), upper arm 0.101, forearm + hand 0.118.
 SHOULDER_L = np.array([-0.034, 0.0995, 0.09])
 UPPER, FORE = 0.101, 0.118
 
