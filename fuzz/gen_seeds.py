@@ -12,10 +12,12 @@ import struct
 import subprocess
 import sys
 import tempfile
-import zlib
 from pathlib import Path
 
 import numpy as np
+from dsmod import load_robot
+from dsmod.core.export import layout, reseal
+from dsmod.core.model import Model
 
 REPO = Path(__file__).resolve().parents[1]
 FUZZ = REPO / "fuzz"
@@ -40,10 +42,6 @@ def _run(args: list[str]) -> None:
 
 def _bimanual_model(path: Path) -> None:
     """A random but well-formed 9-DOF, two-effector model (no shipped bimanual demonstrations)."""
-    sys.path.insert(0, str(REPO / "host_tools"))
-    from dsmod import load_robot
-    from dsmod.core.model import Model
-
     rng = np.random.default_rng(6)
     robot = load_robot("hoap2_bimanual")
     n, m, K, T = robot.n_joints, robot.m, 4, 120
@@ -93,11 +91,6 @@ def make_models(out: Path) -> dict[str, dict[str, bytes]]:
     return blobs
 
 
-def _fix_crc(b: bytearray) -> bytes:
-    struct.pack_into("<I", b, len(b) - 4, zlib.crc32(bytes(b[:-4])))
-    return bytes(b)
-
-
 def make_corpus(blobs: dict[str, dict[str, bytes]]) -> None:
     loader = FUZZ / "corpus" / "fuzz_blob_loader"
     ctrl = FUZZ / "corpus" / "fuzz_controller"
@@ -115,20 +108,19 @@ def make_corpus(blobs: dict[str, dict[str, bytes]]) -> None:
         bad = bytearray(blob)
         bad[-1] ^= 0xFF
         (loader / f"bad_crc_{real}").write_bytes(bytes(bad))
+        lay = layout(blob)
         nan = bytearray(blob)
-        off = (64 + 4 * 6 + 7) & ~7  # first real: tick
-        nan[off:off + (8 if real == "f64" else 4)] = (struct.pack("<d", float("nan")) if real == "f64"
-                                                      else struct.pack("<f", float("nan")))
-        (loader / f"nan_tick_{real}").write_bytes(_fix_crc(nan))
+        struct.pack_into(lay.real_format, nan, lay.real("tick"), float("nan"))
+        (loader / f"nan_tick_{real}").write_bytes(reseal(nan))
         # the bounds of a movement (dsm_model.h): T past DSM_BLOB_MAX_T, the tick out of range or infinite
         for name, t_steps in (("T_int32_max", 2**31 - 1), ("T_over_max", 1_000_001)):
             b = bytearray(blob)
-            struct.pack_into("<I", b, 28, t_steps)
-            (loader / f"{name}_{real}").write_bytes(_fix_crc(b))
+            struct.pack_into("<I", b, lay.header("T"), t_steps)
+            (loader / f"{name}_{real}").write_bytes(reseal(b))
         for name, tick in (("tick_inf", float("inf")), ("tick_under_min", 5e-5)):
             b = bytearray(blob)
-            struct.pack_into("<d" if real == "f64" else "<f", b, off, tick)
-            (loader / f"{name}_{real}").write_bytes(_fix_crc(b))
+            struct.pack_into(lay.real_format, b, lay.real("tick"), tick)
+            (loader / f"{name}_{real}").write_bytes(reseal(b))
     (loader / "empty").write_bytes(b"")
     (loader / "magic_only").write_bytes(b"DSMB")
     # controller: [model (bits 0-2) | clock flip (bit 3) | rho_full·15 (bits 4-7), config, ops...]; ops: 0-3

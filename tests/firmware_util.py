@@ -1,10 +1,7 @@
 """Helpers shared by the firmware parity tests (tests/test_firmware_*.py): load the C runtime or skip
-with the reason, random models, blob surgery."""
+with the reason, random models (blob surgery: dsmod.core.export.layout / reseal)."""
 
 from __future__ import annotations
-
-import struct
-import zlib
 
 import pytest
 from dsmod import cruntime
@@ -21,10 +18,3 @@ def runtime(real: str) -> cruntime.CRuntime:
     except cruntime.CRuntimeError as exc:
         pytest.skip(f"C runtime ({real}) not available: {exc}")
 
-
-
-
-def fix_crc(blob: bytearray) -> bytearray:
-    length = struct.unpack_from("<I", blob, 36)[0]
-    struct.pack_into("<I", blob, length - 4, zlib.crc32(bytes(blob[: length - 4])))
-    return blob

@@ -15,11 +15,11 @@ import os
 import shutil
 import struct
 import subprocess
-import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from dsmod.core.export import layout, reseal
 from firmware_util import runtime
 
 REPO = Path(__file__).resolve().parents[1]
@@ -103,13 +103,11 @@ def test_negative_control_violation_is_reported(harnesses: Path, harness: str, t
 
 
 # ---- minimal cases of the kept regressions, through cffi ----------------------------------------------
-def _set_real(blob: bytearray, real: str, index: int, value: float) -> None:
-    """Set the index-th real of the tables (docs/blob-format.md order) and fix the CRC."""
-    n, e = struct.unpack_from("<2I", blob, 20)
-    off = (64 + 4 * (n + e) + 7) & ~7
-    size = 8 if real == "f64" else 4
-    struct.pack_into("<d" if real == "f64" else "<f", blob, off + size * index, value)
-    struct.pack_into("<I", blob, len(blob) - 4, zlib.crc32(bytes(blob[:-4])))
+def _set_real(blob: bytearray, table: str, index: int, value: float) -> None:
+    """Set element ``index`` of a real table and fix the CRC, in place."""
+    lay = layout(blob)
+    struct.pack_into(lay.real_format, blob, lay.real(table, index), value)
+    blob[:] = reseal(blob)
 
 
 @pytest.mark.parametrize("real", REALS)
@@ -123,13 +121,11 @@ def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(r
 
     rt = runtime(real)
     blob = bytearray((FUZZ / "corpus" / "fuzz_blob_loader" / f"valid_hoap2_{real}").read_bytes())
-    K, n, E = struct.unpack_from("<3I", blob, 16)
-    m = 3 * E
-    d = m + n
-    mu_out = 8 + 9 * n + 3 * E + 3 * d + 3 * K  # index of mu_out[0][0]
+    lay = layout(blob)
+    n, m = lay.n, 3 * lay.E
     huge = 1e308 if real == "f64" else 3e38
-    _set_real(blob, real, mu_out + m, huge)  # mu_out[0][m]: the first joint's velocity
-    _set_real(blob, real, mu_out + K * d + m, huge)  # slope[0][m]
+    _set_real(blob, "mu_out", m, huge)  # mu_out[0][m]: the first joint's velocity
+    _set_real(blob, "slope", m, huge)  # slope[0][m]
     assert rt.load_status(bytes(blob)) == 0  # the loader accepts it: all finite
     c = cruntime.CController(bytes(blob), runtime=rt)
     held = c.last_command

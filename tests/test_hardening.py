@@ -30,9 +30,9 @@ import numpy as np
 import pytest
 from dsmod import cli
 from dsmod.core import limits
-from dsmod.core.export import BlobError, parse_blob, to_blob
+from dsmod.core.export import BlobError, layout, parse_blob, reseal, to_blob
 from dsmod.core.model import Model, ModelError, random_model
-from firmware_util import fix_crc, runtime
+from firmware_util import runtime
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -180,15 +180,12 @@ def test_limits_match_the_firmware_headers() -> None:
 
 # ---- blobs: T and tick in the header / scalars, both loaders -----------------------------------------------
 def _blob_with(blob: bytes, *, T: int | None = None, tick: float | None = None) -> bytes:
-    b = bytearray(blob)
+    b, lay = bytearray(blob), layout(blob)
     if T is not None:
-        struct.pack_into("<I", b, 28, T & 0xFFFFFFFF)
+        struct.pack_into("<I", b, lay.header("T"), T & 0xFFFFFFFF)
     if tick is not None:
-        n, e = struct.unpack_from("<II", b, 20)
-        off = (64 + 4 * (n + e) + 7) & ~7
-        rsize = struct.unpack_from("<I", b, 8)[0]
-        struct.pack_into("<d" if rsize == 8 else "<f", b, off, tick)
-    return bytes(fix_crc(b))
+        struct.pack_into(lay.real_format, b, lay.real("tick"), tick)
+    return reseal(b)
 
 
 @pytest.mark.parametrize("real", ["f64", "f32"])

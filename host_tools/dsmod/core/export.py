@@ -59,6 +59,12 @@ __all__ = [
     "VERSION",
     "HEADER_SIZE",
     "UNBOUNDED",
+    "HEADER_FIELDS",
+    "SCALARS",
+    "BlobLayout",
+    "layout",
+    "reseal",
+    "table_counts",
 ]
 
 MAGIC = b"DSMB"
@@ -159,19 +165,141 @@ class Blob:
 
 
 # ---- layout ------------------------------------------------------------------------------------------
-def _real_offset(n: int, e: int) -> int:
-    off = HEADER_SIZE + 4 * (n + e)
-    return (off + 7) & ~7
+HEADER_FIELDS: dict[str, int] = {
+    "magic": 0, "version": 4, "real_size": 8, "flags": 12, "K": 16, "n": 20, "E": 24, "T": 28,
+    "ik_iters": 32, "length": 36, "rho_full": 40, "reserved": 44,
+}
+"""Byte offset of each header field (blob-format.md, version 2). ``magic`` is char[4], ``reserved`` u8[20];
+every other field is a little-endian u32. In version 1 the reserved bytes start at ``rho_full``'s offset."""
+
+SCALARS = ("tick", "alpha", "beta", "t_ref", "gamma0", "ik_mu", "ik_damping", "limit_margin")
+"""The reals of the ``scalars`` table, in blob order."""
 
 
-def _real_count(k: int, n: int, e: int) -> int:
+def table_counts(k: int, n: int, e: int) -> list[tuple[str, int]]:
+    """The real tables in blob order with their element counts (component-major for the K·d tables)."""
     d = 3 * e + n
-    return 8 + 9 * n + 3 * e + 3 * d + 3 * k + 3 * k * d
+    return [("scalars", len(SCALARS)), ("translations", 3 * n), ("axes", 3 * n), ("lower", n), ("upper", n),
+            ("vmax", n), ("tips", 3 * e), ("start", d), ("end", d), ("var_floor", d), ("priors", k),
+            ("mu_t", k), ("var_t", k), ("mu_out", k * d), ("slope", k * d), ("sighat", k * d)]
+
+
+@dataclass(frozen=True)
+class BlobLayout:
+    """Where everything of a blob with these dimensions lives (byte offsets from the start of the blob).
+
+    The header fields are at :data:`HEADER_FIELDS`; the integer tables (n parents, then E effector joints,
+    i32) start at :attr:`ints`; zero padding up to :attr:`reals`, 8-aligned; then the real tables of
+    :func:`table_counts` back to back; the CRC-32 (u32) of every byte before it at :attr:`crc`."""
+
+    K: int
+    n: int
+    E: int
+    real_size: int
+
+    @property
+    def d(self) -> int:
+        return 3 * self.E + self.n
+
+    @property
+    def ints(self) -> int:
+        """Offset of the first parent."""
+        return HEADER_SIZE
+
+    @property
+    def padding(self) -> int:
+        """Offset of the padding after the integer tables (equal to :attr:`reals` when there is none)."""
+        return HEADER_SIZE + 4 * (self.n + self.E)
+
+    @property
+    def reals(self) -> int:
+        """Offset of the first real (the tick)."""
+        return (self.padding + 7) & ~7
+
+    @property
+    def real_count(self) -> int:
+        return sum(c for _, c in table_counts(self.K, self.n, self.E))
+
+    @property
+    def crc(self) -> int:
+        """Offset of the CRC-32."""
+        return self.reals + self.real_size * self.real_count
+
+    @property
+    def length(self) -> int:
+        """Total length in bytes, CRC included."""
+        return self.crc + 4
+
+    @property
+    def real_format(self) -> str:
+        """The struct format of one real."""
+        return "<f" if self.real_size == 4 else "<d"
+
+    @property
+    def tables(self) -> dict[str, tuple[int, int]]:
+        """Each real table: (index of its first real among all reals, element count)."""
+        out: dict[str, tuple[int, int]] = {}
+        pos = 0
+        for name, count in table_counts(self.K, self.n, self.E):
+            out[name] = (pos, count)
+            pos += count
+        return out
+
+    def header(self, field: str) -> int:
+        """Offset of a header field (KeyError for an unknown name)."""
+        return HEADER_FIELDS[field]
+
+    def parent(self, i: int) -> int:
+        """Offset of the parent of joint i."""
+        if not 0 <= i < self.n:
+            raise IndexError(f"joint {i} of {self.n}")
+        return HEADER_SIZE + 4 * i
+
+    def effector(self, j: int) -> int:
+        """Offset of the joint end-effector j hangs from."""
+        if not 0 <= j < self.E:
+            raise IndexError(f"end-effector {j} of {self.E}")
+        return HEADER_SIZE + 4 * (self.n + j)
+
+    def real(self, table: str, i: int = 0) -> int:
+        """Offset of element i of a real table (``"scalars"`` ... ``"sighat"``; a scalar by its name, e.g.
+        ``real("tick")``). KeyError for an unknown table, IndexError past its end."""
+        if table in SCALARS:
+            table, i = "scalars", SCALARS.index(table) + i
+        first, count = self.tables[table]
+        if not 0 <= i < count:
+            raise IndexError(f"{table}[{i}] of {count}")
+        return self.reals + self.real_size * (first + i)
+
+
+def layout(data: bytes | bytearray) -> BlobLayout:
+    """The layout of a blob from the K, n, E and real size of its header, unchecked (for valid and corrupt
+    blobs alike; ValueError if the header is shorter than 28 bytes or the real size is neither 4 nor 8)."""
+    if len(data) < HEADER_FIELDS["T"]:
+        raise ValueError(f"{len(data)} bytes: no K, n, E in the header")
+    rsize = struct.unpack_from("<I", data, HEADER_FIELDS["real_size"])[0]
+    if rsize not in (4, 8):
+        raise ValueError(f"real size {rsize}, expected 4 or 8")
+    k, n, e = struct.unpack_from("<3I", data, HEADER_FIELDS["K"])
+    return BlobLayout(K=k, n=n, E=e, real_size=rsize)
+
+
+def reseal(data: bytes | bytearray) -> bytes:
+    """The blob with its CRC-32 recomputed, where the loader looks for it: the 4 bytes before the end its
+    length field names. ValueError if that length is under 5 or past the buffer."""
+    buf = bytearray(data)
+    if len(buf) < HEADER_SIZE:
+        raise ValueError(f"{len(buf)} bytes, shorter than the {HEADER_SIZE}-byte header")
+    length = struct.unpack_from("<I", buf, HEADER_FIELDS["length"])[0]
+    if not HEADER_SIZE < length <= len(buf):
+        raise ValueError(f"length field {length} outside {HEADER_SIZE + 1}..{len(buf)}")
+    struct.pack_into("<I", buf, length - 4, zlib.crc32(bytes(buf[: length - 4])))
+    return bytes(buf)
 
 
 def blob_length(k: int, n: int, e: int, real_size: int) -> int:
     """Total length in bytes, CRC included."""
-    return _real_offset(n, e) + real_size * _real_count(k, n, e) + 4
+    return BlobLayout(K=k, n=n, E=e, real_size=real_size).length
 
 
 def is_blob(data: bytes) -> bool:
@@ -262,7 +390,7 @@ def to_blob(
                          int(model.n_steps) & 0xFFFFFFFF, int(ik_iters), length)
     header += struct.pack("<I20x", rho_ppm) if version >= 2 else bytes(24)
     ints = np.concatenate([parents, eff]).astype("<i4").tobytes()
-    pad = b"\0" * (_real_offset(n, e) - HEADER_SIZE - len(ints))
+    pad = b"\0" * (BlobLayout(K=k, n=n, E=e, real_size=rsize).reals - HEADER_SIZE - len(ints))
     scalars = [model.tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin]
     parts = [
         np.asarray(scalars, dtype=float), trans, axes, lower, upper, vmax, tips,
@@ -304,7 +432,8 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     if not (1 <= k <= max_components and 1 <= n <= max_joints and e <= max_effectors):
         raise BlobError("DSM_E_DIMENSION", f"K={k}, n={n}, E={e} outside 1..{max_components}, "
                                            f"1..{max_joints}, 0..{max_effectors}")
-    length = blob_length(k, n, e, rsize)
+    lay = BlobLayout(K=k, n=n, E=e, real_size=rsize)
+    length = lay.length
     if total != length or length > len(buf):
         raise BlobError("DSM_E_SIZE", f"length field {total}, dimensions need {length}, "
                                       f"buffer holds {len(buf)}")
@@ -319,10 +448,11 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         raise BlobError("DSM_E_FORMAT", f"T={t_steps} ticks (must be 1..{MAX_T})")
     if ik_iters > MAX_IK_ITERS:
         raise BlobError("DSM_E_FORMAT", f"ik_iters={ik_iters} over {MAX_IK_ITERS}")
-    rho_ppm = struct.unpack_from("<I", buf, 40)[0] if v2 else round(DEFAULT_RHO_FULL * RHO_FULL_SCALE)
+    rho_ppm = (struct.unpack_from("<I", buf, HEADER_FIELDS["rho_full"])[0] if v2
+               else round(DEFAULT_RHO_FULL * RHO_FULL_SCALE))
     if not 1 <= rho_ppm <= RHO_FULL_SCALE:
         raise BlobError("DSM_E_FORMAT", f"rho_full {rho_ppm} millionths (must be 1..{RHO_FULL_SCALE})")
-    if any(buf[44 if v2 else 40 : HEADER_SIZE]):
+    if any(buf[HEADER_FIELDS["reserved" if v2 else "rho_full"] : HEADER_SIZE]):
         raise BlobError("DSM_E_FORMAT", "reserved header bytes are not zero")
     ints = np.frombuffer(buf, dtype="<i4", count=n + e, offset=HEADER_SIZE).astype(np.int64)
     parents, eff = ints[:n], ints[n:]
@@ -332,22 +462,14 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     for j, q in enumerate(eff):
         if not 0 <= q < n:
             raise BlobError("DSM_E_FORMAT", f"end-effector {j} hangs from joint {q} (n={n})")
-    roff = _real_offset(n, e)
-    if any(buf[HEADER_SIZE + 4 * (n + e) : roff]):
+    if any(buf[lay.padding : lay.reals]):
         raise BlobError("DSM_E_FORMAT", "padding after the integer tables is not zero")
-    vals = np.frombuffer(buf, dtype=_DTYPE[rsize], count=_real_count(k, n, e), offset=roff)
+    vals = np.frombuffer(buf, dtype=_DTYPE[rsize], count=lay.real_count, offset=lay.reals)
     if not np.all(np.isfinite(vals)):
         bad = int(np.flatnonzero(~np.isfinite(vals))[0])
         raise BlobError("DSM_E_NONFINITE", f"non-finite real at index {bad} of the real tables")
-    d = 3 * e + n
-    sizes = [("scalars", 8), ("translations", 3 * n), ("axes", 3 * n), ("lower", n), ("upper", n),
-             ("vmax", n), ("tips", 3 * e), ("start", d), ("end", d), ("var_floor", d), ("priors", k),
-             ("mu_t", k), ("var_t", k), ("mu_out", k * d), ("slope", k * d), ("sighat", k * d)]
-    tables: dict[str, NDArray] = {}
-    pos = 0
-    for name, count in sizes:
-        tables[name] = vals[pos : pos + count]
-        pos += count
+    d = lay.d
+    tables: dict[str, NDArray] = {name: vals[first : first + count] for name, (first, count) in lay.tables.items()}
     sc = tables["scalars"]
     tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin = (float(v) for v in sc)
     rt = _DTYPE[rsize].type
