@@ -17,12 +17,12 @@ from collections.abc import Sequence
 
 from ..core.export import BlobError
 from ..loop.process import SimError
-from . import demos, experiment, export, figures, info, reproduce, sim, train, tune
+from . import demos, experiment, export, figures, info, reproduce, robot, sim, train, tune
 from .common import err, one_line
 
 __all__ = ["SUBCOMMANDS", "build_parser", "main"]
 
-SUBCOMMANDS = (train, export, info, demos, reproduce, sim, tune, figures, experiment)
+SUBCOMMANDS = (train, export, info, demos, reproduce, sim, tune, figures, experiment, robot)
 USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, BlobError, SimError)
 
 

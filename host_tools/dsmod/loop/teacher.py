@@ -6,6 +6,9 @@
   (the timing of human reaching), with damped least-squares IK per sample seeded at the previous sample,
   joints clamped to their limits. :func:`bucket_trajectory` is the per-demonstration joint trajectory
   generator (for driving the simulator in passive mode).
+* :func:`teach_reach` — a reach from above for any robot with one end-effector (e.g. an imported 7-DOF arm):
+  the hand goes from near the rest posture to above the target, then down onto it (two overlapping
+  minimum-jerk sub-movements), by the same per-sample damped least-squares IK, every joint weighted alike.
 * :func:`teach_seed1d` — the paper's 1-D example (Fig. 4): one free state from 0 to 1 with two velocity peaks.
 * :func:`teach_shape2d` — handwriting-like 2-D shapes (``"s"``, ``"loop"``), joint-only n = 2.
 * :func:`make_shipped_sets` writes the sets shipped under ``data/demos/``.
@@ -33,6 +36,8 @@ __all__ = [
     "teach_bucket",
     "dls_ik",
     "bucket_clearance",
+    "teach_reach",
+    "REACH_LIFT",
     "teach_seed1d",
     "teach_shape2d",
     "SHAPES",
@@ -174,6 +179,50 @@ def teach_bucket(n_demos: int = 6, seed: int = 0, handle: ArrayLike = HANDLE, ti
         plan = plan_bucket(rng, handle, rob, handle_jitter=handle_jitter)
         t, theta = bucket_trajectory(plan, tick, rob)
         out.append(Demonstration(t, theta, rob.fk(theta), source=f"teach_bucket(seed={seed})[{i}]"))
+    return out
+
+
+# ---- a reach from above, any robot with one end-effector -----------------------------------------------
+REACH_LIFT = 0.08  # m: how far above the target the hand passes before it comes down
+
+
+def teach_reach(robot: Robot | str, target: ArrayLike, n_demos: int = 6, seed: int = 0, tick: float = 0.01,
+                target_jitter: float = 0.01, start_jitter: float = 0.05,
+                max_residual: float = 1e-3) -> list[Demonstration]:
+    """``n_demos`` demonstrations of reaching ``target`` (3,) from above with the robot's one end-effector:
+    start posture = rest + jitter (``start_jitter`` rad, every joint), via-points above the target
+    (``REACH_LIFT`` up) and the target (jittered by ``target_jitter`` m), durations ≈1.8–2.6 s; θ by
+    damped least-squares IK per sample seeded at the previous one (the redundancy of a 7-DOF arm is
+    resolved by the damped minimum-norm step from the posture it has). Raises ValueError if the path
+    leaves the workspace by more than ``max_residual`` metres."""
+    rob = load_robot(robot)
+    if rob.n_effectors != 1:
+        raise ValueError(f"teach_reach: robot {rob.name!r} has {rob.n_effectors} end-effectors, needs one")
+    goal = np.asarray(target, dtype=float).reshape(3)
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_demos):
+        h = goal + np.clip(rng.normal(0.0, target_jitter, 3), -2.5 * target_jitter, 2.5 * target_jitter)
+        start = rob.clamp(rob.rest + np.clip(rng.normal(0.0, start_jitter, rob.n_joints),
+                                             -2.5 * start_jitter, 2.5 * start_jitter))
+        x0 = rob.fk(start)
+        above = h + np.array([rng.normal(0.0, 0.005), rng.normal(0.0, 0.005), REACH_LIFT + rng.normal(0.0, 0.005)])
+        windows = np.clip(np.array([[0.0, 0.62], [0.42, 1.0]]) + rng.normal(0.0, 0.025, (2, 2)) * [[0, 1], [1, 0]],
+                          0.0, 1.0)
+        duration = float(np.clip(rng.normal(2.2, 0.15), 1.8, 2.6))
+        n_samples = int(round(duration / tick)) + 1
+        t = np.arange(n_samples, dtype=np.float64) * tick
+        path = _superpose(t / t[-1], x0, np.vstack([above, h]), windows)
+        theta = np.empty((n_samples, rob.n_joints))
+        th = start.copy()
+        worst = 0.0
+        for k in range(n_samples):
+            th, res = dls_ik(rob, path[k], th, iters=30, tol=1e-8)
+            worst = max(worst, res)
+            theta[k] = th
+        if worst > max_residual:
+            raise ValueError(f"reach teacher: hand path unreachable for robot {rob.name!r} (IK residual {worst:.3g} m)")
+        out.append(Demonstration(t, theta, rob.fk(theta), source=f"teach_reach({rob.name!r}, seed={seed})[{i}]"))
     return out
 
 
