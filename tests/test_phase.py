@@ -85,6 +85,41 @@ def test_held_phase_waits_then_the_run_resumes_and_reaches_the_goal(mode: str, m
     assert dev["phase"] < 0.6 * dev["time"], dev
 
 
+def test_held_acceleration_mode_keeps_the_path_velocity(model_hoap2: dsmod.Model) -> None:
+    """Acceleration mode, phase clock, the ideal plant held 0.6 s at 30 % of T: the residual e cancels the
+    reaching DS's step with the full α (that DS runs every tick), so v^s2 waits with the phase. The oracle is
+    the unheld run: at the end of the hold v^s2 is the unheld v^s2 at the same phase (within 2 %), and with
+    the held ticks cut out the hand path is the unheld one (within 1 mm). A residual with Δs·α instead misses
+    them by 78 % and 29 mm."""
+    T = model_hoap2.n_steps
+    h0, count = int(0.3 * T), int(round(0.6 / model_hoap2.tick))
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+
+    def run(hold: bool) -> tuple[list[float], list[np.ndarray], np.ndarray]:
+        c = Controller(model_hoap2, modulation="acceleration", clock="phase")
+        c.set_goal(x=gx)
+        th = model_hoap2.start[3:].copy()
+        phase, v2, x = [], [], []
+        for k in range(3 * T):
+            cmd, _ = c.step(th)
+            assert c.last is not None
+            phase.append(c.last.phase)
+            v2.append(c.last.v_s2.copy())
+            x.append(c.last.x.copy())
+            if not (hold and h0 <= k < h0 + count):
+                th = cmd
+        return phase, v2, np.asarray(x)
+
+    free_phase, free_v2, free_x = run(False)
+    phase, v2, x = run(True)
+    end = h0 + count  # the last tick that saw the held posture
+    assert phase[end] == phase[h0 + 1] == h0 + 1  # the phase stood through the hold
+    ref = free_v2[h0 + 1]  # the unheld run at that phase
+    assert np.linalg.norm(v2[end] - ref) <= 0.02 * np.linalg.norm(ref)
+    cut = np.delete(x, range(h0 + 1, end + 1), axis=0)[: len(free_x) - count]
+    assert float(np.max(np.linalg.norm(cut - free_x[: len(cut)], axis=1))) <= 1e-3
+
+
 def test_a_partial_follower_slows_the_phase(model_seed1d: dsmod.Model) -> None:
     """A plant that makes a fixed fraction f of every commanded step gives Δs = f / ρ_full each tick."""
     c = Controller(model_seed1d, clock="phase")

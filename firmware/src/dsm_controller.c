@@ -425,7 +425,6 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     /* the clock: Δs of this tick, τ = min(s, T) (s = k with the time clock) */
     const dsm_real ds = (c->cfg.clock == DSM_CLOCK_PHASE && k > 0) ? phase_rate(c, theta_measured, n) : DSM_R(1.0);
     const dsm_real s = c->phase, Tr = (dsm_real)T;
-    const dsm_real as = ds * a;
     c->dphase = ds;
     /* 1. GMR at τ */
     c->tau = s < Tr ? s : Tr;
@@ -461,7 +460,9 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
         const dsm_real *pv = c->path_v_prev, *px = c->path_xi, *g1 = c->g1;
         c->gamma = 0;
         for (int32_t i = 0; i < d; ++i) {
-            const dsm_real ei = s < Tr ? (xo[i] - pv[i]) - as * (-pv[i] + b * (g1[i] - px[i])) : DSM_R(0.0);
+            /* full α, not Δs·α: this term cancels the reaching DS's own step, which runs every tick, so a
+             * held arm keeps v^s2 at the path's velocity (numerics.md §5, the phase clock) */
+            const dsm_real ei = s < Tr ? (xo[i] - pv[i]) - a * (-pv[i] + b * (g1[i] - px[i])) : DSM_R(0.0);
             const dsm_real v = v2[i];
             const dsm_real vn = (v + a * (-v + b * (g2[i] - xm[i]))) + ei;
             e[i] = ei;

@@ -475,7 +475,9 @@ class Controller:
             xdd = v_s2 + gam * e
         else:
             if s < T:
-                e = (mean - xdo_prev) - a_s * (-xdo_prev + b * (self._g1 - xi_o))
+                # full α, not Δs·α: the term cancels the reaching DS's own step below, which runs every
+                # tick, so a held arm keeps v^s2 at the path's velocity (numerics.md §5, the phase clock)
+                e = (mean - xdo_prev) - a * (-xdo_prev + b * (self._g1 - xi_o))
                 xi_o = xi_o + ds * mean
                 xdo_prev = mean.copy()
             else:
