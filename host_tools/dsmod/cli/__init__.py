@@ -4,9 +4,9 @@ parser and sets ``func``: ``run(args) -> int``).
 ``SUBCOMMANDS`` lists them in the order of ``dsmod --help``; a new subcommand is a new module here and an
 entry in that list (imported like any other module: a missing or broken one is an ImportError at start).
 
-Errors (ValueError, OSError, BlobError, SimError) are printed as ``dsmod: error: <one line>`` and exit with
-status 2, without a traceback; ``dsmod info`` on a corrupt blob or model file prints the reason and exits
-with 1; Ctrl-C prints ``dsmod: interrupted`` and exits with 130.
+Errors (ValueError, OSError, BlobError, SimError, CRuntimeError: the C runtime not built) are printed as
+``dsmod: error: <one line>`` and exit with status 2, without a traceback; ``dsmod info`` on a corrupt blob
+or model file prints the reason and exits with 1; Ctrl-C prints ``dsmod: interrupted`` and exits with 130.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import warnings
 from collections.abc import Sequence
 
 from ..core.export import BlobError
+from ..cruntime.binding import CRuntimeError
 from ..loop.process import SimError
 from . import demos, experiment, export, figures, info, reproduce, robot, sim, train, tune
 from .common import err, one_line
@@ -23,7 +24,7 @@ from .common import err, one_line
 __all__ = ["SUBCOMMANDS", "build_parser", "main"]
 
 SUBCOMMANDS = (train, export, info, demos, reproduce, sim, tune, figures, experiment, robot)
-USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, BlobError, SimError)
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, BlobError, SimError, CRuntimeError)
 
 
 def build_parser() -> argparse.ArgumentParser:

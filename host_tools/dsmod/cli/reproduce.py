@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import warnings
 from typing import Any
 
 from ..core.controller import CLOCKS
@@ -11,6 +12,7 @@ from ..core.model import Model
 from ..core.reproduce import reproduce
 from ..core.robot import load_robot
 from ..core.shape import generalised_path
+from ..loop.preflight import check_reach, goal_missed
 
 
 def _floats(text: str, what: str) -> list[float]:
@@ -103,10 +105,13 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``dsmod reproduce``: prints a one-line summary."""
     model = Model.load(args.model)
     robot = load_robot(args.robot) if args.robot else None
+    goal_x = None if args.goal_x is None else _floats(args.goal_x, "--goal-x")
+    if goal_x is not None:  # up front: no posture reaches a goal beyond the arm's reach
+        check_reach(goal_x, robot if robot is not None else model.robot, "--goal-x")
     traj = reproduce(
         model,
         start_theta=None if args.start_theta is None else _floats(args.start_theta, "--start-theta"),
-        goal_x=None if args.goal_x is None else _floats(args.goal_x, "--goal-x"),
+        goal_x=goal_x,
         goal_theta=None if args.goal_theta is None else _floats(args.goal_theta, "--goal-theta"),
         robot=robot,
         gamma0=args.gamma0,
@@ -122,4 +127,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         traj.plot(args.plot, reference=generalised_path(model))
     print(f"reproduced {traj.summary()} -> {args.output}")
+    missed = goal_missed(traj.final_error, traj.m)
+    if missed is not None:
+        warnings.warn(missed, stacklevel=1)
     return 0

@@ -9,6 +9,7 @@ from typing import Any
 
 from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
 from ..core.robot import load_robot
+from ..loop.preflight import check_sim_inputs
 from ..loop.sim import (
     DEFAULT_BUCKET_YAW,
     DEFAULT_HANDLE,
@@ -124,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
     if args.compare:
         if args.log:
             raise ValueError("--compare: --log is for one run (run without --compare to record it)")
+        # the model is exported before the runs (run_sim would name the exported copy): check the files here
+        check_sim_inputs(args.blob, args.model, robot, node_bin=args.node_bin, sim_bin=args.sim_bin,
+                         with_sim=with_sim)
         cmp = run_compare(blob=args.blob, model=args.model, gamma0=args.gamma0, **common)
         print(compare_table(cmp))
         for name in ("modulated", "unmodulated"):

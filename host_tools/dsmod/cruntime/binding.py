@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..core.controller import ControllerError, TickRecord
 from ..core.export import Real, to_blob
 from ..core.model import Model
+from ..core.paths import REPO
 from ..core.robot import Robot
 from ..core.status import Status, status_name
 
@@ -49,10 +50,8 @@ __all__ = [
     "CRuntimeError",
     "load",
     "reproduce_c",
-    "REPO",
 ]
 
-REPO = Path(__file__).resolve().parents[3]
 _DEFAULT_BUILD = {"f64": "host", "f32": "host-float"}
 _UMBRELLA = "dsm/dsm.h"
 
@@ -230,9 +229,12 @@ def load(real: str = "f64", build_dir: str | Path | None = None) -> CRuntime:
     facts = build / "firmware" / "dsm_build.json"
     if not facts.is_file():
         preset = _DEFAULT_BUILD[real]
+        env = f"DSM_CRUNTIME_BUILD_{real.upper()}"
+        where = f"{env}={os.environ[env]}" if build_dir is None and os.environ.get(env) else str(build)
         raise CRuntimeError(
-            f"{build}: the C runtime is not built ({facts.name} missing); run "
+            f"{where}: no C runtime build there (firmware/{facts.name} missing); run "
             f"`cmake --preset {preset} && cmake --build --preset {preset}` (or scripts/setup.sh)"
+            + (f", or point {env} at a build directory" if where.startswith(env) else "")
         )
     info = json.loads(facts.read_text())
     if info["real"] != real:

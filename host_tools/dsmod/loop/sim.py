@@ -49,6 +49,7 @@ import numpy as np
 from ..core.limits import MAX_GAMMA0, MAX_RUN_TICKS
 from ..core.robot import ROBOT_FILE, Robot, load_robot
 from . import netns
+from .preflight import check_sim_inputs
 from .process import (
     PARENT_ENV,
     REPO,
@@ -940,6 +941,8 @@ def run_sim(
         if why is not None:
             raise SimError(f"cannot make a private network namespace ({why}); use network='real' "
                            "(--network real) on a machine with a multicast route")
+    # binaries built; blob or model of the simulator's robot (joints, m, kinematics): before anything starts
+    check_sim_inputs(blob, model, robot, node_bin=node_bin, sim_bin=sim_bin, with_sim=with_sim)
 
     with tempfile.TemporaryDirectory(prefix="dsmod-sim-") as tmp:
         work = Path(tmp)
