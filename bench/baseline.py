@@ -17,7 +17,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
+from dsmod.core.paths import REPO
+
 #: the last commit before the tick / EM work (own exp and sincos, GMR skip, compiled shapes, blocked EM)
 BASELINE_REV = "4986a5b38c788f77a7323ce182b570605c4ae3ee"
 PY = Path(sys.executable)

@@ -44,9 +44,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from dsmod.core.paths import REPO
 
 BENCH = Path(__file__).resolve().parent
-REPO = BENCH.parent
 BUILD = REPO / "build" / "bench"
 FIRMWARE = REPO / "firmware"
 DEMOS = REPO / "data" / "demos" / "hoap2_reach"

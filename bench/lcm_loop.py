@@ -33,8 +33,6 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 def _cpu_seconds(pid: int) -> float:
     """utime + stime of a live process (/proc/PID/stat)."""

@@ -18,8 +18,8 @@ import numpy as np
 from dsmod import load_robot
 from dsmod.core.export import layout, reseal
 from dsmod.core.model import Model
+from dsmod.core.paths import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 FUZZ = REPO / "fuzz"
 DSMOD = [str(REPO / ".venv" / "bin" / "dsmod")]
 

@@ -20,9 +20,9 @@ import pytest
 from dsmod import load_demos
 from dsmod.core.demos import Demonstration
 from dsmod.core.train import train
+from repo import REPO
 from require_all import pytest_make_collect_report, pytest_runtest_makereport  # noqa: F401  (DSM_REQUIRE_ALL=1)
 
-REPO = Path(__file__).resolve().parents[1]
 DEMOS = REPO / "data" / "demos"
 
 MODEL_K = {"seed1d": 6, "hoap2": 5, "shape_s": 6, "shape_loop": 6}

@@ -35,6 +35,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from repo import REPO
+
 __all__ = ["NetNamespace", "run_in_netns", "netns_available", "stop_process", "SETUP", "LCM_URL"]
 
 SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
@@ -143,7 +145,7 @@ class NetNamespace:
         """Run a Python script with this interpreter inside the namespace; the repository's
         ``host_tools`` and the script's directory are on its ``PYTHONPATH``."""
         env = dict(kwargs.pop("env", None) or os.environ)
-        repo = Path(__file__).resolve().parents[1]
+        repo = REPO
         paths = [str(Path(script).resolve().parent), str(repo / "host_tools")]
         if env.get("PYTHONPATH"):
             paths.append(env["PYTHONPATH"])

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 bench = importlib.import_module("bench")
 

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 from node_peer import Bus, run_scenario, stalls, start_node, stop_node
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 HANDLE = (0.10, 0.15, -0.03)
 TICK = 0.01
 RT_TIMEOUT_MS = 100.0

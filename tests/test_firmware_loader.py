@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import re
 import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,10 +24,10 @@ from dsmod.core.export import (
 )
 from dsmod.core.status import Status
 from firmware_util import random_model, runtime
+from repo import REPO
 
 S = Status
 REALS = ["f64", "f32"]
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _py_status(blob: bytes, real: str) -> int:

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 from dsmod.core.export import layout, reseal
 from firmware_util import runtime
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 FUZZ = REPO / "fuzz"
 OUT = REPO / "build" / "fuzz-pytest"
 HARNESSES = ["fuzz_blob_loader", "fuzz_controller"]

@@ -33,8 +33,7 @@ from dsmod.core import limits
 from dsmod.core.export import BlobError, layout, parse_blob, reseal, to_blob
 from dsmod.core.model import Model, ModelError, random_model
 from firmware_util import runtime
-
-REPO = Path(__file__).resolve().parents[1]
+from repo import REPO
 
 
 def _copy(m: Model, **changes: Any) -> Model:

@@ -12,8 +12,9 @@ import ast
 from pathlib import Path
 
 import pytest
+from repo import REPO
 
-PACKAGE = Path(__file__).resolve().parents[1] / "host_tools" / "dsmod"
+PACKAGE = REPO / "host_tools" / "dsmod"
 
 FORBIDDEN: dict[str, tuple[str, ...]] = {
     "core": ("dsmod.loop", "dsmod.cli", "dsmod.apps", "dsmod.msg", "lcm", "argparse"),
@@ -96,3 +97,11 @@ def test_the_check_catches_a_forbidden_import(tmp_path: Path, monkeypatch: pytes
     copy.write_text(module.read_text() + "\n" + body)
     monkeypatch.setattr(f"{__name__}.PACKAGE", tmp_path / "dsmod")
     assert violations(copy, FORBIDDEN[layer]), f"{line!r} in dsmod/{layer} was not caught"
+
+
+def test_the_package_finds_the_checkout() -> None:
+    """dsmod.core.paths.REPO, which the C binding, the loop and the applications use, is this checkout."""
+    from dsmod.core import paths
+
+    assert paths.REPO == REPO and paths.in_checkout()
+    assert (paths.REPO / "firmware").is_dir() and (paths.REPO / "data" / "demos").is_dir()

@@ -29,8 +29,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 URL = "udpm://239.255.76.67:7667?ttl=0"
 GROUP, PORT = "239.255.76.67", 7667
 MAGIC_SHORT, MAGIC_LONG = 0x4C433032, 0x4C433033

@@ -12,8 +12,7 @@ from pathlib import Path
 
 import pytest
 from dsmod import msg as dsm
-
-REPO = Path(__file__).resolve().parents[1]
+from repo import REPO
 
 
 def test_generated_python_types_are_current(tmp_path: Path) -> None:

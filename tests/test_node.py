@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 from node_peer import Bus, run_scenario, stalls, start_node, stop_node
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 HANDLE = (0.10, 0.15, -0.03)
 SWITCH_TICK = 40
 SWITCH_X = (0.11, 0.13, -0.03)

@@ -22,8 +22,8 @@ from dsmod import load_demos
 from dsmod.loop.process import SimError
 from dsmod.loop.record import _keep_partial, check_log, record_demos
 from dsmod.msg import demo_marker_t, joint_state_t
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
 RUNS = 10
 N = 2  # small: fast, and still two BEGIN/END frames per log

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from dsmod import load_demos
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
 # Far more than are recorded before the interruption: each demonstration takes ~0.4 s (its trajectory is
 # planned by IK when it starts), so the whole recording would take over a minute.

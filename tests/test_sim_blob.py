@@ -15,8 +15,7 @@ import dsmod
 import pytest
 from dsmod.core.export import load_blob, to_blob
 from dsmod.loop.sim import _node_real
-
-REPO = Path(__file__).resolve().parents[1]
+from repo import REPO
 
 
 def _dsmod(args: list[str], env: dict[str, str] | None = None) -> subprocess.CompletedProcess:

@@ -21,8 +21,8 @@ from dsmod.core.controller import Controller
 from dsmod.core.export import parse_blob, to_blob
 from dsmod.core.train import train
 from dsmod.loop.sim import SimResult, run_sim
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "data" / "bucket" / "demos.lcmlog"
 
 # Handles inside the demonstrated range (x 0.088-0.100, y 0.107-0.123, z -0.031..-0.026 m) but at none of

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 H = 0.01  # controller tick, s
 TAU = 0.015
 VMAX = 5.0

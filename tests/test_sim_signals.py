@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 T_LONG = 100_000  # ticks: the real-time run would last far longer than the test
 
 

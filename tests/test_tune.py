@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from dsmod.apps.tune import GAMMA_MAX, STEP, Trial, ask_outcome, next_gamma0, tune_gamma
+from repo import REPO
 
 
 def _t(g: float, outcome: str) -> Trial:
@@ -65,7 +66,7 @@ def blob_default(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from dsmod.core.export import to_blob
     from dsmod.core.train import train
 
-    repo = Path(__file__).resolve().parents[1]
+    repo = REPO
     blob = tmp_path_factory.mktemp("tune") / "params.bin"
     blob.write_bytes(to_blob(train(load_demos(repo / "data/bucket/demos.lcmlog", robot="hoap2"), robot="hoap2")))
     return blob

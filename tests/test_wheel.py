@@ -29,8 +29,8 @@ import pytest
 from dsmod.core.export import to_blob
 from dsmod.core.model import Model
 from dsmod.core.reproduce import reproduce
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 MIN_SETUPTOOLS = (77, 0, 1)  # the build-system requirement of pyproject.toml (PEP 639 license fields)
 PACKAGES = ("dsmod",)  # host_tools/<name>: what [tool.setuptools.packages.find] picks up
 ROBOT_DATA = "dsmod/core/robots/hoap2.json"
@@ -105,12 +105,13 @@ def test_installed_package_trains_exports_and_reproduces_outside_the_checkout(
     env = _env()
     # dsmod, its robot descriptions and the console script are the venv's, not the checkout's
     where = _run([venv / "python", "-c",
-                  "import sys, dsmod, dsmod.core.robot as r; print(dsmod.__file__); print(r.ROBOT_FILE); "
-                  "print(r.load_robot('hoap2').n_joints, r.load_robot('hoap2_bimanual').n_joints); "
+                  "import sys, dsmod, dsmod.core.robot as r, dsmod.core.paths as p; print(dsmod.__file__); "
+                  "print(r.ROBOT_FILE); "
+                  "print(r.load_robot('hoap2').n_joints, r.load_robot('hoap2_bimanual').n_joints, p.in_checkout()); "
                   "print('\\n'.join(sys.path))"], cwd=work, env=env).stdout.splitlines()
     prefix = str(venv.parent.resolve())
     assert where[0].startswith(prefix) and where[1].startswith(prefix), where[:2]
-    assert where[2] == "5 9"
+    assert where[2] == "5 9 False"  # no checkout around an installed package
     assert not any(p.startswith(str(REPO / "host_tools")) for p in where[3:])
     dsmod_cli = venv / "dsmod"
 

@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.paths import REPO
 from ..core.robot import Robot, load_robot
 from ..loop.teacher import BUCKET_RADIUS, HANDLE, bucket_clearance
 
@@ -483,9 +484,8 @@ def run_bucket_experiment(
 
 def _rel(path: str) -> str:
     """A path relative to the repository when it lies inside it."""
-    repo = Path(__file__).resolve().parents[3]
     try:
-        return str(Path(path).resolve().relative_to(repo))
+        return str(Path(path).resolve().relative_to(REPO))
     except ValueError:
         return str(path)
 

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from ..core.controller import DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA0, ds_update
 from ..core.demos import Demonstration
 from ..core.model import Model
+from ..core.paths import REPO
 from ..core.reproduce import reproduce
 from ..core.shape import generalised_path, shape_error
 from ..core.train import train, training_data
@@ -57,7 +58,6 @@ __all__ = [
     "velocity_peaks",
 ]
 
-REPO = Path(__file__).resolve().parents[3]
 DEMOS = REPO / "data" / "demos"
 BUCKET_LOG = REPO / "data" / "bucket" / "demos.lcmlog"
 DPI = 100

@@ -8,11 +8,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..core.paths import REPO
 from ..loop.record import DEFAULT_N, DEFAULT_SEED, LOGGERS, record_demos
 from ..loop.sim import DEFAULT_BUCKET_YAW, parse_vector
 from ..loop.teacher import make_shipped_sets
 
-DEFAULT_DEMOS_DIR = Path(__file__).resolve().parents[3] / "data" / "demos"
+DEFAULT_DEMOS_DIR = REPO / "data" / "demos"
 
 
 def _run_make(args: argparse.Namespace) -> int:

@@ -3,6 +3,6 @@
 Importing it registers the engines ``"c"`` and ``"c-f32"`` of :func:`dsmod.reproduce`.
 """
 
-from .binding import REPO, CController, CModel, CRuntime, CRuntimeError, load, reproduce_c
+from .binding import CController, CModel, CRuntime, CRuntimeError, load, reproduce_c
 
-__all__ = ["CRuntime", "CModel", "CController", "CRuntimeError", "load", "reproduce_c", "REPO"]
+__all__ = ["CRuntime", "CModel", "CController", "CRuntimeError", "load", "reproduce_c"]

@@ -20,9 +20,10 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..core.paths import REPO
+
 __all__ = [
     "PARENT_ENV",
-    "REPO",
     "STOP_SIGNALS",
     "Children",
     "SimError",
@@ -33,8 +34,6 @@ __all__ = [
     "report",
     "signals_raise",
 ]
-
-REPO = Path(__file__).resolve().parents[3]
 
 
 class SimError(RuntimeError):
