@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -31,6 +32,25 @@ def _to_json(result: dict[str, Any]) -> dict[str, Any]:
             "runs": {p: [{**asdict(r), "failure": r.failure} for r in rs] for p, rs in result["runs"].items()}}
 
 
+_ROLE = re.compile(r":(\w+):`~?([\w.]+)`")
+
+
+def _plain(text: str, namespace: Any) -> str:
+    """A docstring paragraph as plain text for ``--help``: ``:data:`NAME``` becomes NAME's value in
+    ``namespace``, other roles (``:mod:``, ``:func:`` ...) their target, literals and emphasis their text."""
+
+    def role(m: re.Match[str]) -> str:
+        kind, target = m.group(1), m.group(2)
+        if kind == "data" and hasattr(namespace, target):
+            v = getattr(namespace, target)
+            return f"{v:g}" if isinstance(v, float) else ", ".join(f"{x:g}" for x in v) if isinstance(
+                v, tuple) else str(v)
+        return target
+    text = _ROLE.sub(role, text)
+    text = re.sub(r"``(.+?)``", r"\1", text)
+    return re.sub(r"(?<![\w*])\*(\S.*?\S|\S)\*(?![\w*])", r"\1", text)
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dsmod experiment``."""
     p = subparsers.add_parser(
@@ -39,7 +59,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "and write a markdown table.")
     sub = p.add_subparsers(dest="experiment", required=True)
     b = sub.add_parser("bucket", help="the bucket grasp (the paper's §5.2) over bucket positions and start postures",
-                       description=experiment.__doc__.split("\n\n")[2] if experiment.__doc__ else None)
+                       description=_plain(experiment.__doc__.split("\n\n")[2], experiment)
+                       if experiment.__doc__ else None)
     b.add_argument("-o", "--output", help="markdown file to write (default: print to stdout)")
     b.add_argument("--grid", default=DEFAULT_GRID, help=f"NXxNY handle positions of the rows and the peer "
                    f"(default {DEFAULT_GRID})")

@@ -6,8 +6,17 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
+from ..core.controller import (
+    CLOCKS,
+    DEFAULT_ALPHA,
+    DEFAULT_BETA,
+    DEFAULT_GAMMA0,
+    DEFAULT_IK_ITERS,
+    DEFAULT_RHO_FULL,
+    DEFAULT_T_REF,
+)
 from ..core.export import describe_blob, parse_blob, to_blob, write_header
+from ..core.limits import MAX_IK_ITERS
 from ..core.model import Model
 
 
@@ -32,10 +41,19 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="blob file to write (e.g. params.bin)")
     p.add_argument("--header", default=None, help="also write a C header with the blob and its tables")
     p.add_argument("--real", choices=("f32", "f64"), default="f64", help="scalar type of the runtime")
-    p.add_argument("--alpha", type=float, default=0.08)
-    p.add_argument("--beta", type=float, default=0.02)
-    p.add_argument("--gamma0", type=float, default=2.0)
-    p.add_argument("--ik-iters", type=int, default=40)
+    t_ref = f"{DEFAULT_T_REF:g}"
+    p.add_argument("--alpha", type=float, default=DEFAULT_ALPHA,
+                   help=f"DS stiffness gain of Eq. 8 at T = {t_ref} ticks; the controller runs alpha * {t_ref} / T "
+                   f"per tick (default {DEFAULT_ALPHA:g}; with --beta the default is critically damped)")
+    p.add_argument("--beta", type=float, default=DEFAULT_BETA,
+                   help=f"DS damping gain of Eq. 8 at T = {t_ref} ticks, scaled by {t_ref} / T like --alpha "
+                   f"(default {DEFAULT_BETA:g})")
+    p.add_argument("--gamma0", type=float, default=DEFAULT_GAMMA0,
+                   help="modulation gain: gamma = gamma0 * (max(T - k, 0) / T)^2, 0 = no modulation "
+                   f"(default {DEFAULT_GAMMA0:g}; dsmod sim --gamma0 overrides it per goal)")
+    p.add_argument("--ik-iters", type=int, default=DEFAULT_IK_ITERS,
+                   help=f"damped Gauss-Newton steps of the goal IK (task goal to joint goal; 0..{MAX_IK_ITERS}, "
+                   f"default {DEFAULT_IK_ITERS})")
     p.add_argument("--modulation", choices=("velocity", "acceleration"), default=None,
                    help="override the model's modulation")
     p.add_argument("--variance", choices=("paper", "moment"), default=None,

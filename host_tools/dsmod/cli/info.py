@@ -55,6 +55,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="describe a model, a parameter blob or demonstrations",
                        description="Describe a model (.npz), a blob (rejected with the reason if corrupt) or "
                                    "a demonstration set.")
-    p.add_argument("file")
+    p.add_argument("file", help="a model file (.npz, dsmod train), a parameter blob (dsmod export) or "
+                   "demonstrations (a folder of CSV files, a CSV file, an .npz archive or an LCM log)")
     p.set_defaults(func=run)
     return p

@@ -43,7 +43,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     gain.add_argument("--gamma-table", metavar="FILE",
                       help="pick gamma0 for the handle from a gamma table (dsmod tune-gamma --table): "
                       "inverse-distance weighting over the tuned goals (of the same start posture if any)")
-    p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None)
+    p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None,
+                   help="override the blob's modulation in the node: velocity (the seed's) or acceleration "
+                   "(default: the blob's)")
     p.add_argument("--clock", choices=CLOCKS, default=None,
                    help="clock of the modulation: time (tick k) or phase (waits while the arm is held); the "
                    "blob exported here gets it, a --blob with another clock is refused (default: the blob's, "

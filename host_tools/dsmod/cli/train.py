@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import sys
 from pathlib import Path
 from typing import Any
@@ -60,9 +61,17 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="T, ticks of the movement (default: mean duration / tick)")
     p.add_argument("--robot", default=None, help="robot name (hoap2, hoap2_bimanual) or FILE.json:NAME")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-means++ initialisation")
-    p.add_argument("--init", choices=("slices", "kmeans++"), default="slices")
-    p.add_argument("--modulation", choices=("velocity", "acceleration"), default="velocity")
-    p.add_argument("--variance", choices=("paper", "moment"), default="paper")
+    dflt = {name: par.default for name, par in inspect.signature(train).parameters.items()}
+    p.add_argument("--init", choices=("slices", "kmeans++"), default=dflt["init"],
+                   help="EM initialisation: slices (K equal time slices, deterministic) or kmeans++ (seeded by "
+                   f"--seed) (default {dflt['init']})")
+    p.add_argument("--modulation", choices=("velocity", "acceleration"), default=dflt["modulation"],
+                   help="how the GMR modulates the DS: velocity (the seed's) or acceleration (the residual of the "
+                   f"generalised path as an acceleration) (default {dflt['modulation']})")
+    p.add_argument("--variance", choices=("paper", "moment"), default=dflt["variance"],
+                   help="GMR variance behind the weights of Eq. 20: paper (sum of h_k^2 times the conditional "
+                   "covariances, the seed's Eq. 7) or moment (the mixture's own variance) "
+                   f"(default {dflt['variance']})")
     p.add_argument("--tick", type=float, default=0.01, help="controller period in seconds (default 0.01)")
     p.add_argument("--eps-rel", type=float, default=1e-4, help="relative variance floor of the weights")
     p.add_argument("--reg", type=float, default=1e-3, help="covariance prior, relative to the data variance")

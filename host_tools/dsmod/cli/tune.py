@@ -33,7 +33,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)})")
     p.add_argument("--start-posture", help="start joint angles, comma-separated [rad] (default: rest)")
     p.add_argument("--gamma0", type=float, default=None, help="first gamma0 (default: the blob's)")
-    p.add_argument("--max-trials", type=int, default=DEFAULT_MAX_TRIALS)
+    p.add_argument("--max-trials", type=int, default=DEFAULT_MAX_TRIALS,
+                   help=f"trials at most, each a run of the loop (default {DEFAULT_MAX_TRIALS})")
     p.add_argument("--ask", action="store_true", help="ask the operator for each trial's outcome on stdin")
     p.add_argument("--json", dest="json_path", help="write the trials as JSON here")
     p.add_argument("--table", help="gamma table (JSON, e.g. params.gamma.json next to the blob): add this "
