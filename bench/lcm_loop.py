@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from dsmod.loop.channels import CHANNELS
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -66,9 +67,9 @@ def _inside(blob: str, duration_s: float, period_ms: float, hog: bool = False,
     lc = lcm.LCM()
     cmds: list[tuple[int, int]] = []
     status: list[Any] = []
-    lc.subscribe("DSM_JOINT_COMMAND", lambda ch, data: cmds.append(
+    lc.subscribe(CHANNELS["command"], lambda ch, data: cmds.append(
         (lambda m: (m.utime, m.state_utime))(joint_command_t.decode(data))))
-    lc.subscribe("DSM_CONTROLLER_STATUS", lambda ch, data: status.append(controller_status_t.decode(data)))
+    lc.subscribe(CHANNELS["status"], lambda ch, data: status.append(controller_status_t.decode(data)))
     fd = lc.fileno()
     try:
         time.sleep(0.5)  # let both open their sockets
@@ -93,7 +94,7 @@ def _inside(blob: str, duration_s: float, period_ms: float, hog: bool = False,
                 if cmds:
                     t_end = now + duration_s  # measure from the first command on
                 elif now - t_goal > 0.2 * (sent + 1) and sent < 50:
-                    lc.publish("DSM_GOAL", g.encode())  # repeat until the node has a state and the goal
+                    lc.publish(CHANNELS["goal"], g.encode())  # repeat until the node has a state and the goal
                     sent += 1
                 elif now - t_goal > 15:
                     raise RuntimeError("no joint command within 15 s of the goal")

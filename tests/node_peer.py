@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from dsmod.loop.channels import CHANNELS
 from repo import REPO
 
 
@@ -28,8 +29,8 @@ class Bus:
         self.lc = lcm.LCM()
         self.commands: list[dict[str, Any]] = []
         self.statuses: list[dict[str, Any]] = []
-        self.lc.subscribe("DSM_JOINT_COMMAND", self._on_cmd)
-        self.lc.subscribe("DSM_CONTROLLER_STATUS", self._on_status)
+        self.lc.subscribe(CHANNELS["command"], self._on_cmd)
+        self.lc.subscribe(CHANNELS["status"], self._on_status)
         self.node = 0
 
     def _on_cmd(self, ch: str, data: bytes) -> None:
@@ -55,7 +56,7 @@ class Bus:
         m.position = pos + [0.0] * (16 - len(pos))
         vel = [0.0] * len(pos) if velocity is None else [float(v) for v in velocity][:16]
         m.velocity = vel + [0.0] * (16 - len(vel))
-        self.lc.publish("DSM_JOINT_STATE", m.encode())
+        self.lc.publish(CHANNELS["state"], m.encode())
 
     def goal(self, x: Any = None, theta: Any = None, start: bool = False, goal_id: int = 0,
              num_x: int | None = None, num_joints: int | None = None) -> None:
@@ -73,7 +74,7 @@ class Bus:
             g.num_joints = len(th) if num_joints is None else num_joints
             g.theta = th + [0.0] * (16 - len(th))
         g.start = 1 if start else 0
-        self.lc.publish("DSM_GOAL", g.encode())
+        self.lc.publish(CHANNELS["goal"], g.encode())
 
     def pump(self, cond: Any, timeout: float = 10.0, what: str = "") -> None:
         t_end = time.monotonic() + timeout

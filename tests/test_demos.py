@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from dsmod import load_demos
 from dsmod.core.demos import Demonstration, save_demos_csv, save_demos_npz
+from dsmod.loop.channels import CHANNELS
 from dsmod.loop.teacher import (
     bucket_clearance,
     bucket_trajectory,
@@ -185,7 +186,7 @@ def write_log(path: Path, events: list[tuple[str, bytes]]) -> Path:
 
 
 def segment(t0: int, n: int, q0: float = 0.0, joints: int = 2) -> list[tuple[str, bytes]]:
-    return [("DSM_JOINT_STATE", state(t0 + 10_000 * i, [q0 + 0.01 * i] * joints)) for i in range(n)]
+    return [(CHANNELS["state"], state(t0 + 10_000 * i, [q0 + 0.01 * i] * joints)) for i in range(n)]
 
 
 def test_lcm_log_without_markers_is_one_demo(tmp_path):
@@ -199,11 +200,11 @@ def test_lcm_log_without_markers_is_one_demo(tmp_path):
 
 def test_lcm_log_split_by_markers_any_name(tmp_path):
     b, e = demo_marker_t.EVENT_BEGIN, demo_marker_t.EVENT_END
-    events = (segment(0, 5) + [("DSM_DEMO_MARKER", marker(0, b, 0))] + segment(100_000, 10, 1.0)
-              + [("DSM_DEMO_MARKER", marker(0, e, 0))] + segment(300_000, 4)
-              + [("DSM_DEMO_MARKER", marker(0, b, 1))] + segment(400_000, 7, 2.0)
-              + [("DSM_DEMO_MARKER", marker(0, e, 1))]
-              + [("DSM_DEMO_MARKER", marker(0, b, 2))] + segment(600_000, 6, 3.0))  # no END: incomplete
+    events = (segment(0, 5) + [(CHANNELS["marker"], marker(0, b, 0))] + segment(100_000, 10, 1.0)
+              + [(CHANNELS["marker"], marker(0, e, 0))] + segment(300_000, 4)
+              + [(CHANNELS["marker"], marker(0, b, 1))] + segment(400_000, 7, 2.0)
+              + [(CHANNELS["marker"], marker(0, e, 1))]
+              + [(CHANNELS["marker"], marker(0, b, 2))] + segment(600_000, 6, 3.0))  # no END: incomplete
     p = write_log(tmp_path / "recording.bin", events)  # detected by the log magic, not the name
     with pytest.warns(UserWarning, match=r"demonstration 2 \(6 samples\) is incomplete, no END marker"):
         demos = load_demos(p)
@@ -234,11 +235,11 @@ def test_lcm_log_truncated_keeps_complete_events(tmp_path):
 def test_lcm_log_errors(tmp_path):
     p = write_log(tmp_path / "a.lcmlog", [("OTHER", b"123")])
     assert "no dsm.joint_state_t messages on channel 'DSM_JOINT_STATE'" in error_line(p)
-    p = write_log(tmp_path / "b.lcmlog", segment(0, 3) + [("DSM_JOINT_STATE", b"garbage!garbage!")])
+    p = write_log(tmp_path / "b.lcmlog", segment(0, 3) + [(CHANNELS["state"], b"garbage!garbage!")])
     assert "is not a dsm.joint_state_t" in error_line(p)
     p = write_log(tmp_path / "c.lcmlog", segment(0, 3) + segment(40_000, 3, joints=3))
     assert "joint count changes" in error_line(p)
-    p = write_log(tmp_path / "d.lcmlog", [("DSM_JOINT_STATE", state(0, [0.0], n=20))])
+    p = write_log(tmp_path / "d.lcmlog", [(CHANNELS["state"], state(0, [0.0], n=20))])
     assert "num_joints = 20" in error_line(p)
     p = write_log(tmp_path / "e.lcmlog", segment(0, 2))
     assert "only 2 samples" in error_line(p)

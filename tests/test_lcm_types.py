@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import filecmp
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from dsmod import msg as dsm
+from dsmod.loop.channels import CHANNELS
 from repo import REPO
 
 
@@ -40,3 +42,16 @@ def test_every_message_has_utime_and_round_trips(name: str) -> None:
     for slot, dims in zip(cls.__slots__, cls.__dimensions__, strict=True):
         if dims:
             assert dims[0] in (3, 6, 9, 16), f"{name}.{slot}: fixed-size arrays only"
+
+
+def test_channel_names_are_those_of_the_node_and_the_joint_server() -> None:
+    """dsmod.loop.channels.CHANNELS against the defaults in dsm_node.c (``.ch_<role> = "..."``) and hoap2_sim's
+    options.hpp (``std::string <role> = "..."``): every channel either binary uses has that name in Python."""
+    node = re.findall(r'\.ch_(\w+) = "(DSM_\w+)"', (REPO / "firmware" / "desktop" / "dsm_node.c").read_text())
+    options = (REPO / "host_tools" / "hoap2_sim" / "options.hpp").read_text()
+    sim = re.findall(r'std::string (\w+) = "(DSM_\w+)"', options)
+    assert {r for r, _ in node} == {"state", "goal", "command", "status"}
+    assert {r for r, _ in sim} == {"state", "command", "teach", "control", "perturbation", "task"}
+    for role, name in node + sim:
+        assert CHANNELS[role] == name, role
+    assert len(set(CHANNELS.values())) == len(CHANNELS)

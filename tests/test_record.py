@@ -19,6 +19,7 @@ import lcm
 import numpy as np
 import pytest
 from dsmod import load_demos
+from dsmod.loop.channels import CHANNELS
 from dsmod.loop.process import SimError
 from dsmod.loop.record import _keep_partial, check_log, record_demos
 from dsmod.msg import demo_marker_t, joint_state_t
@@ -92,12 +93,12 @@ def _write(path: Path, samples: list[int], open_last: int = 0) -> Path:
     log = lcm.EventLog(str(path), "w", overwrite=True)
     t = 0
     for i, s in enumerate([*samples, open_last] if open_last else samples):
-        log.write_event(t, "DSM_DEMO_MARKER", _marker(t, demo_marker_t.EVENT_BEGIN, i))
+        log.write_event(t, CHANNELS["marker"], _marker(t, demo_marker_t.EVENT_BEGIN, i))
         for j in range(s):
             t += 10_000
-            log.write_event(t, "DSM_JOINT_STATE", _state(t, 0.01 * j))
+            log.write_event(t, CHANNELS["state"], _state(t, 0.01 * j))
         if i < len(samples):
-            log.write_event(t, "DSM_DEMO_MARKER", _marker(t, demo_marker_t.EVENT_END, i))
+            log.write_event(t, CHANNELS["marker"], _marker(t, demo_marker_t.EVENT_END, i))
     log.close()
     return path
 

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from dsmod.loop.channels import CHANNELS
 from repo import REPO
 
 H = 0.01  # controller tick, s
@@ -54,9 +55,9 @@ class SimClient:
         self.lc = lcm.LCM(LCM_URL)
         self.states: list[Any] = []
         self.tasks: dict[int, Any] = {}
-        self.lc.subscribe("DSM_JOINT_STATE",
+        self.lc.subscribe(CHANNELS["state"],
                           lambda ch, data: self.states.append(dsm.joint_state_t.decode(data)))
-        self.lc.subscribe("DSM_TASK_STATUS", self._on_task)
+        self.lc.subscribe(CHANNELS["task"], self._on_task)
         self.proc = subprocess.Popen([binary, "--lcm-url", LCM_URL, "--robot", robot,
                                       "--utime-base", "1000000", *args], stderr=subprocess.PIPE, text=True)
         self.last = None  # newest state
@@ -106,7 +107,7 @@ class SimClient:
         while self.lc.handle_timeout(0) > 0:
             pass
 
-    def send(self, q: Any, v: Any = None, channel: str = "DSM_JOINT_COMMAND", state_utime: int | None = None,
+    def send(self, q: Any, v: Any = None, channel: str = CHANNELS["command"], state_utime: int | None = None,
              num: int | None = None) -> None:
         self.drain()
         m = self.dsm.joint_command_t()
@@ -119,7 +120,7 @@ class SimClient:
         m.velocity = v + [0.0] * (16 - len(v))
         self.lc.publish(channel, m.encode())
 
-    def step(self, q: Any, v: Any = None, channel: str = "DSM_JOINT_COMMAND") -> Any:
+    def step(self, q: Any, v: Any = None, channel: str = CHANNELS["command"]) -> Any:
         self.send(q, v, channel)
         return self.wait_state(self.last.utime)
 
@@ -134,7 +135,7 @@ class SimClient:
         if posture is not None:
             m.num_joints = len(posture)
             m.posture = [float(x) for x in posture] + [0.0] * (16 - len(posture))
-        self.lc.publish("DSM_SIM_CONTROL", m.encode())
+        self.lc.publish(CHANNELS["control"], m.encode())
 
     def perturb(self, kind: int, offset: Any = None, hold: Any = None, duration: float = 0.0) -> None:
         m = self.dsm.perturbation_t()
@@ -145,7 +146,7 @@ class SimClient:
         m.offset = [float(x) for x in off] + [0.0] * (16 - self.n)
         m.hold = [int(x) for x in mask] + [0] * (16 - self.n)
         m.duration_s = duration
-        self.lc.publish("DSM_PERTURBATION", m.encode())
+        self.lc.publish(CHANNELS["perturbation"], m.encode())
 
     def quit(self) -> tuple[int, str]:
         self.control(self.dsm.sim_control_t.CMD_QUIT)
@@ -192,7 +193,7 @@ def ik_path(points: list[np.ndarray], ticks_per_segment: list[int], start: np.nd
     return np.array(out)
 
 
-def play(c: SimClient, path: np.ndarray, hold_ticks: int, channel: str = "DSM_JOINT_COMMAND") -> list[dict]:
+def play(c: SimClient, path: np.ndarray, hold_ticks: int, channel: str = CHANNELS["command"]) -> list[dict]:
     """Command path[1:] with secant velocity feed-forward, then hold the last posture."""
     out = []
     for k in range(1, len(path)):
@@ -250,19 +251,19 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
         c.send(wrong)  # controller command in passive mode: ignored, no tick
         teach = rest.copy()
         teach[1] += 0.02
-        s1 = c.step(teach, None, "DSM_TEACH")
+        s1 = c.step(teach, None, CHANNELS["teach"])
         out["first"] = rec(s1, c.task(), 5)
         out["t0_utime"] = c.first.utime
         out["start"] = list(c.first.position[:5])
         # a smooth teacher: sinusoids, secant velocity feed-forward
         base = np.array(s1.position[:5])
-        hold = [rec(c.step(teach, None, "DSM_TEACH"), c.task(), 5) for _ in range(30)]
+        hold = [rec(c.step(teach, None, CHANNELS["teach"]), c.task(), 5) for _ in range(30)]
         base = np.array(hold[-1]["q"])
         amp = np.array([0.05, 0.2, 0.15, 0.1, 0.3])  # inside the limits from the rest posture
         f = [base + amp * 0.5 * (1 - np.cos(2 * np.pi * 1.0 * H * k)) for k in range(101)]
         follow = []
         for k in range(1, 101):
-            follow.append(rec(c.step(f[k], (f[k] - f[k - 1]) / H, "DSM_TEACH"), c.task(), 5))
+            follow.append(rec(c.step(f[k], (f[k] - f[k - 1]) / H, CHANNELS["teach"]), c.task(), 5))
         out.update(hold=hold, follow=follow, reference=[list(x) for x in f])
         c.control(ctl.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
         s = c.wait_until(lambda s, t: s.mode == 0)
@@ -356,7 +357,7 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
             c.wait_until(lambda s, t, h=plan.handle, q0=plan.start_theta: s.mode == 1
                          and np.allclose(t.handle_position, h, atol=0)
                          and np.allclose(s.position[:5], q0, atol=0))
-            traj = play(c, theta, 30, "DSM_TEACH")
+            traj = play(c, theta, 30, CHANNELS["teach"])
             demos.append({"last": traj[-1], "max_contact": max(r["contact_ticks"] for r in traj)})
             c.control(ctl.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
             c.wait_until(lambda s, t: s.mode == 0)

@@ -83,8 +83,9 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
     """Stream the trajectory to hoap2_sim in lockstep (inside the namespace); the task status at the end."""
     from .. import msg as dsm
     from ..loop import lcmbus
+    from ..loop.channels import CHANNELS
     from ..loop.process import Children, SimError, signals_raise
-    from ..loop.sim import BOOT_TIMEOUT_S, CHANNELS, DEFAULT_BUCKET_YAW
+    from ..loop.sim import BOOT_TIMEOUT_S, DEFAULT_BUCKET_YAW
 
     ch = CHANNELS
     theta = np.asarray(spec["theta"], dtype=float)

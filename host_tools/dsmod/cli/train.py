@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.train import check_limits, train
+from ..loop.channels import CHANNELS
 from ..loop.lcmlog import load_demos
 
 
@@ -75,7 +76,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--tick", type=float, default=0.01, help="controller period in seconds (default 0.01)")
     p.add_argument("--eps-rel", type=float, default=1e-4, help="relative variance floor of the weights")
     p.add_argument("--reg", type=float, default=1e-3, help="covariance prior, relative to the data variance")
-    p.add_argument("--channel", default="DSM_JOINT_STATE", help="joint-state channel of LCM logs")
+    p.add_argument("--channel", default=CHANNELS["state"], help="joint-state channel of LCM logs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
     return p

@@ -24,19 +24,18 @@ from numpy.typing import NDArray
 
 from ..core.demos import Demonstration, read_demos
 from ..core.robot import Robot
+from .channels import CHANNELS
 
-__all__ = ["DEMO_MARKER_CHANNEL", "JOINT_STATE_CHANNEL", "LCM_LOG_MAGIC", "load_demos", "read_lcm_log"]
+__all__ = ["LCM_LOG_MAGIC", "load_demos", "read_lcm_log"]
 
 LCM_LOG_MAGIC = 0xEDA1DA01
-JOINT_STATE_CHANNEL = "DSM_JOINT_STATE"
-DEMO_MARKER_CHANNEL = "DSM_DEMO_MARKER"
 
 
 def load_demos(
     path_or_paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     robot: Robot | str | None = None,
-    channel: str = JOINT_STATE_CHANNEL,
-    marker_channel: str = DEMO_MARKER_CHANNEL,
+    channel: str = CHANNELS["state"],
+    marker_channel: str = CHANNELS["marker"],
 ) -> list[Demonstration]:
     """Load demonstrations from one or several folders / files: CSV, ``.npz`` (:mod:`dsmod.core.demos`) and
     LCM logs (this module's docstring).
@@ -130,8 +129,8 @@ def _incomplete(path: Path, index: int, n_samples: int, why: str) -> None:
                   stacklevel=4)
 
 
-def read_lcm_log(path: Path, channel: str = JOINT_STATE_CHANNEL,
-                 marker_channel: str = DEMO_MARKER_CHANNEL) -> list[Demonstration]:
+def read_lcm_log(path: Path, channel: str = CHANNELS["state"],
+                 marker_channel: str = CHANNELS["marker"]) -> list[Demonstration]:
     """The demonstrations of one LCM log (see the module docstring)."""
     from ..msg import demo_marker_t, joint_state_t
 

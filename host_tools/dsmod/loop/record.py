@@ -61,8 +61,9 @@ from typing import Any
 import numpy as np
 
 from . import netns
+from .channels import CHANNELS, PROBE_CHANNEL
 from .process import Children, SimError, find_binary, inside_main, lcm_logger, pythonpath, signals_raise
-from .sim import BOOT_TIMEOUT_S, CHANNELS, DEFAULT_BUCKET_YAW, hoap2_sim_options
+from .sim import BOOT_TIMEOUT_S, DEFAULT_BUCKET_YAW, hoap2_sim_options
 
 __all__ = ["DEFAULT_N", "DEFAULT_SEED", "LOGGERS", "check_log", "complete_demonstrations", "record_demos"]
 
@@ -70,7 +71,6 @@ DEFAULT_SEED = 7
 DEFAULT_N = 6
 #: Who writes the log: the recorder itself (lossless in lockstep) or an lcm-logger child.
 LOGGERS = ("inprocess", "lcm-logger")
-PROBE_CHANNEL = "DSM_RECORD_PROBE"  # lcm-logger mode only: shows that the logger has written what came before
 LOG_CHANNELS = f"^({CHANNELS['state']}|{CHANNELS['marker']}|{PROBE_CHANNEL})$"
 
 Progress = Callable[[str], None]

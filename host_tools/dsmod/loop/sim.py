@@ -47,12 +47,13 @@ from typing import Any
 import numpy as np
 
 from ..core.limits import MAX_GAMMA0, MAX_RUN_TICKS
+from ..core.paths import REPO
 from ..core.robot import ROBOT_FILE, Robot, load_robot
 from . import netns
+from .channels import CHANNELS
 from .preflight import check_sim_inputs
 from .process import (
     PARENT_ENV,
-    REPO,
     Children,
     SimError,
     find_binary,
@@ -65,7 +66,6 @@ from .process import (
 
 __all__ = [
     "BOOT_TIMEOUT_S",
-    "CHANNELS",
     "DEFAULT_BUCKET_YAW",
     "DEFAULT_DEMOS",
     "DEFAULT_HANDLE",
@@ -87,19 +87,6 @@ DEFAULT_DEMOS = REPO / "data" / "bucket" / "demos.lcmlog"
 DEMONSTRATED_HANDLE = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.loop.teacher.HANDLE)
 DEFAULT_HANDLE_SHIFT = (0.0, 0.03, 0.0)  # "a position moved from the demonstrated one"
 DEFAULT_HANDLE = tuple(float(a + b) for a, b in zip(DEMONSTRATED_HANDLE, DEFAULT_HANDLE_SHIFT, strict=True))
-
-CHANNELS: dict[str, str] = {
-    "state": "DSM_JOINT_STATE",
-    "command": "DSM_JOINT_COMMAND",
-    "goal": "DSM_GOAL",
-    "status": "DSM_CONTROLLER_STATUS",
-    "task": "DSM_TASK_STATUS",
-    "control": "DSM_SIM_CONTROL",
-    "perturbation": "DSM_PERTURBATION",
-    "teach": "DSM_TEACH",
-    "marker": "DSM_DEMO_MARKER",
-    "gate": "DSM_NODE_COMMAND",  # lockstep: node → orchestrator → joint server
-}
 
 DEFAULT_BUCKET_YAW = math.pi / 2  # the handle bar along y (hoap2_sim's default)
 CONVERGED_DTHETA = 1e-6  # rad per tick: the loop has come to rest
