@@ -14,6 +14,8 @@ missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+# a JDK for the Java LCM types of lcm-spy (scripts/build_lcm_jar.sh): any javac will do
+command -v javac >/dev/null && command -v jar >/dev/null || missing+=(default-jdk-headless)
 if [ ${#missing[@]} -gt 0 ]; then
   echo "[setup] installing Debian packages: ${missing[*]}"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
@@ -42,4 +44,6 @@ for preset in host host-float cortex-m4; do
     [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "[setup] build of preset $preset failed"; exit 1; }
   fi
 done
+jar_path="$(bash scripts/build_lcm_jar.sh)"
+echo "[setup] Java LCM types for lcm-spy: $jar_path"
 echo "[setup] done"

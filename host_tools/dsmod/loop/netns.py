@@ -5,7 +5,8 @@ own; loopback is brought up with multicast on and a route for 224.0.0.0/4, so th
 inside the namespace sees every other one, and nothing leaves it. A process started through :func:`wrap` is
 the namespace: when it and its children exit, the namespace is gone.
 
-Used by ``dsmod sim`` (which re-executes itself inside a namespace) and by the tests.
+Used by ``dsmod sim`` (which re-executes itself inside a namespace) and by the tests; ``python -m
+dsmod.loop.netns CMD [ARG ...]`` runs any command (an LCM tool) in a namespace of its own.
 """
 
 from __future__ import annotations
@@ -167,3 +168,25 @@ def stop_group(proc: subprocess.Popen, grace: float = 3.0) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dsmod.loop.netns CMD [ARG ...]``: run CMD inside a fresh private network namespace (for
+    LCM tools such as lcm-spy, lcm-logplayer, lcm-logger on the loopback multicast route)."""
+    import sys
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print("usage: python -m dsmod.loop.netns CMD [ARG ...]: run CMD in a private network namespace "
+              "(loopback with a multicast route; no LCM traffic leaves it)", file=sys.stderr)
+        return 0 if args else 2
+    why = reason_unavailable()
+    if why is not None:
+        print(f"dsmod.loop.netns: cannot make a private network namespace: {why}", file=sys.stderr)
+        return 2
+    cmd = wrap(args)
+    os.execvp(cmd[0], cmd)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
