@@ -19,9 +19,9 @@ import pytest
 from dsmod.core.limits import MAX_EFFECTORS, MAX_JOINTS
 from dsmod.core.robot import load_robot, rpy_matrix
 from dsmod.core.urdf import CONTINUOUS_LIMIT, import_urdf, matrix_rpy, urdf_description
-from repo import REPO
 from scipy.spatial.transform import Rotation
 
+REPO = Path(__file__).resolve().parents[1]
 PANDA = REPO / "data" / "robots" / "panda.urdf"
 
 
@@ -73,7 +73,8 @@ def random_tree_urdf(rng: np.random.Generator, n_trunk: int = 2, n_branch: int =
                      f'<origin xyz="{xyz}" rpy="{rpy}"/>')
         if kind != "fixed":
             axis = " ".join(f"{v:.17g}" for v in rng.normal(size=3))
-            lines.append(f'    <axis xyz="{axis}"/><limit lower="-2" upper="2.5" velocity="{rng.uniform(1, 3):.3f}" effort="1"/>')
+            vel = f"{rng.uniform(1, 3):.3f}"
+            lines.append(f'    <axis xyz="{axis}"/><limit lower="-2" upper="2.5" velocity="{vel}" effort="1"/>')
         lines.append("  </joint>")
         return c
 

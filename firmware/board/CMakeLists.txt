@@ -1,19 +1,21 @@
 # The MPS2 AN386 (Cortex-M4F) board image: a compiled-in Hoap2 reach model, a whole reproduction against
 # the ideal plant, the trajectory over semihosting (DESIGN.md "Board image"). Cross builds only.
 #
-# The model is trained from the shipped demonstrations and exported with the repository's .venv python:
+# The model is trained from the shipped demonstrations and exported with the repository's .venv python
+# (another model: -DDSM_BOARD_DEMOS=data/demos/panda_reach -DDSM_BOARD_ROBOT=data/robots/panda.json -DDSM_BOARD_K=16):
 #   dsmod train data/demos/hoap2_reach --robot hoap2 -K 6 -o hoap2_reach.npz
 #   dsmod export hoap2_reach.npz -o dsm_params.bin --header dsm_params.h --real f32
 # dsm_params.bin stays next to the image: tests/test_board_qemu.py runs the same blob in the host float build.
 set(_b "${CMAKE_CURRENT_BINARY_DIR}")
 set(DSM_BOARD_DEMOS "${CMAKE_SOURCE_DIR}/data/demos/hoap2_reach" CACHE PATH "Demonstrations of the board's model")
 set(DSM_BOARD_K 6 CACHE STRING "GMM components of the board's model")
+set(DSM_BOARD_ROBOT hoap2 CACHE STRING "Robot of the board's model (dsmod train --robot: a name or a description file)")
 file(GLOB _demo_files CONFIGURE_DEPENDS "${DSM_BOARD_DEMOS}/*")
 file(GLOB_RECURSE _dsmod_py CONFIGURE_DEPENDS "${CMAKE_SOURCE_DIR}/host_tools/dsmod/*.py")
 
 add_custom_command(
   OUTPUT "${_b}/hoap2_reach.npz"
-  COMMAND "${DSM_PYTHON}" -m dsmod.cli train "${DSM_BOARD_DEMOS}" --robot hoap2 -K ${DSM_BOARD_K}
+  COMMAND "${DSM_PYTHON}" -m dsmod.cli train "${DSM_BOARD_DEMOS}" --robot "${DSM_BOARD_ROBOT}" -K ${DSM_BOARD_K}
           -o "${_b}/hoap2_reach.npz" -q
   DEPENDS ${_demo_files} ${_dsmod_py}
   WORKING_DIRECTORY "${CMAKE_SOURCE_DIR}"

@@ -18,6 +18,13 @@ Eigen::Vector3d vec3(const json& j, const std::string& what) {
   return v;
 }
 
+// URDF's fixed-axis roll, pitch, yaw: Rz(yaw)·Ry(pitch)·Rx(roll)
+Eigen::Matrix3d rpy_rotation(const Eigen::Vector3d& rpy) {
+  return (Eigen::AngleAxisd(rpy[2], Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(rpy[1], Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(rpy[0], Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
 }  // namespace
 
 Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
@@ -52,6 +59,7 @@ Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
         throw std::runtime_error(what + " has parent " + std::to_string(j.parent) +
                                  "; parents must precede children");
       j.translation = vec3(jj.at("translation"), what + " translation");
+      if (jj.contains("rpy")) j.fixed = rpy_rotation(vec3(jj.at("rpy"), what + " rpy"));
       const Eigen::Vector3d axis = vec3(jj.at("axis"), what + " axis");
       if (axis.norm() < 1e-9) throw std::runtime_error(what + " has a zero axis");
       j.axis = axis.normalized();
@@ -70,6 +78,7 @@ Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
       e.joint = ee.at("joint").get<int>();
       if (e.joint < 0 || e.joint >= k.joints()) throw std::runtime_error("end-effector " + e.name + " on a missing joint");
       e.tip = vec3(ee.at("tip"), "end-effector " + e.name + " tip");
+      if (ee.contains("rpy")) e.tool = rpy_rotation(vec3(ee.at("rpy"), "end-effector " + e.name + " rpy"));
       k.effectors_.push_back(e);
     }
     k.rest_ = Eigen::VectorXd::Zero(k.joints());
@@ -115,7 +124,9 @@ Frames Kinematics::frames(const Eigen::VectorXd& q) const {
     const Joint& j = joint(i);
     const Eigen::Isometry3d parent =
         j.parent < 0 ? Eigen::Isometry3d::Identity() : f.joint[static_cast<std::size_t>(j.parent)];
-    f.joint.push_back(parent * Eigen::Translation3d(j.translation) * Eigen::AngleAxisd(q[i], j.axis));
+    Eigen::Isometry3d t = parent * Eigen::Translation3d(j.translation);
+    t.linear() = t.linear() * j.fixed;
+    f.joint.push_back(t * Eigen::AngleAxisd(q[i], j.axis));
   }
   return f;
 }
@@ -131,6 +142,10 @@ Eigen::Vector3d Kinematics::wrist_base(const Frames& f, int e) const {
 
 Eigen::Matrix3d Kinematics::hand_rotation(const Frames& f, int e) const {
   return f.joint[static_cast<std::size_t>(effector(e).joint)].linear();
+}
+
+Eigen::Matrix3d Kinematics::tool_rotation(const Frames& f, int e) const {
+  return f.joint[static_cast<std::size_t>(effector(e).joint)].linear() * effector(e).tool;
 }
 
 Eigen::VectorXd Kinematics::fk(const Eigen::VectorXd& q) const {

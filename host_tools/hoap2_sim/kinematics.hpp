@@ -1,6 +1,9 @@
 // Robot description (host_tools/dsmod/core/robots/hoap2.json) and forward kinematics, computed with Eigen independently
 // of the Python tools; the composition rule is docs/numerics.md §4:
-//   T_i = T_parent(i) · Translation(trans_i) · AngleAxis(θ_i, axis_i),   p_e = T_joint(e) · tip_e.
+//   T_i = T_parent(i) · Translation(trans_i) · Rpy(rpy_i) · AngleAxis(θ_i, axis_i),   p_e = T_joint(e) · tip_e,
+// with URDF's frames: rpy (optional, default 0) the fixed rotation of the joint frame, Rz(yaw)·Ry(pitch)·Rx(roll),
+// and the axis in the rotated frame; an end-effector's tool frame is tip_e + Rpy(rpy_e) in its joint's frame.
+// (dsmod.core.robot folds the fixed rotations into base-aligned arrays instead; both give the same poses.)
 #pragma once
 
 #include <Eigen/Geometry>
@@ -13,7 +16,8 @@ struct Joint {
   std::string name;
   int parent = -1;  // -1 = base; always < own index
   Eigen::Vector3d translation = Eigen::Vector3d::Zero();
-  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();  // unit, in the parent's joint frame
+  Eigen::Matrix3d fixed = Eigen::Matrix3d::Identity();  // Rpy(rpy): the joint frame's rotation after translation
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();  // unit, in the joint frame (after `fixed`)
   double lower = 0.0;
   double upper = 0.0;
   double vmax = 5.0;  // rad/s
@@ -23,6 +27,7 @@ struct Effector {
   std::string name;
   int joint = 0;
   Eigen::Vector3d tip = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d tool = Eigen::Matrix3d::Identity();  // tool frame orientation in the joint frame
 };
 
 // All joint frames of one posture (world = chest frame).
@@ -49,6 +54,7 @@ class Kinematics {
   Eigen::Vector3d hand(const Frames& f, int e) const;            // p_e
   Eigen::Vector3d wrist_base(const Frames& f, int e) const;      // origin of the effector's joint (elbow)
   Eigen::Matrix3d hand_rotation(const Frames& f, int e) const;   // rotation of the effector's joint frame
+  Eigen::Matrix3d tool_rotation(const Frames& f, int e) const;   // rotation of the effector's tool frame
   Eigen::VectorXd fk(const Eigen::VectorXd& q) const;            // x: the effectors stacked, 3 each
 
  private:

@@ -188,6 +188,7 @@ def import_urdf(path: str | Path, root: str, tips: Sequence[str], name: str | No
     if name is None:
         name = _parse(text, p.name).name or p.stem
     if output is not None:
+        rest_arg = "" if rest is None else " --rest " + ",".join(f"{float(v):g}" for v in rest)
         write_description(desc, name, output, source=f"dsmod robot import {p.name} --root {root} --tips "
-                          f"{','.join(tips)}")
+                          f"{','.join(tips)}{rest_arg}")
     return Robot.from_dict(name, desc)
