@@ -14,7 +14,7 @@ from pathlib import Path
 import dsmod
 import pytest
 from dsmod.core.export import load_blob, to_blob
-from dsmod.loop.sim import _node_real
+from dsmod.loop.sim import node_real
 from repo import REPO
 
 
@@ -35,7 +35,7 @@ def f32_blob(model_hoap2: dsmod.Model, tmp_path_factory: pytest.TempPathFactory)
 
 
 def test_node_build_facts(node_bin: Path) -> None:
-    assert _node_real(node_bin) == "f64"  # the host preset builds the node in double
+    assert node_real(node_bin) == "f64"  # the host preset builds the node in double
 
 
 def test_f32_blob_rejected_up_front(node_bin: Path, need_netns: None, f32_blob: Path) -> None:
@@ -51,7 +51,7 @@ def test_node_of_unknown_build_rejects_f32_blob_itself(loop_binaries: None, node
                                                       tmp_path: Path) -> None:
     lone = tmp_path / "dsm_node"  # outside its build tree: no build facts to check against
     shutil.copy2(node_bin, lone)
-    assert _node_real(lone) is None
+    assert node_real(lone) is None
     env = dict(os.environ, DSMOD_NODE=str(lone))
     r = _dsmod(["sim", "--blob", str(f32_blob)], env=env)
     err = r.stderr.strip().splitlines()

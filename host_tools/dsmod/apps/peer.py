@@ -85,7 +85,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
     from ..loop import lcmbus
     from ..loop.channels import CHANNELS
     from ..loop.process import Children, SimError, signals_raise
-    from ..loop.sim import BOOT_TIMEOUT_S, DEFAULT_BUCKET_YAW
+    from ..loop.sim import BOOT_TIMEOUT_S, sim_control
 
     ch = CHANNELS
     theta = np.asarray(spec["theta"], dtype=float)
@@ -124,14 +124,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
 
     def control(command: int, **kw: Any) -> None:
         drain()
-        m = dsm.sim_control_t()
-        m.utime = int(time.time() * 1e6)
-        m.command = command
-        m.mode = kw.get("mode", 0)
-        m.bucket_position = handle
-        m.bucket_yaw = float(DEFAULT_BUCKET_YAW)
-        m.num_joints = n
-        m.posture = posture + [0.0] * (16 - n)
+        m = sim_control(command, handle=handle, posture=posture, mode=kw.get("mode", 0))
         lc.publish(ch["control"], m.encode())
 
     with signals_raise(), Children(Path(spec["workdir"])) as children:

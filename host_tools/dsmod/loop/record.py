@@ -63,7 +63,7 @@ import numpy as np
 from . import netns
 from .channels import CHANNELS, PROBE_CHANNEL
 from .process import Children, SimError, find_binary, inside_main, lcm_logger, pythonpath, signals_raise
-from .sim import BOOT_TIMEOUT_S, DEFAULT_BUCKET_YAW, hoap2_sim_options
+from .sim import BOOT_TIMEOUT_S, DEFAULT_BUCKET_YAW, hoap2_sim_options, sim_control
 
 __all__ = ["DEFAULT_N", "DEFAULT_SEED", "LOGGERS", "check_log", "complete_demonstrations", "record_demos"]
 
@@ -179,17 +179,8 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
 
     def control(command: int, **kw: Any) -> None:
         drain()
-        m = dsm.sim_control_t()
-        m.utime = int(time.time() * 1e6)
-        m.command = command
-        m.mode = kw.get("mode", 0)
-        if "handle" in kw:
-            m.bucket_position = [float(v) for v in kw["handle"]]
-        m.bucket_yaw = float(spec.get("bucket_yaw", DEFAULT_BUCKET_YAW))
-        if "posture" in kw:
-            post = [float(v) for v in kw["posture"]]
-            m.num_joints = len(post)
-            m.posture = post + [0.0] * (16 - len(post))
+        m = sim_control(command, handle=kw.get("handle"), posture=kw.get("posture"), mode=kw.get("mode", 0),
+                        yaw=spec.get("bucket_yaw", DEFAULT_BUCKET_YAW))
         lc.publish(ch["control"], m.encode())
 
     def marker(event: int, index: int, children: Children, watch: Sequence[str]) -> None:

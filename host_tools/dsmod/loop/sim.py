@@ -79,6 +79,8 @@ __all__ = [
     "compare_table",
     "compare_to_dict",
     "hoap2_sim_options",
+    "node_real",
+    "sim_control",
     "run_compare",
     "run_sim",
 ]
@@ -340,7 +342,7 @@ def check_blob_clock(params: Any, path: Path, clock: str | None, rho_full: float
                          "(export it with dsmod export --rho-full)")
 
 
-def _node_real(node: Path) -> str | None:
+def node_real(node: Path) -> str | None:
     """The dsm_real ("f32"/"f64") the node was built with, from its build's facts
     (``<build>/firmware/dsm_build.json`` next to ``<build>/firmware/desktop/dsm_node``); None if unknown."""
     facts = node.parent.parent / "dsm_build.json"
@@ -349,6 +351,25 @@ def _node_real(node: Path) -> str | None:
     except (OSError, ValueError, AttributeError):
         return None
     return real if real in ("f32", "f64") else None
+
+
+def sim_control(command: int, *, handle: Sequence[float] | None = None, posture: Sequence[float] | None = None,
+                mode: int = 0, yaw: float = DEFAULT_BUCKET_YAW) -> Any:
+    """A ``dsm.sim_control_t`` for hoap2_sim, stamped now: ``command`` / ``mode`` as given, the bucket handle
+    position if given, its yaw, and the start posture (num_joints of them, the rest of the array zero) if
+    given."""
+    m = _lcm_types().sim_control_t()
+    m.utime = int(time.time() * 1e6)
+    m.command = command
+    m.mode = mode
+    if handle is not None:
+        m.bucket_position = [float(v) for v in handle]
+    m.bucket_yaw = float(yaw)
+    if posture is not None:
+        post = [float(v) for v in posture]
+        m.num_joints = len(post)
+        m.posture = post + [0.0] * (len(m.posture) - len(post))
+    return m
 
 
 # ---- the inside: runs in the namespace ---------------------------------------------------------------
@@ -555,16 +576,8 @@ class _Loop:
     # -- sending
     def send_control(self, command: int, handle: Sequence[float] | None = None,
                      posture: Sequence[float] | None = None, mode: int = 0, yaw: float | None = None) -> None:
-        m = self.dsm.sim_control_t()
-        m.utime = int(time.time() * 1e6)
-        m.command = command
-        m.mode = mode
-        if handle is not None:
-            m.bucket_position = [float(v) for v in handle]
-        m.bucket_yaw = float(self.spec.get("bucket_yaw", DEFAULT_BUCKET_YAW) if yaw is None else yaw)
-        if posture is not None:
-            m.num_joints = len(posture)
-            m.posture = [float(v) for v in posture] + [0.0] * (16 - len(posture))
+        m = sim_control(command, handle=handle, posture=posture, mode=mode,
+                        yaw=self.spec.get("bucket_yaw", DEFAULT_BUCKET_YAW) if yaw is None else yaw)
         self.lc.publish(self.ch["control"], m.encode())
 
     def send_goal(self, x: Sequence[float], start: bool) -> None:
@@ -935,23 +948,23 @@ def run_sim(
         work = Path(tmp)
         blob_path = work / "params.bin"
         node = find_binary("dsm_node", node_bin)
-        node_real = _node_real(node)
+        built_real = node_real(node)
         if blob is not None:
             blob_path = Path(blob)
             if not blob_path.is_file():
                 raise ValueError(f"{blob_path}: no such blob file")
         else:
             model = _resolve_model(model, demos, n_components, say)
-            _export_blob(model, blob_path, node_real or "f64", clock, rho_full)
-            say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, {node_real or 'f64'}, "
+            _export_blob(model, blob_path, built_real or "f64", clock, rho_full)
+            say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, {built_real or 'f64'}, "
                 f"{clock or 'time'} clock)")
         from ..core.export import load_blob
 
         params = load_blob(blob_path)  # the format's one reader: every rule, either real size
         check_blob_clock(params, blob_path, clock, rho_full)
-        if node_real is not None and params.real != node_real:
-            raise ValueError(f"{blob_path}: an {params.real} blob, but {node} is built for {node_real} (the "
-                             f"node would reject it: DSM_E_REAL); export it with --real {node_real}")
+        if built_real is not None and params.real != built_real:
+            raise ValueError(f"{blob_path}: an {params.real} blob, but {node} is built for {built_real} (the "
+                             f"node would reject it: DSM_E_REAL); export it with --real {built_real}")
         T, tick = params.T, params.tick
         if params.real == "f32":  # the decimal the float stands for (0.01, not 0.0099999998): the rates divide
             tick = float(np.format_float_positional(np.float32(tick), unique=True))
