@@ -138,7 +138,7 @@ def contract_ticks(
             xi_s1 = xi_s1 + v_s1
             v_s2 = v_s2 + a * (-v_s2 + b * (g2 - xi))
             gam = gamma0 * (max(T - k, 0) / T) ** 2
-            xdd = v_s2 + gam * e
+            xi_dot_d = v_s2 + gam * e
         else:
             if k < T:
                 e = (mean - prev) - a * (-prev + b * (g1 - xi_o))
@@ -148,15 +148,16 @@ def contract_ticks(
                 e = np.zeros(model.d)
             v_s2 = v_s2 + a * (-v_s2 + b * (g2 - xi)) + e
             gam = 0.0
-            xdd = v_s2
+            xi_dot_d = v_s2
         if m:
             jac = model.robot.jacobian(th)
             A = np.diag(w[m:]) + jac.T @ np.diag(w[:m]) @ jac
-            dth = np.linalg.solve(A, w[m:] * xdd[m:] + jac.T @ (w[:m] * xdd[:m]))
+            dth = np.linalg.solve(A, w[m:] * xi_dot_d[m:] + jac.T @ (w[:m] * xi_dot_d[:m]))
         else:
-            dth = xdd
+            dth = xi_dot_d
         out.append(
-            dict(tau=tau, mean=mean, w=w, e=e, v_s1=v_s1, xi_s1=xi_s1, v_s2=v_s2, gamma=gam, xdd=xdd, dth=dth)
+            dict(tau=tau, mean=mean, w=w, e=e, v_s1=v_s1, xi_s1=xi_s1, v_s2=v_s2, gamma=gam, xi_dot_d=xi_dot_d,
+                 dth=dth)
         )
     return out
 
@@ -189,7 +190,7 @@ def test_tick_follows_the_contract_text(which: str, mode: str, request: pytest.F
         np.testing.assert_allclose(np.r_[rec.W_x, rec.W_theta], r["w"], rtol=1e-12)
         np.testing.assert_allclose(rec.e, r["e"], rtol=1e-10, atol=1e-16)
         np.testing.assert_allclose(rec.v_s2, r["v_s2"], rtol=1e-10, atol=1e-16)
-        np.testing.assert_allclose(rec.xi_dot_d, r["xdd"], rtol=1e-10, atol=1e-16)
+        np.testing.assert_allclose(rec.xi_dot_d, r["xi_dot_d"], rtol=1e-10, atol=1e-16)
         np.testing.assert_allclose(rec.dtheta_raw, r["dth"], rtol=1e-8, atol=1e-15)
         assert rec.gamma == pytest.approx(r["gamma"], rel=1e-15, abs=0)
         if mode == "velocity":

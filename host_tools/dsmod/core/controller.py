@@ -472,7 +472,7 @@ class Controller:
             xi_s1 = xi_s1 + ds * v_s1
             v_s2 = ds_update(self._v_s2, xi, self._g2, a, b)
             gam = gamma(s, T, self.gamma0)
-            xdd = v_s2 + gam * e
+            xi_dot_d = v_s2 + gam * e
         else:
             if s < T:
                 # full α, not Δs·α: the term cancels the reaching DS's own step below, which runs every
@@ -484,22 +484,22 @@ class Controller:
                 e = np.zeros(self.d)
             v_s2 = ds_update(self._v_s2, xi, self._g2, a, b) + e
             gam = 0.0
-            xdd = v_s2
+            xi_dot_d = v_s2
         # 6. Eq. 21 (a non-finite desired velocity is reported as such, as the C runtime does, not as a
         # failed factorisation)
-        if not np.all(np.isfinite(xdd)):
+        if not np.all(np.isfinite(xi_dot_d)):
             return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite desired velocity", hold_on_error)
         if m > 0:
             jac = self.robot.jacobian(th)  # type: ignore[union-attr]  # m > 0: __init__ made sure of a robot
             try:
-                dth_raw = solve_eq21(w[m:], w[:m], jac, xdd[m:], xdd[:m])
+                dth_raw = solve_eq21(w[m:], w[:m], jac, xi_dot_d[m:], xi_dot_d[:m])
             except (np.linalg.LinAlgError, ValueError):
                 return self._fail(
                     Status.DSM_E_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite", hold_on_error
                 )
         else:
             jac = np.zeros((0, n))
-            dth_raw = xdd.copy()
+            dth_raw = xi_dot_d.copy()
         if not np.all(np.isfinite(dth_raw)):
             return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
         # 7. safety: the step within ±vmax·tick, the target into the limit box, then the command within
@@ -526,7 +526,7 @@ class Controller:
             v_s2=v_s2.copy(),
             xi_o=xi_o.copy(),
             gamma=gam,
-            xi_dot_d=xdd.copy(),
+            xi_dot_d=xi_dot_d.copy(),
             J=jac,
             dtheta_raw=dth_raw,
             dtheta=dth,

@@ -163,7 +163,7 @@ class Trajectory:
         cols = ["tick"] + [f"theta{i}" for i in range(n)] + [f"x{i}" for i in range(m)]
         cols += [f"dtheta{i}" for i in range(n)] + ["gamma"] + [f"goal{i}" for i in range(d)]
         cols += [f"e{i}" for i in range(d)] + [f"w{i}" for i in range(d)]
-        cols += [f"mean{i}" for i in range(d)] + [f"xdd{i}" for i in range(d)]
+        cols += [f"mean{i}" for i in range(d)] + [f"xi_dot_d{i}" for i in range(d)]
         return cols
 
     def save(self, path: str | Path) -> None:
@@ -171,7 +171,7 @@ class Trajectory:
 
         ``tick, theta0..theta{n-1}, x0..x{m-1}`` — the state θ*_k (after a perturbation at k) and FK;
         ``dtheta0..`` θ̇* (rad/tick), ``gamma``, ``goal0..goal{d-1}`` g2 = [x; θ], ``e0..`` the modulation
-        term, ``w0..`` the weights [W_x; W_θ], ``mean0..`` the GMR mean ξ̇^o, ``xdd0..`` ξ̇^d — all of tick k,
+        term, ``w0..`` the weights [W_x; W_θ], ``mean0..`` the GMR mean ξ̇^o, ``xi_dot_d0..`` ξ̇^d — all of tick k,
         and ``nan`` on the last row (the final state has no tick). Numbers in ``%.17g``.
         """
         nrow = self.n_ticks + 1
@@ -330,7 +330,7 @@ def reproduce(
     fk = (lambda th: np.zeros(0)) if robot is None or m == 0 else robot.fk
 
     d = m + n
-    th_rows, dth_rows, gam, goal, e_rows, w_rows, mean_rows, xdd_rows = [], [], [], [], [], [], [], []
+    th_rows, dth_rows, gam, goal, e_rows, w_rows, mean_rows, xi_dot_d_rows = [], [], [], [], [], [], [], []
     phase: list[float] = []
     events: list[str] = []
     ip = isw = 0
@@ -356,13 +356,13 @@ def reproduce(
             e_rows.append(np.asarray(rec.e, dtype=float))
             w_rows.append(np.concatenate([rec.W_x, rec.W_theta]))
             mean_rows.append(np.asarray(rec.mean, dtype=float))
-            xdd_rows.append(np.asarray(rec.xi_dot_d, dtype=float))
+            xi_dot_d_rows.append(np.asarray(rec.xi_dot_d, dtype=float))
         else:
             gam.append(np.nan)
             e_rows += [nan_d]
             w_rows += [nan_d]
             mean_rows += [nan_d]
-            xdd_rows += [nan_d]
+            xi_dot_d_rows += [nan_d]
         if k in held:
             events.append(f"held at tick {k}")
         else:
@@ -391,7 +391,7 @@ def reproduce(
         e=stack(e_rows, d),
         W=stack(w_rows, d),
         mean=stack(mean_rows, d),
-        xi_dot_d=stack(xdd_rows, d),
+        xi_dot_d=stack(xi_dot_d_rows, d),
         m=m,
         n=n,
         n_steps=T,
