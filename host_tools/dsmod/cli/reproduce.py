@@ -6,7 +6,7 @@ import argparse
 import warnings
 from typing import Any
 
-from ..core.controller import CLOCKS
+from ..core.controller import CLOCKS, DEFAULT_GAMMA0
 from ..core.limits import MAX_RUN_TICKS
 from ..core.model import Model
 from ..core.reproduce import reproduce
@@ -80,7 +80,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--goal-x", metavar="X,Y,Z,...", help="end-effector goal [m] (joint goal by IK)")
     p.add_argument("--goal-theta", metavar="A,B,...", help="joint goal [rad]")
     p.add_argument("--robot", help="robot description (name or FILE.json:NAME); default the model's")
-    p.add_argument("--gamma0", type=float, default=2.0, help="modulation gain gamma0 (default 2)")
+    p.add_argument("--gamma0", type=float, default=DEFAULT_GAMMA0,
+                   help=f"modulation gain gamma0 (default {DEFAULT_GAMMA0:g})")
     p.add_argument("--modulation", choices=("velocity", "acceleration"), help="default: the model's")
     p.add_argument("--ticks", type=int,
                    help=f"number of ticks, 1..{MAX_RUN_TICKS} (default: until settled, at most 20 T)")

@@ -61,8 +61,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None,
                    help="T, ticks of the movement (default: mean duration / tick)")
     p.add_argument("--robot", default=None, help="robot name (hoap2, hoap2_bimanual) or FILE.json:NAME")
-    p.add_argument("--seed", type=int, default=0, help="seed of the k-means++ initialisation")
     dflt = {name: par.default for name, par in inspect.signature(train).parameters.items()}
+    p.add_argument("--seed", type=int, default=dflt["seed"], help="seed of the k-means++ initialisation")
     p.add_argument("--init", choices=("slices", "kmeans++"), default=dflt["init"],
                    help="EM initialisation: slices (K equal time slices, deterministic) or kmeans++ (seeded by "
                    f"--seed) (default {dflt['init']})")
@@ -73,9 +73,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="GMR variance behind the weights of Eq. 20: paper (sum of h_k^2 times the conditional "
                    "covariances, the seed's Eq. 7) or moment (the mixture's own variance) "
                    f"(default {dflt['variance']})")
-    p.add_argument("--tick", type=float, default=0.01, help="controller period in seconds (default 0.01)")
-    p.add_argument("--eps-rel", type=float, default=1e-4, help="relative variance floor of the weights")
-    p.add_argument("--reg", type=float, default=1e-3, help="covariance prior, relative to the data variance")
+    p.add_argument("--tick", type=float, default=dflt["tick"],
+                   help=f"controller period in seconds (default {dflt['tick']:g})")
+    p.add_argument("--eps-rel", type=float, default=dflt["eps_rel"],
+                   help=f"relative variance floor of the weights (default {dflt['eps_rel']:g})")
+    p.add_argument("--reg", type=float, default=dflt["reg"],
+                   help=f"covariance prior, relative to the data variance (default {dflt['reg']:g})")
     p.add_argument("--channel", default=CHANNELS["state"], help="joint-state channel of LCM logs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
