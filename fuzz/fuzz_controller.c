@@ -99,7 +99,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         FZ_FAIL("embedded model %s does not load: %s", fz_model_names[which], dsm_status_name(lst));
     }
     dsm_controller_config cfg;
-    (void)dsm_controller_config_default(&md, &cfg);
+    const dsm_status cst = dsm_controller_config_default(&md, &cfg);
+    if (cst != DSM_OK) {
+        FZ_FAIL("dsm_controller_config_default of a loaded model: %s", dsm_status_name(cst));
+    }
     const uint8_t cbyte = rd8(&r);
     if (cbyte & 1u) {
         cfg.modulation = 1 - cfg.modulation;
@@ -159,8 +162,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         }
         case 5: { /* task goal: FK of a posture within the limits, each coordinate maybe fuzzed */
             rd_posture(&r, &md, post);
-            if (m > 0) {
-                (void)dsm_fk(&md, post, gx);
+            if (m > 0 && dsm_fk(&md, post, gx) != DSM_OK) {
+                FZ_FAIL("dsm_fk of a posture within the limits fails");
             }
             for (int32_t i = 0; i < m; ++i) {
                 gx[i] = rd_value(&r, gx[i], gx[i] - DSM_R(0.1), gx[i] + DSM_R(0.1));
@@ -178,8 +181,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         }
         case 7: { /* both */
             rd_posture(&r, &md, post);
-            if (m > 0) {
-                (void)dsm_fk(&md, post, gx);
+            if (m > 0 && dsm_fk(&md, post, gx) != DSM_OK) {
+                FZ_FAIL("dsm_fk of a posture within the limits fails");
             }
             for (int32_t i = 0; i < m; ++i) {
                 gx[i] = rd_value(&r, gx[i], gx[i] - DSM_R(0.1), gx[i] + DSM_R(0.1));

@@ -55,6 +55,16 @@
 #include "dsm_joint_state_t.h"
 
 #define NODE_MAX_BLOB (1u << 20)
+
+/* The messages carry joints and task coordinates in fixed arrays: every model this build loads fits them. */
+#define NODE_LEN(type, field) (sizeof(((type *)0)->field) / sizeof(((type *)0)->field[0]))
+_Static_assert(DSM_MAX_JOINTS <= NODE_LEN(dsm_joint_state_t, position) &&
+                   DSM_MAX_JOINTS <= NODE_LEN(dsm_joint_state_t, velocity) &&
+                   DSM_MAX_JOINTS <= NODE_LEN(dsm_joint_command_t, position) &&
+                   DSM_MAX_JOINTS <= NODE_LEN(dsm_joint_command_t, velocity) &&
+                   DSM_MAX_JOINTS <= NODE_LEN(dsm_goal_t, theta),
+               "a joint array of the LCM messages is shorter than DSM_MAX_JOINTS");
+_Static_assert(DSM_MAX_TASK <= NODE_LEN(dsm_goal_t, x), "the goal's x is shorter than DSM_MAX_TASK");
 #define NS_PER_S 1000000000LL
 #define NS_PER_MS 1000000LL
 
@@ -635,128 +645,166 @@ static void update_error(node *nd)
     nd->max_abs_error = e;
 }
 
-/* One tick. lockstep: called after every lcm_handle (returns 1 if a command was published). */
-static int node_tick(node *nd, int64_t now)
-{
-    const int32_t n = nd->model.n;
-    inbox *ib = &nd->ib;
+/* What a tick takes from the inbox: the newest accepted joint state and a pending goal. */
+typedef struct tick_input {
     int have_state, goal_pending, goal_start;
     uint64_t seq;
     int64_t utime, rx_ns;
     double pos[DSM_MAX_JOINTS];
     dsm_goal_t goal;
+} tick_input;
+
+/* Receive: copy the inbox under its mutex and consume the pending goal. */
+static void take_inbox(inbox *ib, tick_input *in)
+{
     pthread_mutex_lock(&ib->mutex);
-    have_state = ib->have_state;
-    seq = ib->state_seq;
-    utime = ib->state_utime;
-    rx_ns = ib->state_rx_ns;
-    memcpy(pos, ib->position, sizeof pos);
-    goal_pending = ib->goal_pending;
-    goal_start = ib->goal_start;
-    goal = ib->goal;
+    in->have_state = ib->have_state;
+    in->seq = ib->state_seq;
+    in->utime = ib->state_utime;
+    in->rx_ns = ib->state_rx_ns;
+    memcpy(in->pos, ib->position, sizeof in->pos);
+    in->goal_pending = ib->goal_pending;
+    in->goal_start = ib->goal_start;
+    in->goal = ib->goal;
     ib->goal_pending = 0;
     ib->goal_start = 0;
     pthread_mutex_unlock(&ib->mutex);
+}
 
-    /* Real time: joint state is fresh when it arrived within the timeout. Lockstep: the server answers
-     * commands, so the clock of the timeout starts at the later of the last state and the last command;
-     * a start needs only a state (the server waits for the first command). */
-    int64_t since = rx_ns;
+/* Real time: joint state is fresh when it arrived within the timeout. Lockstep: the server answers
+ * commands, so the clock of the timeout starts at the later of the last state and the last command. */
+static int state_fresh(const node *nd, const tick_input *in, int64_t now)
+{
+    int64_t since = in->rx_ns;
     if (nd->opt.lockstep && nd->last_step_pub_ns > since) since = nd->last_step_pub_ns;
-    int fresh = have_state && (now - since) <= nd->timeout_ns;
-    int startable = nd->opt.lockstep ? have_state : fresh;
+    return in->have_state && (now - since) <= nd->timeout_ns;
+}
 
-    if (goal_pending && goal_start) {
-        if (startable) {
-            dsm_controller_reset(&nd->ctrl);
-            apply_goal(nd, &goal);
-            if (nd->last_status == DSM_OK || nd->last_status == DSM_E_WORKSPACE) {
-                /* the hold command until the first tick succeeds: the measured posture, or (outside the
-                 * limits) one safety step back towards them */
-                dsm_real th[DSM_MAX_JOINTS], cl[DSM_MAX_JOINTS];
-                for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)pos[i];
-                dsm_safety_step(&nd->model, th, NULL, cl);
-                for (int32_t i = 0; i < n; ++i) {
-                    nd->last_cmd[i] = (double)cl[i];
-                    nd->last_vel[i] = 0.0;
-                }
-                nd->started = 1;
-                pthread_mutex_lock(&ib->mutex);
-                ib->strict = 1;
-                pthread_mutex_unlock(&ib->mutex);
-                nd->state = DSM_CONTROLLER_STATUS_T_STATE_RUNNING;
-                nd->stepped_seq = seq - 1; /* the measured state is answered by the first tick */
-                fresh = 1;
-                if (!nd->opt.quiet) fprintf(stderr, "dsm_node: goal %d: start\n", (int)goal.goal_id);
-            }
-        } else {
-            /* keep the start request until a valid, fresh state arrives */
-            pthread_mutex_lock(&ib->mutex);
-            if (!ib->goal_pending) ib->goal = goal;
-            ib->goal_pending = 1;
-            ib->goal_start = 1;
-            pthread_mutex_unlock(&ib->mutex);
-        }
-    } else if (goal_pending && nd->started) {
-        apply_goal(nd, &goal); /* target switch: tick counter and states go on */
-    }
-
-    if (!nd->started) {
-        nd->state = DSM_CONTROLLER_STATUS_T_STATE_WAITING;
-        if (!nd->opt.lockstep || seq != nd->stepped_seq) {
-            nd->stepped_seq = seq;
-            publish_status(nd);
-        }
+/* A start goal with a usable state: reset the controller, apply the goal and, when it is applied, hold the
+ * measured posture (or, outside the limits, one safety step back towards them) until the first tick
+ * succeeds. Returns 1 if the movement started. */
+static int start_movement(node *nd, const tick_input *in)
+{
+    const int32_t n = nd->model.n;
+    const dsm_status rs = dsm_controller_reset(&nd->ctrl);
+    if (rs != DSM_OK) {
+        nd->last_status = (int32_t)rs;
+        if (!nd->opt.quiet)
+            fprintf(stderr, "dsm_node: goal %d: reset failed: %s\n", (int)in->goal.goal_id, dsm_status_name(rs));
         return 0;
     }
+    apply_goal(nd, &in->goal);
+    if (nd->last_status != DSM_OK && nd->last_status != DSM_E_WORKSPACE) return 0;
+    dsm_real th[DSM_MAX_JOINTS], cl[DSM_MAX_JOINTS];
+    for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)in->pos[i];
+    const dsm_status hs = dsm_safety_step(&nd->model, th, NULL, cl);
+    if (hs != DSM_OK) {
+        nd->last_status = (int32_t)hs;
+        if (!nd->opt.quiet)
+            fprintf(stderr, "dsm_node: goal %d: no hold command: %s\n", (int)in->goal.goal_id, dsm_status_name(hs));
+        return 0;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        nd->last_cmd[i] = (double)cl[i];
+        nd->last_vel[i] = 0.0;
+    }
+    nd->started = 1;
+    pthread_mutex_lock(&nd->ib.mutex);
+    nd->ib.strict = 1;
+    pthread_mutex_unlock(&nd->ib.mutex);
+    nd->state = DSM_CONTROLLER_STATUS_T_STATE_RUNNING;
+    nd->stepped_seq = in->seq - 1; /* the measured state is answered by the first tick */
+    if (!nd->opt.quiet) fprintf(stderr, "dsm_node: goal %d: start\n", (int)in->goal.goal_id);
+    return 1;
+}
 
-    if (!fresh) {
-        if (nd->state != DSM_CONTROLLER_STATUS_T_STATE_HOLDING) {
-            nd->state = DSM_CONTROLLER_STATUS_T_STATE_HOLDING;
-            nd->timeouts++;
-            pthread_mutex_lock(&ib->mutex);
-            ib->resync = 1; /* the source may come back with a restarted clock */
-            if (ib->jump_pending && ib->jump_utime > ib->state_utime) {
-                /* a jump that stood for the whole timeout is the arm's posture: answered next tick (a
-                 * lockstep server waits for that answer; it republishes nothing new) */
-                memcpy(ib->position, ib->jump_position, sizeof ib->position);
-                ib->state_utime = ib->jump_utime;
-                ib->state_rx_ns = now;
-                ib->accepted_rx_ns = now;
-                ib->state_seq++;
-            }
-            ib->jump_pending = 0;
-            pthread_mutex_unlock(&ib->mutex);
-            for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
-            if (!nd->opt.quiet) fprintf(stderr, "dsm_node: joint state missing: HOLDING\n");
-        } else if (nd->opt.lockstep && now - nd->last_hold_pub_ns < nd->timeout_ns) {
-            return 0; /* lockstep: the hold command is repeated once per timeout */
+/* A pending goal: a start (a start needs a fresh state in real time, only a state in lockstep, where the
+ * server waits for the first command; otherwise the request is kept until one arrives) or a target switch
+ * (tick counter and states go on). Returns 1 if a movement started. */
+static int handle_goal(node *nd, const tick_input *in, int fresh)
+{
+    if (!in->goal_pending) return 0;
+    if (in->goal_start) {
+        const int startable = nd->opt.lockstep ? in->have_state : fresh;
+        if (startable) return start_movement(nd, in);
+        inbox *ib = &nd->ib;
+        pthread_mutex_lock(&ib->mutex);
+        if (!ib->goal_pending) ib->goal = in->goal;
+        ib->goal_pending = 1;
+        ib->goal_start = 1;
+        pthread_mutex_unlock(&ib->mutex);
+    } else if (nd->started) {
+        apply_goal(nd, &in->goal);
+    }
+    return 0;
+}
+
+/* Before the first start: WAITING, the status once per tick (lockstep: once per new state). */
+static int tick_waiting(node *nd, uint64_t seq)
+{
+    nd->state = DSM_CONTROLLER_STATUS_T_STATE_WAITING;
+    if (!nd->opt.lockstep || seq != nd->stepped_seq) {
+        nd->stepped_seq = seq;
+        publish_status(nd);
+    }
+    return 0;
+}
+
+/* Joint state missing: HOLDING, the last valid command without velocity (lockstep: once per timeout). */
+static int tick_holding(node *nd, int64_t now)
+{
+    inbox *ib = &nd->ib;
+    if (nd->state != DSM_CONTROLLER_STATUS_T_STATE_HOLDING) {
+        nd->state = DSM_CONTROLLER_STATUS_T_STATE_HOLDING;
+        nd->timeouts++;
+        pthread_mutex_lock(&ib->mutex);
+        ib->resync = 1; /* the source may come back with a restarted clock */
+        if (ib->jump_pending && ib->jump_utime > ib->state_utime) {
+            /* a jump that stood for the whole timeout is the arm's posture: answered next tick (a
+             * lockstep server waits for that answer; it republishes nothing new) */
+            memcpy(ib->position, ib->jump_position, sizeof ib->position);
+            ib->state_utime = ib->jump_utime;
+            ib->state_rx_ns = now;
+            ib->accepted_rx_ns = now;
+            ib->state_seq++;
         }
-        nd->last_hold_pub_ns = now;
-        publish_command(nd, nd->answered_utime);
-        publish_status(nd);
-        return 1;
+        ib->jump_pending = 0;
+        pthread_mutex_unlock(&ib->mutex);
+        for (int32_t i = 0; i < nd->model.n; ++i) nd->last_vel[i] = 0.0;
+        if (!nd->opt.quiet) fprintf(stderr, "dsm_node: joint state missing: HOLDING\n");
+    } else if (nd->opt.lockstep && now - nd->last_hold_pub_ns < nd->timeout_ns) {
+        return 0; /* lockstep: the hold command is repeated once per timeout */
     }
+    nd->last_hold_pub_ns = now;
+    publish_command(nd, nd->answered_utime);
+    publish_status(nd);
+    return 1;
+}
 
-    if (seq == nd->stepped_seq) {
-        if (nd->opt.lockstep) return 0; /* nothing new to answer */
-        /* real time, no new state this tick: the last command again, without its velocity feed-forward
-         * (a servo that replays a (position, velocity) segment would otherwise step back by one tick) */
-        for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
-        publish_command(nd, nd->answered_utime);
-        publish_status(nd);
-        return 1;
-    }
+/* Real time, no new state this tick: the last command again, without its velocity feed-forward (a servo
+ * that replays a (position, velocity) segment would otherwise step back by one tick). */
+static int tick_repeat(node *nd)
+{
+    for (int32_t i = 0; i < nd->model.n; ++i) nd->last_vel[i] = 0.0;
+    publish_command(nd, nd->answered_utime);
+    publish_status(nd);
+    return 1;
+}
 
+/* Step: one controller tick on the new state; a command that is not safe for it is never published: the
+ * last valid one is held instead (FAULT), or the state's safety step when that is not within reach. */
+static void step_controller(node *nd, const tick_input *in)
+{
+    const int32_t n = nd->model.n;
     if (nd->state == DSM_CONTROLLER_STATUS_T_STATE_HOLDING && !nd->opt.quiet) {
         fprintf(stderr, "dsm_node: joint state back: RUNNING\n");
     }
     dsm_real th[DSM_MAX_JOINTS], cmd[DSM_MAX_JOINTS], dth[DSM_MAX_JOINTS];
-    for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)pos[i];
+    for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)in->pos[i];
     dsm_status st = dsm_controller_step(&nd->ctrl, th, cmd, dth);
     nd->last_status = (int32_t)st;
-    nd->stepped_seq = seq;
-    nd->answered_utime = utime;
+    nd->stepped_seq = in->seq;
+    nd->answered_utime = in->utime;
     nd->steps++;
     if (st == DSM_OK && command_safe(&nd->model, th, cmd)) {
         double tick_s = (double)nd->model.tick;
@@ -777,7 +825,24 @@ static int node_tick(node *nd, int64_t now)
         for (int32_t i = 0; i < n; ++i) nd->last_vel[i] = 0.0;
         nd->state = DSM_CONTROLLER_STATUS_T_STATE_FAULT;
     }
-    publish_command(nd, utime);
+}
+
+/* One tick: receive, apply a pending goal, then wait, hold, repeat or step and publish. lockstep: called
+ * after every lcm_handle (returns 1 if a command was published). */
+static int node_tick(node *nd, int64_t now)
+{
+    tick_input in;
+    take_inbox(&nd->ib, &in);
+    int fresh = state_fresh(nd, &in, now);
+    if (handle_goal(nd, &in, fresh)) fresh = 1;
+    if (!nd->started) return tick_waiting(nd, in.seq);
+    if (!fresh) return tick_holding(nd, now);
+    if (in.seq == nd->stepped_seq) {
+        if (nd->opt.lockstep) return 0; /* nothing new to answer */
+        return tick_repeat(nd);
+    }
+    step_controller(nd, &in);
+    publish_command(nd, in.utime);
     nd->last_step_pub_ns = now;
     publish_status(nd);
     return 1;
@@ -846,11 +911,15 @@ int main(int argc, char **argv)
     if (load_blob(nd.opt.blob_path, &nd.model) != 0) return 1;
 
     dsm_controller_config cfg;
-    dsm_controller_config_default(&nd.model, &cfg);
+    dsm_status st = dsm_controller_config_default(&nd.model, &cfg);
+    if (st != DSM_OK) {
+        fprintf(stderr, "dsm_node: controller configuration failed: %s\n", dsm_status_name(st));
+        return 1;
+    }
     if (nd.opt.gamma0 >= 0.0) cfg.gamma0 = (dsm_real)nd.opt.gamma0;
     if (nd.opt.modulation >= 0) cfg.modulation = nd.opt.modulation;
     nd.gamma0_default = cfg.gamma0;
-    dsm_status st = dsm_controller_init(&nd.ctrl, &nd.model, &cfg);
+    st = dsm_controller_init(&nd.ctrl, &nd.model, &cfg);
     if (st != DSM_OK) {
         fprintf(stderr, "dsm_node: controller init failed: %s\n", dsm_status_name(st));
         return 1;

@@ -6,12 +6,10 @@
 #include "dsm/dsm_linalg.h"
 #include "dsm_math.h"
 
-_Static_assert(DSM_MAX_OUT == DSM_MAX_TASK + DSM_MAX_JOINTS, "DSM_MAX_OUT must be m + n");
 /* the caller-owned structs stay small enough for static storage on a Cortex-M (defaults: ~9 KiB / ~1 KiB
- * in float) and every index product fits an int32_t */
+ * in float); the maxima themselves are checked in dsm_types.h */
 _Static_assert(sizeof(dsm_model) <= 64u * 1024u, "dsm_model too large: lower the DSM_MAX_* maxima");
 _Static_assert(sizeof(dsm_controller) <= 16u * 1024u, "dsm_controller too large: lower the DSM_MAX_* maxima");
-_Static_assert((long)DSM_MAX_COMPONENTS *DSM_MAX_OUT < 0x7FFFFFFFL, "maxima overflow int32_t");
 
 static int all_finite(const dsm_real *v, int32_t count)
 {
@@ -74,7 +72,10 @@ dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const 
     }
     dsm_controller_config use;
     if (cfg == NULL) {
-        (void)dsm_controller_config_default(model, &use);
+        const dsm_status st = dsm_controller_config_default(model, &use);
+        if (st != DSM_OK) {
+            return st;
+        }
     } else {
         use = *cfg;
     }
@@ -103,6 +104,10 @@ dsm_status dsm_controller_reset(dsm_controller *c)
     }
     const dsm_model *md = c->model;
     const int32_t d = md->d, n = md->n, m = md->m, K = md->K;
+    const dsm_status st = dsm_clamp_joints(md, md->start + m, c->last_cmd);
+    if (st != DSM_OK) {
+        return st;
+    }
     c->k = 0;
     c->phase = 0;
     c->dphase = 0;
@@ -113,7 +118,6 @@ dsm_status dsm_controller_reset(dsm_controller *c)
     zero_r(c->s2_v, d);
     copy_r(c->path_xi, md->start, d);
     zero_r(c->path_v_prev, d);
-    (void)dsm_clamp_joints(md, md->start + m, c->last_cmd);
     copy_r(c->theta_cmd, c->last_cmd, n);
     zero_r(c->prev_theta, n);
     zero_r(c->prev_step, n);
@@ -152,7 +156,10 @@ dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *thet
     dsm_real ap[DSM_MAX_JOINTS * (DSM_MAX_JOINTS + 1) / 2], step[DSM_MAX_JOINTS];
     copy_r(th, theta0, n);
     for (int32_t it = 0; it < model->ik_iters; ++it) {
-        (void)dsm_fk_jacobian(model, th, x, J);
+        dsm_status st = dsm_fk_jacobian(model, th, x, J);
+        if (st != DSM_OK) {
+            return st;
+        }
         for (int32_t i = 0; i < m; ++i) {
             r[i] = x_goal[i] - x[i];
         }
@@ -172,7 +179,7 @@ dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *thet
             }
             step[i] = t - model->ik_mu * (th[i] - theta0[i]);
         }
-        dsm_status st = dsm_chol_factor_packed(ap, n);
+        st = dsm_chol_factor_packed(ap, n);
         if (st == DSM_OK) {
             st = dsm_chol_solve_packed(ap, n, step);
         }
@@ -182,12 +189,18 @@ dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *thet
         for (int32_t i = 0; i < n; ++i) {
             th[i] = th[i] + step[i];
         }
-        (void)dsm_clamp_joints(model, th, th);
+        const dsm_status sc = dsm_clamp_joints(model, th, th);
+        if (sc != DSM_OK) {
+            return sc;
+        }
         if (!all_finite(th, n)) {
             return DSM_E_NONFINITE;
         }
     }
-    (void)dsm_fk(model, th, x);
+    const dsm_status sf = dsm_fk(model, th, x);
+    if (sf != DSM_OK) {
+        return sf;
+    }
     dsm_real rr = 0;
     for (int32_t i = 0; i < m; ++i) {
         const dsm_real di = x_goal[i] - x[i];
@@ -221,7 +234,10 @@ dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const d
         copy_r(g, gx, m);
         copy_r(g + m, theta, n);
     } else if (theta != NULL) {
-        (void)dsm_fk(md, theta, g);
+        const dsm_status sf = dsm_fk(md, theta, g);
+        if (sf != DSM_OK) {
+            return sf;
+        }
         copy_r(g + m, theta, n);
     } else if (gx != NULL) {
         copy_r(g, gx, m);
@@ -354,72 +370,105 @@ static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cm
     return st;
 }
 
-/* The end of a tick, after Eq. 21: the next unmodulated states (s1 in velocity mode, the path ξ^o, ξ̇^o_prev
- * in acceleration mode for s < T; advanced by Δs = c->dphase), then every new state, v^s2 (v2n) and the
- * Eq. 21 solution checked finite;
- * only then is anything committed. Out of line so that its buffers do not add to the FK / Eq. 21 frames. */
-static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *v2n)
+/* Finiteness of several arrays at once, as dsm_nonfinite_acc: fin_add accumulates Σ (v_i − v_i), with SSE2
+ * DSM_VLANES at a time in one vector of partial sums; fin_ok is 1 when every value was finite (each partial
+ * sum 0; v − v is NaN exactly for ±inf and NaN). */
+#if DSM_VLANES > 1
+typedef dsm_vec fin_acc;
+DSM_INLINE fin_acc fin_add(fin_acc acc, const dsm_real *v, int32_t count)
 {
-    const dsm_model *md = c->model;
-    const int32_t d = md->d, n = md->n;
-    const dsm_real ds = c->dphase, a = ds * c->alpha, b = c->beta;
-    dsm_real nx[DSM_MAX_OUT], nv[DSM_MAX_OUT];
-    dsm_real acc = dsm_nonfinite_acc(0, v2n, d);
-    acc = dsm_nonfinite_acc(acc, c->dtheta_raw, n);
-    dsm_real *sx, *sv;
-    if (c->cfg.modulation == DSM_MODULATION_VELOCITY) {
-        const dsm_real *g1 = c->g1;
-        sx = c->s1_xi;
-        sv = c->s1_v;
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real v = sv[i];
-            const dsm_real v1 = v + a * (-v + b * (g1[i] - sx[i]));
-            const dsm_real x1 = sx[i] + ds * v1;
-            nv[i] = v1;
-            nx[i] = x1;
-            acc += (v1 - v1) + (x1 - x1);
-        }
-    } else if (c->phase < (dsm_real)md->T) {
-        const dsm_real *xo = c->xi_dot_o;
-        sx = c->path_xi;
-        sv = c->path_v_prev;
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real x1 = sx[i] + ds * xo[i];
-            nx[i] = x1;
-            nv[i] = xo[i];
-            acc += x1 - x1;
-        }
-        acc = dsm_nonfinite_acc(acc, xo, d);
-    } else {
-        sx = NULL; /* the path stays frozen */
-        sv = NULL;
+    int32_t i = 0;
+    for (; i + DSM_VLANES <= count; i += DSM_VLANES) {
+        dsm_vec x;
+        memcpy(&x, v + i, sizeof x);
+        acc = acc + (x - x);
     }
-    if (!(acc == 0)) {
+    for (; i < count; ++i) {
+        acc[0] += v[i] - v[i];
+    }
+    return acc;
+}
+DSM_INLINE int fin_ok(fin_acc acc)
+{
+    dsm_real s = acc[0];
+    for (int l = 1; l < DSM_VLANES; ++l) {
+        s += acc[l];
+    }
+    return s == 0;
+}
+#else
+typedef dsm_real fin_acc;
+DSM_INLINE fin_acc fin_add(fin_acc acc, const dsm_real *v, int32_t count) { return dsm_nonfinite_acc(acc, v, count); }
+DSM_INLINE int fin_ok(fin_acc acc) { return acc == 0; }
+#endif
+
+/* The end of a tick, after Eq. 21, for n joints and d = m + n outputs: the next unmodulated states (s1 in
+ * velocity mode, the path ξ^o, ξ̇^o_prev in acceleration mode for s < T; advanced by Δs = c->dphase), then
+ * every new state, v^s2 (v2n) and the Eq. 21 solution checked finite; only then is anything committed. The
+ * next states are computed once for the check and once for the commit (the same expressions: inline, the
+ * compiler keeps the first results in registers; no buffer on the stack). */
+DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const int32_t n, const int32_t d)
+{
+    const dsm_real ds = c->dphase, a = ds * c->alpha, b = c->beta;
+    const int vel = c->cfg.modulation == DSM_MODULATION_VELOCITY;
+    const int path = !vel && c->phase < (dsm_real)c->model->T; /* else the path stays frozen */
+    fin_acc acc = fin_add((fin_acc){0}, v2n, d);
+    acc = fin_add(acc, c->dtheta_raw, n);
+    dsm_real chk[DSM_MAX_OUT];
+    if (vel) {
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real v = c->s1_v[i];
+            const dsm_real v1 = v + a * (-v + b * (c->g1[i] - c->s1_xi[i]));
+            const dsm_real x1 = c->s1_xi[i] + ds * v1;
+            chk[i] = (v1 - v1) + (x1 - x1);
+        }
+        acc = fin_add(acc, chk, d);
+    } else if (path) {
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real x1 = c->path_xi[i] + ds * c->xi_dot_o[i];
+            chk[i] = (x1 - x1) + (c->xi_dot_o[i] - c->xi_dot_o[i]);
+        }
+        acc = fin_add(acc, chk, d);
+    }
+    if (!fin_ok(acc)) {
         return DSM_E_NONFINITE;
     }
-    if (sx != NULL) {
-        copy_r(sx, nx, d);
-        copy_r(sv, nv, d);
+    if (vel) {
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real v = c->s1_v[i];
+            const dsm_real v1 = v + a * (-v + b * (c->g1[i] - c->s1_xi[i]));
+            const dsm_real x1 = c->s1_xi[i] + ds * v1;
+            c->s1_v[i] = v1;
+            c->s1_xi[i] = x1;
+        }
+    } else if (path) {
+        for (int32_t i = 0; i < d; ++i) {
+            const dsm_real v1 = c->xi_dot_o[i];
+            c->path_xi[i] = c->path_xi[i] + ds * v1;
+            c->path_v_prev[i] = v1;
+        }
     }
     copy_r(c->s2_v, v2n, d);
     return DSM_OK;
 }
 
-dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd, dsm_real *dtheta)
+/* commit_sized for any shape, out of line (its frame does not add to the FK / Eq. 21 frames). */
+static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *v2n)
 {
-    if (c == NULL) {
-        return DSM_E_ARG;
-    }
-    if (c->initialised != DSM_CONTROLLER_INIT || c->model == NULL || c->model->loaded != DSM_MODEL_LOADED) {
-        return DSM_E_NOT_INIT;
-    }
-    if (theta_measured == NULL) {
-        return step_fail(c, DSM_E_ARG, theta_cmd, dtheta);
-    }
+    return commit_sized(c, v2n, c->model->n, c->model->d);
+}
+
+/* Steps 1.-7. of a tick whose arguments are checked, for n joints and m task coordinates. dsm_controller_step
+ * instantiates it for the shipped shape (fixed = 1, n and m constants: the loops unrolled, the new states in
+ * registers, the commit inline) and for every other shape (fixed = 0, commit_states out of line); both
+ * instances perform the same operations in the same order, so they compute the same numbers. */
+DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
+                                 dsm_real *dtheta, const int32_t n, const int32_t m, const int fixed)
+{
     const dsm_model *md = c->model;
-    const int32_t n = md->n, m = md->m, d = md->d, T = md->T, k = c->k;
+    const int32_t d = m + n, T = md->T, k = c->k;
     const dsm_real a = c->alpha, b = c->beta;
-    if (!(dsm_nonfinite_acc(0, theta_measured, n) == 0)) {
+    if (!fin_ok(fin_add((fin_acc){0}, theta_measured, n))) {
         return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
     }
     /* the clock: Δs of this tick, τ = min(s, T) (s = k with the time clock) */
@@ -436,10 +485,13 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
         return step_fail(c, st, theta_cmd, dtheta);
     }
     /* measured state ξ*_k = [FK(θ*); θ*] and J(θ*) */
-    (void)dsm_fk_jacobian(md, theta_measured, c->xi_meas, c->jac);
+    st = dsm_fk_jacobian(md, theta_measured, c->xi_meas, c->jac);
+    if (st != DSM_OK) {
+        return step_fail(c, st, theta_cmd, dtheta);
+    }
     copy_r(c->xi_meas + m, theta_measured, n);
     /* 2.-5.: e, the reaching DS from the measured state (v^s2 of the next tick, committed only on success)
-     * and ξ̇^d; the unmodulated s1 / path states are advanced in commit_states() */
+     * and ξ̇^d; the unmodulated s1 / path states are advanced in commit_sized() */
     dsm_real v2n[DSM_MAX_OUT];
     const dsm_real *xo = c->xi_dot_o, *g2 = c->g2, *xm = c->xi_meas, *v2 = c->s2_v;
     dsm_real *e = c->e, *xdd = c->xi_dot_d;
@@ -473,19 +525,25 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     /* 6. Eq. 21 */
     st = dsm_eq21_solve(m, n, c->jac, c->w, c->w + m, xdd, xdd + m, c->dtheta_raw);
     if (st == DSM_OK) {
-        st = commit_states(c, v2n);
+        st = fixed ? commit_sized(c, v2n, n, d) : commit_states(c, v2n);
     }
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);
     }
-    /* 7. the safety step (finite: the solution was checked finite and the bounds are) */
+    /* 7. the safety step (finite: the solution was checked finite and the bounds are); every input read
+     * before the first store, so that the loops need no run-time overlap checks */
+    dsm_real thv[DSM_MAX_JOINTS], cmdv[DSM_MAX_JOINTS];
     for (int32_t i = 0; i < n; ++i) {
-        const dsm_real cmd = safe_command(md, i, theta_measured[i], c->dtheta_raw[i]);
-        c->dtheta[i] = cmd - theta_measured[i]; /* the step actually commanded (0 into a limit) */
+        thv[i] = theta_measured[i];
+        cmdv[i] = safe_command(md, i, thv[i], c->dtheta_raw[i]);
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real th = thv[i], cmd = cmdv[i];
+        c->dtheta[i] = cmd - th; /* the step actually commanded (0 into a limit) */
         c->theta_cmd[i] = cmd;
         c->last_cmd[i] = cmd;
-        c->prev_theta[i] = theta_measured[i];
-        c->prev_step[i] = cmd - theta_measured[i];
+        c->prev_theta[i] = th;
+        c->prev_step[i] = cmd - th;
     }
     if (theta_cmd != NULL) {
         copy_r(theta_cmd, c->theta_cmd, n);
@@ -497,4 +555,24 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     c->phase = s + ds;
     c->last_status = DSM_OK;
     return DSM_OK;
+}
+
+dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd, dsm_real *dtheta)
+{
+    if (c == NULL) {
+        return DSM_E_ARG;
+    }
+    if (c->initialised != DSM_CONTROLLER_INIT || c->model == NULL || c->model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    if (theta_measured == NULL) {
+        return step_fail(c, DSM_E_ARG, theta_cmd, dtheta);
+    }
+    const dsm_model *md = c->model;
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+    if (md->n == DSM_FAST_JOINTS && md->m == DSM_FAST_TASK) {
+        return tick_sized(c, theta_measured, theta_cmd, dtheta, DSM_FAST_JOINTS, DSM_FAST_TASK, 1);
+    }
+#endif
+    return tick_sized(c, theta_measured, theta_cmd, dtheta, md->n, md->m, 0);
 }

@@ -440,9 +440,4 @@ static inline dsm_real dsm_max_r(dsm_real a, dsm_real b) { return a > b ? a : b;
 /* np.clip semantics: min(max(x, lo), hi). */
 static inline dsm_real dsm_clip_r(dsm_real x, dsm_real lo, dsm_real hi) { return dsm_min_r(dsm_max_r(x, lo), hi); }
 
-_Static_assert(sizeof(dsm_real) == 4 || sizeof(dsm_real) == 8, "dsm_real must be an IEEE float or double");
-_Static_assert(DSM_MAX_COMPONENTS >= 1 && DSM_MAX_COMPONENTS <= 64, "DSM_MAX_COMPONENTS out of range");
-_Static_assert(DSM_MAX_JOINTS >= 1 && DSM_MAX_JOINTS <= 64, "DSM_MAX_JOINTS out of range");
-_Static_assert(DSM_MAX_EFFECTORS >= 0 && DSM_MAX_EFFECTORS <= 8, "DSM_MAX_EFFECTORS out of range");
-
 #endif /* DSM_MATH_H */

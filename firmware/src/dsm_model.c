@@ -132,12 +132,17 @@ static int assign_rot_slots(dsm_model *model)
     return 1;
 }
 
-dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
+/* The header fields of a blob (docs/blob-format.md), read by check_header(). */
+typedef struct blob_header {
+    uint32_t flags, T, ik_iters, rho_ppm;
+    int32_t K, n, E;
+} blob_header;
+
+/* Header checks up to the CRC, in the order of docs/blob-format.md: size, magic, version, real size,
+ * dimensions, total length, CRC-32; then the header fields whose rule is DSM_E_FORMAT and the zero
+ * reserved bytes. */
+static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
 {
-    if (model == NULL || blob == NULL) {
-        return DSM_E_ARG;
-    }
-    model->loaded = 0u;
     if (len < DSM_BLOB_HEADER_SIZE) {
         return DSM_E_SIZE;
     }
@@ -163,7 +168,6 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
         return DSM_E_DIMENSION;
     }
     const int32_t K = (int32_t)uK, n = (int32_t)un, E = (int32_t)uE;
-    const int32_t m = 3 * E, d = m + n;
     const size_t want = dsm_blob_length(K, n, E);
     if ((size_t)total != want || want > len) {
         return DSM_E_SIZE;
@@ -184,39 +188,63 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
             return DSM_E_FORMAT;
         }
     }
-    /* integer tables */
+    h->flags = flags;
+    h->T = uT;
+    h->ik_iters = uik;
+    h->rho_ppm = rho_ppm;
+    h->K = K;
+    h->n = n;
+    h->E = E;
+    return DSM_OK;
+}
+
+/* The integer tables: parents (each -1 or an earlier joint), effector joints (each a joint), zero padding
+ * up to the real tables. */
+static dsm_status read_int_tables(const uint8_t *blob, const blob_header *h, dsm_model *model)
+{
     const uint8_t *cur = blob + DSM_BLOB_HEADER_SIZE;
-    for (int32_t i = 0; i < n; ++i, cur += 4) {
+    for (int32_t i = 0; i < h->n; ++i, cur += 4) {
         const int32_t p = rd_i32(cur);
         if (p < -1 || p >= i) {
             return DSM_E_FORMAT;
         }
         model->parent[i] = p;
     }
-    for (int32_t e = 0; e < E; ++e, cur += 4) {
+    for (int32_t e = 0; e < h->E; ++e, cur += 4) {
         const int32_t j = rd_i32(cur);
-        if (j < 0 || j >= n) {
+        if (j < 0 || j >= h->n) {
             return DSM_E_FORMAT;
         }
         model->eff_joint[e] = j;
     }
-    const uint8_t *real_start = blob + real_offset(n, E);
+    const uint8_t *real_start = blob + real_offset(h->n, h->E);
     for (; cur < real_start; ++cur) {
         if (*cur != 0u) {
             return DSM_E_FORMAT;
         }
     }
-    /* every real finite, before any value rule */
-    const size_t nreal = real_count(K, n, E);
+    return DSM_OK;
+}
+
+/* Every real of the blob finite, before any value rule. */
+static dsm_status check_reals_finite(const uint8_t *real_start, const blob_header *h)
+{
+    const size_t nreal = real_count(h->K, h->n, h->E);
     for (size_t i = 0; i < nreal; ++i) {
         const dsm_real v = rd_real(real_start + i * sizeof(dsm_real));
         if (!DSM_ISFINITE(v)) {
             return DSM_E_NONFINITE;
         }
     }
-    cur = real_start;
+    return DSM_OK;
+}
+
+/* Scalars: tick within DSM_BLOB_MIN_TICK..DSM_BLOB_MAX_TICK, the gains and the IK damping positive, γ0,
+ * ik_mu and the limit margin non-negative. */
+static dsm_status read_scalars(const uint8_t **cur, dsm_model *model)
+{
     dsm_real sc[8];
-    rd_reals(&cur, sc, 8);
+    rd_reals(cur, sc, 8);
     model->tick = sc[0];
     model->alpha = sc[1];
     model->beta = sc[2];
@@ -230,11 +258,18 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
         !(model->ik_mu >= 0) || !(model->ik_damping > 0) || !(model->limit_margin >= 0)) {
         return DSM_E_FORMAT;
     }
+    return DSM_OK;
+}
+
+/* Kinematics: offsets, unit axes (normalised here), limits wider than twice the margin, positive vmax,
+ * effector tips. */
+static dsm_status read_kinematics(const uint8_t **cur, int32_t n, int32_t E, dsm_model *model)
+{
     for (int32_t i = 0; i < n; ++i) {
-        rd_reals(&cur, model->trans[i], 3);
+        rd_reals(cur, model->trans[i], 3);
     }
     for (int32_t i = 0; i < n; ++i) {
-        rd_reals(&cur, model->axis[i], 3);
+        rd_reals(cur, model->axis[i], 3);
         const dsm_real *a = model->axis[i];
         const dsm_real norm = DSM_SQRT(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
         if (!(DSM_FABS(norm - DSM_R(1.0)) <= DSM_AXIS_TOL)) {
@@ -244,26 +279,38 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
             model->axis[i][j] = model->axis[i][j] / norm;
         }
     }
-    rd_reals(&cur, model->lower, n);
-    rd_reals(&cur, model->upper, n);
-    rd_reals(&cur, model->vmax, n);
+    rd_reals(cur, model->lower, n);
+    rd_reals(cur, model->upper, n);
+    rd_reals(cur, model->vmax, n);
     for (int32_t i = 0; i < n; ++i) {
         if (!(model->upper[i] - model->lower[i] > DSM_R(2.0) * model->limit_margin) || !(model->vmax[i] > 0)) {
             return DSM_E_FORMAT;
         }
     }
     for (int32_t e = 0; e < E; ++e) {
-        rd_reals(&cur, model->tip[e], 3);
+        rd_reals(cur, model->tip[e], 3);
     }
-    rd_reals(&cur, model->start, d);
-    rd_reals(&cur, model->end, d);
-    rd_reals(&cur, model->var_floor, d);
+    return DSM_OK;
+}
+
+/* Demonstration tables: start, end, a positive variance floor. */
+static dsm_status read_demonstrations(const uint8_t **cur, int32_t d, dsm_model *model)
+{
+    rd_reals(cur, model->start, d);
+    rd_reals(cur, model->end, d);
+    rd_reals(cur, model->var_floor, d);
     for (int32_t i = 0; i < d; ++i) {
         if (!(model->var_floor[i] > 0)) {
             return DSM_E_VARIANCE;
         }
     }
-    rd_reals(&cur, model->prior, K);
+    return DSM_OK;
+}
+
+/* GMR tables: positive priors summing to 1, μ_t, positive var_t, μ_out, slopes, non-negative σ̂. */
+static dsm_status read_gmr(const uint8_t **cur, int32_t K, int32_t d, dsm_model *model)
+{
+    rd_reals(cur, model->prior, K);
     dsm_real psum = 0;
     for (int32_t k = 0; k < K; ++k) {
         if (!(model->prior[k] > 0)) {
@@ -274,40 +321,48 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
     if (!(DSM_FABS(psum - DSM_R(1.0)) <= DSM_WEIGHT_TOL)) {
         return DSM_E_WEIGHTS;
     }
-    rd_reals(&cur, model->mu_t, K);
-    rd_reals(&cur, model->var_t, K);
+    rd_reals(cur, model->mu_t, K);
+    rd_reals(cur, model->var_t, K);
     for (int32_t k = 0; k < K; ++k) {
         if (!(model->var_t[k] > 0)) {
             return DSM_E_VARIANCE;
         }
     }
     for (int32_t k = 0; k < K; ++k) {
-        rd_reals(&cur, model->mu_out[k], d);
+        rd_reals(cur, model->mu_out[k], d);
     }
     for (int32_t k = 0; k < K; ++k) {
-        rd_reals(&cur, model->slope[k], d);
+        rd_reals(cur, model->slope[k], d);
     }
     for (int32_t k = 0; k < K; ++k) {
-        rd_reals(&cur, model->sighat[k], d);
+        rd_reals(cur, model->sighat[k], d);
         for (int32_t i = 0; i < d; ++i) {
             if (!(model->sighat[k][i] >= 0)) {
                 return DSM_E_VARIANCE;
             }
         }
     }
-    /* derived */
+    return DSM_OK;
+}
+
+/* Derived fields: dimensions and modes from the header, effector ancestry, kinematic kinds, FK rotation
+ * slots and the GMR log-weight constants. */
+static dsm_status derive(const blob_header *h, dsm_model *model)
+{
+    const int32_t K = h->K, n = h->n, E = h->E;
+    const uint32_t flags = h->flags;
     model->flags = flags;
     model->K = K;
     model->n = n;
     model->E = E;
-    model->m = m;
-    model->d = d;
-    model->T = (int32_t)uT;
-    model->ik_iters = (int32_t)uik;
+    model->m = 3 * E;
+    model->d = 3 * E + n;
+    model->T = (int32_t)h->T;
+    model->ik_iters = (int32_t)h->ik_iters;
     model->modulation = (flags & DSM_FLAG_ACCELERATION) != 0u ? 1 : 0;
     model->variance = (flags & DSM_FLAG_MOMENT) != 0u ? 1 : 0;
     model->clock = (flags & DSM_FLAG_PHASE) != 0u ? 1 : 0;
-    model->rho_full = (dsm_real)rho_ppm / (dsm_real)DSM_BLOB_RHO_FULL_SCALE;
+    model->rho_full = (dsm_real)h->rho_ppm / (dsm_real)DSM_BLOB_RHO_FULL_SCALE;
     for (int32_t e = 0; e < E; ++e) {
         for (int32_t i = 0; i < n; ++i) {
             model->eff_ancestor[e][i] = 0u;
@@ -338,6 +393,29 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
         if (!DSM_ISFINITE(model->lw0[k])) {
             return DSM_E_VARIANCE;
         }
+    }
+    return DSM_OK;
+}
+
+dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
+{
+    if (model == NULL || blob == NULL) {
+        return DSM_E_ARG;
+    }
+    model->loaded = 0u;
+    blob_header h;
+    dsm_status st = check_header(blob, len, &h);
+    if (st != DSM_OK) {
+        return st;
+    }
+    const int32_t d = 3 * h.E + h.n;
+    const uint8_t *cur = blob + real_offset(h.n, h.E);
+    /* the integer tables, every real finite, then the real tables in blob order with their value rules */
+    if ((st = read_int_tables(blob, &h, model)) != DSM_OK || (st = check_reals_finite(cur, &h)) != DSM_OK ||
+        (st = read_scalars(&cur, model)) != DSM_OK || (st = read_kinematics(&cur, h.n, h.E, model)) != DSM_OK ||
+        (st = read_demonstrations(&cur, d, model)) != DSM_OK || (st = read_gmr(&cur, h.K, d, model)) != DSM_OK ||
+        (st = derive(&h, model)) != DSM_OK) {
+        return st;
     }
     model->loaded = DSM_MODEL_LOADED;
     return DSM_OK;

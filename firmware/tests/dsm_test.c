@@ -140,9 +140,9 @@ void test_spec_hoap2(test_spec *s, uint32_t K, uint32_t T)
             q0[i] = (dsm_real)th0[i];
             q1[i] = (dsm_real)th1[i];
         }
-        dsm_fk(&md, q0, x);
+        CHECK_EQ_INT(dsm_fk(&md, q0, x), DSM_OK);
         for (int i = 0; i < 3; ++i) s->start[i] = (double)x[i];
-        dsm_fk(&md, q1, x);
+        CHECK_EQ_INT(dsm_fk(&md, q1, x), DSM_OK);
         for (int i = 0; i < 3; ++i) s->end[i] = (double)x[i];
     }
 }

@@ -84,7 +84,7 @@ int main(void)
         for (int i = 0; i < 5; ++i) th[i] = model.start[3 + i];
         run(&ctl, &model, 2000, th);
         dsm_real x[3];
-        dsm_fk(&model, th, x);
+        CHECK_EQ_INT(dsm_fk(&model, th, x), DSM_OK);
         for (int i = 0; i < 3; ++i) CHECK_NEAR(x[i], gx[i], 1e-3);
 
         /* non-finite measurement: hold the last valid command, state not advanced */

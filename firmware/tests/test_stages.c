@@ -98,8 +98,8 @@ static void test_kinematics(void)
         memcpy(qm, q, sizeof q);
         qp[j] += (dsm_real)FD_H;
         qm[j] -= (dsm_real)FD_H;
-        dsm_fk(&model, qp, xp);
-        dsm_fk(&model, qm, xm);
+        CHECK_EQ_INT(dsm_fk(&model, qp, xp), DSM_OK);
+        CHECK_EQ_INT(dsm_fk(&model, qm, xm), DSM_OK);
         for (int r = 0; r < 3; ++r) CHECK_NEAR(J[r * 5 + j], (xp[r] - xm[r]) / (dsm_real)(2 * FD_H), FD_TOL);
     }
     dsm_real cl[5];

@@ -105,47 +105,50 @@ typedef struct dsm_controller {
 #define DSM_CONTROLLER_INIT 0x4354524Cu /* "CTRL" */
 
 /* cfg from the blob: alpha, beta, gamma0 scalars, the modulation and clock flags and ρ_full. */
-dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg);
+DSM_NODISCARD dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg);
 
 /* Bind to a loaded model (kept by pointer: it must outlive the controller), check cfg (NULL = default;
  * alpha, beta > 0, gamma0 >= 0, all finite, modulation 0/1, clock 0/1, 0 < rho_full <= 1, else DSM_E_ARG),
  * reset, goal g2 = g1. */
-dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const dsm_controller_config *cfg);
+DSM_NODISCARD dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model,
+                                             const dsm_controller_config *cfg);
 
 /* k = 0, s = 0, s1 = ξ̄_0, v1 = v2 = 0, ξ^o = ξ̄_0, ξ̇^o_prev = 0, last command = clamp(θ̄_0). The goal is kept. */
-dsm_status dsm_controller_reset(dsm_controller *c);
+DSM_NODISCARD dsm_status dsm_controller_reset(dsm_controller *c);
 
 /* g1 = ξ̄_T always; g2: both given → as given; θ only → x = FK(θ); x only → θ = IK(x); none → g1.
  * x has m values, theta n values. m = 0: x is ignored. Tick counter and states go on (target switch). */
-dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
+DSM_NODISCARD dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_real *x, const dsm_real *theta);
 
 /* The modulation factor γ0 of the following ticks (cfg.gamma0), e.g. sent with a new goal: the blob is not
  * touched; tick counter and states go on (call before the first tick of a movement for a clean run). Only
  * the velocity mode uses γ0. 0 <= gamma0 <= DSM_GAMMA0_MAX and finite, else DSM_E_ARG and γ0 is unchanged. */
-dsm_status dsm_controller_set_gamma0(dsm_controller *c, dsm_real gamma0);
+DSM_NODISCARD dsm_status dsm_controller_set_gamma0(dsm_controller *c, dsm_real gamma0);
 
 /* One tick with the measured joints θ*_k (n values): θ_cmd (n) and θ̇* (n, rad per tick) out. Either
  * output pointer may be NULL (then read c->theta_cmd / c->dtheta). See the error contract above. */
-dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
-                               dsm_real *dtheta);
+DSM_NODISCARD dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
+                                             dsm_real *dtheta);
 
 /* The safety step of docs/numerics.md §5 step 7 for a measured posture θ (n values) and a wished step s
  * (n values, rad per tick; NULL = no step): cmd_i = clip(clip(θ_i + clip(s_i, ±v_i), lo_i, hi_i),
  * θ_i − v_i, θ_i + v_i), v_i = vmax_i·tick, [lo_i, hi_i] the joint limits shrunk by the margin. Non-finite
  * θ or s: DSM_E_NONFINITE, cmd untouched. dsm_controller_step applies exactly this to the Eq. 21 solution. */
-dsm_status dsm_safety_step(const dsm_model *model, const dsm_real *theta, const dsm_real *step, dsm_real *cmd);
+DSM_NODISCARD dsm_status dsm_safety_step(const dsm_model *model, const dsm_real *theta, const dsm_real *step,
+                                         dsm_real *cmd);
 
 /* The plausibility of a measured joint state θ (n values) before it is given to dsm_controller_step:
  * every θ_i within [lower_i − limit_tol, upper_i + limit_tol] and, when ref (the last accepted posture, n
  * values) is given, |θ_i − ref_i| <= vmax_i·dt + jump_tol, dt the time in s since ref was measured.
  * DSM_OK; DSM_E_NONFINITE (θ or ref not finite); DSM_E_ARG (outside the widened limits, a jump, or dt /
  * a tolerance negative or not finite). */
-dsm_status dsm_state_check(const dsm_model *model, const dsm_real *theta, const dsm_real *ref, dsm_real dt,
-                           dsm_real limit_tol, dsm_real jump_tol);
+DSM_NODISCARD dsm_status dsm_state_check(const dsm_model *model, const dsm_real *theta, const dsm_real *ref,
+                                         dsm_real dt, dsm_real limit_tol, dsm_real jump_tol);
 
-/* The goal IK of docs/numerics.md §5 (fixed cost: model->ik_iters damped Gauss-Newton steps seeded at θ̄_T).
+/* The goal IK of docs/numerics.md §5 (fixed cost: model->ik_iters damped Gauss-Newton steps started from θ̄_T).
  * theta_out (n); residual (may be NULL) = ‖g_x − FK(θ)‖₂ at the result. m = 0 → DSM_E_ARG. */
-dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out, dsm_real *residual);
+DSM_NODISCARD dsm_status dsm_ik(const dsm_model *model, const dsm_real *x_goal, dsm_real *theta_out,
+                                dsm_real *residual);
 
 #ifdef __cplusplus
 }

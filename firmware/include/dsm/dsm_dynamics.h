@@ -9,8 +9,8 @@ extern "C" {
 #endif
 
 /* v_i ← v_i + α·(−v_i + β·(goal_i − xi_i)), i < d (Eq. 9/12/14/16). */
-dsm_status dsm_ds_update(int32_t d, dsm_real alpha, dsm_real beta, const dsm_real *goal, const dsm_real *xi,
-                         dsm_real *v);
+DSM_NODISCARD dsm_status dsm_ds_update(int32_t d, dsm_real alpha, dsm_real beta, const dsm_real *goal,
+                                       const dsm_real *xi, dsm_real *v);
 
 /* γ_k = γ0 · (max(T − k, 0) / T)²; T >= 1 (else 0 is returned). */
 dsm_real dsm_gamma(dsm_real gamma0, int32_t k, int32_t T);

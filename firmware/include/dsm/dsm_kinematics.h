@@ -11,12 +11,12 @@ extern "C" {
 
 /* x (m = 3E values, effectors in file order) and, if J is not NULL, the m×n Jacobian (row-major) at θ (n).
  * x may be NULL too. m = 0 is fine (nothing written). */
-dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *x, dsm_real *J);
-dsm_status dsm_fk(const dsm_model *model, const dsm_real *theta, dsm_real *x);
-dsm_status dsm_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *J);
+DSM_NODISCARD dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *x, dsm_real *J);
+DSM_NODISCARD dsm_status dsm_fk(const dsm_model *model, const dsm_real *theta, dsm_real *x);
+DSM_NODISCARD dsm_status dsm_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *J);
 
 /* out_i = min(max(theta_i, lower_i + margin), upper_i − margin) (out may alias theta). */
-dsm_status dsm_clamp_joints(const dsm_model *model, const dsm_real *theta, dsm_real *out);
+DSM_NODISCARD dsm_status dsm_clamp_joints(const dsm_model *model, const dsm_real *theta, dsm_real *out);
 
 #ifdef __cplusplus
 }

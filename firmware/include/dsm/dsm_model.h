@@ -96,6 +96,10 @@ typedef struct dsm_model {
 
 #define DSM_MODEL_LOADED 0x4D4F444Cu /* "MODL" */
 
+/* The derived tables hold what the maxima allow: one bit per effector in eff_mask, a slot index in rot_slot. */
+_Static_assert(DSM_MAX_EFFECTORS <= 8 * (int)sizeof(((dsm_model *)0)->eff_mask[0]), "eff_mask: one bit per effector");
+_Static_assert(DSM_MAX_ROT_SLOTS <= INT8_MAX, "rot_slot: a slot index in an int8_t");
+
 /* Length in bytes of a blob (version 1 or 2: the same layout) of these dimensions for this build's real size (CRC included). */
 size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
 
@@ -118,7 +122,7 @@ size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
  *   var_t <= 0, sighat < 0           DSM_E_VARIANCE
  * Never reads outside blob[0, len). On failure *model is left marked not loaded. The blob may be
  * unaligned. Reals are read as little-endian IEEE-754 (the host byte order of x86 and Cortex-M). */
-dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len);
+DSM_NODISCARD dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len);
 
 #ifdef __cplusplus
 }

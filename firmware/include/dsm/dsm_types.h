@@ -2,6 +2,8 @@
 #ifndef DSM_TYPES_H
 #define DSM_TYPES_H
 
+#include <float.h>
+#include <limits.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -26,7 +28,8 @@ typedef double dsm_real;
 #define DSM_R(x) (x)
 #endif
 
-/* Every function returns one of these. 0 is success; each failure has its own code. */
+/* Status of every runtime function that can fail (each is declared DSM_NODISCARD): 0 is success; each
+ * failure has its own code. */
 typedef enum dsm_status {
     DSM_OK = 0,
     DSM_E_ARG = 1,          /* bad argument: NULL pointer, wrong count, out-of-range option */
@@ -44,5 +47,36 @@ typedef enum dsm_status {
     DSM_E_NOT_INIT = 13,    /* model or controller not initialised */
     DSM_E_WORKSPACE = 14    /* goal outside the reachable workspace (IK residual too large) */
 } dsm_status;
+
+/* DSM_NODISCARD marks every public function that returns a dsm_status: a caller that ignores the status
+ * gets a warning (an error under the build's -Werror). Empty for compilers without the attribute; the cffi
+ * binding drops __attribute__((...)) from the preprocessed headers. */
+#ifndef DSM_NODISCARD
+#if defined(__GNUC__) || defined(__clang__)
+#define DSM_NODISCARD __attribute__((warn_unused_result))
+#else
+#define DSM_NODISCARD
+#endif
+#endif
+
+/* What the blob format (docs/blob-format.md), the cffi binding and the LCM node rely on, checked in every
+ * build: bytes are octets and dsm_real is IEEE-754 binary32 or binary64 (the blob stores reals in those
+ * formats, with their size in the header); the maxima are within the ranges the fixed-width tables and
+ * the int32_t index arithmetic of the runtime hold. */
+_Static_assert(CHAR_BIT == 8, "the blob is read byte by byte: bytes must be octets");
+_Static_assert(sizeof(int32_t) == 4 && sizeof(uint32_t) == 4 && sizeof(uint8_t) == 1, "fixed-width types");
+#ifdef DSM_REAL_FLOAT
+_Static_assert(sizeof(dsm_real) == 4 && FLT_RADIX == 2 && FLT_MANT_DIG == 24 && FLT_MAX_EXP == 128,
+               "dsm_real must be IEEE-754 binary32 in the float build");
+#else
+_Static_assert(sizeof(dsm_real) == 8 && FLT_RADIX == 2 && DBL_MANT_DIG == 53 && DBL_MAX_EXP == 1024,
+               "dsm_real must be IEEE-754 binary64 in the double build");
+#endif
+_Static_assert(DSM_MAX_COMPONENTS >= 1 && DSM_MAX_COMPONENTS <= 64, "DSM_MAX_COMPONENTS out of range");
+_Static_assert(DSM_MAX_JOINTS >= 1 && DSM_MAX_JOINTS <= 64, "DSM_MAX_JOINTS out of range");
+_Static_assert(DSM_MAX_EFFECTORS >= 0 && DSM_MAX_EFFECTORS <= 8, "DSM_MAX_EFFECTORS out of range");
+_Static_assert(DSM_MAX_OUT == DSM_MAX_TASK + DSM_MAX_JOINTS, "DSM_MAX_OUT must be m + n");
+_Static_assert((long)DSM_MAX_COMPONENTS *(long)DSM_MAX_OUT < (long)INT32_MAX,
+               "the maxima overflow the int32_t index arithmetic");
 
 #endif /* DSM_TYPES_H */
