@@ -161,9 +161,9 @@ def fig_gamma(path: str | Path, model: Model, engine: str = "python") -> FigureR
     ax.plot(k, traj.gamma, "k", lw=2)
     ax.axvline(T, color="0.5", ls=":", lw=0.8)
     ax.text(T, DEFAULT_GAMMA0 * 0.9, " T", color="0.4")
-    ax.set(xlabel="tick k", ylabel="γ", ylim=(-0.05, DEFAULT_GAMMA0 * 1.05),
-           title=f"Fig. 3 — modulation factor γ = {DEFAULT_GAMMA0:g}·(max(T−k, 0)/T)², T = {T} "
-           f"({engine} controller)")
+    ax.set(xlabel="tick k", ylabel="γ", ylim=(-0.05, DEFAULT_GAMMA0 * 1.05))
+    ax.set_title(f"Fig. 3 — modulation factor γ = {DEFAULT_GAMMA0:g}·(max(T−k, 0)/T)²\n"
+                 f"T = {T} ticks ({engine} controller)", fontsize=10)
     fig.tight_layout()
     return FigureResult(_save(fig, path), {"k": k, "gamma": traj.gamma.copy(), "T": T,
                                            "gamma0": DEFAULT_GAMMA0})
