@@ -48,7 +48,7 @@ def test_k_range_progress(tmp_path, demos_dir, capsys):
     err = capsys.readouterr().err
     for k in (2, 3, 4):
         assert f"K={k}: " in err
-    assert "BIC selects K=" in err
+    assert "selects K=" in err
     m = Model.load(tmp_path / "m.npz")
     assert m.n_steps == 60 and m.modulation == "acceleration" and set(m.info["k_search"]) == {"2", "3", "4"}
 

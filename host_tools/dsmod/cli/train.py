@@ -5,10 +5,16 @@ from __future__ import annotations
 import argparse
 import inspect
 import sys
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..core.train import check_limits, train
+from ..core.demos import Demonstration
+from ..core.gmm import CRITERIA
+from ..core.limits import MAX_COMPONENTS
+from ..core.model import Model
+from ..core.train import DEFAULT_CRITERION, DEFAULT_K_RANGE, KRangeWarning, check_limits, train
 from ..loop.channels import CHANNELS
 from ..loop.lcmlog import load_demos
 
@@ -27,8 +33,24 @@ def run(args: argparse.Namespace) -> int:
     check_limits(n_components=args.K, k_range=None if args.K is not None else args.k_range, n_steps=args.steps,
                  tick=args.tick)  # before reading anything
     demos = load_demos(args.demos, channel=args.channel)
-    progress = None if args.quiet else (lambda msg: print(f"[train] {msg}", file=sys.stderr, flush=True))
-    model = train(
+    progress = (lambda msg: None) if args.quiet else (lambda msg: print(f"[train] {msg}", file=sys.stderr, flush=True))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", KRangeWarning)
+        model = _train(demos, args, progress)
+    for w in caught:
+        if issubclass(w.category, KRangeWarning):
+            print(f"dsmod: warning: {w.message}", file=sys.stderr, flush=True)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    model.save(args.output)
+    print(model.describe())
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _train(demos: Sequence[Demonstration], args: argparse.Namespace, progress: Callable[[str], None]) -> Model:
+    return train(
         demos,
         n_components=args.K,
         k_range=args.k_range,
@@ -42,22 +64,25 @@ def run(args: argparse.Namespace) -> int:
         eps_rel=args.eps_rel,
         reg=args.reg,
         progress=progress,
+        criterion=args.criterion,
     )
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    model.save(args.output)
-    print(model.describe())
-    print(f"wrote {args.output}")
-    return 0
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a model from demonstrations",
-                       description="Resample, differentiate, fit a GMM by EM (BIC over a K range unless -K).")
+                       description="Resample, differentiate, fit a GMM by EM (K chosen over a range unless -K).")
     p.add_argument("demos", nargs="+", help="folders of CSV files, CSV files, .npz archives or LCM logs")
     p.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
     k = p.add_mutually_exclusive_group()
     k.add_argument("-K", "--components", dest="K", type=int, default=None, help="number of components")
-    k.add_argument("--k-range", type=_k_range, default=(2, 10), help="BIC search range LO:HI (default 2:10)")
+    lo, hi = DEFAULT_K_RANGE
+    k.add_argument("--k-range", type=_k_range, default=DEFAULT_K_RANGE,
+                   help=f"K search range LO:HI, within 1:{MAX_COMPONENTS} (the firmware's maximum, "
+                   f"DSM_MAX_COMPONENTS; default {lo}:{hi}); a K chosen at an end of it is warned about")
+    p.add_argument("--criterion", choices=CRITERIA, default=DEFAULT_CRITERION,
+                   help="how K is chosen over --k-range: bic (lowest BIC), elbow (where the BIC curve bends "
+                   "most), heldout (best likelihood of each demonstration left out of the fit; M times the "
+                   f"fits) (default {DEFAULT_CRITERION})")
     p.add_argument("--steps", type=int, default=None,
                    help="T, ticks of the movement (default: mean duration / tick)")
     p.add_argument("--robot", default=None, help="robot name (hoap2, hoap2_bimanual) or FILE.json:NAME")

@@ -77,6 +77,11 @@ class Demonstration:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
+    def __repr__(self) -> str:
+        """One line: samples, duration, dimensions, source (no arrays)."""
+        return (f"Demonstration({len(self)} samples over {self.duration:.3g} s, n={self.n}, m={self.m}, "
+                f"source={self.source!r})")
+
     def validate(self) -> None:
         """Raise ValueError (one line, naming the source) if the demonstration is unusable."""
         where = self.source or "demonstration"

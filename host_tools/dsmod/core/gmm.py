@@ -36,7 +36,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dpotrf, dtrtri
 
-__all__ = ["GmmFit", "GmmError", "fit_gmm", "select_k", "log_densities", "n_parameters", "MIN_VAR"]
+__all__ = ["GmmFit", "GmmError", "fit_gmm", "select_k", "log_densities", "n_parameters", "MIN_VAR", "CRITERIA",
+           "KSelection", "choose_k", "bic_elbow", "edge_warning"]
 
 MIN_VAR = 1e-12
 _EMPTY = 1e-8  # N_k below _EMPTY · N: the component cannot be estimated
@@ -84,6 +85,11 @@ class GmmFit:
     @property
     def n_components(self) -> int:
         return int(self.priors.shape[0])
+
+    def __repr__(self) -> str:
+        return (f"GmmFit(K={self.n_components}, D={self.means.shape[1]}, N={self.n_samples}, {self.n_iter} EM "
+                f"iterations{'' if self.converged else ' (not converged)'}, log-likelihood "
+                f"{self.log_likelihood:.6g}, BIC {self.bic:.6g})")
 
 
 def n_parameters(k: int, dim: int) -> int:
@@ -341,18 +347,108 @@ def fit_gmm(
     )
 
 
+CRITERIA = ("bic", "elbow", "heldout")
+Criterion = Literal["bic", "elbow", "heldout"]
+_CRITERION_NAMES = {"bic": "BIC", "elbow": "BIC elbow", "heldout": "held-out likelihood"}
+
+
+@dataclass
+class KSelection:
+    """What :func:`select_k` measured: per K the BIC of the fit to all rows and, for ``criterion="heldout"``,
+    the mean held-out log-likelihood per row (None where K could not be fitted); the chosen K and why."""
+
+    criterion: str
+    k: int
+    bic: dict[int, float | None]
+    heldout: dict[int, float | None] = field(default_factory=dict)
+    at_edge: str = ""  # "" or the warning that the chosen K is at an end of the searched range
+
+    def __repr__(self) -> str:
+        ks = sorted(self.bic)
+        skipped = [k for k in ks if self.bic[k] is None]
+        return (f"KSelection(criterion={self.criterion!r}, K={self.k} of {ks[0]}..{ks[-1]}"
+                f"{f', skipped {skipped}' if skipped else ''}{f', warning: {self.at_edge}' if self.at_edge else ''})")
+
+    def table(self) -> dict[str, dict[str, float | None]]:
+        """JSON-ready ``{"bic": {"2": ..}, "heldout": {..}}`` (the model file's ``info["k_selection"]``)."""
+        out: dict[str, dict[str, float | None]] = {"bic": {str(k): v for k, v in self.bic.items()}}
+        if self.heldout:
+            out["heldout"] = {str(k): v for k, v in self.heldout.items()}
+        return out
+
+
+def bic_elbow(bic: dict[int, float | None]) -> int:
+    """The K where the BIC curve bends most (the "kneedle" rule): on the curve's running minimum over the
+    fitted K (the lowest BIC of any K up to each one), both axes scaled to [0, 1], the K farthest below the
+    chord from the first K to the last. A curve that falls and then flattens gives the K where it flattens;
+    one that falls to a minimum and rises again gives that minimum; one that never falls gives its first K."""
+    ks = sorted(k for k, v in bic.items() if v is not None)
+    if not ks:
+        raise ValueError("no K was fitted")
+    env = np.minimum.accumulate(np.array([bic[k] for k in ks], dtype=float))
+    if len(ks) < 3 or not env[0] > env[-1]:
+        return ks[int(np.argmin(env))]
+    kk = np.array(ks, dtype=float)
+    u = (kk - kk[0]) / (kk[-1] - kk[0])
+    v = (env - env[-1]) / (env[0] - env[-1])  # 1 at the first K, 0 at the last
+    below = (1.0 - u) - v  # chord minus curve: positive where the curve is below the chord
+    return ks[int(np.argmax(below))]
+
+
+def _mean_loglik(data: NDArray[np.float64], fit: GmmFit) -> float:
+    linv, logdet = _factor(fit.covs, fit.n_components)
+    resp = np.empty((data.shape[0], fit.n_components))
+    return _estep(data, fit.priors, fit.means, linv, logdet, resp) / data.shape[0]
+
+
+def edge_warning(k: int, ks: list[int], criterion: str, k_max: int) -> str:
+    """The warning for a K chosen at an end of the searched range (empty if it is inside it, or at an end
+    that no wider range can pass: K = 1, or ``k_max``, the firmware's maximum)."""
+    name = _CRITERION_NAMES.get(criterion, criterion)
+    lo, hi = min(ks), max(ks)
+    if len(ks) > 1 and k == hi and hi < k_max:
+        return (f"K={k} is the top of the searched range {lo}:{hi}: {name} may prefer more components; "
+                f"widen the range (the firmware takes up to {k_max})")
+    if len(ks) > 1 and k == lo and lo > 1:
+        return (f"K={k} is the bottom of the searched range {lo}:{hi}: {name} may prefer fewer components; "
+                "widen the range")
+    return ""
+
+
 def select_k(
     data: ArrayLike,
     k_range: Iterable[int] | tuple[int, int] = (2, 10),
     progress: Progress | None = None,
     **kwargs: object,
 ) -> tuple[GmmFit, dict[int, float | None]]:
-    """Fit every K of ``k_range`` and keep the lowest BIC.
+    """The lowest BIC over ``k_range``: :func:`choose_k` with ``criterion="bic"``; returns the best fit and
+    ``{K: BIC}`` (None for a K that could not be fitted)."""
+    fit, sel = choose_k(data, k_range, progress=progress, criterion="bic", **kwargs)  # type: ignore[arg-type]
+    return fit, sel.bic
 
-    ``k_range`` is either a pair ``(lo, hi)`` (inclusive) or an iterable of K values. A K that cannot be
-    estimated is skipped with a message (its entry in the returned dict is None); returns the best fit and
-    ``{K: BIC}``. Raises ValueError if no K could be fitted. Ties keep the smaller K.
+
+def choose_k(
+    data: ArrayLike,
+    k_range: Iterable[int] | tuple[int, int] = (2, 10),
+    progress: Progress | None = None,
+    criterion: Criterion = "bic",
+    groups: ArrayLike | None = None,
+    k_max: int | None = None,
+    **kwargs: object,
+) -> tuple[GmmFit, KSelection]:
+    """Fit every K of ``k_range`` to all rows and keep the one the criterion picks.
+
+    ``criterion``: ``"bic"`` the lowest BIC (ties keep the smaller K); ``"elbow"`` the BIC curve's elbow
+    (:func:`bic_elbow`); ``"heldout"`` the highest mean log-likelihood per row of held-out groups — for each
+    group g of ``groups`` (one label per row, e.g. the demonstration; at least two groups), a fit to the other
+    groups' rows scores g's rows (ties keep the smaller K). ``k_range`` is a pair ``(lo, hi)`` (inclusive) or
+    an iterable of K values. A K that cannot be estimated (on all rows, or for held-out on any fold) is
+    skipped with a message and is None in the tables. ``k_max`` (default: the top of the range) is the
+    largest K any range may reach, for :func:`edge_warning`; a warning is sent to ``progress`` and kept in
+    ``KSelection.at_edge``. Raises ValueError if no K could be fitted.
     """
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
     if isinstance(k_range, tuple) and len(k_range) == 2:
         lo, hi = int(k_range[0]), int(k_range[1])
         if lo < 1 or hi < lo:
@@ -362,24 +458,56 @@ def select_k(
         ks = sorted({int(v) for v in k_range})
     if not ks:
         raise ValueError("empty K range")
-    best: GmmFit | None = None
-    table: dict[int, float | None] = {}
+    x = np.asarray(data, dtype=float)
+    folds: list[tuple[NDArray[np.bool_], str]] = []
+    if criterion == "heldout":
+        if groups is None:
+            raise ValueError("criterion 'heldout' needs groups (one label per row)")
+        g = np.asarray(groups).reshape(-1)
+        if g.shape[0] != x.shape[0]:
+            raise ValueError(f"groups has {g.shape[0]} labels for {x.shape[0]} rows")
+        labels = list(dict.fromkeys(g.tolist()))
+        if len(labels) < 2:
+            raise ValueError("criterion 'heldout' needs at least two groups (demonstrations)")
+        folds = [(g == lab, str(lab)) for lab in labels]
+    fits: dict[int, GmmFit] = {}
+    bic: dict[int, float | None] = {}
+    held: dict[int, float | None] = {}
     reasons = []
     for k in ks:
         try:
             # kwargs are fit_gmm's keyword options, passed on as given (an unknown one is its TypeError)
-            fit = fit_gmm(data, k, progress=progress, **kwargs)  # type: ignore[arg-type]
+            fit = fit_gmm(x, k, progress=progress, **kwargs)  # type: ignore[arg-type]
+            if folds:
+                scores = []
+                for test, _name in folds:
+                    part = fit_gmm(x[~test], k, **kwargs)  # type: ignore[arg-type]
+                    scores.append(_mean_loglik(x[test], part) * int(test.sum()))
+                held[k] = float(np.sum(scores)) / x.shape[0]
+                if progress is not None:
+                    progress(f"K={k}: held-out log-likelihood {held[k]:.4f} per row ({len(folds)} folds)")
         except GmmError as exc:
-            table[k] = None
+            bic[k] = None
+            if folds:
+                held[k] = None
             reasons.append(str(exc))
             if progress is not None:
                 progress(f"skipping {exc}")
             continue
-        table[k] = fit.bic
-        if best is None or fit.bic < best.bic:
-            best = fit
-    if best is None:
+        fits[k] = fit
+        bic[k] = fit.bic
+    if not fits:
         raise ValueError("no K in the range could be fitted (" + "; ".join(reasons) + ")")
+    if criterion == "bic":
+        best = min(fits, key=lambda k: (fits[k].bic, k))
+    elif criterion == "elbow":
+        best = bic_elbow(bic)
+    else:
+        best = max((k for k in fits if held.get(k) is not None), key=lambda k: (held[k], -k))
+    sel = KSelection(criterion=criterion, k=best, bic=bic, heldout=held,
+                     at_edge=edge_warning(best, ks, criterion, max(ks) if k_max is None else int(k_max)))
     if progress is not None:
-        progress(f"BIC selects K={best.n_components}")
-    return best, table
+        if sel.at_edge:
+            progress(f"warning: {sel.at_edge}")
+        progress(f"{_CRITERION_NAMES[criterion]} selects K={best}")
+    return fits[best], sel

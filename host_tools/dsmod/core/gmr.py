@@ -38,6 +38,9 @@ class GmrTables:
     def n_outputs(self) -> int:
         return int(self.mu_out.shape[1])
 
+    def __repr__(self) -> str:
+        return f"GmrTables(K={self.n_components} components, d={self.n_outputs} outputs)"
+
 
 @dataclass(frozen=True)
 class GmrResult:
@@ -47,6 +50,11 @@ class GmrResult:
     mean: NDArray[np.float64]
     var: NDArray[np.float64]
     mh: NDArray[np.float64]  # (N, K, d) per-component conditional means
+
+    def __repr__(self) -> str:
+        """One line: the sizes (no arrays)."""
+        n, k = self.h.shape
+        return f"GmrResult(N={n} inputs, K={k} components, d={self.mean.shape[1]} outputs: h, mean, var, mh)"
 
 
 def gmr_tables(priors: ArrayLike, means: ArrayLike, covs: ArrayLike, check: bool = True) -> GmrTables:

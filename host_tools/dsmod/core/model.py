@@ -16,10 +16,11 @@ import json
 import math
 import os
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +29,9 @@ from .gmr import VARIANCE_MODES, GmrResult, GmrTables, Variance, gmr, gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
 from .robot import Robot
 from .status import Status
+
+if TYPE_CHECKING:
+    from .demos import Demonstration
 
 __all__ = ["Model", "ModelError", "MODEL_FORMAT", "MODULATIONS", "random_model"]
 
@@ -299,6 +303,32 @@ class Model:
         except ModelError as exc:
             raise ModelError(exc.code, f"{path}: {exc.message}") from None
         return model
+
+    def __repr__(self) -> str:
+        """One line: sizes, dimensions, robot and modes (no arrays)."""
+        rob = "None" if self.robot is None else repr(self.robot.name)
+        return (f"Model(K={self.n_components}, T={self.n_steps} ticks of {self.tick * 1e3:g} ms, m={self.m}, "
+                f"n={self.n}, robot={rob}, modulation={self.modulation!r}, variance={self.variance!r}, "
+                f"log-likelihood {self.log_likelihood:.4g} per row)")
+
+    def plot(self, ax: Any = None, outputs: list[int] | None = None, demos: Sequence[Demonstration] | None = None,
+             n_sigma: float = 2.0) -> Any:
+        """The GMR (mean, 2σ band) with each component as a 2σ ellipse over t, per velocity output, as in
+        Fig. 7 of the seed; returns the matplotlib Figure (:func:`dsmod.core.plot.plot_model`: ``outputs``
+        default the end-effector's for m > 0, else every joint; ``ax`` an Axes or one per output;
+        ``demos`` drawn light). Never selects a backend."""
+        from .plot import plot_model
+
+        return plot_model(self, ax=ax, outputs=outputs, demos=demos, n_sigma=n_sigma)
+
+    def save_plot(self, path: str | Path, outputs: list[int] | None = None,
+                  demos: Sequence[Demonstration] | None = None) -> Any:
+        """Write :meth:`plot` to ``path`` from a figure pyplot does not manage; returns the Figure."""
+        from .plot import plot_model, save_figure
+
+        fig = plot_model(self, outputs=outputs, demos=demos, managed=False)
+        save_figure(fig, path)
+        return fig
 
     def describe(self) -> str:
         """A few human-readable lines."""

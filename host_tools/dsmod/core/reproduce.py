@@ -25,6 +25,7 @@ mean and ξ̇^d, the phase, and the goal, else NaN.
 from __future__ import annotations
 
 import importlib
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,9 @@ __all__ = [
 SETTLE_DTHETA = 1e-7  # rad per tick: the stop rule of numerics.md §6
 SETTLE_DDTHETA = 1e-9  # rad per tick²: no zero crossing (addition to §6, see the module docstring)
 MAX_TICKS_FACTOR = 20
+# Trajectory.events entries are "<kind> at tick K"; the words that count them
+_EVENT_WORDS = (("perturbation", "perturbation", "perturbations"), ("goal switch", "goal switch", "goal switches"),
+                ("held", "tick held", "ticks held"))
 
 
 class ControllerLike(Protocol):
@@ -157,6 +161,19 @@ class Trajectory:
             f"({self.max_dtheta / self.tick:.3g} rad/s)"
         )
 
+    def __repr__(self) -> str:
+        """One line: ticks, engine, modes, dimensions, the final error and the events (no arrays)."""
+        unit = "m" if self.m > 0 else "rad"
+        err = f"{self.final_error:.3g} {unit}" if self.n_ticks else "n/a"
+        ev_text = ""
+        for kind, one, many in _EVENT_WORDS:
+            c = sum(ev.startswith(f"{kind} at tick ") for ev in self.events)
+            if c:
+                ev_text += f", {c} {one if c == 1 else many}"
+        return (f"Trajectory({self.n_ticks} ticks of {self.tick * 1e3:g} ms (T={self.n_steps}), m={self.m}, "
+                f"n={self.n}, engine={self.engine!r}, modulation={self.modulation!r}, clock={self.clock!r}, "
+                f"final error {err}{ev_text})")
+
     # ---- output ----------------------------------------------------------------------------------
     def columns(self) -> list[str]:
         m, n, d = self.m, self.n, self.m + self.n
@@ -185,65 +202,28 @@ class Trajectory:
         except OSError as exc:
             raise ValueError(f"{path}: cannot write trajectory ({exc.strerror or exc})") from None
 
-    def plot(self, path: str | Path, reference: NDArray[np.float64] | None = None) -> None:
-        """PNG (or any matplotlib format) with joint trajectories, the task trajectory (x over ticks for
-        m > 0; the planar path for a 2-D joint-only state) and γ with |θ̇*|. ``reference`` (T+1, d), e.g. the
-        generalised demonstration, is drawn dashed."""
-        import matplotlib
+    def plot(self, ax: Any = None, reference: NDArray[np.float64] | None = None) -> Any:
+        """Draw the trajectory and return the matplotlib Figure (:func:`dsmod.core.plot.plot_trajectory`):
+        ``ax=None`` a new pyplot figure with three panels (joints; end-effector, planar path or joint
+        velocities; γ and max |θ̇*|), ``ax`` an Axes: the end-effector (m > 0) or the joints into it.
+        ``reference`` (T+1, d), e.g. the generalised demonstration, is drawn dashed; perturbations, goal
+        switches and held ticks are marked. Never selects a backend. A path in place of ``ax`` writes that
+        file, as :meth:`save_plot`, and returns its Figure."""
+        from .plot import plot_trajectory
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        if isinstance(ax, (str, os.PathLike)):
+            return self.save_plot(ax, reference=reference)
+        return plot_trajectory(self, ax=ax, reference=reference)
 
-        m, n = self.m, self.n
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-        k = self.ticks
-        ax = axes[0]
-        for i in range(n):
-            (line,) = ax.plot(k, self.theta[:, i], label=f"θ{i}")
-            ax.plot(k[:-1], self.goal[:, m + i], ":", color=line.get_color())
-            if reference is not None:
-                ax.plot(
-                    np.arange(reference.shape[0]), reference[:, m + i], "--", color=line.get_color(), lw=0.8
-                )
-        ax.set(xlabel="tick", ylabel="rad", title="joints (goal dotted)")
-        ax.legend(fontsize=7)
-        ax = axes[1]
-        if m > 0:
-            for i in range(m):
-                (line,) = ax.plot(k, self.x[:, i], label=f"x{i}")
-                ax.plot(k[:-1], self.goal[:, i], ":", color=line.get_color())
-                if reference is not None:
-                    ax.plot(
-                        np.arange(reference.shape[0]), reference[:, i], "--", color=line.get_color(), lw=0.8
-                    )
-            ax.set(xlabel="tick", ylabel="m", title="end-effector (goal dotted)")
-            ax.legend(fontsize=7)
-        elif n == 2:
-            ax.plot(self.theta[:, 0], self.theta[:, 1], label="reproduction")
-            ax.plot(self.goal[-1, 0], self.goal[-1, 1], "k*", label="goal")
-            if reference is not None:
-                ax.plot(reference[:, 0], reference[:, 1], "--", label="generalised demo")
-            ax.set(xlabel="q0", ylabel="q1", title="path", aspect="equal")
-            ax.legend(fontsize=7)
-        else:
-            ax.plot(k[:-1], self.dtheta)
-            ax.set(xlabel="tick", ylabel="rad/tick", title="θ̇*")
-        ax = axes[2]
-        ax.plot(k[:-1], self.gamma, label="γ")
-        ax.set(xlabel="tick", title="modulation γ and |θ̇*|")
-        ax2 = ax.twinx()
-        ax2.plot(
-            k[:-1], np.max(np.abs(self.dtheta), axis=1) if n else k[:-1] * 0, "r", lw=0.8, label="max|θ̇*|"
-        )
-        ax2.set_ylabel("rad/tick")
-        ax.legend(loc="upper right", fontsize=7)
-        fig.tight_layout()
-        try:
-            fig.savefig(path, dpi=110)
-        except OSError as exc:
-            raise ValueError(f"{path}: cannot write plot ({exc.strerror or exc})") from None
-        finally:
-            plt.close(fig)
+    def save_plot(self, path: str | os.PathLike[str], reference: NDArray[np.float64] | None = None) -> Any:
+        """Write :meth:`plot`'s three panels to ``path`` (PNG, SVG, PDF, ... by the suffix) from a figure that
+        pyplot does not manage (whatever the backend); returns the Figure. ValueError in one line if the file
+        cannot be written."""
+        from .plot import plot_trajectory, save_figure
+
+        fig = plot_trajectory(self, reference=reference, managed=False)
+        save_figure(fig, path)
+        return fig
 
 
 def _events(spec: Any, kind: str) -> list[tuple[int, Any]]:

@@ -11,6 +11,8 @@ Velocity dimensions whose data variance is zero (a joint that never moves) get t
 
 from __future__ import annotations
 
+import logging
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -18,15 +20,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .demos import Demonstration
-from .gmm import MIN_VAR, GmmFit, Init, fit_gmm, select_k
+from .gmm import CRITERIA, MIN_VAR, Criterion, GmmFit, Init, KSelection, choose_k, fit_gmm
 from .gmr import VARIANCE_MODES, Variance
 from .limits import MAX_COMPONENTS, MAX_T, MAX_TICK, MIN_TICK
 from .model import MODULATIONS, Model, Modulation
 from .robot import Robot, load_robot
 
-__all__ = ["train", "training_data", "TrainingData", "default_n_steps", "check_limits"]
+__all__ = ["train", "training_data", "TrainingData", "default_n_steps", "check_limits", "KRangeWarning",
+           "DEFAULT_K_RANGE", "DEFAULT_CRITERION"]
 
 Progress = Callable[[str], None]
+DEFAULT_K_RANGE = (2, MAX_COMPONENTS)  # the search reaches the firmware's maximum
+DEFAULT_CRITERION: Criterion = "elbow"  # README "Choosing K": as good as BIC, a third of its K
+log = logging.getLogger("dsmod.train")
+
+
+class KRangeWarning(UserWarning):
+    """The chosen K is at an end of the searched range (a wider range might give another K)."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +49,10 @@ class TrainingData:
     rows: NDArray[np.float64]
     m: int
     n: int
+
+    def __repr__(self) -> str:
+        return (f"TrainingData({self.positions.shape[0]} demonstrations, T={self.n_steps}, "
+                f"{self.rows.shape[0]} rows of dimension {self.rows.shape[1]}, m={self.m}, n={self.n})")
 
     @property
     def n_steps(self) -> int:
@@ -154,7 +168,7 @@ def training_data(
 def train(
     demos: Sequence[Demonstration],
     n_components: int | None = None,
-    k_range: tuple[int, int] = (2, 10),
+    k_range: tuple[int, int] = DEFAULT_K_RANGE,
     n_steps: int | None = None,
     robot: Robot | str | None = None,
     seed: int = 0,
@@ -167,46 +181,67 @@ def train(
     progress: Progress | None = None,
     tol: float = 1e-8,
     max_iter: int = 500,
+    criterion: Criterion = DEFAULT_CRITERION,
 ) -> Model:
     """Train a model from demonstrations (all of them are used).
 
     ``robot`` may be a name (``"hoap2"``) or a :class:`Robot`; without one the model is joint-only (m = 0)
-    and the demonstrations must carry no x. With ``n_components=None`` K is chosen by BIC over the
-    inclusive ``k_range``. ``progress`` receives one-line messages (EM iterations, log-likelihood, BIC per K).
+    and the demonstrations must carry no x. With ``n_components=None`` K is chosen over the inclusive
+    ``k_range`` (at most 1..DSM_MAX_COMPONENTS) by ``criterion``: ``"bic"`` the lowest BIC, ``"elbow"`` the
+    BIC curve's elbow, ``"heldout"`` the best log-likelihood of each demonstration left out of the fit
+    (:func:`dsmod.core.gmm.choose_k`; README "Choosing K" has what each picks on the shipped sets). A K at an
+    end of the range (other than 1 and DSM_MAX_COMPONENTS) gives a :class:`KRangeWarning`, also kept in
+    ``model.info["k_warning"]``. Progress (the data, EM per K, the criterion per K, the choice) goes to
+    ``progress`` as one-line messages, or, without it, to the ``logging`` logger ``"dsmod.train"`` at INFO.
     """
+    say: Progress = progress if progress is not None else log.info
     if variance not in VARIANCE_MODES:
         raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
     if modulation not in MODULATIONS:
         raise ValueError(f"modulation must be one of {MODULATIONS}, got {modulation!r}")
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
     check_limits(n_components=n_components, k_range=None if n_components is not None else (k_range[0], k_range[1]),
                  n_steps=n_steps, tick=tick)
     if not eps_rel > 0:
         raise ValueError(f"eps_rel must be positive, got {eps_rel}")
     rob = _as_robot(robot)
     data = training_data(demos, n_steps, rob, tick)
-    if progress is not None:
-        progress(f"{len(demos)} demonstrations, T={data.n_steps} ticks, {data.rows.shape[0]} rows of "
-                 f"dimension {data.rows.shape[1]} (m={data.m}, n={data.n})")
-    search: dict[int, float | None] = {}
+    say(f"{len(demos)} demonstrations, T={data.n_steps} ticks, {data.rows.shape[0]} rows of "
+        f"dimension {data.rows.shape[1]} (m={data.m}, n={data.n})")
+    sel: KSelection | None = None
     fit: GmmFit
     if n_components is None:
-        fit, search = select_k(data.rows, tuple(k_range), reg=reg, tol=tol, max_iter=max_iter, init=init,
-                               seed=seed, progress=progress)
+        crit: Criterion = criterion
+        if crit == "heldout" and len(demos) < 2:
+            say("one demonstration: nothing to hold out, K by BIC")
+            crit = "bic"
+        groups = np.repeat(np.arange(len(demos)), data.n_steps + 1)
+        fit, sel = choose_k(data.rows, (int(k_range[0]), int(k_range[1])), progress=say, criterion=crit,
+                            groups=groups if crit == "heldout" else None, k_max=MAX_COMPONENTS, reg=reg, tol=tol,
+                            max_iter=max_iter, init=init, seed=seed)
+        if sel.at_edge:
+            warnings.warn(sel.at_edge, KRangeWarning, stacklevel=2)
     else:
         fit = fit_gmm(data.rows, int(n_components), reg=reg, tol=tol, max_iter=max_iter, init=init, seed=seed,
-                      progress=progress)
+                      progress=say)
     info = {
         "n_demos": len(demos),
         "sources": [d.source for d in demos],
         "durations": [round(d.duration, 9) for d in demos],
         "n_rows": int(data.rows.shape[0]),
-        "k_search": {str(k): v for k, v in search.items()},
+        "k_search": {} if sel is None else {str(k): v for k, v in sel.bic.items()},
         "n_iter": fit.n_iter,
         "converged": fit.converged,
         "objective": [float(fit.objective[0]), float(fit.objective[-1])],
         "init": init,
         "seed": int(seed),
     }
+    if sel is not None:
+        info["k_selection"] = {"criterion": sel.criterion, "range": [int(k_range[0]), int(k_range[1])],
+                               **sel.table()}
+        if sel.at_edge:
+            info["k_warning"] = sel.at_edge
     model = Model(
         priors=fit.priors,
         means=fit.means,
