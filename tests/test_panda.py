@@ -243,3 +243,19 @@ def test_board_image_fits_and_runs_with_the_largest_panda_model(tmp_path: Path) 
     assert np.max(np.abs(cmds - np.array(ref))) <= BOARD_TOL
     x_final, _ = host.cmodel.fk_jacobian(cmds[-1])
     assert np.linalg.norm(x_final - goal[:3]) < 2e-3
+
+
+def test_figure_is_the_reproductions(tmp_path: Path, model_panda) -> None:
+    from dsmod.apps.figures import PANDA_GOAL_SHIFTS, fig_panda_reach
+
+    runtime("f64")
+    res = fig_panda_reach(tmp_path / "panda.png", model_panda, load_demos(DEMOS))
+    assert res.path.stat().st_size > 10_000
+    for shift, path, path_c, err in zip(PANDA_GOAL_SHIFTS, res.data["paths"], res.data["paths_c"],
+                                        res.data["final_errors"], strict=True):
+        tr = reproduce(model_panda, goal_x=model_panda.end[:3] + np.array(shift))
+        np.testing.assert_array_equal(path, tr.x)
+        np.testing.assert_allclose(path_c, tr.x, rtol=0, atol=1e-9)
+        assert err < 1e-3
+    np.testing.assert_array_equal(res.data["W"], reproduce(model_panda, goal_x=model_panda.end[:3]).W)
+    assert np.max(res.data["null_norm"]) > 1e-4 and np.max(res.data["range_norm"]) > 1e-3

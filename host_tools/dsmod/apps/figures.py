@@ -13,7 +13,8 @@ Each ``fig_*`` function takes what it plots from (models, demonstrations), write
 
 Figures (``--only`` names): ``ds`` (Fig. 2), ``gamma`` (Fig. 3), ``seed1d`` (Fig. 4), ``switch`` (Fig. 5),
 ``bucket_velocity`` (Fig. 7), ``bucket_scene`` (Fig. 8), ``weights``, ``perturbation``, ``obstruction``,
-``shapes``, ``overview`` (the README's top picture, from the same LCM runs as Fig. 8).
+``shapes``, ``overview`` (the README's top picture, from the same LCM runs as Fig. 8), ``panda`` (the 7-DOF
+reach of the shipped Franka Panda: paths in both engines, the weights, the null-space motion).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ __all__ = [
     "fig_gamma",
     "fig_obstruction",
     "fig_overview",
+    "fig_panda_reach",
     "fig_perturbation",
     "fig_seed1d",
     "fig_shapes",
@@ -59,6 +61,8 @@ __all__ = [
 ]
 
 DEMOS = REPO / "data" / "demos"
+PANDA_DESCRIPTION = REPO / "data" / "robots" / "panda.json"  # dsmod robot import data/robots/panda.urdf ...
+PANDA_GOAL_SHIFTS = ((0.0, 0.0, 0.0), (-0.03, 0.04, 0.02), (0.04, -0.05, 0.0))  # m, from the demonstrated end
 BUCKET_LOG = REPO / "data" / "bucket" / "demos.lcmlog"
 DPI = 100
 LIGHT = "0.72"  # demonstrations: light grey, as in the paper
@@ -318,6 +322,76 @@ def fig_weights(path: str | Path, model: Model, engine: str = "python") -> Figur
            title="what the demonstrations agree on (low) and where they differ (high)")
     fig.tight_layout()
     return FigureResult(_save(fig, path), {"W": traj.W.copy(), "k": k, "names": names})
+
+
+# ---- the 7-DOF arm ------------------------------------------------------------------------------------
+def fig_panda_reach(path: str | Path, model: Model, demos: Sequence[Demonstration],
+                    shifts: Sequence[Sequence[float]] = PANDA_GOAL_SHIFTS) -> FigureResult:
+    """The Panda's reach from above: hand paths (side and top view) of the demonstrations and of
+    reproductions to the demonstrated end and moved goals, Python reference (solid) and C runtime (dots);
+    the weights W_x, W_θ of Eq. 21 per tick of the first reproduction; and how its joint velocity splits
+    into the part that moves the hand (J⁺J θ̇) and the null-space part (θ̇ − J⁺J θ̇) the joint-space term
+    decides (7 joints, 3-D target). Data: ``paths`` / ``paths_c`` (per goal, (N+1, 3)), ``goals``,
+    ``final_errors`` / ``final_errors_c`` (m), ``W`` (N, 10), ``k``, ``range_norm``, ``null_norm`` (N,)."""
+    plt = _plt()
+    rob = model.robot
+    if rob is None or rob.m != 3:
+        raise ValueError("fig_panda_reach needs a model of a robot with one end-effector")
+    goals = [model.end[:3] + np.asarray(sh, dtype=float) for sh in shifts]
+    runs = [reproduce(model, goal_x=g) for g in goals]
+    runs_c = [reproduce(model, goal_x=g, engine="c") for g in goals]
+    first = runs[0]
+    k = first.ticks[:-1]
+    jac = rob.jacobian(first.theta[:-1])
+    ranged = np.einsum("kij,kj->ki", np.linalg.pinv(jac) @ jac, first.dtheta)
+    null = first.dtheta - ranged
+    fig = plt.figure(figsize=(11.0, 7.2))
+    ax_side, ax_top = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 2)
+    ax_w, ax_n = fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)
+    for i, d in enumerate(demos):
+        kw = {"label": "demonstrations"} if i == 0 else {}
+        hand = rob.fk(d.theta) if d.x is None else d.x
+        ax_side.plot(hand[:, 0], hand[:, 2], color="0.75", lw=1.0, **kw)
+        ax_top.plot(hand[:, 0], hand[:, 1], color="0.75", lw=1.0)
+    for i, (g, tr, tc) in enumerate(zip(goals, runs, runs_c, strict=True)):
+        col = f"C{i}"
+        lab = "demonstrated end" if i == 0 else f"goal moved {np.round(np.asarray(shifts[i]) * 100, 1)} cm"
+        ax_side.plot(tr.x[:, 0], tr.x[:, 2], color=col, lw=1.8, label=f"Python, {lab}")
+        ax_side.plot(tc.x[::12, 0], tc.x[::12, 2], ".", color=col, ms=3.5)
+        ax_top.plot(tr.x[:, 0], tr.x[:, 1], color=col, lw=1.8)
+        ax_top.plot(tc.x[::12, 0], tc.x[::12, 1], ".", color=col, ms=3.5)
+        for ax, (a, b) in ((ax_side, (0, 2)), (ax_top, (0, 1))):
+            ax.plot(g[a], g[b], "x", color=col, ms=8, mew=2)
+    ax_side.plot([], [], "k.", label="C runtime (every 12th tick)")
+    ax_side.set(xlabel="x [m]", ylabel="z [m]", title="Panda hand, side view (base frame)")
+    ax_side.legend(fontsize=7, loc="upper right")
+    ax_top.set(xlabel="x [m]", ylabel="y [m]", title="top view")
+    for ax in (ax_side, ax_top):
+        ax.set_aspect("equal", adjustable="datalim")
+    names = ["hand x", "hand y", "hand z", *[f"joint {i + 1}" for i in range(rob.n_joints)]]
+    for i in range(model.d):
+        ax_w.semilogy(k, first.W[:, i], "-" if i < 3 else "--", lw=1.8 if i < 3 else 1.0,
+                      label=("W_x " if i < 3 else "W_θ ") + names[i])
+    horizon = (0, int(1.5 * model.n_steps))
+    ax_w.set(xlabel="tick", ylabel="weight (max = 1)", xlim=horizon,
+             title="Eq. 21 weights per tick (demonstrated end)")
+    ax_w.legend(fontsize=6, ncol=2, loc="center right")
+    rn, nn = np.linalg.norm(ranged, axis=1), np.linalg.norm(null, axis=1)
+    ax_n.plot(k, rn, lw=1.6, label="|J⁺J θ̇| (moves the hand)")
+    ax_n.plot(k, nn, lw=1.6, label="|θ̇ − J⁺J θ̇| (null space of J)")
+    ax_n.set(xlabel="tick", ylabel="rad / tick", xlim=horizon,
+             title=f"{rob.n_joints} joints for a 3-D target: Eq. 21's null-space motion")
+    ax_n.legend(fontsize=7)
+    fig.tight_layout()
+    errs = [tr.final_error for tr in runs]
+    errs_c = [tc.final_error for tc in runs_c]
+    notes = [f"final hand error per goal: Python {', '.join(f'{e * 1e6:.1f}' for e in errs)} µm; C "
+             f"{', '.join(f'{e * 1e6:.1f}' for e in errs_c)} µm; null-space share of |θ̇| up to "
+             f"{float(np.max(nn / np.maximum(rn + nn, 1e-300))):.0%}"]
+    return FigureResult(_save(fig, path), {
+        "paths": [tr.x for tr in runs], "paths_c": [tc.x for tc in runs_c], "goals": goals,
+        "final_errors": errs, "final_errors_c": errs_c, "W": first.W.copy(), "k": k, "range_norm": rn,
+        "null_norm": nn}, notes)
 
 
 # ---- perturbation recovery --------------------------------------------------------------------------
@@ -672,6 +746,14 @@ class _Context:
         return self._train(str(bucket_demos_path().relative_to(REPO)), self.bucket_demos, robot="hoap2")
 
     @cached_property
+    def panda_demos(self) -> list[Demonstration]:
+        return load_demos(DEMOS / "panda_reach")
+
+    @cached_property
+    def panda(self) -> Model:
+        return self._train("panda_reach", self.panda_demos, robot=str(PANDA_DESCRIPTION))
+
+    @cached_property
     def runs(self) -> SceneRuns:
         t0 = time.monotonic()
         r = scene_runs(self.bucket, engine=self.scene_engine)
@@ -695,6 +777,7 @@ FIGURES: dict[str, tuple[str, _FigFn]] = {
         p, c.bucket, c.bucket_demos, source=str(bucket_demos_path().relative_to(REPO)))),
     "bucket_scene": ("fig8_bucket_scene.png", lambda c, p: fig_bucket_scene(p, c.bucket, c.bucket_demos, c.runs)),
     "overview": ("overview.png", lambda c, p: fig_overview(p, c.bucket, c.bucket_demos, c.runs)),
+    "panda": ("panda_reach.png", lambda c, p: fig_panda_reach(p, c.panda, c.panda_demos)),
 }
 
 
