@@ -9,7 +9,18 @@ import math
 from pathlib import Path
 
 import pytest
-from dsmod.apps.tune import GAMMA_MAX, STEP, Trial, ask_outcome, next_gamma0, tune_gamma
+from dsmod.apps.tune import (
+    COLLAPSE_RATIO,
+    GAMMA_MAX,
+    GAMMA_MIN,
+    STEP,
+    Trial,
+    ask_outcome,
+    bracket,
+    next_gamma0,
+    next_step,
+    tune_gamma,
+)
 from repo import REPO
 
 
@@ -40,9 +51,38 @@ def test_loop_converges_on_a_scripted_plant() -> None:
     assert res.success and 2.6 <= res.gamma0 <= 2.9 and len(res.trials) <= 8
     assert calls[0] == 2.0 and [t.gamma0 for t in res.trials] == calls
     assert all(not t.success for t in res.trials[:-1])
+    assert res.stopped == "success" and res.message.startswith("tuned: gamma0")
     # a plant that never succeeds: exactly max_trials trials
     res = tune_gamma(lambda g: ("side_contact", "x"), 2.0, max_trials=5)
-    assert not res.success and len(res.trials) == 5
+    assert not res.success and len(res.trials) == 5 and res.stopped == "budget"
+
+
+def test_a_collapsed_bracket_stops_the_search() -> None:
+    """A plant with a switch from too little to too much at γ0 = 2.5 and no grasp anywhere: the search
+    brackets the switch and stops once the bracket is within COLLAPSE_RATIO, well inside the budget,
+    reporting the bracket."""
+    def plant(g: float) -> tuple[str, str]:
+        return ("side_contact" if g < 2.5 else "early_descent"), "scripted"
+
+    res = tune_gamma(plant, 2.0, max_trials=8)
+    assert not res.success and res.stopped == "collapsed" and res.bracket is not None
+    lo, hi = res.bracket
+    assert lo < 2.5 <= hi and hi <= COLLAPSE_RATIO * lo
+    # it stopped at the first collapsed bracket: the one before it was wider than the tolerance
+    assert bracket(res.trials[:-1]) is not None and bracket(res.trials[:-1])[1] > COLLAPSE_RATIO * lo
+    assert len(res.trials) == 5  # 2, 3, then three bisections: log(hi/lo) = log(1.5) / 8
+    assert hi / lo == pytest.approx(STEP ** (1 / 8), rel=1e-12)
+    assert f"no gamma0 in [{lo:.4g}, {hi:.4g}] succeeds" in res.message
+    assert next_step(res.trials) == (None, "collapsed")
+
+
+def test_nothing_left_to_try_stops_the_search() -> None:
+    """Always too much: γ0 shrinks to GAMMA_MIN, turns, grows to GAMMA_MAX, then stops (not the budget)."""
+    res = tune_gamma(lambda g: ("overshoot", "scripted"), 2.0, max_trials=100)
+    gs = [t.gamma0 for t in res.trials]
+    assert res.stopped == "exhausted" and len(gs) < 100 and "nothing left to try" in res.message
+    assert all(GAMMA_MIN <= g <= GAMMA_MAX for g in gs) and min(gs) * STEP ** -1 < GAMMA_MIN
+    assert max(gs) * STEP > GAMMA_MAX and len(set(gs)) == len(gs)
 
 
 def test_ask_reads_answers_from_stdin() -> None:

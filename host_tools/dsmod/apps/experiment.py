@@ -212,6 +212,7 @@ class RunOutcome:
     deadline_misses: int
     wall_time_s: float
     trials: list[dict[str, Any]] = field(default_factory=list)  # tuned rows: every trial
+    tune_stopped: str = ""  # tuned rows: why the search stopped (dsmod.apps.tune.STOPS)
 
     @property
     def failure(self) -> str:
@@ -414,6 +415,7 @@ def run_bucket_experiment(
                                   orientation_ok=bool(r["orientation_ok"]), deadline_misses=0,
                                   wall_time_s=time.monotonic() - t1)
             trials: list[dict[str, Any]] = []
+            stopped = ""
             if spec.kind == "tuned":
                 last: list[Any] = []
                 start_hand = robot.fk(starts[spec.start])[:3]
@@ -425,6 +427,7 @@ def run_bucket_experiment(
 
                 tr = tune.tune_gamma(trial, spec.gamma0, max_trials=tune.DEFAULT_MAX_TRIALS)
                 trials = [dict(gamma0=t.gamma0, outcome=t.outcome, why=t.why) for t in tr.trials]
+                stopped = str(tr.stopped)
                 res = last[0]
             else:
                 res = loop_run(spec, spec.gamma0)
@@ -436,7 +439,7 @@ def run_bucket_experiment(
                           contact_ticks=int(res.contact_ticks), max_penetration=float(res.max_penetration),
                           at_handle=bool(res.at_handle), from_above=bool(res.from_above),
                           orientation_ok=bool(res.orientation_ok), deadline_misses=int(res.deadline_misses),
-                          wall_time_s=float(res.wall_time_s), trials=trials)
+                          wall_time_s=float(res.wall_time_s), trials=trials, tune_stopped=stopped)
 
     done: dict[RunSpec, RunOutcome] = {}
     lock = threading.Lock()
@@ -651,8 +654,11 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
             if not sel:
                 continue
             nt = [len(r.trials) for r in _feasible_new(sel)]
+            stops = [r.tune_stopped for r in _feasible_new(sel) if r.tune_stopped and r.tune_stopped != "success"]
+            why = ", ".join(f"{stops.count(k)} {k}" for k in dict.fromkeys(sorted(stops)))
             L.append(f"| velocity + γ0 tuned by trial (≤ 8 trials from γ0 = {DEFAULT_GAMMA0:g}; trials per "
-                     f"feasible pair: mean {np.mean(nt) if nt else float('nan'):.1f}, max {max(nt, default=0)}) "
+                     f"feasible pair: mean {np.mean(nt) if nt else float('nan'):.1f}, max {max(nt, default=0)}"
+                     + (f"; searches stopped without a grasp: {why}" if why else "") + ") "
                      f"| {c} | " + _row_cells(sel) + " |")
         if "peer" in runs:
             L.append("| DMP (movement_primitives 0.9.1, joint space) | time | " + _row_cells(runs["peer"]) + " |")

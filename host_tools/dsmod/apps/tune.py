@@ -20,7 +20,16 @@ The update rule uses *why* a trial failed:
   bracketed (a lower bound below an upper bound) the next γ0 is their geometric mean (bisection in log γ0,
   as γ0 scales the modulation multiplicatively). When a bound would leave [:data:`GAMMA_MIN`,
   :data:`GAMMA_MAX`], the search turns and explores the other side of the start γ0 (the reason may have
-  been misread: contact from too much modulation looks like contact from too little).
+  been misread: contact from too much modulation looks like contact from too little). Bounds that
+  contradict each other (a "more" above a "less") count as lower bounds only: γ0 grows past everything
+  tried, then turns.
+
+The search stops (:attr:`TuneResult.stopped`) at the first of: a success (``"success"``); the bracket
+collapsed (``"collapsed"``): the highest "too little" γ0 and the lowest "too much" γ0 are within a factor
+:data:`COLLAPSE_RATIO` of each other — no γ0 between them succeeds at that resolution, and a further
+bisection would only halve log(hi/lo) again; nothing left to try (``"exhausted"``): the next γ0 would leave
+[:data:`GAMMA_MIN`, :data:`GAMMA_MAX`] on both sides or repeat a trial; the budget spent (``"budget"``,
+``max_trials``, default :data:`DEFAULT_MAX_TRIALS`).
 
 γ0 is sent with each goal (``goal_t.gamma0``): the blob is never re-exported.
 
@@ -54,8 +63,9 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["OUTCOMES", "MORE", "LESS", "Trial", "TuneResult", "classify", "next_gamma0", "tune_gamma",
-           "ask_outcome", "RIM_DESCENT_LESS_M", "STEP", "GAMMA_MIN", "GAMMA_MAX", "DEFAULT_MAX_TRIALS",
+__all__ = ["OUTCOMES", "MORE", "LESS", "Trial", "TuneResult", "classify", "next_gamma0", "next_step",
+           "tune_gamma", "ask_outcome", "RIM_DESCENT_LESS_M", "STEP", "GAMMA_MIN", "GAMMA_MAX",
+           "DEFAULT_MAX_TRIALS", "COLLAPSE_RATIO", "STOPS", "bracket",
            "TableEntry", "load_table",
            "save_table", "record", "lookup", "TABLE_FORMAT", "TABLE_VERSION", "IDW_POWER", "SAME_GOAL_M",
            "SAME_START_RAD"]
@@ -71,6 +81,11 @@ STEP = 1.5
 GAMMA_MIN = 0.25
 GAMMA_MAX = 8.0
 DEFAULT_MAX_TRIALS = 8
+# the bracket [lo, hi] has collapsed when hi / lo <= COLLAPSE_RATIO: bracketed at one STEP (×1.5), that is
+# after three bisections (1.5 → 1.22 → 1.11 → 1.05), the last γ0 tried within 5 % of both bounds
+COLLAPSE_RATIO = 1.1
+#: why a search stopped (TuneResult.stopped)
+STOPS = ("success", "collapsed", "exhausted", "budget")
 AT_HANDLE_M = 0.01  # the hand ends within this of the handle, else short / overshoot / out of reach
 
 
@@ -88,6 +103,22 @@ class TuneResult:
     start_posture: tuple[float, ...]
     gamma0: float | None  # the γ0 that succeeded (None: none within max_trials)
     trials: list[Trial] = field(default_factory=list)
+    stopped: str = "budget"  # one of STOPS
+    bracket: tuple[float, float] | None = None  # (lo, hi) of a collapsed search: too little / too much
+
+    @property
+    def message(self) -> str:
+        """One line: the tuned γ0, or why there is none."""
+        n = len(self.trials)
+        if self.gamma0 is not None:
+            return f"tuned: gamma0 {self.gamma0:.4g} after {n} trials"
+        if self.stopped == "collapsed" and self.bracket is not None:
+            lo, hi = self.bracket
+            return (f"not tuned: no gamma0 in [{lo:.4g}, {hi:.4g}] succeeds ({lo:.4g}: too little, {hi:.4g}: "
+                    f"too much, within a factor {COLLAPSE_RATIO:g}) after {n} trials")
+        if self.stopped == "exhausted":
+            return (f"not tuned: nothing left to try in [{GAMMA_MIN:g}, {GAMMA_MAX:g}] after {n} trials")
+        return f"not tuned: no success in {n} trials"
 
     @property
     def success(self) -> bool:
@@ -126,13 +157,16 @@ def classify(res: Any, start_hand: Sequence[float] | np.ndarray | None = None,
     return "short", f"the hand ends {1000 * res.final_error:.1f} mm from the handle"
 
 
-def next_gamma0(trials: Sequence[Trial], start: float) -> float | None:
-    """The update rule of the module docstring; None when nothing is left to try."""
+def next_step(trials: Sequence[Trial]) -> tuple[float | None, str]:
+    """The update rule of the module docstring: (the next γ0, "") or (None, why the search stops:
+    "collapsed" or "exhausted")."""
     lo = [t.gamma0 for t in trials if t.outcome in MORE]
     hi = [t.gamma0 for t in trials if t.outcome in LESS]
     tried = [t.gamma0 for t in trials]
     low, high = (max(lo) if lo else None), (min(hi) if hi else None)
     if low is not None and high is not None and low < high:
+        if high <= COLLAPSE_RATIO * low:
+            return None, "collapsed"
         g = math.sqrt(low * high)
     elif low is not None and (high is None or low >= high):
         g = max(tried) * STEP
@@ -144,8 +178,23 @@ def next_gamma0(trials: Sequence[Trial], start: float) -> float | None:
         if g < GAMMA_MIN:
             g = max(tried) * STEP
     if not GAMMA_MIN <= g <= GAMMA_MAX or any(abs(g - t) <= 1e-9 * t for t in tried):
-        return None
-    return g
+        return None, "exhausted"
+    return g, ""
+
+
+def next_gamma0(trials: Sequence[Trial], start: float | None = None) -> float | None:
+    """The next γ0 of :func:`next_step`, None when the search stops (``start`` is not used: the rule
+    reads only the trials)."""
+    return next_step(trials)[0]
+
+
+def bracket(trials: Sequence[Trial]) -> tuple[float, float] | None:
+    """(highest "too little" γ0, lowest "too much" γ0) when the first is below the second, else None."""
+    lo = [t.gamma0 for t in trials if t.outcome in MORE]
+    hi = [t.gamma0 for t in trials if t.outcome in LESS]
+    if lo and hi and max(lo) < min(hi):
+        return max(lo), min(hi)
+    return None
 
 
 def ask_outcome(gamma0: float, stdin: IO[str] | None = None, stdout: IO[str] | None = None) -> tuple[str, str]:
@@ -177,8 +226,9 @@ def tune_gamma(
     start_posture: Sequence[float] = (),
     report: Callable[[Trial, int], None] | None = None,
 ) -> TuneResult:
-    """Run trials (``run_trial(γ0) → (outcome, why)``) from ``start_gamma0`` until one succeeds, at most
-    ``max_trials``; ``report(trial, index)`` after each."""
+    """Run trials (``run_trial(γ0) → (outcome, why)``) from ``start_gamma0`` until one succeeds, the
+    bracket collapses, nothing is left to try, or ``max_trials`` are spent (``TuneResult.stopped``);
+    ``report(trial, index)`` after each."""
     if not 1 <= max_trials <= 100:
         raise ValueError(f"--max-trials must be in 1..100, got {max_trials}")
     if not (math.isfinite(start_gamma0) and start_gamma0 > 0):
@@ -194,9 +244,15 @@ def tune_gamma(
         if report is not None:
             report(t, len(res.trials))
         if t.success:
-            res.gamma0 = g
-            break
-        g = next_gamma0(res.trials, float(start_gamma0))
+            res.gamma0, res.stopped = g, "success"
+            return res
+        g, why = next_step(res.trials)
+        if g is None:
+            res.stopped = why
+            if why == "collapsed":
+                res.bracket = bracket(res.trials)
+            return res
+    res.stopped = "budget"
     return res
 
 

@@ -7,7 +7,12 @@ import json
 from typing import Any
 
 from ..apps.tune import (
+    COLLAPSE_RATIO,
     DEFAULT_MAX_TRIALS,
+    GAMMA_MAX,
+    GAMMA_MIN,
+    RIM_DESCENT_LESS_M,
+    STEP,
     TableEntry,
     Trial,
     load_table,
@@ -25,9 +30,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "tune-gamma", help="find a modulation gain gamma0 for one situation by trial and error",
         description="Run the situation (blob, start posture, handle) through the LCM loop from the blob's "
-        "gamma0, read the outcome (the simulator's task status, or --ask), update gamma0 by why the trial "
-        "failed (contact / not from above: more; short / overshoot / out of reach: less; bisect once "
-        "bracketed), until it succeeds or --max-trials are spent. Prints every trial.")
+        "gamma0, read the outcome (the simulator's task status, or --ask) and update gamma0 by why the trial "
+        "failed: contact or not from above while the hand was still rising over the rim: too little (more "
+        f"modulation, x{STEP:g}); the same after the hand had come down >= {1000 * RIM_DESCENT_LESS_M:g} mm "
+        "from its peak before the rim (early descent), short, overshoot or out of reach: too much (less, "
+        f"/{STEP:g}); once bracketed, the geometric mean of the bounds; a step out of "
+        f"[{GAMMA_MIN:g}, {GAMMA_MAX:g}] turns to the other side. Stops at a success, when the bracket has "
+        f"collapsed (too little and too much within a factor {COLLAPSE_RATIO:g}: 'no gamma0 in [lo, hi] "
+        "succeeds'), when nothing is left to try, or after --max-trials. Prints every trial; exit status 0 "
+        "only when tuned.")
     p.add_argument("--blob", required=True, help="parameter blob (dsmod export, f64)")
     p.add_argument("--handle", help="bucket handle / goal x,y,z [m] (default "
                    f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)})")
@@ -63,10 +74,7 @@ def run(args: argparse.Namespace) -> int:
 
     res = tune_gamma(runner, g0, max_trials=args.max_trials, handle=handle,
                      start_posture=tuple(posture if posture is not None else robot.rest), report=report)
-    if res.gamma0 is not None:
-        print(f"tuned: gamma0 {res.gamma0:.4g} after {len(res.trials)} trials")
-    else:
-        print(f"not tuned: no success in {len(res.trials)} trials")
+    print(res.message)
     if args.table and table is not None:
         table = record(table, TableEntry.from_result(res))
         save_table(args.table, table)
