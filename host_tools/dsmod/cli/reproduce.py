@@ -9,6 +9,7 @@ from typing import Any
 from ..core.controller import CLOCKS, DEFAULT_GAMMA0
 from ..core.limits import MAX_RUN_TICKS
 from ..core.model import Model
+from ..core.plot import require_matplotlib
 from ..core.reproduce import reproduce
 from ..core.robot import load_robot
 from ..core.shape import generalised_path
@@ -97,13 +98,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="clock of the modulation: time (default) or phase (waits while the plant is held)")
     p.add_argument("--engine", default="python", help="python (reference) or c (the C runtime via cffi)")
     p.add_argument("-o", "--output", required=True, help="trajectory CSV to write")
-    p.add_argument("--plot", metavar="PNG", help="also write a plot")
+    p.add_argument("--plot", metavar="PNG",
+                   help="also write a plot (PNG, SVG, PDF by the suffix; needs matplotlib): joints and the "
+                   "end-effector (or the planar path) with the goal dotted and the generalised demonstration "
+                   "dashed, gamma (velocity modulation, before T) and max |dtheta|; perturbation and switch "
+                   "ticks as vertical lines, held ticks shaded")
     p.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``dsmod reproduce``: prints a one-line summary."""
+    if args.plot:
+        require_matplotlib("--plot")  # before the run
     model = Model.load(args.model)
     robot = load_robot(args.robot) if args.robot else None
     goal_x = None if args.goal_x is None else _floats(args.goal_x, "--goal-x")
@@ -126,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     )
     traj.save(args.output)
     if args.plot:
-        traj.plot(args.plot, reference=generalised_path(model))
+        traj.save_plot(args.plot, reference=generalised_path(model))
     print(f"reproduced {traj.summary()} -> {args.output}")
     missed = goal_missed(traj.final_error, traj.m)
     if missed is not None:

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from .model import Model
     from .reproduce import Trajectory
 
-__all__ = ["plot_trajectory", "plot_model", "save_figure", "ellipse", "new_figure"]
+__all__ = ["plot_trajectory", "plot_model", "save_figure", "ellipse", "new_figure", "require_matplotlib"]
 
 LIGHT = "0.75"  # demonstrations
 EVENT_STYLE = {"perturbation": dict(color="crimson", ls="--", lw=1.0),
@@ -48,6 +48,14 @@ def _require() -> None:
         import matplotlib  # noqa: F401
     except ImportError:
         raise ImportError(INSTALL_HINT) from None
+
+
+def require_matplotlib(what: str) -> None:
+    """ValueError ``WHAT: plotting needs matplotlib ...`` (one line, for the command line) without it."""
+    try:
+        _require()
+    except ImportError as exc:
+        raise ValueError(f"{what}: {exc}") from None
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = (6.4, 4.8), managed: bool = True,
