@@ -8,9 +8,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..core.events import parse_vector
 from ..core.paths import REPO
 from ..loop.record import DEFAULT_N, DEFAULT_SEED, LOGGERS, record_demos
-from ..loop.sim import DEFAULT_BUCKET_YAW, parse_vector
+from ..loop.sim import DEFAULT_BUCKET_YAW
 from ..loop.teacher import make_shipped_sets
 
 DEFAULT_DEMOS_DIR = REPO / "data" / "demos"

@@ -7,62 +7,33 @@ import warnings
 from typing import Any
 
 from ..core.controller import CLOCKS, DEFAULT_GAMMA0
+from ..core.events import parse_hold, parse_perturb, parse_switch, parse_vector
 from ..core.limits import MAX_RUN_TICKS
 from ..core.model import Model
 from ..core.plot import require_matplotlib
 from ..core.reproduce import reproduce
-from ..core.robot import load_robot
+from ..core.robot import Robot, load_robot
 from ..core.shape import generalised_path
 from ..loop.preflight import check_reach, goal_missed
 
 
 def _floats(text: str, what: str) -> list[float]:
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip() != ""]
-    except ValueError:
-        raise ValueError(f"{what}: expected comma-separated numbers, got {text!r}") from None
-    if not vals:
-        raise ValueError(f"{what}: no numbers in {text!r}")
-    return vals
+    return list(parse_vector(text, None, what))
 
 
-def _tick_prefix(text: str, what: str) -> tuple[int, str]:
-    tick, sep, rest = text.partition(":")
-    if not sep:
-        raise ValueError(f"{what}: expected TICK:..., got {text!r}")
-    try:
-        k = int(tick)
-    except ValueError:
-        raise ValueError(f"{what}: tick must be an integer, got {tick!r}") from None
-    return k, rest
+def _perturb(text: str, model: Model, robot: Robot | None) -> tuple[int, list[float]]:
+    """--perturb in the events grammar (dsmod.core.events); the ideal plant takes offsets only."""
+    rob = robot if robot is not None else model.robot
+    ev = parse_perturb(text, joint_names=rob.joint_names if rob is not None else (), n_joints=model.n)
+    if ev.hold or ev.duration:
+        raise ValueError(f"--perturb: the ideal plant takes joint offsets only (hold / @SECONDS: dsmod sim; "
+                         f"--hold TICK:COUNT holds it), got {text!r}")
+    return ev.tick, ev.vector(model.n)
 
 
-def _parse_perturb(text: str) -> tuple[int, list[float]]:
-    k, rest = _tick_prefix(text, "--perturb")
-    return k, _floats(rest, "--perturb")
-
-
-def _parse_hold(text: str) -> tuple[int, int]:
-    k, rest = _tick_prefix(text, "--hold")
-    try:
-        count = int(rest)
-    except ValueError:
-        raise ValueError(f"--hold: expected TICK:COUNT (ticks), got {text!r}") from None
-    if count < 0:
-        raise ValueError(f"--hold: the tick count must be >= 0, got {count}")
-    return k, count
-
-
-def _parse_switch(text: str) -> tuple[int, dict[str, list[float]]]:
-    k, rest = _tick_prefix(text, "--switch")
-    goal: dict[str, list[float]] = {}
-    for part in rest.split(":"):
-        key, sep, val = part.partition("=")
-        key = key.strip()
-        if not sep or key not in ("x", "theta"):
-            raise ValueError(f"--switch: expected TICK:x=a,b,c and/or :theta=a,b,..., got {text!r}")
-        goal[key] = _floats(val, f"--switch {key}")
-    return k, goal
+def _switch(text: str) -> tuple[int, dict[str, list[float]]]:
+    tick, goal = parse_switch(text)
+    return tick, {k: list(v) for k, v in goal.items()}
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -87,10 +58,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--ticks", type=int,
                    help=f"number of ticks, 1..{MAX_RUN_TICKS} (default: until settled, at most 20 T)")
     p.add_argument(
-        "--perturb", action="append", metavar="TICK:D0,D1,...", help="add dtheta at TICK (repeatable)"
+        "--perturb", action="append", metavar="TICK:D0,D1,...|TICK:J=D,...",
+        help="add D rad to the joints before tick TICK: in joint order, or by joint index or name (J=D); "
+        "repeatable"
     )
     p.add_argument(
-        "--switch", action="append", metavar="TICK:x=..|theta=..", help="new goal at TICK (repeatable)"
+        "--switch", action="append", metavar="TICK:x=X,Y,Z[:theta=T0,...]",
+        help="new goal before tick TICK: end-effector target (x= may be left out) and/or joint target; "
+        "repeatable"
     )
     p.add_argument("--hold", action="append", metavar="TICK:COUNT",
                    help="the plant stays where it is for COUNT ticks from TICK (an obstruction; repeatable)")
@@ -125,11 +100,11 @@ def run(args: argparse.Namespace) -> int:
         gamma0=args.gamma0,
         modulation=args.modulation,
         n_ticks=args.ticks,
-        perturb=[_parse_perturb(s) for s in args.perturb or []] or None,
-        goal_switch=[_parse_switch(s) for s in args.switch or []] or None,
+        perturb=[_perturb(s, model, robot) for s in args.perturb or []] or None,
+        goal_switch=[_switch(s) for s in args.switch or []] or None,
         engine=args.engine,
         clock=args.clock,
-        hold=[_parse_hold(s) for s in args.hold or []] or None,
+        hold=[parse_hold(s) for s in args.hold or []] or None,
     )
     traj.save(args.output)
     if args.plot:

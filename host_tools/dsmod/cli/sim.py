@@ -8,6 +8,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
+from ..core.events import parse_vector
 from ..core.robot import load_robot
 from ..loop.preflight import check_sim_inputs
 from ..loop.sim import (
@@ -16,7 +17,6 @@ from ..loop.sim import (
     compare_table,
     parse_perturb,
     parse_switch,
-    parse_vector,
     run_compare,
     run_sim,
 )
@@ -53,10 +53,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--rho-full", type=float, default=None,
                    help=f"phase clock: following ratio that counts as full rate (0..1, default "
                    f"{DEFAULT_RHO_FULL}); like --clock, exported or checked against --blob")
-    p.add_argument("--perturb", action="append", default=[], metavar="TICK:joint=delta,...",
-                   help="push the arm at a tick (joint = index or name, delta in rad); repeatable")
-    p.add_argument("--switch", action="append", default=[], metavar="TICK:x,y,z",
-                   help="move the target (goal x) at a tick; repeatable")
+    p.add_argument("--perturb", action="append", default=[], metavar="TICK:J=D,...[@SECONDS]",
+                   help="push the arm before controller tick TICK (>= 1): D rad on joint J (index or name), or "
+                   "TICK:D0,D1,... in joint order; @SECONDS spreads the push over that time; TICK:hold@SECONDS "
+                   "holds every joint where it is; repeatable")
+    p.add_argument("--switch", action="append", default=[], metavar="TICK:[x=]X,Y,Z",
+                   help="move the target (goal x) before controller tick TICK (>= 1); repeatable")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="joint server advances one tick per command: deterministic, fast (default)")

@@ -46,6 +46,8 @@ from typing import Any
 
 import numpy as np
 
+from ..core import events
+from ..core.events import parse_vector
 from ..core.limits import MAX_GAMMA0, MAX_RUN_TICKS
 from ..core.paths import REPO
 from ..core.robot import ROBOT_FILE, Robot, load_robot
@@ -121,78 +123,29 @@ class Switch:
     x: tuple[float, ...]
 
 
-def parse_vector(text: str, size: int | None = None, what: str = "vector") -> tuple[float, ...]:
-    """'a,b,c' → (a, b, c); ValueError with the problem otherwise."""
-    try:
-        vals = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(f"{what}: expected comma-separated numbers, got {text!r}") from None
-    if size is not None and len(vals) != size:
-        raise ValueError(f"{what}: expected {size} numbers, got {len(vals)} in {text!r}")
-    if not all(math.isfinite(v) for v in vals):
-        raise ValueError(f"{what}: numbers must be finite, got {text!r}")
-    return vals
-
-
-def _split_tick(text: str, what: str) -> tuple[int, str]:
-    head, sep, rest = text.partition(":")
-    if not sep or not rest:
-        raise ValueError(f"{what}: expected TICK:..., got {text!r}")
-    try:
-        tick = int(head)
-    except ValueError:
-        raise ValueError(f"{what}: tick must be an integer, got {head!r}") from None
-    if tick < 1:
-        raise ValueError(f"{what}: tick must be >= 1, got {tick}")
-    return tick, rest
-
-
 def parse_perturb(text: str, robot: Robot | None = None) -> Perturbation:
-    """'TICK:joint=delta,...[@DURATION]' (joint = index or name, delta in rad) → :class:`Perturbation`;
-    'TICK:hold@DURATION' holds every joint of the arm for DURATION seconds."""
-    tick, rest = _split_tick(text, "--perturb")
-    if rest.partition("@")[0].strip() == "hold":
+    """A ``--perturb`` of the events grammar (:mod:`dsmod.core.events`: ``TICK:J=D,...[@SECONDS]``, joint J by
+    index or name, D in rad; ``TICK:D0,D1,...[@SECONDS]`` in joint order; ``TICK:hold@SECONDS`` holds every
+    joint of the arm) → :class:`Perturbation`. TICK >= 1."""
+    ev = events.parse_perturb(text, joint_names=robot.joint_names if robot is not None else (),
+                              n_joints=robot.n_joints if robot is not None else None, first=1)
+    if ev.hold:
         if robot is None:
             raise ValueError("--perturb: hold needs the robot (its joints)")
-        dur = rest.partition("@")[2]
-        try:
-            duration = float(dur)
-        except ValueError:
-            raise ValueError(f"--perturb: hold needs @DURATION in seconds, got {dur!r}") from None
-        if not (math.isfinite(duration) and duration > 0):
-            raise ValueError(f"--perturb: hold duration must be a finite number of seconds > 0, got {dur!r}")
-        return Perturbation(tick, {}, duration, tuple(range(robot.n_joints)))
-    duration = 0.0
-    if "@" in rest:
-        rest, _, dur = rest.partition("@")
-        try:
-            duration = float(dur)
-        except ValueError:
-            raise ValueError(f"--perturb: duration must be a number, got {dur!r}") from None
-        if not (math.isfinite(duration) and duration >= 0):
-            raise ValueError(f"--perturb: duration must be a finite number of seconds >= 0, got {dur!r}")
-    offsets: dict[int, float] = {}
-    names = list(robot.joint_names) if robot is not None else []
-    for item in rest.split(","):
-        joint, sep, delta = item.partition("=")
-        if not sep:
-            raise ValueError(f"--perturb: expected joint=delta, got {item!r}")
-        joint = joint.strip()
-        if joint.lstrip("-").isdigit():
-            j = int(joint)
-        elif joint in names:
-            j = names.index(joint)
-        else:
-            raise ValueError(f"--perturb: unknown joint {joint!r} (index or one of {', '.join(names)})")
-        if robot is not None and not 0 <= j < robot.n_joints:
-            raise ValueError(f"--perturb: joint index {j} out of range 0..{robot.n_joints - 1}")
-        try:
-            offsets[j] = float(delta)
-        except ValueError:
-            raise ValueError(f"--perturb: delta must be a number, got {delta!r}") from None
-        if not math.isfinite(offsets[j]):
-            raise ValueError(f"--perturb: delta must be finite, got {delta!r}")
-    return Perturbation(tick, offsets, duration)
+        return Perturbation(ev.tick, {}, ev.duration, tuple(range(robot.n_joints)))
+    return Perturbation(ev.tick, ev.offsets, ev.duration)
+
+
+def parse_switch(text: str) -> Switch:
+    """A ``--switch`` of the events grammar (``TICK:X,Y,Z`` or ``TICK:x=X,Y,Z``, TICK >= 1) → :class:`Switch`
+    (the LCM loop moves the end-effector target only)."""
+    tick, goal = events.parse_switch(text, first=1)
+    if "theta" in goal:
+        raise ValueError(f"--switch: the LCM loop switches the end-effector target only (x), got {text!r}")
+    x = goal["x"]
+    if len(x) != 3:
+        raise ValueError(f"--switch position: expected 3 numbers, got {len(x)} in {text!r}")
+    return Switch(tick, x)
 
 
 def check_goal_reach(x: Sequence[float], robot: Robot, what: str) -> None:
@@ -203,12 +156,6 @@ def check_goal_reach(x: Sequence[float], robot: Robot, what: str) -> None:
     if not d <= reach:
         raise ValueError(f"{what} ({', '.join(f'{v:g}' for v in x)}) is {d:.3g} m from the base of {robot.name}, "
                          f"out of the arm's reach ({reach:.3g} m)")
-
-
-def parse_switch(text: str) -> Switch:
-    """'TICK:x,y,z' → :class:`Switch`."""
-    tick, rest = _split_tick(text, "--switch")
-    return Switch(tick, parse_vector(rest, 3, "--switch position"))
 
 
 # ---- result ------------------------------------------------------------------------------------------
