@@ -223,7 +223,8 @@ def test_cli_import_writes_a_description_that_loads(tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     assert doc["format"] == "dsmod-robot-1" and list(doc["robots"]) == ["panda"]
     rob = load_robot(str(out))
-    assert rob.name == "panda" and load_robot(f"{out}:panda") == rob
+    named = load_robot(f"{out}:panda")
+    assert rob.name == named.name == "panda" and named.description == rob.description
     np.testing.assert_array_equal(rob.rest, [0, -0.785, 0, -2.356, 0, 1.571, 0.785])
     api = import_urdf(PANDA, "panda_link0", ["panda_hand_tcp"])
     th = np.random.default_rng(1).uniform(rob.lower, rob.upper, (20, 7))
