@@ -79,6 +79,11 @@ struct TaskState {
   bool over_rim = false;
   double rim_height = 0.0;   // m, above the rim where the tip came over it
   double rim_descent = 0.0;  // m, highest tip point before that minus rim_height
+  // physics backend only (the kinematic bucket never moves): the bucket's handle point's distance from
+  // where it was after the reset, the angle its axis has tilted, the largest robot–bucket contact force
+  double bucket_displacement = 0.0;  // m
+  double bucket_tilt = 0.0;          // rad
+  double peak_contact_force = 0.0;   // N, since the reset
 };
 
 class BucketScene {

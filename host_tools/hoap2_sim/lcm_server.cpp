@@ -36,7 +36,7 @@ bool finite_prefix(const T* a, int n) {
 
 void LcmServer::request_stop() { g_stop = 1; }
 
-LcmServer::LcmServer(Simulator& sim, const Options& opt) : sim_(sim), opt_(opt), lcm_(opt.lcm_url) {
+LcmServer::LcmServer(Plant& sim, const Options& opt) : sim_(sim), opt_(opt), lcm_(opt.lcm_url) {
   if (!lcm_.good())
     throw std::runtime_error("cannot open the LCM provider '" + (opt.lcm_url.empty() ? "(default)" : opt.lcm_url) +
                              "' (udpm needs a multicast route: run inside the private network namespace)");
@@ -192,6 +192,9 @@ void LcmServer::publish() {
   ts.over_rim = t.over_rim ? 1 : 0;
   ts.rim_height = t.rim_height;
   ts.rim_descent = t.rim_descent;
+  ts.bucket_displacement = t.bucket_displacement;
+  ts.bucket_tilt = t.bucket_tilt;
+  ts.peak_contact_force = t.peak_contact_force;
   lcm_.publish(opt_.channels.task, &ts);
 }
 

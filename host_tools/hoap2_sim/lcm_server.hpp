@@ -27,7 +27,7 @@
 #include "dsm/perturbation_t.hpp"
 #include "dsm/sim_control_t.hpp"
 #include "options.hpp"
-#include "simulator.hpp"
+#include "plant.hpp"
 
 namespace hoap2 {
 
@@ -42,7 +42,7 @@ struct ServerStats {
 
 class LcmServer {
  public:
-  LcmServer(Simulator& sim, const Options& opt);
+  LcmServer(Plant& sim, const Options& opt);
   LcmServer(const LcmServer&) = delete;
   LcmServer& operator=(const LcmServer&) = delete;
 
@@ -64,7 +64,7 @@ class LcmServer {
   int run_lockstep();
   int run_realtime();
 
-  Simulator& sim_;
+  Plant& sim_;
   Options opt_;
   lcm::LCM lcm_;
   ServerStats stats_;

@@ -2,6 +2,7 @@
 #include <csignal>
 #include <cstdio>
 #include <iostream>
+#include <memory>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -9,6 +10,7 @@
 #include "kinematics.hpp"
 #include "lcm_server.hpp"
 #include "options.hpp"
+#include "physics_mujoco.hpp"
 #include "simulator.hpp"
 
 namespace {
@@ -24,8 +26,8 @@ void install_signal_handlers() {
   sigaction(SIGTERM, &sa, nullptr);
 }
 
-// --fk: postures on stdin, end-effector positions on stdout.
-int run_fk(const hoap2::Kinematics& kin) {
+// --fk: postures on stdin, end-effector positions on stdout (with --physics mujoco: the model's).
+int run_fk(const hoap2::Kinematics& kin, hoap2::MujocoPlant* physics) {
   std::string line;
   int lineno = 0;
   while (std::getline(std::cin, line)) {
@@ -46,7 +48,8 @@ int run_fk(const hoap2::Kinematics& kin) {
                    kin.name().c_str(), kin.joints());
       return 1;
     }
-    const Eigen::VectorXd x = kin.fk(Eigen::Map<const Eigen::VectorXd>(q.data(), kin.joints()));
+    const Eigen::Map<const Eigen::VectorXd> qv(q.data(), kin.joints());
+    const Eigen::VectorXd x = physics ? physics->fk(qv) : kin.fk(qv);
     for (Eigen::Index k = 0; k < x.size(); ++k) std::printf(k ? " %.17g" : "%.17g", x[k]);
     std::printf("\n");
   }
@@ -75,7 +78,7 @@ int main(int argc, char** argv) {
   }
   try {
     hoap2::Kinematics kin = hoap2::Kinematics::load(opt.robot_file, opt.robot);
-    if (opt.fk_mode) return run_fk(kin);
+    if (opt.fk_mode && !opt.physics) return run_fk(kin, nullptr);
 
     hoap2::SimConfig cfg;
     cfg.servo = opt.servo;
@@ -90,13 +93,21 @@ int main(int argc, char** argv) {
     }
     const std::string robot_name = kin.name();
     const int n = kin.joints();
-    hoap2::Simulator sim(std::move(kin), cfg);
+    std::unique_ptr<hoap2::Plant> plant;
+    if (opt.physics) {
+      auto mj = std::make_unique<hoap2::MujocoPlant>(kin, cfg, opt.phys);
+      if (opt.fk_mode) return run_fk(kin, mj.get());
+      plant = std::move(mj);
+    } else {
+      plant = std::make_unique<hoap2::Simulator>(std::move(kin), cfg);
+    }
     install_signal_handlers();
-    hoap2::LcmServer server(sim, opt);
+    hoap2::LcmServer server(*plant, opt);
     std::fprintf(stderr,
-                 "hoap2_sim: robot %s (%d joints), %s, %g Hz (internal %g Hz), servo order %d tau %g s, handle %s yaw "
-                 "%g, lcm %s, state on %s, commands on %s\n",
-                 robot_name.c_str(), n, opt.realtime ? "real time" : "lockstep", opt.rate, opt.internal_rate,
+                 "hoap2_sim: robot %s (%d joints), %s, %s, %g Hz (internal %g Hz), servo order %d tau %g s, handle %s "
+                 "yaw %g, lcm %s, state on %s, commands on %s\n",
+                 robot_name.c_str(), n, opt.physics ? "physics mujoco" : "kinematic",
+                 opt.realtime ? "real time" : "lockstep", opt.rate, opt.internal_rate,
                  opt.servo.order, opt.servo.tau, vec_str(opt.scene.handle).c_str(), opt.scene.yaw,
                  opt.lcm_url.empty() ? "(default)" : opt.lcm_url.c_str(), opt.channels.state.c_str(),
                  opt.channels.command.c_str());

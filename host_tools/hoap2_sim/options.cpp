@@ -63,6 +63,15 @@ Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
   --bucket-radius M  --rim-drop M  --bucket-height M  --handle-length M  --handle-radius M
   --hand-radius M  --hand-length M  --forearm-radius M  --grasp-radius M  --approach-length M  --approach-descent M
   --min-bar-angle DEG  --max-elevation DEG   grasp orientation tolerances (default 60, 20)
+  --physics kinematic|mujoco   the plant (default kinematic: the servo model, geometric contact, bit-exact)
+  --mjcf PATH             mujoco: the model (python -m dsmod.loop.mjcf PATH writes it); the bucket geometry
+                          comes from it, the --bucket-*/--rim-drop/--handle-*/--hand-*/--forearm-* options do not
+  --joint-noise STD       mujoco: Gaussian noise on the published joint positions [rad] (default 0)
+  --command-latency N     mujoco: commands take effect N controller ticks after arrival (default 0)
+  --seed N                mujoco: seed of the joint noise (default 1)
+  --grasp-max-displacement M   mujoco: a grasp needs the bucket moved less than M since the reset (default 0.005)
+  --grasp-max-tilt DEG    mujoco: ... and tilted less than DEG (default 5)
+  --settle-s S            mujoco: the bucket settles on the table for S at each reset (default 0.3)
   -h, --help
 )";
 }
@@ -120,6 +129,32 @@ Options parse_options(int argc, char** argv) {
       {"--approach-descent", [&](auto& k, auto& v) { o.scene.approach_descent = to_double(k, v); }},
       {"--min-bar-angle", [&](auto& k, auto& v) { o.scene.min_bar_angle_deg = to_double(k, v); }},
       {"--max-elevation", [&](auto& k, auto& v) { o.scene.max_elevation_deg = to_double(k, v); }},
+      {"--physics",
+       [&](auto& k, auto& v) {
+         if (v != "kinematic" && v != "mujoco") throw std::invalid_argument(k + ": must be kinematic or mujoco");
+         o.physics = v == "mujoco";
+       }},
+      {"--mjcf", [&](auto&, auto& v) { o.phys.mjcf = v; }},
+      {"--joint-noise",
+       [&](auto& k, auto& v) {
+         o.phys.joint_noise = to_double(k, v);
+         if (o.phys.joint_noise < 0.0) throw std::invalid_argument(k + ": must be >= 0");
+       }},
+      {"--command-latency",
+       [&](auto& k, auto& v) {
+         const double d = to_double(k, v);
+         if (d < 0 || d > 100 || d != std::floor(d)) throw std::invalid_argument(k + ": must be an integer 0..100");
+         o.phys.latency_ticks = static_cast<int>(d);
+       }},
+      {"--seed",
+       [&](auto& k, auto& v) {
+         const double d = to_double(k, v);
+         if (d < 0 || d != std::floor(d)) throw std::invalid_argument(k + ": must be a non-negative integer");
+         o.phys.seed = static_cast<std::uint64_t>(d);
+       }},
+      {"--grasp-max-displacement", [&](auto& k, auto& v) { o.phys.grasp_max_displacement = positive(k, v); }},
+      {"--grasp-max-tilt", [&](auto& k, auto& v) { o.phys.grasp_max_tilt_deg = positive(k, v); }},
+      {"--settle-s", [&](auto& k, auto& v) { o.phys.settle_s = to_double(k, v); }},
   };
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -152,6 +187,8 @@ Options parse_options(int argc, char** argv) {
   if (std::abs(steps - std::round(steps)) > 1e-9 || std::round(steps) < 1)
     throw std::invalid_argument("--rate must divide --internal-rate (" + std::to_string(o.internal_rate) + " Hz)");
   o.servo.dt = 1.0 / o.internal_rate;
+  if (o.physics && o.phys.mjcf.empty()) throw std::invalid_argument("--physics mujoco needs --mjcf PATH");
+  if (!o.physics && !o.phys.mjcf.empty()) throw std::invalid_argument("--mjcf needs --physics mujoco");
   return o;
 }
 

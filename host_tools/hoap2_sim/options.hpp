@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "bucket_scene.hpp"
+#include "plant.hpp"
 #include "servo.hpp"
 
 namespace hoap2 {
@@ -35,6 +36,8 @@ struct Options {
   std::optional<std::int64_t> utime_base;
   ServoParams servo;
   SceneParams scene;
+  bool physics = false;  // --physics mujoco (default kinematic)
+  PhysicsParams phys;
   bool help = false;
 };
 

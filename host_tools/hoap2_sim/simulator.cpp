@@ -87,11 +87,6 @@ void Simulator::step() {
   observe_scene();
 }
 
-void Simulator::tick() {
-  for (int k = 0; k < cfg_.steps_per_tick; ++k) step();
-  end_tick();
-}
-
 void Simulator::end_tick() {
   scene_.end_tick();
   ++ticks_;

@@ -1,5 +1,5 @@
-// The simulated Hoap2 without any I/O: kinematics + servo + perturbations + bucket scene, advanced one
-// internal step (1 kHz) or one controller tick at a time. Deterministic.
+// The kinematic backend of the joint server (plant.hpp): kinematics + servo + perturbations + bucket scene,
+// advanced one internal step (1 kHz) or one controller tick at a time, without any I/O. Deterministic.
 #pragma once
 
 #include <Eigen/Core>
@@ -9,11 +9,10 @@
 
 #include "bucket_scene.hpp"
 #include "kinematics.hpp"
+#include "plant.hpp"
 #include "servo.hpp"
 
 namespace hoap2 {
-
-enum class Mode : std::int8_t { Servo = 0, Passive = 1 };
 
 struct SimConfig {
   ServoParams servo;
@@ -22,42 +21,40 @@ struct SimConfig {
   Eigen::VectorXd start;       // start posture (size n)
 };
 
-class Simulator {
+class Simulator final : public Plant {
  public:
   Simulator(Kinematics kin, SimConfig cfg);
 
-  const Kinematics& kinematics() const { return kin_; }
-  int joints() const { return kin_.joints(); }
-  int steps_per_tick() const { return cfg_.steps_per_tick; }
+  const Kinematics& kinematics() const override { return kin_; }
+  int steps_per_tick() const override { return cfg_.steps_per_tick; }
   double tick_seconds() const { return cfg_.steps_per_tick * cfg_.servo.dt; }
 
   // Scene reset: handle pose and start posture (joints at rest there, servo mode unchanged, holds and
   // pushes cancelled, task status cleared). The tick counter restarts; the clock (steps()) goes on.
-  void reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture);
+  void reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture) override;
   void reset_default();
   // Servo ↔ passive. A change makes the joints hold where they are until the next command/teach.
-  void set_mode(Mode m);
-  Mode mode() const { return mode_; }
+  void set_mode(Mode m) override;
+  Mode mode() const override { return mode_; }
 
   // Joint command (controller) and teacher command: each applies only in its own mode. p is due at the
   // internal step `due_step` (the end of the tick after the state the command answers; unknown: one tick
   // after now), moving at v (rad/s); see servo.hpp.
-  void command(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step = {});
-  void teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step = {});
+  void command(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step = {}) override;
+  void teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step = {}) override;
   // Perturbations: an offset added to the joints at once (duration ≤ 0) or spread evenly over the
   // duration; a hold that freezes the masked joints for the duration (duration ≤ 0 releases them).
-  void push(const Eigen::VectorXd& offset, double duration_s);
-  void hold(const std::vector<bool>& mask, double duration_s);
+  void push(const Eigen::VectorXd& offset, double duration_s) override;
+  void hold(const std::vector<bool>& mask, double duration_s) override;
 
-  void step();  // one internal step
-  void tick();      // one controller tick: steps_per_tick steps, then end_tick()
-  void end_tick();  // closes a controller tick (contact accounting, tick counter)
+  void step() override;      // one internal step
+  void end_tick() override;  // closes a controller tick (contact accounting, tick counter)
 
-  const Eigen::VectorXd& position() const { return servo_.position(); }
-  const Eigen::VectorXd& velocity() const { return servo_.velocity(); }
-  std::int64_t steps() const { return steps_; }        // internal steps since start (the clock)
-  std::int64_t ticks() const { return ticks_; }        // controller ticks since the last reset
-  const TaskState& task() const { return scene_.state(); }
+  const Eigen::VectorXd& position() const override { return servo_.position(); }
+  const Eigen::VectorXd& velocity() const override { return servo_.velocity(); }
+  std::int64_t steps() const override { return steps_; }  // internal steps since start (the clock)
+  std::int64_t ticks() const override { return ticks_; }  // controller ticks since the last reset
+  const TaskState& task() const override { return scene_.state(); }
   const BucketScene& scene() const { return scene_; }
 
  private:

@@ -314,7 +314,7 @@ class _Writer:
         self.out(1, "<equality>")  # a hold (perturbation_t KIND_HOLD): the joint welded where it is
         for name in r.joint_names:
             self.out(2, f'<joint name={quoteattr("hold_" + name)} joint1={quoteattr(name)} '
-                        f'polycoef="0 1 0 0 0" active="false"/>')
+                        f'polycoef="0 1 0 0 0" active="false" solref="0.002 1" solimp="0.999 0.9999 0.001"/>')
         self.out(1, "</equality>")
         self.out(1, "<custom>")
         for key in ("bucket_radius", "bucket_height", "rim_drop", "handle_length", "handle_radius", "hand_radius",
@@ -341,3 +341,24 @@ def write_mjcf(path: str | Path, robot: str | Robot = "hoap2", scene: Scene | No
     p = Path(path)
     p.write_text(mjcf_xml(robot, scene))
     return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dsmod.loop.mjcf OUT.xml [--robot NAME]``: writes the model (for ``hoap2_sim --mjcf``)."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m dsmod.loop.mjcf", description=main.__doc__)
+    p.add_argument("out", help="MJCF file to write")
+    p.add_argument("--robot", default="hoap2", help="robot of the description file (default hoap2)")
+    args = p.parse_args(argv)
+    try:
+        write_mjcf(args.out, args.robot)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"dsmod.loop.mjcf: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -10,11 +10,11 @@ import struct
 class task_status_t(object):
     """ Task status from the simulator's bucket scene. """
 
-    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent"]
+    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent", "bucket_displacement", "bucket_tilt", "peak_contact_force"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double", "double", "double", "double"]
 
-    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -93,6 +93,27 @@ class task_status_t(object):
         LCM Type: double
         """
 
+        self.bucket_displacement = 0.0
+        """
+        m, >= 0, 0 until over_rim
+        The physics backend (hoap2_sim --physics mujoco; always 0 from the kinematic one, whose bucket is
+        fixed): how far the bucket's handle point has moved since the reset, how far its axis has tilted, and
+        the largest normal force of a robot–bucket contact since the reset.
+        LCM Type: double
+        """
+
+        self.bucket_tilt = 0.0
+        """
+        m
+        LCM Type: double
+        """
+
+        self.peak_contact_force = 0.0
+        """
+        rad
+        LCM Type: double
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -105,7 +126,7 @@ class task_status_t(object):
         buf.write(struct.pack('>3d', *self.hand_position[:3]))
         buf.write(struct.pack('>9d', *self.hand_rotation[:9]))
         buf.write(struct.pack('>3d', *self.handle_position[:3]))
-        buf.write(struct.pack(">dbidbbbbbdd", self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent))
+        buf.write(struct.pack(">dbidbbbbbddddd", self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent, self.bucket_displacement, self.bucket_tilt, self.peak_contact_force))
 
     @staticmethod
     def decode(data: bytes):
@@ -124,13 +145,13 @@ class task_status_t(object):
         self.hand_position = struct.unpack('>3d', buf.read(24))
         self.hand_rotation = struct.unpack('>9d', buf.read(72))
         self.handle_position = struct.unpack('>3d', buf.read(24))
-        self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent = struct.unpack(">dbidbbbbbdd", buf.read(42))
+        self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent, self.bucket_displacement, self.bucket_tilt, self.peak_contact_force = struct.unpack(">dbidbbbbbddddd", buf.read(66))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if task_status_t in parents: return 0
-        tmphash = (0x6fdfd594652240a5) & 0xffffffffffffffff
+        tmphash = (0x32f749a6317cc121) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

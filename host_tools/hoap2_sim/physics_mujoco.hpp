@@ -1,0 +1,126 @@
+// The physics backend of the joint server: the MJCF of dsmod.loop.mjcf (the Hoap2's joints from the robot
+// description, Webots masses and inertias, the bucket a free body with a wall and a bail handle on a table)
+// stepped by MuJoCo at the internal rate (the model's timestep must equal it).
+//
+// Servo. Each joint's position actuator (gains and ±torque limit in the model) gets the reference line of
+// servo.hpp (a command is a sample p due at a step, moving at v; the line runs at most one tick past its
+// due time, then holds): ctrl = r + k_ff·(kv/kp)·ṙ at the end of each step, i.e. the motor torque is
+// kp·(r − q) + kv·(k_ff·ṙ − q̇), clamped to the limit. Gravity, inertia, contact and the torque limit make
+// the joints lag and sag; nothing is integrated in joint space by hand.
+//
+// Faults as forces. KIND_OFFSET with duration d > 0: a generalised force τ = M(q)·2Δq/d² on the joints for
+// d (it would move free joints by Δq in d; M is the joint-space inertia when the push arrives); d = 0: an
+// impulse over one internal step that would give free joints Δq per controller tick. The servos resist
+// either. KIND_HOLD: the masked joints are welded where they are (a joint equality constraint) for the
+// duration; 0 releases them. Optional: Gaussian noise on the sensed positions (std `joint_noise`, seeded,
+// drawn once per tick; the physics sees the true state) and a command latency (a command takes effect
+// `latency_ticks` ticks after it arrived, its line shifted by as much).
+//
+// Reset. The robot is put at the posture at rest, the bucket (its origin is the handle point) at the
+// handle pose on the table, which moves under it; the bucket then settles for `settle_s` with the robot
+// pinned, and its pose there is the reference of `bucket_displacement` and `bucket_tilt`.
+//
+// Task status. The approach (at_handle, from_above, orientation_ok, over_rim, rim_*) is BucketScene's,
+// judged against the bucket where it is now (the limbs are expressed in the bucket's reset frame); hand and
+// handle_distance are the world tip and its distance to the moved handle point; handle_position stays the
+// reset handle (the goal). in_contact / contact_ticks / max_penetration / peak_contact_force are MuJoCo's
+// robot–bucket contacts (wall, bottom, bail; the hand passes around the bar it closes on, so a hand resting
+// on its handle is no contact). grasp = at_handle ∧ from_above ∧ orientation_ok ∧ bucket moved less than
+// `grasp_max_displacement` ∧ tilted less than `grasp_max_tilt_deg` (the physics judges what the contact
+// flag judges kinematically).
+#pragma once
+
+#include <mujoco/mujoco.h>
+
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "plant.hpp"
+#include "simulator.hpp"
+
+namespace hoap2 {
+
+class MujocoPlant final : public Plant {
+ public:
+  // Loads the model; throws std::runtime_error("PATH: problem") when it does not load, lacks a joint,
+  // actuator, hold or site of the description, its timestep differs from the internal step, or its forward
+  // kinematics differ from the description's (1e-9 m at the start posture).
+  MujocoPlant(Kinematics kin, SimConfig cfg, PhysicsParams phys);
+
+  const Kinematics& kinematics() const override { return kin_; }
+  int steps_per_tick() const override { return cfg_.steps_per_tick; }
+  void reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture) override;
+  void set_mode(Mode m) override;
+  Mode mode() const override { return mode_; }
+  void command(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step) override;
+  void teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step) override;
+  void push(const Eigen::VectorXd& offset, double duration_s) override;
+  void hold(const std::vector<bool>& mask, double duration_s) override;
+  void step() override;
+  void end_tick() override;
+  const Eigen::VectorXd& position() const override { return sensed_; }
+  const Eigen::VectorXd& velocity() const override { return qd_; }
+  std::int64_t steps() const override { return steps_; }
+  std::int64_t ticks() const override { return ticks_; }
+  const TaskState& task() const override { return task_; }
+
+  // The model's end-effector positions at posture q (the --fk mode of --physics mujoco).
+  Eigen::VectorXd fk(const Eigen::VectorXd& q);
+  const Eigen::VectorXd& true_position() const { return q_; }
+
+ private:
+  struct ModelFree {
+    void operator()(mjModel* m) const { mj_deleteModel(m); }
+  };
+  struct DataFree {
+    void operator()(mjData* d) const { mj_deleteData(d); }
+  };
+  struct Pending {  // a command waiting for its latency
+    Eigen::VectorXd p, v;
+    std::int64_t due;    // absolute internal step its p is due at, before the latency shift
+    std::int64_t apply;  // internal step it takes effect
+  };
+  struct Push {
+    Eigen::VectorXd tau;  // generalised force on the joints' dofs
+    int steps_left;
+  };
+  void set_reference(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::int64_t due_abs);
+  void receive(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step);
+  void hold_here();
+  void read_joints();
+  void observe();
+  void pin_robot(const Eigen::VectorXd& q);
+  Eigen::MatrixXd mass_matrix();
+
+  Kinematics kin_;
+  SimConfig cfg_;
+  PhysicsParams phys_;
+  std::unique_ptr<mjModel, ModelFree> m_;
+  std::unique_ptr<mjData, DataFree> d_;
+  std::vector<int> qadr_, dadr_, act_, eq_, site_, elbow_body_;
+  std::vector<double> kv_over_kp_;
+  int bucket_body_ = -1, bucket_qadr_ = -1, bucket_dadr_ = -1, table_mocap_ = -1;
+  double table_drop_ = 0.0;  // handle height − table top
+  BucketScene scene_;
+  TaskState task_;
+  Mode mode_ = Mode::Servo;
+  Eigen::VectorXd q_, qd_, sensed_;
+  Eigen::VectorXd ref_p_, ref_v_;
+  std::int64_t ref_left_ = 0;  // steps from the next step's start to the reference's due time
+  std::deque<Pending> pending_;
+  std::vector<Push> pushes_;
+  std::vector<std::int64_t> hold_until_;
+  Eigen::Vector3d ref_pos_ = Eigen::Vector3d::Zero();  // bucket origin after the settle
+  Eigen::Matrix3d ref_rot_ = Eigen::Matrix3d::Identity();
+  bool contact_this_tick_ = false;
+  std::int64_t steps_ = 0;
+  std::int64_t ticks_ = 0;
+  std::mt19937_64 rng_;
+  std::normal_distribution<double> normal_{0.0, 1.0};
+};
+
+}  // namespace hoap2
