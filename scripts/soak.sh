@@ -16,4 +16,4 @@ out=${2:-out/soak}
 args=(--seconds "$secs" --out "$out" --rate "${SOAK_RATE:-500}")
 if [[ "${SOAK_NO_HOG:-0}" == 1 ]]; then args+=(--no-hog); fi
 export PYTHONPATH="$PWD/host_tools${PYTHONPATH:+:$PYTHONPATH}"
-exec "${PYTHON:-.venv/bin/python}" -m dsmod.loop.soak "${args[@]}"
+exec "${PYTHON:-.venv/bin/python}" -m dsmod.cli soak "${args[@]}"

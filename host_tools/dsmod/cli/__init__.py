@@ -18,12 +18,12 @@ from collections.abc import Sequence
 from ..core.export import BlobError
 from ..cruntime.binding import CRuntimeError
 from ..loop.process import SimError
-from . import demos, experiment, export, figures, info, reproduce, robot, sim, train, tune
+from . import demos, experiment, export, figures, info, reproduce, robot, sim, soak, train, tune
 from .common import err, one_line
 
 __all__ = ["SUBCOMMANDS", "build_parser", "main"]
 
-SUBCOMMANDS = (train, export, info, demos, reproduce, sim, tune, figures, experiment, robot)
+SUBCOMMANDS = (train, export, info, demos, reproduce, sim, soak, tune, figures, experiment, robot)
 USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, BlobError, SimError, CRuntimeError)
 
 

@@ -1,4 +1,4 @@
-"""Load and soak runs of the real-time loop: ``python -m dsmod.loop.soak`` / ``scripts/soak.sh``.
+"""Load and soak runs of the real-time loop: ``dsmod soak`` / ``scripts/soak.sh``.
 
 The real-time loop (``dsmod.loop.sim.run_sim`` with ``lockstep=False``: the joint server on its own clock, the
 controller node on its own timer with absolute deadlines, in a private network namespace) runs at
@@ -16,18 +16,16 @@ max); the joint server's overruns (late internal steps). Written as JSON and mar
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["HANDLES", "run_soak", "soak_markdown", "main"]
+__all__ = ["HANDLES", "run_soak", "soak_markdown"]
 
 HANDLES = ((0.10, 0.15, -0.03), (0.10, 0.12, -0.03))  # the goal alternates between these
 HOG = "import time\nt = time.monotonic() + {s:.3f}\nx = 0\nwhile time.monotonic() < t:\n    x += 1\n"
@@ -134,33 +132,3 @@ def soak_markdown(r: dict[str, Any]) -> str:
             "Jitter = |interval between two node commands − period|, from the node's own clock stamp of each "
             "command. Unsafe = not finite, outside the joint limits with margin, or farther than vmax·tick from "
             "the joint state it answers.\n")
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m dsmod.loop.soak", description=__doc__.split("\n\n")[0])
-    p.add_argument("--seconds", type=float, default=300.0, help="duration (default 300)")
-    p.add_argument("--rate", type=float, default=500.0, help="loop rate in Hz (default 500)")
-    p.add_argument("--no-hog", dest="hog", action="store_false", help="without the CPU-bound process")
-    p.add_argument("--out", default="out/soak", help="write OUT.json and OUT.md (default out/soak)")
-    args = p.parse_args(argv)
-
-    def say(msg: str) -> None:
-        print(f"soak: {msg}", file=sys.stderr, flush=True)
-
-    try:
-        r = run_soak(args.seconds, args.rate, hog=args.hog, progress=say)
-    except (ValueError, RuntimeError) as exc:
-        print(f"soak: {exc}", file=sys.stderr)
-        return 1
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(r, indent=1) + "\n")
-    md = soak_markdown(r)
-    out.with_suffix(".md").write_text(md)
-    print(md)
-    say(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}")
-    return 0 if r["unsafe_commands"] == 0 else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
