@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 
 from ..core.demos import save_demos_csv
+from ..core.events import parse_vector
 from ..core.robot import load_robot
 from ..core.urdf import import_urdf
-from ..loop.sim import parse_vector
 from ..loop.teacher import teach_reach
 
 

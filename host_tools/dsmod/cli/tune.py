@@ -21,8 +21,9 @@ from ..apps.tune import (
     sim_trial_runner,
     tune_gamma,
 )
+from ..core.events import parse_vector
 from ..core.robot import load_robot
-from ..loop.sim import DEFAULT_HANDLE, parse_vector
+from ..loop.sim import DEFAULT_HANDLE
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:

@@ -47,7 +47,6 @@ from typing import Any
 import numpy as np
 
 from ..core import events
-from ..core.events import parse_vector
 from ..core.limits import MAX_GAMMA0, MAX_RUN_TICKS
 from ..core.paths import REPO
 from ..core.robot import ROBOT_FILE, Robot, load_robot
@@ -77,7 +76,6 @@ __all__ = [
     "Switch",
     "parse_perturb",
     "parse_switch",
-    "parse_vector",
     "compare_table",
     "compare_to_dict",
     "hoap2_sim_options",
@@ -235,6 +233,9 @@ class SimResult:
             f"contact ticks {self.contact_ticks}, max penetration {1000 * self.max_penetration:.1f} mm, "
             f"deadline misses {self.deadline_misses}, rejected {self.rejected_states}/{self.rejected_goals}, "
             f"timeouts {self.timeouts}"
+            + ("" if self.physics == "kinematic" else
+               f", bucket moved {1000 * self.bucket_displacement:.1f} mm (tilt "
+               f"{math.degrees(self.bucket_tilt):.1f} deg), peak contact force {self.peak_contact_force:.2f} N")
         )
 
 
