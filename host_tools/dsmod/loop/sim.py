@@ -233,9 +233,6 @@ class SimResult:
             f"contact ticks {self.contact_ticks}, max penetration {1000 * self.max_penetration:.1f} mm, "
             f"deadline misses {self.deadline_misses}, rejected {self.rejected_states}/{self.rejected_goals}, "
             f"timeouts {self.timeouts}"
-            + ("" if self.physics == "kinematic" else
-               f", bucket moved {1000 * self.bucket_displacement:.1f} mm (tilt "
-               f"{math.degrees(self.bucket_tilt):.1f} deg), peak contact force {self.peak_contact_force:.2f} N")
         )
 
 
