@@ -249,5 +249,58 @@ def test_joint_noise_is_on_the_sensed_positions_only(ns: Any) -> None:
     assert np.array_equal(hand_noisy, hand_clean)  # the task status is of the true state
 
 
+def test_fig8_scene_unmodulated_pushes_the_bucket_modulated_grasps_it() -> None:
+    """Fig. 8's scene (dsmod figures bucket_scene: the moved handle, the start away from rest, γ0 = 2 vs 0)
+    through the whole loop, dsm_node + hoap2_sim --physics mujoco, each in its own namespace."""
+    from netns import netns_available
+
+    ok, why = netns_available()
+    if not ok:
+        pytest.skip(why)
+    from dsmod.apps.figures import DEFAULT_GAMMA0, SCENE_START_OFFSET
+    from dsmod.core.robot import load_robot
+    from dsmod.loop.sim import run_compare
+
+    rob = load_robot("hoap2")
+    start = rob.clamp(rob.rest + np.asarray(SCENE_START_OFFSET))
+    cmp = run_compare(gamma0=DEFAULT_GAMMA0, start_posture=start.tolist(), physics="mujoco", sim_bin=BINARY)
+    mod, flat = cmp["modulated"], cmp["unmodulated"]
+    assert mod.physics == flat.physics == "mujoco"
+    # modulated: a physical grasp; the bucket may be brushed on the way (measured: 8 contact ticks, 2.5 N,
+    # 0.26 mm) but stays put
+    assert mod.success and mod.bucket_displacement < 0.001
+    assert not flat.success and flat.bucket_displacement > 0.01  # shoved by centimetres (measured 37 mm)
+    assert flat.contact_ticks > mod.contact_ticks and flat.bucket_displacement > 10 * mod.bucket_displacement
+
+
+def test_experiment_passes_the_physics_to_every_loop_run() -> None:
+    from dsmod.apps import experiment as E
+    from dsmod.core.train import train
+    from dsmod.loop.lcmlog import load_demos
+    from dsmod.loop.sim import DEFAULT_DEMOS
+
+    seen: list[str] = []
+
+    class Res:
+        success, outcome, ticks, grasp_tick, final_error = True, "converged", 10, 5, 0.001
+        contact_ticks, max_penetration, at_handle, from_above, orientation_ok = 0, 0.0, True, True, True
+        deadline_misses, wall_time_s, bucket_displacement = 0, 0.0, 0.0012
+
+    def fake(**kw: Any) -> Res:
+        seen.append(kw["physics"])
+        return Res()
+
+    model = train(load_demos(DEFAULT_DEMOS, robot="hoap2"), n_components=10, robot="hoap2")
+    with pytest.raises(ValueError, match="peer"):
+        E.run_bucket_experiment(grid=(1, 1), n_starts=1, sub_grid=(1, 1), jobs=1, run=fake, model=model,
+                                parts=("rows", "peer"), physics="mujoco")
+    res = E.run_bucket_experiment(grid=(1, 1), n_starts=1, sub_grid=(1, 1), jobs=1, run=fake, model=model,
+                                  parts=("rows",), physics="mujoco")
+    assert seen and set(seen) == {"mujoco"}
+    assert res["meta"]["physics"] == "mujoco"
+    assert all(r.bucket_displacement == 0.0012 for r in res["runs"]["rows"])
+    assert "Joint server: **physics**" in E.render_markdown(res)
+
+
 if __name__ == "__main__":
     print(json.dumps(scenario(sys.argv[1], sys.argv[2])))

@@ -213,6 +213,7 @@ class RunOutcome:
     wall_time_s: float
     trials: list[dict[str, Any]] = field(default_factory=list)  # tuned rows: every trial
     tune_stopped: str = ""  # tuned rows: why the search stopped (dsmod.apps.tune.STOPS)
+    bucket_displacement: float = 0.0  # m, --physics mujoco: how far the bucket moved (the kinematic one never does)
 
     @property
     def failure(self) -> str:
@@ -302,11 +303,13 @@ def run_bucket_experiment(
     progress: Progress | None = None,
     run: Callable[..., Any] | None = None,
     run_peer: Callable[..., Any] | None = None,
+    physics: str = "kinematic",
 ) -> dict[str, Any]:
     """Run the experiment; returns ``{"runs": {part: [RunOutcome...]}, "meta": {...}}``. ``model``: a Model
     or a model file (default: trained from ``demos``, default the shipped ``data/bucket/demos.lcmlog``).
     ``run`` / ``run_peer`` replace :func:`dsmod.loop.sim.run_sim` / :func:`dsmod.apps.peer.run_joint_trajectory`
-    (same keywords) — for tests of the bookkeeping only."""
+    (same keywords) — for tests of the bookkeeping only. ``physics="mujoco"``: every loop run on the joint
+    server's physics backend (run_sim's ``physics``); the DMP peer plays on the kinematic one only."""
     from ..core.controller import ik
     from ..core.export import to_blob
     from ..core.model import Model
@@ -317,6 +320,9 @@ def run_bucket_experiment(
     bad = [p for p in parts if p not in PARTS]
     if bad or not parts:
         raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
+    if physics != "kinematic" and "peer" in parts:
+        raise ValueError("--physics mujoco: the peer part plays on the kinematic joint server only (leave it out "
+                         "with --parts)")
     say = progress or (lambda msg: None)
     t0 = time.monotonic()
     robot = load_robot("hoap2")
@@ -376,8 +382,10 @@ def run_bucket_experiment(
                 return memo[key]
         pert = [parse_perturb(spec.perturb, robot)] if spec.perturb else []
         min_ticks = (pert[0].tick + spec.hold_ticks + 1) if pert else None
+        extra: dict[str, Any] = {"physics": physics} if physics != "kinematic" else {}  # fakes: run_sim's keywords
         res = runner(blob=blobs[spec.clock], handle=spec.handle, start_posture=starts[spec.start],
-                     gamma0=gamma0, modulation=spec.modulation, perturb=pert, min_ticks=min_ticks)
+                     gamma0=gamma0, modulation=spec.modulation, perturb=pert, min_ticks=min_ticks,
+                     **extra)
         with memo_lock:
             memo[key] = res
         return res
@@ -439,7 +447,8 @@ def run_bucket_experiment(
                           contact_ticks=int(res.contact_ticks), max_penetration=float(res.max_penetration),
                           at_handle=bool(res.at_handle), from_above=bool(res.from_above),
                           orientation_ok=bool(res.orientation_ok), deadline_misses=int(res.deadline_misses),
-                          wall_time_s=float(res.wall_time_s), trials=trials, tune_stopped=stopped)
+                          wall_time_s=float(res.wall_time_s), trials=trials, tune_stopped=stopped,
+                          bucket_displacement=float(getattr(res, "bucket_displacement", 0.0)))
 
     done: dict[RunSpec, RunOutcome] = {}
     lock = threading.Lock()
@@ -478,7 +487,7 @@ def run_bucket_experiment(
         "K": model.n_components, "T": model.n_steps, "tick": float(model.tick), "wall_time_s": wall,
         "n_runs": len(unique), "loop_runs": len(memo) + sum(s.kind == "dmp" for s in unique),
         "date": _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
-        "parts": list(parts), "clocks": list(clocks),
+        "parts": list(parts), "clocks": list(clocks), "physics": physics,
         "clock_available": clock_available(), "tuner_available": tuner() is not None,
         "infeasible": {f"{h[0]:.3f},{h[1]:.3f} start {s}": why for (h, s), why in feas.items() if why},
     }
@@ -608,6 +617,12 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
         f"{meta['wall_time_s']:.0f} s wall time ({meta['jobs']} at a time; {os.cpu_count()} cores, {cpu}, "
         f"Python {platform.python_version()}).",
         "",
+        *([f"Joint server: **physics** (hoap2_sim --physics mujoco): a grasp is judged physically (from above, "
+           f"orientation, the bucket moved < 5 mm and tilted < 5°); contact = MuJoCo's robot–bucket contacts. "
+           f"Bucket displacement over the new-start rows: median "
+           f"{1000 * float(np.median([r.bucket_displacement for r in runs.get('rows', [])] or [0.0])):.1f} mm, "
+           f"max {1000 * max([r.bucket_displacement for r in runs.get('rows', [])] or [0.0]):.1f} mm.", ""]
+          if meta.get("physics", "kinematic") != "kinematic" else []),
         f"Model: trained on `{_rel(meta['demos'])}` (K = {meta['K']} by BIC, T = {meta['T']} ticks of "
         f"{1000 * meta['tick']:g} ms). Grid: {meta['grid'][0]} × {meta['grid'][1]} handle positions "
         f"{100 * meta['spacing']:g} cm apart in x and y around ({', '.join(f'{v:g}' for v in meta['center'])}) m, "

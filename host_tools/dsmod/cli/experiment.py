@@ -20,6 +20,7 @@ from ..apps.experiment import (
     run_bucket_experiment,
     write_markdown,
 )
+from ..loop.sim import PHYSICS
 
 DEFAULT_GRID = "3x3"
 DEFAULT_SUB_GRID = "1x1"
@@ -80,6 +81,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     b.add_argument("--model", help="model file (.npz) instead of training")
     b.add_argument("-j", "--jobs", type=int, default=2, help="runs at a time (default 2, at most the cores)")
     b.add_argument("--json", dest="json_path", help="also write every run as JSON here")
+    b.add_argument("--physics", choices=PHYSICS, default="kinematic",
+                   help="the joint server's plant (default kinematic; mujoco: physics, without the peer part)")
     b.add_argument("--from-json", help="render the tables of an earlier run's --json file again (no runs)")
     b.set_defaults(func=run)
     return p
@@ -114,13 +117,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
     result = run_bucket_experiment(
         grid=grid, n_starts=args.starts, sub_grid=sub_grid, spacing=args.spacing, near=args.near,
-        demos=args.demos, model=args.model, jobs=args.jobs, parts=parts,
+        demos=args.demos, model=args.model, jobs=args.jobs, parts=parts, physics=args.physics,
         progress=lambda msg: print(f"[experiment] {msg}", flush=True))
     cmd = "dsmod experiment bucket " + " ".join(
         a for a in [f"--grid {args.grid}", f"--sub-grid {args.sub_grid}", f"--starts {args.starts}",
                     f"--spacing {args.spacing:g}" if args.spacing != DEFAULT_SPACING else "",
                     f"--model {args.model}" if args.model else "", f"--demos {args.demos}" if args.demos else "",
                     f"--parts {','.join(parts)}" if len(parts) != len(PARTS) else "",
+                    f"--physics {args.physics}" if args.physics != "kinematic" else "",
                     f"-j {args.jobs}", f"-o {args.output}" if args.output else ""] if a)
     result["meta"]["command"] = cmd
     md = render_markdown(result, cmd)

@@ -14,6 +14,7 @@ from ..loop.preflight import check_sim_inputs
 from ..loop.sim import (
     DEFAULT_BUCKET_YAW,
     DEFAULT_HANDLE,
+    PHYSICS,
     compare_table,
     parse_perturb,
     parse_switch,
@@ -82,6 +83,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--record", action="store_true", help="with --json: include the per-tick trace")
     p.add_argument("--node-bin", help="dsm_node executable")
     p.add_argument("--sim-bin", help="hoap2_sim executable")
+    p.add_argument("--physics", choices=PHYSICS, default="kinematic",
+                   help="the joint server's plant: kinematic (default: the servo model, geometric contact, "
+                   "bit-exact) or mujoco (physics: gravity, torque limits, the bucket a free body)")
     p.add_argument("--verbose", action="store_true", help="children print to their logs")
     p.set_defaults(func=run)
     return p
@@ -125,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         perturb=perturbs, switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks,
         timeout_ms=args.timeout_ms, network=args.network, with_sim=with_sim, lcm_url=args.lcm_url,
         json_path=args.json_path, record=args.record, stop_on_grasp=args.stop_on_grasp,
-        node_bin=args.node_bin, sim_bin=args.sim_bin, quiet=not args.verbose, progress=say)
+        node_bin=args.node_bin, sim_bin=args.sim_bin, quiet=not args.verbose, progress=say, physics=args.physics)
     if args.compare:
         if args.log:
             raise ValueError("--compare: --log is for one run (run without --compare to record it)")

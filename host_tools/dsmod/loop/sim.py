@@ -71,6 +71,7 @@ __all__ = [
     "DEFAULT_DEMOS",
     "DEFAULT_HANDLE",
     "DEFAULT_HANDLE_SHIFT",
+    "PHYSICS",
     "Perturbation",
     "SimResult",
     "Switch",
@@ -91,6 +92,7 @@ DEFAULT_HANDLE_SHIFT = (0.0, 0.03, 0.0)  # "a position moved from the demonstrat
 DEFAULT_HANDLE = tuple(float(a + b) for a, b in zip(DEMONSTRATED_HANDLE, DEFAULT_HANDLE_SHIFT, strict=True))
 
 DEFAULT_BUCKET_YAW = math.pi / 2  # the handle bar along y (hoap2_sim's default)
+PHYSICS = ("kinematic", "mujoco")  # the joint server's plants (hoap2_sim --physics)
 CONVERGED_DTHETA = 1e-6  # rad per tick: the loop has come to rest
 DEFAULT_MAX_TICKS_FACTOR = 4  # tick limit = factor · T
 BOOT_TIMEOUT_S = 20.0
@@ -205,6 +207,12 @@ class SimResult:
     tick_interval_us: dict[str, float] = field(default_factory=dict)  # p50, p99, max, min, mean
     tick_jitter_us: dict[str, float] = field(default_factory=dict)  # |interval - period|: p50, p99, max
     sim_overruns: int | None = None  # real time: the joint server's late internal steps (from its log)
+    # the joint server's plant: "kinematic" or "mujoco" (physics); with physics the task status's bucket
+    # displacement [m] and tilt [rad] at the end and the peak robot–bucket contact force [N] since the reset
+    physics: str = "kinematic"
+    bucket_displacement: float = 0.0
+    bucket_tilt: float = 0.0
+    peak_contact_force: float = 0.0
     trace: dict[str, Any] = field(default_factory=dict)  # with record=True: per-tick data (see run_sim)
     notes: list[str] = field(default_factory=list)
 
@@ -233,6 +241,9 @@ class SimResult:
             f"contact ticks {self.contact_ticks}, max penetration {1000 * self.max_penetration:.1f} mm, "
             f"deadline misses {self.deadline_misses}, rejected {self.rejected_states}/{self.rejected_goals}, "
             f"timeouts {self.timeouts}"
+            + ("" if self.physics == "kinematic" else
+               f", bucket moved {1000 * self.bucket_displacement:.1f} mm (tilt "
+               f"{math.degrees(self.bucket_tilt):.1f} deg), peak contact force {self.peak_contact_force:.2f} N")
         )
 
 
@@ -795,6 +806,10 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         tick_interval_us=stats,
         tick_jitter_us=jitter,
         sim_overruns=overruns,
+        physics=str(spec.get("physics", "kinematic")),
+        bucket_displacement=float(task.bucket_displacement) if task else 0.0,
+        bucket_tilt=float(task.bucket_tilt) if task else 0.0,
+        peak_contact_force=float(task.peak_contact_force) if task else 0.0,
     )
     return res.to_dict()
 
@@ -839,6 +854,7 @@ def run_sim(
     progress: Callable[[str], None] | None = None,
     min_ticks: int | None = None,
     check_goals: bool = True,
+    physics: str = "kinematic",
 ) -> SimResult:
     """Run the loop once and return its :class:`SimResult`.
 
@@ -859,12 +875,16 @@ def run_sim(
     one-line messages (training, exporting, running). The handle and every switch position must be within
     the arm's reach (:func:`check_goal_reach`; ``check_goals=False`` sends them as given, to exercise the
     node's own checks); a goal the node rejects or cannot apply ends the run at once with a SimError.
+    ``physics="mujoco"``: the joint server's physics backend (the model of :mod:`dsmod.loop.mjcf`, written
+    into the run's folder; the grasp is judged physically, hoap2_sim/README.md).
     """
     t_start = time.monotonic()
     say = progress or (lambda _msg: None)
     robot = load_robot("hoap2")
     if network not in ("netns", "real"):
         raise ValueError(f"network must be 'netns' or 'real', got {network!r}")
+    if physics not in PHYSICS:
+        raise ValueError(f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
     handle_t = tuple(float(v) for v in (handle if handle is not None else DEFAULT_HANDLE))
     if len(handle_t) != 3 or not all(math.isfinite(v) for v in handle_t):
         raise ValueError(f"handle needs 3 finite numbers, got {handle_t}")
@@ -938,13 +958,17 @@ def run_sim(
             sim_argv = [str(find_binary("hoap2_sim", sim_bin)),
                         *hoap2_sim_options(robot, period, lockstep, lcm_url),
                         *sim_args]
+            if physics == "mujoco":
+                from .mjcf import write_mjcf
+
+                sim_argv += ["--physics", "mujoco", "--mjcf", str(write_mjcf(work / "hoap2.xml", robot))]
         logger_argv: list[str] = []
         if log is not None:
             logger_argv = [lcm_logger(), "-f", "-q", str(Path(log).resolve())]
             if lcm_url:
                 logger_argv += ["-l", lcm_url]
         spec: dict[str, Any] = {
-            "workdir": str(work), "robot": "hoap2", "handle": list(handle_t), "posture": posture,
+            "workdir": str(work), "robot": "hoap2", "handle": list(handle_t), "posture": posture, "physics": physics,
             "bucket_yaw": float(bucket_yaw), "clock": params.clock, "rho_full": float(params.rho_full),
             "gamma0": gamma0, "lockstep": lockstep, "gate": gate, "tick": period / 1000.0, "T": T,
             "max_ticks": max_ticks if max_ticks is not None else DEFAULT_MAX_TICKS_FACTOR * T,
@@ -1068,11 +1092,16 @@ def compare_table(cmp: dict[str, Any]) -> str:
         ("ticks", str(a.ticks), str(b.ticks)),
         ("deadline misses", str(a.deadline_misses), str(b.deadline_misses)),
     ]
+    if a.physics != "kinematic":
+        rows += [("bucket displacement [mm]", mm(a.bucket_displacement), mm(b.bucket_displacement)),
+                 ("bucket tilt [deg]", f"{math.degrees(a.bucket_tilt):.1f}", f"{math.degrees(b.bucket_tilt):.1f}"),
+                 ("peak contact force [N]", f"{a.peak_contact_force:.2f}", f"{b.peak_contact_force:.2f}")]
     w = [max(len(r[i]) for r in rows) for i in range(3)]
     lines = [f"{r[0]:<{w[0]}}  {r[1]:>{w[1]}}  {r[2]:>{w[2]}}" for r in rows]
     lines.insert(1, "-" * len(lines[0]))
     h = ", ".join(f"{v:.3f}" for v in cmp["handle"])
-    return f"bucket handle at ({h}) m, {'lockstep' if a.lockstep else 'real time'}\n" + "\n".join(lines)
+    return (f"bucket handle at ({h}) m, {'lockstep' if a.lockstep else 'real time'}, {a.physics} joint server\n"
+            + "\n".join(lines))
 
 
 def hoap2_sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None) -> list[str]:
