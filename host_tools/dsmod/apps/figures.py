@@ -14,7 +14,9 @@ Each ``fig_*`` function takes what it plots from (models, demonstrations), write
 Figures (``--only`` names): ``ds`` (Fig. 2), ``gamma`` (Fig. 3), ``seed1d`` (Fig. 4), ``switch`` (Fig. 5),
 ``bucket_velocity`` (Fig. 7), ``bucket_scene`` (Fig. 8), ``weights``, ``perturbation``, ``obstruction``,
 ``shapes``, ``overview`` (the README's top picture, from the same LCM runs as Fig. 8), ``panda`` (the 7-DOF
-reach of the shipped Franka Panda: paths in both engines, the weights, the null-space motion).
+reach of the shipped Franka Panda: paths in both engines, the weights, the null-space motion), ``tray`` (the
+two-arm tray task on the 9-DOF Hoap2, ideal plant: both hands' paths, the weights of both hands and the shared
+waist).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ __all__ = [
     "fig_obstruction",
     "fig_overview",
     "fig_panda_reach",
+    "fig_tray",
     "fig_perturbation",
     "fig_seed1d",
     "fig_shapes",
@@ -63,6 +66,7 @@ __all__ = [
 DEMOS = REPO / "data" / "demos"
 PANDA_DESCRIPTION = REPO / "data" / "robots" / "panda.json"  # dsmod robot import data/robots/panda.urdf ...
 PANDA_GOAL_SHIFTS = ((0.0, 0.0, 0.0), (-0.03, 0.04, 0.02), (0.04, -0.05, 0.0))  # m, from the demonstrated end
+TRAY_SHIFTS = ((0.0, 0.0, 0.0), (0.015, 0.02, 0.01), (-0.01, -0.025, 0.0))  # m: the tray moved (both handles)
 BUCKET_LOG = REPO / "data" / "bucket" / "demos.lcmlog"
 DPI = 100
 LIGHT = "0.72"  # demonstrations: light grey, as in the paper
@@ -392,6 +396,69 @@ def fig_panda_reach(path: str | Path, model: Model, demos: Sequence[Demonstratio
         "paths": [tr.x for tr in runs], "paths_c": [tc.x for tc in runs_c], "goals": goals,
         "final_errors": errs, "final_errors_c": errs_c, "W": first.W.copy(), "k": k, "range_norm": rn,
         "null_norm": nn}, notes)
+
+
+# ---- the two-arm tray task ---------------------------------------------------------------------------
+def fig_tray(path: str | Path, model: Model, demos: Sequence[Demonstration],
+             shifts: Sequence[Sequence[float]] = TRAY_SHIFTS) -> FigureResult:
+    """The two-arm tray task (hoap2_bimanual, ideal plant): both hands' paths (side view x–z, and y over
+    ticks) of the demonstrations and of reproductions with the tray at the demonstrated place and moved
+    (both hand goals shifted alike), Python reference (solid) and C runtime (dots); the Eq. 21 weights per
+    tick of the first reproduction: W_x of each hand (mean over x, y, z), W_θ of the shared waist and of
+    each arm's joints (mean); and the waist angle. Data: ``paths`` / ``paths_c`` (per tray, (N+1, 6)),
+    ``goals`` (per tray, (6,)), ``final_errors`` / ``final_errors_c``, ``W`` (N, 15), ``k``."""
+    plt = _plt()
+    rob = model.robot
+    if rob is None or rob.n_effectors != 2:
+        raise ValueError("fig_tray needs a model of a two-hand robot")
+    goals = [model.end[:6] + np.tile(np.asarray(sh, dtype=float), 2) for sh in shifts]
+    runs = [reproduce(model, goal_x=g) for g in goals]
+    runs_c = [reproduce(model, goal_x=g, engine="c") for g in goals]
+    first = runs[0]
+    k = first.ticks[:-1]
+    fig, ((ax_side, ax_y), (ax_w, ax_waist)) = plt.subplots(2, 2, figsize=(11.0, 7.2))
+    for d in demos:
+        hand = rob.fk(d.theta) if d.x is None else d.x
+        for h in range(2):
+            ax_side.plot(hand[:, 3 * h], hand[:, 3 * h + 2], color="0.75", lw=1.0)
+            ax_y.plot(d.t / model.tick, hand[:, 3 * h + 1], color="0.75", lw=1.0)
+    for i, (g, tr, tc) in enumerate(zip(goals, runs, runs_c, strict=True)):
+        col = f"C{i}"
+        lab = "tray as demonstrated" if i == 0 else f"tray moved {np.round(np.asarray(shifts[i]) * 100, 1)} cm"
+        for h in range(2):
+            ax_side.plot(tr.x[:, 3 * h], tr.x[:, 3 * h + 2], color=col, lw=1.8, label=lab if h == 0 else None)
+            ax_side.plot(tc.x[::12, 3 * h], tc.x[::12, 3 * h + 2], ".", color=col, ms=3.5)
+            ax_side.plot(g[3 * h], g[3 * h + 2], "x", color=col, ms=8, mew=2)
+            ax_y.plot(tr.ticks, tr.x[:, 3 * h + 1], color=col, lw=1.8)
+    ax_side.plot([], [], "k.", label="C runtime (every 12th tick)")
+    ax_side.plot([], [], color="0.75", label="demonstrations")
+    ax_side.set(xlabel="x [m]", ylabel="z [m]", title="both hands, side view (chest frame): down onto the handles")
+    ax_side.legend(fontsize=7)
+    horizon = (0, int(1.5 * model.n_steps))
+    ax_y.set(xlabel="tick", ylabel="y [m]", xlim=horizon, title="left (+y) and right (−y) hand")
+    w = first.W
+    series = {"W_x left hand": w[:, 0:3].mean(axis=1), "W_x right hand": w[:, 3:6].mean(axis=1),
+              "W_θ waist (shared)": w[:, 6], "W_θ left arm": w[:, 7:11].mean(axis=1),
+              "W_θ right arm": w[:, 11:15].mean(axis=1)}
+    for i, (name, v) in enumerate(series.items()):
+        ax_w.semilogy(k, v, "-" if name.startswith("W_x") else "--", lw=2.2 if "waist" in name else 1.5,
+                      color=f"C{i}", label=name)
+    ax_w.set(xlabel="tick", ylabel="weight (max = 1)", xlim=horizon,
+             title="Eq. 21 with two hands and a shared waist: weights per tick")
+    ax_w.legend(fontsize=7)
+    for d in demos:
+        ax_waist.plot(d.t / model.tick, d.theta[:, 0], color="0.75", lw=1.0)
+    for i, tr in enumerate(runs):
+        ax_waist.plot(tr.ticks, tr.theta[:, 0], color=f"C{i}", lw=1.8)
+    ax_waist.set(xlabel="tick", ylabel="waist pitch [rad]", xlim=horizon, title="the shared waist")
+    fig.tight_layout()
+    errs = [tr.final_error for tr in runs]
+    errs_c = [tc.final_error for tc in runs_c]
+    notes = [f"final error (both hands) per tray position: Python {', '.join(f'{e * 1e6:.1f}' for e in errs)} µm; "
+             f"C {', '.join(f'{e * 1e6:.1f}' for e in errs_c)} µm"]
+    return FigureResult(_save(fig, path), {
+        "paths": [tr.x for tr in runs], "paths_c": [tc.x for tc in runs_c], "goals": goals, "final_errors": errs,
+        "final_errors_c": errs_c, "W": w.copy(), "k": k}, notes)
 
 
 # ---- perturbation recovery --------------------------------------------------------------------------
@@ -754,6 +821,14 @@ class _Context:
         return self._train("panda_reach", self.panda_demos, robot=str(PANDA_DESCRIPTION))
 
     @cached_property
+    def tray_demos(self) -> list[Demonstration]:
+        return load_demos(DEMOS / "hoap2_tray")
+
+    @cached_property
+    def tray(self) -> Model:
+        return self._train("hoap2_tray", self.tray_demos, robot="hoap2_bimanual")
+
+    @cached_property
     def runs(self) -> SceneRuns:
         t0 = time.monotonic()
         r = scene_runs(self.bucket, engine=self.scene_engine)
@@ -778,6 +853,7 @@ FIGURES: dict[str, tuple[str, _FigFn]] = {
     "bucket_scene": ("fig8_bucket_scene.png", lambda c, p: fig_bucket_scene(p, c.bucket, c.bucket_demos, c.runs)),
     "overview": ("overview.png", lambda c, p: fig_overview(p, c.bucket, c.bucket_demos, c.runs)),
     "panda": ("panda_reach.png", lambda c, p: fig_panda_reach(p, c.panda, c.panda_demos)),
+    "tray": ("tray_weights.png", lambda c, p: fig_tray(p, c.tray, c.tray_demos)),
 }
 
 

@@ -12,7 +12,7 @@ from ..core.demos import save_demos_csv
 from ..core.events import parse_vector
 from ..core.robot import load_robot
 from ..core.urdf import import_urdf
-from ..loop.teacher import teach_reach
+from ..loop.teacher import TRAY_CENTER, teach_reach, teach_tray
 
 
 def _describe(rob: Any) -> str:
@@ -40,10 +40,18 @@ def _run_import(args: argparse.Namespace) -> int:
 
 def _run_teach(args: argparse.Namespace) -> int:
     rob = load_robot(args.robot)
-    target = np.asarray(parse_vector(args.target, 3, "--target"))
-    demos = teach_reach(rob, target, n_demos=args.n, seed=args.seed)
+    if args.task == "tray":
+        target = np.asarray(parse_vector(args.target, 3, "--target") if args.target else TRAY_CENTER)
+        demos = teach_tray(n_demos=args.n, seed=args.seed, center=target, robot=rob)
+        what = "taking the tray centred at"
+    else:
+        if not args.target:
+            raise ValueError("--target x,y,z is needed for the reach")
+        target = np.asarray(parse_vector(args.target, 3, "--target"))
+        demos = teach_reach(rob, target, n_demos=args.n, seed=args.seed)
+        what = "reaching"
     files = save_demos_csv(demos, args.output)
-    print(f"wrote {len(files)} demonstrations of robot {rob.name} reaching ({', '.join(f'{v:g}' for v in target)}) "
+    print(f"wrote {len(files)} demonstrations of robot {rob.name} {what} ({', '.join(f'{v:g}' for v in target)}) "
           f"from above under {args.output}")
     return 0
 
@@ -71,12 +79,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     imp.add_argument("--rest", help="rest posture a,b,... in rad (default 0 clipped into the limits)")
     imp.add_argument("--limit-margin", type=float, default=0.01, help="joint limit margin in rad (default 0.01)")
     imp.set_defaults(func=_run_import)
-    te = rsub.add_parser("teach", help="synthetic demonstrations: reach a target from above",
-                         description="Scripted kinesthetic teacher (minimum-jerk hand path above the target, "
-                         "then down onto it; damped least-squares IK per sample) for a robot with one "
-                         "end-effector; writes one CSV per demonstration (t, q0.., x0..).")
+    te = rsub.add_parser("teach", help="synthetic demonstrations: reach a target from above, or the two-arm tray",
+                         description="Scripted kinesthetic teacher (minimum-jerk hand paths above the target, "
+                         "then down onto it; damped least-squares IK per sample): --task reach for a robot with "
+                         "one end-effector, --task tray for hoap2_bimanual (both hands onto a tray's two "
+                         "handles); writes one CSV per demonstration (t, q0.., x0..).")
     te.add_argument("robot", help="robot name or description file (FILE.json or FILE.json:NAME)")
-    te.add_argument("--target", required=True, help="target x,y,z in the base frame [m]")
+    te.add_argument("--task", choices=("reach", "tray"), default="reach", help="what to teach (default reach)")
+    te.add_argument("--target", help="reach: target x,y,z in the base frame [m]; tray: the tray's centre "
+                    f"(default {','.join(f'{v:g}' for v in TRAY_CENTER)})")
     te.add_argument("-n", type=int, default=6, help="number of demonstrations (default 6)")
     te.add_argument("--seed", type=int, default=1, help="teacher seed (default 1)")
     te.add_argument("-o", "--output", required=True, help="output folder")

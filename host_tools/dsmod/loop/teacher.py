@@ -9,6 +9,9 @@
 * :func:`teach_reach` — a reach from above for any robot with one end-effector (e.g. an imported 7-DOF arm):
   the hand goes from near the rest posture to above the target, then down onto it (two overlapping
   minimum-jerk sub-movements), by the same per-sample damped least-squares IK, every joint weighted alike.
+* :func:`teach_tray` — the two-arm task on the 9-DOF Hoap2 (waist + both arms): both hands rise above the two
+  handles of a tray and come down onto them together (per-hand minimum-jerk sub-movements, slightly
+  different timing per hand), one damped least-squares IK for both hands and the shared waist per sample.
 * :func:`teach_seed1d` — the paper's 1-D example (Fig. 4): one free state from 0 to 1 with two velocity peaks.
 * :func:`teach_shape2d` — handwriting-like 2-D shapes (``"s"``, ``"loop"``), joint-only n = 2.
 * :func:`make_shipped_sets` writes the sets shipped under ``data/demos/``.
@@ -38,6 +41,10 @@ __all__ = [
     "bucket_clearance",
     "teach_reach",
     "REACH_LIFT",
+    "teach_tray",
+    "TRAY_CENTER",
+    "TRAY_HALF_WIDTH",
+    "tray_handles",
     "teach_seed1d",
     "teach_shape2d",
     "SHAPES",
@@ -223,6 +230,64 @@ def teach_reach(robot: Robot | str, target: ArrayLike, n_demos: int = 6, seed: i
         if worst > max_residual:
             raise ValueError(f"reach teacher: hand path unreachable for robot {rob.name!r} (IK residual {worst:.3g} m)")
         out.append(Demonstration(t, theta, rob.fk(theta), source=f"teach_reach({rob.name!r}, seed={seed})[{i}]"))
+    return out
+
+
+# ---- the two-arm tray task -------------------------------------------------------------------------
+TRAY_CENTER = (0.11, 0.0, -0.03)  # chest frame, metres: the tray's centre, its handles at y = ±TRAY_HALF_WIDTH
+TRAY_HALF_WIDTH = 0.10
+_TRAY_WEIGHTS = np.array([0.25] + [1.0] * 8)  # a teacher moves the waist little
+
+
+def tray_handles(center: ArrayLike = TRAY_CENTER, half_width: float = TRAY_HALF_WIDTH) -> NDArray[np.float64]:
+    """The two handle positions (2, 3): left (+y) then right, the order of hoap2_bimanual's hands."""
+    c = np.asarray(center, dtype=float).reshape(3)
+    return np.array([c + [0.0, half_width, 0.0], c - [0.0, half_width, 0.0]])
+
+
+def teach_tray(n_demos: int = 6, seed: int = 0, center: ArrayLike = TRAY_CENTER, tick: float = 0.01,
+               robot: Robot | str = "hoap2_bimanual", center_jitter: float = 0.01, start_jitter: float = 0.05,
+               max_residual: float = 1e-3) -> list[Demonstration]:
+    """``n_demos`` demonstrations of taking a tray by its two handles from above with both hands: each
+    hand lifts beside and above its handle, moves over it and comes down onto it (three minimum-jerk
+    sub-movements per hand, the two hands' timing jittered apart by a few per cent); θ (waist + both
+    arms) by one damped least-squares IK on the stacked 6-D target per sample. Raises ValueError if a
+    path leaves the workspace by more than ``max_residual`` metres."""
+    rob = load_robot(robot)
+    if rob.n_effectors != 2 or rob.n_joints != len(_TRAY_WEIGHTS):
+        raise ValueError(f"teach_tray: robot {rob.name!r} is not the two-arm Hoap2 (waist + 2 × 4 joints)")
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_demos):
+        c = np.asarray(center, dtype=float) + np.clip(rng.normal(0.0, center_jitter, 3) * [1.0, 0.5, 0.3],
+                                                      -2.5 * center_jitter, 2.5 * center_jitter)
+        handles = tray_handles(c)
+        start = rob.clamp(rob.rest + np.clip(rng.normal(0.0, start_jitter, rob.n_joints) * _TRAY_WEIGHTS,
+                                             -2.5 * start_jitter, 2.5 * start_jitter))
+        x0 = rob.fk(start).reshape(2, 3)
+        duration = float(np.clip(rng.normal(2.2, 0.15), 1.8, 2.6))
+        n_samples = int(round(duration / tick)) + 1
+        t = np.arange(n_samples, dtype=np.float64) * tick
+        tau = t / t[-1]
+        paths = []
+        for h, s0 in zip(handles, x0, strict=True):
+            lift = np.array([h[0] - 0.03 + rng.normal(0.0, 0.004), 0.5 * (s0[1] + h[1]) + rng.normal(0.0, 0.004),
+                             h[2] + 0.03 + rng.normal(0.0, 0.003)])
+            over = h + [rng.normal(0.0, 0.003), rng.normal(0.0, 0.003), 0.04 + rng.normal(0.0, 0.004)]
+            windows = np.array([[0.0, 0.42], [0.28, 0.72], [0.58, 1.0]]) + rng.normal(0.0, 0.02, (3, 2))
+            windows[0, 0], windows[-1, 1] = 0.0, 1.0
+            paths.append(_superpose(tau, s0, np.vstack([lift, over, h]), np.clip(windows, 0.0, 1.0)))
+        path = np.hstack(paths)
+        theta = np.empty((n_samples, rob.n_joints))
+        th = start.copy()
+        worst = 0.0
+        for k in range(n_samples):
+            th, res = dls_ik(rob, path[k], th, weights=_TRAY_WEIGHTS, iters=30, tol=1e-8)
+            worst = max(worst, res)
+            theta[k] = th
+        if worst > max_residual:
+            raise ValueError(f"tray teacher: hand paths unreachable (IK residual {worst:.3g} m)")
+        out.append(Demonstration(t, theta, rob.fk(theta), source=f"teach_tray(seed={seed})[{i}]"))
     return out
 
 
