@@ -5,17 +5,19 @@ from __future__ import annotations
 import shutil
 import struct
 import subprocess
-import zlib
 
 import numpy as np
 import pytest
 from dsmod.core.export import (
+    HEADER_FIELDS,
     HEADER_SIZE,
     UNBOUNDED,
     BlobError,
     blob_length,
     describe_blob,
+    layout,
     parse_blob,
+    reseal,
     to_blob,
     write_header,
 )
@@ -23,36 +25,11 @@ from dsmod.core.model import Model
 from dsmod.core.status import Status
 
 
-def reseal(buf: bytearray) -> bytes:
-    """Recompute the CRC so that a deliberate change reaches the rule behind the CRC check."""
-    struct.pack_into("<I", buf, len(buf) - 4, zlib.crc32(bytes(buf[:-4])))
-    return bytes(buf)
-
-
-def real_offset(blob: bytes) -> int:
-    n, e = struct.unpack_from("<II", blob, 20)
-    return (HEADER_SIZE + 4 * (n + e) + 7) & ~7
-
-
-def table_index(model: Model, name: str) -> int:
-    """Index (in reals) of the first entry of table ``name`` in the real tables."""
-    n, e, k, d = model.n, model.m // 3, model.n_components, model.d
-    order = [("scalars", 8), ("trans", 3 * n), ("axes", 3 * n), ("lower", n), ("upper", n), ("vmax", n),
-             ("tips", 3 * e), ("start", d), ("end", d), ("floor", d), ("priors", k), ("mu_t", k),
-             ("var_t", k), ("mu_out", k * d), ("slope", k * d), ("sighat", k * d)]
-    pos = 0
-    for nm, count in order:
-        if nm == name:
-            return pos
-        pos += count
-    raise KeyError(name)
-
-
-def set_real(blob: bytes, model: Model, name: str, offset: int, value: float, real: str = "f64") -> bytes:
-    size = 8 if real == "f64" else 4
-    buf = bytearray(blob)
-    pos = real_offset(blob) + size * (table_index(model, name) + offset)
-    struct.pack_into("<d" if size == 8 else "<f", buf, pos, value)
+def set_real(blob: bytes, name: str, offset: int, value: float) -> bytes:
+    """Element ``offset`` of real table ``name`` set to ``value``, the CRC recomputed (so that a deliberate
+    change reaches the rule behind the CRC check)."""
+    buf, lay = bytearray(blob), layout(blob)
+    struct.pack_into(lay.real_format, buf, lay.real(name, offset), value)
     return reseal(buf)
 
 
@@ -151,37 +128,39 @@ def test_every_bit_flip_is_rejected(model_seed1d):
 def test_header_codes(model_hoap2):
     good = to_blob(model_hoap2)
 
-    def patch(offset, fmt, value, seal=True):
+    lay = layout(good)
+
+    def patch(offset, fmt, value, seal=True):  # offset: bytes or a header field's name
         buf = bytearray(good)
-        struct.pack_into(fmt, buf, offset, value)
+        struct.pack_into(fmt, buf, HEADER_FIELDS[offset] if isinstance(offset, str) else offset, value)
         return reseal(buf) if seal else bytes(buf)
 
-    assert code_of(patch(0, "4s", b"DSMX")) == "DSM_E_MAGIC"
-    assert code_of(patch(4, "<I", 3)) == "DSM_E_VERSION"
-    assert code_of(patch(4, "<I", 0)) == "DSM_E_VERSION"
-    assert code_of(patch(8, "<I", 2)) == "DSM_E_REAL"
+    assert code_of(patch("magic", "4s", b"DSMX")) == "DSM_E_MAGIC"
+    assert code_of(patch("version", "<I", 3)) == "DSM_E_VERSION"
+    assert code_of(patch("version", "<I", 0)) == "DSM_E_VERSION"
+    assert code_of(patch("real_size", "<I", 2)) == "DSM_E_REAL"
     assert code_of(good, real="f32") == "DSM_E_REAL"
-    assert code_of(patch(16, "<I", 0)) == "DSM_E_DIMENSION"
-    assert code_of(patch(16, "<I", 17)) == "DSM_E_DIMENSION"
-    assert code_of(patch(20, "<I", 0)) == "DSM_E_DIMENSION"
-    assert code_of(patch(24, "<I", 3)) == "DSM_E_DIMENSION"
+    assert code_of(patch("K", "<I", 0)) == "DSM_E_DIMENSION"
+    assert code_of(patch("K", "<I", 17)) == "DSM_E_DIMENSION"
+    assert code_of(patch("n", "<I", 0)) == "DSM_E_DIMENSION"
+    assert code_of(patch("E", "<I", 3)) == "DSM_E_DIMENSION"
     assert code_of(good, max_components=4) == "DSM_E_DIMENSION"
-    assert code_of(patch(36, "<I", len(good) + 8)) == "DSM_E_SIZE"
-    assert code_of(patch(16, "<I", 4)) == "DSM_E_SIZE"  # K no longer matches the length
-    assert code_of(patch(12, "<I", 8, seal=False)) == "DSM_E_CRC"
-    assert code_of(patch(12, "<I", 8)) == "DSM_E_FORMAT"
-    assert code_of(patch(40, "<I", 0)) == "DSM_E_FORMAT"  # ρ_full of the phase clock (version 2)
-    assert code_of(patch(28, "<I", 0)) == "DSM_E_FORMAT"
-    assert code_of(patch(32, "<I", 1001)) == "DSM_E_FORMAT"
-    assert code_of(patch(50, "B", 1)) == "DSM_E_FORMAT"
-    assert code_of(patch(HEADER_SIZE + 4, "<i", 1)) == "DSM_E_FORMAT"  # parent of joint 1 is itself
-    assert code_of(patch(HEADER_SIZE, "<i", -2)) == "DSM_E_FORMAT"
-    assert code_of(patch(HEADER_SIZE + 20, "<i", 5)) == "DSM_E_FORMAT"  # effector on joint 5 of 5
+    assert code_of(patch("length", "<I", len(good) + 8, seal=False)) == "DSM_E_SIZE"
+    assert code_of(patch("K", "<I", 4)) == "DSM_E_SIZE"  # K no longer matches the length
+    assert code_of(patch("flags", "<I", 8, seal=False)) == "DSM_E_CRC"
+    assert code_of(patch("flags", "<I", 8)) == "DSM_E_FORMAT"
+    assert code_of(patch("rho_full", "<I", 0)) == "DSM_E_FORMAT"  # ρ_full of the phase clock (version 2)
+    assert code_of(patch("T", "<I", 0)) == "DSM_E_FORMAT"
+    assert code_of(patch("ik_iters", "<I", 1001)) == "DSM_E_FORMAT"
+    assert code_of(patch(HEADER_FIELDS["reserved"] + 6, "B", 1)) == "DSM_E_FORMAT"
+    assert code_of(patch(lay.parent(1), "<i", 1)) == "DSM_E_FORMAT"  # parent of joint 1 is itself
+    assert code_of(patch(lay.parent(0), "<i", -2)) == "DSM_E_FORMAT"
+    assert code_of(patch(lay.effector(0), "<i", 5)) == "DSM_E_FORMAT"  # effector on joint 5 of 5
 
 
 def test_padding_must_be_zero(model_seed1d):
     good = bytearray(to_blob(model_seed1d))  # n = 1, E = 0: 4 bytes of padding at 68..71
-    assert real_offset(bytes(good)) == HEADER_SIZE + 8
+    assert layout(good).reals == HEADER_SIZE + 8
     good[HEADER_SIZE + 5] = 1
     assert code_of(reseal(good)) == "DSM_E_FORMAT"
 
@@ -192,7 +171,7 @@ def test_table_codes(model_hoap2, real):
     good = to_blob(m, real=real)
 
     def code(name, offset, value):
-        return code_of(set_real(good, m, name, offset, value, real))
+        return code_of(set_real(good, name, offset, value))
 
     assert code("mu_out", 3, float("nan")) == "DSM_E_NONFINITE"
     assert code("sighat", 0, float("inf")) == "DSM_E_NONFINITE"
@@ -200,7 +179,7 @@ def test_table_codes(model_hoap2, real):
     assert code("sighat", 2, -1e-6) == "DSM_E_VARIANCE"
     assert code("var_t", 1, 0.0) == "DSM_E_VARIANCE"
     assert code("var_t", 1, -3.0) == "DSM_E_VARIANCE"
-    assert code("floor", 4, 0.0) == "DSM_E_VARIANCE"
+    assert code("var_floor", 4, 0.0) == "DSM_E_VARIANCE"
     assert code("priors", 0, 0.0) == "DSM_E_WEIGHTS"
     assert code("priors", 0, m.priors[0] + 1e-3) == "DSM_E_WEIGHTS"
     assert code("scalars", 0, 0.0) == "DSM_E_FORMAT"  # tick

@@ -202,18 +202,17 @@ def test_a_version_1_blob_loads_and_means_the_time_clock(model_hoap2: dsmod.Mode
         to_blob(model_hoap2, version=1, clock="phase")
     # a v1 blob with a bit-2 flag, or a v2 blob with ρ_full 0, is refused by both loaders
     import struct
-    import zlib
 
-    from dsmod.core.export import BlobError
+    from dsmod.core.export import HEADER_FIELDS, BlobError, reseal
     from dsmod.cruntime import CModel
 
-    def patched(blob: bytes, off: int, value: int) -> bytes:
-        body = bytearray(blob[:-4])
-        struct.pack_into("<I", body, off, value)
-        return bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)))
+    def patched(blob: bytes, field: str, value: int) -> bytes:
+        body = bytearray(blob)
+        struct.pack_into("<I", body, HEADER_FIELDS[field], value)
+        return reseal(body)
 
-    for bad in (patched(v1, 12, 0x4), patched(v2, 40, 0), patched(v2, 40, RHO_FULL_SCALE + 1),
-                patched(v1, 40, 800000), patched(v2, 4, 3)):
+    for bad in (patched(v1, "flags", 0x4), patched(v2, "rho_full", 0), patched(v2, "rho_full", RHO_FULL_SCALE + 1),
+                patched(v1, "rho_full", 800000), patched(v2, "version", 3)):
         with pytest.raises(BlobError) as exc:
             parse_blob(bad)
         with pytest.raises(ValueError) as cexc:
