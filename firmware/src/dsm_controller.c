@@ -401,6 +401,35 @@ typedef dsm_real fin_acc;
 DSM_INLINE fin_acc fin_add(fin_acc acc, const dsm_real *v, int32_t count) { return dsm_nonfinite_acc(acc, v, count); }
 DSM_INLINE int fin_ok(fin_acc acc) { return acc == 0; }
 #endif
+/* Checks of values computed in a loop: fin_put takes value i (x − x terms), fin_flush adds them. With SSE2
+ * they are gathered in buf (FIN_GATHER entries) for fin_add's vector adds; else each is added at once and
+ * buf stays unused (one entry, no stack). */
+#if DSM_VLANES > 1
+#define FIN_GATHER DSM_MAX_OUT
+#else
+#define FIN_GATHER 1
+#endif
+DSM_INLINE fin_acc fin_put(fin_acc acc, dsm_real *buf, int32_t i, dsm_real x)
+{
+#if DSM_VLANES > 1
+    buf[i] = x;
+    return acc;
+#else
+    (void)buf;
+    (void)i;
+    return acc + x;
+#endif
+}
+DSM_INLINE fin_acc fin_flush(fin_acc acc, const dsm_real *buf, int32_t count)
+{
+#if DSM_VLANES > 1
+    return fin_add(acc, buf, count);
+#else
+    (void)buf;
+    (void)count;
+    return acc;
+#endif
+}
 
 /* The end of a tick, after Eq. 21, for n joints and d = m + n outputs: the next unmodulated states (s1 in
  * velocity mode, the path ξ^o, ξ̇^o_prev in acceleration mode for s < T; advanced by Δs = c->dphase), then
@@ -414,21 +443,21 @@ DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const
     const int path = !vel && c->phase < (dsm_real)c->model->T; /* else the path stays frozen */
     fin_acc acc = fin_add((fin_acc){0}, v2n, d);
     acc = fin_add(acc, c->dtheta_raw, n);
-    dsm_real chk[DSM_MAX_OUT];
+    dsm_real chk[FIN_GATHER];
     if (vel) {
         for (int32_t i = 0; i < d; ++i) {
             const dsm_real v = c->s1_v[i];
             const dsm_real v1 = v + a * (-v + b * (c->g1[i] - c->s1_xi[i]));
             const dsm_real x1 = c->s1_xi[i] + ds * v1;
-            chk[i] = (v1 - v1) + (x1 - x1);
+            acc = fin_put(acc, chk, i, (v1 - v1) + (x1 - x1));
         }
-        acc = fin_add(acc, chk, d);
+        acc = fin_flush(acc, chk, d);
     } else if (path) {
         for (int32_t i = 0; i < d; ++i) {
             const dsm_real x1 = c->path_xi[i] + ds * c->xi_dot_o[i];
-            chk[i] = (x1 - x1) + (c->xi_dot_o[i] - c->xi_dot_o[i]);
+            acc = fin_put(acc, chk, i, (x1 - x1) + (c->xi_dot_o[i] - c->xi_dot_o[i]));
         }
-        acc = fin_add(acc, chk, d);
+        acc = fin_flush(acc, chk, d);
     }
     if (!fin_ok(acc)) {
         return DSM_E_NONFINITE;
@@ -458,10 +487,39 @@ static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *
     return commit_sized(c, v2n, c->model->n, c->model->d);
 }
 
-/* Steps 1.-7. of a tick whose arguments are checked, for n joints and m task coordinates. dsm_controller_step
- * instantiates it for the shipped shape (fixed = 1, n and m constants: the loops unrolled, the new states in
- * registers, the commit inline) and for every other shape (fixed = 0, commit_states out of line); both
- * instances perform the same operations in the same order, so they compute the same numbers. */
+/* §5 step 7 after a successful Eq. 21 (finite: the solution was checked finite and the bounds are): the
+ * commands, the steps commanded and the phase-clock inputs of the next tick. Every input is read (into thv,
+ * cmdv: n entries) before the first store, so that the loops need no run-time overlap checks. */
+DSM_INLINE void safety_sized(dsm_controller *c, const dsm_real *theta_measured, const int32_t n, dsm_real *thv,
+                             dsm_real *cmdv)
+{
+    const dsm_model *md = c->model;
+    for (int32_t i = 0; i < n; ++i) {
+        thv[i] = theta_measured[i];
+        cmdv[i] = safe_command(md, i, thv[i], c->dtheta_raw[i]);
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real th = thv[i], cmd = cmdv[i];
+        c->dtheta[i] = cmd - th; /* the step actually commanded (0 into a limit) */
+        c->theta_cmd[i] = cmd;
+        c->last_cmd[i] = cmd;
+        c->prev_theta[i] = th;
+        c->prev_step[i] = cmd - th;
+    }
+}
+
+/* safety_sized for any shape, out of line (its buffers do not add to the FK / Eq. 21 frames). */
+static DSM_NOINLINE void safety_states(dsm_controller *c, const dsm_real *theta_measured)
+{
+    dsm_real thv[DSM_MAX_JOINTS], cmdv[DSM_MAX_JOINTS];
+    safety_sized(c, theta_measured, c->model->n, thv, cmdv);
+}
+
+/* Steps 1.-7. of a tick whose arguments are checked, for n joints and m task coordinates: instantiated for
+ * the shipped shape (tick_fixed: fixed = 1, n and m constants, the loops unrolled, the new states in
+ * registers, the commit and the safety step inline) and for every other shape (tick_general: fixed = 0,
+ * commit_states and safety_states out of line). Both perform the same operations in the same order, so they
+ * compute the same numbers. */
 DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                  dsm_real *dtheta, const int32_t n, const int32_t m, const int fixed)
 {
@@ -530,20 +588,12 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);
     }
-    /* 7. the safety step (finite: the solution was checked finite and the bounds are); every input read
-     * before the first store, so that the loops need no run-time overlap checks */
-    dsm_real thv[DSM_MAX_JOINTS], cmdv[DSM_MAX_JOINTS];
-    for (int32_t i = 0; i < n; ++i) {
-        thv[i] = theta_measured[i];
-        cmdv[i] = safe_command(md, i, thv[i], c->dtheta_raw[i]);
-    }
-    for (int32_t i = 0; i < n; ++i) {
-        const dsm_real th = thv[i], cmd = cmdv[i];
-        c->dtheta[i] = cmd - th; /* the step actually commanded (0 into a limit) */
-        c->theta_cmd[i] = cmd;
-        c->last_cmd[i] = cmd;
-        c->prev_theta[i] = th;
-        c->prev_step[i] = cmd - th;
+    /* 7. the safety step */
+    if (fixed) {
+        dsm_real thv[DSM_FAST_JOINTS > 0 ? DSM_FAST_JOINTS : 1], cmdv[DSM_FAST_JOINTS > 0 ? DSM_FAST_JOINTS : 1];
+        safety_sized(c, theta_measured, n, thv, cmdv);
+    } else {
+        safety_states(c, theta_measured);
     }
     if (theta_cmd != NULL) {
         copy_r(theta_cmd, c->theta_cmd, n);
@@ -557,6 +607,21 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     return DSM_OK;
 }
 
+/* The two instances, each out of line: one frame each, neither adds to the other's. */
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+static DSM_NOINLINE dsm_status tick_fixed(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
+                                          dsm_real *dtheta)
+{
+    return tick_sized(c, theta_measured, theta_cmd, dtheta, DSM_FAST_JOINTS, DSM_FAST_TASK, 1);
+}
+#endif
+
+static DSM_NOINLINE dsm_status tick_general(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
+                                            dsm_real *dtheta)
+{
+    return tick_sized(c, theta_measured, theta_cmd, dtheta, c->model->n, c->model->m, 0);
+}
+
 dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd, dsm_real *dtheta)
 {
     if (c == NULL) {
@@ -568,11 +633,10 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     if (theta_measured == NULL) {
         return step_fail(c, DSM_E_ARG, theta_cmd, dtheta);
     }
-    const dsm_model *md = c->model;
 #if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
-    if (md->n == DSM_FAST_JOINTS && md->m == DSM_FAST_TASK) {
-        return tick_sized(c, theta_measured, theta_cmd, dtheta, DSM_FAST_JOINTS, DSM_FAST_TASK, 1);
+    if (c->model->n == DSM_FAST_JOINTS && c->model->m == DSM_FAST_TASK) {
+        return tick_fixed(c, theta_measured, theta_cmd, dtheta);
     }
 #endif
-    return tick_sized(c, theta_measured, theta_cmd, dtheta, md->n, md->m, 0);
+    return tick_general(c, theta_measured, theta_cmd, dtheta);
 }
