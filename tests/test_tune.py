@@ -116,23 +116,46 @@ def blob_default(tmp_path_factory: pytest.TempPathFactory) -> Path:
 START_2 = (0.05, 1.7707963267948965, 0.07, -0.020000000000000018, -0.69)
 
 
+# The situation of the tuning test, chosen by a rule the test checks: at a handle of the tuning set (between
+# the experiment's grid points, README "γ by trial"), the first of the tuning set's start postures (seed 23
+# of the experiment's start distribution) where the fixed γ0 = 2 fails.
+TUNE_HANDLE = (0.115, 0.135, -0.03)
+TUNE_SEED = 23
+
+
 @pytest.mark.usefixtures("loop_binaries")
 def test_cli_tunes_through_the_simulator(tmp_path: Path, blob_default: Path) -> None:
-    """Start 2 of docs/experiment.md, handle (0.16, 0.12, -0.03), from γ0 = 1 (contact at 1 and 1.5): the tuner
-    raises γ0 and the simulator's task status reports a grasp within 8 trials."""
+    """Where the fixed γ0 = 2 fails (found and checked here, through the loop), dsmod tune-gamma from
+    γ0 = 2 reads the simulator's task status, changes γ0 and reaches a grasp within the default 8 trials."""
     import json
 
+    import numpy as np
+    from dsmod import load_demos
+    from dsmod.apps.experiment import start_postures
+    from dsmod.apps.tune import DEFAULT_MAX_TRIALS
     from dsmod.cli import main
+    from dsmod.core.robot import load_robot
+    from dsmod.loop.sim import run_sim
 
-    blob = blob_default
-    st = START_2
+    demos = load_demos(REPO / "data/bucket/demos.lcmlog", robot="hoap2")
+    mean_start = np.mean([d.theta[0] for d in demos], axis=0)  # as the experiment draws its starts
+    starts = start_postures(6, load_robot("hoap2"), mean_start, seed=TUNE_SEED)[1:]
+    failing = None
+    for st in starts:
+        if not run_sim(blob_default, handle=TUNE_HANDLE, start_posture=st, gamma0=2.0).success:
+            failing = st
+            break
+    assert failing is not None, "the fixed γ0 = 2 grasps from every start of the tuning set at this handle"
     out = tmp_path / "t.json"
-    rc = main(["tune-gamma", "--blob", str(blob), "--handle", "0.16,0.12,-0.03", "--start-posture",
-               ",".join(f"{v:.17g}" for v in st), "--gamma0", "1", "--json", str(out)])
+    rc = main(["tune-gamma", "--blob", str(blob_default), "--handle", ",".join(f"{v:g}" for v in TUNE_HANDLE),
+               "--start-posture", ",".join(f"{v:.17g}" for v in failing), "--gamma0", "2", "--json", str(out)])
     res = json.loads(out.read_text())
-    assert rc == 0 and res["gamma0"] is not None and res["gamma0"] > 1.0
-    assert [t["outcome"] for t in res["trials"]][-1] == "success"
-    assert all(t["outcome"] == "side_contact" for t in res["trials"][:-1]) and len(res["trials"]) >= 2
+    trials = res["trials"]
+    assert rc == 0 and res["stopped"] == "success" and res["gamma0"] is not None
+    assert 2 <= len(trials) <= DEFAULT_MAX_TRIALS == 8
+    assert trials[0]["gamma0"] == 2.0 and trials[0]["outcome"] != "success"
+    assert trials[-1]["outcome"] == "success" and res["gamma0"] == trials[-1]["gamma0"] != 2.0
+    assert all(t["outcome"] != "success" for t in trials[:-1])
 
 
 # ---- the γ table -----------------------------------------------------------------------------------------
@@ -230,7 +253,7 @@ def test_classify_reads_the_descent_before_the_rim() -> None:
     assert classify(res(0.0))[0] in MORE
     assert classify(res(RIM_DESCENT_LESS_M * 0.99))[0] in MORE
     out, why = classify(res(RIM_DESCENT_LESS_M))
-    assert out == "early_descent" and out in LESS and "10.0 mm" in why
+    assert out == "early_descent" and out in LESS and f"{1000 * RIM_DESCENT_LESS_M:.1f} mm" in why
     assert classify(res(0.03), rim=False)[0] == "side_contact"  # the contact-only reading
     assert classify(res(0.03, over=False))[0] == "side_contact"  # never came over the rim: no descent known
 

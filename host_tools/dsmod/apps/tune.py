@@ -74,9 +74,11 @@ OUTCOMES = ("success", "side_contact", "not_from_above", "short", "overshoot", "
 MORE = ("side_contact", "not_from_above")  # → more modulation
 LESS = ("short", "overshoot", "out_of_reach", "early_descent")  # → less modulation
 # a failed trial whose hand came down this far from its peak before it came over the rim had too much
-# modulation: chosen between the descents of failures from too little (≤ 9 mm) and too much (≥ 10.5 mm
-# but one) over 8 situations × γ0 1..6 (README, "γ by trial")
-RIM_DESCENT_LESS_M = 0.010
+# modulation. Chosen on a tuning set off the experiment's grids (README, "γ by trial": 4 handles between
+# its grid points × 6 starts of seed 23, 20 feasible situations, γ0 = 1 … 4): failures below a grasping γ0
+# came down ≤ 2.9 mm, above one ≥ 11.5 mm, grasps 0–8.6 mm; where γ0 = 2 fails (16), tuning with 5 mm
+# grasps 4, with 10 mm 3 (the one more: a grasp found between the sweep's values)
+RIM_DESCENT_LESS_M = 0.005
 STEP = 1.5
 GAMMA_MIN = 0.25
 GAMMA_MAX = 8.0
