@@ -19,8 +19,8 @@ from firmware_util import runtime
 from repo import REPO
 from test_firmware_reproduce import _compare
 
-DEMOS = REPO / "data" / "demos" / "hoap2_tray"
-TEACH_SEED = 3  # dsmod robot teach hoap2_bimanual --task tray -n 6 --seed 3 -o data/demos/hoap2_tray
+DEMOS = REPO / "data" / "tray" / "demos"
+TEACH_SEED = 3  # dsmod robot teach hoap2_bimanual --task tray -n 6 --seed 3 -o data/tray/demos
 MODEL_K = 8
 MOVED = np.tile([0.015, 0.02, 0.01], 2)  # the tray moved: both hand goals shifted alike
 

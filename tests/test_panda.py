@@ -34,7 +34,7 @@ from test_urdf import random_tree_urdf
 
 URDF = REPO / "data" / "robots" / "panda.urdf"
 PANDA_JSON = REPO / "data" / "robots" / "panda.json"
-DEMOS = REPO / "data" / "demos" / "panda_reach"
+DEMOS = REPO / "data" / "panda" / "demos"
 # the commands that made the shipped files (README "Your own robot")
 IMPORT_ARGS = dict(root="panda_link0", tips=["panda_hand_tcp"], rest=[0, -0.785, 0, -2.356, 0, 1.571, 0.785])
 TARGET = (0.5, 0.15, 0.25)

@@ -2,7 +2,7 @@
 # the ideal plant, the trajectory over semihosting (DESIGN.md "Board image"). Cross builds only.
 #
 # The model is trained from the shipped demonstrations and exported with the repository's .venv python
-# (another model: -DDSM_BOARD_DEMOS=data/demos/panda_reach -DDSM_BOARD_ROBOT=data/robots/panda.json -DDSM_BOARD_K=16):
+# (another model: -DDSM_BOARD_DEMOS=data/panda/demos -DDSM_BOARD_ROBOT=data/robots/panda.json -DDSM_BOARD_K=16):
 #   dsmod train data/demos/hoap2_reach --robot hoap2 -K 6 -o hoap2_reach.npz
 #   dsmod export hoap2_reach.npz -o dsm_params.bin --header dsm_params.h --real f32
 # dsm_params.bin stays next to the image: tests/test_board_qemu.py runs the same blob in the host float build.
