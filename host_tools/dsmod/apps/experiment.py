@@ -292,6 +292,7 @@ class Design:
 def run_bucket_experiment(
     grid: tuple[int, int] = (5, 5),
     n_starts: int = 8,
+    start_seed: int = START_SEED,
     sub_grid: tuple[int, int] = (3, 3),
     spacing: float = DEFAULT_SPACING,
     center: Sequence[float] = GRID_CENTER,
@@ -338,7 +339,7 @@ def run_bucket_experiment(
         raise ValueError("the bucket experiment needs a Hoap2 model with one end-effector (m = 3)")
     box = demonstrated_box(demo_list, robot)
     mean_start = np.mean([np.asarray(d.theta[0], dtype=float) for d in demo_list], axis=0)
-    starts = start_postures(n_starts, robot, mean_start)
+    starts = start_postures(n_starts, robot, mean_start, seed=start_seed)
     clocks = CLOCKS if clock_available() else ("time",)
     tune = tuner()
     design = Design(bucket_grid(*grid, spacing, center), bucket_grid(*sub_grid, spacing, center), starts,
@@ -481,7 +482,8 @@ def run_bucket_experiment(
     wall = time.monotonic() - t0
     meta = {
         "grid": list(grid), "sub_grid": list(sub_grid), "spacing": spacing, "center": list(center),
-        "n_starts": n_starts, "starts": starts.tolist(), "mean_demo_start": mean_start.tolist(),
+        "n_starts": n_starts, "start_seed": start_seed, "starts": starts.tolist(),
+        "mean_demo_start": mean_start.tolist(),
         "start_hands": [robot.fk(s)[:3].tolist() for s in starts], "near": near, "jobs": jobs,
         "demonstrated_box": [box[0].tolist(), box[1].tolist()], "demos": str(demos_path),
         "K": model.n_components, "T": model.n_steps, "tick": float(model.tick), "wall_time_s": wall,
@@ -623,14 +625,15 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
            f"{1000 * float(np.median([r.bucket_displacement for r in runs.get('rows', [])] or [0.0])):.1f} mm, "
            f"max {1000 * max([r.bucket_displacement for r in runs.get('rows', [])] or [0.0]):.1f} mm.", ""]
           if meta.get("physics", "kinematic") != "kinematic" else []),
-        f"Model: trained on `{_rel(meta['demos'])}` (K = {meta['K']} by BIC, T = {meta['T']} ticks of "
-        f"{1000 * meta['tick']:g} ms). Grid: {meta['grid'][0]} × {meta['grid'][1]} handle positions "
+        f"Model: trained on `{_rel(meta['demos'])}` (K = {meta['K']} by dsmod train's default criterion, "
+        f"T = {meta['T']} ticks of {1000 * meta['tick']:g} ms). Grid: {meta['grid'][0]} × {meta['grid'][1]} "
+        "handle positions "
         f"{100 * meta['spacing']:g} cm apart in x and y around ({', '.join(f'{v:g}' for v in meta['center'])}) m, "
         f"z fixed (sweep, obstruction and push: the central {meta['sub_grid'][0]} × {meta['sub_grid'][1]}); "
         f"demonstrated handles x {lo[0]:.3f}–{hi[0]:.3f}, y {lo[1]:.3f}–{hi[1]:.3f} m. Starts: the rest "
-        f"posture (start 0) and {ns} new ones (seed {START_SEED}: rest + uniform offsets, waist "
-        f"±{START_WAIST:g}, other joints ±{START_SPREAD:g} rad, each ≥ {START_MIN_DIST:g} rad from the mean "
-        f"demonstrated start in some joint).",
+        f"posture (start 0) and {ns} new ones (seed {meta.get('start_seed', START_SEED)}: rest + uniform "
+        f"offsets, waist ±{START_WAIST:g}, other joints ±{START_SPREAD:g} rad, each ≥ {START_MIN_DIST:g} rad "
+        "from the mean demonstrated start in some joint).",
         "",
         "| start | posture (rad) | hand (m) | largest joint distance to the mean demonstrated start (rad) |",
         "|---|---|---|---|",

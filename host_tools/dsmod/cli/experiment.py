@@ -15,6 +15,7 @@ from ..apps.experiment import (
     DEFAULT_NEAR,
     DEFAULT_SPACING,
     PARTS,
+    START_SEED,
     parse_grid,
     render_markdown,
     run_bucket_experiment,
@@ -70,6 +71,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    "--grid 5x5 --sub-grid 3x3)")
     b.add_argument("--starts", type=int, default=DEFAULT_STARTS,
                    help=f"new start postures besides the rest posture (default {DEFAULT_STARTS})")
+    b.add_argument("--seed", type=int, default=START_SEED,
+                   help=f"seed of the new start postures (default {START_SEED}; another seed draws another set "
+                   "from the same distribution, e.g. for a tuning set off the reported one)")
     b.add_argument("--quick", action="store_true", help="the smallest design (1x1 grid, 1 new start; for CI)")
     b.add_argument("--parts", default=",".join(PARTS), help="comma-separated subset of " + ", ".join(PARTS)
                    + " (default all)")
@@ -116,11 +120,12 @@ def run(args: argparse.Namespace) -> int:
     if bad or not parts:
         raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
     result = run_bucket_experiment(
-        grid=grid, n_starts=args.starts, sub_grid=sub_grid, spacing=args.spacing, near=args.near,
+        grid=grid, n_starts=args.starts, start_seed=args.seed, sub_grid=sub_grid, spacing=args.spacing, near=args.near,
         demos=args.demos, model=args.model, jobs=args.jobs, parts=parts, physics=args.physics,
         progress=lambda msg: print(f"[experiment] {msg}", flush=True))
     cmd = "dsmod experiment bucket " + " ".join(
         a for a in [f"--grid {args.grid}", f"--sub-grid {args.sub_grid}", f"--starts {args.starts}",
+                    f"--seed {args.seed}" if args.seed != START_SEED else "",
                     f"--spacing {args.spacing:g}" if args.spacing != DEFAULT_SPACING else "",
                     f"--model {args.model}" if args.model else "", f"--demos {args.demos}" if args.demos else "",
                     f"--parts {','.join(parts)}" if len(parts) != len(PARTS) else "",
