@@ -35,6 +35,7 @@ from ..core.controller import DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA0, ds_up
 from ..core.demos import Demonstration
 from ..core.model import Model
 from ..core.paths import REPO
+from ..core.plot import ellipse
 from ..core.reproduce import reproduce
 from ..core.shape import generalised_path, shape_error
 from ..core.train import train, training_data
@@ -247,15 +248,6 @@ def fig_switch(path: str | Path, model: Model, start_fraction: float = -0.3, new
 
 
 # ---- Fig. 7: bucket velocities, GMR and components -------------------------------------------------------
-def _ellipse(mean: NDArray[np.float64], cov: NDArray[np.float64], n_sigma: float = 2.0,
-             n_points: int = 60) -> NDArray[np.float64]:
-    """Points (n_points, 2) of the n_sigma contour of a 2-D Gaussian."""
-    w, v = np.linalg.eigh(cov)
-    a = np.linspace(0.0, 2.0 * np.pi, n_points)
-    circle = np.stack([np.cos(a), np.sin(a)], axis=1)
-    return mean[None, :] + n_sigma * (circle * np.sqrt(np.maximum(w, 0.0))[None, :]) @ v.T
-
-
 def fig_bucket_velocity(path: str | Path, model: Model, demos: Sequence[Demonstration],
                         source: str = "") -> FigureResult:
     """Fig. 7: end-effector velocities (x, y, z against t) of every demonstration resampled onto the
@@ -280,7 +272,7 @@ def fig_bucket_velocity(path: str | Path, model: Model, demos: Sequence[Demonstr
             idx = [0, 1 + i]
             mu = model.means[k, idx] * np.array([1.0, scale])
             cov = model.covs[k][np.ix_(idx, idx)] * np.outer([1.0, scale], [1.0, scale])
-            e = _ellipse(mu, cov)
+            e = ellipse(mu, cov)
             ells.append(e)
             ax.fill(e[:, 0], e[:, 1], color="C0", alpha=0.12, lw=0)
             ax.plot(e[:, 0], e[:, 1], color="C0", lw=0.8, label="mixture components (2σ)" if k == 0 else None)
@@ -321,9 +313,11 @@ def fig_weights(path: str | Path, model: Model, engine: str = "python") -> Figur
     g = model.gmr(k.astype(float))
     sd = np.sqrt(np.maximum(g.var, 0.0))
     for i in range(model.d):
-        a2.semilogy(k, sd[:, i] / np.sqrt(model.var_data[i]), "-" if i < m else "--", lw=1.0)
+        a2.semilogy(k, sd[:, i] / np.sqrt(model.var_data[i]), "-" if i < m else "--", lw=1.0,
+                    label=("σ " if i < m else "σ ") + names[i])
     a2.set(xlabel="tick", ylabel="GMR σ / data σ",
            title="what the demonstrations agree on (low) and where they differ (high)")
+    a2.legend(fontsize=7, ncol=2, loc="lower left")
     fig.tight_layout()
     return FigureResult(_save(fig, path), {"W": traj.W.copy(), "k": k, "names": names})
 
@@ -610,7 +604,9 @@ def fig_shapes(path: str | Path, models: dict[str, Model], demos: Mapping[str, S
             ax.set(aspect="equal", title=f"{name!r}, {mode} modulation — mean e = {np.mean(errs):.3f}\n"
                    "(dashed: ticks 0..T, scored; dotted: after T, to rest)")
             ax.title.set_fontsize(9)
-            ax.legend(fontsize=6, loc="best")
+            ax.set_xlabel("x₁")
+            ax.set_ylabel("x₂")
+            ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
     fig.suptitle("Shape kept from moved starts (shape error e: 0 = the demonstrated shape)", fontsize=10)
     fig.tight_layout()
     return FigureResult(_save(fig, path), {"errors": errors, "paths": paths})
