@@ -1,5 +1,6 @@
 // hoap2_sim: the simulated Hoap2 joint server (see README.md in this directory).
 #include <csignal>
+#include <ctime>
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -56,6 +57,22 @@ int run_fk(const hoap2::Kinematics& kin, hoap2::MujocoPlant* physics) {
   return 0;
 }
 
+// --bench N: N internal steps of the plant holding its start posture (commands at rest every tick), CPU time.
+int run_bench(hoap2::Plant& plant, std::int64_t steps) {
+  const Eigen::VectorXd q = plant.position();
+  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(q.size());
+  const std::clock_t c0 = std::clock();
+  for (std::int64_t k = 0; k < steps; ++k) {
+    if (k % plant.steps_per_tick() == 0) plant.command(q, zero, std::nullopt);
+    plant.step();
+    if ((k + 1) % plant.steps_per_tick() == 0) plant.end_tick();
+  }
+  const double s = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
+  std::printf("%lld internal steps in %.3f s CPU: %.0f steps/s\n", static_cast<long long>(steps), s,
+              s > 0.0 ? static_cast<double>(steps) / s : 0.0);
+  return 0;
+}
+
 std::string vec_str(const Eigen::Vector3d& v) {
   char buf[96];
   std::snprintf(buf, sizeof buf, "(%.4g, %.4g, %.4g)", v.x(), v.y(), v.z());
@@ -101,6 +118,7 @@ int main(int argc, char** argv) {
     } else {
       plant = std::make_unique<hoap2::Simulator>(std::move(kin), cfg);
     }
+    if (opt.bench_steps > 0) return run_bench(*plant, opt.bench_steps);
     install_signal_handlers();
     hoap2::LcmServer server(*plant, opt);
     std::fprintf(stderr,

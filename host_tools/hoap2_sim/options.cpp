@@ -45,6 +45,7 @@ Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
   --robot NAME            hoap2 | hoap2_bimanual (default hoap2)
   --fk                    no LCM: read postures from stdin (one per line, numbers separated by spaces or
                           commas), print the end-effector positions (%.17g), one line each
+  --bench N               no LCM: step the plant N internal steps holding the start posture, print the rate
   --lockstep | --realtime clock mode (default lockstep: one tick per received command)
   --rate HZ               controller rate (default 100; must divide the internal rate)
   --internal-rate HZ      servo integration rate (default 1000)
@@ -99,6 +100,12 @@ Options parse_options(int argc, char** argv) {
          const double d = to_double(k, v);
          if (d < 0 || d != std::floor(d)) throw std::invalid_argument(k + ": must be a non-negative integer");
          o.max_ticks = static_cast<std::int64_t>(d);
+       }},
+      {"--bench",
+       [&](auto& k, auto& v) {
+         const double d = to_double(k, v);
+         if (d < 1 || d != std::floor(d)) throw std::invalid_argument(k + ": must be a positive integer");
+         o.bench_steps = static_cast<std::int64_t>(d);
        }},
       {"--utime-base", [&](auto& k, auto& v) { o.utime_base = static_cast<std::int64_t>(to_double(k, v)); }},
       {"--servo-order",

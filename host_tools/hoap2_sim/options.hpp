@@ -25,6 +25,7 @@ struct Options {
   std::string robot_file;
   std::string robot = "hoap2";
   bool fk_mode = false;
+  std::int64_t bench_steps = 0;  // --bench N: step the plant N internal steps, no LCM, print the rate
   bool realtime = false;      // default lockstep
   double rate = 100.0;        // Hz, controller rate
   double internal_rate = 1000.0;

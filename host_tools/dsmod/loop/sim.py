@@ -93,6 +93,7 @@ DEFAULT_HANDLE = tuple(float(a + b) for a, b in zip(DEMONSTRATED_HANDLE, DEFAULT
 
 DEFAULT_BUCKET_YAW = math.pi / 2  # the handle bar along y (hoap2_sim's default)
 PHYSICS = ("kinematic", "mujoco")  # the joint server's plants (hoap2_sim --physics)
+RESET_POSTURE_TOL_PHYSICS = 0.02  # rad: a physics reset's first state within this of the posture
 CONVERGED_DTHETA = 1e-6  # rad per tick: the loop has come to rest
 DEFAULT_MAX_TICKS_FACTOR = 4  # tick limit = factor · T
 BOOT_TIMEOUT_S = 20.0
@@ -673,13 +674,17 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             posture = spec.get("posture")
             n0 = loop.state_msgs
 
+            # the kinematic joints stand exactly at the posture; physical ones sag under gravity from the first
+            # internal step on (real time: before the first state is published)
+            tol = 1e-6 if spec.get("physics", "kinematic") == "kinematic" else RESET_POSTURE_TOL_PHYSICS
+
             def reset_done() -> bool:
                 t, s = loop.last_task, loop.last_state
                 if loop.state_msgs <= n0 or t is None or s is None:
                     return False
                 ok = max(abs(a - b) for a, b in zip(t.handle_position, handle, strict=True)) < 1e-9
                 if posture is not None:
-                    ok = ok and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < 1e-6
+                    ok = ok and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < tol
                 return ok
 
             # once: the joint server is up and subscribed (its state arrived), and a reset that arrived late
