@@ -217,7 +217,11 @@ DSM_INLINE void chain_column(int32_t n, int32_t i, const dsm_real *a, const dsm_
     J[2 * n + i] = a0 * b1 - a1 * b0;
 }
 
-/* any coordinate chain: the kinds read from the model, joint by joint (a_i parked in column i of J) */
+/* A serial chain of coordinate axes (parent of joint i is i − 1, every axis ±e_q) with one end-effector on
+ * its last joint (DSM_FK_CHAIN): every joint is an ancestor of the effector, R_i and o_i are carried from
+ * joint to joint (no rotation slots), the rotation update only combines two columns (rotate_coord's
+ * formulas). Same numbers as the general path (up to the sign of a zero). Any such chain: the kinds read
+ * from the model, joint by joint (a_i parked in column i of J). */
 static void fk_chain(const dsm_model *md, dsm_real org[][3], dsm_real *x, dsm_real *J)
 {
     const int32_t n = md->n;
@@ -265,38 +269,6 @@ static void fk_chain_fixed(const dsm_model *md, dsm_real org[][3], dsm_real *x, 
 }
 #endif
 
-/* A serial chain of coordinate axes (parent of joint i is i − 1, every axis ±e_q) with one end-effector on
- * its last joint: every joint is an ancestor of the effector, R_i and o_i are carried from joint to joint
- * (no rotation slots), the rotation update only combines two columns (rotate_coord's formulas). Same
- * numbers as the general path (up to the sign of a zero). */
-enum { FK_GENERAL = 0, FK_CHAIN = 1, FK_FAST_CHAIN = 2 };
-static int chain_kind(const dsm_model *md)
-{
-    const int32_t n = md->n;
-    if (md->E != 1 || md->eff_joint[0] != n - 1) {
-        return FK_GENERAL;
-    }
-#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
-    if (n == DSM_FAST_JOINTS && md->tip_kind[0] == DSM_FAST_CHAIN_TIP) {
-        int same = 1;
-        DSM_UNROLL
-        for (int32_t i = 0; i < DSM_FAST_JOINTS; ++i) {
-            same &=
-                md->parent[i] == i - 1 && md->axis_kind[i] == k_fast_axes[i] && md->trans_kind[i] == k_fast_trans[i];
-        }
-        if (same) {
-            return FK_FAST_CHAIN;
-        }
-    }
-#endif
-    for (int32_t i = 0; i < n; ++i) {
-        if (md->parent[i] != i - 1 || md->axis_kind[i] == DSM_AXIS_GENERAL) {
-            return FK_GENERAL;
-        }
-    }
-    return FK_CHAIN;
-}
-
 dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *x, dsm_real *J)
 {
     if (model == NULL || theta == NULL) {
@@ -330,14 +302,14 @@ dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real *theta, dsm_re
         dsm_sincos_r(theta[i], &org[i][0], &org[i][1]);
     }
 #endif
-    const int path = chain_kind(model);
+    const uint8_t path = model->fk_path; /* classified at load (dsm_model.c) */
 #if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
-    if (path == FK_FAST_CHAIN) {
+    if (path == DSM_FK_FAST_CHAIN) {
         fk_chain_fixed(model, org, x, J);
         return DSM_OK;
     }
 #endif
-    if (path == FK_CHAIN) {
+    if (path == DSM_FK_CHAIN) {
         fk_chain(model, org, x, J);
         return DSM_OK;
     }

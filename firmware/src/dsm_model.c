@@ -345,8 +345,37 @@ static dsm_status read_gmr(const uint8_t **cur, int32_t K, int32_t d, dsm_model 
     return DSM_OK;
 }
 
-/* Derived fields: dimensions and modes from the header, effector ancestry, kinematic kinds, FK rotation
- * slots and the GMR log-weight constants. */
+/* The forward kinematics' code path (DSM_FK_*) from the kinds: a serial chain of coordinate axes with one
+ * effector on its last joint, and among those the shipped chain's structure (dsm_math.h DSM_FAST_CHAIN_*,
+ * compiled into dsm_kinematics.c); anything else takes the general path. */
+static uint8_t fk_path(const dsm_model *md)
+{
+    const int32_t n = md->n;
+    if (md->E != 1 || md->eff_joint[0] != n - 1) {
+        return DSM_FK_GENERAL;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        if (md->parent[i] != i - 1 || md->axis_kind[i] == DSM_AXIS_GENERAL) {
+            return DSM_FK_GENERAL;
+        }
+    }
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS
+    static const uint8_t fast_axes[] = {DSM_FAST_CHAIN_AXES}, fast_trans[] = {DSM_FAST_CHAIN_TRANS};
+    if (n == DSM_FAST_JOINTS && md->tip_kind[0] == DSM_FAST_CHAIN_TIP) {
+        int same = 1;
+        for (int32_t i = 0; i < DSM_FAST_JOINTS; ++i) {
+            same &= md->axis_kind[i] == fast_axes[i] && md->trans_kind[i] == fast_trans[i];
+        }
+        if (same) {
+            return DSM_FK_FAST_CHAIN;
+        }
+    }
+#endif
+    return DSM_FK_CHAIN;
+}
+
+/* Derived fields: dimensions and modes from the header, effector ancestry, kinematic kinds and FK path, FK
+ * rotation slots and the GMR log-weight constants. */
 static dsm_status derive(const blob_header *h, dsm_model *model)
 {
     const int32_t K = h->K, n = h->n, E = h->E;
@@ -385,6 +414,7 @@ static dsm_status derive(const blob_header *h, dsm_model *model)
         model->tip_kind[e] = vec_kind(model->tip[e]);
         model->eff_mask[model->eff_joint[e]] = (uint8_t)(model->eff_mask[model->eff_joint[e]] | (1u << e));
     }
+    model->fk_path = fk_path(model);
     if (!assign_rot_slots(model)) {
         return DSM_E_FORMAT;
     }

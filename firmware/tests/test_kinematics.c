@@ -197,6 +197,15 @@ static void test_kinds(void)
     /* a chain needs two alternating slots; the leaf none */
     CHECK(model.rot_slot[0] >= 0 && model.rot_slot[3] >= 0 && model.rot_slot[4] == -1);
     CHECK(model.rot_slot[0] != model.rot_slot[1]);
+    /* the FK path: joint 3's general axis makes it general; the Hoap2 arm is the shipped chain (unless the
+     * build compiles in another shape); one axis flipped, still a chain of coordinate axes */
+    CHECK_EQ_INT(model.fk_path, DSM_FK_GENERAL);
+    test_spec_hoap2(&s, 2, 50);
+    CHECK_EQ_INT(dsm_model_load(&model, blob, test_write_blob(&s, blob, sizeof blob)), DSM_OK);
+    CHECK(model.fk_path == DSM_FK_FAST_CHAIN || model.fk_path == DSM_FK_CHAIN);
+    s.axis[2][2] = -s.axis[2][2];
+    CHECK_EQ_INT(dsm_model_load(&model, blob, test_write_blob(&s, blob, sizeof blob)), DSM_OK);
+    CHECK_EQ_INT(model.fk_path, DSM_FK_CHAIN);
 }
 
 static void test_packed_cholesky(void)

@@ -40,6 +40,11 @@ extern "C" {
 #define DSM_VEC_ZERO 0u     /* the offset is exactly 0 */
 #define DSM_VEC_AXIS 1u     /* 1 + q: only component q is nonzero */
 #define DSM_VEC_FULL 4u     /* general offset */
+/* Code path of the forward kinematics, chosen at load from that structure (dsm_model.fk_path); every path
+ * gives the numbers of the general one (up to the sign of a zero). */
+#define DSM_FK_GENERAL 0u    /* any tree: rotation slots */
+#define DSM_FK_CHAIN 1u      /* a serial chain of coordinate axes, one effector on its last joint */
+#define DSM_FK_FAST_CHAIN 2u /* that chain with the structure of the shipped one, compiled in */
 
 /* Variance form of GMR (docs/numerics.md §3). */
 typedef enum dsm_variance { DSM_VARIANCE_PAPER = 0, DSM_VARIANCE_MOMENT = 1 } dsm_variance;
@@ -92,6 +97,7 @@ typedef struct dsm_model {
     uint8_t tip_kind[DSM_MAX_EFFECTORS];
     int8_t rot_slot[DSM_MAX_JOINTS]; /* FK scratch slot of R_i, -1 when no later joint has i as parent */
     uint8_t eff_mask[DSM_MAX_JOINTS]; /* bit e set if eff_joint[e] == i */
+    uint8_t fk_path;                  /* DSM_FK_* */
 } dsm_model;
 
 #define DSM_MODEL_LOADED 0x4D4F444Cu /* "MODL" */
