@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 from dsmod.core.gmm import CRITERIA, bic_elbow, choose_k
 from dsmod.core.limits import MAX_COMPONENTS
+from dsmod.core.paths import REPO
 from dsmod.core.reproduce import reproduce
 from dsmod.core.train import train, training_data
 from dsmod.loop.lcmlog import load_demos
 
-REPO = Path(__file__).resolve().parents[1]
 SETS: dict[str, tuple[Path, str | None]] = {
     "bucket": (REPO / "data/bucket/demos.lcmlog", "hoap2"),
     "hoap2_reach": (REPO / "data/demos/hoap2_reach", "hoap2"),

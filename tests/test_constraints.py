@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import re
 import sys
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from repo import REPO
 
 
 def _pins() -> dict[str, str]:

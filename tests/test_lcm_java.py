@@ -17,8 +17,8 @@ from pathlib import Path
 
 import lcm
 import pytest
+from repo import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 LOG = REPO / "data" / "bucket" / "demos.lcmlog"
 LCM_JAR = Path(lcm.__file__).resolve().parent.parent / "share" / "java" / "lcm.jar"
 

@@ -18,8 +18,7 @@ import pytest
 from dsmod.core.export import to_blob, write_header
 from dsmod.loop.preflight import check_blob_fits, check_model_fits, check_reach, goal_missed
 from dsmod.loop.sim import run_sim
-
-REPO = Path(__file__).resolve().parents[1]
+from repo import REPO
 
 
 def _dsmod(args: list[str], cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:

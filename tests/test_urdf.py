@@ -19,9 +19,9 @@ import pytest
 from dsmod.core.limits import MAX_EFFECTORS, MAX_JOINTS
 from dsmod.core.robot import load_robot, rpy_matrix
 from dsmod.core.urdf import CONTINUOUS_LIMIT, import_urdf, matrix_rpy, urdf_description
+from repo import REPO
 from scipy.spatial.transform import Rotation
 
-REPO = Path(__file__).resolve().parents[1]
 PANDA = REPO / "data" / "robots" / "panda.urdf"
 
 
