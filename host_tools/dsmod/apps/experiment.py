@@ -763,10 +763,15 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
     if errors:
         L += ["", f"Runs that failed twice in the loop (counted as failures above): {len(errors)} — "
               + "; ".join(sorted(set(errors))[:3])]
+    if meta.get("physics", "kinematic") == "kinematic":
+        judged = ("no contact since the reset), still up when the loop has come to rest. Contact = hand or "
+                  "forearm inside the bucket body below the rim, or touching the bar from the side.")
+    else:
+        judged = ("the bucket moved < 5 mm and tilted < 5° since the reset), still up when the loop has come to "
+                  "rest. Contact = a MuJoCo contact of the arm with the bucket (wall, bottom, bail; the hand "
+                  "passes around the bar it closes on).")
     L += ["", f"Deadline misses over all runs: {misses} (lockstep). Success = the joint server's grasp flag "
-          "(hand within 15 mm of the handle, arrived from above, orientation right, no contact since the "
-          "reset), still up when the loop has come to rest. Contact = hand or forearm inside the bucket body "
-          "below the rim, or touching the bar from the side."]
+          f"(hand within 15 mm of the handle, arrived from above, orientation right, {judged}"]
     return "\n".join(L) + "\n"
 
 
