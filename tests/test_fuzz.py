@@ -111,7 +111,7 @@ def _set_real(blob: bytearray, table: str, index: int, value: float) -> None:
 
 
 @pytest.mark.parametrize("real", REALS)
-def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(real: str) -> None:
+def test_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(real: str) -> None:
     """A non-finite GMR mean is an error, never a full-speed command. A blob the loader accepts (every
     number finite) whose component 0 has mu_out = slope = huge on the first joint output: the GMR mean is
     -inf and Eq. 21 gives NaN, which the velocity clip alone would turn into -vmax·tick on every joint.
@@ -138,7 +138,7 @@ def test_regression_f1_nonfinite_gmr_mean_is_an_error_not_a_full_speed_command(r
     np.testing.assert_array_equal(dth, np.zeros(n))
 
 
-def test_regression_p2_python_nonfinite_desired_velocity_is_nonfinite_status(model_hoap2) -> None:  # noqa: ANN001
+def test_python_nonfinite_desired_velocity_is_nonfinite_status(model_hoap2) -> None:  # noqa: ANN001
     """The model of the test above in the Python reference: the tick is held and reported as
     DSM_E_NONFINITE, not as DSM_E_NOT_SPD (12) (scipy's cho_solve rejects a non-finite right-hand side with a
     ValueError, which must not be read as "not positive definite").
