@@ -41,7 +41,7 @@ def test_every_message_has_utime_and_round_trips(name: str) -> None:
     assert back.utime == msg.utime
     for slot, dims in zip(cls.__slots__, cls.__dimensions__, strict=True):
         if dims:
-            assert dims[0] in (3, 6, 9, 16), f"{name}.{slot}: fixed-size arrays only"
+            assert isinstance(dims[0], int) and dims[0] in (2, 3, 6, 9, 16), f"{name}.{slot}: fixed-size arrays only"
 
 
 def test_channel_names_are_those_of_the_node_and_the_joint_server() -> None:

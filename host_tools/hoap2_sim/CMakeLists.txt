@@ -24,6 +24,7 @@ add_executable(hoap2_sim
   kinematics.cpp
   servo.cpp
   bucket_scene.cpp
+  tray_scene.cpp
   simulator.cpp
   physics_mujoco.cpp
   lcm_server.cpp)

@@ -31,6 +31,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <deque>
 #include <vector>
@@ -84,6 +85,13 @@ struct TaskState {
   double bucket_displacement = 0.0;  // m
   double bucket_tilt = 0.0;          // rad
   double peak_contact_force = 0.0;   // N, since the reset
+  // the hands judged: 1 (the bucket scene: the fields above) or 2 (tray_scene.hpp: left, right)
+  int hands = 1;
+  std::array<Eigen::Vector3d, 2> hand_tip{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+  std::array<Eigen::Vector3d, 2> hand_handle{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+  std::array<double, 2> hand_distance{0.0, 0.0};
+  std::array<bool, 2> hand_at_handle{false, false};
+  std::array<bool, 2> hand_from_above{false, false};
 };
 
 class BucketScene {

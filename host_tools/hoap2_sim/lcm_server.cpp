@@ -195,6 +195,18 @@ void LcmServer::publish() {
   ts.bucket_displacement = t.bucket_displacement;
   ts.bucket_tilt = t.bucket_tilt;
   ts.peak_contact_force = t.peak_contact_force;
+  ts.num_hands = static_cast<int8_t>(t.hands);
+  for (std::size_t h = 0; h < 2; ++h) {
+    const bool one = t.hands <= 1;  // the bucket scene: its single hand is hand 0
+    if (one && h > 0) break;
+    for (std::size_t k = 0; k < 3; ++k) {
+      ts.hands_position[3 * h + k] = one ? t.hand[static_cast<Eigen::Index>(k)] : t.hand_tip[h][static_cast<Eigen::Index>(k)];
+      ts.hands_handle_position[3 * h + k] = one ? t.handle[static_cast<Eigen::Index>(k)] : t.hand_handle[h][static_cast<Eigen::Index>(k)];
+    }
+    ts.hands_handle_distance[h] = one ? t.handle_distance : t.hand_distance[h];
+    ts.hands_at_handle[h] = (one ? t.at_handle : t.hand_at_handle[h]) ? 1 : 0;
+    ts.hands_from_above[h] = (one ? t.from_above : t.hand_from_above[h]) ? 1 : 0;
+  }
   lcm_.publish(opt_.channels.task, &ts);
 }
 

@@ -100,6 +100,7 @@ int main(int argc, char** argv) {
     hoap2::SimConfig cfg;
     cfg.servo = opt.servo;
     cfg.scene = opt.scene;
+    cfg.tray = opt.tray;
     cfg.steps_per_tick = static_cast<int>(std::lround(opt.internal_rate / opt.rate));
     cfg.servo.extrapolate_steps = cfg.steps_per_tick;  // the reference line goes on one tick past its due time
     if (!opt.start.empty()) {

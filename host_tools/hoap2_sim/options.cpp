@@ -61,6 +61,10 @@ Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
   --ff-gain K             velocity feed-forward weight (default 1)
   --handle x,y,z          handle position, chest frame (default 0.10,0.12,-0.03)
   --bucket-yaw RAD        direction of the handle bar about z (default pi/2: bar along y)
+  --scene bucket|tray     the task scene (default bucket); tray (two hands, e.g. --robot hoap2_bimanual): a
+                          tray with two handle bars, --handle its centre (default 0.11,0,-0.03), --bucket-yaw
+                          the direction right -> left handle (tray_scene.hpp)
+  --tray-half-width M     tray: centre to each handle (default 0.10)
   --bucket-radius M  --rim-drop M  --bucket-height M  --handle-length M  --handle-radius M
   --hand-radius M  --hand-length M  --forearm-radius M  --grasp-radius M  --approach-length M  --approach-descent M
   --min-bar-angle DEG  --max-elevation DEG   grasp orientation tolerances (default 60, 20)
@@ -80,6 +84,8 @@ Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
 Options parse_options(int argc, char** argv) {
   Options o;
   o.robot_file = HOAP2_DEFAULT_ROBOT_FILE;
+  TrayParams tray;
+  bool use_tray = false;
   using Setter = std::function<void(const std::string&, const std::string&)>;
   const std::map<std::string, Setter> with_value = {
       {"--robot-file", [&](auto&, auto& v) { o.robot_file = v; }},
@@ -121,7 +127,14 @@ Options parse_options(int argc, char** argv) {
          const auto l = to_list(k, v);
          if (l.size() != 3) throw std::invalid_argument(k + ": needs x,y,z");
          o.scene.handle = {l[0], l[1], l[2]};
+         o.handle_set = true;
        }},
+      {"--scene",
+       [&](auto& k, auto& v) {
+         if (v != "bucket" && v != "tray") throw std::invalid_argument(k + ": must be bucket or tray");
+         use_tray = v == "tray";
+       }},
+      {"--tray-half-width", [&](auto& k, auto& v) { tray.half_width = positive(k, v); }},
       {"--bucket-yaw", [&](auto& k, auto& v) { o.scene.yaw = to_double(k, v); }},
       {"--bucket-radius", [&](auto& k, auto& v) { o.scene.bucket_radius = positive(k, v); }},
       {"--rim-drop", [&](auto& k, auto& v) { o.scene.rim_drop = to_double(k, v); }},
@@ -196,6 +209,11 @@ Options parse_options(int argc, char** argv) {
   o.servo.dt = 1.0 / o.internal_rate;
   if (o.physics && o.phys.mjcf.empty()) throw std::invalid_argument("--physics mujoco needs --mjcf PATH");
   if (!o.physics && !o.phys.mjcf.empty()) throw std::invalid_argument("--mjcf needs --physics mujoco");
+  if (use_tray) {
+    if (o.physics) throw std::invalid_argument("--scene tray: the kinematic plant only (not --physics mujoco)");
+    if (o.handle_set) tray.center = o.scene.handle;
+    o.tray = tray;
+  }
   return o;
 }
 

@@ -9,6 +9,7 @@
 #include "bucket_scene.hpp"
 #include "plant.hpp"
 #include "servo.hpp"
+#include "tray_scene.hpp"
 
 namespace hoap2 {
 
@@ -37,6 +38,8 @@ struct Options {
   std::optional<std::int64_t> utime_base;
   ServoParams servo;
   SceneParams scene;
+  bool handle_set = false;          // --handle given (the tray scene: the tray's centre)
+  std::optional<TrayParams> tray;   // --scene tray (default: the bucket)
   bool physics = false;  // --physics mujoco (default kinematic)
   PhysicsParams phys;
   bool help = false;

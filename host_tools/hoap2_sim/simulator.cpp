@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 #include <utility>
 
 namespace hoap2 {
@@ -12,23 +13,28 @@ Simulator::Simulator(Kinematics kin, SimConfig cfg)
       cfg_(std::move(cfg)),
       servo_(cfg_.servo, kin_.lower(), kin_.upper(), kin_.vmax()),
       scene_(cfg_.scene),
+      tray_(cfg_.tray ? std::optional<TrayScene>(std::in_place, cfg_.scene, *cfg_.tray) : std::nullopt),
       hold_until_(static_cast<std::size_t>(kin_.joints()), 0) {
   if (cfg_.steps_per_tick < 1) throw std::invalid_argument("steps per tick must be at least 1");
   if (cfg_.start.size() == 0) cfg_.start = kin_.rest();
   if (!valid(cfg_.start)) throw std::invalid_argument("start posture: wrong number of angles or not finite");
   if (kin_.effectors() < 1) throw std::invalid_argument("robot '" + kin_.name() + "' has no end-effector");
+  if (cfg_.tray && kin_.effectors() != 2)
+    throw std::invalid_argument("the tray scene needs a robot with two hands, '" + kin_.name() + "' has " +
+                                std::to_string(kin_.effectors()));
   reset_default();
 }
 
 bool Simulator::valid(const Eigen::VectorXd& v) const { return v.size() == joints() && v.allFinite(); }
 
-void Simulator::reset_default() { reset(cfg_.scene.handle, cfg_.scene.yaw, cfg_.start); }
+void Simulator::reset_default() { reset(cfg_.tray ? cfg_.tray->center : cfg_.scene.handle, cfg_.scene.yaw, cfg_.start); }
 
 void Simulator::reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture) {
   if (!valid(posture) || !handle.allFinite() || !std::isfinite(yaw))
     throw std::invalid_argument("reset: bad handle pose or posture");
   servo_.reset(posture);
-  scene_.reset(handle, yaw);
+  if (tray_) tray_->reset(handle, yaw);
+  else scene_.reset(handle, yaw);
   pushes_.clear();
   std::fill(hold_until_.begin(), hold_until_.end(), 0);
   ticks_ = 0;
@@ -88,7 +94,8 @@ void Simulator::step() {
 }
 
 void Simulator::end_tick() {
-  scene_.end_tick();
+  if (tray_) tray_->end_tick();
+  else scene_.end_tick();
   ++ticks_;
 }
 
@@ -98,7 +105,8 @@ void Simulator::observe_scene() {
   limbs.reserve(static_cast<std::size_t>(kin_.effectors()));
   for (int e = 0; e < kin_.effectors(); ++e)
     limbs.push_back({kin_.hand(f, e), kin_.wrist_base(f, e), kin_.hand_rotation(f, e)});
-  scene_.observe(limbs);
+  if (tray_) tray_->observe(limbs);
+  else scene_.observe(limbs);
 }
 
 }  // namespace hoap2

@@ -11,12 +11,14 @@
 #include "kinematics.hpp"
 #include "plant.hpp"
 #include "servo.hpp"
+#include "tray_scene.hpp"
 
 namespace hoap2 {
 
 struct SimConfig {
   ServoParams servo;
   SceneParams scene;
+  std::optional<TrayParams> tray;  // set: the tray scene (tray_scene.hpp) instead of the bucket
   int steps_per_tick = 10;     // internal steps per controller tick
   Eigen::VectorXd start;       // start posture (size n)
 };
@@ -54,7 +56,7 @@ class Simulator final : public Plant {
   const Eigen::VectorXd& velocity() const override { return servo_.velocity(); }
   std::int64_t steps() const override { return steps_; }  // internal steps since start (the clock)
   std::int64_t ticks() const override { return ticks_; }  // controller ticks since the last reset
-  const TaskState& task() const override { return scene_.state(); }
+  const TaskState& task() const override { return tray_ ? tray_->state() : scene_.state(); }
   const BucketScene& scene() const { return scene_; }
 
  private:
@@ -70,6 +72,7 @@ class Simulator final : public Plant {
   SimConfig cfg_;
   Servo servo_;
   BucketScene scene_;
+  std::optional<TrayScene> tray_;
   Mode mode_ = Mode::Servo;
   std::vector<Push> pushes_;
   std::vector<std::int64_t> hold_until_;  // per joint, internal step index (exclusive)

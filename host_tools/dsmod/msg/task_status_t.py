@@ -10,11 +10,11 @@ import struct
 class task_status_t(object):
     """ Task status from the simulator's bucket scene. """
 
-    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent", "bucket_displacement", "bucket_tilt", "peak_contact_force"]
+    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent", "bucket_displacement", "bucket_tilt", "peak_contact_force", "num_hands", "hands_position", "hands_handle_position", "hands_handle_distance", "hands_at_handle", "hands_from_above"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double", "double", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double", "double", "double", "double", "int8_t", "double", "double", "double", "int8_t", "int8_t"]
 
-    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [6], [6], [2], [2], [2]]
 
     def __init__(self):
         self.utime = 0
@@ -114,6 +114,38 @@ class task_status_t(object):
         LCM Type: double
         """
 
+        self.num_hands = 0
+        """
+        N
+        Each judged hand: num_hands = 1 (the bucket scene: the fields above, repeated as hand 0) or 2 (the
+        tray scene: left hand, right hand, each at its own handle; then hand_position is the left hand's,
+        handle_position the tray's centre, handle_distance the larger of the two hands' distances, at_handle /
+        from_above / orientation_ok hold for both hands, grasp = both at their handles from above, no contact).
+        LCM Type: int8_t
+        """
+
+        self.hands_position = [ 0.0 for dim0 in range(6) ]
+        """ LCM Type: double[6] """
+        self.hands_handle_position = [ 0.0 for dim0 in range(6) ]
+        """
+        m, tip of hand k at 3k..3k+2
+        LCM Type: double[6]
+        """
+
+        self.hands_handle_distance = [ 0.0 for dim0 in range(2) ]
+        """
+        m, the handle point of hand k
+        LCM Type: double[2]
+        """
+
+        self.hands_at_handle = [ 0 for dim0 in range(2) ]
+        """
+        m
+        LCM Type: int8_t[2]
+        """
+
+        self.hands_from_above = [ 0 for dim0 in range(2) ]
+        """ LCM Type: int8_t[2] """
 
     def encode(self):
         buf = BytesIO()
@@ -126,7 +158,12 @@ class task_status_t(object):
         buf.write(struct.pack('>3d', *self.hand_position[:3]))
         buf.write(struct.pack('>9d', *self.hand_rotation[:9]))
         buf.write(struct.pack('>3d', *self.handle_position[:3]))
-        buf.write(struct.pack(">dbidbbbbbddddd", self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent, self.bucket_displacement, self.bucket_tilt, self.peak_contact_force))
+        buf.write(struct.pack(">dbidbbbbbdddddb", self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent, self.bucket_displacement, self.bucket_tilt, self.peak_contact_force, self.num_hands))
+        buf.write(struct.pack('>6d', *self.hands_position[:6]))
+        buf.write(struct.pack('>6d', *self.hands_handle_position[:6]))
+        buf.write(struct.pack('>2d', *self.hands_handle_distance[:2]))
+        buf.write(struct.pack('>2b', *self.hands_at_handle[:2]))
+        buf.write(struct.pack('>2b', *self.hands_from_above[:2]))
 
     @staticmethod
     def decode(data: bytes):
@@ -145,13 +182,18 @@ class task_status_t(object):
         self.hand_position = struct.unpack('>3d', buf.read(24))
         self.hand_rotation = struct.unpack('>9d', buf.read(72))
         self.handle_position = struct.unpack('>3d', buf.read(24))
-        self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent, self.bucket_displacement, self.bucket_tilt, self.peak_contact_force = struct.unpack(">dbidbbbbbddddd", buf.read(66))
+        self.handle_distance, self.in_contact, self.contact_ticks, self.max_penetration, self.at_handle, self.from_above, self.orientation_ok, self.grasp, self.over_rim, self.rim_height, self.rim_descent, self.bucket_displacement, self.bucket_tilt, self.peak_contact_force, self.num_hands = struct.unpack(">dbidbbbbbdddddb", buf.read(67))
+        self.hands_position = struct.unpack('>6d', buf.read(48))
+        self.hands_handle_position = struct.unpack('>6d', buf.read(48))
+        self.hands_handle_distance = struct.unpack('>2d', buf.read(16))
+        self.hands_at_handle = struct.unpack('>2b', buf.read(2))
+        self.hands_from_above = struct.unpack('>2b', buf.read(2))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if task_status_t in parents: return 0
-        tmphash = (0x32f749a6317cc121) & 0xffffffffffffffff
+        tmphash = (0x4272b96f8d68a9e6) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
