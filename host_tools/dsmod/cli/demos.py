@@ -10,7 +10,7 @@ from typing import Any
 
 from ..core.events import parse_vector
 from ..core.paths import REPO
-from ..loop.record import DEFAULT_N, DEFAULT_SEED, LOGGERS, record_demos
+from ..loop.record import DEFAULT_N, DEFAULT_SEED, LOGGERS, TASKS, record_demos
 from ..loop.sim import DEFAULT_BUCKET_YAW
 from ..loop.teacher import make_shipped_sets
 
@@ -35,7 +35,9 @@ def _add_record(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("-n", type=int, default=DEFAULT_N, help=f"number of demonstrations (default {DEFAULT_N})")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"teacher seed (default {DEFAULT_SEED})")
     p.add_argument("-o", "--output", required=True, help="LCM log to write (e.g. data/bucket/demos.lcmlog)")
-    p.add_argument("--handle", help="demonstrated handle position x,y,z (default the teacher's)")
+    p.add_argument("--task", choices=TASKS, default="bucket",
+                   help="bucket (default; hoap2) or tray (the two-arm tray task on hoap2_bimanual)")
+    p.add_argument("--handle", help="demonstrated handle position x,y,z (tray: its centre; default the teacher's)")
     p.add_argument("--bucket-yaw", type=float, default=DEFAULT_BUCKET_YAW, help="handle bar direction [rad]")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
@@ -56,7 +58,7 @@ def _run_record(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(f"dsmod demos record: {msg}", file=sys.stderr, flush=True)
 
-    summary = record_demos(args.output, args.n, args.seed, handle=handle, bucket_yaw=args.bucket_yaw,
+    summary = record_demos(args.output, args.n, args.seed, task=args.task, handle=handle, bucket_yaw=args.bucket_yaw,
                            lockstep=args.lockstep, logger=args.logger, sim_bin=args.sim_bin, progress=say)
     for d in summary["demos"]:
         print(f"demo {d['index']}: {d['samples']} samples, {d['duration_s']:.2f} s, handle "

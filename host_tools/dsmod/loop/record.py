@@ -8,6 +8,12 @@ path and start posture) publishes its joint trajectory on ``DSM_TEACH`` at the t
 ``DSM_DEMO_MARKER``. Before each demonstration the scene is reset (CMD_RESET) to the bucket pose and the
 start posture of that demonstration.
 
+``task="tray"`` (``--task tray``): the two-arm tray task on the 9-DOF ``hoap2_bimanual`` instead: the
+joint server runs its tray scene (``hoap2_sim --scene tray``), the teacher is
+:func:`~dsmod.loop.teacher.teach_tray` (both hands come down onto the tray's two handles from above; made
+up front, one IK per sample), and each reset puts the tray at the demonstration's centre, the midpoint of
+its two final hand positions (the teacher's hand paths end at the handles).
+
 Lockstep (default): the server advances one tick per teacher command; the recorder sends the next one when
 the joint state of the previous has arrived, so the log is the same on every machine for a seed.
 ``--realtime`` plays the teacher on the wall clock.
@@ -65,12 +71,16 @@ from .channels import CHANNELS, PROBE_CHANNEL
 from .process import Children, SimError, find_binary, inside_main, lcm_logger, pythonpath, signals_raise
 from .sim import BOOT_TIMEOUT_S, DEFAULT_BUCKET_YAW, hoap2_sim_options, sim_control
 
-__all__ = ["DEFAULT_N", "DEFAULT_SEED", "LOGGERS", "check_log", "complete_demonstrations", "record_demos"]
+__all__ = ["DEFAULT_N", "DEFAULT_SEED", "LOGGERS", "TASKS", "TASK_ROBOT", "check_log", "complete_demonstrations",
+           "record_demos"]
 
 DEFAULT_SEED = 7
 DEFAULT_N = 6
 #: Who writes the log: the recorder itself (lossless in lockstep) or an lcm-logger child.
 LOGGERS = ("inprocess", "lcm-logger")
+#: The recorded tasks and the robot of each (the joint server's scene has the task's name).
+TASK_ROBOT = {"bucket": "hoap2", "tray": "hoap2_bimanual"}
+TASKS = tuple(TASK_ROBOT)
 LOG_CHANNELS = f"^({CHANNELS['state']}|{CHANNELS['marker']}|{PROBE_CHANNEL})$"
 
 Progress = Callable[[str], None]
@@ -105,10 +115,11 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
     from .. import msg as dsm  # the message types of the LCM package dsm
     from ..core.robot import load_robot
     from . import lcmbus
-    from .teacher import HANDLE, bucket_trajectory, plan_bucket
+    from .teacher import HANDLE, TRAY_CENTER, bucket_trajectory, plan_bucket, teach_tray
 
     say = progress or (lambda _msg: None)
-    robot = load_robot("hoap2")
+    task = str(spec.get("task", "bucket"))
+    robot = load_robot(TASK_ROBOT[task])
     work = Path(spec["workdir"])
     log_path = Path(spec["log"])
     result_path = Path(spec["result"])
@@ -117,8 +128,21 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
     in_process = spec["logger"] == "inprocess"
     n = int(spec["n"])
     rng = np.random.default_rng(int(spec["seed"]))
-    handle = tuple(spec["handle"]) if spec.get("handle") else HANDLE
-    plans = [plan_bucket(rng, handle, robot) for _ in range(n)]  # the trajectories are made one at a time
+    if task == "tray":
+        center = tuple(spec["handle"]) if spec.get("handle") else TRAY_CENTER
+        # each plan: (duration, the tray's centre, the joint trajectory); made up front (one IK per sample)
+        trays = [(float(d.t[-1]), d.x[-1].reshape(2, 3).mean(axis=0), d.theta)
+                 for d in teach_tray(n, seed=int(spec["seed"]), center=center, tick=tick, robot=robot)]
+    else:
+        handle = tuple(spec["handle"]) if spec.get("handle") else HANDLE
+        plans = [plan_bucket(rng, handle, robot) for _ in range(n)]  # the trajectories are made one at a time
+
+    def demonstration(i: int) -> tuple[float, Any, Any]:
+        """Duration, scene pose (bucket handle or tray centre) and joint trajectory of demonstration i."""
+        if task == "tray":
+            return trays[i]
+        _t, th = bucket_trajectory(plans[i], tick, robot)
+        return float(plans[i].duration), plans[i].handle, th
     ch = CHANNELS
     lc = lcmbus.LCM(spec.get("lcm_url") or "")  # not lcm.LCM: its receiver dies of one malformed datagram
     # n_states: every joint state; n_fresh: those that are not a repeat of the previous one (lockstep: the
@@ -231,19 +255,19 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
         children.start("hoap2_sim", spec["sim_argv"])
         watch.append("hoap2_sim")
         wait(lambda: latest["n_states"] > 0, "the first joint state", children, watch)
-        for i, plan in enumerate(plans):
-            _t, theta = bucket_trajectory(plan, tick, robot)
+        for i in range(n):
+            duration, pose, theta = demonstration(i)
             start = theta[0]
             n0 = latest["n_states"]
 
-            def reset_done(n0: int = n0, start: Any = start, plan: Any = plan) -> bool:
+            def reset_done(n0: int = n0, start: Any = start, pose: Any = pose) -> bool:
                 s, tk = latest["state"], latest["task"]
                 return (latest["n_states"] > n0 and s is not None and tk is not None
                         and s.mode == dsm.joint_state_t.MODE_PASSIVE
                         and float(np.max(np.abs(np.array(s.position[: robot.n_joints]) - start))) < 1e-9
-                        and float(np.max(np.abs(np.array(tk.handle_position) - plan.handle))) < 1e-12)
+                        and float(np.max(np.abs(np.array(tk.handle_position) - pose))) < 1e-12)
 
-            control(dsm.sim_control_t.CMD_RESET, handle=plan.handle, posture=start)
+            control(dsm.sim_control_t.CMD_RESET, handle=pose, posture=start)
             control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_PASSIVE)
             wait(reset_done, f"the reset before demonstration {i}", children, watch)
             marker(dsm.demo_marker_t.EVENT_BEGIN, i, children, watch)
@@ -278,8 +302,8 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
             marker(dsm.demo_marker_t.EVENT_END, i, children, watch)
             tk = latest["task"]
             summary["demos"].append({
-                "index": i, "samples": int(theta.shape[0]), "duration_s": float(plan.duration),
-                "handle": [float(v) for v in plan.handle],
+                "index": i, "samples": int(theta.shape[0]), "duration_s": duration,
+                "handle": [float(v) for v in pose],
                 "contact_ticks": int(tk.contact_ticks) if tk else -1,
                 "max_penetration": float(tk.max_penetration) if tk else float("nan"),
                 "grasp": bool(tk.grasp) if tk else False,
@@ -402,6 +426,7 @@ def record_demos(
     n: int = DEFAULT_N,
     seed: int = DEFAULT_SEED,
     *,
+    task: str = "bucket",
     handle: Sequence[float] | None = None,
     bucket_yaw: float = DEFAULT_BUCKET_YAW,
     lockstep: bool = True,
@@ -412,8 +437,10 @@ def record_demos(
     timeout_s: float | None = None,
     progress: Progress | None = None,
 ) -> dict[str, Any]:
-    """Record ``n`` scripted bucket demonstrations (seed ``seed``) into the LCM log ``out``; returns a
-    summary (per demonstration: samples, duration, handle, contact ticks seen by the joint server).
+    """Record ``n`` scripted demonstrations of ``task`` (:data:`TASKS`: the bucket, or the two-arm tray with
+    ``handle`` the tray's centre) with seed ``seed`` into the LCM log ``out``; returns a summary (per
+    demonstration: samples, duration, handle or tray centre, contact ticks and the grasp flag of the joint
+    server's scene at its end).
 
     ``out`` is replaced only by a complete recording that reads back correctly; a failure or an
     interruption (KeyboardInterrupt, SIGTERM) leaves it as it was and keeps the demonstrations completed so
@@ -422,6 +449,8 @@ def record_demos(
     (default 120 s + 10 s per demonstration)."""
     if n < 1:
         raise ValueError(f"-n must be at least 1, got {n}")
+    if task not in TASKS:
+        raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {task!r}")
     if logger not in LOGGERS:
         raise ValueError(f"--logger must be one of {', '.join(LOGGERS)}, got {logger!r}")
     say = progress or (lambda _msg: None)
@@ -431,7 +460,7 @@ def record_demos(
     out_path.parent.mkdir(parents=True, exist_ok=True)
     from ..core.robot import load_robot
 
-    robot = load_robot("hoap2")
+    robot = load_robot(TASK_ROBOT[task])
     fd, tmp_name = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".recording")
     os.close(fd)
     tmp_log = Path(tmp_name)
@@ -443,13 +472,13 @@ def record_demos(
             work = Path(tmp)
             res_path = work / "result.json"
             spec = {
-                "workdir": str(work), "n": int(n), "seed": int(seed), "tick": float(tick),
+                "workdir": str(work), "task": task, "n": int(n), "seed": int(seed), "tick": float(tick),
                 "lockstep": lockstep, "handle": list(handle) if handle is not None else None,
                 "bucket_yaw": float(bucket_yaw), "lcm_url": lcm_url, "logger": logger,
                 "log": str(tmp_log), "result": str(res_path),
                 "sim_argv": [str(find_binary("hoap2_sim", sim_bin)),
                              *hoap2_sim_options(robot, 1000.0 * tick, lockstep, lcm_url)]
-                + (["--utime-base", "0"] if lockstep else []),
+                + (["--utime-base", "0"] if lockstep else []) + (["--scene", "tray"] if task == "tray" else []),
             }
             if logger == "lcm-logger":
                 spec["logger_argv"] = ([lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS,
