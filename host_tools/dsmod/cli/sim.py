@@ -15,6 +15,8 @@ from ..loop.sim import (
     DEFAULT_BUCKET_YAW,
     DEFAULT_HANDLE,
     PHYSICS,
+    SCENE_ROBOT,
+    SCENES,
     compare_table,
     parse_perturb,
     parse_switch,
@@ -36,6 +38,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     src.add_argument("-K", "--components", type=int, default=None, help="GMM components for that training")
     p.add_argument("--handle", help=f"bucket handle x,y,z in the chest frame [m] (default "
                    f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)}: moved from the demonstrated one)")
+    p.add_argument("--scene", choices=SCENES, default="bucket",
+                   help="bucket (default; hoap2, one hand) or tray: the two-arm tray task on hoap2_bimanual, "
+                   "--handle its centre (default 0.11,0,-0.03), both hands judged; trains on "
+                   "data/tray/demos.lcmlog by default")
     p.add_argument("--bucket-yaw", type=float, default=DEFAULT_BUCKET_YAW,
                    help="direction of the handle bar about z [rad] (default pi/2: along y)")
     p.add_argument("--start-posture", help="start joint angles, comma-separated [rad] (default: rest)")
@@ -108,7 +114,7 @@ def gamma0_from_table(path: str, handle: Sequence[float] | None, posture: Sequen
 
 
 def run(args: argparse.Namespace) -> int:
-    robot = load_robot("hoap2")
+    robot = load_robot(SCENE_ROBOT[args.scene])
     handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
     posture = (parse_vector(args.start_posture, robot.n_joints, "--start-posture")
                if args.start_posture else None)
@@ -129,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
         perturb=perturbs, switch=switches, lockstep=args.lockstep, max_ticks=args.max_ticks,
         timeout_ms=args.timeout_ms, network=args.network, with_sim=with_sim, lcm_url=args.lcm_url,
         json_path=args.json_path, record=args.record, stop_on_grasp=args.stop_on_grasp,
-        node_bin=args.node_bin, sim_bin=args.sim_bin, quiet=not args.verbose, progress=say, physics=args.physics)
+        node_bin=args.node_bin, sim_bin=args.sim_bin, quiet=not args.verbose, progress=say, physics=args.physics,
+        scene=args.scene)
     if args.compare:
         if args.log:
             raise ValueError("--compare: --log is for one run (run without --compare to record it)")

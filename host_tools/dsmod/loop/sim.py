@@ -25,6 +25,13 @@ runs inside the namespace has a parent-death signal too: when ``dsmod sim`` itse
 stops every child the same way. With ``$DSMOD_SIM_REPORT`` set to a file (a FIFO, for a supervisor or a test),
 the orchestrator writes one line per event as it happens: ``orchestrator PID``, ``child NAME PID`` for each
 child started, ``goal ID`` when the movement's goal is sent.
+
+Scenes (``scene``, ``dsmod sim --scene``): ``"bucket"`` (default; the 5-DOF ``hoap2``, the goal the handle) or
+``"tray"``, the two-arm task on the 9-DOF ``hoap2_bimanual``: ``handle`` is the tray's centre (default
+:data:`~dsmod.loop.teacher.TRAY_CENTER`), the goal both handles (6-D, left hand first,
+:func:`~dsmod.loop.teacher.tray_handles`), the model is trained on ``data/tray/demos.lcmlog`` by default, and
+the joint server's tray scene judges both hands (``hoap2_sim --scene tray``; ``final_error`` is the larger of
+the two hands' distances to their handles, ``hands_error`` both).
 """
 
 from __future__ import annotations
@@ -72,6 +79,8 @@ __all__ = [
     "DEFAULT_HANDLE",
     "DEFAULT_HANDLE_SHIFT",
     "PHYSICS",
+    "SCENES",
+    "SCENE_ROBOT",
     "Perturbation",
     "SimResult",
     "Switch",
@@ -93,6 +102,9 @@ DEFAULT_HANDLE = tuple(float(a + b) for a, b in zip(DEMONSTRATED_HANDLE, DEFAULT
 
 DEFAULT_BUCKET_YAW = math.pi / 2  # the handle bar along y (hoap2_sim's default)
 PHYSICS = ("kinematic", "mujoco")  # the joint server's plants (hoap2_sim --physics)
+SCENE_ROBOT = {"bucket": "hoap2", "tray": "hoap2_bimanual"}  # the joint server's scenes and their robots
+SCENES = tuple(SCENE_ROBOT)
+DEFAULT_SCENE_DEMOS = {"bucket": DEFAULT_DEMOS, "tray": REPO / "data" / "tray" / "demos.lcmlog"}
 RESET_POSTURE_TOL_PHYSICS = 0.02  # rad: a physics reset's first state within this of the posture
 CONVERGED_DTHETA = 1e-6  # rad per tick: the loop has come to rest
 DEFAULT_MAX_TICKS_FACTOR = 4  # tick limit = factor · T
@@ -150,13 +162,18 @@ def parse_switch(text: str) -> Switch:
 
 
 def check_goal_reach(x: Sequence[float], robot: Robot, what: str) -> None:
-    """ValueError (one line) if the goal x is out of reach of the robot's first end-effector whatever the
-    joints do (:meth:`Robot.reach`): the node would reject it, or drive towards it for ever."""
-    d = float(np.linalg.norm(np.asarray(x, dtype=float)))
-    reach = float(robot.reach()[0])
-    if not d <= reach:
-        raise ValueError(f"{what} ({', '.join(f'{v:g}' for v in x)}) is {d:.3g} m from the base of {robot.name}, "
-                         f"out of the arm's reach ({reach:.3g} m)")
+    """ValueError (one line) if the goal x (3 numbers per end-effector, from the first) is out of reach of
+    its end-effector whatever the joints do (:meth:`Robot.reach`): the node would reject it, or drive
+    towards it for ever."""
+    xs = np.asarray(x, dtype=float).reshape(-1, 3)
+    reach = robot.reach()
+    for e, xe in enumerate(xs):
+        d = float(np.linalg.norm(xe))
+        r = float(reach[e])
+        if not d <= r:
+            hand = "" if len(xs) == 1 else f" (hand {e})"
+            raise ValueError(f"{what}{hand} ({', '.join(f'{v:g}' for v in xe)}) is {d:.3g} m from the base of "
+                             f"{robot.name}, out of the arm's reach ({r:.3g} m)")
 
 
 # ---- result ------------------------------------------------------------------------------------------
@@ -214,6 +231,9 @@ class SimResult:
     bucket_displacement: float = 0.0
     bucket_tilt: float = 0.0
     peak_contact_force: float = 0.0
+    # the scene ("bucket" or "tray") and each judged hand's distance to its handle at the end [m]
+    scene: str = "bucket"
+    hands_error: tuple[float, ...] = ()
     trace: dict[str, Any] = field(default_factory=dict)  # with record=True: per-tick data (see run_sim)
     notes: list[str] = field(default_factory=list)
 
@@ -226,7 +246,7 @@ class SimResult:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SimResult:
         d = dict(d)
-        for key in ("handle", "goal", "hand_final"):
+        for key in ("handle", "goal", "hand_final", "hands_error"):
             d[key] = tuple(d.get(key, ()))
         return cls(**d)
 
@@ -249,25 +269,27 @@ class SimResult:
 
 
 # ---- model / blob --------------------------------------------------------------------------------------
-def _train_default(demos: Path, K: int | None, say: Callable[[str], None] | None = None) -> Any:
+def _train_default(demos: Path, K: int | None, say: Callable[[str], None] | None = None,
+                   robot: str = "hoap2") -> Any:
     from ..core.train import train
     from .lcmlog import load_demos
 
     say = say or (lambda _msg: None)
     t0 = time.monotonic()
-    ds = load_demos(demos, robot="hoap2")
+    ds = load_demos(demos, robot=robot)
     say(f"training on {demos} ({len(ds)} demonstrations, "
         + ("K by BIC" if K is None else f"K = {K}") + ") ...")
-    model = train(ds, n_components=K, robot="hoap2")
+    model = train(ds, n_components=K, robot=robot)
     say(f"trained: K = {model.n_components}, T = {model.n_steps} ticks ({time.monotonic() - t0:.1f} s)")
     return model
 
 
 def _resolve_model(model: Any, demos: str | os.PathLike[str] | None, K: int | None,
-                   say: Callable[[str], None]) -> Any:
-    """A Model: the one given, one loaded from a model file, or one trained on ``demos``."""
+                   say: Callable[[str], None], scene: str = "bucket") -> Any:
+    """A Model: the one given, one loaded from a model file, or one trained on ``demos`` (default: the
+    scene's shipped log) for the scene's robot."""
     if model is None:
-        return _train_default(Path(demos) if demos else DEFAULT_DEMOS, K, say)
+        return _train_default(Path(demos) if demos else DEFAULT_SCENE_DEMOS[scene], K, say, SCENE_ROBOT[scene])
     if isinstance(model, (str, os.PathLike)):
         from ..core.model import Model
 
@@ -386,7 +408,7 @@ class _Loop:
         self.trace: dict[str, Any] = {  # per-message lists, and the index of a node restart
             "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
             "command_velocity": [], "status_tick": [], "status_state": [], "status_gamma": [], "hand": [],
-            "contact": [], "status_phase": [],
+            "contact": [], "status_phase": [], "hands": [],
         }
         self.recent_states: OrderedDict[int, Any] = OrderedDict()
         self.model_tick = float(spec.get("model_tick", self.tick_s))
@@ -430,6 +452,7 @@ class _Loop:
         self.last_task = msg
         if self.record and self.started:
             self.trace["hand"].append(list(msg.hand_position))
+            self.trace["hands"].append(list(msg.hands_position[: 3 * max(1, int(msg.num_hands))]))
             self.trace["contact"].append(int(msg.in_contact))
 
     def _on_status(self, channel: str, data: bytes) -> None:
@@ -693,7 +716,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             loop.send_control(dsm.sim_control_t.CMD_RESET, handle, posture)
             loop.wait_for(reset_done, BOOT_TIMEOUT_S, "the scene reset", watch)
         loop.mark_started()
-        loop.send_goal(spec["handle"], start=True)
+        loop.send_goal(spec.get("goal") or spec["handle"], start=True)
         states_at_goal = loop.state_msgs
         report(f"goal {loop.goal_id}")
         max_ticks = int(spec["max_ticks"])
@@ -815,6 +838,8 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         bucket_displacement=float(task.bucket_displacement) if task else 0.0,
         bucket_tilt=float(task.bucket_tilt) if task else 0.0,
         peak_contact_force=float(task.peak_contact_force) if task else 0.0,
+        scene=str(spec.get("scene", "bucket")),
+        hands_error=tuple(float(v) for v in task.hands_handle_distance[: max(1, int(task.num_hands))]) if task else (),
     )
     return res.to_dict()
 
@@ -860,6 +885,7 @@ def run_sim(
     min_ticks: int | None = None,
     check_goals: bool = True,
     physics: str = "kinematic",
+    scene: str = "bucket",
 ) -> SimResult:
     """Run the loop once and return its :class:`SimResult`.
 
@@ -881,18 +907,31 @@ def run_sim(
     the arm's reach (:func:`check_goal_reach`; ``check_goals=False`` sends them as given, to exercise the
     node's own checks); a goal the node rejects or cannot apply ends the run at once with a SimError.
     ``physics="mujoco"``: the joint server's physics backend (the model of :mod:`dsmod.loop.mjcf`, written
-    into the run's folder; the grasp is judged physically, hoap2_sim/README.md).
+    into the run's folder; the grasp is judged physically, hoap2_sim/README.md). ``scene="tray"``: the
+    two-arm tray task (the module docstring), ``handle`` the tray's centre.
     """
     t_start = time.monotonic()
     say = progress or (lambda _msg: None)
-    robot = load_robot("hoap2")
+    if scene not in SCENES:
+        raise ValueError(f"--scene must be one of {', '.join(SCENES)}, got {scene!r}")
+    robot = load_robot(SCENE_ROBOT[scene])
     if network not in ("netns", "real"):
         raise ValueError(f"network must be 'netns' or 'real', got {network!r}")
     if physics not in PHYSICS:
         raise ValueError(f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
-    handle_t = tuple(float(v) for v in (handle if handle is not None else DEFAULT_HANDLE))
+    if scene == "tray" and physics != "kinematic":
+        raise ValueError("--scene tray: the kinematic joint server only (no --physics mujoco)")
+    from .teacher import TRAY_CENTER, TRAY_HALF_WIDTH
+
+    default_handle = TRAY_CENTER if scene == "tray" else DEFAULT_HANDLE
+    handle_t = tuple(float(v) for v in (handle if handle is not None else default_handle))
     if len(handle_t) != 3 or not all(math.isfinite(v) for v in handle_t):
         raise ValueError(f"handle needs 3 finite numbers, got {handle_t}")
+    goal_t = handle_t
+    if scene == "tray":  # both handles, left hand first (the tray's yaw turns them about its centre)
+        d = np.array([math.cos(bucket_yaw), math.sin(bucket_yaw), 0.0])
+        c = np.array(handle_t)
+        goal_t = tuple(float(v) for v in np.concatenate([c + TRAY_HALF_WIDTH * d, c - TRAY_HALF_WIDTH * d]))
     posture = [float(v) for v in (start_posture if start_posture is not None else robot.rest)]
     if len(posture) != robot.n_joints:
         raise ValueError(f"start posture needs {robot.n_joints} joint angles, got {len(posture)}")
@@ -903,7 +942,7 @@ def run_sim(
     if max_ticks is not None and not 1 <= max_ticks <= MAX_RUN_TICKS:
         raise ValueError(f"--max-ticks must be in 1..{MAX_RUN_TICKS}, got {max_ticks}")
     if check_goals:
-        check_goal_reach(handle_t, robot, "--handle")
+        check_goal_reach(goal_t, robot, "--handle")
         for sw in switches:
             check_goal_reach(sw.x, robot, f"--switch at tick {sw.tick}")
     if network == "netns" and not netns.inside():
@@ -924,7 +963,7 @@ def run_sim(
             if not blob_path.is_file():
                 raise ValueError(f"{blob_path}: no such blob file")
         else:
-            model = _resolve_model(model, demos, n_components, say)
+            model = _resolve_model(model, demos, n_components, say, scene)
             _export_blob(model, blob_path, built_real or "f64", clock, rho_full)
             say(f"exported the parameter blob ({blob_path.stat().st_size} bytes, {built_real or 'f64'}, "
                 f"{clock or 'time'} clock)")
@@ -962,6 +1001,7 @@ def run_sim(
         if with_sim:
             sim_argv = [str(find_binary("hoap2_sim", sim_bin)),
                         *hoap2_sim_options(robot, period, lockstep, lcm_url),
+                        *(["--scene", "tray"] if scene == "tray" else []),
                         *sim_args]
             if physics == "mujoco":
                 from .mjcf import write_mjcf
@@ -973,7 +1013,8 @@ def run_sim(
             if lcm_url:
                 logger_argv += ["-l", lcm_url]
         spec: dict[str, Any] = {
-            "workdir": str(work), "robot": "hoap2", "handle": list(handle_t), "posture": posture, "physics": physics,
+            "workdir": str(work), "robot": robot.name, "handle": list(handle_t), "goal": list(goal_t),
+            "scene": scene, "posture": posture, "physics": physics,
             "bucket_yaw": float(bucket_yaw), "clock": params.clock, "rho_full": float(params.rho_full),
             "gamma0": gamma0, "lockstep": lockstep, "gate": gate, "tick": period / 1000.0, "T": T,
             "max_ticks": max_ticks if max_ticks is not None else DEFAULT_MAX_TICKS_FACTOR * T,
@@ -1046,7 +1087,7 @@ def run_compare(
     say = progress or (lambda _msg: None)
     with tempfile.TemporaryDirectory(prefix="dsmod-compare-") as tmp:
         if blob is None:
-            m = _resolve_model(model, demos, n_components, say)
+            m = _resolve_model(model, demos, n_components, say, str(kwargs.get("scene", "bucket")))
             blob = Path(tmp) / "params.bin"
             _export_blob(m, Path(blob), clock=kwargs.get("clock"), rho_full=kwargs.get("rho_full"))
             say(f"exported the parameter blob ({Path(blob).stat().st_size} bytes, f64)")
@@ -1097,6 +1138,9 @@ def compare_table(cmp: dict[str, Any]) -> str:
         ("ticks", str(a.ticks), str(b.ticks)),
         ("deadline misses", str(a.deadline_misses), str(b.deadline_misses)),
     ]
+    if a.scene == "tray":
+        rows.insert(5, ("final error left / right hand [mm]", " / ".join(mm(v) for v in a.hands_error),
+                        " / ".join(mm(v) for v in b.hands_error)))
     if a.physics != "kinematic":
         rows += [("bucket displacement [mm]", mm(a.bucket_displacement), mm(b.bucket_displacement)),
                  ("bucket tilt [deg]", f"{math.degrees(a.bucket_tilt):.1f}", f"{math.degrees(b.bucket_tilt):.1f}"),
@@ -1105,7 +1149,8 @@ def compare_table(cmp: dict[str, Any]) -> str:
     lines = [f"{r[0]:<{w[0]}}  {r[1]:>{w[1]}}  {r[2]:>{w[2]}}" for r in rows]
     lines.insert(1, "-" * len(lines[0]))
     h = ", ".join(f"{v:.3f}" for v in cmp["handle"])
-    return (f"bucket handle at ({h}) m, {'lockstep' if a.lockstep else 'real time'}, {a.physics} joint server\n"
+    where = "tray centre" if a.scene == "tray" else "bucket handle"
+    return (f"{where} at ({h}) m, {'lockstep' if a.lockstep else 'real time'}, {a.physics} joint server\n"
             + "\n".join(lines))
 
 
