@@ -4,6 +4,7 @@
 #include "dsm/dsm_gmr.h"
 #include "dsm/dsm_kinematics.h"
 #include "dsm/dsm_linalg.h"
+#include "dsm_fixed.h"
 #include "dsm_math.h"
 
 /* the caller-owned structs stay small enough for static storage on a Cortex-M (defaults: ~9 KiB / ~1 KiB
@@ -537,7 +538,15 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     c->tau = s < Tr ? s : Tr;
     dsm_status st = dsm_gmr(md, c->tau, md->variance, c->h, c->xi_dot_o, c->var);
     if (st == DSM_OK) {
+#if DSM_FAST_SHAPE
+        if (fixed) {
+            dsm_gmr_weights_fixed(md->var_floor, c->var, c->w);
+        } else {
+            st = dsm_gmr_weights(md, c->var, c->w);
+        }
+#else
         st = dsm_gmr_weights(md, c->var, c->w);
+#endif
     }
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);
@@ -581,7 +590,12 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
         }
     }
     /* 6. Eq. 21 */
+#if DSM_FAST_SHAPE
+    st = fixed ? dsm_eq21_fixed(c->jac, c->w, c->w + m, xdd, xdd + m, c->dtheta_raw)
+               : dsm_eq21_solve(m, n, c->jac, c->w, c->w + m, xdd, xdd + m, c->dtheta_raw);
+#else
     st = dsm_eq21_solve(m, n, c->jac, c->w, c->w + m, xdd, xdd + m, c->dtheta_raw);
+#endif
     if (st == DSM_OK) {
         st = fixed ? commit_sized(c, v2n, n, d) : commit_states(c, v2n);
     }
@@ -608,7 +622,7 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
 }
 
 /* The two instances, each out of line: one frame each, neither adds to the other's. */
-#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+#if DSM_FAST_SHAPE
 static DSM_NOINLINE dsm_status tick_fixed(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                           dsm_real *dtheta)
 {
@@ -633,7 +647,7 @@ dsm_status dsm_controller_step(dsm_controller *c, const dsm_real *theta_measured
     if (theta_measured == NULL) {
         return step_fail(c, DSM_E_ARG, theta_cmd, dtheta);
     }
-#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+#if DSM_FAST_SHAPE
     if (c->model->n == DSM_FAST_JOINTS && c->model->m == DSM_FAST_TASK) {
         return tick_fixed(c, theta_measured, theta_cmd, dtheta);
     }

@@ -7,6 +7,7 @@
  * with the 2·d running sums held in registers across the components; other d and the moment variance take
  * the general loop, four components per pass over the outputs. Both give the same numbers. */
 #include "dsm/dsm_gmr.h"
+#include "dsm_fixed.h"
 #include "dsm_math.h"
 
 /* mean = Σ_k h_k·mh_k and the paper variance Σ_k h_k²·sighat_k over the active components act[0..na),
@@ -241,7 +242,8 @@ DSM_INLINE void weights_d(const dsm_real *floor, int32_t d, const dsm_real *var,
 }
 
 #if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
-static void weights_fixed(const dsm_real *floor, const dsm_real *var, dsm_real *w)
+/* out of line: one copy, called by dsm_gmr_weights and by the controller's tick of the shipped shape */
+DSM_NOINLINE void dsm_gmr_weights_fixed(const dsm_real *floor, const dsm_real *var, dsm_real *w)
 {
     dsm_real wt[DSM_FAST_OUT];
     dsm_real wmax = 0;
@@ -268,7 +270,7 @@ dsm_status dsm_gmr_weights(const dsm_model *model, const dsm_real *var, dsm_real
     }
 #if DSM_FAST_OUT > 0 && DSM_FAST_OUT <= DSM_MAX_OUT
     if (model->d == DSM_FAST_OUT) {
-        weights_fixed(model->var_floor, var, w);
+        dsm_gmr_weights_fixed(model->var_floor, var, w);
         return DSM_OK;
     }
 #endif

@@ -4,6 +4,7 @@
  * in place, and the triangular solves done in place in the right-hand side. The dense-matrix functions keep
  * their interface and the same operation order, so both give the same numbers. */
 #include "dsm/dsm_linalg.h"
+#include "dsm_fixed.h"
 #include "dsm_math.h"
 
 #define PACKED(i) (((i) * ((i) + 1)) / 2)
@@ -143,11 +144,12 @@ DSM_INLINE void jt_mul(const dsm_real *J, int32_t m, int32_t n, const dsm_real *
     }
 }
 
-#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+#if DSM_FAST_SHAPE
 /* Eq. 21 for m = DSM_FAST_TASK, n = DSM_FAST_JOINTS: the operations of the general path below (jt_mul, the
- * packed factor and solves) in the same order, every loop unrolled, the matrix in registers. */
-static dsm_status eq21_fixed(const dsm_real *J, const dsm_real *w_x, const dsm_real *w_theta, const dsm_real *xd_x,
-                             const dsm_real *xd_theta, dsm_real *dtheta)
+ * packed factor and solves) in the same order, every loop unrolled, the matrix in registers. Out of line:
+ * one copy, called by dsm_eq21_solve and by the controller's tick of that shape. */
+DSM_NOINLINE dsm_status dsm_eq21_fixed(const dsm_real *J, const dsm_real *w_x, const dsm_real *w_theta,
+                                       const dsm_real *xd_x, const dsm_real *xd_theta, dsm_real *dtheta)
 {
     enum { M = DSM_FAST_TASK, N = DSM_FAST_JOINTS, M3 = DSM_FAST_TASK / 3 * 3 };
     dsm_real a[N][N], l[N][N], x[N], wv[M];
@@ -259,9 +261,9 @@ dsm_status dsm_eq21_solve(int32_t m, int32_t n, const dsm_real *J, const dsm_rea
         }
         return DSM_OK;
     }
-#if DSM_FAST_JOINTS > 0 && DSM_FAST_JOINTS <= DSM_MAX_JOINTS && DSM_FAST_TASK > 0 && DSM_FAST_TASK <= DSM_MAX_TASK
+#if DSM_FAST_SHAPE
     if (m == DSM_FAST_TASK && n == DSM_FAST_JOINTS) {
-        return eq21_fixed(J, w_x, w_theta, xd_x, xd_theta, dtheta);
+        return dsm_eq21_fixed(J, w_x, w_theta, xd_x, xd_theta, dtheta);
     }
 #endif
     /* A = W_θ + Jᵀ W_x J, lower triangle packed, column by column: A_ij = [i = j]·w_θi + Σ_r J_ri·(w_r·J_rj),

@@ -363,7 +363,7 @@ static uint8_t fk_path(const dsm_model *md)
     static const uint8_t fast_axes[] = {DSM_FAST_CHAIN_AXES}, fast_trans[] = {DSM_FAST_CHAIN_TRANS};
     if (n == DSM_FAST_JOINTS && md->tip_kind[0] == DSM_FAST_CHAIN_TIP) {
         int same = 1;
-        for (int32_t i = 0; i < DSM_FAST_JOINTS; ++i) {
+        for (int32_t i = 0; i < (int32_t)sizeof fast_axes; ++i) { /* = DSM_FAST_JOINTS, asserted in dsm_kinematics.c */
             same &= md->axis_kind[i] == fast_axes[i] && md->trans_kind[i] == fast_trans[i];
         }
         if (same) {
