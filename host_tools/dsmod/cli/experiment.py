@@ -89,7 +89,46 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="the joint server's plant (default kinematic; mujoco: physics, without the peer part)")
     b.add_argument("--from-json", help="render the tables of an earlier run's --json file again (no runs)")
     b.set_defaults(func=run)
+    t = sub.add_parser("tray", help="the two-arm tray task over tray positions and start postures",
+                       description="Modulated (velocity, acceleration) vs unmodulated runs of dsmod sim --scene tray "
+                       "over a grid of tray centres and start postures, judged by the joint server's tray scene "
+                       "(dsmod.apps.tray_experiment).")
+    t.add_argument("-o", "--output", help="markdown file to write (default: print to stdout)")
+    t.add_argument("--grid", default="2x2", help="NXxNY tray centres (default 2x2)")
+    t.add_argument("--spacing", type=float, default=0.03, help="grid spacing [m] (default 0.03)")
+    t.add_argument("--starts", type=int, default=2, help="new start postures besides the rest posture (default 2)")
+    t.add_argument("--seed", type=int, default=START_SEED, help=f"seed of the new starts (default {START_SEED})")
+    t.add_argument("--model", help="model file (.npz) instead of training on data/tray/demos.lcmlog")
+    t.add_argument("-j", "--jobs", type=int, default=2, help="runs at a time (default 2)")
+    t.add_argument("--json", dest="json_path", help="also write every run as JSON here")
+    t.add_argument("--figure", help="also draw one modulated vs unmodulated LCM run here (PNG)")
+    t.set_defaults(func=run_tray)
     return p
+
+
+def run_tray(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from ..apps.tray_experiment import fig_tray_lcm, render_tray_markdown, run_tray_experiment
+
+    with tempfile.TemporaryDirectory(prefix="dsmod-tray-") as tmp:
+        result = run_tray_experiment(grid=parse_grid(args.grid), n_starts=args.starts, start_seed=args.seed,
+                                     spacing=args.spacing, model=args.model, jobs=args.jobs, workdir=tmp,
+                                     progress=lambda msg: print(f"[experiment] {msg}", flush=True))
+        cmd = f"dsmod experiment tray --grid {args.grid} --starts {args.starts}" + (
+            f" --seed {args.seed}" if args.seed != START_SEED else "")
+        md = render_tray_markdown(result, cmd)
+        if args.figure:
+            fig_tray_lcm(args.figure, result["meta"]["model"])
+            print(f"[experiment] figure -> {args.figure}")
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps(result, indent=1) + "\n")
+    if args.output:
+        write_markdown(args.output, md)
+        print(f"[experiment] table -> {args.output}")
+    else:
+        sys.stdout.write(md)
+    return 0
 
 
 def _render(args: argparse.Namespace) -> int:
