@@ -269,7 +269,7 @@ def test_fig8_scene_unmodulated_pushes_the_bucket_modulated_grasps_it() -> None:
     # modulated: a physical grasp; the bucket may be brushed on the way (measured: 8 contact ticks, 2.5 N,
     # 0.26 mm) but stays put
     assert mod.success and mod.bucket_displacement < 0.001
-    assert not flat.success and flat.bucket_displacement > 0.01  # shoved by centimetres (measured 37 mm)
+    assert not flat.success and flat.bucket_displacement > 0.01  # shoved by centimetres (measured 39 mm)
     assert flat.contact_ticks > mod.contact_ticks and flat.bucket_displacement > 10 * mod.bucket_displacement
 
 
