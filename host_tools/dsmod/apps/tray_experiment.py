@@ -154,12 +154,12 @@ def fig_tray_lcm(path: str | Path, model_path: str, center: Sequence[float] = TR
     ax_top.set(xlabel="x [m]", ylabel="y [m]", title="top view")
     ax_top.legend(fontsize=7)
     w = ref.W
-    k = np.arange(w.shape[0])
+    ticks = np.arange(w.shape[0])
     series = {"W_x left hand": w[:, 0:3].mean(axis=1), "W_x right hand": w[:, 3:6].mean(axis=1),
               "W_θ waist (shared)": w[:, 6], "W_θ left arm": w[:, 7:11].mean(axis=1),
               "W_θ right arm": w[:, 11:15].mean(axis=1)}
     for i, (name, v) in enumerate(series.items()):
-        ax_w.semilogy(k, v, "-" if name.startswith("W_x") else "--", lw=2.2 if "waist" in name else 1.5,
+        ax_w.semilogy(ticks, v, "-" if name.startswith("W_x") else "--", lw=2.2 if "waist" in name else 1.5,
                       color=f"C{i}", label=name)
     if mod.grasp_tick is not None:
         ax_w.axvline(mod.grasp_tick, color="k", lw=0.8, ls=":", label=f"grasp flag (tick {mod.grasp_tick})")

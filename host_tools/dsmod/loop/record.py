@@ -131,8 +131,9 @@ def _inside(spec: dict[str, Any], progress: Progress | None = None) -> dict[str,
     if task == "tray":
         center = tuple(spec["handle"]) if spec.get("handle") else TRAY_CENTER
         # each plan: (duration, the tray's centre, the joint trajectory); made up front (one IK per sample)
-        trays = [(float(d.t[-1]), d.x[-1].reshape(2, 3).mean(axis=0), d.theta)
-                 for d in teach_tray(n, seed=int(spec["seed"]), center=center, tick=tick, robot=robot)]
+        taught = teach_tray(n, seed=int(spec["seed"]), center=center, tick=tick, robot=robot)
+        trays = [(float(d.t[-1]), np.asarray(d.x if d.x is not None else robot.fk(d.theta))[-1].reshape(2, 3).mean(0),
+                  d.theta) for d in taught]
     else:
         handle = tuple(spec["handle"]) if spec.get("handle") else HANDLE
         plans = [plan_bucket(rng, handle, robot) for _ in range(n)]  # the trajectories are made one at a time

@@ -927,7 +927,7 @@ def run_sim(
     handle_t = tuple(float(v) for v in (handle if handle is not None else default_handle))
     if len(handle_t) != 3 or not all(math.isfinite(v) for v in handle_t):
         raise ValueError(f"handle needs 3 finite numbers, got {handle_t}")
-    goal_t = handle_t
+    goal_t: tuple[float, ...] = handle_t
     if scene == "tray":  # both handles, left hand first (the tray's yaw turns them about its centre)
         d = np.array([math.cos(bucket_yaw), math.sin(bucket_yaw), 0.0])
         c = np.array(handle_t)
