@@ -53,6 +53,11 @@ def test_grid_starts_and_feasibility() -> None:
     # none of the new starts is the mean demonstrated start; the draw is fixed by the seed
     assert np.all(np.max(np.abs(s[1:] - mean_start), axis=1) >= E.START_MIN_DIST)
     np.testing.assert_array_equal(s, E.start_postures(8, robot, mean_start))
+    # another seed (a tuning set): the same rest posture, other new starts from the same rule
+    t = E.start_postures(8, robot, mean_start, seed=E.START_SEED + 12)
+    np.testing.assert_array_equal(t[0], s[0])
+    assert not {tuple(r) for r in t[1:]} & {tuple(r) for r in s[1:]}
+    assert np.all(np.max(np.abs(t[1:] - mean_start), axis=1) >= E.START_MIN_DIST)
     # feasibility: a start hand below the rim inside the bucket footprint is infeasible, one beside it is not
     hand = robot.fk(robot.rest)[:3]
     under = (float(hand[0]), float(hand[1]), float(hand[2]) + 0.03)
