@@ -435,9 +435,11 @@ DSM_INLINE fin_acc fin_flush(fin_acc acc, const dsm_real *buf, int32_t count)
 /* The end of a tick, after Eq. 21, for n joints and d = m + n outputs: the next unmodulated states (s1 in
  * velocity mode, the path ξ^o, ξ̇^o_prev in acceleration mode for s < T; advanced by Δs = c->dphase), then
  * every new state, v^s2 (v2n) and the Eq. 21 solution checked finite; only then is anything committed. The
- * next states are computed once for the check and once for the commit (the same expressions: inline, the
- * compiler keeps the first results in registers; no buffer on the stack). */
-DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const int32_t n, const int32_t d)
+ * next states go through the buffers nx, nv (d entries), or with nx = nv = NULL are computed again for the
+ * commit (the same expressions: inline with constant sizes the compiler keeps the first results in
+ * registers, no buffer on the stack). */
+DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const int32_t n, const int32_t d,
+                                   dsm_real *nx, dsm_real *nv)
 {
     const dsm_real ds = c->dphase, a = ds * c->alpha, b = c->beta;
     const int vel = c->cfg.modulation == DSM_MODULATION_VELOCITY;
@@ -450,12 +452,19 @@ DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const
             const dsm_real v = c->s1_v[i];
             const dsm_real v1 = v + a * (-v + b * (c->g1[i] - c->s1_xi[i]));
             const dsm_real x1 = c->s1_xi[i] + ds * v1;
+            if (nx != NULL) {
+                nv[i] = v1;
+                nx[i] = x1;
+            }
             acc = fin_put(acc, chk, i, (v1 - v1) + (x1 - x1));
         }
         acc = fin_flush(acc, chk, d);
     } else if (path) {
         for (int32_t i = 0; i < d; ++i) {
             const dsm_real x1 = c->path_xi[i] + ds * c->xi_dot_o[i];
+            if (nx != NULL) {
+                nx[i] = x1;
+            }
             acc = fin_put(acc, chk, i, (x1 - x1) + (c->xi_dot_o[i] - c->xi_dot_o[i]));
         }
         acc = fin_flush(acc, chk, d);
@@ -463,7 +472,10 @@ DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const
     if (!fin_ok(acc)) {
         return DSM_E_NONFINITE;
     }
-    if (vel) {
+    if (vel && nx != NULL) {
+        copy_r(c->s1_xi, nx, d);
+        copy_r(c->s1_v, nv, d);
+    } else if (vel) {
         for (int32_t i = 0; i < d; ++i) {
             const dsm_real v = c->s1_v[i];
             const dsm_real v1 = v + a * (-v + b * (c->g1[i] - c->s1_xi[i]));
@@ -471,6 +483,9 @@ DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const
             c->s1_v[i] = v1;
             c->s1_xi[i] = x1;
         }
+    } else if (path && nx != NULL) {
+        copy_r(c->path_xi, nx, d);
+        copy_r(c->path_v_prev, c->xi_dot_o, d);
     } else if (path) {
         for (int32_t i = 0; i < d; ++i) {
             const dsm_real v1 = c->xi_dot_o[i];
@@ -482,26 +497,40 @@ DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const
     return DSM_OK;
 }
 
-/* commit_sized for any shape, out of line (its frame does not add to the FK / Eq. 21 frames). */
+/* commit_sized for any shape, with buffers, out of line (they do not add to the FK / Eq. 21 frames). */
 static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *v2n)
 {
-    return commit_sized(c, v2n, c->model->n, c->model->d);
+    dsm_real nx[DSM_MAX_OUT], nv[DSM_MAX_OUT];
+    return commit_sized(c, v2n, c->model->n, c->model->d, nx, nv);
 }
 
 /* §5 step 7 after a successful Eq. 21 (finite: the solution was checked finite and the bounds are): the
- * commands, the steps commanded and the phase-clock inputs of the next tick. Every input is read (into thv,
- * cmdv: n entries) before the first store, so that the loops need no run-time overlap checks. */
+ * commands, the steps commanded and the phase-clock inputs of the next tick. With the buffers thv, cmdv (n
+ * entries) every input is read before the first store, so that loops of constant size need no run-time
+ * overlap checks; with thv = cmdv = NULL one loop reads and stores. */
 DSM_INLINE void safety_sized(dsm_controller *c, const dsm_real *theta_measured, const int32_t n, dsm_real *thv,
                              dsm_real *cmdv)
 {
     const dsm_model *md = c->model;
+    if (thv == NULL) {
+        for (int32_t i = 0; i < n; ++i) {
+            const dsm_real th = theta_measured[i];
+            const dsm_real cmd = safe_command(md, i, th, c->dtheta_raw[i]);
+            c->dtheta[i] = cmd - th; /* the step actually commanded (0 into a limit) */
+            c->theta_cmd[i] = cmd;
+            c->last_cmd[i] = cmd;
+            c->prev_theta[i] = th;
+            c->prev_step[i] = cmd - th;
+        }
+        return;
+    }
     for (int32_t i = 0; i < n; ++i) {
         thv[i] = theta_measured[i];
         cmdv[i] = safe_command(md, i, thv[i], c->dtheta_raw[i]);
     }
     for (int32_t i = 0; i < n; ++i) {
         const dsm_real th = thv[i], cmd = cmdv[i];
-        c->dtheta[i] = cmd - th; /* the step actually commanded (0 into a limit) */
+        c->dtheta[i] = cmd - th;
         c->theta_cmd[i] = cmd;
         c->last_cmd[i] = cmd;
         c->prev_theta[i] = th;
@@ -509,17 +538,10 @@ DSM_INLINE void safety_sized(dsm_controller *c, const dsm_real *theta_measured, 
     }
 }
 
-/* safety_sized for any shape, out of line (its buffers do not add to the FK / Eq. 21 frames). */
-static DSM_NOINLINE void safety_states(dsm_controller *c, const dsm_real *theta_measured)
-{
-    dsm_real thv[DSM_MAX_JOINTS], cmdv[DSM_MAX_JOINTS];
-    safety_sized(c, theta_measured, c->model->n, thv, cmdv);
-}
-
 /* Steps 1.-7. of a tick whose arguments are checked, for n joints and m task coordinates: instantiated for
  * the shipped shape (tick_fixed: fixed = 1, n and m constants, the loops unrolled, the new states in
  * registers, the commit and the safety step inline) and for every other shape (tick_general: fixed = 0,
- * commit_states and safety_states out of line). Both perform the same operations in the same order, so they
+ * commit_states out of line). Both perform the same operations in the same order, so they
  * compute the same numbers. */
 DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                  dsm_real *dtheta, const int32_t n, const int32_t m, const int fixed)
@@ -597,7 +619,7 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     st = dsm_eq21_solve(m, n, c->jac, c->w, c->w + m, xdd, xdd + m, c->dtheta_raw);
 #endif
     if (st == DSM_OK) {
-        st = fixed ? commit_sized(c, v2n, n, d) : commit_states(c, v2n);
+        st = fixed ? commit_sized(c, v2n, n, d, NULL, NULL) : commit_states(c, v2n);
     }
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);
@@ -607,7 +629,7 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
         dsm_real thv[DSM_FAST_JOINTS > 0 ? DSM_FAST_JOINTS : 1], cmdv[DSM_FAST_JOINTS > 0 ? DSM_FAST_JOINTS : 1];
         safety_sized(c, theta_measured, n, thv, cmdv);
     } else {
-        safety_states(c, theta_measured);
+        safety_sized(c, theta_measured, n, NULL, NULL);
     }
     if (theta_cmd != NULL) {
         copy_r(theta_cmd, c->theta_cmd, n);
