@@ -221,11 +221,11 @@ def _callgrind_self(argv: Sequence[str | os.PathLike[str]]) -> dict[str, int]:
 
 
 # the tick's stages, by the functions that carry their own instructions
-TICK_PARTS = {"GMR (dsm_gmr)": ("dsm_gmr",), "weights (dsm_gmr_weights)": ("dsm_gmr_weights",),
+TICK_PARTS = {"GMR (dsm_gmr)": ("dsm_gmr",), "weights (dsm_gmr_weights)": ("dsm_gmr_weights", "dsm_gmr_weights_fixed"),
               "FK + Jacobian (dsm_fk_jacobian)": ("dsm_fk_jacobian",),
-              "Eq. 21 (dsm_eq21_solve, Cholesky)": ("dsm_eq21_solve", "dsm_chol_factor_packed",
+              "Eq. 21 (dsm_eq21_solve, Cholesky)": ("dsm_eq21_solve", "dsm_eq21_fixed", "dsm_chol_factor_packed",
                                                     "dsm_chol_solve_packed"),
-              "dsm_controller_step's own code": ("dsm_controller_step", "dsm_gamma"),
+              "dsm_controller_step's own code": ("dsm_controller_step", "tick_fixed", "tick_general", "dsm_gamma"),
               "commit_states": ("commit_states",)}
 
 
@@ -404,9 +404,8 @@ def _x86_reason(r: dict[str, Any]) -> str:
     parts = r.get("c_f64_parts")
     why = " (the default build targets the x86-64 baseline ISA, SSE2: two-operand instructions, no FMA"
     if parts:
-        ctl = parts["dsm_controller_step's own code"] + parts["commit_states"]
-        why += (f"; dsm_controller_step's own code and commit_states, which this work left as they are, take "
-                f"{ctl:,.0f} of the {r['c_f64_instr']['whole']:,.0f}")
+        top = sorted(parts.items(), key=lambda kv: -kv[1])[:3]
+        why += "; the largest stages: " + ", ".join(f"{k} {v:,.0f}" for k, v in top)
     return why + ")"
 
 
@@ -607,7 +606,8 @@ def render_m4(r: dict[str, Any]) -> list[str]:
         grown = ", ".join(f"{k.split('.')[0]} {objs[k] - base.get(k, 0):+,} B" for k in objs
                           if objs[k] - base.get(k, 0) > 200)
         out.append(f"The runtime's code misses its {TARGET_RUNTIME_TEXT // 1024} KiB: the compiled-in copies for "
-                   f"the shipped shape (unrolled GMR sums, straight-line FK, Eq. 21 for m = 3, n = 5) and the own "
+                   "the shipped shape (unrolled GMR sums, straight-line FK, Eq. 21 for m = 3, n = 5, the "
+                   f"controller's tick) and the own "
                    f"exp / sincos trade code for instructions ({grown}); the whole image stays within its "
                    f"{TARGET_IMAGE_FLASH // 1024} KiB (libm's expf is gone from it; sinf / cosf remain for angles "
                    "beyond the own reduction's ±4096 rad).")
@@ -938,15 +938,57 @@ class Outcome:
     seconds: float
 
 
-def write_report(path: Path, mi: dict[str, Any], outcomes: list[Outcome], smoke: bool, wall: float) -> None:
+KEPT_NOTE = "*Kept from the previous report (run at {run}): not measured in this run.*"
+
+
+def previous_sections(path: Path) -> tuple[str, dict[str, list[str]]]:
+    """The run time and the sections (title → body lines) of an existing report; sections it had kept from an
+    earlier report keep their note."""
+    if not path.exists():
+        return "?", {}
+    run, title, sections = "?", None, {}
+    for line in path.read_text().splitlines():
+        m = re.match(r"Run at (.+?), \d+ s in total", line)
+        if m and title is None:
+            run = m.group(1)
+        if line.startswith("## "):
+            title = line[3:]
+            sections[title] = []
+        elif title is not None:
+            sections[title].append(line)
+    for body in sections.values():
+        while body and not body[0].strip():
+            body.pop(0)
+        while body and not body[-1].strip():
+            body.pop()
+    return run, sections
+
+
+def write_report(path: Path, mi: dict[str, Any], outcomes: list[Outcome], smoke: bool, wall: float,
+                 merge: bool = False) -> None:
+    """The report of this run; with ``merge``, the sections not run are kept from the existing report at
+    ``path`` (marked as such, in the order of SECTIONS)."""
+    prev_run, prev = previous_sections(path) if merge else ("?", {})
+    ran = {o.name: o for o in outcomes}
+    kept = [n for n in SECTIONS if n not in ran and RENDER[n][0] in prev]
     lines = ["# dsmod benchmark results", "",
              "Written by `bash bench/run.sh` (bench/bench.py) — do not edit by hand; every number below comes "
-             "from that one run" + (" (**smoke mode: tiny sizes, not representative**)" if smoke else "") + ".",
+             "from that one run" + (" (**smoke mode: tiny sizes, not representative**)" if smoke else "")
+             + (f", except the sections marked as kept from the previous report ({', '.join(kept)})" if kept else "")
+             + ".",
              f"Run at {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, {wall:.0f} s in total.", "",
              "## Machine", ""]
     lines += render_machine(mi)
-    for o in outcomes:
-        title, render = RENDER[o.name]
+    for name in SECTIONS:
+        title, render = RENDER[name]
+        if name in kept:
+            body = prev[title]
+            note = [] if body and body[0].startswith("*Kept from") else [KEPT_NOTE.format(run=prev_run), ""]
+            lines += ["", f"## {title}", "", *note, *body]
+            continue
+        o = ran.get(name)
+        if o is None:
+            continue
         lines += ["", f"## {title}", ""]
         if o.data is None:
             lines.append(f"**Not measured**: {o.error}")
@@ -965,6 +1007,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated sections of {SECTIONS}")
     ap.add_argument("-o", "--output", default=None, help="report file (default bench/RESULTS.md; smoke: none)")
     ap.add_argument("--json", default=None, help="also write the raw numbers as JSON")
+    ap.add_argument("--merge", action="store_true",
+                    help="keep the sections not run (--only) from the existing report, marked as kept")
     args = ap.parse_args(argv)
     names = [s.strip() for s in args.only.split(",") if s.strip()]
     bad = [s for s in names if s not in SECTIONS]
@@ -987,7 +1031,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     wall = time.monotonic() - t0
     out = Path(args.output) if args.output else (None if args.smoke else BENCH / "RESULTS.md")
     if out is not None:
-        write_report(out, mi, outcomes, args.smoke, wall)
+        write_report(out, mi, outcomes, args.smoke, wall, merge=args.merge)
         log(f"wrote {out} ({wall:.0f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": mi, "sections": {

@@ -114,3 +114,27 @@ def test_lcm_loop_short(blobs: tuple[Path, dict[str, Path]]) -> None:
     r = lcm_loop.measure(blobs[1]["f64"], duration_s=1.0, period_ms=2.0, log=lambda _m: None)
     assert r["commands"] > 100
     assert r["latency_us"]["p50"] > 0 and r["deadline_misses"] is not None
+
+
+def test_report_merge_keeps_the_sections_not_run(tmp_path: Path) -> None:
+    """--merge: a section not run is copied from the existing report under a note naming that report's run;
+    a section run replaces the old one; without --merge the old sections are dropped."""
+    report = tmp_path / "RESULTS.md"
+    report.write_text("# dsmod benchmark results\n\nRun at 2000-01-01 00:00:00 UTC, 9 s in total.\n\n"
+                      "## Machine\n\n- old machine\n\n"
+                      f"## {bench.RENDER['tick'][0]}\n\nold tick figures\n\n"
+                      f"## {bench.RENDER['training'][0]}\n\nold training figures\n\n(5 s)\n")
+    mi = bench.machine()
+    failed = bench.Outcome("tick", None, "RuntimeError: no driver", 1.0)
+    bench.write_report(report, mi, [failed], smoke=False, wall=1.0, merge=True)
+    text = report.read_text()
+    assert "old tick figures" not in text and "**Not measured**: RuntimeError: no driver" in text
+    kept = text.split(f"## {bench.RENDER['training'][0]}")[1]
+    assert "Kept from the previous report (run at 2000-01-01 00:00:00 UTC)" in kept
+    assert "old training figures" in kept and "(5 s)" in kept
+    assert "except the sections marked as kept from the previous report (training)" in text
+    # merged again: the kept section keeps its note (the run that measured it), not this run's time
+    bench.write_report(report, mi, [failed], smoke=False, wall=1.0, merge=True)
+    assert report.read_text().count("Kept from the previous report (run at 2000-01-01 00:00:00 UTC)") == 1
+    bench.write_report(report, mi, [failed], smoke=False, wall=1.0)
+    assert "old training figures" not in report.read_text()
