@@ -35,11 +35,11 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from dsmod.loop.netns import SETUP
 from repo import REPO
 
 __all__ = ["NetNamespace", "run_in_netns", "netns_available", "stop_process", "SETUP", "LCM_URL"]
 
-SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
 # The URL the tests use inside a namespace: multicast on lo, ttl 0 (never routed).
 LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 

@@ -23,12 +23,13 @@ from typing import Any
 import numpy as np
 import pytest
 from dsmod.loop.channels import CHANNELS
+from dsmod.loop.teacher import HANDLE as DEMONSTRATED_HANDLE
 from repo import REPO
 
 H = 0.01  # controller tick, s
 TAU = 0.015
 VMAX = 5.0
-HANDLE = np.array([0.10, 0.12, -0.03])
+HANDLE = np.array(DEMONSTRATED_HANDLE)
 
 
 def find_binary() -> Path | None:

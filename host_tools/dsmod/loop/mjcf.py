@@ -42,7 +42,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ..core.robot import Robot, load_robot
-from .teacher import RIM_DROP
+from .teacher import HANDLE, RIM_DROP
 
 __all__ = [
     "BODY_INERTIALS",
@@ -138,7 +138,7 @@ class Scene:
     hand_length: float = 0.03
     forearm_radius: float = 0.01
     upper_arm_radius: float = 0.012
-    handle: tuple[float, float, float] = (0.10, 0.12, -0.03)  # the default pose; hoap2_sim resets it
+    handle: tuple[float, float, float] = HANDLE  # the default pose; hoap2_sim resets it
     yaw: float = math.pi / 2
     timestep: float = 0.001  # s, the physics step = the joint server's internal step
     gains: ServoGains = field(default_factory=ServoGains)

@@ -71,6 +71,7 @@ from .process import (
     report,
     signals_raise,
 )
+from .teacher import HANDLE
 
 __all__ = [
     "BOOT_TIMEOUT_S",
@@ -96,7 +97,7 @@ __all__ = [
 ]
 
 DEFAULT_DEMOS = REPO / "data" / "bucket" / "demos.lcmlog"
-DEMONSTRATED_HANDLE = (0.10, 0.12, -0.03)  # the teacher's handle (dsmod.loop.teacher.HANDLE)
+DEMONSTRATED_HANDLE = HANDLE  # the teacher's handle
 DEFAULT_HANDLE_SHIFT = (0.0, 0.03, 0.0)  # "a position moved from the demonstrated one"
 DEFAULT_HANDLE = tuple(float(a + b) for a, b in zip(DEMONSTRATED_HANDLE, DEFAULT_HANDLE_SHIFT, strict=True))
 

@@ -25,9 +25,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from .teacher import HANDLE
+
 __all__ = ["HANDLES", "run_soak", "soak_markdown"]
 
-HANDLES = ((0.10, 0.15, -0.03), (0.10, 0.12, -0.03))  # the goal alternates between these
+HANDLES = ((HANDLE[0], HANDLE[1] + 0.03, HANDLE[2]), HANDLE)  # the goal alternates: 3 cm aside, demonstrated
 HOG = "import time\nt = time.monotonic() + {s:.3f}\nx = 0\nwhile time.monotonic() < t:\n    x += 1\n"
 
 
