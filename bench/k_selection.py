@@ -9,7 +9,7 @@ rad otherwise), divided by that demonstration's extent (its largest distance fro
 the left-out demonstrations. Each criterion then picks its K on all demonstrations (``dsmod.core.gmm.choose_k``)
 and is scored by the oracle's error at that K, beside the oracle's own best K.
 
-    .venv/bin/python bench/k_selection.py [--range 2:16] [--sets bucket,seed1d,...] [--json OUT]
+    .venv/bin/python bench/k_selection.py [--range 2:16] [--sets bucket,paper1d,...] [--json OUT]
 
 Deterministic (equal-time-slice initialisation, no random numbers): the same numbers on every run.
 """
@@ -33,7 +33,7 @@ from dsmod.loop.lcmlog import load_demos
 SETS: dict[str, tuple[Path, str | None]] = {
     "bucket": (REPO / "data/bucket/demos.lcmlog", "hoap2"),
     "hoap2_reach": (REPO / "data/demos/hoap2_reach", "hoap2"),
-    "seed1d": (REPO / "data/demos/seed1d", None),
+    "paper1d": (REPO / "data/demos/paper1d", None),
     "shapes2d/s": (REPO / "data/demos/shapes2d/s", None),
     "shapes2d/loop": (REPO / "data/demos/shapes2d/loop", None),
 }

@@ -28,12 +28,12 @@ MODELS: dict[str, tuple[str | None, list[str], list[str]]] = {
     "hoap2": ("hoap2_reach", ["-K", "5", "--robot", "hoap2"], []),
     "hoap2_accel_moment": ("hoap2_reach", ["-K", "5", "--robot", "hoap2"],
                            ["--modulation", "acceleration", "--variance", "moment"]),
-    "seed1d": ("seed1d", ["-K", "6"], []),
+    "paper1d": ("paper1d", ["-K", "6"], []),
     "shape_s_accel": ("shapes2d/s", ["-K", "6"], ["--modulation", "acceleration"]),
     "bimanual_random": (None, [], []),
 }
 REALS = ("f64", "f32")
-JOINTS = {"hoap2": 5, "hoap2_accel_moment": 5, "seed1d": 1, "shape_s_accel": 2, "bimanual_random": 9}
+JOINTS = {"hoap2": 5, "hoap2_accel_moment": 5, "paper1d": 1, "shape_s_accel": 2, "bimanual_random": 9}
 
 
 def _run(args: list[str]) -> None:

@@ -14,10 +14,10 @@ mkdir -p "$out"
 
 echo
 echo "== the paper's 1-D example (Fig. 4): train, export, reproduce from a new start"
-dsmod train data/demos/seed1d -o "$out/seed1d.npz" -K 6
-dsmod export "$out/seed1d.npz" -o "$out/seed1d.bin" --header "$out/seed1d.h"
-dsmod reproduce "$out/seed1d.npz" --start-theta 0.3 -o "$out/seed1d_traj.csv" --plot "$out/seed1d_traj.png"
-dsmod reproduce "$out/seed1d.npz" --start-theta 0.3 --engine c -o "$out/seed1d_traj_c.csv"
+dsmod train data/demos/paper1d -o "$out/paper1d.npz" -K 6
+dsmod export "$out/paper1d.npz" -o "$out/paper1d.bin" --header "$out/paper1d.h"
+dsmod reproduce "$out/paper1d.npz" --start-theta 0.3 -o "$out/paper1d_traj.csv" --plot "$out/paper1d_traj.png"
+dsmod reproduce "$out/paper1d.npz" --start-theta 0.3 --engine c -o "$out/paper1d_traj_c.csv"
 
 echo
 echo "== Hoap2 bucket grasp over LCM (the paper's §5.2, Fig. 8): modulated vs unmodulated"

@@ -1,9 +1,9 @@
 """Shared fixtures. Stable names other suites rely on:
 
 ``repo`` (Path of the repository root), ``demos_dir`` (data/demos), ``hoap2`` (the 5-DOF Robot),
-``seed1d_demos``, ``hoap2_demos``, ``shape_s_demos``, ``shape_loop_demos`` (lists of Demonstration from the
+``paper1d_demos``, ``hoap2_demos``, ``shape_s_demos``, ``shape_loop_demos`` (lists of Demonstration from the
 shipped sets), and session-scoped trained models with a fixed K (fast, deterministic):
-``model_seed1d`` (K=6, joint-only n=1), ``model_hoap2`` (K=5, hoap2 m=3 n=5), ``model_shape_s`` and
+``model_paper1d`` (K=6, joint-only n=1), ``model_hoap2`` (K=5, hoap2 m=3 n=5), ``model_shape_s`` and
 ``model_shape_loop`` (K=6, joint-only n=2). The models are shared across the session: do not mutate them
 (copy with ``Model.load`` of a saved file, or train your own, if a test must change one).
 
@@ -25,7 +25,7 @@ from require_all import pytest_make_collect_report, pytest_runtest_makereport  #
 
 DEMOS = REPO / "data" / "demos"
 
-MODEL_K = {"seed1d": 6, "hoap2": 5, "shape_s": 6, "shape_loop": 6}
+MODEL_K = {"paper1d": 6, "hoap2": 5, "shape_s": 6, "shape_loop": 6}
 
 
 @pytest.fixture(scope="session")
@@ -44,8 +44,8 @@ def hoap2() -> dsmod.Robot:
 
 
 @pytest.fixture(scope="session")
-def seed1d_demos() -> list[Demonstration]:
-    return load_demos(DEMOS / "seed1d")
+def paper1d_demos() -> list[Demonstration]:
+    return load_demos(DEMOS / "paper1d")
 
 
 @pytest.fixture(scope="session")
@@ -64,8 +64,8 @@ def shape_loop_demos() -> list[Demonstration]:
 
 
 @pytest.fixture(scope="session")
-def model_seed1d(seed1d_demos: list[Demonstration]) -> dsmod.Model:
-    return train(seed1d_demos, n_components=MODEL_K["seed1d"])
+def model_paper1d(paper1d_demos: list[Demonstration]) -> dsmod.Model:
+    return train(paper1d_demos, n_components=MODEL_K["paper1d"])
 
 
 @pytest.fixture(scope="session")

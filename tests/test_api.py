@@ -25,10 +25,10 @@ def short(obj: object, *facts: str) -> str:
     return text
 
 
-def test_model_repr(model_hoap2, model_seed1d):
+def test_model_repr(model_hoap2, model_paper1d):
     short(model_hoap2, "Model(", f"K={model_hoap2.n_components}", f"T={model_hoap2.n_steps}", "m=3", "n=5",
           "robot='hoap2'", "modulation='velocity'", "variance='paper'")
-    short(model_seed1d, "K=6", "m=0", "n=1", "robot=None")
+    short(model_paper1d, "K=6", "m=0", "n=1", "robot=None")
 
 
 def test_trajectory_repr(model_hoap2):
@@ -54,21 +54,21 @@ def test_other_result_reprs(model_hoap2, hoap2_demos):
     short(sel, "KSelection(criterion='bic'", "of 2..3")
 
 
-def test_progress_callback_per_k(seed1d_demos):
+def test_progress_callback_per_k(paper1d_demos):
     msgs: list[str] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", KRangeWarning)
-        model = train(seed1d_demos, k_range=(2, 4), n_steps=60, criterion="heldout", progress=msgs.append)
-    assert msgs[0].startswith(f"{len(seed1d_demos)} demonstrations, T=60 ticks")
+        model = train(paper1d_demos, k_range=(2, 4), n_steps=60, criterion="heldout", progress=msgs.append)
+    assert msgs[0].startswith(f"{len(paper1d_demos)} demonstrations, T=60 ticks")
     for k in (2, 3, 4):
         assert any(re.match(rf"K={k}: \d+ EM iterations.*BIC", m) for m in msgs), (k, msgs)
         assert any(m.startswith(f"K={k}: held-out log-likelihood") for m in msgs), (k, msgs)
     assert msgs[-1] == f"held-out likelihood selects K={model.n_components}"
 
 
-def test_progress_goes_to_logging_without_a_callback(seed1d_demos, caplog):
+def test_progress_goes_to_logging_without_a_callback(paper1d_demos, caplog):
     caplog.set_level(logging.INFO, logger="dsmod.train")
-    train(seed1d_demos, n_components=3, n_steps=60)
+    train(paper1d_demos, n_components=3, n_steps=60)
     lines = [r.getMessage() for r in caplog.records if r.name == "dsmod.train"]
-    assert lines and lines[0].startswith(f"{len(seed1d_demos)} demonstrations")
+    assert lines and lines[0].startswith(f"{len(paper1d_demos)} demonstrations")
     assert any(line.startswith("K=3: ") and "BIC" in line for line in lines)

@@ -42,7 +42,7 @@ def test_train_export_info(tmp_path, demos_dir, model_hoap2, capsys):
 
 
 def test_k_range_progress(tmp_path, demos_dir, capsys):
-    rc = main(["train", str(demos_dir / "seed1d"), "-o", str(tmp_path / "m.npz"), "--k-range", "2:4",
+    rc = main(["train", str(demos_dir / "paper1d"), "-o", str(tmp_path / "m.npz"), "--k-range", "2:4",
                "--steps", "60", "--init", "kmeans++", "--seed", "3", "--modulation", "acceleration"])
     assert rc == 0
     err = capsys.readouterr().err
@@ -57,7 +57,7 @@ def test_export_is_byte_identical_across_processes(tmp_path, demos_dir):
     outs = []
     for run in ("a", "b"):
         d = tmp_path / run
-        r = run_cli("train", str(demos_dir / "seed1d"), "-o", str(d / "m.npz"), "-K", "4", "-q")
+        r = run_cli("train", str(demos_dir / "paper1d"), "-o", str(d / "m.npz"), "-K", "4", "-q")
         assert r.returncode == 0, r.stderr
         r = run_cli("export", str(d / "m.npz"), "-o", str(d / "p.bin"), "--header", str(d / "params.h"))
         assert r.returncode == 0, r.stderr
@@ -72,8 +72,8 @@ def test_export_is_byte_identical_across_processes(tmp_path, demos_dir):
         (["train", "{tmp}/missing", "-o", "{tmp}/m.npz"], "no such file or folder"),
         (["train", "{tmp}/bad.csv", "-o", "{tmp}/m.npz"], "line 3: 'oops' is not a number"),
         (["train", "{demos}/hoap2_reach", "-o", "{tmp}/m.npz", "-K", "3"], "no robot was given"),
-        (["train", "{demos}/seed1d", "-o", "{tmp}/m.npz", "-K", "500"], "K=500"),
-        (["train", "{demos}/seed1d", "-o", "{tmp}/m.npz", "--robot", "nao"], "unknown robot 'nao'"),
+        (["train", "{demos}/paper1d", "-o", "{tmp}/m.npz", "-K", "500"], "K=500"),
+        (["train", "{demos}/paper1d", "-o", "{tmp}/m.npz", "--robot", "nao"], "unknown robot 'nao'"),
         (["export", "{tmp}/bad.csv", "-o", "{tmp}/p.bin"], "not a dsmod model file"),
         (["export", "{tmp}/nothing.npz", "-o", "{tmp}/p.bin"], "no such model file"),
         (["info", "{tmp}/missing.bin"], "no such file"),
@@ -89,8 +89,8 @@ def test_errors_exit_2_in_one_line(tmp_path, demos_dir, args, message):
     assert lines[-1].startswith("dsmod: error: ") and message in lines[-1], r.stderr
 
 
-def test_info_rejects_corrupt_blob_with_reason(tmp_path, model_seed1d, capsys):
-    good = bytearray(to_blob(model_seed1d))
+def test_info_rejects_corrupt_blob_with_reason(tmp_path, model_paper1d, capsys):
+    good = bytearray(to_blob(model_paper1d))
     good[100] ^= 0x10
     (tmp_path / "p.bin").write_bytes(bytes(good))
     (tmp_path / "short.bin").write_bytes(bytes(good[:40]))
@@ -114,8 +114,8 @@ def test_usage_errors_exit_2(capsys):
 def test_demos_make(tmp_path, demos_dir, capsys):
     assert main(["demos", "make", "-o", str(tmp_path)]) == 0
     assert "wrote 24 files" in capsys.readouterr().out
-    made = np.loadtxt(tmp_path / "seed1d" / "demo_00.csv", delimiter=",", skiprows=1)
-    shipped = np.loadtxt(demos_dir / "seed1d" / "demo_00.csv", delimiter=",", skiprows=1)
+    made = np.loadtxt(tmp_path / "paper1d" / "demo_00.csv", delimiter=",", skiprows=1)
+    shipped = np.loadtxt(demos_dir / "paper1d" / "demo_00.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(made, shipped, rtol=2e-6, atol=1e-12)
 
 

@@ -107,9 +107,9 @@ def test_gamma_corrected_formula(T: int) -> None:
     assert gamma(T // 2, T, 0.0) == 0.0
 
 
-def test_gains_scaled_to_model_T(model_seed1d: dsmod.Model) -> None:
-    c = Controller(model_seed1d, alpha=0.1, beta=0.03, t_ref=50)
-    T = model_seed1d.n_steps
+def test_gains_scaled_to_model_T(model_paper1d: dsmod.Model) -> None:
+    c = Controller(model_paper1d, alpha=0.1, beta=0.03, t_ref=50)
+    T = model_paper1d.n_steps
     assert c.alpha_eff == pytest.approx(0.1 * 50 / T, rel=1e-15)
     assert c.beta_eff == pytest.approx(0.03 * 50 / T, rel=1e-15)
 
@@ -163,7 +163,7 @@ def contract_ticks(
 
 
 @pytest.mark.parametrize("mode", ["velocity", "acceleration"])
-@pytest.mark.parametrize("which", ["model_seed1d", "model_hoap2"])
+@pytest.mark.parametrize("which", ["model_paper1d", "model_hoap2"])
 def test_tick_follows_the_contract_text(which: str, mode: str, request: pytest.FixtureRequest) -> None:
     """Measured states off the ideal path (noise) and past T, so that every term matters, τ is clamped."""
     model: dsmod.Model = request.getfixturevalue(which)
@@ -222,10 +222,10 @@ def test_reset_initial_values_and_first_tick(model_hoap2: dsmod.Model) -> None:
     assert c.k == 0 and c.last is None
 
 
-def test_acceleration_mode_after_T_has_no_modulation(model_seed1d: dsmod.Model) -> None:
-    c = Controller(model_seed1d, modulation="acceleration")
-    th = model_seed1d.start.copy()
-    T = model_seed1d.n_steps
+def test_acceleration_mode_after_T_has_no_modulation(model_paper1d: dsmod.Model) -> None:
+    c = Controller(model_paper1d, modulation="acceleration")
+    th = model_paper1d.start.copy()
+    T = model_paper1d.n_steps
     for k in range(T + 5):
         th, _ = c.step(th)
         assert c.last.gamma == 0.0
@@ -282,9 +282,9 @@ def test_ik_follows_the_contract(hoap2: dsmod.Robot) -> None:
     assert np.all(far >= hoap2.lower + hoap2.limit_margin) and np.all(far <= hoap2.upper - hoap2.limit_margin)
 
 
-def test_joint_only_goal_x_is_an_error(model_seed1d: dsmod.Model) -> None:
+def test_joint_only_goal_x_is_an_error(model_paper1d: dsmod.Model) -> None:
     with pytest.raises(ControllerError):
-        Controller(model_seed1d).set_goal(x=[0.1, 0.2, 0.3])
+        Controller(model_paper1d).set_goal(x=[0.1, 0.2, 0.3])
 
 
 # ---- errors ------------------------------------------------------------------------------------------
@@ -346,13 +346,13 @@ def test_task_model_needs_a_robot(model_hoap2: dsmod.Model) -> None:
         Controller(model_hoap2, modulation="jerk")
 
 
-def test_joint_only_without_robot_has_no_clamps(model_seed1d: dsmod.Model) -> None:
+def test_joint_only_without_robot_has_no_clamps(model_paper1d: dsmod.Model) -> None:
     """m = 0, no robot: θ̇* = θ̇^d exactly, even for huge wishes (no velocity or joint limit)."""
-    c = Controller(model_seed1d, gamma0=0.0)
+    c = Controller(model_paper1d, gamma0=0.0)
     c.set_goal(theta=[1e6])
-    cmd, dth = c.step(model_seed1d.start)
+    cmd, dth = c.step(model_paper1d.start)
     np.testing.assert_array_equal(dth, c.last.xi_dot_d)
-    np.testing.assert_array_equal(cmd, model_seed1d.start + dth)
+    np.testing.assert_array_equal(cmd, model_paper1d.start + dth)
     assert dth[0] > 100.0 and np.all(np.isfinite(cmd))
 
 

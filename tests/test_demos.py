@@ -19,7 +19,7 @@ from dsmod.loop.teacher import (
     make_shipped_sets,
     plan_bucket,
     teach_bucket,
-    teach_seed1d,
+    teach_paper1d,
     teach_shape2d,
 )
 from dsmod.msg import demo_marker_t, joint_state_t
@@ -118,7 +118,7 @@ def test_mixed_joint_counts_across_files(tmp_path):
 
 
 def test_mixed_sets_across_arguments(tmp_path, demos_dir):
-    msg = error_line([demos_dir / "seed1d", demos_dir / "shapes2d" / "s"])
+    msg = error_line([demos_dir / "paper1d", demos_dir / "shapes2d" / "s"])
     assert "2 joints, but" in msg
 
 
@@ -132,14 +132,14 @@ def test_folder_errors(tmp_path, demos_dir):
 
 
 # ---- NPZ ---------------------------------------------------------------------------------------------
-def test_npz_round_trip(tmp_path, hoap2_demos, seed1d_demos):
+def test_npz_round_trip(tmp_path, hoap2_demos, paper1d_demos):
     save_demos_npz(hoap2_demos, tmp_path / "h.npz")
     back = load_demos(tmp_path / "h.npz")
     assert len(back) == len(hoap2_demos)
     for a, b in zip(hoap2_demos, back, strict=True):
         np.testing.assert_array_equal(a.theta, b.theta)
         np.testing.assert_array_equal(a.x, b.x)
-    save_demos_npz(seed1d_demos, tmp_path / "s.npz")
+    save_demos_npz(paper1d_demos, tmp_path / "s.npz")
     assert load_demos(tmp_path / "s.npz")[3].x is None
 
 
@@ -276,9 +276,9 @@ def test_shipped_sets_are_reproducible(tmp_path, demos_dir):
         np.testing.assert_allclose(a, b, rtol=2e-6, atol=1e-12, err_msg=f"{shipped}: run make_demos.py")
 
 
-def test_seed1d_has_two_velocity_peaks(seed1d_demos):
-    assert 5 <= len(seed1d_demos) <= 8
-    for d in seed1d_demos:
+def test_paper1d_has_two_velocity_peaks(paper1d_demos):
+    assert 5 <= len(paper1d_demos) <= 8
+    for d in paper1d_demos:
         assert d.n == 1 and 1.0 <= d.duration <= 2.0
         assert abs(d.theta[0, 0]) < 0.05 and abs(d.theta[-1, 0] - 1) < 0.05
         v = np.diff(d.theta[:, 0])
@@ -315,7 +315,7 @@ def test_bucket_teacher_reaches_from_above(hoap2):
 
 
 def test_teachers_seeded():
-    a, b = teach_seed1d(2, seed=5), teach_seed1d(2, seed=5)
+    a, b = teach_paper1d(2, seed=5), teach_paper1d(2, seed=5)
     np.testing.assert_array_equal(a[1].theta, b[1].theta)
     c = teach_shape2d("loop", 2, seed=6)
     assert not np.array_equal(teach_shape2d("loop", 2, seed=7)[0].theta[:10], c[0].theta[:10])

@@ -34,7 +34,7 @@ def set_real(blob: bytes, name: str, offset: int, value: float) -> bytes:
 
 
 @pytest.mark.parametrize("real", ["f64", "f32"])
-@pytest.mark.parametrize("which", ["model_seed1d", "model_hoap2"])
+@pytest.mark.parametrize("which", ["model_paper1d", "model_hoap2"])
 def test_export_deterministic(which, real, request, tmp_path):
     model: Model = request.getfixturevalue(which)
     a = to_blob(model, real=real)
@@ -82,11 +82,11 @@ def test_parse_f32_is_the_rounded_model(model_hoap2):
     assert exc.value.code == "DSM_E_REAL"
 
 
-def test_flags_and_joint_only_robot(model_seed1d):
-    blob = parse_blob(to_blob(model_seed1d, modulation="acceleration", variance="moment"))
+def test_flags_and_joint_only_robot(model_paper1d):
+    blob = parse_blob(to_blob(model_paper1d, modulation="acceleration", variance="moment"))
     assert blob.flags == 3 and blob.modulation == "acceleration" and blob.variance == "moment"
-    assert blob.E == 0 and blob.parents.tolist() == [-1] * model_seed1d.n
-    np.testing.assert_array_equal(blob.axes, [[0.0, 0.0, 1.0]] * model_seed1d.n)
+    assert blob.E == 0 and blob.parents.tolist() == [-1] * model_paper1d.n
+    np.testing.assert_array_equal(blob.axes, [[0.0, 0.0, 1.0]] * model_paper1d.n)
     assert np.all(blob.lower == -UNBOUNDED) and np.all(blob.upper == UNBOUNDED) and blob.limit_margin == 0
     assert "unbounded" in describe_blob(blob)
 
@@ -111,8 +111,8 @@ def test_longer_buffer_is_accepted(model_hoap2):
     assert parse_blob(good + b"\xff" * 16).length == len(good)
 
 
-def test_every_bit_flip_is_rejected(model_seed1d):
-    good = to_blob(model_seed1d)
+def test_every_bit_flip_is_rejected(model_paper1d):
+    good = to_blob(model_paper1d)
     rng = np.random.default_rng(0)
     for pos in rng.choice(len(good), size=min(len(good), 200), replace=False):
         for bit in (0, 7):
@@ -158,8 +158,8 @@ def test_header_codes(model_hoap2):
     assert code_of(patch(lay.effector(0), "<i", 5)) == "DSM_E_FORMAT"  # effector on joint 5 of 5
 
 
-def test_padding_must_be_zero(model_seed1d):
-    good = bytearray(to_blob(model_seed1d))  # n = 1, E = 0: 4 bytes of padding at 68..71
+def test_padding_must_be_zero(model_paper1d):
+    good = bytearray(to_blob(model_paper1d))  # n = 1, E = 0: 4 bytes of padding at 68..71
     assert layout(good).reals == HEADER_SIZE + 8
     good[HEADER_SIZE + 5] = 1
     assert code_of(reseal(good)) == "DSM_E_FORMAT"
@@ -191,16 +191,16 @@ def test_table_codes(model_hoap2, real):
     assert code("var_t", 0, float("nan")) == "DSM_E_NONFINITE"
 
 
-def test_exporter_refuses_unrepresentable_models(model_hoap2, model_seed1d):
+def test_exporter_refuses_unrepresentable_models(model_hoap2, model_paper1d):
     with pytest.raises(ValueError, match="needs its robot"):
         to_blob(Model(**{**_fields(model_hoap2), "robot": None}))
-    big = Model(**{**_fields(model_seed1d), "priors": np.full(17, 1 / 17),
-                   "means": np.repeat(model_seed1d.means[:1], 17, 0),
-                   "covs": np.repeat(model_seed1d.covs[:1], 17, 0)})
+    big = Model(**{**_fields(model_paper1d), "priors": np.full(17, 1 / 17),
+                   "means": np.repeat(model_paper1d.means[:1], 17, 0),
+                   "covs": np.repeat(model_paper1d.covs[:1], 17, 0)})
     with pytest.raises(BlobError) as exc:
         to_blob(big)
     assert exc.value.code == "DSM_E_DIMENSION"
-    tiny = Model(**{**_fields(model_seed1d), "var_data": np.full(model_seed1d.d, 1e-45)})
+    tiny = Model(**{**_fields(model_paper1d), "var_data": np.full(model_paper1d.d, 1e-45)})
     with pytest.raises(BlobError) as exc:
         to_blob(tiny, real="f32")  # the floor underflows to 0 in float
     assert exc.value.code == "DSM_E_VARIANCE"

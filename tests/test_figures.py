@@ -43,29 +43,29 @@ def test_fig2_ds_is_the_eq8_recurrence(tmp_path) -> None:
     assert np.max(x[2]) > 1.05
 
 
-def test_fig3_curve_is_the_controllers_gamma_at_every_tick(tmp_path, model_seed1d: dsmod.Model) -> None:
-    res = F.fig_gamma(tmp_path / "gamma.png", model_seed1d)
+def test_fig3_curve_is_the_controllers_gamma_at_every_tick(tmp_path, model_paper1d: dsmod.Model) -> None:
+    res = F.fig_gamma(tmp_path / "gamma.png", model_paper1d)
     _png(res)
     T, k, g = res.data["T"], res.data["k"], res.data["gamma"]
-    assert len(k) == int(1.5 * T) and T == model_seed1d.n_steps
+    assert len(k) == int(1.5 * T) and T == model_paper1d.n_steps
     np.testing.assert_array_equal(g, [gamma(int(i), T, 2.0) for i in k])
     np.testing.assert_allclose(g, 2.0 * (np.maximum(T - k, 0) / T) ** 2, rtol=0, atol=1e-15)
     assert g[0] == 2.0 and np.all(g[k >= T] == 0.0)
 
 
-def test_fig4_reproductions_are_reproduce_and_keep_two_peaks(tmp_path, model_seed1d: dsmod.Model) -> None:
-    res = F.fig_seed1d(tmp_path / "fig4.png", model_seed1d)
+def test_fig4_reproductions_are_reproduce_and_keep_two_peaks(tmp_path, model_paper1d: dsmod.Model) -> None:
+    res = F.fig_paper1d(tmp_path / "fig4.png", model_paper1d)
     _png(res)
-    np.testing.assert_array_equal(res.data["reference"], generalised_path(model_seed1d)[:, 0])
-    amp = abs(model_seed1d.end[0] - model_seed1d.start[0])
-    again = reproduce(model_seed1d, start_theta=model_seed1d.start + 0.25 * amp)
+    np.testing.assert_array_equal(res.data["reference"], generalised_path(model_paper1d)[:, 0])
+    amp = abs(model_paper1d.end[0] - model_paper1d.start[0])
+    again = reproduce(model_paper1d, start_theta=model_paper1d.start + 0.25 * amp)
     np.testing.assert_array_equal(res.data["reproductions"][2], again.theta[:, 0])
     assert res.data["peaks"] == [2, 2, 2, 2]
     assert max(res.data["final_errors"]) < 1e-3 * amp
 
 
-def test_fig5_switch(tmp_path, model_seed1d: dsmod.Model) -> None:
-    res = F.fig_switch(tmp_path / "fig5.png", model_seed1d)
+def test_fig5_switch(tmp_path, model_paper1d: dsmod.Model) -> None:
+    res = F.fig_switch(tmp_path / "fig5.png", model_paper1d)
     _png(res)
     ks = res.data["switch_tick"]
     # identical until the switch, then the goal is the new one and is reached

@@ -75,7 +75,7 @@ def test_loader_and_parity_under_asan(repo, asan_builds, real: str) -> None:
         # all loader and stage tests; the closed-loop scenarios that the plain run already covers in full are
         # thinned out (ASan makes the interpreter ~3x slower)
         [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-k",
-         f"{real} and not (seed1d or default_goal or target_switch or random_models)", *tests],
+         f"{real} and not (paper1d or default_goal or target_switch or random_models)", *tests],
         cwd=repo, env=asan_builds, capture_output=True, text=True, timeout=900)
     tail = (r.stdout[-3000:] + r.stderr[-3000:])
     assert r.returncode == 0, tail

@@ -55,12 +55,12 @@ def test_hoap2_default_goal_new_start(model_hoap2, real: str, mod: str) -> None:
 
 @pytest.mark.parametrize("real", ["f64", "f32"])
 @pytest.mark.parametrize("mod", MODES)
-def test_seed1d(model_seed1d, real: str, mod: str) -> None:
-    n = model_seed1d.n
-    span = np.ptp([model_seed1d.start, model_seed1d.end])
-    goal = model_seed1d.end[model_seed1d.m :] + 0.3 * span * np.ones(n)
-    _compare(model_seed1d, real, goal_theta=goal, modulation=mod)
-    _compare(model_seed1d, real, modulation=mod)
+def test_paper1d(model_paper1d, real: str, mod: str) -> None:
+    n = model_paper1d.n
+    span = np.ptp([model_paper1d.start, model_paper1d.end])
+    goal = model_paper1d.end[model_paper1d.m :] + 0.3 * span * np.ones(n)
+    _compare(model_paper1d, real, goal_theta=goal, modulation=mod)
+    _compare(model_paper1d, real, modulation=mod)
 
 
 @pytest.mark.parametrize("real", ["f64", "f32"])
@@ -149,9 +149,9 @@ def test_error_contract_matches_reference(model_hoap2, real: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["controller_factory", "engine"])
-def test_reproduce_c_rejects_another_engine(model_seed1d, name: str) -> None:
+def test_reproduce_c_rejects_another_engine(model_paper1d, name: str) -> None:
     """reproduce_c runs the C runtime: an engine or controller factory given with it is an error naming the
     argument (not a clash inside the call, not silently dropped); no library is needed to say so."""
-    other = {"controller_factory": lambda *a, **k: Controller(model_seed1d), "engine": "python"}[name]
+    other = {"controller_factory": lambda *a, **k: Controller(model_paper1d), "engine": "python"}[name]
     with pytest.raises(TypeError, match=f"takes no '{name}' argument"):
-        reproduce_c(model_seed1d, **{name: other})
+        reproduce_c(model_paper1d, **{name: other})

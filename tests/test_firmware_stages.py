@@ -33,7 +33,7 @@ def _models(request: pytest.FixtureRequest) -> list:
         random_model(rng, bi, K=6, T=90, variance="moment"),
         random_model(rng, None, n=2, K=3, T=200),
     ]
-    for name in ("model_hoap2", "model_seed1d"):
+    for name in ("model_hoap2", "model_paper1d"):
         models.append(request.getfixturevalue(name))
     return models
 

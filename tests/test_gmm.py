@@ -56,8 +56,8 @@ def test_objective_non_decreasing_on_mixture(init, k):
 
 
 @pytest.mark.parametrize("k", [2, 3, 5, 8])
-def test_objective_non_decreasing_on_shipped_sets(k, seed1d_demos, hoap2_demos, shape_loop_demos):
-    for demos, robot in ((seed1d_demos, None), (hoap2_demos, "hoap2"), (shape_loop_demos, None)):
+def test_objective_non_decreasing_on_shipped_sets(k, paper1d_demos, hoap2_demos, shape_loop_demos):
+    for demos, robot in ((paper1d_demos, None), (hoap2_demos, "hoap2"), (shape_loop_demos, None)):
         rows = training_data(demos, robot=robot).rows
         fit = fit_gmm(rows, k, max_iter=200)
         assert fit.n_iter > 1
@@ -135,47 +135,47 @@ def well_conditioned(model: Model) -> None:
     assert np.all(model.var_floor > 0)
 
 
-def _demos_1d(seed1d_demos, extra):
-    return [Demonstration(d.t, np.column_stack([d.theta] + extra(d)), source=d.source) for d in seed1d_demos]
+def _demos_1d(paper1d_demos, extra):
+    return [Demonstration(d.t, np.column_stack([d.theta] + extra(d)), source=d.source) for d in paper1d_demos]
 
 
-def test_constant_dimension(seed1d_demos):
-    demos = _demos_1d(seed1d_demos, lambda d: [np.full(len(d), 0.3)])
+def test_constant_dimension(paper1d_demos):
+    demos = _demos_1d(paper1d_demos, lambda d: [np.full(len(d), 0.3)])
     model = train(demos, n_components=4)
     well_conditioned(model)
     g = model.gmr(np.arange(model.n_steps + 1))
     assert np.max(np.abs(g.mean[:, 1])) < 1e-12  # the constant joint is commanded to stay put
 
 
-def test_duplicated_dimension(seed1d_demos):
-    demos = _demos_1d(seed1d_demos, lambda d: [d.theta[:, 0]])
+def test_duplicated_dimension(paper1d_demos):
+    demos = _demos_1d(paper1d_demos, lambda d: [d.theta[:, 0]])
     model = train(demos, n_components=4)
     well_conditioned(model)
     g = model.gmr(np.arange(model.n_steps + 1))
     np.testing.assert_allclose(g.mean[:, 0], g.mean[:, 1], atol=1e-12)
 
 
-def test_duplicated_demonstrations(seed1d_demos):
-    demos = [seed1d_demos[0]] * 5
+def test_duplicated_demonstrations(paper1d_demos):
+    demos = [paper1d_demos[0]] * 5
     model = train(demos, n_components=5)
     well_conditioned(model)
     assert model.info["n_demos"] == 5
 
 
-def test_k_larger_than_data_is_a_clear_error(seed1d_demos):
+def test_k_larger_than_data_is_a_clear_error(paper1d_demos):
     # T = 8: 9 distinct times, so 12 equal time slices leave some empty (K stays within DSM_MAX_COMPONENTS)
     with pytest.raises(GmmError, match=r"K=12: time slice \d+ is empty"):
-        train(seed1d_demos, n_components=12, n_steps=8)
+        train(paper1d_demos, n_components=12, n_steps=8)
     with pytest.raises(GmmError, match="K=6: only 2 distinct rows"):
         fit_gmm(np.repeat([[0.0, 1.0], [1.0, 2.0]], 10, axis=0), 6, init="kmeans++")
     with pytest.raises(GmmError, match="more components than"):
         fit_gmm(np.zeros((3, 2)), 5)
 
 
-def test_k_search_skips_unsupported_k(seed1d_demos):
+def test_k_search_skips_unsupported_k(paper1d_demos):
     msgs: list[str] = []
     # T = 8: 9 distinct times, so K > 9 equal time slices leave one empty (the search stays within 1..16)
-    model = train(seed1d_demos, k_range=(2, 16), n_steps=8, progress=msgs.append)
+    model = train(paper1d_demos, k_range=(2, 16), n_steps=8, progress=msgs.append)
     skipped = [k for k, v in model.info["k_search"].items() if v is None]
     assert skipped and all(int(k) > 9 for k in skipped)
     assert any(m.startswith("skipping K=") for m in msgs)
@@ -218,34 +218,34 @@ def test_x_from_fk_when_absent(hoap2_demos, hoap2):
     np.testing.assert_allclose(td.positions[..., :3], hoap2.fk(td.positions[..., 3:]), atol=1e-15)
 
 
-def test_default_n_steps(seed1d_demos):
-    mean = np.mean([d.duration for d in seed1d_demos])
-    assert default_n_steps(seed1d_demos) == round(mean / 0.01)
-    model = train(seed1d_demos, n_components=3)
+def test_default_n_steps(paper1d_demos):
+    mean = np.mean([d.duration for d in paper1d_demos])
+    assert default_n_steps(paper1d_demos) == round(mean / 0.01)
+    model = train(paper1d_demos, n_components=3)
     assert model.n_steps == round(mean / 0.01)
-    np.testing.assert_allclose(model.start, np.mean([d.theta[0] for d in seed1d_demos], axis=0))
-    np.testing.assert_allclose(model.end, np.mean([d.theta[-1] for d in seed1d_demos], axis=0))
+    np.testing.assert_allclose(model.start, np.mean([d.theta[0] for d in paper1d_demos], axis=0))
+    np.testing.assert_allclose(model.end, np.mean([d.theta[-1] for d in paper1d_demos], axis=0))
 
 
-def test_train_rejects_inconsistent_sets(seed1d_demos, hoap2_demos):
+def test_train_rejects_inconsistent_sets(paper1d_demos, hoap2_demos):
     with pytest.raises(ValueError, match="joints"):
-        train([seed1d_demos[0], hoap2_demos[0]], n_components=2)
+        train([paper1d_demos[0], hoap2_demos[0]], n_components=2)
     with pytest.raises(ValueError, match="no robot was given"):
         train(hoap2_demos, n_components=2)
     with pytest.raises(ValueError, match="no demonstrations"):
         train([], n_components=2)
     with pytest.raises(ValueError, match="robot 'hoap2' has 5 joints"):
-        train(seed1d_demos, n_components=2, robot="hoap2")
+        train(paper1d_demos, n_components=2, robot="hoap2")
 
 
-def test_every_demonstration_is_used(seed1d_demos):
-    model = train(seed1d_demos, n_components=3)
-    assert model.info["n_demos"] == len(seed1d_demos)
-    assert model.info["n_rows"] == len(seed1d_demos) * (model.n_steps + 1)
+def test_every_demonstration_is_used(paper1d_demos):
+    model = train(paper1d_demos, n_components=3)
+    assert model.info["n_demos"] == len(paper1d_demos)
+    assert model.info["n_rows"] == len(paper1d_demos) * (model.n_steps + 1)
 
 
 # ---- persistence -----------------------------------------------------------------------------------
-@pytest.mark.parametrize("which", ["model_seed1d", "model_hoap2"])
+@pytest.mark.parametrize("which", ["model_paper1d", "model_hoap2"])
 def test_model_save_load_lossless(which, request, tmp_path):
     model: Model = request.getfixturevalue(which)
     path = tmp_path / "m.npz"

@@ -79,11 +79,11 @@ def test_gmr_far_from_every_component_is_finite():
     np.testing.assert_allclose(r.h.sum(axis=1), 1.0)
 
 
-def test_gmr_scalar_and_vector_inputs_agree(model_seed1d):
-    tau = np.arange(0, model_seed1d.n_steps + 1, 7)
-    many = model_seed1d.gmr(tau)
+def test_gmr_scalar_and_vector_inputs_agree(model_paper1d):
+    tau = np.arange(0, model_paper1d.n_steps + 1, 7)
+    many = model_paper1d.gmr(tau)
     for i, t in enumerate(tau):
-        one = model_seed1d.gmr(float(t))
+        one = model_paper1d.gmr(float(t))
         np.testing.assert_array_equal(one.mean[0], many.mean[i])
 
 

@@ -364,7 +364,7 @@ def test_reproduce_ticks_bounds(model_file: Path, tmp_path: Path, capsys: pytest
 def test_train_refuses_what_the_firmware_cannot_take(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                      args: list[str], needle: str) -> None:
     out = tmp_path / "m.npz"
-    rc, err = _cli(["train", str(REPO / "data/demos/seed1d"), "-o", str(out), "-q", *args], capsys)
+    rc, err = _cli(["train", str(REPO / "data/demos/paper1d"), "-o", str(out), "-q", *args], capsys)
     assert rc == 2 and not out.exists()
     _one_line_error(err)
     assert needle in err
@@ -374,7 +374,7 @@ def test_train_refuses_what_the_firmware_cannot_take(tmp_path: Path, capsys: pyt
 
 def test_train_at_the_component_maximum_writes_a_model_every_command_takes(tmp_path: Path) -> None:
     out = tmp_path / "m16.npz"
-    assert cli.main(["train", str(REPO / "data/demos/seed1d"), "-o", str(out), "-q", "-K", "16"]) == 0
+    assert cli.main(["train", str(REPO / "data/demos/paper1d"), "-o", str(out), "-q", "-K", "16"]) == 0
     assert Model.load(out).n_components == limits.MAX_COMPONENTS
     assert cli.main(["export", str(out), "-o", str(tmp_path / "p.bin")]) == 0
 
@@ -405,7 +405,7 @@ def test_info_tells_a_model_from_demonstrations(tmp_path: Path, model_file: Path
     from dsmod.core.demos import save_demos_npz
 
     demos = tmp_path / "demos.npz"
-    save_demos_npz(load_demos(REPO / "data/demos/seed1d"), demos)
+    save_demos_npz(load_demos(REPO / "data/demos/paper1d"), demos)
     rc, _ = _cli(["info", str(demos)], capsys)
     assert rc == 0
     bad = _rewrite_meta(model_file, tmp_path / "bad.npz", _set("n_steps", None))

@@ -29,12 +29,12 @@ def test_phase_rate_is_the_clamped_projection() -> None:
     assert phase_rate(np.zeros(3), tiny, 0.8) == 1.0
 
 
-def test_bad_clock_options_are_refused(model_seed1d: dsmod.Model) -> None:
+def test_bad_clock_options_are_refused(model_paper1d: dsmod.Model) -> None:
     with pytest.raises(ControllerError, match="clock"):
-        Controller(model_seed1d, clock="wall")
+        Controller(model_paper1d, clock="wall")
     for rho in (0.0, -0.5, 1.5, float("nan")):
         with pytest.raises(ControllerError, match="rho_full"):
-            Controller(model_seed1d, clock="phase", rho_full=rho)
+            Controller(model_paper1d, clock="phase", rho_full=rho)
 
 
 # ---- unobstructed: the time-anchored trajectory -----------------------------------------------------
@@ -120,12 +120,12 @@ def test_held_acceleration_mode_keeps_the_path_velocity(model_hoap2: dsmod.Model
     assert float(np.max(np.linalg.norm(cut - free_x[: len(cut)], axis=1))) <= 1e-3
 
 
-def test_a_partial_follower_slows_the_phase(model_seed1d: dsmod.Model) -> None:
+def test_a_partial_follower_slows_the_phase(model_paper1d: dsmod.Model) -> None:
     """A plant that makes a fixed fraction f of every commanded step gives Δs = f / ρ_full each tick."""
-    c = Controller(model_seed1d, clock="phase")
-    theta = model_seed1d.start.copy()
+    c = Controller(model_paper1d, clock="phase")
+    theta = model_paper1d.start.copy()
     f = 0.5
-    prev = np.zeros(model_seed1d.n)
+    prev = np.zeros(model_paper1d.n)
     for k in range(20):
         cmd, dth = c.step(theta)
         assert c.last is not None
@@ -138,9 +138,9 @@ def test_a_partial_follower_slows_the_phase(model_seed1d: dsmod.Model) -> None:
     assert 1 + 19 * f / DEFAULT_RHO_FULL - 1e-9 <= c.phase <= 20
 
 
-def test_reset_restarts_the_phase(model_seed1d: dsmod.Model) -> None:
-    c = Controller(model_seed1d, clock="phase")
-    th = model_seed1d.start.copy()
+def test_reset_restarts_the_phase(model_paper1d: dsmod.Model) -> None:
+    c = Controller(model_paper1d, clock="phase")
+    th = model_paper1d.start.copy()
     for _ in range(5):
         c.step(th)  # held at the start
     assert 1.0 <= c.phase < 5.0

@@ -106,7 +106,7 @@ def test_notebook_like_session_keeps_its_backend(tmp_path):
 
 
 def test_core_works_without_matplotlib(tmp_path):
-    r = _python(NO_MATPLOTLIB.format(demos=REPO / "data/demos/seed1d"), tmp_path)
+    r = _python(NO_MATPLOTLIB.format(demos=REPO / "data/demos/paper1d"), tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout.splitlines()
     assert out[0].startswith("Trajectory(20 ticks")
@@ -187,35 +187,35 @@ def test_model_plot_ellipses_and_gmr(model_hoap2, hoap2_demos):
         np.testing.assert_allclose(np.einsum("ni,ij,nj->n", z, np.linalg.inv(cov), z), 4.0, rtol=1e-9)
 
 
-def test_ellipse_and_axes_arguments(model_seed1d):
+def test_ellipse_and_axes_arguments(model_paper1d):
     pts = ellipse(np.zeros(2), np.diag([4.0, 1.0]), n_sigma=1.0, n_points=5)
     np.testing.assert_allclose(np.sort(np.abs(pts[:, 0]).round(12))[-1], 2.0)
     with pytest.raises(ValueError, match="outputs must be indices"):
-        plot_model(model_seed1d, outputs=[3], managed=False)
-    fig = plot_model(model_seed1d, managed=False)
+        plot_model(model_paper1d, outputs=[3], managed=False)
+    fig = plot_model(model_paper1d, managed=False)
     with pytest.raises(ValueError, match="2 Axes for 1 outputs"):
-        plot_model(model_seed1d, ax=[fig.axes[0], fig.axes[0]])
+        plot_model(model_paper1d, ax=[fig.axes[0], fig.axes[0]])
 
 
-def test_save_plot_error_is_one_line(model_seed1d, tmp_path):
-    traj = dsmod.reproduce(model_seed1d, n_ticks=10)
+def test_save_plot_error_is_one_line(model_paper1d, tmp_path):
+    traj = dsmod.reproduce(model_paper1d, n_ticks=10)
     with pytest.raises(ValueError, match=r"^.*/nope/t\.png: cannot write plot \(.*\)$"):
         traj.save_plot(tmp_path / "nope" / "t.png")
 
 
-def test_cli_reproduce_plot(model_seed1d, tmp_path, capsys):
+def test_cli_reproduce_plot(model_paper1d, tmp_path, capsys):
     from dsmod.cli import main
 
     mfile, csv, png = tmp_path / "m.npz", tmp_path / "t.csv", tmp_path / "t.png"
-    model_seed1d.save(mfile)
+    model_paper1d.save(mfile)
     assert main(["reproduce", str(mfile), "-o", str(csv), "--plot", str(png), "--perturb", "20:0.1",
                  "--switch", "40:theta=1.2"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_cli_plot_without_matplotlib_fails_before_the_run(model_seed1d, tmp_path):
+def test_cli_plot_without_matplotlib_fails_before_the_run(model_paper1d, tmp_path):
     mfile, csv = tmp_path / "m.npz", tmp_path / "t.csv"
-    model_seed1d.save(mfile)
+    model_paper1d.save(mfile)
     script = (f'import sys\nsys.modules["matplotlib"] = None\nfrom dsmod.cli import main\n'
               f'sys.exit(main(["reproduce", "{mfile}", "-o", "{csv}", "--plot", "{tmp_path}/t.png"]))\n')
     r = _python(script, tmp_path)

@@ -37,13 +37,13 @@ def _one_error(r: subprocess.CompletedProcess) -> str:
 
 
 @pytest.fixture()
-def files(tmp_path: Path, model_seed1d: dsmod.Model, model_hoap2: dsmod.Model, hoap2: dsmod.Robot) -> Path:
+def files(tmp_path: Path, model_paper1d: dsmod.Model, model_hoap2: dsmod.Model, hoap2: dsmod.Robot) -> Path:
     """A folder with joint-only and hoap2 model files, blobs (f64, f32), a C header, a blob of a robot with
     longer links, and stand-in binaries that leave a mark when started."""
-    model_seed1d.save(tmp_path / "seed1d.npz")
+    model_paper1d.save(tmp_path / "paper1d.npz")
     model_hoap2.save(tmp_path / "hoap2.npz")
-    (tmp_path / "seed1d.bin").write_bytes(to_blob(model_seed1d))
-    (tmp_path / "seed1d_f32.bin").write_bytes(to_blob(model_seed1d, real="f32"))
+    (tmp_path / "paper1d.bin").write_bytes(to_blob(model_paper1d))
+    (tmp_path / "paper1d_f32.bin").write_bytes(to_blob(model_paper1d, real="f32"))
     good = to_blob(model_hoap2)
     (tmp_path / "hoap2.bin").write_bytes(good)
     write_header(good, tmp_path / "params.h")
@@ -64,7 +64,7 @@ def _sim(files: Path, *args: str) -> str:
     return line
 
 
-@pytest.mark.parametrize("name", ["seed1d.bin", "seed1d_f32.bin"])
+@pytest.mark.parametrize("name", ["paper1d.bin", "paper1d_f32.bin"])
 def test_sim_joint_only_blob(files: Path, name: str) -> None:
     line = _sim(files, "--blob", name)
     assert f"{name}: a joint-only blob (1 joint, m = 0" in line and "hoap2 (5 joints, m = 3)" in line
@@ -72,8 +72,8 @@ def test_sim_joint_only_blob(files: Path, name: str) -> None:
 
 
 def test_sim_joint_only_model(files: Path) -> None:
-    line = _sim(files, "--model", "seed1d.npz")
-    assert "seed1d.npz: a joint-only model (1 joint, m = 0" in line and "--robot hoap2" in line
+    line = _sim(files, "--model", "paper1d.npz")
+    assert "paper1d.npz: a joint-only model (1 joint, m = 0" in line and "--robot hoap2" in line
 
 
 def test_sim_blob_of_another_robot(files: Path) -> None:
@@ -123,15 +123,15 @@ def test_model_of_another_robot(model_hoap2: dsmod.Model, hoap2: dsmod.Robot) ->
         check_model_fits(dataclasses.replace(model_hoap2, robot=moved), hoap2, "m.npz")
 
 
-def test_run_sim_checks_the_blob_it_runs(files: Path, model_seed1d: dsmod.Model) -> None:
+def test_run_sim_checks_the_blob_it_runs(files: Path, model_paper1d: dsmod.Model) -> None:
     """The Python API: a joint-only Model is refused after export, before any child starts."""
     with pytest.raises(ValueError, match=r"the model: a joint-only model"):
-        run_sim(model=model_seed1d, network="real", node_bin=files / "fake_node", sim_bin=files / "fake_sim")
+        run_sim(model=model_paper1d, network="real", node_bin=files / "fake_node", sim_bin=files / "fake_sim")
     assert not list(files.glob("started_*"))
 
 
 def test_reproduce_missing_c_runtime(files: Path) -> None:
-    r = _dsmod(["reproduce", "seed1d.npz", "--engine", "c", "-o", "t.csv"], cwd=files,
+    r = _dsmod(["reproduce", "paper1d.npz", "--engine", "c", "-o", "t.csv"], cwd=files,
                env={"DSM_CRUNTIME_BUILD_F64": str(files / "x")})
     line = _one_error(r)
     assert f"DSM_CRUNTIME_BUILD_F64={files / 'x'}: no C runtime build there" in line
@@ -182,5 +182,5 @@ def test_goal_missed_threshold() -> None:
 
 def test_sim_compare_names_the_given_file(files: Path) -> None:
     """--compare exports the model once for both runs: the check names the model file, not that copy."""
-    line = _sim(files, "--compare", "--model", "seed1d.npz")
-    assert "seed1d.npz: a joint-only model" in line and "dsmod-compare" not in line
+    line = _sim(files, "--compare", "--model", "paper1d.npz")
+    assert "paper1d.npz: a joint-only model" in line and "dsmod-compare" not in line

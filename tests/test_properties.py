@@ -329,10 +329,10 @@ def test_controller_random_task_goal_settles_within_limits(model_hoap2: Model, e
 @pytest.mark.parametrize("engine", ENGINES)
 @settings(max_examples=8, **PROFILE)
 @given(goal=st.floats(-3, 3), start=st.floats(-3, 3), modulation=st.sampled_from(["velocity", "acceleration"]))
-def test_controller_joint_only_random_goal_converges(model_seed1d: Model, engine: str, goal: float, start: float,
+def test_controller_joint_only_random_goal_converges(model_paper1d: Model, engine: str, goal: float, start: float,
                                                      modulation: str) -> None:
     """Joint-only model (no robot, no limits): converges to any goal from any start, both modulations."""
-    traj = reproduce(model_seed1d, start_theta=[start], goal_theta=[goal], modulation=modulation,
+    traj = reproduce(model_paper1d, start_theta=[start], goal_theta=[goal], modulation=modulation,
                      controller_factory=_engine_factory(engine))
     assert np.all(np.isfinite(traj.theta))
     tol = 1e-4 if engine == "f32" else 1e-5

@@ -25,7 +25,7 @@ def velocity_peaks(dtheta: np.ndarray) -> np.ndarray:
 
 
 # ---- exact replay and shape -------------------------------------------------------------------------
-@pytest.mark.parametrize("which", ["model_seed1d", "model_shape_s", "model_shape_loop"])
+@pytest.mark.parametrize("which", ["model_paper1d", "model_shape_s", "model_shape_loop"])
 def test_acceleration_mode_replays_the_generalised_demonstration(
     which: str, request: pytest.FixtureRequest
 ) -> None:
@@ -40,8 +40,8 @@ def test_acceleration_mode_replays_the_generalised_demonstration(
     assert np.max(np.abs(vel.theta[: T + 1] - ref)) > 1e-3
 
 
-def test_generalised_demonstration_has_two_velocity_peaks(model_seed1d: dsmod.Model) -> None:
-    ref = generalised_path(model_seed1d)
+def test_generalised_demonstration_has_two_velocity_peaks(model_paper1d: dsmod.Model) -> None:
+    ref = generalised_path(model_paper1d)
     assert len(velocity_peaks(np.diff(ref[:, 0]))) == 2
 
 
@@ -94,8 +94,8 @@ def test_unmodulated_controller_reaches_goal_without_overshoot(model_shape_s: ds
 
 # ---- the paper's qualitative results --------------------------------------------------------------------
 @pytest.mark.parametrize("mode", MODES)
-def test_fig4_four_starts_reach_goal_and_keep_two_peaks(model_seed1d: dsmod.Model, mode: str) -> None:
-    model = model_seed1d
+def test_fig4_four_starts_reach_goal_and_keep_two_peaks(model_paper1d: dsmod.Model, mode: str) -> None:
+    model = model_paper1d
     amp = abs(model.end[0] - model.start[0])
     for frac in (-0.5, -0.25, 0.25, 0.5):
         start = model.start + frac * amp
@@ -106,8 +106,8 @@ def test_fig4_four_starts_reach_goal_and_keep_two_peaks(model_seed1d: dsmod.Mode
         assert peaks[1] < model.n_steps  # both within the demonstrated duration
 
 
-def test_fig5_target_switch_is_reached(model_seed1d: dsmod.Model) -> None:
-    model = model_seed1d
+def test_fig5_target_switch_is_reached(model_paper1d: dsmod.Model) -> None:
+    model = model_paper1d
     T = model.n_steps
     start = model.start - 0.3
     new_goal = model.end + 0.4
@@ -120,8 +120,8 @@ def test_fig5_target_switch_is_reached(model_seed1d: dsmod.Model) -> None:
 
 
 @pytest.mark.parametrize("mode", MODES)
-def test_perturbation_mid_movement_is_recovered(model_seed1d: dsmod.Model, mode: str) -> None:
-    model = model_seed1d
+def test_perturbation_mid_movement_is_recovered(model_paper1d: dsmod.Model, mode: str) -> None:
+    model = model_paper1d
     T = model.n_steps
     k = T // 2
     traj = reproduce(model, modulation=mode, perturb=(k, [0.25]))
@@ -178,16 +178,16 @@ def test_joint_and_velocity_limits_never_exceeded(model_hoap2: dsmod.Model) -> N
     assert np.any(held) and np.all(traj.dtheta[held] == 0.0)  # no velocity into a limit that holds
 
 
-def test_stop_rule_settles_at_the_goal(model_seed1d: dsmod.Model) -> None:
+def test_stop_rule_settles_at_the_goal(model_paper1d: dsmod.Model) -> None:
     """n_ticks=None: past T, the last velocity is below the threshold, and a velocity crossing zero on its
     way back (acceleration mode: the integrated path ends a little off ξ̄_T) is not taken for rest."""
-    T = model_seed1d.n_steps
+    T = model_paper1d.n_steps
     for mode in MODES:
-        traj = reproduce(model_seed1d, modulation=mode)
+        traj = reproduce(model_paper1d, modulation=mode)
         assert T < traj.n_ticks < 20 * T
         assert np.max(np.abs(traj.dtheta[-1])) < SETTLE_DTHETA
         assert traj.final_error < 1e-5
-    assert abs(generalised_path(model_seed1d)[-1, 0] - model_seed1d.end[0]) > 1e-4  # the case exists here
+    assert abs(generalised_path(model_paper1d)[-1, 0] - model_paper1d.end[0]) > 1e-4  # the case exists here
 
 
 # ---- file, plot, CLI, engine hook -----------------------------------------------------------------------
@@ -221,10 +221,10 @@ def _cli(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def test_cli_reproduce(model_seed1d: dsmod.Model, tmp_path, capsys) -> None:
+def test_cli_reproduce(model_paper1d: dsmod.Model, tmp_path, capsys) -> None:
     mfile, out = tmp_path / "m.npz", tmp_path / "t.csv"
-    model_seed1d.save(mfile)
-    T = model_seed1d.n_steps
+    model_paper1d.save(mfile)
+    T = model_paper1d.n_steps
     args = _cli(
         [
             "reproduce",
@@ -248,7 +248,7 @@ def test_cli_reproduce(model_seed1d: dsmod.Model, tmp_path, capsys) -> None:
     assert line.count("\n") == 0 and "ticks" in line and "final error" in line and "max |dtheta|" in line
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     ref = reproduce(
-        model_seed1d,
+        model_paper1d,
         start_theta=[-0.3],
         modulation="acceleration",
         perturb=(20, [0.1]),
@@ -269,9 +269,9 @@ def test_cli_reproduce(model_seed1d: dsmod.Model, tmp_path, capsys) -> None:
         ["--engine", "nope"],
     ],
 )
-def test_cli_bad_input_is_one_line_value_error(model_seed1d: dsmod.Model, tmp_path, argv: list[str]) -> None:
+def test_cli_bad_input_is_one_line_value_error(model_paper1d: dsmod.Model, tmp_path, argv: list[str]) -> None:
     mfile = tmp_path / "m.npz"
-    model_seed1d.save(mfile)
+    model_paper1d.save(mfile)
     args = _cli(["reproduce", str(mfile), "-o", str(tmp_path / "t.csv"), *argv])
     with pytest.raises(ValueError) as ei:
         args.func(args)

@@ -35,19 +35,19 @@ def test_default_range_reaches_the_firmware_maximum():
     assert DEFAULT_CRITERION in CRITERIA
 
 
-def test_range_above_the_firmware_maximum_is_refused_before_training(seed1d_demos):
+def test_range_above_the_firmware_maximum_is_refused_before_training(paper1d_demos):
     top = header_max_components() + 1
     with pytest.raises(ValueError, match=rf"K range 2:{top}: the firmware takes K in 1\.\.{top - 1} "
                                          r"\(DSM_MAX_COMPONENTS\)"):
-        train(seed1d_demos, k_range=(2, top))
+        train(paper1d_demos, k_range=(2, top))
 
 
 @pytest.mark.parametrize("criterion", CRITERIA)
-def test_k_at_the_top_of_the_range_warns(seed1d_demos, criterion):
-    # seed1d: K=3 fits far better than K=2 by every criterion (BIC 194 vs 1009; held-out -0.09 vs -0.56 per row)
+def test_k_at_the_top_of_the_range_warns(paper1d_demos, criterion):
+    # paper1d: K=3 fits far better than K=2 by every criterion (BIC 194 vs 1009; held-out -0.09 vs -0.56 per row)
     with pytest.warns(KRangeWarning, match=r"^K=3 is the top of the searched range 2:3: .* widen the range "
                                            rf"\(the firmware takes up to {header_max_components()}\)$"):
-        model = train(seed1d_demos, k_range=(2, 3), n_steps=60, criterion=criterion)
+        model = train(paper1d_demos, k_range=(2, 3), n_steps=60, criterion=criterion)
     assert model.n_components == 3
     assert model.info["k_warning"].startswith("K=3 is the top")
     sel = model.info["k_selection"]
@@ -82,7 +82,7 @@ def test_no_warning_at_ends_no_range_can_pass():
 
 
 def test_cli_prints_the_warning_in_one_line_even_quiet(tmp_path, demos_dir, capsys):
-    rc = main(["train", str(demos_dir / "seed1d"), "-o", str(tmp_path / "m.npz"), "--k-range", "2:3",
+    rc = main(["train", str(demos_dir / "paper1d"), "-o", str(tmp_path / "m.npz"), "--k-range", "2:3",
                "--steps", "60", "-q"])
     assert rc == 0
     err = capsys.readouterr().err.splitlines()
@@ -97,7 +97,7 @@ def test_cli_criterion_option(tmp_path, demos_dir):
     out = tmp_path / "m.npz"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert main(["train", str(demos_dir / "seed1d"), "-o", str(out), "--k-range", "2:6", "--steps", "60",
+        assert main(["train", str(demos_dir / "paper1d"), "-o", str(out), "--k-range", "2:6", "--steps", "60",
                      "--criterion", "elbow", "-q"]) == 0
     m = Model.load(out)
     assert m.info["k_selection"]["criterion"] == "elbow"
@@ -139,10 +139,10 @@ def test_heldout_scores_rows_left_out():
     assert sel.heldout[2] == pytest.approx(total / data.shape[0], rel=1e-10)
 
 
-def test_one_demonstration_heldout_falls_back_to_bic(seed1d_demos):
+def test_one_demonstration_heldout_falls_back_to_bic(paper1d_demos):
     msgs: list[str] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", KRangeWarning)
-        model = train(seed1d_demos[:1], k_range=(2, 4), n_steps=60, criterion="heldout", progress=msgs.append)
+        model = train(paper1d_demos[:1], k_range=(2, 4), n_steps=60, criterion="heldout", progress=msgs.append)
     assert model.info["k_selection"]["criterion"] == "bic"
     assert "one demonstration: nothing to hold out, K by BIC" in msgs

@@ -11,7 +11,7 @@ Each ``fig_*`` function takes what it plots from (models, demonstrations), write
 :class:`FigureResult` holding the arrays it plotted (so tests can check them against the code paths).
 :func:`make_figures` trains the models from the shipped demonstration sets and writes every figure.
 
-Figures (``--only`` names): ``ds`` (Fig. 2), ``gamma`` (Fig. 3), ``seed1d`` (Fig. 4), ``switch`` (Fig. 5),
+Figures (``--only`` names): ``ds`` (Fig. 2), ``gamma`` (Fig. 3), ``paper1d`` (Fig. 4), ``switch`` (Fig. 5),
 ``bucket_velocity`` (Fig. 7), ``bucket_scene`` (Fig. 8), ``weights``, ``perturbation``, ``obstruction``,
 ``shapes``, ``overview`` (the README's top picture, from the same LCM runs as Fig. 8), ``panda`` (the 7-DOF
 reach of the shipped Franka Panda: paths in both engines, the weights, the null-space motion), ``tray`` (the
@@ -55,7 +55,7 @@ __all__ = [
     "fig_panda_reach",
     "fig_tray",
     "fig_perturbation",
-    "fig_seed1d",
+    "fig_paper1d",
     "fig_shapes",
     "fig_switch",
     "fig_weights",
@@ -179,7 +179,7 @@ def fig_gamma(path: str | Path, model: Model, engine: str = "python") -> FigureR
 
 
 # ---- Fig. 4: the 1-D model and four starts --------------------------------------------------------------
-def fig_seed1d(path: str | Path, model: Model, fractions: Sequence[float] = (-0.5, -0.25, 0.25, 0.5),
+def fig_paper1d(path: str | Path, model: Model, fractions: Sequence[float] = (-0.5, -0.25, 0.25, 0.5),
                engine: str = "python") -> FigureResult:
     """Fig. 4: the generalised 1-D trajectory (solid) and reproductions (dashed) from four starts
     ``start + f·amplitude``; position and velocity panels; the legend counts each velocity's peaks.
@@ -789,8 +789,8 @@ class _Context:
         return model
 
     @cached_property
-    def seed1d(self) -> Model:
-        return self._train("seed1d", load_demos(DEMOS / "seed1d"))
+    def paper1d(self) -> Model:
+        return self._train("paper1d", load_demos(DEMOS / "paper1d"))
 
     @cached_property
     def shape_demos(self) -> dict[str, list[Demonstration]]:
@@ -838,8 +838,8 @@ _FigFn = Callable[[_Context, Path], FigureResult]
 FIGURES: dict[str, tuple[str, _FigFn]] = {
     "ds": ("fig2_ds.png", lambda c, p: fig_ds(p)),
     "gamma": ("fig3_gamma.png", lambda c, p: fig_gamma(p, c.bucket, engine=c.engine)),
-    "seed1d": ("fig4_seed1d.png", lambda c, p: fig_seed1d(p, c.seed1d, engine=c.engine)),
-    "switch": ("fig5_switch.png", lambda c, p: fig_switch(p, c.seed1d, engine=c.engine)),
+    "paper1d": ("fig4_paper1d.png", lambda c, p: fig_paper1d(p, c.paper1d, engine=c.engine)),
+    "switch": ("fig5_switch.png", lambda c, p: fig_switch(p, c.paper1d, engine=c.engine)),
     "weights": ("weights.png", lambda c, p: fig_weights(p, c.bucket, engine=c.engine)),
     "perturbation": ("perturbation.png", lambda c, p: fig_perturbation(p, c.bucket, engine=c.engine)),
     "obstruction": ("obstruction.png", lambda c, p: fig_obstruction(p, c.bucket, engine=c.engine)),

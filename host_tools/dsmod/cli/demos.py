@@ -77,7 +77,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     dsub = p.add_subparsers(dest="demos_command", metavar="ACTION")
     dsub.required = True
     mk = dsub.add_parser("make", help="regenerate the shipped sets (fixed seeds)",
-                         description="Regenerate data/demos/{seed1d, shapes2d/s, shapes2d/loop, "
+                         description="Regenerate data/demos/{paper1d, shapes2d/s, shapes2d/loop, "
                                      "hoap2_reach}.")
     mk.add_argument("-o", "--output", default=str(DEFAULT_DEMOS_DIR),
                     help="output folder (default data/demos)")

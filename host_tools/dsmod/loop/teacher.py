@@ -12,7 +12,7 @@
 * :func:`teach_tray` — the two-arm task on the 9-DOF Hoap2 (waist + both arms): both hands rise above the two
   handles of a tray and come down onto them together (per-hand minimum-jerk sub-movements, slightly
   different timing per hand), one damped least-squares IK for both hands and the shared waist per sample.
-* :func:`teach_seed1d` — the paper's 1-D example (Fig. 4): one free state from 0 to 1 with two velocity peaks.
+* :func:`teach_paper1d` — the paper's 1-D example (Fig. 4): one free state from 0 to 1 with two velocity peaks.
 * :func:`teach_shape2d` — handwriting-like 2-D shapes (``"s"``, ``"loop"``), joint-only n = 2.
 * :func:`make_shipped_sets` writes the sets shipped under ``data/demos/``.
 
@@ -45,7 +45,7 @@ __all__ = [
     "TRAY_CENTER",
     "TRAY_HALF_WIDTH",
     "tray_handles",
-    "teach_seed1d",
+    "teach_paper1d",
     "teach_shape2d",
     "SHAPES",
     "make_shipped_sets",
@@ -292,7 +292,7 @@ def teach_tray(n_demos: int = 6, seed: int = 0, center: ArrayLike = TRAY_CENTER,
 
 
 # ---- the paper's 1-D example (Fig. 4) ----------------------------------------------------------------
-def teach_seed1d(n_demos: int = 6, seed: int = 0, tick: float = 0.01) -> list[Demonstration]:
+def teach_paper1d(n_demos: int = 6, seed: int = 0, tick: float = 0.01) -> list[Demonstration]:
     """1-D movements from ≈0 to ≈1 made of two minimum-jerk strokes: two clear velocity peaks (the
     second larger), durations ≈1.2–1.8 s, with natural variability of timing, split point and end points."""
     rng = np.random.default_rng(seed)
@@ -309,7 +309,7 @@ def teach_seed1d(n_demos: int = 6, seed: int = 0, tick: float = 0.01) -> list[De
         overlap = 0.03 + abs(rng.normal(0.0, 0.01))
         windows = np.array([[0.0, mid + overlap / 2], [mid - overlap / 2, 1.0]])
         q = _superpose(tau, np.array([x0]), np.array([[split], [x1]]), windows)
-        out.append(Demonstration(t, q, source=f"teach_seed1d(seed={seed})[{i}]"))
+        out.append(Demonstration(t, q, source=f"teach_paper1d(seed={seed})[{i}]"))
     return out
 
 
@@ -349,11 +349,11 @@ def teach_shape2d(shape: str = "s", n_demos: int = 6, seed: int = 0,
 
 # ---- shipped sets ------------------------------------------------------------------------------------
 def make_shipped_sets(out_dir: str | Path, seeds: Sequence[int] = (1, 2, 3, 4)) -> list[Path]:
-    """Write data/demos/{seed1d, shapes2d/s, shapes2d/loop, hoap2_reach} with fixed seeds; returns the
+    """Write data/demos/{paper1d, shapes2d/s, shapes2d/loop, hoap2_reach} with fixed seeds; returns the
     files written."""
     root = Path(out_dir)
     written: list[Path] = []
-    written += save_demos_csv(teach_seed1d(6, seed=seeds[0]), root / "seed1d")
+    written += save_demos_csv(teach_paper1d(6, seed=seeds[0]), root / "paper1d")
     written += save_demos_csv(teach_shape2d("s", 6, seed=seeds[1]), root / "shapes2d" / "s")
     written += save_demos_csv(teach_shape2d("loop", 6, seed=seeds[2]), root / "shapes2d" / "loop")
     written += save_demos_csv(teach_bucket(6, seed=seeds[3]), root / "hoap2_reach")
