@@ -11,6 +11,7 @@ import dsmod
 import numpy as np
 import pytest
 from dsmod.core.gmm import choose_k, fit_gmm
+from dsmod.core.robot import load_robot
 from dsmod.core.train import KRangeWarning, train, training_data
 
 MAX_REPR = 300  # characters: a line or two in a notebook
@@ -72,3 +73,9 @@ def test_progress_goes_to_logging_without_a_callback(paper1d_demos, caplog):
     lines = [r.getMessage() for r in caplog.records if r.name == "dsmod.train"]
     assert lines and lines[0].startswith(f"{len(paper1d_demos)} demonstrations")
     assert any(line.startswith("K=3: ") and "BIC" in line for line in lines)
+
+
+def test_robot_repr():
+    rob = load_robot("hoap2")
+    text = short(rob, "Robot('hoap2'", "5 joints", "waist_pitch", "1 end-effector(s)", "m=3")
+    assert "array" not in text

@@ -99,6 +99,11 @@ class Robot:
     tool_rotations: NDArray[np.float64] | None = field(default=None, compare=False, repr=False)
     description: dict = field(default_factory=dict, compare=False, repr=False)
 
+    def __repr__(self) -> str:
+        """One line: name, joints, end-effectors (no arrays)."""
+        return (f"Robot({self.name!r}, {self.n_joints} joints ({', '.join(self.joint_names)}), "
+                f"{self.n_effectors} end-effector(s) ({', '.join(self.effector_names)}), m={self.m})")
+
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)

@@ -251,6 +251,10 @@ class SimResult:
             d[key] = tuple(d.get(key, ()))
         return cls(**d)
 
+    def __repr__(self) -> str:
+        """One line: the outcome (what :meth:`summary` says), no trace."""
+        return f"SimResult({self.summary()})"
+
     def summary(self) -> str:
         g = "model" if self.gamma0 is None else f"{self.gamma0:g}"
         # the goal differs from the handle after a target switch (the bucket does not move)
