@@ -38,7 +38,8 @@ from typing import Any
 from dsmod.loop.netns import SETUP
 from repo import REPO
 
-__all__ = ["NetNamespace", "run_in_netns", "netns_available", "stop_process", "SETUP", "LCM_URL"]
+__all__ = ["NetNamespace", "run_in_netns", "netns_available", "stop_process", "module_namespace", "Scenarios",
+           "SETUP", "LCM_URL"]
 
 # The URL the tests use inside a namespace: multicast on lo, ttl 0 (never routed).
 LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -163,3 +164,34 @@ def stop_process(p: subprocess.Popen, timeout: float = 5.0) -> int:
             p.kill()
             p.wait()
     return int(p.returncode)
+
+
+def module_namespace() -> Any:
+    """Body of a module-scoped ``ns`` fixture: one namespace for a test module (skipped, or under
+    DSM_REQUIRE_ALL failed, where none can be made).
+    Use as ``ns = pytest.fixture(scope="module")(module_namespace)``."""
+    import pytest
+
+    ok, why = netns_available()
+    if not ok:
+        pytest.skip(why)
+    with NetNamespace() as n:
+        yield n
+
+
+class Scenarios:
+    """A test module's LCM scenarios: ``script`` run as ``python script NAME BINARY`` inside the namespace, its
+    last stdout line parsed as JSON, each scenario run once per session and cached."""
+
+    def __init__(self, script: str | os.PathLike[str], binary: str | os.PathLike[str], timeout: float) -> None:
+        self.script, self.binary, self.timeout = str(script), str(binary), timeout
+        self._cache: dict[str, dict[str, Any]] = {}
+
+    def __call__(self, ns: NetNamespace, name: str) -> dict[str, Any]:
+        import json
+
+        if name not in self._cache:
+            p = ns.python(self.script, name, self.binary, capture_output=True, text=True, timeout=self.timeout)
+            assert p.returncode == 0, f"scenario {name} failed:\n{p.stdout}\n{p.stderr}"
+            self._cache[name] = json.loads(p.stdout.strip().splitlines()[-1])
+        return self._cache[name]

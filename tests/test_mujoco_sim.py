@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from netns import Scenarios, module_namespace
 from test_sim_server import HANDLE, H, SimClient, above_path, find_binary, ik_path, min_jerk, rec
 
 # documented bounds (hoap2_sim/README.md, "Physics backend")
@@ -124,26 +125,8 @@ BINARY = find_binary()
 pytestmark = pytest.mark.skipif(BINARY is None, reason="hoap2_sim not built (cmake --build --preset host)")
 
 
-@pytest.fixture(scope="module")
-def ns():
-    from netns import NetNamespace, netns_available
-
-    ok, why = netns_available()
-    if not ok:
-        pytest.skip(why)
-    with NetNamespace() as n:
-        yield n
-
-
-_CACHE: dict[str, dict[str, Any]] = {}
-
-
-def run(ns: Any, name: str) -> dict[str, Any]:
-    if name not in _CACHE:
-        p = ns.python(__file__, name, str(BINARY), capture_output=True, text=True, timeout=300)
-        assert p.returncode == 0, f"scenario {name} failed:\n{p.stdout}\n{p.stderr}"
-        _CACHE[name] = json.loads(p.stdout.strip().splitlines()[-1])
-    return _CACHE[name]
+ns = pytest.fixture(scope="module")(module_namespace)
+run = Scenarios(__file__, str(BINARY), timeout=300)
 
 
 def q(traj: list[dict]) -> np.ndarray:

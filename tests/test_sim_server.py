@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from dsmod.loop.channels import CHANNELS
 from dsmod.loop.teacher import HANDLE as DEMONSTRATED_HANDLE
+from netns import Scenarios, module_namespace
 from repo import REPO
 
 H = 0.01  # controller tick, s
@@ -318,17 +319,18 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
             path = ik_path([ap[0], ap[1], tip + [0.0, 0.0, 0.04], tip], [60, 60, 70], rest)
         out = {"traj": play(c, path, 40)}
     elif name == "rt_anchor":
-        # real time: a consistent ramp on joint 2 (1 rad/s), each command answering its state 5 ms after it
-        # was published; the reference is anchored to the time of the state answered, not to the arrival
+        # real time: a consistent ramp on joint 2 (1 rad/s, back and forth over RT_LEG ticks), each command
+        # answering its state 5 ms after it was published; the reference is anchored to the time of the state
+        # answered, not to the arrival
         c = SimClient(binary, "--realtime")
         s0 = c.wait_state(-1)
         u0, q0 = s0.utime, np.array(s0.position[:5])
-        v = np.eye(5)[2] * RT_RAMP
+        e2 = np.eye(5)[2]
         got: list[dict[str, Any]] = []
         # a command counts as on time when no newer state had been published by the time it was sent (what the
         # client itself observes); on a loaded machine late ones spoil their segments, so collect until enough
-        # states follow a run of on-time answers (or give up at tick 130: 1.3 rad, inside the joint's range)
-        while sum(_anchor_judged(got)) < 30 and (not got or got[-1]["k"] < 130):
+        # states follow a run of on-time answers, for at most RT_LEGS legs of the ramp
+        while sum(_anchor_judged(got)) < 30 and (not got or got[-1]["k"] < RT_LEGS * RT_LEG):
             s = c.wait_state(c.last.utime)
             while c.lc.handle_timeout(0) > 0:  # answer the newest state: the server ignores older answers
                 pass
@@ -338,7 +340,8 @@ def scenario(name: str, binary: str) -> dict[str, Any]:  # noqa: C901 - a dispat
             t_ans = time.monotonic() + 0.005
             while time.monotonic() < t_ans:
                 time.sleep(0.0005)
-            c.send(q0 + v * H * (k + 1), v)
+            pos, vel = _anchor_ramp(k + 1)
+            c.send(q0 + e2 * pos, e2 * vel)
             while c.lc.handle_timeout(0) > 0:  # what has arrived by now
                 pass
             on_time = not any(x.utime > s.utime for x in c.states)
@@ -431,26 +434,8 @@ BINARY = find_binary()
 pytestmark = pytest.mark.skipif(BINARY is None, reason="hoap2_sim not built (cmake --build --preset host)")
 
 
-@pytest.fixture(scope="module")
-def ns():
-    from netns import NetNamespace, netns_available
-
-    ok, why = netns_available()
-    if not ok:
-        pytest.skip(why)
-    with NetNamespace() as n:
-        yield n
-
-
-_CACHE: dict[str, dict[str, Any]] = {}
-
-
-def run(ns: Any, name: str) -> dict[str, Any]:
-    if name not in _CACHE:
-        p = ns.python(__file__, name, str(BINARY), capture_output=True, text=True, timeout=120)
-        assert p.returncode == 0, f"scenario {name} failed:\n{p.stdout}\n{p.stderr}"
-        _CACHE[name] = json.loads(p.stdout.strip().splitlines()[-1])
-    return _CACHE[name]
+ns = pytest.fixture(scope="module")(module_namespace)
+run = Scenarios(__file__, str(BINARY), timeout=120)
 
 
 def q(traj: list[dict]) -> np.ndarray:
@@ -655,13 +640,26 @@ def test_forearm_on_the_bar_is_a_contact(ns: Any, hoap2: Any) -> None:
 
 
 RT_RAMP = 1.0  # rad/s on joint 2 in the real-time anchoring scenario
+RT_LEG = 120  # ticks per leg of the back-and-forth ramp (1.2 rad, inside the joint's range)
+RT_LEGS = 6  # at most this many legs (7.2 s) to collect states that followed on-time answers
+RT_SETTLE = 15  # ticks after the start and after each turn that are not judged
+
+
+def _anchor_ramp(k: int) -> tuple[float, float]:
+    """The ramp's offset (rad) from the start posture at tick k and its velocity (rad/s): up RT_LEG ticks,
+    down RT_LEG ticks, and so on."""
+    phase = k % (2 * RT_LEG)
+    up = phase < RT_LEG
+    return RT_RAMP * H * (phase if up else 2 * RT_LEG - phase), RT_RAMP if up else -RT_RAMP
 
 
 def _anchor_judged(states: list[dict[str, Any]]) -> list[bool]:
-    """Which states of the real-time ramp to judge: past the start-up (k >= 15) and following three consecutive
-    ticks whose commands were sent on time (so the servo had caught up with any earlier late one)."""
+    """Which states of the real-time ramp to judge: at least RT_SETTLE ticks past the start or a turn, and
+    following three consecutive ticks whose commands were sent on time (so the servo had caught up with any
+    earlier late one)."""
     ks = {st["k"]: st["on_time"] for st in states}
-    return [st["k"] >= 15 and all(ks.get(st["k"] - j, False) for j in (1, 2, 3)) for st in states]
+    return [st["k"] % RT_LEG >= RT_SETTLE and all(ks.get(st["k"] - j, False) for j in (1, 2, 3))
+            for st in states]
 
 
 def test_realtime_reference_is_anchored_to_the_state_answered(ns: Any) -> None:
@@ -669,10 +667,10 @@ def test_realtime_reference_is_anchored_to_the_state_answered(ns: Any) -> None:
     q0 = r["q0"][2]
     k = np.array([s["k"] for s in r["states"]])
     q2 = np.array([s["q"][2] for s in r["states"]])
-    # the line the commands describe is q0 + v·h·k at the state of tick k; a servo that started each
+    # the line the commands describe is the ramp at the state of tick k; a servo that started each
     # segment at the command's arrival would lag it by v·5 ms = 5 mrad
     judged = np.array(_anchor_judged(r["states"]))
-    err = np.abs(q2 - (q0 + RT_RAMP * H * k))[judged]
+    err = np.abs(q2 - (q0 + np.array([_anchor_ramp(int(kk))[0] for kk in k])))[judged]
     assert len(err) >= 15, f"only {len(err)} of {len(k)} states followed on-time answers"
     # (real time on a shared machine: a late wake-up of the server itself still spoils single ticks by a few
     # ms, so judge the bulk of the states that followed on-time answers against the midpoint of the two
