@@ -286,7 +286,8 @@ def render(r: dict[str, Any], tgt: dict[str, int], verdict: Callable[..., str],
         out.append(f"Image sections (arm-none-eabi-size): text {im['text']:,} B, data {im['data']:,} B, bss "
                    f"{im['bss']:,} B; the linker kept {r['image_runtime_text']:,} B of dsm_* functions (gc-sections).")
         if st:
-            out.append(f"Static worst path of the tick: {st['path']}; not counted: "
+            path = str(st["path"]).replace(f"{Path(__file__).resolve().parents[1]}/", "")  # repository-relative
+            out.append(f"Static worst path of the tick: {path}; not counted: "
                        f"{r['stack'].get('_not_counted', '?')}.")
         if q:
             out.append("Stepped calls of dsm_controller_step (call number = tick k of the board's movement): "

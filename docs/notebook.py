@@ -35,7 +35,7 @@ model = dsmod.Model.load("out/bucket.npz")  # validated as the firmware's loader
 print(model.describe())
 
 # %% [markdown]
-# The model as in Fig. 7 of the seed: the hand's velocity per axis, the demonstrations (light), the GMR mean
+# The model as in Fig. 7 of the paper: the hand's velocity per axis, the demonstrations (light), the GMR mean
 # with its 2σ band and each component's 2σ ellipse.
 
 # %%

@@ -58,7 +58,7 @@ def test_markup_detector_detects() -> None:
     """The pattern catches what the experiment's docstring holds (roles, literals, directives)."""
     for bad in (":data:`REACH_TOL`", "a ``--grid`` of", ":func:`run_sim`", ".. note::"):
         assert MARKUP.search(bad), bad
-    assert not MARKUP.search("γ0 = 2 (the seed's), x in [0, 1]")
+    assert not MARKUP.search("γ0 = 2 (the paper's), x in [0, 1]")
 
 
 def test_experiment_help_shows_the_values() -> None:

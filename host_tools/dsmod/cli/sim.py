@@ -51,7 +51,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                       help="pick gamma0 for the handle from a gamma table (dsmod tune-gamma --table): "
                       "inverse-distance weighting over the tuned goals (of the same start posture if any)")
     p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None,
-                   help="override the blob's modulation in the node: velocity (the seed's) or acceleration "
+                   help="override the blob's modulation in the node: velocity (the paper's) or acceleration "
                    "(default: the blob's)")
     p.add_argument("--clock", choices=CLOCKS, default=None,
                    help="clock of the modulation: time (tick k) or phase (waits while the arm is held); the "

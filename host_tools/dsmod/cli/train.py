@@ -92,11 +92,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="EM initialisation: slices (K equal time slices, deterministic) or kmeans++ (seeded by "
                    f"--seed) (default {dflt['init']})")
     p.add_argument("--modulation", choices=("velocity", "acceleration"), default=dflt["modulation"],
-                   help="how the GMR modulates the DS: velocity (the seed's) or acceleration (the residual of the "
+                   help="how the GMR modulates the DS: velocity (the paper's) or acceleration (the residual of the "
                    f"generalised path as an acceleration) (default {dflt['modulation']})")
     p.add_argument("--variance", choices=("paper", "moment"), default=dflt["variance"],
                    help="GMR variance behind the weights of Eq. 20: paper (sum of h_k^2 times the conditional "
-                   "covariances, the seed's Eq. 7) or moment (the mixture's own variance) "
+                   "covariances, the paper's Eq. 7) or moment (the mixture's own variance) "
                    f"(default {dflt['variance']})")
     p.add_argument("--tick", type=float, default=dflt["tick"],
                    help=f"controller period in seconds (default {dflt['tick']:g})")

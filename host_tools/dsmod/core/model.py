@@ -314,7 +314,7 @@ class Model:
     def plot(self, ax: Any = None, outputs: list[int] | None = None, demos: Sequence[Demonstration] | None = None,
              n_sigma: float = 2.0) -> Any:
         """The GMR (mean, 2σ band) with each component as a 2σ ellipse over t, per velocity output, as in
-        Fig. 7 of the seed; returns the matplotlib Figure (:func:`dsmod.core.plot.plot_model`: ``outputs``
+        Fig. 7 of the paper; returns the matplotlib Figure (:func:`dsmod.core.plot.plot_model`: ``outputs``
         default the end-effector's for m > 0, else every joint; ``ax`` an Axes or one per output;
         ``demos`` drawn light). Never selects a backend."""
         from .plot import plot_model

@@ -15,7 +15,7 @@ What is drawn (units: ticks on the time axis, rad and m for states, per second f
   modulation, ticks before T, where the engine reports it) with max |θ̇*| in rad/s; perturbation and goal
   switch ticks as vertical lines and held ticks as shaded spans on every time axis, marked on a planar path.
   Every curve and marker has a legend entry.
-- a model (Fig. 7 of the seed): per output, the GMR mean of the velocity (thick) with its 2σ band, each
+- a model (Fig. 7 of the paper): per output, the GMR mean of the velocity (thick) with its 2σ band, each
   component's (t, output) marginal as a 2σ ellipse, and optionally the demonstrations' velocities (light).
 """
 
@@ -245,7 +245,7 @@ def plot_trajectory(traj: Trajectory, ax: Any = None, reference: NDArray[np.floa
 # ---- models --------------------------------------------------------------------------------------------
 def plot_model(model: Model, ax: Any = None, outputs: Sequence[int] | None = None,
                demos: Sequence[Demonstration] | None = None, n_sigma: float = 2.0, managed: bool = True) -> Any:
-    """The GMR of ``model`` as in Fig. 7 of the seed; returns the Figure. ``outputs``: indices into the
+    """The GMR of ``model`` as in Fig. 7 of the paper; returns the Figure. ``outputs``: indices into the
     velocity [ẋ; θ̇] (default: the end-effector's for m > 0, else every joint), one panel each; ``ax`` an Axes
     (one output) or a sequence of Axes (one per output), else a new figure. ``demos`` (the training
     demonstrations) are resampled onto the model's grid and drawn light."""
