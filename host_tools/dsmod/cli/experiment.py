@@ -123,23 +123,24 @@ def run_tray(args: argparse.Namespace) -> int:
             print(f"[experiment] figure -> {args.figure}")
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(result, indent=1) + "\n")
-    if args.output:
-        write_markdown(args.output, md)
-        print(f"[experiment] table -> {args.output}")
+    _emit(args.output, md)
+    return 0
+
+
+def _emit(output: str | None, md: str) -> None:
+    """The table to ``output`` (announced) or to stdout."""
+    if output:
+        write_markdown(output, md)
+        print(f"[experiment] table -> {output}")
     else:
         sys.stdout.write(md)
-    return 0
 
 
 def _render(args: argparse.Namespace) -> int:
     data = json.loads(Path(args.from_json).read_text())
     result = experiment.result_from_json(data)
     md = render_markdown(result, data["meta"].get("command", "dsmod experiment bucket"))
-    if args.output:
-        write_markdown(args.output, md)
-        print(f"[experiment] table -> {args.output}")
-    else:
-        sys.stdout.write(md)
+    _emit(args.output, md)
     return 0
 
 
@@ -172,11 +173,7 @@ def run(args: argparse.Namespace) -> int:
                     f"-j {args.jobs}", f"-o {args.output}" if args.output else ""] if a)
     result["meta"]["command"] = cmd
     md = render_markdown(result, cmd)
-    if args.output:
-        write_markdown(args.output, md)
-        print(f"[experiment] table -> {args.output}")
-    else:
-        sys.stdout.write(md)
+    _emit(args.output, md)
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(_to_json(result), indent=1) + "\n")
         print(f"[experiment] runs -> {args.json_path}")

@@ -141,6 +141,22 @@ def plan_bucket(rng: np.random.Generator, handle: ArrayLike = HANDLE, robot: Rob
     return BucketPlan(start_theta=start, points=points, windows=windows, duration=duration, handle=h)
 
 
+def _ik_along(rob: Robot, path: NDArray[np.float64], start: NDArray[np.float64], weights: NDArray[np.float64],
+              max_residual: float, what: str) -> NDArray[np.float64]:
+    """Joint trajectory (N, n) following the task path (N, m) by damped IK, each sample started from the last;
+    raises naming ``what`` when the worst residual exceeds ``max_residual`` (m)."""
+    theta = np.empty((path.shape[0], rob.n_joints))
+    th = np.array(start, dtype=float)
+    worst = 0.0
+    for k in range(path.shape[0]):
+        th, res = dls_ik(rob, path[k], th, weights=weights, iters=30, tol=1e-8)
+        worst = max(worst, res)
+        theta[k] = th
+    if worst > max_residual:
+        raise ValueError(f"{what} unreachable (IK residual {worst:.3g} m)")
+    return theta
+
+
 def bucket_trajectory(plan: BucketPlan, tick: float = 0.01, robot: Robot | str = "hoap2",
                       max_residual: float = 1e-3) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Joint trajectory of one plan: times t (L,) from 0 by ``tick`` and postures θ (L, n), by damped
@@ -153,16 +169,7 @@ def bucket_trajectory(plan: BucketPlan, tick: float = 0.01, robot: Robot | str =
     tau = t / t[-1]
     x0 = rob.fk(plan.start_theta)[:3]
     path = _superpose(tau, x0, plan.points, plan.windows)
-    theta = np.empty((n_samples, rob.n_joints))
-    th = plan.start_theta.copy()
-    worst = 0.0
-    for i in range(n_samples):
-        th, res = dls_ik(rob, path[i], th, weights=_JOINT_WEIGHTS, iters=30, tol=1e-8)
-        worst = max(worst, res)
-        theta[i] = th
-    if worst > max_residual:
-        raise ValueError(f"bucket teacher: hand path unreachable (IK residual {worst:.3g} m)")
-    return t, theta
+    return t, _ik_along(rob, path, plan.start_theta, _JOINT_WEIGHTS, max_residual, "bucket teacher: hand path")
 
 
 def bucket_clearance(x: ArrayLike, handle: ArrayLike = HANDLE, radius: float = BUCKET_RADIUS,
@@ -278,15 +285,7 @@ def teach_tray(n_demos: int = 6, seed: int = 0, center: ArrayLike = TRAY_CENTER,
             windows[0, 0], windows[-1, 1] = 0.0, 1.0
             paths.append(_superpose(tau, s0, np.vstack([lift, over, h]), np.clip(windows, 0.0, 1.0)))
         path = np.hstack(paths)
-        theta = np.empty((n_samples, rob.n_joints))
-        th = start.copy()
-        worst = 0.0
-        for k in range(n_samples):
-            th, res = dls_ik(rob, path[k], th, weights=_TRAY_WEIGHTS, iters=30, tol=1e-8)
-            worst = max(worst, res)
-            theta[k] = th
-        if worst > max_residual:
-            raise ValueError(f"tray teacher: hand paths unreachable (IK residual {worst:.3g} m)")
+        theta = _ik_along(rob, path, start, _TRAY_WEIGHTS, max_residual, "tray teacher: hand paths")
         out.append(Demonstration(t, theta, rob.fk(theta), source=f"teach_tray(seed={seed})[{i}]"))
     return out
 
