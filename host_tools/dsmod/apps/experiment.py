@@ -1197,7 +1197,9 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
               + "; ".join(sorted(set(errors))[:3])]
     if meta.get("physics", "kinematic") == "kinematic":
         judged = ("no contact since the reset), still up when the loop has come to rest. Contact = hand or "
-                  "forearm inside the bucket body below the rim, or touching the bar from the side.")
+                  "forearm inside the bucket body below the rim, or touching the bar from the side"
+                  + (", or touching an extra object (clutter, --obstacle)" if "clutter" in runs or meta.get("obstacles")
+                     else "") + ".")
     else:
         judged = ("the bucket moved < 5 mm and tilted < 5° since the reset), still up when the loop has come to "
                   "rest. Contact = a MuJoCo contact of the arm with the bucket (wall, bottom, bail; the hand "
