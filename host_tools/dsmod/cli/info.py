@@ -4,13 +4,28 @@ from __future__ import annotations
 
 import argparse
 import zipfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..core.demos import Demonstration
 from ..core.export import BlobError, describe_blob, load_blob
 from ..core.model import Model
 from ..loop.lcmlog import LCM_LOG_MAGIC, load_demos
 from .common import err, one_line
+
+#: At most this many demonstrations are listed one per line (then how many more there are).
+MAX_LISTED = 20
+
+
+def _each(demos: Sequence[Demonstration]) -> None:
+    """One line per demonstration, counted from 1 as ``dsmod demos record`` counts them: its samples (the
+    joint states between its markers in an LCM log, the rows of a CSV file) and duration (last minus first
+    time)."""
+    for i, d in enumerate(demos[:MAX_LISTED], start=1):
+        print(f"  demonstration {i} of {len(demos)}: {len(d)} samples, {d.duration:.2f} s")
+    if len(demos) > MAX_LISTED:
+        print(f"  ... and {len(demos) - MAX_LISTED} more")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -23,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
         durations = [d.duration for d in demos]
         print(f"{len(demos)} demonstration(s): n={demos[0].n} joints, m={demos[0].m} task columns, "
               f"{sum(len(d) for d in demos)} samples, durations {min(durations):.3g}-{max(durations):.3g} s")
+        _each(demos)
         return 0
     if head[:2] == b"PK":
         try:
@@ -34,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
         if not is_model:
             demos = load_demos(path)  # an .npz of demonstrations
             print(f"{len(demos)} demonstration(s) in {path}: n={demos[0].n}, m={demos[0].m}")
+            _each(demos)
             return 0
         try:
             model = Model.load(path)

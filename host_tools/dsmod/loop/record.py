@@ -149,8 +149,10 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
     lc = lcmbus.LCM(spec.lcm_url or "")  # not lcm.LCM: its receiver dies of one malformed datagram
     # n_states: every joint state; n_fresh: those that are not a repeat of the previous one (lockstep: the
     # server's start guard republishes its state, same utime, until the first command after a reset)
+    # framed_states: the joint states stored (in-process) or seen by the logger's side of the bus since the
+    # last BEGIN marker: what the log holds for the demonstration, the count its progress line reports
     latest: dict[str, Any] = {"state": None, "n_states": 0, "n_fresh": 0, "task": None, "n_markers": 0,
-                              "framed": False}
+                              "framed": False, "framed_states": 0}
     events: list[tuple[int, str, bytes]] = []  # in-process logger: each demonstration's events, in order
 
     def on_state(channel: str, data: bytes) -> None:
@@ -161,6 +163,8 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
         if lockstep and prev is not None and s.utime == prev.utime:
             return
         latest["n_fresh"] += 1
+        if latest["framed"]:
+            latest["framed_states"] += 1
         if in_process and latest["framed"]:
             events.append((int(s.utime), channel, bytes(data)))
 
@@ -169,6 +173,7 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
         latest["n_markers"] += 1
         if mk.event == dsm.demo_marker_t.EVENT_BEGIN:
             latest["framed"] = True
+            latest["framed_states"] = 0
         if in_process and latest["framed"]:
             events.append((int(mk.utime), channel, bytes(data)))
         if mk.event == dsm.demo_marker_t.EVENT_END:
@@ -303,8 +308,12 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
                     lc.handle_timeout(5)
             marker(dsm.demo_marker_t.EVENT_END, i, children, watch)
             tk = latest["task"]
+            # samples: the joint states between this demonstration's markers (lockstep: one per teacher
+            # sample; real time: the joint server's ticks, which the wall clock decides); sent: the teacher's
+            # samples (commands published), the count a lockstep log is checked against
+            written = int(latest["framed_states"])
             summary["demos"].append({
-                "index": i, "samples": int(theta.shape[0]), "duration_s": duration,
+                "index": i, "samples": written, "sent": int(theta.shape[0]), "duration_s": duration,
                 "handle": [float(v) for v in pose],
                 "contact_ticks": int(tk.contact_ticks) if tk else -1,
                 "max_penetration": float(tk.max_penetration) if tk else float("nan"),
@@ -315,9 +324,9 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
             _write_json(result_path, summary)
             if in_process:
                 save_log()
-                say(f"demonstration {i + 1} of {n} complete: {theta.shape[0]} samples (written)")  # counted from 1
+                say(f"demonstration {i + 1} of {n} complete: {written} samples (written)")  # counted from 1
             else:
-                say(f"demonstration {i + 1} of {n} complete: {theta.shape[0]} samples (sent to lcm-logger)")
+                say(f"demonstration {i + 1} of {n} complete: {written} samples (sent to lcm-logger)")
         control(dsm.sim_control_t.CMD_QUIT)
         children.stop("hoap2_sim")
         if not in_process:
@@ -353,11 +362,27 @@ def check_log(log: str | os.PathLike[str], recorded: Sequence[dict[str, Any]], l
     if k > len(recorded):
         return k, f"{k} demonstrations read back, {len(recorded)} recorded"
     if lockstep:  # one joint state per teacher sample: a shorter demonstration lost messages on the way
-        short = [f"demonstration {i}: {len(d)} of {s['samples']} samples"
-                 for i, (d, s) in enumerate(zip(demos, recorded, strict=False)) if len(d) != s["samples"]]
+        sent = [int(s.get("sent", s["samples"])) for s in recorded]
+        short = [f"demonstration {i}: {len(d)} of {c} samples"
+                 for i, (d, c) in enumerate(zip(demos, sent, strict=False)) if len(d) != c]
         if short:
             return k, f"joint states lost ({'; '.join(short)})"
     return k, None
+
+
+def _as_read_back(summary: dict[str, Any], log: Path) -> None:
+    """Each demonstration's ``samples`` and ``duration_s`` as the log holds them (what :func:`dsmod.load_demos`
+    and ``dsmod info`` count: the joint states between its markers, last minus first time); the teacher's
+    planned duration stays in ``planned_duration_s``."""
+    from .lcmlog import load_demos
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # check_log has already judged the file
+        back = load_demos(log)
+    for d, demo in zip(summary["demos"], back, strict=False):
+        d["planned_duration_s"] = d["duration_s"]
+        d["samples"] = len(demo)
+        d["duration_s"] = demo.duration
 
 
 def _partial_path(out: Path) -> Path:
@@ -499,6 +524,7 @@ def record_demos(
                 k, problem = check_log(tmp_log, summary["demos"], lockstep, n)
                 if problem is not None:
                     raise SimError(f"{out_path}: the recording did not read back ({problem})")
+                _as_read_back(summary, tmp_log)
             except KeyboardInterrupt:
                 kept = _keep_partial(tmp_log, out_path, res_path, lockstep)
                 print(f"dsmod demos record: interrupted: {kept}", file=sys.stderr, flush=True)
