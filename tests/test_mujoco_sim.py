@@ -299,6 +299,7 @@ def test_experiment_passes_the_physics_to_every_loop_run() -> None:
     from dsmod.loop.sim import DEFAULT_DEMOS
 
     seen: list[str] = []
+    seen_peer: list[str] = []
 
     class Res:
         success, outcome, ticks, grasp_tick, final_error = True, "converged", 10, 5, 0.001
@@ -309,16 +310,58 @@ def test_experiment_passes_the_physics_to_every_loop_run() -> None:
         seen.append(kw["physics"])
         return Res()
 
+    def fake_peer(traj: Any, tick: float, handle: Any, start: Any, **kw: Any) -> dict[str, Any]:
+        seen_peer.append(kw.get("physics", "kinematic"))
+        return {"success": True, "grasp_tick": 5, "ticks": 10, "final_error": 0.001, "contact_ticks": 0,
+                "max_penetration": 0.0, "at_handle": True, "from_above": True, "orientation_ok": True,
+                "bucket_displacement": 0.0034}
+
     model = train(load_demos(DEFAULT_DEMOS, robot="hoap2"), n_components=10, robot="hoap2")
-    with pytest.raises(ValueError, match="peer"):
-        E.run_bucket_experiment(grid=(1, 1), n_starts=1, sub_grid=(1, 1), jobs=1, run=fake, model=model,
-                                parts=("rows", "peer"), physics="mujoco")
-    res = E.run_bucket_experiment(grid=(1, 1), n_starts=1, sub_grid=(1, 1), jobs=1, run=fake, model=model,
-                                  parts=("rows",), physics="mujoco")
+    res = E.run_bucket_experiment(grid=(1, 1), n_starts=1, sub_grid=(1, 1), jobs=1, run=fake, run_peer=fake_peer,
+                                  model=model, parts=("rows", "peer"), physics="mujoco")
     assert seen and set(seen) == {"mujoco"}
+    assert seen_peer and set(seen_peer) == {"mujoco"}  # both peers, each start, on the physics plant
     assert res["meta"]["physics"] == "mujoco"
     assert all(r.bucket_displacement == 0.0012 for r in res["runs"]["rows"])
+    assert all(r.bucket_displacement == 0.0034 for r in res["runs"]["peer"])
     assert "Joint server: **physics**" in E.render_markdown(res)
+    seen_peer.clear()
+    E.run_bucket_experiment(grid=(1, 1), n_starts=1, sub_grid=(1, 1), jobs=1, run=fake, run_peer=fake_peer,
+                            model=model, parts=("peer",))
+    assert seen_peer and set(seen_peer) == {"kinematic"}  # the default plant passes nothing new
+
+
+def test_the_dmp_peer_plays_on_the_physics_plant() -> None:
+    """The joint-space DMP peer at the experiment's central handle from rest, played through hoap2_sim
+    --physics mujoco: a physical grasp, the hand where FK of the last sample puts it (the servo holds it there),
+    and the same trajectory through an extra object (a model body of the MJCF the playback writes) touches it."""
+    from netns import netns_available
+
+    ok, why = netns_available()
+    if not ok:
+        pytest.skip(why)
+    from dsmod.apps.peer import fit_dmp, run_joint_trajectory
+    from dsmod.core.controller import ik
+    from dsmod.core.obstacles import Obstacle
+    from dsmod.core.robot import load_robot
+    from dsmod.loop.lcmlog import load_demos
+    from dsmod.loop.sim import DEFAULT_DEMOS
+
+    rob = load_robot("hoap2")
+    demos = load_demos(DEFAULT_DEMOS, robot="hoap2")
+    n_steps, tick = 214, 0.01
+    handle = np.array([0.10, 0.12, -0.03])
+    goal = ik(rob, handle, np.mean([np.asarray(d.theta[-1], dtype=float) for d in demos], axis=0))
+    traj = fit_dmp(demos, n_steps, tick).trajectory(rob.rest, goal)
+    r = run_joint_trajectory(traj, tick, handle.tolist(), rob.rest.tolist(), physics="mujoco")
+    assert r["success"] and r["contact_ticks"] == 0
+    assert r["bucket_displacement"] < GRASP_DISPLACEMENT_M
+    oracle = float(np.linalg.norm(rob.fk(traj[-1])[:3] - handle))  # where the last sample puts the hand
+    assert abs(r["final_error"] - oracle) < 1e-3, (r["final_error"], oracle)
+    mid = rob.fk(traj[n_steps // 2])[:3]  # a ball on the hand's way, half-way through
+    ball = Obstacle.sphere((float(mid[0]), float(mid[1]), float(mid[2])), 0.01)
+    rb = run_joint_trajectory(traj, tick, handle.tolist(), rob.rest.tolist(), physics="mujoco", obstacles=[ball])
+    assert rb["contact_ticks"] > 0 and not rb["success"]
 
 
 def _static_sag(r: np.ndarray, share: float) -> np.ndarray:

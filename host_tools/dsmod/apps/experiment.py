@@ -469,7 +469,7 @@ def run_bucket_experiment(
     or a model file (default: trained from ``demos``, default the shipped ``data/bucket/demos.lcmlog``).
     ``run`` / ``run_peer`` replace :func:`dsmod.loop.sim.run_sim` / :func:`dsmod.apps.peer.run_joint_trajectory`
     (same keywords) — for tests of the bookkeeping only. ``physics="mujoco"``: every loop run on the joint
-    server's physics backend (run_sim's ``physics``); the DMP peers play on the kinematic one only.
+    server's physics backend (run_sim's ``physics``), the DMP peers' playback too (run_joint_trajectory's).
     ``avoid`` (:data:`AVOID_CHOICES`): the rows and the clutter part with the node's avoidance off, on, or
     both; ``obstacles``: extra objects (Obstacle or ``--obstacle`` strings) in every run; ``clutter_draws`` /
     ``clutter_seed``: the clutter part's objects per pair (:func:`clutter_draw`); ``couplings``: the
@@ -488,9 +488,8 @@ def run_bucket_experiment(
     bad = [p for p in parts if p not in PARTS]
     if bad or not parts:
         raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
-    if physics != "kinematic" and ("peer" in parts or "clutter" in parts):
-        raise ValueError("--physics mujoco: the peer and clutter parts play on the kinematic joint server only "
-                         "(leave them out with --parts)")
+    if physics not in ("kinematic", "mujoco"):
+        raise ValueError(f"--physics must be kinematic or mujoco, got {physics!r}")
     if avoid not in AVOID_CHOICES:
         raise ValueError(f"--avoid must be one of on, off, both, got {avoid!r}")
     if clutter_draws < 1:
@@ -632,13 +631,16 @@ def run_bucket_experiment(
                                                        [*bucket_obstacles(spec.handle), *extras(spec)], cp)
                 more = extras(spec)
                 pkw: dict[str, Any] = {"obstacles": more} if more else {}
+                if physics != "kinematic":  # fakes: run_joint_trajectory's keywords
+                    pkw["physics"] = physics
                 r = play(traj, float(model.tick), spec.handle, starts[spec.start], what=PEER_LABEL[spec.kind], **pkw)
                 return RunOutcome(**base, success=bool(r["success"]), outcome="played", ticks=int(r["ticks"]),
                                   grasp_tick=r["grasp_tick"], final_error=float(r["final_error"]),
                                   contact_ticks=int(r["contact_ticks"]), max_penetration=float(r["max_penetration"]),
                                   at_handle=bool(r["at_handle"]), from_above=bool(r["from_above"]),
                                   orientation_ok=bool(r["orientation_ok"]), deadline_misses=0,
-                                  wall_time_s=time.monotonic() - t1)
+                                  wall_time_s=time.monotonic() - t1,
+                                  bucket_displacement=float(r.get("bucket_displacement", 0.0)))
             trials: list[dict[str, Any]] = []
             stopped = ""
             if spec.kind == "tuned":

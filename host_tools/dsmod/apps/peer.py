@@ -14,6 +14,10 @@ Set-up (documented in docs/experiment.md):
   the way there) to ``hoap2_sim`` in lockstep — one command answers each joint state, as the recorder's
   teacher does — then the last posture is held for :data:`SETTLE_TICKS` ticks. The joint server judges
   contact and grasp exactly as for the dsmod runs.
+* **Plant**: the kinematic joint server, or with ``physics="mujoco"`` its MuJoCo backend (the model of
+  :mod:`dsmod.loop.mjcf` with the run's extra objects as bodies; the grasp judged physically, the bucket
+  moved < 5 mm and tilted < 5°, as for the dsmod runs on that plant). The commands are the same open-loop
+  samples: the physical servos follow them with their own lag (gravity feed-forward, integral action).
 
 ``movement_primitives`` is a test/bench-only dependency (the ``dev`` extra), imported only here, lazily.
 """
@@ -85,7 +89,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
     from ..loop import lcmbus
     from ..loop.channels import CHANNELS
     from ..loop.process import Children, SimError, signals_raise
-    from ..loop.sim import BOOT_TIMEOUT_S, sim_control
+    from ..loop.sim import BOOT_TIMEOUT_S, RESET_POSTURE_TOL_PHYSICS, sim_control
 
     ch = CHANNELS
     theta = np.asarray(spec["theta"], dtype=float)
@@ -107,6 +111,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
     def on_task(channel: str, data: bytes) -> None:
         latest["task"] = dsm.task_status_t.decode(data)
 
+    reset_tol = 1e-9 if spec.get("physics", "kinematic") == "kinematic" else RESET_POSTURE_TOL_PHYSICS
     lc.subscribe(ch["state"], on_state)
     lc.subscribe(ch["task"], on_task)
 
@@ -136,7 +141,7 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
             s, tk = latest["state"], latest["task"]
             return bool(latest["n_states"] > n0 and s is not None and tk is not None
                         and s.mode == dsm.joint_state_t.MODE_SERVO
-                        and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < 1e-9
+                        and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < reset_tol
                         and max(abs(a - b) for a, b in zip(tk.handle_position, handle, strict=True)) < 1e-12)
 
         control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
@@ -171,32 +176,43 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         "final_error": float(tk.handle_distance), "contact_ticks": int(tk.contact_ticks),
         "max_penetration": float(tk.max_penetration), "at_handle": bool(tk.at_handle),
         "from_above": bool(tk.from_above), "orientation_ok": bool(tk.orientation_ok),
+        "bucket_displacement": float(tk.bucket_displacement), "bucket_tilt": float(tk.bucket_tilt),
+        "peak_contact_force": float(tk.peak_contact_force),
     }
 
 
 def run_joint_trajectory(theta: NDArray[np.float64], tick: float, handle: Sequence[float],
                          start_posture: Sequence[float], settle: int = SETTLE_TICKS,
-                         timeout_s: float = 300.0, obstacles: Sequence[Any] = (), what: str = "DMP"
-                         ) -> dict[str, Any]:
+                         timeout_s: float = 300.0, obstacles: Sequence[Any] = (), what: str = "DMP",
+                         physics: str = "kinematic") -> dict[str, Any]:
     """Play ``theta`` (N, n) through hoap2_sim (lockstep, a private network namespace of its own); the joint
     server's verdict at the end: success (grasp flag), final_error, contact_ticks, max_penetration, at_handle,
-    from_above, orientation_ok, grasp_tick, ticks. ``obstacles``: extra objects in the scene
-    (:class:`dsmod.core.obstacles.Obstacle`, ``hoap2_sim --obstacle``), judged as contacts like the bucket.
-    ``what`` names the trajectory in errors."""
+    from_above, orientation_ok, grasp_tick, ticks, bucket_displacement, bucket_tilt, peak_contact_force (0
+    on the kinematic plant). ``obstacles``: extra objects in the scene (:class:`dsmod.core.obstacles.Obstacle`,
+    ``hoap2_sim --obstacle``), judged as contacts like the bucket. ``physics``: ``"kinematic"`` (default) or
+    ``"mujoco"``, the joint server's plant (the MJCF written into the run's folder, with the extra objects as
+    bodies). ``what`` names the trajectory in errors."""
     from ..core.robot import load_robot
     from ..loop import netns
     from ..loop.process import PARENT_ENV, SimError, find_binary, pythonpath
     from ..loop.sim import hoap2_sim_options
 
+    if physics not in ("kinematic", "mujoco"):
+        raise ValueError(f"physics must be kinematic or mujoco, got {physics!r}")
     robot = load_robot("hoap2")
     with tempfile.TemporaryDirectory(prefix="dsmod-peer-") as tmp:
         work = Path(tmp)
+        plant: list[str] = []
+        if physics == "mujoco":
+            from ..loop.mjcf import write_mjcf
+
+            plant = ["--physics", "mujoco", "--mjcf", str(write_mjcf(work / "hoap2.xml", robot, obstacles=obstacles))]
         spec = {
             "workdir": str(work), "theta": np.asarray(theta, dtype=float).tolist(), "tick": float(tick),
             "handle": [float(v) for v in handle], "posture": [float(v) for v in start_posture],
-            "settle": int(settle), "out": str(work / "result.json"),
+            "settle": int(settle), "out": str(work / "result.json"), "physics": physics,
             "sim_argv": [str(find_binary("hoap2_sim")), *hoap2_sim_options(robot, 1000.0 * tick, True, None),
-                         *[a for ob in obstacles for a in ("--obstacle", ob.spec())]],
+                         *[a for ob in obstacles for a in ("--obstacle", ob.spec())], *plant],
         }
         spec_path = work / "spec.json"
         spec_path.write_text(json.dumps(spec))

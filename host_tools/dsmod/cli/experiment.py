@@ -89,7 +89,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     b.add_argument("-j", "--jobs", type=int, default=2, help="runs at a time (default 2, at most the cores)")
     b.add_argument("--json", dest="json_path", help="also write every run as JSON here")
     b.add_argument("--physics", choices=PHYSICS, default="kinematic",
-                   help="the joint server's plant (default kinematic; mujoco: physics, without the peer part)")
+                   help="the joint server's plant (default kinematic; mujoco: physics, every part and the peers)")
     b.add_argument("--avoid", choices=("on", "off", "both"), default="both",
                    help="the rows and the clutter part with the node's obstacle avoidance on, off, or both "
                    "(default both: the tables show both; off also leaves out the obstacle-aware DMP peer)")
