@@ -50,7 +50,7 @@ def test_channel_names_are_those_of_the_node_and_the_joint_server() -> None:
     node = re.findall(r'\.ch_(\w+) = "(DSM_\w+)"', (REPO / "firmware" / "desktop" / "dsm_node.c").read_text())
     options = (REPO / "host_tools" / "hoap2_sim" / "options.hpp").read_text()
     sim = re.findall(r'std::string (\w+) = "(DSM_\w+)"', options)
-    assert {r for r, _ in node} == {"state", "goal", "command", "status", "obstacles"}
+    assert {r for r, _ in node} == {"state", "goal", "command", "status", "obstacles", "sequence", "task", "gripper"}
     assert {r for r, _ in sim} == {"state", "command", "teach", "control", "perturbation", "task", "obstacles"}
     for role, name in node + sim:
         assert CHANNELS[role] == name, role

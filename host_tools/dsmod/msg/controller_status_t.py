@@ -10,14 +10,14 @@ import struct
 class controller_status_t(object):
     """ Controller node status, published every tick. """
 
-    __slots__ = ["utime", "state", "tick", "goal_id", "gamma", "last_status", "rejected_states", "rejected_goals", "timeouts", "deadline_misses", "last_state_utime", "max_abs_error", "phase", "num_obstacles", "obstacle_age_ms", "rejected_obstacles", "avoid_active", "min_clearance"]
+    __slots__ = ["utime", "state", "tick", "goal_id", "gamma", "last_status", "rejected_states", "rejected_goals", "timeouts", "deadline_misses", "last_state_utime", "max_abs_error", "phase", "num_obstacles", "obstacle_age_ms", "rejected_obstacles", "avoid_active", "min_clearance", "num_skills", "skill_index", "skill_switches", "rejected_sequences", "sequence_id", "sequence_state", "sequence_step", "sequence_steps", "step_tick"]
 
-    __typenames__ = ["int64_t", "int8_t", "int32_t", "int32_t", "double", "int32_t", "int32_t", "int32_t", "int32_t", "int32_t", "int64_t", "double", "double", "int32_t", "int32_t", "int32_t", "int32_t", "double"]
+    __typenames__ = ["int64_t", "int8_t", "int32_t", "int32_t", "double", "int32_t", "int32_t", "int32_t", "int32_t", "int32_t", "int64_t", "double", "double", "int32_t", "int32_t", "int32_t", "int32_t", "double", "int8_t", "int8_t", "int32_t", "int32_t", "int32_t", "int8_t", "int16_t", "int16_t", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None]
 
     STATE_WAITING = 0
-    """ smallest distance of a control point to an inflated obstacle, m (last tick) """
+    """ controller ticks since the step in use began """
     STATE_RUNNING = 1
     """ no joint state yet or no goal """
     STATE_HOLDING = 2
@@ -25,6 +25,13 @@ class controller_status_t(object):
     """ joint state missing: last valid command held """
     STATE_BLIND = 4
     """ runtime error: last valid command held """
+    SEQ_NONE = 0
+    """ the obstacle list in use went stale (--obstacle-timeout-ms): last valid command held """
+    SEQ_RUNNING = 1
+    """ no sequence """
+    SEQ_DONE = 2
+    SEQ_FAILED = 3
+    """ every step moved on; the last skill runs on to rest at its goal """
 
     def __init__(self):
         self.utime = 0
@@ -119,6 +126,61 @@ class controller_status_t(object):
         LCM Type: double
         """
 
+        self.num_skills = 0
+        """
+        smallest distance of a control point to an inflated obstacle, m (last tick)
+        the motor repertoire: several skills on one node, and a sequence of them run by the node (sequence_t)
+        LCM Type: int8_t
+        """
+
+        self.skill_index = 0
+        """
+        skills loaded
+        LCM Type: int8_t
+        """
+
+        self.skill_switches = 0
+        """
+        the skill in use (0: the first loaded)
+        LCM Type: int32_t
+        """
+
+        self.rejected_sequences = 0
+        """
+        switches of skill mid-motion since the node started
+        LCM Type: int32_t
+        """
+
+        self.sequence_id = 0
+        """
+        sequences refused whole (unknown skill, counts, values, a step with no way on)
+        LCM Type: int32_t
+        """
+
+        self.sequence_state = 0
+        """
+        of the newest sequence accepted (0: none)
+        LCM Type: int8_t
+        """
+
+        self.sequence_step = 0
+        """
+        SEQ_* below
+        LCM Type: int16_t
+        """
+
+        self.sequence_steps = 0
+        """
+        the step in use (0-based)
+        LCM Type: int16_t
+        """
+
+        self.step_tick = 0
+        """
+        steps of the sequence
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -127,7 +189,7 @@ class controller_status_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qbiidiiiiiqddiiiid", self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error, self.phase, self.num_obstacles, self.obstacle_age_ms, self.rejected_obstacles, self.avoid_active, self.min_clearance))
+        buf.write(struct.pack(">qbiidiiiiiqddiiiidbbiiibhhi", self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error, self.phase, self.num_obstacles, self.obstacle_age_ms, self.rejected_obstacles, self.avoid_active, self.min_clearance, self.num_skills, self.skill_index, self.skill_switches, self.rejected_sequences, self.sequence_id, self.sequence_state, self.sequence_step, self.sequence_steps, self.step_tick))
 
     @staticmethod
     def decode(data: bytes):
@@ -142,13 +204,13 @@ class controller_status_t(object):
     @staticmethod
     def _decode_one(buf):
         self = controller_status_t()
-        self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error, self.phase, self.num_obstacles, self.obstacle_age_ms, self.rejected_obstacles, self.avoid_active, self.min_clearance = struct.unpack(">qbiidiiiiiqddiiiid", buf.read(93))
+        self.utime, self.state, self.tick, self.goal_id, self.gamma, self.last_status, self.rejected_states, self.rejected_goals, self.timeouts, self.deadline_misses, self.last_state_utime, self.max_abs_error, self.phase, self.num_obstacles, self.obstacle_age_ms, self.rejected_obstacles, self.avoid_active, self.min_clearance, self.num_skills, self.skill_index, self.skill_switches, self.rejected_sequences, self.sequence_id, self.sequence_state, self.sequence_step, self.sequence_steps, self.step_tick = struct.unpack(">qbiidiiiiiqddiiiidbbiiibhhi", buf.read(116))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_status_t in parents: return 0
-        tmphash = (0x34d93ddebb8cc48e) & 0xffffffffffffffff
+        tmphash = (0xccf7f1066e2e9067) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

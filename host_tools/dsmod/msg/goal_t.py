@@ -14,13 +14,17 @@ class goal_t(object):
     goal of the running movement (a target switch). has_gamma0 = 1 sets the modulation factor γ0 of the
     movement (finite, 0 <= gamma0 <= DSM_GAMMA0_MAX of dsm_controller.h, else the goal is rejected); a start
     without it runs at the node's γ0 (--gamma0 or the blob's), a target switch without it keeps the γ0 in use.
+    skill names the skill of the node's repertoire to run (ASCII, NUL-padded; all zero: the skill in use, which
+    on a node with one skill is that one). A start with another skill restarts on it; a target switch with
+    another skill switches mid-motion, the controller state handed over (no jump in the commanded position).
+    An unknown name rejects the goal.
     """
 
-    __slots__ = ["utime", "goal_id", "has_x", "num_x", "x", "has_theta", "num_joints", "theta", "start", "has_gamma0", "gamma0"]
+    __slots__ = ["utime", "goal_id", "has_x", "num_x", "x", "has_theta", "num_joints", "theta", "start", "has_gamma0", "gamma0", "skill"]
 
-    __typenames__ = ["int64_t", "int32_t", "int8_t", "int16_t", "double", "int8_t", "int16_t", "double", "int8_t", "int8_t", "double"]
+    __typenames__ = ["int64_t", "int32_t", "int8_t", "int16_t", "double", "int8_t", "int16_t", "double", "int8_t", "int8_t", "double", "int8_t"]
 
-    __dimensions__ = [None, None, None, None, [6], None, None, [16], None, None, None]
+    __dimensions__ = [None, None, None, None, [6], None, None, [16], None, None, None, [16]]
 
     def __init__(self):
         self.utime = 0
@@ -57,6 +61,8 @@ class goal_t(object):
         """ LCM Type: int8_t """
         self.gamma0 = 0.0
         """ LCM Type: double """
+        self.skill = [ 0 for dim0 in range(16) ]
+        """ LCM Type: int8_t[16] """
 
     def encode(self):
         buf = BytesIO()
@@ -70,6 +76,7 @@ class goal_t(object):
         buf.write(struct.pack(">bh", self.has_theta, self.num_joints))
         buf.write(struct.pack('>16d', *self.theta[:16]))
         buf.write(struct.pack(">bbd", self.start, self.has_gamma0, self.gamma0))
+        buf.write(struct.pack('>16b', *self.skill[:16]))
 
     @staticmethod
     def decode(data: bytes):
@@ -89,12 +96,13 @@ class goal_t(object):
         self.has_theta, self.num_joints = struct.unpack(">bh", buf.read(3))
         self.theta = struct.unpack('>16d', buf.read(128))
         self.start, self.has_gamma0, self.gamma0 = struct.unpack(">bbd", buf.read(10))
+        self.skill = struct.unpack('>16b', buf.read(16))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if goal_t in parents: return 0
-        tmphash = (0x8987bf4379302276) & 0xffffffffffffffff
+        tmphash = (0xf02549999652b8ab) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
