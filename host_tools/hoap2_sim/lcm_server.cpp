@@ -9,9 +9,12 @@
 #include <csignal>
 #include <cstdio>
 #include <stdexcept>
+#include <string>
+#include <vector>
 
 #include "dsm/joint_state_t.hpp"
 #include "dsm/obstacles_t.hpp"
+#include "dsm/reset_ack_t.hpp"
 #include "dsm/task_status_t.hpp"
 
 namespace hoap2 {
@@ -54,6 +57,9 @@ LcmServer::LcmServer(Plant& sim, const Options& opt) : sim_(sim), opt_(opt), lcm
   lcm_.subscribe(opt.channels.teach, teach);
   lcm_.subscribe(opt.channels.control, ctl);
   lcm_.subscribe(opt.channels.perturbation, pert);
+  lcm::LCM::HandlerFunction<dsm::sim_reset_t> rst = [this](const lcm::ReceiveBuffer*, const std::string&,
+                                                           const dsm::sim_reset_t* m) { on_reset(*m); };
+  lcm_.subscribe(kSimResetChannel, rst);
 }
 
 std::int64_t LcmServer::utime_now() const {
@@ -131,6 +137,41 @@ void LcmServer::on_control(const dsm::sim_control_t& m) {
     default:
       ++stats_.rejected;
   }
+}
+
+void LcmServer::on_reset(const dsm::sim_reset_t& m) {
+  const int n = sim_.joints();
+  dsm::reset_ack_t ack{};
+  ack.run_id = m.run_id;
+  ack.source = dsm::reset_ack_t::SOURCE_SIM;
+  try {
+    const Eigen::Vector3d h(m.handle[0], m.handle[1], m.handle[2]);
+    if (!h.allFinite() || !std::isfinite(m.yaw)) throw std::invalid_argument("handle or yaw not finite");
+    if (m.num_joints != n || !finite_prefix(m.posture, n))
+      throw std::invalid_argument("posture: " + std::to_string(m.num_joints) + " angles, the robot has " +
+                                  std::to_string(n) + " joints (finite)");
+    if (m.publish_obstacles < dsm::sim_reset_t::PUBLISH_AUTO || m.publish_obstacles > dsm::sim_reset_t::PUBLISH_OFF)
+      throw std::invalid_argument("publish_obstacles: unknown value " + std::to_string(m.publish_obstacles));
+    if (m.num_extras < 0 || m.num_extras > 16 || static_cast<std::size_t>(m.num_extras) != m.extras.size())
+      throw std::invalid_argument("num_extras: " + std::to_string(m.num_extras));
+    std::vector<Obstacle> extras;
+    for (const std::string& e : m.extras) extras.push_back(parse_obstacle(e));
+    sim_.set_extras(extras);  // nothing changes when it throws
+    sim_.set_mode(Mode::Servo);
+    sim_.reset(h, m.yaw, Eigen::Map<const Eigen::VectorXd>(m.posture, n));
+    const std::vector<Obstacle> objects = sim_.obstacles();
+    const bool any = std::any_of(objects.begin(), objects.end(), [](const Obstacle& o) { return o.id >= kExtraIdBase; });
+    opt_.publish_obstacles = m.publish_obstacles == dsm::sim_reset_t::PUBLISH_ON ||
+                             (m.publish_obstacles == dsm::sim_reset_t::PUBLISH_AUTO && any);
+    if (!opt_.realtime) guard_ = rearm_ = true;
+    ack.status = 0;
+  } catch (const std::exception& e) {
+    ++stats_.rejected;
+    ack.status = 1;
+    ack.error = e.what();
+  }
+  ack.utime = utime_now();
+  lcm_.publish(kResetAckChannel, &ack);
 }
 
 void LcmServer::on_perturbation(const dsm::perturbation_t& m) {
@@ -254,7 +295,8 @@ int LcmServer::run_lockstep() {
       std::fprintf(stderr, "hoap2_sim: error: LCM receive failed\n");
       return 1;
     }
-    if (guard_ && !was_guarding) next_guard = mono_seconds();  // re-armed (reset, mode): publish at once
+    if ((guard_ && !was_guarding) || rearm_) next_guard = mono_seconds();  // re-armed (reset, mode): publish at once
+    rearm_ = false;
   }
   return 0;
 }

@@ -18,6 +18,11 @@
 // Every publication of a joint state (each tick, and the start guard's repeats) is preceded by the scene's
 // objects (dsm.obstacles_t on the obstacles channel, same utime, unless --no-obstacles-publish): a node
 // always holds the list that belongs to the state it answers.
+//
+// Persistent loops (dsmod.loop.workers): a dsm.sim_reset_t on kSimResetChannel resets the server in place
+// between two runs (servo mode, scene pose, start posture, extra objects, the publication of the scene's
+// objects: what a server started with those options and reset by CMD_RESET would be), answered by a
+// dsm.reset_ack_t on kResetAckChannel with its run id; the reset state is published right after the answer.
 #pragma once
 
 #include <lcm/lcm-cpp.hpp>
@@ -30,10 +35,14 @@
 #include "dsm/joint_command_t.hpp"
 #include "dsm/perturbation_t.hpp"
 #include "dsm/sim_control_t.hpp"
+#include "dsm/sim_reset_t.hpp"
 #include "options.hpp"
 #include "plant.hpp"
 
 namespace hoap2 {
+
+inline constexpr const char* kSimResetChannel = "DSM_SIM_RESET";  // dsm.sim_reset_t in
+inline constexpr const char* kResetAckChannel = "DSM_LOOP_ACK";   // dsm.reset_ack_t out
 
 struct ServerStats {
   std::int64_t ticks = 0;           // controller ticks simulated
@@ -61,6 +70,7 @@ class LcmServer {
   void on_command(const dsm::joint_command_t& msg, bool teach);
   void on_control(const dsm::sim_control_t& msg);
   void on_perturbation(const dsm::perturbation_t& msg);
+  void on_reset(const dsm::sim_reset_t& msg);
   void advance_and_publish();
   void publish();
   void publish_obstacles(std::int64_t utime);
@@ -77,6 +87,7 @@ class LcmServer {
   std::int64_t last_utime_ = 0;
   std::deque<std::pair<std::int64_t, std::int64_t>> published_;  // (utime, internal step) of recent states
   bool guard_ = true;
+  bool rearm_ = false;  // a reset re-armed the start guard: publish at once
   bool quit_ = false;
 };
 

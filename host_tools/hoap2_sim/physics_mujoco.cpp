@@ -243,6 +243,18 @@ void MujocoPlant::reset(const Eigen::Vector3d& handle, double yaw, const Eigen::
   observe();
 }
 
+void MujocoPlant::set_extras(const std::vector<Obstacle>& extras) {
+  bool same = extras.size() == extras_.size();
+  for (std::size_t k = 0; same && k < extras_.size(); ++k) {
+    Obstacle want = extras[k];
+    want.id = extras_[k].id;
+    same = want == extras_[k];
+  }
+  if (!same)
+    throw std::invalid_argument("physics: the extra objects are the model's bodies (" + std::to_string(extras_.size()) +
+                                "); another list needs another model (a joint server started with it)");
+}
+
 Eigen::VectorXd MujocoPlant::gravity_at(const Eigen::VectorXd& q) {
   fk(q);  // the joints at q, kinematics computed
   return gravity_torque();

@@ -76,6 +76,7 @@ class MujocoPlant final : public Plant {
   const Kinematics& kinematics() const override { return kin_; }
   int steps_per_tick() const override { return cfg_.steps_per_tick; }
   void reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture) override;
+  void set_extras(const std::vector<Obstacle>& extras) override;  // only the model's own
   void set_mode(Mode m) override;
   Mode mode() const override { return mode_; }
   void command(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step) override;

@@ -54,6 +54,10 @@ class Plant {
   // Scene reset: handle pose and start posture (joints at rest there, mode unchanged, holds and pushes
   // cancelled, task status cleared). The tick counter restarts; the clock (steps()) goes on.
   virtual void reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture) = 0;
+  // The extra objects of the scene (the --obstacle list, ids kExtraIdBase + k) from now on, for a persistent
+  // loop's reset; std::invalid_argument (one line, nothing changed) for an invalid list, one that makes the
+  // scene more than kMaxObstacles objects or (physics) one other than the model's bodies.
+  virtual void set_extras(const std::vector<Obstacle>& extras) = 0;
   // Servo ↔ passive. A change makes the joints hold where they are until the next command/teach.
   virtual void set_mode(Mode m) = 0;
   virtual Mode mode() const = 0;

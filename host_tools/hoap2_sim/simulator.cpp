@@ -48,6 +48,15 @@ void Simulator::reset(const Eigen::Vector3d& handle, double yaw, const Eigen::Ve
   observe_scene();
 }
 
+void Simulator::set_extras(const std::vector<Obstacle>& extras) {
+  const std::size_t own = scene_->own_obstacles().size();
+  if (own + extras.size() > static_cast<std::size_t>(kMaxObstacles))
+    throw std::invalid_argument(std::to_string(extras.size()) + " extra objects: the " + scene_->name() + " scene has " +
+                                std::to_string(own) + " of its own and the controller takes at most " +
+                                std::to_string(kMaxObstacles));
+  scene_->set_extras(extras);  // validates every object before it changes anything
+}
+
 void Simulator::set_mode(Mode m) {
   if (m != mode_) servo_.hold_here();
   mode_ = m;

@@ -40,6 +40,7 @@ class Simulator final : public Plant {
   // Scene reset: handle pose and start posture (joints at rest there, servo mode unchanged, holds and
   // pushes cancelled, task status cleared). The tick counter restarts; the clock (steps()) goes on.
   void reset(const Eigen::Vector3d& handle, double yaw, const Eigen::VectorXd& posture) override;
+  void set_extras(const std::vector<Obstacle>& extras) override;
   void reset_default();
   // Servo ↔ passive. A change makes the joints hold where they are until the next command/teach.
   void set_mode(Mode m) override;

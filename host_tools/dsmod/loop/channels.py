@@ -17,6 +17,12 @@ CHANNELS: dict[str, str] = {
     "teach": "DSM_TEACH",
     "marker": "DSM_DEMO_MARKER",
     "gate": "DSM_NODE_COMMAND",  # lockstep: node → orchestrator → joint server
+    "sequence": "DSM_SEQUENCE",  # a chain of skills the node runs (sequence_t)
+    "gripper": "DSM_GRIPPER",  # the hand: close / open (gripper_t)
+    # persistent loops (dsmod.loop.workers): resets between runs and their acknowledgements
+    "sim_reset": "DSM_SIM_RESET",  # hoap2_sim (lcm_server.hpp kSimResetChannel)
+    "node_reset": "DSM_NODE_RESET",  # dsm_node with $DSM_NODE_RESET_CHANNEL (node_control.h)
+    "reset_ack": "DSM_LOOP_ACK",  # both answer here (kResetAckChannel, NODE_CONTROL_ACK_CHANNEL)
 }
 
 PROBE_CHANNEL = "DSM_RECORD_PROBE"  # dsmod demos with lcm-logger: shows that the logger has written what came before

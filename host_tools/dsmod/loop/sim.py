@@ -597,6 +597,8 @@ class _Loop:
         self.restart_pending = False
         self.started = False
         self.finished = False  # outcome decided: the gate forwards nothing more
+        self.after_cmd: Any = None  # the first node command that arrived once finished (not forwarded)
+        self.status_after = False  # a controller status arrived after it
         self.notes: list[str] = []
         lc = self.lc
         lc.subscribe(self.ch["state"], self._on_state)
@@ -633,6 +635,8 @@ class _Loop:
     def _on_status(self, channel: str, data: bytes) -> None:
         msg = self.dsm.controller_status_t.decode(data)
         self.last_status = msg
+        if self.after_cmd is not None:
+            self.status_after = True
         self.status_msgs += 1
         self.max_timeouts = max(self.max_timeouts, int(msg.timeouts))
         if int(msg.num_obstacles) > 0:
@@ -672,6 +676,8 @@ class _Loop:
     def _on_command(self, channel: str, data: bytes) -> None:
         msg = self.dsm.joint_command_t.decode(data)
         self.last_cmd = msg
+        if self.finished and self.after_cmd is None:
+            self.after_cmd = msg
         self.commands += 1
         self.progress_t = time.monotonic()
         self._check_command(msg)
@@ -833,6 +839,14 @@ class _Loop:
         self.send_goal(self.goal, start=True)
         self.progress_t = time.monotonic()
 
+    def last_tick_in(self) -> bool:
+        """Lockstep through the gate, once finished: the node's answer to the joint state the last forwarded
+        command made has arrived (it is not forwarded: nothing moves after it), the controller status after
+        that answer, and the task status of that joint state."""
+        c, t = self.after_cmd, self.last_task
+        return (c is not None and self.status_after and t is not None
+                and int(t.utime) >= int(c.state_utime))
+
     # -- waiting
     def wait_for(self, cond: Callable[[], bool], timeout: float, what: str, watch: Sequence[str],
                  poke: Callable[[], None] | None = None) -> None:
@@ -853,6 +867,27 @@ class _Loop:
 def _inside_payload(payload: dict[str, Any]) -> dict[str, Any]:
     """The orchestrator's entry inside the namespace: the spec and the plan from the run's JSON."""
     return _inside(SimSpec.from_dict(payload["spec"]), LoopPlan.from_dict(payload["plan"]))
+
+
+def _reset_done(loop: _Loop, spec: SimSpec, n0: int) -> Callable[[], bool]:
+    """Whether the joint server's reset to the spec's scene has come back: a joint state after the first n0,
+    the task status at the handle and the joints at the start posture (the kinematic joints stand exactly at
+    the posture; physical ones sag under gravity from the first internal step on, real time: before the first
+    state is published)."""
+    handle = spec.handle_or_default
+    posture = spec.posture
+    tol = 1e-6 if spec.physics == "kinematic" else RESET_POSTURE_TOL_PHYSICS
+
+    def done() -> bool:
+        t, s = loop.last_task, loop.last_state
+        if loop.state_msgs <= n0 or t is None or s is None:
+            return False
+        ok = max(abs(a - b) for a, b in zip(t.handle_position, handle, strict=True)) < 1e-9
+        if posture is not None:
+            ok = ok and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < tol
+        return ok
+
+    return done
 
 
 def _inside(spec: SimSpec, plan: LoopPlan) -> dict[str, Any]:
@@ -877,97 +912,108 @@ def _inside(spec: SimSpec, plan: LoopPlan) -> dict[str, Any]:
         loop.wait_for(lambda: loop.last_status is not None, BOOT_TIMEOUT_S, "the controller node", watch,
                       poke=None)
         if spec.with_sim:
-            handle = spec.handle_or_default
-            posture = spec.posture
             n0 = loop.state_msgs
-
-            # the kinematic joints stand exactly at the posture; physical ones sag under gravity from the first
-            # internal step on (real time: before the first state is published)
-            tol = 1e-6 if spec.physics == "kinematic" else RESET_POSTURE_TOL_PHYSICS
-
-            def reset_done() -> bool:
-                t, s = loop.last_task, loop.last_state
-                if loop.state_msgs <= n0 or t is None or s is None:
-                    return False
-                ok = max(abs(a - b) for a, b in zip(t.handle_position, handle, strict=True)) < 1e-9
-                if posture is not None:
-                    ok = ok and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < tol
-                return ok
-
             # once: the joint server is up and subscribed (its state arrived), and a reset that arrived late
             # must never hit a running movement
             loop.send_control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
-            loop.send_control(dsm.sim_control_t.CMD_RESET, handle, posture)
-            loop.wait_for(reset_done, BOOT_TIMEOUT_S, "the scene reset", watch)
-        loop.mark_started()
-        loop.send_goal(spec.goal, start=True)
-        states_at_goal = loop.state_msgs
-        report(f"goal {loop.goal_id}")
-        max_ticks = spec.ticks_limit(plan.T)
-        min_ticks = spec.min_ticks or 0
-        outcome = "tick_limit"
-        k_end = None
+            loop.send_control(dsm.sim_control_t.CMD_RESET, spec.handle_or_default, spec.posture)
+            loop.wait_for(_reset_done(loop, spec, n0), BOOT_TIMEOUT_S, "the scene reset", watch)
+        outcome, grasp_tick, st, task = _movement(loop, spec, plan, children, watch, t0)
+        if spec.with_sim:
+            loop.send_control(dsm.sim_control_t.CMD_QUIT)
+        if spec.log is not None:
+            time.sleep(0.25)  # lcm-logger flushes every 100 ms
+    return _result(loop, spec, plan, outcome, grasp_tick, st, task, t0)
 
-        def at_rest(cmd: Any) -> bool:
-            """The kinematic plant follows its commands: at rest when the node commands (next to) nothing.
-            A physical one never stands exactly still under the node's commands (the servo holds the arm
-            against gravity while the node still sees the sag as an error): at rest when it stops moving."""
-            if spec.physics == "kinematic":
-                return max(abs(v) for v in cmd.velocity[: cmd.num_joints]) * loop.tick_s < CONVERGED_DTHETA
-            return loop.state_step < CONVERGED_DTHETA
-        grasp_tick: int | None = None
-        while True:
-            loop.lc.handle_timeout(20)
-            if loop.restart_pending:
-                loop._restart_sim()
-            if loop.node_restart_pending:
-                loop._restart_node()
+
+def _movement(loop: _Loop, spec: SimSpec, plan: LoopPlan, children: Children, watch: Sequence[str],
+              t0: float) -> tuple[str, int | None, Any, Any]:
+    """The movement of one run, the scene reset done and the node waiting: the goal, the loop to the outcome,
+    the last tick's messages. Returns the outcome, the first grasp tick and the last controller and task
+    status (shared by :func:`_inside` and the persistent workers of :mod:`dsmod.loop.workers`)."""
+    dsm = loop.dsm
+    loop.mark_started()
+    loop.send_goal(spec.goal, start=True)
+    states_at_goal = loop.state_msgs
+    report(f"goal {loop.goal_id}")
+    max_ticks = spec.ticks_limit(plan.T)
+    min_ticks = spec.min_ticks or 0
+    outcome = "tick_limit"
+    k_end = None
+
+    def at_rest(cmd: Any) -> bool:
+        """The kinematic plant follows its commands: at rest when the node commands (next to) nothing.
+        A physical one never stands exactly still under the node's commands (the servo holds the arm
+        against gravity while the node still sees the sag as an error): at rest when it stops moving."""
+        if spec.physics == "kinematic":
+            return max(abs(v) for v in cmd.velocity[: cmd.num_joints]) * loop.tick_s < CONVERGED_DTHETA
+        return loop.state_step < CONVERGED_DTHETA
+    grasp_tick: int | None = None
+    while True:
+        loop.lc.handle_timeout(20)
+        if loop.restart_pending:
+            loop._restart_sim()
+        if loop.node_restart_pending:
+            loop._restart_node()
+        children.check(watch)
+        if loop.goal_failure is not None:
+            raise SimError(loop.goal_failure)
+        if loop.lockstep and loop.commands == 0 and loop.state_msgs - states_at_goal > GOAL_ANSWER_STATES:
+            rej = int(loop.last_status.rejected_goals) if loop.last_status is not None else 0
+            raise SimError(f"the controller node did not start the movement: goal {loop.goal_id} (x = "
+                           f"{', '.join(f'{v:g}' for v in loop.goal)}) unanswered over "
+                           f"{GOAL_ANSWER_STATES} joint states (rejected goals when last reported: {rej}; "
+                           f"dsm_node: {children.tail('dsm_node', 2)})")
+        st = loop.last_status
+        k = int(st.tick) if st is not None else 0
+        task = loop.last_task
+        if task is not None and task.grasp and loop.commands > 0 and grasp_tick is None:
+            grasp_tick = loop.tick_offset + int(task.sim_tick)  # the joint server's tick: no race
+            if spec.stop_on_grasp:
+                outcome = "grasp"
+                break
+        cmd = loop.last_cmd
+        if (cmd is not None and k >= loop.T and st.state == dsm.controller_status_t.STATE_RUNNING
+                and at_rest(cmd) and k > max([0, *loop.switches, *loop.perturbs]) and k >= min_ticks):
+            k_end = k if k_end is None else k_end
+            if k >= k_end + CONVERGED_TICKS:  # quiet ticks in a row: at rest
+                outcome = "converged"
+                break
+        else:
+            k_end = None
+        if k >= max_ticks:
+            break
+        if loop.lockstep and time.monotonic() - loop.progress_t > STALL_TIMEOUT_S:
+            outcome = "stalled"
+            loop.notes.append(f"no progress for {STALL_TIMEOUT_S:g} s at tick {k}")
+            break
+        if not loop.lockstep and time.monotonic() - t0 > spec.wall_limit_s:
+            break
+    # the outcome is that of this moment: close the gate, then let in what is on its way
+    loop.finished = True
+    st, task = loop.last_status, loop.last_task
+    if loop.gate and outcome != "stalled":
+        # lockstep through the gate: the command last forwarded makes exactly one more joint state, its task
+        # status, the node's answer to it (which is not forwarded) and the status after that answer; nothing
+        # moves after them: the last messages of the last tick, waited for as events
+        t_end = time.monotonic() + STALL_TIMEOUT_S  # (none in time: what came, as before)
+        while not loop.last_tick_in() and time.monotonic() < t_end:
             children.check(watch)
-            if loop.goal_failure is not None:
-                raise SimError(loop.goal_failure)
-            if loop.lockstep and loop.commands == 0 and loop.state_msgs - states_at_goal > GOAL_ANSWER_STATES:
-                rej = int(loop.last_status.rejected_goals) if loop.last_status is not None else 0
-                raise SimError(f"the controller node did not start the movement: goal {loop.goal_id} (x = "
-                               f"{', '.join(f'{v:g}' for v in loop.goal)}) unanswered over "
-                               f"{GOAL_ANSWER_STATES} joint states (rejected goals when last reported: {rej}; "
-                               f"dsm_node: {children.tail('dsm_node', 2)})")
-            st = loop.last_status
-            k = int(st.tick) if st is not None else 0
-            task = loop.last_task
-            if task is not None and task.grasp and loop.commands > 0 and grasp_tick is None:
-                grasp_tick = loop.tick_offset + int(task.sim_tick)  # the joint server's tick: no race
-                if spec.stop_on_grasp:
-                    outcome = "grasp"
-                    break
-            cmd = loop.last_cmd
-            if (cmd is not None and k >= loop.T and st.state == dsm.controller_status_t.STATE_RUNNING
-                    and at_rest(cmd) and k > max([0, *loop.switches, *loop.perturbs]) and k >= min_ticks):
-                k_end = k if k_end is None else k_end
-                if k >= k_end + CONVERGED_TICKS:  # quiet ticks in a row: at rest
-                    outcome = "converged"
-                    break
-            else:
-                k_end = None
-            if k >= max_ticks:
-                break
-            if loop.lockstep and time.monotonic() - loop.progress_t > STALL_TIMEOUT_S:
-                outcome = "stalled"
-                loop.notes.append(f"no progress for {STALL_TIMEOUT_S:g} s at tick {k}")
-                break
-            if not loop.lockstep and time.monotonic() - t0 > spec.wall_limit_s:
-                break
-        # the outcome is that of this moment: close the gate, then let in what is on its way
-        loop.finished = True
+            loop.lc.handle_timeout(20)
         st, task = loop.last_status, loop.last_task
+    else:
         t_drain = time.monotonic() + 0.05
         while time.monotonic() < t_drain:
             loop.lc.handle_timeout(5)
         if loop.gate:  # nothing moved since: the last messages of the last tick
             st, task = loop.last_status, loop.last_task
-        if spec.with_sim:
-            loop.send_control(dsm.sim_control_t.CMD_QUIT)
-        if spec.log is not None:
-            time.sleep(0.25)  # lcm-logger flushes every 100 ms
+    return outcome, grasp_tick, st, task
+
+
+def _result(loop: _Loop, spec: SimSpec, plan: LoopPlan, outcome: str, grasp_tick: int | None, st: Any, task: Any,
+            t0: float) -> dict[str, Any]:
+    """The result of one run as a dict (:class:`SimResult`'s fields), from what the loop saw."""
+    workdir = Path(plan.workdir)
     if loop.lc.dropped:
         loop.notes.append(f"{loop.lc.dropped} malformed LCM datagrams dropped (dsmod.loop.lcmbus)")
     nan = float("nan")
@@ -1193,7 +1239,21 @@ def _run_all(specs: Sequence[SimSpec], say: Say, labels: Sequence[str] = (), che
             prepared.append(_prepare(s, work, say))
         separate = all(s.network == "netns" for s, _ in prepared) and not netns.inside()
         results: list[SimResult] = []
-        if separate:
+        from . import workers
+
+        pool = workers.active()
+        if separate and pool is not None and all(workers.poolable(s) for s, _ in prepared):
+            # persistent workers (dsmod.loop.workers): the same runs, without starting processes for each
+            for (s, p), label in zip(prepared, labels, strict=True):
+                say(_running_message(s, p, label))
+            if len(prepared) == 1:
+                results = [SimResult.from_dict(pool.run(*prepared[0]))]
+            else:
+                from concurrent.futures import ThreadPoolExecutor
+
+                with ThreadPoolExecutor(max_workers=len(prepared)) as ex:
+                    results = [SimResult.from_dict(d) for d in ex.map(lambda sp: pool.run(*sp), prepared)]
+        elif separate:
             runs = [_Run(s, p) for s, p in prepared]
             try:
                 with signals_raise():  # SIGTERM / SIGHUP too: every orchestrator is stopped below
