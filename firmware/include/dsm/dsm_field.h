@@ -1,0 +1,55 @@
+/* dsm_field.h - the learnt time-invariant velocity field of the autonomous modulation (docs/numerics.md §9):
+ * f_b(ξ) = Σ_k h_k(z) A_{b,k} (ξ_b − g_b) per block b (task x when m > 0, joints θ), gated by a Gaussian
+ * mixture over z (the task block relative to the goal when m > 0, else the joint block), and the Lyapunov
+ * guard that holds the joint step to V_θ's decrease. Caller-owned, fixed-size tables (an image that never
+ * runs the mode has none); no heap. */
+#ifndef DSM_FIELD_H
+#define DSM_FIELD_H
+
+#include "dsm/dsm_types.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Largest gating dimension p (m when m > 0, else n) and the length of a packed lower triangle. */
+#define DSM_FIELD_MAX_GATE (DSM_MAX_TASK > DSM_MAX_JOINTS ? DSM_MAX_TASK : DSM_MAX_JOINTS)
+#define DSM_FIELD_TRI(p) ((p) * ((p) + 1) / 2)
+
+/* A field. Packed lower triangles are row-major: entry (i, j), j <= i, at i(i+1)/2 + j. Matrices A are
+ * row-major d_b x d_b. Only the first K / p / m / n / d entries are meaningful. */
+typedef struct dsm_field {
+    uint32_t loaded; /* DSM_FIELD_LOADED when the tables are set */
+    int32_t K, m, n, p;
+    dsm_real gate_mean[DSM_MAX_COMPONENTS][DSM_FIELD_MAX_GATE];
+    dsm_real gate_linv[DSM_MAX_COMPONENTS][DSM_FIELD_TRI(DSM_FIELD_MAX_GATE)]; /* Σ_k⁻¹ = Lᵀ L, L lower */
+    dsm_real gate_lw0[DSM_MAX_COMPONENTS];                                   /* log π_k − ½ log det 2πΣ_k */
+    dsm_real a_x[DSM_MAX_COMPONENTS][DSM_MAX_TASK * DSM_MAX_TASK];
+    dsm_real a_theta[DSM_MAX_COMPONENTS][DSM_MAX_JOINTS * DSM_MAX_JOINTS];
+    dsm_real l_theta[DSM_FIELD_TRI(DSM_MAX_JOINTS)]; /* P_θ = L Lᵀ, L lower with a positive diagonal */
+    dsm_real sighat[DSM_MAX_COMPONENTS][DSM_MAX_OUT];
+} dsm_field;
+
+#define DSM_FIELD_LOADED 0x46494C44u /* "FILD" */
+
+/* The field at the state relative to the goal rel = ξ − g (d = m + n values, [x; θ]): the step xi_dot (d)
+ * and the paper-form variance var = Σ_k h_k² sighat_k (d); h (K values) may be NULL. Components whose
+ * log-weight is more than DSM_GMR_LOG_MARGIN below the largest get h_k = 0 (docs/numerics.md §3).
+ * DSM_E_ARG for a NULL pointer, DSM_E_NOT_INIT for a field not loaded; no check of rel's finiteness (the
+ * results are then not finite). */
+DSM_NODISCARD dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_dot, dsm_real *var,
+                                        dsm_real *h);
+
+/* The guard (docs/numerics.md §9, step 6a) on the joint step `step` (n values, changed in place) with the
+ * joints relative to the goal theta_rel and the field's own joint step f_theta (n values each): with
+ * y = Lᵀθ̃, a = Lᵀ(θ̃ + f), b = Lᵀ(step − f), c = ½(‖y‖² + ‖a‖²), a step with ‖a + b‖² <= c is kept
+ * (*lambda = 1), otherwise it becomes f + λ(step − f), λ the root of ‖a + λb‖² = c in [0, 1).
+ * lambda may be NULL. DSM_E_ARG / DSM_E_NOT_INIT as dsm_field_eval. */
+DSM_NODISCARD dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const dsm_real *f_theta,
+                                         dsm_real *step, dsm_real *lambda);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DSM_FIELD_H */

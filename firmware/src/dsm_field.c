@@ -1,0 +1,146 @@
+/* dsm_field.c - the autonomous modulation's field and guard (docs/numerics.md §9), in the operation order of
+ * host_tools/dsmod/core/autonomous.py (field_eval, lyapunov_guard) up to the order of the sums.
+ *
+ * Cost O(K·(p² + m² + n² + d)) with the components far from z skipped: K log-weights (a packed triangular
+ * product each), the runtime's own exp for the kept ones, then per kept component one m x m and one n x n
+ * product. The guard: three triangular products Lᵀv and one square root. */
+#include "dsm/dsm_field.h"
+#include "dsm_math.h"
+
+/* Lᵀ v for a packed lower L (row-major, entry (i, j) at i(i+1)/2 + j): (Lᵀv)_j = Σ_{i >= j} L_ij v_i. */
+static void lt_mul(const dsm_real *low, int32_t n, const dsm_real *v, dsm_real *out)
+{
+    for (int32_t j = 0; j < n; ++j) {
+        out[j] = DSM_R(0.0);
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real *row = low + (i * (i + 1)) / 2;
+        const dsm_real vi = v[i];
+        for (int32_t j = 0; j <= i; ++j) {
+            out[j] += row[j] * vi;
+        }
+    }
+}
+
+static dsm_real dot(const dsm_real *a, const dsm_real *b, int32_t n)
+{
+    dsm_real s = DSM_R(0.0);
+    for (int32_t i = 0; i < n; ++i) {
+        s += a[i] * b[i];
+    }
+    return s;
+}
+
+dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_dot, dsm_real *var, dsm_real *h)
+{
+    if (f == NULL || rel == NULL || xi_dot == NULL || var == NULL) {
+        return DSM_E_ARG;
+    }
+    if (f->loaded != DSM_FIELD_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    const int32_t K = f->K, m = f->m, n = f->n, p = f->p, d = m + n;
+    const dsm_real *z = m > 0 ? rel : rel + m;
+    dsm_real lw[DSM_MAX_COMPONENTS];
+    dsm_real lmax = DSM_R(0.0);
+    for (int32_t k = 0; k < K; ++k) {
+        const dsm_real *mu = f->gate_mean[k];
+        const dsm_real *low = f->gate_linv[k];
+        dsm_real q = DSM_R(0.0);
+        for (int32_t i = 0; i < p; ++i) {
+            const dsm_real *row = low + (i * (i + 1)) / 2;
+            dsm_real u = DSM_R(0.0);
+            for (int32_t j = 0; j <= i; ++j) {
+                u += row[j] * (z[j] - mu[j]);
+            }
+            q += u * u;
+        }
+        lw[k] = f->gate_lw0[k] - DSM_R(0.5) * q;
+        if (k == 0 || lw[k] > lmax) {
+            lmax = lw[k];
+        }
+    }
+    dsm_real w[DSM_MAX_COMPONENTS];
+    dsm_real sum = DSM_R(0.0);
+    for (int32_t k = 0; k < K; ++k) {
+        const dsm_real x = lw[k] - lmax;
+        if (x < -DSM_GMR_LOG_MARGIN) {
+            w[k] = DSM_R(0.0); /* skipped */
+        } else {
+            w[k] = dsm_exp_r(x); /* a NaN stays NaN, and so do the sums */
+            sum += w[k];
+        }
+    }
+    for (int32_t i = 0; i < d; ++i) {
+        xi_dot[i] = DSM_R(0.0);
+        var[i] = DSM_R(0.0);
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        const dsm_real hk = w[k] / sum;
+        if (h != NULL) {
+            h[k] = hk;
+        }
+        if (hk == DSM_R(0.0)) {
+            continue; /* skipped */
+        }
+        const dsm_real *ax = f->a_x[k];
+        for (int32_t i = 0; i < m; ++i) {
+            xi_dot[i] += hk * dot(ax + i * m, rel, m);
+        }
+        const dsm_real *at = f->a_theta[k];
+        for (int32_t i = 0; i < n; ++i) {
+            xi_dot[m + i] += hk * dot(at + i * n, rel + m, n);
+        }
+        const dsm_real h2 = hk * hk;
+        const dsm_real *sg = f->sighat[k];
+        for (int32_t i = 0; i < d; ++i) {
+            var[i] += h2 * sg[i];
+        }
+    }
+    return DSM_OK;
+}
+
+dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const dsm_real *f_theta, dsm_real *step,
+                           dsm_real *lambda)
+{
+    if (f == NULL || theta_rel == NULL || f_theta == NULL || step == NULL) {
+        return DSM_E_ARG;
+    }
+    if (f->loaded != DSM_FIELD_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    const int32_t n = f->n;
+    dsm_real v[DSM_MAX_JOINTS] = {0}, y[DSM_MAX_JOINTS], a[DSM_MAX_JOINTS], b[DSM_MAX_JOINTS];
+    lt_mul(f->l_theta, n, theta_rel, y);
+    for (int32_t i = 0; i < n; ++i) {
+        v[i] = theta_rel[i] + f_theta[i];
+    }
+    lt_mul(f->l_theta, n, v, a);
+    for (int32_t i = 0; i < n; ++i) {
+        v[i] = step[i] - f_theta[i];
+    }
+    lt_mul(f->l_theta, n, v, b);
+    const dsm_real v0 = dot(y, y, n), vf = dot(a, a, n);
+    const dsm_real c = DSM_R(0.5) * (v0 + vf);
+    dsm_real vab = DSM_R(0.0);
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real s = a[i] + b[i];
+        vab += s * s;
+    }
+    if (vab <= c) {
+        if (lambda != NULL) {
+            *lambda = DSM_R(1.0);
+        }
+        return DSM_OK;
+    }
+    const dsm_real bb = dot(b, b, n), adb = dot(a, b, n);
+    const dsm_real disc = adb * adb + bb * (c - vf);
+    const dsm_real lam = (-adb + (disc > DSM_R(0.0) ? dsm_sqrt_pos(disc) : DSM_R(0.0))) / bb;
+    for (int32_t i = 0; i < n; ++i) {
+        step[i] = f_theta[i] + lam * (step[i] - f_theta[i]);
+    }
+    if (lambda != NULL) {
+        *lambda = lam;
+    }
+    return DSM_OK;
+}

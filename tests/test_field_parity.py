@@ -1,0 +1,177 @@
+"""The C field and guard (firmware/src/dsm_field.c) against the Python reference (dsmod.core.autonomous), both
+precisions: the field's step, variance and gating weights at random states, the guard's step and λ.
+
+The two functions are compiled here with cffi from their sources (the runtime's own exp from dsm_math.c), so
+the check holds for the file as written, in the build's warnings (-Werror -Wconversion -Wdouble-promotion).
+Bounds: double 1e-12 relative to the largest value (the runtime's exp differs from numpy's by ≤ 2 ulp, its
+skipped components weigh < 2^-53.8), float 1e-4 of the range (docs/numerics.md: parity).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from dsmod.core.autonomous import AutonomousField, field_eval, fit_field, lyapunov_guard
+from dsmod.core.dataset import training_data
+from dsmod.core.demos import read_demos
+from repo import REPO
+
+cffi = pytest.importorskip("cffi")
+
+CDEF = """
+typedef {real} dsm_real;
+typedef struct dsm_field {{
+    uint32_t loaded; int32_t K, m, n, p;
+    dsm_real gate_mean[16][16]; dsm_real gate_linv[16][136]; dsm_real gate_lw0[16];
+    dsm_real a_x[16][36]; dsm_real a_theta[16][256]; dsm_real l_theta[136]; dsm_real sighat[16][22];
+}} dsm_field;
+int dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_dot, dsm_real *var, dsm_real *h);
+int dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const dsm_real *f_theta, dsm_real *step,
+                    dsm_real *lambda);
+"""
+FLAGS = ["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
+         "-Wvla", "-fno-fast-math"]
+SOURCES = [REPO / "firmware/src/dsm_field.c", REPO / "firmware/src/dsm_math.c"]
+
+
+def _module(real: str, tmp: Path) -> Any:
+    key = hashlib.sha256(b"".join(p.read_bytes() for p in [*SOURCES, REPO / "firmware/include/dsm/dsm_field.h",
+                                                          REPO / "firmware/src/dsm_math.h"]) + real.encode())
+    name = f"_dsm_field_{real}_{key.hexdigest()[:12]}"
+    ffi = cffi.FFI()
+    ffi.cdef(CDEF.format(real=real))
+    defs = '#include "dsm/dsm_field.h"\n'
+    macros = [("DSM_REAL_FLOAT", None)] if real == "float" else []
+    ffi.set_source(name, defs, sources=[str(p) for p in SOURCES], include_dirs=[str(REPO / "firmware/include"),
+                   str(REPO / "firmware/src")], extra_compile_args=FLAGS, define_macros=macros)
+    lib_path = ffi.compile(tmpdir=str(tmp), verbose=False)
+    spec = importlib.util.spec_from_file_location(name, lib_path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module", params=["double", "float"])
+def cmod(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Any]:
+    return request.param, _module(request.param, tmp_path_factory.mktemp(f"field_{request.param}"))
+
+
+def _fields() -> list[AutonomousField]:
+    s = training_data(read_demos(REPO / "data/demos/shapes2d/s"))
+    out = [fit_field(s.positions, s.velocities, 0, 4, max_nfev=15)]
+    rng = np.random.default_rng(4)  # task + joint blocks (m = 3, n = 5): smooth random movements to their ends
+    t = np.linspace(0, 1, 61)[None, :, None]
+    start = rng.normal(0, 0.3, (4, 1, 8))
+    bend = rng.normal(0, 0.1, (4, 1, 8))
+    pos = start * (1 - t) ** 2 + bend * np.sin(np.pi * t)
+    vel = np.zeros_like(pos)
+    vel[:, :-1] = np.diff(pos, axis=1)
+    out.append(fit_field(pos, vel, 3, 3, max_nfev=15))
+    return out
+
+
+FIELDS = _fields()
+
+
+def _cfield(mod: Any, f: AutonomousField) -> Any:
+    ffi, lib = mod.ffi, mod.lib
+    cf = ffi.new("dsm_field *")
+    cf.loaded, cf.K, cf.m, cf.n, cf.p = 0x46494C44, f.n_components, f.m, f.n, f.p
+    for k in range(f.n_components):
+        for i in range(f.p):
+            cf.gate_mean[k][i] = f.gate_mean[k, i]
+            for j in range(i + 1):
+                cf.gate_linv[k][i * (i + 1) // 2 + j] = f.gate_linv[k, i, j]
+        cf.gate_lw0[k] = f.gate_lw0[k]
+        for i, v in enumerate(f.A_x[k].reshape(-1)):
+            cf.a_x[k][i] = v
+        for i, v in enumerate(f.A_theta[k].reshape(-1)):
+            cf.a_theta[k][i] = v
+        for i, v in enumerate(f.sighat[k]):
+            cf.sighat[k][i] = v
+    for i in range(f.n):
+        for j in range(i + 1):
+            cf.l_theta[i * (i + 1) // 2 + j] = f.L_theta[i, j]
+    del lib
+    return cf
+
+
+def _rounded(f: AutonomousField, real: str) -> AutonomousField:
+    """The field with its tables rounded to the build's precision (what a float blob holds)."""
+    if real == "double":
+        return f
+    r = {k: v.astype(np.float32).astype(float) if k != "scalars" else v for k, v in f.arrays().items()}
+    return AutonomousField.from_arrays(r)
+
+
+@pytest.mark.parametrize("which", range(len(FIELDS)))
+def test_field_eval_parity(cmod: tuple[str, Any], which: int) -> None:
+    real, mod = cmod
+    f = _rounded(FIELDS[which], real)
+    cf = _cfield(mod, f)
+    ffi, lib = mod.ffi, mod.lib
+    rng = np.random.default_rng(10 + which)
+    hi = 1 if real == "double" else 0  # float: states within the demonstrations' size (Mahalanobis terms of
+    # 10^2 x the data's scale lose their digits in float, as they would in any float evaluation)
+    rel = rng.normal(0, 1, (300, f.d)) * (np.max(np.abs(f.gate_mean)) + 0.1) * 10.0 ** rng.uniform(-3, hi, (300, 1))
+    if real == "float":
+        rel = rel.astype(np.float32).astype(float)  # the input the C function gets
+    ref = field_eval(f, rel)
+    ct = "double" if real == "double" else "float"
+    got_f, got_v, got_h = np.empty_like(ref.f), np.empty_like(ref.var), np.empty_like(ref.h)
+    for i, r_i in enumerate(rel):
+        r_c = ffi.new(f"{ct}[]", [float(x) for x in r_i])
+        out, var, h = ffi.new(f"{ct}[22]"), ffi.new(f"{ct}[22]"), ffi.new(f"{ct}[16]")
+        assert lib.dsm_field_eval(cf, r_c, out, var, h) == 0
+        got_f[i] = [out[j] for j in range(f.d)]
+        got_v[i] = [var[j] for j in range(f.d)]
+        got_h[i] = [h[k] for k in range(f.n_components)]
+    if real == "double":  # row by row, relative to the row's largest value
+        worst = {"f": float(np.max(np.abs(got_f - ref.f) / np.max(np.abs(ref.f), axis=1, keepdims=True))),
+                 "var": float(np.max(np.abs(got_v - ref.var) / np.max(ref.var, axis=1, keepdims=True))),
+                 "h": float(np.max(np.abs(got_h - ref.h)))}
+        tol = 1e-12
+    else:  # of the range over the states
+        worst = {"f": float(np.max(np.abs(got_f - ref.f)) / np.ptp(ref.f)),
+                 "var": float(np.max(np.abs(got_v - ref.var)) / np.ptp(ref.var)),
+                 "h": float(np.max(np.abs(got_h - ref.h)))}
+        tol = 1e-4
+    assert max(worst.values()) <= tol, worst
+    # NULL arguments and an unloaded field
+    assert lib.dsm_field_eval(ffi.NULL, r_c, out, var, h) == 1
+    cf.loaded = 0
+    assert lib.dsm_field_eval(cf, r_c, out, var, h) == 13
+
+
+def test_guard_parity(cmod: tuple[str, Any]) -> None:
+    real, mod = cmod
+    f = _rounded(FIELDS[1], real)
+    cf = _cfield(mod, f)
+    ffi, lib = mod.ffi, mod.lib
+    ct = "double" if real == "double" else "float"
+    rng = np.random.default_rng(12)
+    n_cut = 0
+    for _ in range(500):
+        rel = rng.normal(0, 0.3, f.n)
+        fv = field_eval(f, np.r_[np.zeros(f.m), rel]).f[0, f.m:]
+        step = fv + rng.normal(0, 0.05, f.n) * 10.0 ** rng.uniform(-2, 1)
+        want, lam = lyapunov_guard(f.L_theta, rel, fv, step)
+        c_step = ffi.new(f"{ct}[]", [float(x) for x in step])
+        c_lam = ffi.new(f"{ct} *")
+        assert lib.dsm_field_guard(cf, ffi.new(f"{ct}[]", [float(x) for x in rel]),
+                                   ffi.new(f"{ct}[]", [float(x) for x in fv]), c_step, c_lam) == 0
+        got = np.array([c_step[i] for i in range(f.n)])
+        scale = max(float(np.max(np.abs(want))), 1e-300)
+        assert np.max(np.abs(got - want)) <= (1e-12 if real == "double" else 1e-4) * scale
+        if real == "double":
+            assert c_lam[0] == pytest.approx(lam, rel=1e-9, abs=1e-12)
+        n_cut += lam < 1
+    assert n_cut > 100
