@@ -51,7 +51,8 @@ def test_channel_names_are_those_of_the_node_and_the_joint_server() -> None:
     options = (REPO / "host_tools" / "hoap2_sim" / "options.hpp").read_text()
     sim = re.findall(r'std::string (\w+) = "(DSM_\w+)"', options)
     assert {r for r, _ in node} == {"state", "goal", "command", "status", "obstacles", "sequence", "task", "gripper"}
-    assert {r for r, _ in sim} == {"state", "command", "teach", "control", "perturbation", "task", "obstacles"}
+    assert {r for r, _ in sim} == {"state", "command", "teach", "control", "perturbation", "task", "obstacles",
+                                   "gripper"}
     for role, name in node + sim:
         assert CHANNELS[role] == name, role
     assert len(set(CHANNELS.values())) == len(CHANNELS)

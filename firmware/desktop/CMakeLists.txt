@@ -13,7 +13,7 @@ if(NOT _dsm_runtime)
 endif()
 
 find_package(Threads REQUIRED)
-add_executable(dsm_node dsm_node.c)
+add_executable(dsm_node dsm_node.c node_control.c node_repertoire.c)
 target_link_libraries(dsm_node PRIVATE ${_dsm_runtime} dsm_lcmtypes_c Threads::Threads m)
 target_compile_options(dsm_node PRIVATE -Wall -Wextra -Werror -Wconversion -Wdouble-promotion -Wshadow -Wvla)
 set_target_properties(dsm_node PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF
@@ -46,7 +46,7 @@ if(NOT DSM_REAL_FLOAT AND TARGET dsm_obj)
   set_target_properties(dsm_node_f32_runtime PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
   target_link_libraries(dsm_node_f32_runtime PUBLIC m)
 
-  add_executable(dsm_node_f32 dsm_node.c)
+  add_executable(dsm_node_f32 dsm_node.c node_control.c node_repertoire.c)
   target_link_libraries(dsm_node_f32 PRIVATE dsm_node_f32_runtime dsm_lcmtypes_c Threads::Threads m)
   target_compile_options(dsm_node_f32 PRIVATE -Wall -Wextra -Werror -Wconversion -Wdouble-promotion -Wshadow -Wvla)
   set_target_properties(dsm_node_f32 PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF

@@ -17,6 +17,13 @@ void BucketScene::reset(const Eigen::Vector3d& handle, double yaw) {
   approach_.clear();
   peak_z_ = 0.0;
   touch_.clear();
+  closed_ = false;
+  reset_handle_ = handle;
+}
+
+void BucketScene::set_gripper(bool close) {
+  closed_ = close;
+  if (!close) state_.held = false;
 }
 
 double BucketScene::body_distance(const Eigen::Vector3d& c) const {
@@ -30,6 +37,7 @@ double BucketScene::body_distance(const Eigen::Vector3d& c) const {
 }
 
 std::vector<Obstacle> BucketScene::own_obstacles() const {
+  if (state_.held) return {};  // held, the bucket is part of the arm: nothing to avoid
   Obstacle body;
   body.id = 1;
   body.shape = Shape::Cylinder;
@@ -42,6 +50,12 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
   if (limbs.empty()) return;
   // the grasping hand first: its approach decides how its touches of the bar count
   const LimbPose& hand = limbs.front();
+  if (state_.held) {  // the bucket moves with the hand: handle at its offset from the tip, upright
+    p_.handle = hand.tip + hold_offset_;
+    bar_.h = p_.handle;
+    state_.handle = p_.handle;
+    state_.bucket_displacement = (p_.handle - reset_handle_).norm();
+  }
   if (!state_.over_rim) {
     const double z = hand.tip.z();
     peak_z_ = observed_ ? std::max(peak_z_, z) : z;
@@ -75,6 +89,10 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
   }
   add_penetration(pen);
   state_.grasp = state_.at_handle && state_.from_above && state_.orientation_ok && !any_contact_;
+  if (closed_ && !state_.held && state_.grasp) {
+    state_.held = true;
+    hold_offset_ = p_.handle - hand.tip;
+  }
   observed_ = true;
 }
 

@@ -46,11 +46,15 @@ class BucketScene final : public Scene {
   void reset(const Eigen::Vector3d& handle, double yaw) override;
   // One internal step: limbs[0] is the grasping hand.
   void observe(const std::vector<LimbPose>& limbs) override;
+  // Closed: from the first step with the grasp flag on, the bucket (body and bar) moves with the hand tip,
+  // rigidly in position (its handle at the offset to the tip it had then), upright; opened: it stays where it
+  // is. Reset opens the hand.
+  void set_gripper(bool close) override;
   const char* name() const override { return "bucket"; }
   int hands() const override { return 1; }
   // The body (id 1: a cylinder, base centre (h_x, h_y, h_z − rim_drop − bucket_height), r = bucket_radius,
   // H = bucket_height) and the handle bar (id 2: a capsule h ± handle_length/2 · d, radius handle_radius, a
-  // grasp target).
+  // grasp target) None while the hand holds the bucket: then it moves with the arm.
   std::vector<Obstacle> own_obstacles() const override;
   static constexpr int kObjects = 2;
   const SceneParams& params() const { return p_; }
@@ -64,6 +68,9 @@ class BucketScene final : public Scene {
   HandleBar bar_;
   Approach approach_;
   double peak_z_ = 0.0;  // highest tip z since the reset, while not yet over the rim
+  bool closed_ = false;
+  Eigen::Vector3d hold_offset_ = Eigen::Vector3d::Zero();  // handle − tip while held
+  Eigen::Vector3d reset_handle_ = Eigen::Vector3d::Zero();
   std::vector<std::int8_t> touch_;  // per sphere: 0 free, 1 touching the bar from above, 2 bar contact
 };
 

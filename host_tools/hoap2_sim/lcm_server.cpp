@@ -1,5 +1,7 @@
 #include "lcm_server.hpp"
 
+#include "dsm/gripper_t.hpp"
+
 #include <time.h>
 
 #include <algorithm>
@@ -57,6 +59,11 @@ LcmServer::LcmServer(Plant& sim, const Options& opt) : sim_(sim), opt_(opt), lcm
   lcm_.subscribe(opt.channels.teach, teach);
   lcm_.subscribe(opt.channels.control, ctl);
   lcm_.subscribe(opt.channels.perturbation, pert);
+  lcm::LCM::HandlerFunction<dsm::gripper_t> grip = [this](const lcm::ReceiveBuffer*, const std::string&,
+                                                          const dsm::gripper_t* m) {
+    sim_.gripper(m->command == dsm::gripper_t::CLOSE);
+  };
+  lcm_.subscribe(opt.channels.gripper, grip);
   lcm::LCM::HandlerFunction<dsm::sim_reset_t> rst = [this](const lcm::ReceiveBuffer*, const std::string&,
                                                            const dsm::sim_reset_t* m) { on_reset(*m); };
   lcm_.subscribe(kSimResetChannel, rst);
@@ -232,6 +239,7 @@ void LcmServer::publish() {
   ts.from_above = t.from_above ? 1 : 0;
   ts.orientation_ok = t.orientation_ok ? 1 : 0;
   ts.grasp = t.grasp ? 1 : 0;
+  ts.held = t.held ? 1 : 0;
   ts.over_rim = t.over_rim ? 1 : 0;
   ts.rim_height = t.rim_height;
   ts.rim_descent = t.rim_descent;

@@ -61,7 +61,7 @@ Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
   --internal-rate HZ      servo integration rate (default 1000)
   --guard-ms MS           lockstep start guard: republish the state every MS until a command (default 50)
   --lcm-url URL           LCM provider (default: LCM_DEFAULT_URL or LCM's default)
-  --channel-state/-command/-teach/-control/-perturbation/-task/-obstacles NAME   channel names
+  --channel-state/-command/-teach/-control/-perturbation/-task/-obstacles/-gripper NAME   channel names
   --obstacles-publish     publish the scene's objects (dsm.obstacles_t: bucket body and bar, or tray and
                           bars, then the extra objects) before every joint state, same utime (default: only
                           when the scene has extra objects, --obstacle or the MuJoCo model's)
@@ -128,6 +128,7 @@ Options parse_options(int argc, char** argv) {
       {"--channel-perturbation", [&](auto&, auto& v) { o.channels.perturbation = v; }},
       {"--channel-task", [&](auto&, auto& v) { o.channels.task = v; }},
       {"--channel-obstacles", [&](auto&, auto& v) { o.channels.obstacles = v; }},
+      {"--channel-gripper", [&](auto&, auto& v) { o.channels.gripper = v; }},
       {"--obstacles-channel", [&](auto&, auto& v) { o.channels.obstacles = v; }},
       {"--obstacle", [&](auto&, auto& v) { o.obstacles.push_back(parse_obstacle(v)); }},
       {"--start-posture", [&](auto& k, auto& v) { o.start = to_list(k, v); }},

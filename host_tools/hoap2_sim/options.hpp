@@ -22,6 +22,7 @@ struct Channels {
   std::string perturbation = "DSM_PERTURBATION";
   std::string task = "DSM_TASK_STATUS";
   std::string obstacles = "DSM_OBSTACLES";
+  std::string gripper = "DSM_GRIPPER";  // dsm.gripper_t: close (hold the bucket at a grasp) / open
 };
 
 struct Options {

@@ -69,6 +69,9 @@ class Plant {
   // the duration; 0 releases them). What they do to the joints is the backend's (see its header).
   virtual void push(const Eigen::VectorXd& offset, double duration_s) = 0;
   virtual void hold(const std::vector<bool>& mask, double duration_s) = 0;
+  // The hand (dsm.gripper_t): closed, it holds what it grasps (the bucket, from a tick with the grasp flag on)
+  // until it opens; a plant without a hand ignores it.
+  virtual void gripper(bool close) { (void)close; }
 
   virtual void step() = 0;      // one internal step
   virtual void end_tick() = 0;  // closes a controller tick (contact accounting, tick counter)

@@ -80,6 +80,7 @@ struct TaskState {
   bool from_above = false;
   bool orientation_ok = false;
   bool grasp = false;
+  bool held = false;  // the bucket hangs from the closed hand (attached at a grasp, released when it opens)
   bool over_rim = false;
   double rim_height = 0.0;   // m, above the rim where the tip came over it
   double rim_descent = 0.0;  // m, highest tip point before that minus rim_height
@@ -166,6 +167,8 @@ class Scene {
   // New pose of the scene (bucket: the handle point and the bar's yaw; tray: the centre and the yaw of the
   // right → left direction); clears contacts, the approach histories and the judgement.
   virtual void reset(const Eigen::Vector3d& pose, double yaw) = 0;
+  // The hand closes or opens (plant.hpp, gripper); a scene with nothing to hold ignores it.
+  virtual void set_gripper(bool close) { (void)close; }
   // One internal step: one limb per end-effector (limbs[0] the first hand).
   virtual void observe(const std::vector<LimbPose>& limbs) = 0;
   // End of a controller tick: counts the tick as a contact tick if any step of it had contact.

@@ -10,6 +10,8 @@
 
 namespace hoap2 {
 
+void Simulator::gripper(bool close) { scene_->set_gripper(close); }
+
 std::unique_ptr<Scene> make_scene(const SimConfig& cfg) {
   if (cfg.tray) return std::make_unique<TrayScene>(cfg.scene, *cfg.tray);
   return std::make_unique<BucketScene>(cfg.scene);

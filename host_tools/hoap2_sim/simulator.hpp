@@ -55,6 +55,7 @@ class Simulator final : public Plant {
   // duration; a hold that freezes the masked joints for the duration (duration ≤ 0 releases them).
   void push(const Eigen::VectorXd& offset, double duration_s) override;
   void hold(const std::vector<bool>& mask, double duration_s) override;
+  void gripper(bool close) override;
 
   void step() override;      // one internal step
   void end_tick() override;  // closes a controller tick (contact accounting, tick counter)

@@ -12,7 +12,8 @@ from ..core.demos import save_demos_csv
 from ..core.events import parse_vector
 from ..core.robot import load_robot
 from ..core.urdf import import_urdf
-from ..loop.teacher import TRAY_CENTER, teach_reach, teach_tray
+from ..loop.teacher import HANDLE, TRAY_CENTER, teach_reach, teach_tray
+from ..loop.teacher_chain import PLACE, teach_lift_place, teach_retreat
 
 
 def _describe(rob: Any) -> str:
@@ -40,6 +41,18 @@ def _run_import(args: argparse.Namespace) -> int:
 
 def _run_teach(args: argparse.Namespace) -> int:
     rob = load_robot(args.robot)
+    if args.task in ("lift-place", "retreat"):  # the skills after the bucket grasp (docs/repertoire.md)
+        place = np.asarray(parse_vector(args.target, 3, "--target") if args.target else PLACE)
+        if args.task == "lift-place":
+            demos = teach_lift_place(n_demos=args.n, seed=args.seed, handle=HANDLE, place=place, robot=rob)
+            what = "lifting the bucket from its handle and setting it down with the handle at"
+        else:
+            demos = teach_retreat(n_demos=args.n, seed=args.seed, place=place, robot=rob)
+            what = "letting go of the handle and retreating from"
+        files = save_demos_csv(demos, args.output)
+        print(f"wrote {len(files)} demonstrations of robot {rob.name} {what} "
+              f"({', '.join(f'{v:g}' for v in place)}) under {args.output}")
+        return 0
     if args.task == "tray":
         target = np.asarray(parse_vector(args.target, 3, "--target") if args.target else TRAY_CENTER)
         demos = teach_tray(n_demos=args.n, seed=args.seed, center=target, robot=rob)
@@ -85,7 +98,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                          "one end-effector, --task tray for hoap2_bimanual (both hands onto a tray's two "
                          "handles); writes one CSV per demonstration (t, q0.., x0..).")
     te.add_argument("robot", help="robot name or description file (FILE.json or FILE.json:NAME)")
-    te.add_argument("--task", choices=("reach", "tray"), default="reach", help="what to teach (default reach)")
+    te.add_argument("--task", choices=("reach", "tray", "lift-place", "retreat"), default="reach",
+                    help="what to teach (default reach; lift-place, retreat: hoap2's skills after the bucket grasp, "
+                    "--target the place)")
     te.add_argument("--target", help="reach: target x,y,z in the base frame [m]; tray: the tray's centre "
                     f"(default {','.join(f'{v:g}' for v in TRAY_CENTER)})")
     te.add_argument("-n", type=int, default=6, help="number of demonstrations (default 6)")

@@ -10,11 +10,11 @@ import struct
 class task_status_t(object):
     """ Task status from the simulator's bucket scene. """
 
-    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent", "bucket_displacement", "bucket_tilt", "peak_contact_force", "num_hands", "hands_position", "hands_handle_position", "hands_handle_distance", "hands_at_handle", "hands_from_above"]
+    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent", "bucket_displacement", "bucket_tilt", "peak_contact_force", "num_hands", "hands_position", "hands_handle_position", "hands_handle_distance", "hands_at_handle", "hands_from_above", "held"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double", "double", "double", "double", "int8_t", "double", "double", "double", "int8_t", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double", "double", "double", "double", "int8_t", "double", "double", "double", "int8_t", "int8_t", "int8_t"]
 
-    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [6], [6], [2], [2], [2]]
+    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [6], [6], [2], [2], [2], None]
 
     def __init__(self):
         self.utime = 0
@@ -146,6 +146,13 @@ class task_status_t(object):
 
         self.hands_from_above = [ 0 for dim0 in range(2) ]
         """ LCM Type: int8_t[2] """
+        self.held = 0
+        """
+        the hand holds the bucket: closed (dsm.gripper_t) at a grasp, until it opens; the bucket then moves with
+        it (handle_position follows the hand; the kinematic backend carries it upright, the physics one welds it)
+        LCM Type: int8_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -164,6 +171,7 @@ class task_status_t(object):
         buf.write(struct.pack('>2d', *self.hands_handle_distance[:2]))
         buf.write(struct.pack('>2b', *self.hands_at_handle[:2]))
         buf.write(struct.pack('>2b', *self.hands_from_above[:2]))
+        buf.write(struct.pack(">b", self.held))
 
     @staticmethod
     def decode(data: bytes):
@@ -188,12 +196,13 @@ class task_status_t(object):
         self.hands_handle_distance = struct.unpack('>2d', buf.read(16))
         self.hands_at_handle = struct.unpack('>2b', buf.read(2))
         self.hands_from_above = struct.unpack('>2b', buf.read(2))
+        self.held = struct.unpack(">b", buf.read(1))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if task_status_t in parents: return 0
-        tmphash = (0x4272b96f8d68a9e6) & 0xffffffffffffffff
+        tmphash = (0xcbbca161624f8dfd) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
