@@ -24,6 +24,9 @@ calls ``python bench/bench.py``). Sections:
 - ``lcm``: the LCM loop (hoap2_sim --realtime + dsm_node) at 500 Hz for 30 s in a private network namespace
   (bench/lcm_loop.py), idle, beside a CPU-bound process, and with ``dsm_node --realtime``: deadline misses,
   tick jitter, command latency.
+- ``workers``: loop runs per second, every run in fresh processes vs through the persistent workers of
+  dsmod.loop.workers (the experiment's rows, kinematic and MuJoCo), and the lockstep tick rate through LCM
+  of one worker, with each process's CPU time per tick (bench/loop_rate.py).
 
 ``--smoke`` runs everything tiny (for tests/test_bench_smoke.py); ``--only a,b`` runs some sections.
 No number here is asserted against a target by a test: targets are only reported (met / missed).
@@ -56,7 +59,7 @@ DEMOS = REPO / "data" / "demos" / "hoap2_reach"
 PY = Path(sys.executable)
 C_FLAGS = ["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
            "-Wvla", "-Wpedantic"]
-SECTIONS = ("tick", "scaling", "m4", "training", "lcm", "soak")
+SECTIONS = ("tick", "scaling", "m4", "training", "lcm", "soak", "workers")
 
 # targets (reported, never asserted)
 TARGET_INSTR_F64 = 2500
@@ -963,6 +966,21 @@ def render_soak(r: dict[str, Any]) -> list[str]:
             "only safety.", "", *soak_markdown(r).split("\n", 2)[2].splitlines()]
 
 
+# ---- section: workers -------------------------------------------------------------------------------------
+def section_workers(work: Path, smoke: bool) -> dict[str, Any]:
+    import loop_rate  # bench/loop_rate.py
+
+    result: dict[str, Any] = loop_rate.measure(work / "loop_rate", smoke, say=log)
+    return result
+
+
+def render_workers(r: dict[str, Any]) -> list[str]:
+    import loop_rate
+
+    lines: list[str] = loop_rate.render(r)
+    return lines
+
+
 # ---- report ----------------------------------------------------------------------------------------------
 def render_machine(mi: dict[str, Any]) -> list[str]:
     load = ", ".join(f"{v:.2f}" for v in mi["load"])
@@ -983,10 +1001,11 @@ RENDER = {"tick": ("Controller tick (Hoap2 5-DOF, K = 8)", render_tick),
           "m4": ("Cortex-M4F image", render_m4),
           "training": ("Training (EM)", render_training),
           "lcm": ("LCM loop in real time (500 Hz, 30 s per scenario)", render_lcm),
-          "soak": ("LCM loop under load (500 Hz, 5 minutes, CPU hog)", render_soak)}
+          "soak": ("LCM loop under load (500 Hz, 5 minutes, CPU hog)", render_soak),
+          "workers": ("Loop runs per second: fresh processes vs persistent workers", render_workers)}
 RUNNERS: dict[str, Callable[[Path, bool], dict[str, Any]]] = {
     "tick": section_tick, "scaling": section_scaling, "m4": section_m4, "training": section_training,
-    "lcm": section_lcm, "soak": section_soak}
+    "lcm": section_lcm, "soak": section_soak, "workers": section_workers}
 
 
 @dataclass

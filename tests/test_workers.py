@@ -230,3 +230,55 @@ def test_poolable_and_the_reset_keys() -> None:
     assert workers.sim_key(b) != workers.sim_key(["hoap2_sim", "--rate", "500"])
     assert workers.publish_mode(a) == 1 and workers.publish_mode(b) == 0
     assert workers.publish_mode(["--no-obstacles-publish"]) == 2
+
+
+def test_the_orchestrators_safety_check_against_numpy(tmp_path: Path) -> None:
+    """The check of every node command (SimResult.commands_checked / unsafe_commands), per joint in doubles,
+    against the rule evaluated with numpy arrays: finite, within the joint limits shrunk by the margin (1e-9
+    slack), |v|·tick and |p − state| within vmax·tick (1e-9 slack). 2,000 commands around the limits and the
+    step bound, a quarter of them broken in one way or another; the in-process LCM provider (memq), no network."""
+    from dsmod.loop.process import Children
+    from dsmod.loop.sim import LoopPlan, _Loop
+    from dsmod.msg.joint_command_t import joint_command_t
+
+    spec = SimSpec.of(lcm_url="memq://")
+    plan = LoopPlan(workdir=str(tmp_path), out=str(tmp_path / "r.json"), blob="", real="f64", T=10,
+                    model_tick=0.01, period_ms=10.0, clock="time", rho_full=1.0, node_argv=("dsm_node",))
+    rob = spec.robot
+    loop = _Loop(spec, plan, Children(tmp_path))
+    try:
+        lo, hi = rob.lower + rob.limit_margin, rob.upper - rob.limit_margin
+        step = rob.vmax * plan.model_tick
+        rng = np.random.default_rng(7)
+        expected = 0
+        for k in range(2000):
+            state = rng.uniform(lo, hi)
+            p = state + rng.uniform(-1.0, 1.0, rob.n_joints) * step
+            v = rng.uniform(-1.0, 1.0, rob.n_joints) * rob.vmax
+            kind = k % 8
+            j = int(rng.integers(rob.n_joints))
+            if kind == 1:
+                p[j] = hi[j] + rng.choice([-2e-9, 2e-9, 1e-3])
+            elif kind == 2:
+                v[j] = rob.vmax[j] * (1.0 + rng.choice([-1e-12, 1e-6]))
+            elif kind == 3:
+                p[j] = state[j] + step[j] * (1.0 + rng.choice([-1e-12, 1e-6]))
+            elif kind == 4 and k % 16 == 4:
+                p[j] = float("nan")
+            utime = 1000 + k
+            loop.recent_states[utime] = tuple(float(x) for x in state)
+            msg = joint_command_t()
+            msg.utime, msg.state_utime, msg.num_joints = utime, utime, rob.n_joints
+            msg.position = [float(x) for x in p] + [0.0] * (16 - rob.n_joints)
+            msg.velocity = [float(x) for x in v] + [0.0] * (16 - rob.n_joints)
+            unsafe = (not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)))
+                      or np.any(p < lo - 1e-9) or np.any(p > hi + 1e-9)
+                      or np.any(np.abs(v) * plan.model_tick > step + 1e-9)
+                      or np.any(np.abs(p - state) > step + 1e-9))
+            expected += int(bool(unsafe))
+            loop._check_command(msg)
+        assert loop.checked == 2000
+        assert 300 < expected < 1000
+        assert loop.unsafe == expected
+    finally:
+        loop.lc.close()

@@ -78,8 +78,11 @@ def run(args: argparse.Namespace) -> int:
     def report(t: Trial, i: int) -> None:
         print(f"trial {i}: gamma0 {t.gamma0:.4g}: {t.outcome} ({t.why})", flush=True)
 
-    res = tune_gamma(runner, g0, max_trials=args.max_trials, handle=handle, start_posture=spec.posture,
-                     report=report)
+    from ..loop import workers
+
+    with workers.pool(1):  # every trial through one persistent worker (reset between trials, not restarted)
+        res = tune_gamma(runner, g0, max_trials=args.max_trials, handle=handle, start_posture=spec.posture,
+                         report=report)
     print(res.message)
     if args.table and table is not None:
         table = record(table, TableEntry.from_result(res))

@@ -74,7 +74,7 @@ from typing import Any
 import numpy as np
 
 from ..core.robot import ROBOT_FILE, Robot
-from . import netns
+from . import netns, repertoire
 from .preflight import GOAL_MISSED_M, check_sim_inputs
 from .process import (
     PARENT_ENV,
@@ -225,6 +225,9 @@ class SimResult:
     avoid: bool = True
     obstacles_used: int = 0
     min_clearance: float | None = None
+    # a sequence run (SimSpec.sequence, docs/repertoire.md): its state, the tick each step began at, where the
+    # bucket ended (and how far from the place a chain that sets it down meant)
+    sequence: dict[str, Any] = field(default_factory=dict)
     trace: dict[str, Any] = field(default_factory=dict)  # with record=True: per-tick data (see run_sim)
     notes: list[str] = field(default_factory=list)
 
@@ -490,7 +493,7 @@ def node_argv(spec: SimSpec, node: str | os.PathLike[str], blob: str | os.PathLi
         argv.append("--quiet")
     if spec.lcm_url:
         argv += ["--lcm-url", spec.lcm_url]
-    return argv
+    return argv + repertoire.node_args(spec)  # more skills, the sequence's channels (none: as before)
 
 
 def sim_argv(spec: SimSpec, sim: str | os.PathLike[str], period_ms: float,
@@ -556,6 +559,7 @@ class _Loop:
         self.max_timeouts = 0
         self.rejected_goals_seen = 0  # the node's count (a restarted node counts from 0 again)
         self.goal_failure: str | None = None  # set when the node rejects or cannot apply a goal we sent
+        self.seq = repertoire.SequenceWatch(spec.sequence)  # a sequence the node runs (none: a goal)
         # obstacles: the most the node reported in use, and the fewest clearance it reported with them
         self.obstacles_used = 0
         self.min_clearance: float | None = None
@@ -579,13 +583,18 @@ class _Loop:
         self.trace: dict[str, Any] = {  # per-message lists, and the index of a node restart
             "state_utime": [], "state_position": [], "command_state_utime": [], "command_position": [],
             "command_velocity": [], "status_tick": [], "status_state": [], "status_gamma": [], "hand": [],
-            "contact": [], "status_phase": [], "hands": [],
+            "contact": [], "status_phase": [], "hands": [], "handle": [], "held": [],
         }
         self.recent_states: OrderedDict[int, Any] = OrderedDict()
         self.model_tick = plan.model_tick
         self.lo = robot.lower + robot.limit_margin
         self.hi = robot.upper - robot.limit_margin
         self.step = robot.vmax * self.model_tick
+        # the bounds of the safety check per joint as doubles (the same sums numpy makes element by element)
+        self._lo_tol = [float(v) for v in self.lo - 1e-9]
+        self._hi_tol = [float(v) for v in self.hi + 1e-9]
+        self._step = [float(v) for v in self.step]
+        self._step_tol = [float(v) for v in self.step + 1e-9]
         self.checked = 0
         self.unsafe = 0
         self.intervals: list[int] = []
@@ -631,6 +640,8 @@ class _Loop:
             self.trace["hand"].append(list(msg.hand_position))
             self.trace["hands"].append(list(msg.hands_position[: 3 * max(1, int(msg.num_hands))]))
             self.trace["contact"].append(int(msg.in_contact))
+            self.trace["handle"].append(list(msg.handle_position))  # moves while the hand holds the bucket
+            self.trace["held"].append(int(msg.held))
 
     def _on_status(self, channel: str, data: bytes) -> None:
         msg = self.dsm.controller_status_t.decode(data)
@@ -645,6 +656,9 @@ class _Loop:
             if math.isfinite(c) and (self.min_clearance is None or c < self.min_clearance):
                 self.min_clearance = c
         self._check_goal(msg)
+        self.seq.on_status(msg, self.commands)
+        if self.seq.failure is not None and self.goal_failure is None:
+            self.goal_failure = self.seq.failure
         if msg.state == self.dsm.controller_status_t.STATE_HOLDING:
             self.holding_ticks += 1
         if self.record and self.started:
@@ -674,11 +688,22 @@ class _Loop:
         self.rejected_goals_seen = max(self.rejected_goals_seen, int(msg.rejected_goals))
 
     def _on_command(self, channel: str, data: bytes) -> None:
+        self.commands += 1
+        lost = False
+        if self.gate and not self.finished:
+            # the command answers tick k = commands - 1; what is scheduled for tick k + 1 goes first; then the
+            # command goes on as it came (decoded and checked after: the joint server and the node work meanwhile)
+            self._events_for(self.commands)
+            if self.restart_at is not None and not self.restarted and self.commands >= self.restart_at:
+                self.restart_pending = True  # done by the main loop (no LCM re-entrancy in a handler)
+                self.restarted = True
+                lost = True  # the command is lost with the joint server, as it would be
+            else:
+                self.lc.publish(self.ch["command"], data)
         msg = self.dsm.joint_command_t.decode(data)
         self.last_cmd = msg
         if self.finished and self.after_cmd is None:
             self.after_cmd = msg
-        self.commands += 1
         self.progress_t = time.monotonic()
         self._check_command(msg)
         if self.record:
@@ -686,16 +711,10 @@ class _Loop:
             self.trace["command_state_utime"].append(int(msg.state_utime))
             self.trace["command_position"].append(list(msg.position[:nj]))
             self.trace["command_velocity"].append(list(msg.velocity[:nj]))
-        if self.gate and not self.finished:
-            # the command answers tick k = commands - 1; what is scheduled for tick k + 1 goes first
-            self._events_for(self.commands)
-            if self.restart_at is not None and not self.restarted and self.commands >= self.restart_at:
-                self.restart_pending = True  # done by the main loop (no LCM re-entrancy in a handler)
-                self.restarted = True
-                return  # the command is lost with the joint server, as it would be
-            self.lc.publish(self.ch["command"], data)
-        elif (not self.gate and self.restart_at is not None and not self.restarted
-              and self.commands >= self.restart_at):
+        if lost:
+            return
+        if (not self.gate and self.restart_at is not None and not self.restarted
+                and self.commands >= self.restart_at):
             self.restart_pending = True
             self.restarted = True
         if (self.restart_node_at is not None and not self.node_restarted and not self.finished
@@ -704,28 +723,31 @@ class _Loop:
             self.node_restarted = True
 
     def _check_command(self, msg: Any) -> None:
-        """The safety of one node command (see SimResult.unsafe_commands) and the tick interval."""
+        """The safety of one node command (see SimResult.unsafe_commands) and the tick interval (per joint, in
+        doubles: a few joints, no arrays)."""
         self.checked += 1
         if self.prev_cmd_utime is not None:
             self.intervals.append(int(msg.utime) - self.prev_cmd_utime)
         self.prev_cmd_utime = int(msg.utime)
-        rob = self.robot
-        n = rob.n_joints
+        n = self.robot.n_joints
         why = ""
         if msg.num_joints != n:
             why = f"{msg.num_joints} joints"
         else:
-            p = np.array(msg.position[:n])
-            v = np.array(msg.velocity[:n])
+            p = msg.position[:n]
+            v = msg.velocity[:n]
             state = self.recent_states.get(int(msg.state_utime))
-            if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            tick = self.model_tick
+            isfinite = math.isfinite
+            if not (all(isfinite(a) for a in p) and all(isfinite(a) for a in v)):
                 why = "not finite"
-            elif np.any(p < self.lo - 1e-9) or np.any(p > self.hi + 1e-9):
+            elif any(a < lo for a, lo in zip(p, self._lo_tol, strict=True)) or any(
+                    a > hi for a, hi in zip(p, self._hi_tol, strict=True)):
                 why = "outside the joint limits"
-            elif np.any(np.abs(v) * self.model_tick > self.step + 1e-9):
+            elif any(abs(b) * tick > s for b, s in zip(v, self._step_tol, strict=True)):
                 why = "velocity over vmax"
-            elif state is not None and np.any(np.abs(p - np.array(state)) > self.step + 1e-9):
-                why = f"{float(np.max(np.abs(p - np.array(state)))):.3g} rad from its state"
+            elif state is not None and any(abs(a - b) > s for a, b, s in zip(p, state, self._step_tol, strict=True)):
+                why = f"{max(abs(a - b) for a, b in zip(p, state, strict=True)):.3g} rad from its state"
         if why:
             self.unsafe += 1
             if self.unsafe <= 5:
@@ -933,7 +955,10 @@ def _movement(loop: _Loop, spec: SimSpec, plan: LoopPlan, children: Children, wa
     status (shared by :func:`_inside` and the persistent workers of :mod:`dsmod.loop.workers`)."""
     dsm = loop.dsm
     loop.mark_started()
-    loop.send_goal(spec.goal, start=True)
+    if spec.sequence:  # the node runs the steps itself; the loop watches
+        loop.seq.send(loop.lc, loop.dsm, loop.ch["sequence"], spec.gamma0)
+    else:
+        loop.send_goal(spec.goal, start=True)
     states_at_goal = loop.state_msgs
     report(f"goal {loop.goal_id}")
     max_ticks = spec.ticks_limit(plan.T)
@@ -949,13 +974,16 @@ def _movement(loop: _Loop, spec: SimSpec, plan: LoopPlan, children: Children, wa
             return max(abs(v) for v in cmd.velocity[: cmd.num_joints]) * loop.tick_s < CONVERGED_DTHETA
         return loop.state_step < CONVERGED_DTHETA
     grasp_tick: int | None = None
+    polls = 0
     while True:
-        loop.lc.handle_timeout(20)
+        got = loop.lc.handle_timeout(20)
         if loop.restart_pending:
             loop._restart_sim()
         if loop.node_restart_pending:
             loop._restart_node()
-        children.check(watch)
+        polls += 1
+        if got == 0 or polls % 256 == 0:  # a child that died sends nothing: seen at the first quiet moment
+            children.check(watch)
         if loop.goal_failure is not None:
             raise SimError(loop.goal_failure)
         if loop.lockstep and loop.commands == 0 and loop.state_msgs - states_at_goal > GOAL_ANSWER_STATES:
@@ -973,7 +1001,8 @@ def _movement(loop: _Loop, spec: SimSpec, plan: LoopPlan, children: Children, wa
                 outcome = "grasp"
                 break
         cmd = loop.last_cmd
-        if (cmd is not None and k >= loop.T and st.state == dsm.controller_status_t.STATE_RUNNING
+        if (cmd is not None and (loop.seq.over if spec.sequence else k >= loop.T)
+                and st.state == dsm.controller_status_t.STATE_RUNNING
                 and at_rest(cmd) and k > max([0, *loop.switches, *loop.perturbs]) and k >= min_ticks):
             k_end = k if k_end is None else k_end
             if k >= k_end + CONVERGED_TICKS:  # quiet ticks in a row: at rest
@@ -1085,6 +1114,10 @@ def _result(loop: _Loop, spec: SimSpec, plan: LoopPlan, outcome: str, grasp_tick
         obstacles_used=loop.obstacles_used,
         min_clearance=loop.min_clearance,
     )
+    if spec.sequence:
+        res.sequence = loop.seq.result(task)
+        res.success = loop.seq.success(res.sequence)
+        res.notes.append(repertoire.SequenceWatch.summary(res.sequence))
     return res.to_dict()
 
 
@@ -1107,6 +1140,8 @@ def _prepare(spec: SimSpec, work: Path, say: Say) -> tuple[SimSpec, LoopPlan]:
     if not blob_path.is_file():
         raise ValueError(f"{blob_path}: no such blob file")
     params = load_blob(blob_path)  # the format's one reader: every rule, either real size
+    if spec.skills:  # every skill a blob of the first one's real type
+        spec = repertoire.prepare_skills(spec, work, params.real, say)
     check_blob_clock(params, blob_path, spec.clock, spec.rho_full)
     try:
         node = node_for_blob(params.real, spec.node_bin)

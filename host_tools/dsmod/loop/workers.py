@@ -286,6 +286,7 @@ def serve(workdir: Path, inp: IO[str] | None = None, out: IO[str] | None = None)
                     res = server.run(rid, spec, plan, event)
                 except (SimError, ValueError) as exc:
                     crash = isinstance(exc, WorkerCrash) or server.crashed()
+                    print(f"dsmod worker: run {rid}{' (crash)' if crash else ''}: {exc}", file=sys.stderr, flush=True)
                     server.close()  # the next run starts from new children
                     server.sim_key, server.node_exe = None, None
                     _write(out, {"id": rid, "error": str(exc), "crash": crash})
