@@ -127,7 +127,38 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     t.add_argument("--json", dest="json_path", help="also write every run as JSON here")
     t.add_argument("--figure", help="also draw one modulated vs unmodulated LCM run here (PNG)")
     t.set_defaults(func=run_tray)
+    sh = sub.add_parser("shapes", help="2-D handwriting shapes: every modulation mode and the DMP peer, held-out "
+                        "demonstrations and a grid of starts (offline, no loop)",
+                        description="Leave-one-out over each shape's demonstrations (velocity RMSE and cosine "
+                        "dissimilarity at the held-out states, DTW of the reproductions) and a grid of starts "
+                        "(convergence, spurious attractors), for the velocity, acceleration and autonomous modes "
+                        "and the DMP peer (dsmod.apps.shapes).")
+    sh.add_argument("-o", "--output", help="markdown file to write (default: print to stdout)")
+    sh.add_argument("--shapes", default="s,loop,c,hook", help="comma-separated shapes (default s,loop,c,hook)")
+    sh.add_argument("--grid", type=int, default=16, help="N: an N x N grid of starts (default 16)")
+    sh.add_argument("--folds", type=int, help="at most this many held-out demonstrations per shape (default all)")
+    sh.set_defaults(func=run_shapes)
     return p
+
+
+def run_shapes(args: argparse.Namespace) -> int:
+    from ..apps.shapes import SHAPES, render_shapes_markdown, run_shapes_experiment
+
+    shapes = [s.strip() for s in args.shapes.split(",") if s.strip()]
+    bad = [s for s in shapes if s not in SHAPES]
+    if bad or not shapes:
+        raise ValueError(f"--shapes: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(SHAPES)}")
+    if args.grid < 2:
+        raise ValueError(f"--grid must be >= 2, got {args.grid}")
+    if args.folds is not None and args.folds < 1:
+        raise ValueError(f"--folds must be >= 1, got {args.folds}")
+    result = run_shapes_experiment(shapes=shapes, grid=args.grid, folds=args.folds,
+                                   progress=lambda msg: print(f"[experiment] {msg}", flush=True))
+    cmd = "dsmod experiment shapes" + (f" --shapes {args.shapes}" if args.shapes != "s,loop,c,hook" else "") + (
+        f" --grid {args.grid}" if args.grid != 16 else "") + (f" --folds {args.folds}" if args.folds else "")
+    md = render_shapes_markdown(result, cmd)
+    _emit(args.output, md)
+    return 0
 
 
 def run_tray(args: argparse.Namespace) -> int:
