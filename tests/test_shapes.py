@@ -9,7 +9,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from dsmod.apps.shapes import EXTRA, dtw, teach_extra_shape
 from repo import REPO
 
