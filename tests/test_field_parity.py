@@ -17,7 +17,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-from dsmod.core.autonomous import AutonomousField, field_eval, fit_field, lyapunov_guard
+from dsmod.core.autonomous import (
+    AutonomousField,
+    field_eval,
+    field_section,
+    field_section_length,
+    fit_field,
+    lyapunov_guard,
+    parse_field_section,
+)
 from dsmod.core.dataset import training_data
 from dsmod.core.demos import read_demos
 from repo import REPO
@@ -34,10 +42,12 @@ typedef struct dsm_field {{
 int dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_dot, dsm_real *var, dsm_real *h);
 int dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const dsm_real *f_theta, dsm_real *step,
                     dsm_real *lambda);
+int dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len);
+size_t dsm_field_section_length(int32_t K, int32_t m, int32_t n);
 """
 FLAGS = ["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
          "-Wvla", "-fno-fast-math"]
-SOURCES = [REPO / "firmware/src/dsm_field.c", REPO / "firmware/src/dsm_math.c"]
+SOURCES = [REPO / "firmware/src/dsm_field.c", REPO / "firmware/src/dsm_math.c", REPO / "firmware/src/dsm_crc32.c"]
 
 
 def _module(real: str, tmp: Path) -> Any:
@@ -175,3 +185,71 @@ def test_guard_parity(cmod: tuple[str, Any]) -> None:
             assert c_lam[0] == pytest.approx(lam, rel=1e-9, abs=1e-12)
         n_cut += lam < 1
     assert n_cut > 100
+
+
+def _v3_blob(f: AutonomousField, real_size: int, n_steps: int = 100) -> bytes:
+    """A version-3 blob of the autonomous mode: the header and tables of a version-2 blob (the exporter's, for
+    a model of the field's sizes) with the field section before the CRC (docs/blob-format.md)."""
+    import struct
+    import zlib
+
+    from dsmod.core.export import to_blob
+    from dsmod.core.model import random_model
+
+    model = random_model(np.random.default_rng(0), None, n=f.n, K=f.n_components, T=n_steps)
+    v2 = bytearray(to_blob(model, real="f32" if real_size == 4 else "f64"))
+    body = v2[:-4] + field_section(f, real_size)
+    struct.pack_into("<I", body, 4, 3)
+    flags = struct.unpack_from("<I", body, 12)[0]
+    struct.pack_into("<I", body, 12, (flags & ~1) | (1 << 4))  # mode code 2: bit 0 = 0, bits 4-7 = 1
+    struct.pack_into("<I", body, 36, len(body) + 4)
+    return bytes(body + struct.pack("<I", zlib.crc32(bytes(body)) & 0xFFFFFFFF))
+
+
+def test_field_section_round_trip_and_loader(cmod: tuple[str, Any]) -> None:
+    real, mod = cmod
+    ffi, lib = mod.ffi, mod.lib
+    size = 8 if real == "double" else 4
+    f = FIELDS[0]  # m = 0, n = 2: the blob's own sizes (no robot)
+    back = parse_field_section(field_section(f, size), f.n_components, f.m, f.n, size)
+    assert back.rho == (f.rho if size == 8 else float(np.float32(f.rho)))
+    for key in ("gate_mean", "gate_linv", "A_theta", "L_theta", "sighat"):
+        want = getattr(f, key) if size == 8 else getattr(f, key).astype(np.float32).astype(float)
+        assert np.array_equal(getattr(back, key), want), key
+    assert lib.dsm_field_section_length(f.n_components, f.m, f.n) == field_section_length(f.n_components, f.m,
+                                                                                           f.n, size)
+    blob = _v3_blob(f, size)
+    cf = ffi.new("dsm_field *")
+    assert lib.dsm_field_load(cf, blob, len(blob)) == 0
+    assert (cf.K, cf.m, cf.n, cf.p) == (f.n_components, 0, f.n, f.n)
+    ref = _cfield(mod, back)
+    rel = np.random.default_rng(3).normal(0, 0.3, (50, f.d))
+    ct = "double" if real == "double" else "float"
+    for r_i in rel:
+        outs = []
+        for c in (cf, ref):
+            o, v = ffi.new(f"{ct}[22]"), ffi.new(f"{ct}[22]")
+            assert lib.dsm_field_eval(c, ffi.new(f"{ct}[]", list(r_i)), o, v, ffi.NULL) == 0
+            outs.append([o[i] for i in range(f.d)] + [v[i] for i in range(f.d)])
+        assert outs[0] == outs[1]  # the loaded field is the section's numbers, exactly
+    # the loader's rules
+    bad = bytearray(blob)
+    bad[-8] ^= 1
+    assert lib.dsm_field_load(cf, bytes(bad), len(bad)) == 6 and cf.loaded == 0  # CRC
+    assert lib.dsm_field_load(cf, blob[:-1], len(blob) - 1) == 5  # truncated
+    assert lib.dsm_field_load(cf, blob[:40], 40) == 5
+
+    def patched(offset_from_section_end: int, value: float) -> bytes:
+        import struct
+        import zlib
+
+        body = bytearray(blob[:-4])
+        struct.pack_into("<d" if size == 8 else "<f", body, len(body) - offset_from_section_end * size, value)
+        return bytes(body + struct.pack("<I", zlib.crc32(bytes(body)) & 0xFFFFFFFF))
+
+    for where, value, status in ((1, 1.0, 8), (1, float("nan"), 9), (2, 0.0, 8), (3, -1.0, 10)):
+        b2 = patched(where, value)  # rho = 1, rho NaN, eps = 0, a negative sighat
+        assert lib.dsm_field_load(cf, b2, len(b2)) == status, (where, value)
+    v2 = bytearray(blob)
+    v2[4] = 2
+    assert lib.dsm_field_load(cf, bytes(v2), len(v2)) == 3  # version

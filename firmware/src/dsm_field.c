@@ -5,7 +5,151 @@
  * product each), the runtime's own exp for the kept ones, then per kept component one m x m and one n x n
  * product. The guard: three triangular products Lᵀv and one square root. */
 #include "dsm/dsm_field.h"
+#include "dsm/dsm_crc32.h"
 #include "dsm_math.h"
+
+static uint32_t rd_u32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+static dsm_real rd_real(const uint8_t *p)
+{
+    dsm_real v;
+    memcpy(&v, p, sizeof v); /* little-endian IEEE-754, the host order of x86 and Cortex-M */
+    return v;
+}
+
+size_t dsm_field_section_length(int32_t K, int32_t m, int32_t n)
+{
+    if (K < 1 || K > DSM_MAX_COMPONENTS || m < 0 || m > DSM_MAX_TASK || n < 1 || n > DSM_MAX_JOINTS) {
+        return 0u;
+    }
+    const int32_t p = m > 0 ? m : n;
+    const int32_t count = K * p + K * DSM_FIELD_TRI(p) + K + K * m * m + K * n * n + DSM_FIELD_TRI(n) + K * (m + n) + 2;
+    return (size_t)count * sizeof(dsm_real);
+}
+
+/* Bytes of a version-2 blob's header and tables before the CRC (docs/blob-format.md, "Total length"). */
+static size_t tables_length(int32_t K, int32_t n, int32_t E)
+{
+    const size_t ints = 64u + 4u * (size_t)(n + E);
+    const size_t pad = (8u - ints % 8u) % 8u;
+    const int32_t d = 3 * E + n;
+    return ints + pad + sizeof(dsm_real) * (size_t)(8 + 9 * n + 3 * E + 3 * d + 3 * K + 3 * K * d);
+}
+
+dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len)
+{
+    if (f == NULL || blob == NULL) {
+        return DSM_E_ARG;
+    }
+    f->loaded = 0u;
+    if (len < 64u) {
+        return DSM_E_SIZE;
+    }
+    if (memcmp(blob, "DSMB", 4) != 0) {
+        return DSM_E_MAGIC;
+    }
+    const uint32_t version = rd_u32(blob + 4);
+    if (version < DSM_FIELD_BLOB_VERSION || version > DSM_FIELD_BLOB_VERSION) {
+        return DSM_E_VERSION;
+    }
+    if (rd_u32(blob + 8) != (uint32_t)sizeof(dsm_real)) {
+        return DSM_E_REAL;
+    }
+    const uint32_t uk = rd_u32(blob + 16), un = rd_u32(blob + 20), ue = rd_u32(blob + 24);
+    if (uk < 1u || uk > DSM_MAX_COMPONENTS || un < 1u || un > DSM_MAX_JOINTS || ue > DSM_MAX_EFFECTORS) {
+        return DSM_E_DIMENSION;
+    }
+    const int32_t K = (int32_t)uk, n = (int32_t)un, E = (int32_t)ue, m = 3 * E, d = m + n;
+    const int32_t p = m > 0 ? m : n;
+    const size_t head = tables_length(K, n, E);
+    const size_t total = head + dsm_field_section_length(K, m, n) + 4u;
+    if ((size_t)rd_u32(blob + 36) != total || total > len) {
+        return DSM_E_SIZE;
+    }
+    if (dsm_crc32(blob, total - 4u) != rd_u32(blob + total - 4u)) {
+        return DSM_E_CRC;
+    }
+    const uint32_t flags = rd_u32(blob + 12);
+    const uint32_t code = (flags & 1u) | (((flags >> 4) & 0xFu) << 1);
+    if (code != (uint32_t)DSM_FIELD_MODE_CODE) {
+        return DSM_E_FORMAT;
+    }
+    const uint8_t *cur = blob + head;
+    const size_t r = sizeof(dsm_real);
+    dsm_real acc = DSM_R(0.0);
+#define FIELD_READ(dst)       \
+    do {                      \
+        (dst) = rd_real(cur); \
+        cur += r;             \
+        acc += (dst) - (dst); \
+    } while (0)
+    for (int32_t k = 0; k < K; ++k) {
+        for (int32_t i = 0; i < p; ++i) {
+            FIELD_READ(f->gate_mean[k][i]);
+        }
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        for (int32_t i = 0; i < DSM_FIELD_TRI(p); ++i) {
+            FIELD_READ(f->gate_linv[k][i]);
+        }
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        FIELD_READ(f->gate_lw0[k]);
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        for (int32_t i = 0; i < m * m; ++i) {
+            FIELD_READ(f->a_x[k][i]);
+        }
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        for (int32_t i = 0; i < n * n; ++i) {
+            FIELD_READ(f->a_theta[k][i]);
+        }
+    }
+    for (int32_t i = 0; i < DSM_FIELD_TRI(n); ++i) {
+        FIELD_READ(f->l_theta[i]);
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        for (int32_t i = 0; i < d; ++i) {
+            FIELD_READ(f->sighat[k][i]);
+        }
+    }
+    dsm_real eps, rho;
+    FIELD_READ(eps);
+    FIELD_READ(rho);
+#undef FIELD_READ
+    if (!(acc == DSM_R(0.0))) {
+        return DSM_E_NONFINITE;
+    }
+    int ok = eps > DSM_R(0.0) && rho > DSM_R(0.0) && rho < DSM_R(1.0);
+    for (int32_t k = 0; k < K; ++k) {
+        for (int32_t i = 0; i < p; ++i) {
+            ok = ok && f->gate_linv[k][DSM_FIELD_TRI(i) + i] > DSM_R(0.0);
+        }
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        ok = ok && f->l_theta[DSM_FIELD_TRI(i) + i] > DSM_R(0.0);
+    }
+    if (!ok) {
+        return DSM_E_FORMAT;
+    }
+    for (int32_t k = 0; k < K; ++k) {
+        for (int32_t i = 0; i < d; ++i) {
+            if (!(f->sighat[k][i] >= DSM_R(0.0))) {
+                return DSM_E_VARIANCE;
+            }
+        }
+    }
+    f->K = K;
+    f->m = m;
+    f->n = n;
+    f->p = p;
+    f->loaded = DSM_FIELD_LOADED;
+    return DSM_OK;
+}
 
 /* Lᵀ v for a packed lower L (row-major, entry (i, j) at i(i+1)/2 + j): (Lᵀv)_j = Σ_{i >= j} L_ij v_i. */
 static void lt_mul(const dsm_real *low, int32_t n, const dsm_real *v, dsm_real *out)

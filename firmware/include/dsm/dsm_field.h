@@ -31,6 +31,21 @@ typedef struct dsm_field {
 } dsm_field;
 
 #define DSM_FIELD_LOADED 0x46494C44u /* "FILD" */
+/* The blob's modulation code of the autonomous mode (flag bit 0 = its lowest bit, bits 4-7 the others) and the
+ * first blob version with a field section (docs/blob-format.md). */
+#define DSM_FIELD_MODE_CODE 2
+#define DSM_FIELD_BLOB_VERSION 3u
+
+/* Bytes of the field section for K components, m task dims, n joints in this build's real size (0 for counts
+ * out of range). */
+size_t dsm_field_section_length(int32_t K, int32_t m, int32_t n);
+
+/* Read the field section of an autonomous blob (version >= 3, mode code DSM_FIELD_MODE_CODE) into *f: the
+ * header's rules (size, magic, version, real size, dimensions, total length, CRC) with dsm_model_load's
+ * statuses, then every real finite (DSM_E_NONFINITE), the triangular factors' diagonals > 0, ε > 0 and
+ * 0 < ρ < 1 (DSM_E_FORMAT), sighat >= 0 (DSM_E_VARIANCE). A blob of another mode: DSM_E_FORMAT. On failure
+ * *f is marked not loaded. */
+DSM_NODISCARD dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len);
 
 /* The field at the state relative to the goal rel = ξ − g (d = m + n values, [x; θ]): the step xi_dot (d)
  * and the paper-form variance var = Σ_k h_k² sighat_k (d); h (K values) may be NULL. Components whose

@@ -59,6 +59,9 @@ __all__ = [
     "rollout",
     "DEFAULT_CONTRACTION",
     "COS_MARGIN",
+    "field_section",
+    "field_section_length",
+    "parse_field_section",
 ]
 
 #: ε·T: the slowest guaranteed contraction of V over the model's duration is e^{−2·DEFAULT_CONTRACTION}.
@@ -457,3 +460,56 @@ def fit_field(
     field = dataclasses.replace(field, sighat=sighat)
     field.check()
     return field
+
+
+# ---- the blob's field section (docs/blob-format.md, version 3) --------------------------------------------
+def _section_counts(k: int, m: int, n: int) -> list[tuple[str, int]]:
+    p = m if m > 0 else n
+    return [("gate_mean", k * p), ("gate_linv", k * p * (p + 1) // 2), ("gate_lw0", k), ("A_x", k * m * m),
+            ("A_theta", k * n * n), ("L_theta", n * (n + 1) // 2), ("sighat", k * (m + n)), ("scalars", 2)]
+
+
+def field_section_length(k: int, m: int, n: int, real_size: int) -> int:
+    """Bytes of the field section of a blob with K = k, m, n (real_size 4 or 8)."""
+    return real_size * sum(c for _, c in _section_counts(k, m, n))
+
+
+def field_section(field: AutonomousField, real_size: int) -> bytes:
+    """The field as the blob's section: gate means (K·p), the gating factors as packed lower triangles
+    (K·p(p+1)/2, row-major), gate_lw0 (K), A_x (K·m², row-major), A_theta (K·n²), L_theta packed (n(n+1)/2),
+    sighat (K·d), then ε and ρ; little-endian reals of ``real_size`` bytes."""
+    k, p, m, n = field.n_components, field.p, field.m, field.n
+    il, jl = np.tril_indices(p)
+    tl, tj = np.tril_indices(n)
+    parts = [field.gate_mean.reshape(-1), field.gate_linv[:, il, jl].reshape(-1), field.gate_lw0,
+             field.A_x.reshape(-1), field.A_theta.reshape(-1), field.L_theta[tl, tj], field.sighat.reshape(-1),
+             np.array([field.eps, field.rho])]
+    flat = np.concatenate(parts)
+    assert flat.size * real_size == field_section_length(k, m, n, real_size)
+    return flat.astype("<f4" if real_size == 4 else "<f8").tobytes()
+
+
+def parse_field_section(buf: bytes, k: int, m: int, n: int, real_size: int) -> AutonomousField:
+    """Inverse of :func:`field_section` (the numbers in double); ValueError if ``buf`` has the wrong length or
+    the field breaks a rule of :meth:`AutonomousField.check`."""
+    want = field_section_length(k, m, n, real_size)
+    if len(buf) != want:
+        raise ValueError(f"field section of {len(buf)} bytes, expected {want}")
+    flat = np.frombuffer(buf, dtype="<f4" if real_size == 4 else "<f8").astype(float)
+    p = m if m > 0 else n
+    got: dict[str, NDArray[np.float64]] = {}
+    at = 0
+    for name, count in _section_counts(k, m, n):
+        got[name] = flat[at:at + count]
+        at += count
+    il, jl = np.tril_indices(p)
+    linv = np.zeros((k, p, p))
+    linv[:, il, jl] = got["gate_linv"].reshape(k, -1)
+    tl, tj = np.tril_indices(n)
+    lt = np.zeros((n, n))
+    lt[tl, tj] = got["L_theta"]
+    arrays = {"gate_mean": got["gate_mean"].reshape(k, p), "gate_linv": linv, "gate_lw0": got["gate_lw0"],
+              "A_x": got["A_x"].reshape(k, m, m), "A_theta": got["A_theta"].reshape(k, n, n),
+              "L_x": np.eye(m), "L_theta": lt, "sighat": got["sighat"].reshape(k, m + n),
+              "scalars": np.array([m, n, got["scalars"][0], got["scalars"][1]])}
+    return AutonomousField.from_arrays(arrays)
