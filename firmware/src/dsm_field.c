@@ -151,17 +151,18 @@ dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len)
     return DSM_OK;
 }
 
-/* Lᵀ v for a packed lower L (row-major, entry (i, j) at i(i+1)/2 + j): (Lᵀv)_j = Σ_{i >= j} L_ij v_i. */
-static void lt_mul(const dsm_real *low, int32_t n, const dsm_real *v, dsm_real *out)
+/* Lᵀ(u + s·v) for a packed lower L (row-major, entry (i, j) at i(i+1)/2 + j): Σ_{i >= j} L_ij (u_i + s v_i);
+ * v NULL: Lᵀu. */
+static void lt_mul(const dsm_real *low, int32_t n, const dsm_real *u, const dsm_real *v, dsm_real s, dsm_real *out)
 {
     for (int32_t j = 0; j < n; ++j) {
         out[j] = DSM_R(0.0);
     }
     for (int32_t i = 0; i < n; ++i) {
         const dsm_real *row = low + (i * (i + 1)) / 2;
-        const dsm_real vi = v[i];
+        const dsm_real ui = v != NULL ? u[i] + s * v[i] : u[i];
         for (int32_t j = 0; j <= i; ++j) {
-            out[j] += row[j] * vi;
+            out[j] += row[j] * ui;
         }
     }
 }
@@ -175,34 +176,34 @@ static dsm_real dot(const dsm_real *a, const dsm_real *b, int32_t n)
     return s;
 }
 
-dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_dot, dsm_real *var, dsm_real *h)
+/* The field for compile-time sizes when called with constants (the shipped shape, m = 3, n = 5, and the free
+ * 2-D state, m = 0, n = 2, get their own unrolled copies; the general call the same code with loop bounds):
+ * log-weights, the kept components' weights, then per kept component the step A_k ξ̃ (the state in registers)
+ * and the variance, accumulated in ascending k. */
+DSM_INLINE void eval_kernel(const dsm_field *f, int32_t K, int32_t m, int32_t n, int32_t p, const dsm_real *rel,
+                            dsm_real *xi_dot, dsm_real *var, dsm_real *h)
 {
-    if (f == NULL || rel == NULL || xi_dot == NULL || var == NULL) {
-        return DSM_E_ARG;
-    }
-    if (f->loaded != DSM_FIELD_LOADED) {
-        return DSM_E_NOT_INIT;
-    }
-    const int32_t K = f->K, m = f->m, n = f->n, p = f->p, d = m + n;
+    const int32_t d = m + n;
     const dsm_real *z = m > 0 ? rel : rel + m;
     dsm_real lw[DSM_MAX_COMPONENTS];
-    dsm_real lmax = DSM_R(0.0);
+    dsm_real lmax = -DSM_R(0.0);
     for (int32_t k = 0; k < K; ++k) {
         const dsm_real *mu = f->gate_mean[k];
         const dsm_real *low = f->gate_linv[k];
         dsm_real q = DSM_R(0.0);
+        int32_t at = 0;
+        DSM_UNROLL
         for (int32_t i = 0; i < p; ++i) {
-            const dsm_real *row = low + (i * (i + 1)) / 2;
             dsm_real u = DSM_R(0.0);
+            DSM_UNROLL
             for (int32_t j = 0; j <= i; ++j) {
-                u += row[j] * (z[j] - mu[j]);
+                u += low[at + j] * (z[j] - mu[j]);
             }
+            at += i + 1;
             q += u * u;
         }
         lw[k] = f->gate_lw0[k] - DSM_R(0.5) * q;
-        if (k == 0 || lw[k] > lmax) {
-            lmax = lw[k];
-        }
+        lmax = (k == 0 || lw[k] > lmax) ? lw[k] : lmax;
     }
     dsm_real w[DSM_MAX_COMPONENTS];
     dsm_real sum = DSM_R(0.0);
@@ -215,12 +216,15 @@ dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_
             sum += w[k];
         }
     }
+    const dsm_real inv = DSM_R(1.0) / sum;
+    dsm_real acc[DSM_MAX_OUT], av[DSM_MAX_OUT];
+    DSM_UNROLL
     for (int32_t i = 0; i < d; ++i) {
-        xi_dot[i] = DSM_R(0.0);
-        var[i] = DSM_R(0.0);
+        acc[i] = DSM_R(0.0);
+        av[i] = DSM_R(0.0);
     }
     for (int32_t k = 0; k < K; ++k) {
-        const dsm_real hk = w[k] / sum;
+        const dsm_real hk = w[k] * inv;
         if (h != NULL) {
             h[k] = hk;
         }
@@ -228,19 +232,58 @@ dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_
             continue; /* skipped */
         }
         const dsm_real *ax = f->a_x[k];
+        DSM_UNROLL
         for (int32_t i = 0; i < m; ++i) {
-            xi_dot[i] += hk * dot(ax + i * m, rel, m);
+            dsm_real s = DSM_R(0.0);
+            DSM_UNROLL
+            for (int32_t j = 0; j < m; ++j) {
+                s += ax[i * m + j] * rel[j];
+            }
+            acc[i] += hk * s;
         }
         const dsm_real *at = f->a_theta[k];
+        DSM_UNROLL
         for (int32_t i = 0; i < n; ++i) {
-            xi_dot[m + i] += hk * dot(at + i * n, rel + m, n);
+            dsm_real s = DSM_R(0.0);
+            DSM_UNROLL
+            for (int32_t j = 0; j < n; ++j) {
+                s += at[i * n + j] * rel[m + j];
+            }
+            acc[m + i] += hk * s;
         }
         const dsm_real h2 = hk * hk;
         const dsm_real *sg = f->sighat[k];
+        DSM_UNROLL
         for (int32_t i = 0; i < d; ++i) {
-            var[i] += h2 * sg[i];
+            av[i] += h2 * sg[i];
         }
     }
+    DSM_UNROLL
+    for (int32_t i = 0; i < d; ++i) {
+        xi_dot[i] = acc[i];
+        var[i] = av[i];
+    }
+}
+
+dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_dot, dsm_real *var, dsm_real *h)
+{
+    if (f == NULL || rel == NULL || xi_dot == NULL || var == NULL) {
+        return DSM_E_ARG;
+    }
+    if (f->loaded != DSM_FIELD_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+#if DSM_FAST_JOINTS > 0 && DSM_FAST_TASK > 0
+    if (f->m == DSM_FAST_TASK && f->n == DSM_FAST_JOINTS) {
+        eval_kernel(f, f->K, DSM_FAST_TASK, DSM_FAST_JOINTS, DSM_FAST_TASK, rel, xi_dot, var, h);
+        return DSM_OK;
+    }
+#endif
+    if (f->m == 0 && f->n == 2) {
+        eval_kernel(f, f->K, 0, 2, 2, rel, xi_dot, var, h);
+        return DSM_OK;
+    }
+    eval_kernel(f, f->K, f->m, f->n, f->p, rel, xi_dot, var, h);
     return DSM_OK;
 }
 
@@ -254,16 +297,10 @@ dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const 
         return DSM_E_NOT_INIT;
     }
     const int32_t n = f->n;
-    dsm_real v[DSM_MAX_JOINTS] = {0}, y[DSM_MAX_JOINTS], a[DSM_MAX_JOINTS], b[DSM_MAX_JOINTS];
-    lt_mul(f->l_theta, n, theta_rel, y);
-    for (int32_t i = 0; i < n; ++i) {
-        v[i] = theta_rel[i] + f_theta[i];
-    }
-    lt_mul(f->l_theta, n, v, a);
-    for (int32_t i = 0; i < n; ++i) {
-        v[i] = step[i] - f_theta[i];
-    }
-    lt_mul(f->l_theta, n, v, b);
+    dsm_real y[DSM_MAX_JOINTS], a[DSM_MAX_JOINTS], b[DSM_MAX_JOINTS];
+    lt_mul(f->l_theta, n, theta_rel, NULL, DSM_R(0.0), y);
+    lt_mul(f->l_theta, n, theta_rel, f_theta, DSM_R(1.0), a);
+    lt_mul(f->l_theta, n, step, f_theta, DSM_R(-1.0), b);
     const dsm_real v0 = dot(y, y, n), vf = dot(a, a, n);
     const dsm_real c = DSM_R(0.5) * (v0 + vf);
     dsm_real vab = DSM_R(0.0);
