@@ -396,6 +396,28 @@ def test_bad_sequences_refused(sequence_run: dict[str, Any]) -> None:
 
 
 def test_sequence_moves_on_at_each_condition(sequence_run: dict[str, Any], hoap2: Any) -> None:
+    _check_sequence(sequence_run, hoap2)
+
+
+@pytest.fixture(scope="module")
+def float_node(node_bin: Path) -> Path:
+    p = node_bin.parent / "dsm_node_f32"
+    if not p.is_file():
+        pytest.skip("dsm_node_f32 not built (a float build: dsm_node is the float node there)")
+    return p
+
+
+def test_sequence_on_the_float_node(float_node: Path, models: dict[str, Any], need_netns: None,
+                                    tmp_path: Path, hoap2: Any) -> None:
+    """The same sequence on the runtime in float (the board's precision), with float blobs."""
+    for name, m in models.items():
+        (tmp_path / f"{name}.bin").write_bytes(to_blob(m, real="f32"))
+    run = run_scenario(__file__, "sequence", float_node, tmp_path, tmp_path)
+    assert run["after_bad"]["status"]["rejected_sequences"] == 8
+    _check_sequence(run, hoap2, bound_slack=1e-6)
+
+
+def _check_sequence(sequence_run: dict[str, Any], hoap2: Any, bound_slack: float = 1e-12) -> None:
     st = sequence_run["statuses"]
     cmds = sequence_run["commands"]
     running = [s for s in st if s["sequence_id"] == 7 and s["state"] == 1]
@@ -427,8 +449,8 @@ def test_sequence_moves_on_at_each_condition(sequence_run: dict[str, Any], hoap2
     # at each switch within it too
     bound = hoap2.vmax * 0.01
     for th, c in zip(states, cmds, strict=True):
-        assert np.all(np.abs(np.array(c["position"]) - th) <= bound + 1e-12)
+        assert np.all(np.abs(np.array(c["position"]) - th) <= bound + bound_slack)
     for k in (begins[1], begins[2], begins[3]):
         dv = np.abs(np.array(cmds[k]["velocity"]) - np.array(cmds[k - 1]["velocity"])) * 0.01
-        assert np.all(dv <= bound + 1e-12)
+        assert np.all(dv <= bound + bound_slack)
     assert sequence_run["exit_code"] == 0, sequence_run["stderr"]

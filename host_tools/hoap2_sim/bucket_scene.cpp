@@ -13,6 +13,7 @@ void BucketScene::reset(const Eigen::Vector3d& handle, double yaw) {
   bar_ = HandleBar{handle, Eigen::Vector3d(std::cos(yaw), std::sin(yaw), 0.0), p_.handle_length, p_.handle_radius};
   state_ = TaskState{};
   state_.handle = handle;
+  state_.bucket_handle = handle;
   clear_contacts();
   approach_.clear();
   peak_z_ = 0.0;
@@ -54,6 +55,7 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
     p_.handle = hand.tip + hold_offset_;
     bar_.h = p_.handle;
     state_.handle = p_.handle;
+    state_.bucket_handle = p_.handle;
     state_.bucket_displacement = (p_.handle - reset_handle_).norm();
   }
   if (!state_.over_rim) {
@@ -89,7 +91,7 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
   }
   add_penetration(pen);
   state_.grasp = state_.at_handle && state_.from_above && state_.orientation_ok && !any_contact_;
-  if (closed_ && !state_.held && state_.grasp) {
+  if (closed_ && !state_.held && (state_.grasp || state_.at_handle)) {
     state_.held = true;
     hold_offset_ = p_.handle - hand.tip;
   }

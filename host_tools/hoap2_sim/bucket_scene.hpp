@@ -46,7 +46,8 @@ class BucketScene final : public Scene {
   void reset(const Eigen::Vector3d& handle, double yaw) override;
   // One internal step: limbs[0] is the grasping hand.
   void observe(const std::vector<LimbPose>& limbs) override;
-  // Closed: from the first step with the grasp flag on, the bucket (body and bar) moves with the hand tip,
+  // Closed: from the first step with the grasp flag on (or the tip within the grasp radius of the handle: the
+  // hand closes around the bar), the bucket (body and bar) moves with the hand tip,
   // rigidly in position (its handle at the offset to the tip it had then), upright; opened: it stays where it
   // is. Reset opens the hand.
   void set_gripper(bool close) override;

@@ -240,6 +240,7 @@ void LcmServer::publish() {
   ts.orientation_ok = t.orientation_ok ? 1 : 0;
   ts.grasp = t.grasp ? 1 : 0;
   ts.held = t.held ? 1 : 0;
+  for (int k = 0; k < 3; ++k) ts.bucket_handle[k] = t.bucket_handle[k];
   ts.over_rim = t.over_rim ? 1 : 0;
   ts.rim_height = t.rim_height;
   ts.rim_descent = t.rim_descent;

@@ -75,6 +75,7 @@ MujocoPlant::MujocoPlant(Kinematics kin, SimConfig cfg, PhysicsParams phys)
   }
   if (site_.empty()) throw std::invalid_argument("robot '" + kin_.name() + "' has no end-effector");
   bucket_body_ = id(mjOBJ_BODY, "bucket", "body");
+  grasp_eq_ = mj_name2id(m, mjOBJ_EQUALITY, "grasp_hold");  // optional: older models have none
   const int bj = id(mjOBJ_JOINT, "bucket", "free joint");
   if (m->jnt_type[bj] != mjJNT_FREE) throw std::runtime_error(path + ": the bucket's joint is not free");
   bucket_qadr_ = m->jnt_qposadr[bj];
@@ -204,6 +205,8 @@ void MujocoPlant::reset(const Eigen::Vector3d& handle, double yaw, const Eigen::
   mjData* d = d_.get();
   mj_resetData(m, d);
   for (int e = 0; e < m->neq; ++e) d->eq_active[e] = 0;
+  closed_ = false;
+  task_.held = false;
   d->mocap_pos[3 * table_mocap_ + 0] = handle.x();
   d->mocap_pos[3 * table_mocap_ + 1] = handle.y();
   d->mocap_pos[3 * table_mocap_ + 2] = handle.z() - table_drop_;
@@ -230,6 +233,7 @@ void MujocoPlant::reset(const Eigen::Vector3d& handle, double yaw, const Eigen::
   scene_->reset(handle, yaw);
   task_ = TaskState{};
   task_.handle = handle;
+  task_.bucket_handle = handle;
   pending_.clear();
   pushes_.clear();
   std::fill(hold_until_.begin(), hold_until_.end(), 0);
@@ -352,6 +356,12 @@ void MujocoPlant::hold(const std::vector<bool>& mask, double duration_s) {
   }
 }
 
+void MujocoPlant::gripper(bool close) {
+  closed_ = close;
+  if (!close && grasp_eq_ >= 0) d_->eq_active[grasp_eq_] = 0;
+  if (!close) task_.held = false;
+}
+
 void MujocoPlant::step() {
   mjModel* m = m_.get();
   mjData* d = d_.get();
@@ -429,6 +439,7 @@ void MujocoPlant::observe() {
   const Eigen::Vector3d bp = vec3(d->xpos + 3 * bucket_body_);
   const Eigen::Matrix3d br = mat3(d->xmat + 9 * bucket_body_);
   task_.bucket_displacement = (bp - ref_pos_).norm();
+  task_.bucket_handle = bp;  // the bucket's origin is its handle point
   task_.bucket_tilt = std::acos(std::clamp(br.col(2).dot(ref_rot_.col(2)), -1.0, 1.0));
   // the limbs in the frame in which the bucket stands where it was reset: the approach is judged against
   // the bucket where it is now
@@ -459,6 +470,25 @@ void MujocoPlant::observe() {
   task_.grasp = s.at_handle && s.from_above && s.orientation_ok && !extra_contact_ &&
                 task_.bucket_displacement < phys_.grasp_max_displacement &&
                 task_.bucket_tilt < phys_.grasp_max_tilt_deg * kPi / 180.0;
+  if (closed_ && !task_.held && grasp_eq_ >= 0 && (task_.grasp || s.at_handle)) {
+    // the weld at the relative pose of now: body2 (the bucket) in the frame of body1 (the hand), anchor at
+    // the bucket's origin (its handle point); the bucket does not jump
+    const int b1 = m->eq_obj1id[grasp_eq_];
+    const Eigen::Matrix3d r1 = mat3(d->xmat + 9 * b1);
+    const Eigen::Vector3d rel = r1.transpose() * (vec3(d->xpos + 3 * bucket_body_) - vec3(d->xpos + 3 * b1));
+    mjtNum q1inv[4], rq[4];
+    mju_negQuat(q1inv, d->xquat + 4 * b1);
+    mju_mulQuat(rq, q1inv, d->xquat + 4 * bucket_body_);
+    mjtNum* e = m_->eq_data + mjNEQDATA * grasp_eq_;
+    for (int k = 0; k < 3; ++k) {
+      e[k] = 0.0;
+      e[3 + k] = rel[k];
+    }
+    for (int k = 0; k < 4; ++k) e[6 + k] = rq[k];
+    e[10] = 1.0;  // torquescale
+    d->eq_active[grasp_eq_] = 1;
+    task_.held = true;
+  }
 }
 
 std::vector<Obstacle> MujocoPlant::obstacles() const {
@@ -471,7 +501,7 @@ std::vector<Obstacle> MujocoPlant::obstacles() const {
   const Eigen::Vector3d v = vec3(d_->qvel + bucket_dadr_);            // free joint: world linear velocity
   const Eigen::Vector3d w = br * vec3(d_->qvel + bucket_dadr_ + 3);   // and body-frame angular velocity
   const auto world = [&](const Eigen::Vector3d& x) { return Eigen::Vector3d(a.transpose() * (x - h) + bp); };
-  std::vector<Obstacle> out = scene_->own_obstacles();
+  std::vector<Obstacle> out = task_.held ? std::vector<Obstacle>{} : scene_->own_obstacles();  // held: the arm's
   for (Obstacle& ob : out) {
     ob.p = world(ob.p);
     if (ob.shape == Shape::Capsule) ob.q = world(ob.q);

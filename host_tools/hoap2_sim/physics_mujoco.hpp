@@ -83,6 +83,10 @@ class MujocoPlant final : public Plant {
   void teach(const Eigen::VectorXd& p, const Eigen::VectorXd& v, std::optional<std::int64_t> due_step) override;
   void push(const Eigen::VectorXd& offset, double duration_s) override;
   void hold(const std::vector<bool>& mask, double duration_s) override;
+  // Closed: at the first step with the grasp flag on (or the tip within the grasp radius), the model's weld "grasp_hold" (the grasping hand's body
+  // and the bucket) is switched on at the relative pose of that step; open switches it off. A model without
+  // the weld ignores the hand.
+  void gripper(bool close) override;
   void step() override;
   void end_tick() override;
   const Eigen::VectorXd& position() const override { return sensed_; }
@@ -136,6 +140,8 @@ class MujocoPlant final : public Plant {
   std::vector<std::vector<int>> carried_;  // per joint: the bodies it carries (its body and every descendant)
   Eigen::VectorXd integral_;               // the servo's integral torques
   int bucket_body_ = -1, bucket_qadr_ = -1, bucket_dadr_ = -1, table_mocap_ = -1;
+  int grasp_eq_ = -1;    // the weld "grasp_hold" (-1: the model has none)
+  bool closed_ = false;  // the hand is closed (gripper); it holds the bucket once the weld is on
   double table_drop_ = 0.0;  // handle height − table top
   std::unique_ptr<Scene> scene_;  // the bucket scene, judged in the bucket's reset frame
   TaskState task_;

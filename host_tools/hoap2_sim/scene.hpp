@@ -81,6 +81,7 @@ struct TaskState {
   bool orientation_ok = false;
   bool grasp = false;
   bool held = false;  // the bucket hangs from the closed hand (attached at a grasp, released when it opens)
+  Eigen::Vector3d bucket_handle = Eigen::Vector3d::Zero();  // the handle point now (handle: where it was reset)
   bool over_rim = false;
   double rim_height = 0.0;   // m, above the rim where the tip came over it
   double rim_descent = 0.0;  // m, highest tip point before that minus rim_height

@@ -193,18 +193,23 @@ def chain_skills() -> dict[str, Path]:
     return {k: REPO / v for k, v in CHAIN_SKILLS.items()}
 
 
+LIFT_TICKS = 450  # the lift-and-place skill's T (2.2-2.8 s demonstrated) and its settling
+
+
 def chain(handle: Sequence[float] = (0.10, 0.12, -0.03), place: Sequence[float] = (0.10, 0.06, -0.03),
           retreat_to: Sequence[float] | None = None) -> tuple[Step, ...]:
     """grasp → lift-and-place → retreat: grasp the handle (until the grasp flag), close the hand and carry
-    the bucket to ``place`` (until the hand is within 5 mm of it), open the hand and retreat to
-    ``retreat_to`` (default: the hand's rest position of hoap2) for 300 ticks."""
+    the bucket to ``place`` for :data:`LIFT_TICKS` ticks (the skill's movement and its coming to rest there:
+    on the physics plant the loaded arm stands up to 15 mm short of its goal, so "at goal" within a few mm
+    would never hold), open the hand and retreat to ``retreat_to`` (default: the hand's rest position of
+    hoap2) for 400 ticks."""
     if retreat_to is None:
         from ..core.robot import load_robot
 
         rob = load_robot("hoap2")
         retreat_to = tuple(float(v) for v in rob.fk(rob.rest)[:3])
     return (Step("grasp", tuple(handle), "grasped", 900),
-            Step("lift", tuple(place), "at_goal", 900, 0.005, "close"),
+            Step("lift", tuple(place), "timeout", LIFT_TICKS, gripper="close"),
             Step("retreat", tuple(retreat_to), "timeout", 400, gripper="open"))
 
 
@@ -345,7 +350,7 @@ class SequenceWatch:
                                "began_at": list(self.began), "ended_at": self.ended_at}
         place = place_of(self.steps)
         if task is not None:
-            handle = [float(v) for v in task.handle_position]
+            handle = [float(v) for v in getattr(task, "bucket_handle", task.handle_position)]
             out.update(bucket_handle=handle, bucket_tilt=float(task.bucket_tilt), held=bool(getattr(task, "held", 0)))
             if place is not None:
                 err = math.dist(handle, place[:3])

@@ -10,11 +10,11 @@ import struct
 class task_status_t(object):
     """ Task status from the simulator's bucket scene. """
 
-    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent", "bucket_displacement", "bucket_tilt", "peak_contact_force", "num_hands", "hands_position", "hands_handle_position", "hands_handle_distance", "hands_at_handle", "hands_from_above", "held"]
+    __slots__ = ["utime", "sim_tick", "hand_position", "hand_rotation", "handle_position", "handle_distance", "in_contact", "contact_ticks", "max_penetration", "at_handle", "from_above", "orientation_ok", "grasp", "over_rim", "rim_height", "rim_descent", "bucket_displacement", "bucket_tilt", "peak_contact_force", "num_hands", "hands_position", "hands_handle_position", "hands_handle_distance", "hands_at_handle", "hands_from_above", "held", "bucket_handle"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double", "double", "double", "double", "int8_t", "double", "double", "double", "int8_t", "int8_t", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t", "double", "int8_t", "int8_t", "int8_t", "int8_t", "int8_t", "double", "double", "double", "double", "double", "int8_t", "double", "double", "double", "int8_t", "int8_t", "int8_t", "double"]
 
-    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [6], [6], [2], [2], [2], None]
+    __dimensions__ = [None, None, [3], [9], [3], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [6], [6], [2], [2], [2], None, [3]]
 
     def __init__(self):
         self.utime = 0
@@ -153,6 +153,8 @@ class task_status_t(object):
         LCM Type: int8_t
         """
 
+        self.bucket_handle = [ 0.0 for dim0 in range(3) ]
+        """ LCM Type: double[3] """
 
     def encode(self):
         buf = BytesIO()
@@ -172,6 +174,7 @@ class task_status_t(object):
         buf.write(struct.pack('>2b', *self.hands_at_handle[:2]))
         buf.write(struct.pack('>2b', *self.hands_from_above[:2]))
         buf.write(struct.pack(">b", self.held))
+        buf.write(struct.pack('>3d', *self.bucket_handle[:3]))
 
     @staticmethod
     def decode(data: bytes):
@@ -197,12 +200,13 @@ class task_status_t(object):
         self.hands_at_handle = struct.unpack('>2b', buf.read(2))
         self.hands_from_above = struct.unpack('>2b', buf.read(2))
         self.held = struct.unpack(">b", buf.read(1))[0]
+        self.bucket_handle = struct.unpack('>3d', buf.read(24))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if task_status_t in parents: return 0
-        tmphash = (0xcbbca161624f8dfd) & 0xffffffffffffffff
+        tmphash = (0x5976acb123cec71a) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
