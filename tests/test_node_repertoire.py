@@ -29,6 +29,7 @@ SEQ_G2 = (0.12, 0.08, 0.02)
 AT_GOAL_TOL = 0.004
 STEP2_TICKS = 50
 STEP3_TICKS = 30
+HOT_GAMMA0 = 100.0  # the largest γ0 a goal may carry: the new skill's first step wants a jump
 GRASP_AT = 25  # the plant's task status reports the grasp from this tick of the grasp step on
 
 
@@ -100,8 +101,10 @@ class RepBus(Bus):
                              "sequence_steps": m.sequence_steps, "step_tick": m.step_tick, "goal_id": m.goal_id})
 
 
-def _goal(bus: Bus, x: Any, start: bool, goal_id: int, skill: str = "") -> None:
+def _goal(bus: Bus, x: Any, start: bool, goal_id: int, skill: str = "", gamma0: float | None = None) -> None:
     g = bus.dsm.goal_t()
+    if gamma0 is not None:
+        g.has_gamma0, g.gamma0 = 1, float(gamma0)
     g.goal_id = goal_id
     g.has_x, g.num_x = 1, 3
     g.x = [float(v) for v in x] + [0.0] * 3
@@ -127,9 +130,10 @@ def sequence_msg(dsm: Any, seq_id: int, steps: list[dict[str, Any]]) -> Any:
     return m
 
 
-def _scenario_switch(node: str, folder: str) -> dict[str, Any]:
-    """Start on 'grasp' toward HANDLE; at SWITCH_TICK a target switch naming 'reach' (toward SWITCH_X); bad
-    goals on the way (an unknown skill, a name that is not NUL-padded) change nothing."""
+def _scenario_switch(node: str, folder: str, gamma0: float | None = None) -> dict[str, Any]:
+    """Start on 'grasp' toward HANDLE; at SWITCH_TICK a target switch naming 'reach' (toward SWITCH_X, with
+    ``gamma0`` if given); bad goals on the way (an unknown skill, a name that is not NUL-padded) change
+    nothing."""
     from dsmod.core.robot import load_robot
 
     rob = load_robot("hoap2")
@@ -156,7 +160,7 @@ def _scenario_switch(node: str, folder: str) -> dict[str, Any]:
                     bus.lc.publish("DSM_GOAL", bad.encode())
                     _goal(bus, SWITCH_X, False, 9, skill="Reach")  # names are exact
                 if k == SWITCH_TICK:
-                    _goal(bus, SWITCH_X, False, 3, skill="reach")
+                    _goal(bus, SWITCH_X, False, 3, skill="reach", gamma0=gamma0)
             plant.tick(before)
         bus.drain(0.05)
     finally:
@@ -227,7 +231,8 @@ def _scenario_sequence(node: str, folder: str) -> dict[str, Any]:
     return out
 
 
-_SCENARIOS = {"switch": _scenario_switch, "sequence": _scenario_sequence}
+_SCENARIOS = {"switch": _scenario_switch, "sequence": _scenario_sequence,
+              "switch_hot": lambda node, folder: _scenario_switch(node, folder, gamma0=HOT_GAMMA0)}
 
 
 def _main(argv: list[str]) -> int:
@@ -377,6 +382,33 @@ def test_switch_is_continuous_and_matches_the_reference(switch_run: dict[str, An
     ref3.set_goal(x=SWITCH_X)
     _, d3 = ref3.step(states[SWITCH_TICK])
     assert float(np.max(np.abs(d3 - steps[SWITCH_TICK - 1]))) > 2 * float(np.max(jump))
+
+
+def test_switch_step_limit(node_bin: Path, blobs: Path, models: dict[str, Any], need_netns: None,
+                           tmp_path: Path, hoap2: Any) -> None:
+    """A switch whose first tick would change the commanded step by more than vmax·tick (the new skill at
+    γ0 = 100): the node limits it to within vmax_i·tick of the step before the switch, then the safety step;
+    the oracle is the reference controller's step clipped so."""
+    run = run_scenario(__file__, "switch_hot", node_bin, blobs, tmp_path)
+    cmds, states = run["commands"], run["states"]
+    tick = models["grasp"].tick
+    steps = [np.array(c["velocity"]) * tick for c in cmds]
+    v = hoap2.vmax * tick
+    lo, hi = hoap2.lower + hoap2.limit_margin, hoap2.upper - hoap2.limit_margin
+    ref = _reference(models["reach"], (blobs / "reach.bin").read_bytes())
+    ref.reset()
+    ref.set_goal(x=SWITCH_X)
+    ref.set_gamma0(HOT_GAMMA0)
+    prev = steps[SWITCH_TICK - 1]
+    _handover(ref, states[SWITCH_TICK - 1], prev, cmds[SWITCH_TICK - 1]["position"])
+    _, d = ref.step(states[SWITCH_TICK])
+    assert np.max(np.abs(d - prev) - v) > 1e-3, "the reference's first step is within the bound: nothing to limit"
+    th = np.array(states[SWITCH_TICK])
+    want = np.clip(np.clip(th + np.clip(d, prev - v, prev + v), lo, hi), th - v, th + v) - th
+    assert np.allclose(steps[SWITCH_TICK], want, rtol=0, atol=1e-12)
+    assert np.all(np.abs(steps[SWITCH_TICK] - prev) <= v + 1e-12)
+    for th_k, c in zip(states, cmds, strict=True):  # and every command within the step bound of its state
+        assert np.all(np.abs(np.array(c["position"]) - th_k) <= v + 1e-12)
 
 
 # ---- a sequence run by the node ---------------------------------------------------------------------------
