@@ -64,6 +64,8 @@ def test_config_defaults_are_the_c_defaults() -> None:
     assert cfg.avoid_gain == c("DSM_AVOID_GAIN")
     assert cfg.hand_radius == c("DSM_AVOID_HAND_RADIUS")
     assert cfg.link_radius == c("DSM_AVOID_LINK_RADIUS")
+    assert cfg.approach_radius == c("DSM_APPROACH_RADIUS")
+    assert cfg.approach_angle == c("DSM_APPROACH_ANGLE")
     assert len(control_points(dsmod.load_robot("hoap2"), dsmod.load_robot("hoap2").rest)) == 2 * c(
         "DSM_AVOID_POINTS_PER_LINK")
 
@@ -77,7 +79,8 @@ def test_config_and_keywords(model_hoap2: dsmod.Model) -> None:
         Controller(model_hoap2, gamma0=1.5, config=ControllerConfig(gamma0=3.0))
     bad = [dict(avoid_links=17), dict(avoid_links=-1), dict(avoid_influence=0.0), dict(avoid_gain=0.0),
            dict(avoid_gain=2e9), dict(avoid_margin=-0.001), dict(hand_radius=math.nan), dict(link_radius=11.0),
-           dict(avoid_influence=math.inf), dict(avoid=1)]
+           dict(avoid_influence=math.inf), dict(avoid=1), dict(approach_radius=-0.01), dict(approach_angle=0.0),
+           dict(approach_angle=1.4), dict(approach_radius=math.nan)]
     for kw in bad:
         with pytest.raises(ControllerError) as exc:
             Controller(model_hoap2, config=ControllerConfig(**kw))  # type: ignore[arg-type]

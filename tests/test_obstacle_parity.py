@@ -14,7 +14,7 @@ import warnings
 import numpy as np
 import pytest
 from dsmod import load_robot
-from dsmod.core.controller import Controller, ControllerError
+from dsmod.core.controller import DEFAULT_GAMMA0, Controller, ControllerConfig, ControllerError
 from dsmod.core.export import to_blob
 from dsmod.core.obstacles import (
     FLAG_GRASP_TARGET,
@@ -277,6 +277,34 @@ def test_bucket_scene(model_hoap2, real: str, mod: str) -> None:
         r = _compare(model_hoap2, real, bucket(h, yaw), goal_x=h, modulation=mod)
         active.append(r["active"])
     assert max(active) > 0.2
+
+
+#: A start posture of the bucket experiment (seed 11, start 4: the hand behind and below the handle, where the
+#: demonstrated lift is too small and the hand reaches the bar from the side unless the approach funnel acts).
+START_BEHIND = np.array([0.057607918900798374, 1.6900487356666352, 0.17866761943821233, 0.05171550517876061,
+                         -0.40564731179098157])
+
+
+@pytest.mark.parametrize("real", REALS)
+@pytest.mark.parametrize("mod", MODES)
+def test_bucket_scene_approach_funnel(model_hoap2, real: str, mod: str) -> None:
+    """From a start behind and below the handle the approach funnel acts (the Python run without it, the
+    same otherwise, differs by more than a centimetre of hand path); both engines agree with it."""
+    h = HANDLE.copy()
+    _compare(model_hoap2, real, bucket(h, np.pi / 2), goal_x=h, modulation=mod, start_theta=START_BEHIND)
+    kw = dict(goal_x=h, modulation=mod, start_theta=START_BEHIND, n_ticks=2 * model_hoap2.n_steps,
+              obstacles=bucket(h, np.pi / 2))
+
+    def no_funnel(model, **k):  # the reference with approach_radius 0
+        return Controller(model, robot=k.get("robot"), config=ControllerConfig(
+            gamma0=k.get("gamma0", DEFAULT_GAMMA0), modulation=k.get("modulation"), clock=k.get("clock", "time"),
+            avoid=k.get("avoid", True), approach_radius=0.0))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ObstacleGoalWarning)
+        on = reproduce(model_hoap2, engine="python", **kw)
+        off = reproduce(model_hoap2, controller_factory=no_funnel, **kw)
+    assert float(np.max(np.linalg.norm(on.x[:, :3] - off.x[:, :3], axis=1))) > 0.01
 
 
 @pytest.mark.parametrize("real", REALS)

@@ -16,6 +16,8 @@ from dsmod.core.obstacles import (
     Obstacle,
     ObstacleError,
     Shape,
+    approach_funnel,
+    approach_goal,
     avoid,
     control_point_layout,
     control_points,
@@ -552,3 +554,132 @@ def test_a_goal_just_outside_an_obstacle_is_reached_at_the_ds_rate() -> None:
     assert worst >= 0.0
     assert abs(aware - free) <= 0.1 * free, (aware, free)
     assert plain > 2 * free, (plain, free)
+
+
+# ---- the approach funnel of a hand whose goal is on a grasp target -----------------------------------------
+def _bucket(h: np.ndarray) -> list[Obstacle]:
+    """hoap2_sim's bucket: a body cylinder (radius 4 cm, 6 cm high, its rim 1.5 cm below the handle) and the
+    handle bar along y (5 cm, radius 4 mm) through the handle point, the grasp target."""
+    body = Obstacle.cylinder((h[0], h[1], h[2] - 0.075), 0.04, 0.06)
+    bar = Obstacle.capsule((h[0], h[1] - 0.025, h[2]), (h[0], h[1] + 0.025, h[2]), 0.004, flags=FLAG_GRASP_TARGET)
+    return [body, bar]
+
+
+def _spherical(p: np.ndarray, g: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray]:
+    """ℓ, the angle from +z (by arccos), and the radial, polar (towards +z) and azimuthal unit vectors of p
+    about g, built from spherical coordinates rather than the module's projection."""
+    e = p - g
+    ell = float(np.linalg.norm(e))
+    theta = math.acos(max(-1.0, min(1.0, e[2] / ell)))
+    phi = math.atan2(e[1], e[0])
+    radial = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)])
+    polar_up = -np.array([math.cos(theta) * math.cos(phi), math.cos(theta) * math.sin(phi), -math.sin(theta)])
+    azim = np.array([-math.sin(phi), math.cos(phi), 0.0])
+    return ell, theta, radial, polar_up, azim
+
+
+def test_approach_funnel_in_spherical_coordinates() -> None:
+    """Against the velocity written in spherical coordinates about the goal: the azimuthal component is kept,
+    the radial one scaled by 1 − ν where it points at the goal, and ν·|radial| added to the polar one
+    (towards +z); ν = 1 beyond the cone's fade within the radius, 0 inside the cone, beyond 1.4 radii or
+    when the point moves away; ν in [0, 1] and continuous everywhere."""
+    rng = np.random.default_rng(31)
+    g = np.array([0.1, 0.12, -0.03])
+    radius, angle, fade = 0.05, math.radians(35.0), math.radians(15.0)
+    seen = {"full": 0, "partial": 0, "cone": 0, "away": 0}
+    for _ in range(3000):
+        d = rng.normal(0.0, 1.0, 3)
+        p = g + d / np.linalg.norm(d) * rng.uniform(0.001, 0.08)
+        u = rng.normal(0.0, 0.003, 3)
+        out, nu, applied = approach_funnel(p, u, g, radius, angle)
+        ell, theta, rad, pol, az = _spherical(p, g)
+        a = float(rad @ u)
+        assert 0.0 <= nu <= 1.0
+        if theta <= angle - 1e-9 or ell >= 1.4 * radius:
+            assert nu == 0.0 and not applied and np.array_equal(out, u)
+            seen["cone"] += 1
+            continue
+        if theta >= angle + fade + 1e-9 and ell <= radius:
+            assert nu == pytest.approx(1.0, abs=1e-12)
+        if a >= 0.0:
+            assert not applied and np.array_equal(out, u)
+            seen["away"] += 1
+            continue
+        assert applied
+        seen["full" if nu > 1 - 1e-12 else "partial"] += 1
+        assert float(az @ out) == pytest.approx(float(az @ u), abs=1e-15)
+        assert float(rad @ out) == pytest.approx((1.0 - nu) * a, abs=1e-15)
+        assert float(pol @ out) == pytest.approx(float(pol @ u) + nu * abs(a), abs=1e-15)
+    assert min(seen.values()) > 100, seen
+    # continuity of ν across the cone's fade and the radius' fade (C¹ ramps: no jump, a bounded slope)
+    for path in (lambda s: g + 0.03 * np.array([math.sin(s), 0.0, math.cos(s)]),
+                 lambda s: g + s * np.array([math.sin(1.2), 0.0, math.cos(1.2)])):
+        grid = np.linspace(0.3, 1.4, 4001) if path(0.0)[2] > g[2] else np.linspace(0.01, 0.08, 4001)
+        nus = np.array([approach_funnel(path(s), g - path(s), g, radius, angle)[1] for s in grid])
+        assert np.max(np.abs(np.diff(nus))) < 5e-3
+    assert approach_funnel(g + [0.03, 0.0, 0.0], [-0.001, 0.0, 0.0], g, 0.0, angle)[2] is False  # radius 0: off
+
+
+def test_the_funnel_acts_only_for_a_goal_on_a_grasp_target() -> None:
+    h = np.array([0.1, 0.12, -0.03])
+    obs = _bucket(h)
+    assert approach_goal(obs, h, 0.01, 0.003)
+    assert not approach_goal(obs, h + [0.0, 0.0, 0.05], 0.01, 0.003)
+    assert not approach_goal(obs[:1], h, 0.01, 0.003)  # no grasp target
+    p, u = h + [-0.04, 0.0, 0.0], np.array([0.002, 0.0, 0.0])  # beside the bar, moving at it
+    assert modulate_point(p, u, obs, 0.01, hand=True, goal=h).approached
+    assert not modulate_point(p, u, obs, 0.01, hand=True, goal=h, approach_radius=0.0).approached
+    assert not modulate_point(p, u, obs, 0.01, hand=False, goal=h).approached  # link points: no funnel
+    far = h + [0.0, 0.0, 0.06]  # a goal above the bar
+    assert not modulate_point(p, u, obs, 0.01, hand=True, goal=far).approached
+
+
+def _from_above(path: np.ndarray, h: np.ndarray) -> bool | None:
+    """hoap2_sim's judgement of the approach (scene.hpp): when the path first enters 15 mm of h, its last
+    3 cm (arc length) all at least h_z − 5 mm high with a net descent of at least 1 cm; None if it never
+    enters."""
+    inside = np.flatnonzero(np.linalg.norm(path - h, axis=1) <= 0.015)
+    if inside.size == 0:
+        return None
+    k = int(inside[0])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[: k + 1], axis=0), axis=1))])
+    back = np.flatnonzero(s[k] - s >= 0.03)
+    if back.size == 0:
+        return False
+    j = int(back[-1])
+    seg = path[j : k + 1]
+    return bool(np.all(seg[:, 2] >= h[2] - 0.005) and seg[0, 2] - seg[-1, 2] >= 0.01)
+
+
+def test_a_hand_point_comes_down_onto_the_bar_from_above() -> None:
+    """A hand sphere (1 cm, margin 3 mm) under the attractor DS u = β(g − x) from starts beside and below the
+    bucket's top, all round it: with the funnel every run reaches the handle (0.1 mm), enters its 15 mm
+    sphere from above as hoap2_sim judges it and never enters the inflated bucket body; without the funnel
+    (the same runs, approach_radius 0) most arrive from the side."""
+    h = np.array([0.1, 0.12, -0.03])
+    obs = _bucket(h)
+    rng = np.random.default_rng(8)
+    starts = []
+    while len(starts) < 16:
+        az = rng.uniform(-math.pi, math.pi)
+        x = h + np.array([math.cos(az) * rng.uniform(0.06, 0.12), math.sin(az) * rng.uniform(0.06, 0.12),
+                          rng.uniform(-0.03, 0.02)])
+        if distance(obs[0], x) > 0.02:
+            starts.append(x)
+    above = {True: 0, False: 0}
+    for funnel in (True, False):
+        for x0 in starts:
+            x, path, worst = x0.copy(), [x0.copy()], math.inf
+            for _ in range(1500):
+                x = x + modulate_point(x, 0.02 * (h - x), obs, 0.01, hand=True, margin=0.003, goal=h,
+                                       approach_radius=0.05 if funnel else 0.0).u_mod
+                path.append(x.copy())
+                worst = min(worst, distance(obs[0], x) - 0.013)
+            arr = np.array(path)
+            assert worst >= -1e-9
+            ok = _from_above(arr, h)
+            if funnel:
+                assert np.linalg.norm(x - h) < 1e-4, x0
+                assert ok, x0
+            above[funnel] += bool(ok)
+    assert above[True] == len(starts) and above[False] <= len(starts) // 2, above

@@ -48,14 +48,15 @@ static int cfg_valid(const dsm_controller_config *cfg)
 }
 
 /* the avoidance stage's fields: avoid 0/1, avoid_links 0..DSM_MAX_JOINTS, lengths in [0, 10 m] (the influence
- * distance > 0), 0 < avoid_gain <= DSM_AVOID_GAIN_MAX, all finite */
+ * distance > 0), 0 < avoid_gain <= DSM_AVOID_GAIN_MAX, 0 < approach_angle <= DSM_APPROACH_ANGLE_MAX, all finite */
 static int avoid_cfg_valid(const dsm_controller_config *cfg)
 {
-    const dsm_real len[3] = {cfg->avoid_margin, cfg->hand_radius, cfg->link_radius};
+    const dsm_real len[4] = {cfg->avoid_margin, cfg->hand_radius, cfg->link_radius, cfg->approach_radius};
     int ok = (cfg->avoid == 0 || cfg->avoid == 1) && cfg->avoid_links >= 0 && cfg->avoid_links <= DSM_MAX_JOINTS &&
              cfg->avoid_influence > 0 && cfg->avoid_influence <= DSM_OBSTACLE_MAX_SIZE && cfg->avoid_gain > 0 &&
-             cfg->avoid_gain <= DSM_AVOID_GAIN_MAX;
-    for (int i = 0; i < 3; ++i) {
+             cfg->avoid_gain <= DSM_AVOID_GAIN_MAX && cfg->approach_angle > 0 &&
+             cfg->approach_angle <= DSM_APPROACH_ANGLE_MAX;
+    for (int i = 0; i < 4; ++i) {
         ok &= len[i] >= 0 && len[i] <= DSM_OBSTACLE_MAX_SIZE;
     }
     return ok; /* NaN fails every comparison; ±inf fails the bounds */
@@ -82,6 +83,8 @@ dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_
     cfg->avoid_gain = DSM_AVOID_GAIN;
     cfg->hand_radius = DSM_AVOID_HAND_RADIUS;
     cfg->link_radius = DSM_AVOID_LINK_RADIUS;
+    cfg->approach_radius = DSM_APPROACH_RADIUS;
+    cfg->approach_angle = DSM_APPROACH_ANGLE;
     return DSM_OK;
 }
 

@@ -234,6 +234,11 @@ void dsm_avoid_init(dsm_controller *c)
     const dsm_model *md = c->model;
     const int32_t links = c->cfg.avoid_links;
     int32_t np = 0;
+    for (int32_t e = 0; e < DSM_MAX_EFFECTORS; ++e) {
+        c->goal_approach[e] = 0;
+    }
+    c->approach_c0 = 1;
+    c->approach_c1 = 1;
     for (int32_t e = 0; e < md->E; ++e) {
         /* the chain c_1 .. c_L, root to eff_joint[e] */
         int32_t chain[DSM_MAX_JOINTS], L = 0;
@@ -366,6 +371,9 @@ dsm_status dsm_controller_set_obstacles(dsm_controller *c, const dsm_obstacle *o
 int dsm_avoid_goal(dsm_controller *c)
 {
     int blocked = 0;
+    dsm_real sa, s1;
+    dsm_sincos_r(c->cfg.approach_angle, &sa, &c->approach_c0);
+    dsm_sincos_r(c->cfg.approach_angle + DSM_APPROACH_FADE_ANGLE, &s1, &c->approach_c1);
     for (int32_t i = 0; i < c->n_points; ++i) {
         const dsm_control_point *cp = &c->points[i];
         if (!cp->hand) {
@@ -373,10 +381,15 @@ int dsm_avoid_goal(dsm_controller *c)
         }
         const int32_t e = -1 - cp->to;
         const dsm_real *x = c->g2 + 3 * e;
+        c->goal_approach[e] = 0;
         for (int32_t k = 0; k < c->n_obstacles; ++k) {
             const dsm_obstacle *o = &c->obstacles[k];
             c->goal_clear[e][k] = (dsm_real)INFINITY;
             if ((o->flags & DSM_OBSTACLE_GRASP_TARGET) != 0u) {
+                /* the goal on a grasp target (within hand_radius + margin of it): the approach funnel acts */
+                const dsm_real dt =
+                    (obstacle_sdf(o, c->obs_cos[k], c->obs_sin[k], x, NULL) - c->cfg.hand_radius) - c->cfg.avoid_margin;
+                c->goal_approach[e] |= (int8_t)(dt <= 0);
                 continue;
             }
             const dsm_real delta =
@@ -484,6 +497,57 @@ DSM_INLINE int apply_body(const dsm_controller *c, uint32_t mod, const dsm_real 
         um[i] = w[i] + vb[i];
     }
     return active;
+}
+
+/* The approach funnel (docs/numerics.md §8) of a hand point at p with goal g on its velocity u (m per tick, in
+ * place): with e = p − g, ℓ = ‖e‖, ĝ = e/ℓ, c = ĝ_z, ν = s(c)·q(ℓ); when the point moves towards the goal
+ * (a = ⟨ĝ, u⟩ < 0) with ν > 0, u ← u − ν a (ĝ + ê), ê the unit direction towards the cone's axis tangent to the
+ * sphere about g. Returns 1 when u changed. */
+DSM_INLINE int approach_funnel(const dsm_controller *c, const dsm_real *p, const dsm_real *g, dsm_real *u)
+{
+    const dsm_real radius = c->cfg.approach_radius;
+    const dsm_real r_out = radius * (DSM_R(1.0) + DSM_APPROACH_FADE_RADIUS);
+    const dsm_real e0 = p[0] - g[0], e1 = p[1] - g[1], e2 = p[2] - g[2];
+    const dsm_real l2 = e0 * e0 + e1 * e1 + e2 * e2;
+    if (!(l2 > 0 && l2 < r_out * r_out)) {
+        return 0;
+    }
+    const dsm_real ell = dsm_sqrt_pos(l2);
+    const dsm_real h0 = e0 / ell, h1 = e1 / ell, h2 = e2 / ell;
+    const dsm_real cz = h2, c0 = c->approach_c0, c1 = c->approach_c1;
+    if (!(cz < c0)) {
+        return 0; /* inside the cone */
+    }
+    dsm_real sv = 1, qv = 1;
+    if (!(cz <= c1)) {
+        const dsm_real ts = DSM_R(1.0) - (cz - c1) / (c0 - c1);
+        sv = ts * ts;
+    }
+    if (!(ell <= radius)) {
+        const dsm_real tq = DSM_R(1.0) - (ell - radius) / (r_out - radius);
+        qv = tq * tq;
+    }
+    const dsm_real nu = sv * qv;
+    const dsm_real a = (h0 * u[0] + h1 * u[1]) + h2 * u[2];
+    if (!(a < 0 && nu > 0)) {
+        return 0;
+    }
+    dsm_real t0 = -cz * h0, t1 = -cz * h1, t2 = DSM_R(1.0) - cz * h2;
+    const dsm_real tn = DSM_SQRT((t0 * t0 + t1 * t1) + t2 * t2);
+    if (tn < DSM_APPROACH_AXIS_EPS) {
+        t0 = 1;
+        t1 = 0;
+        t2 = 0;
+    } else {
+        t0 = t0 / tn;
+        t1 = t1 / tn;
+        t2 = t2 / tn;
+    }
+    const dsm_real k = nu * a;
+    u[0] = u[0] - k * (h0 + t0);
+    u[1] = u[1] - k * (h1 + t1);
+    u[2] = u[2] - k * (h2 + t2);
+    return 1;
 }
 
 static uint32_t weights(const dsm_controller *c, uint32_t cons, const dsm_real *delta, const dsm_real *dinf,
@@ -624,7 +688,15 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
         for (int32_t j = 0; j < DSM_AVOID_POINTS_PER_LINK; ++j) {
             done[ip + j] = 0;
         }
-        if (seg == 0u) {
+        /* the tip segment of a hand whose goal is on a grasp target: its hand point may lie in the funnel */
+        const dsm_control_point *last = &c->points[ip + DSM_AVOID_POINTS_PER_LINK - 1];
+        const dsm_real *fgoal = NULL;
+        if (last->hand && cfg->avoid && cfg->approach_radius > 0 && c->goal_approach[-1 - last->to]) {
+            const dsm_real *g = c->g2 + 3 * (-1 - last->to);
+            const dsm_real r_out = cfg->approach_radius * (DSM_R(1.0) + DSM_APPROACH_FADE_RADIUS);
+            fgoal = ball_within(mid, g, r_out + half) ? g : NULL;
+        }
+        if (seg == 0u && fgoal == NULL) {
             continue;
         }
         for (int32_t jp = 0; jp < DSM_AVOID_POINTS_PER_LINK; ++jp) {
@@ -639,8 +711,9 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
                     near |= (uint32_t)ball_within(p, c->obs_bound[k], c->obs_bound[k][4 + cp->hand]) << k;
                 }
             }
-            if (near == 0u) {
-                continue; /* η = 0 for every obstacle: not active */
+            const dsm_real *pg = cp->hand ? fgoal : NULL; /* the funnel's goal for this point, if any */
+            if (near == 0u && pg == NULL) {
+                continue; /* η = 0 for every obstacle and no funnel: not active */
             }
             /* every δ of the obstacles the point avoids (cons), the normals where the ball is near (η > 0 only
              * there), and the influence distance D of each: δ_inf, or for a hand point the goal-aware one (§8):
@@ -679,7 +752,7 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
                 continue; /* avoidance off: the clearance only */
             }
             const uint32_t mod = fixed ? weights_body(c, cons, delta, dinf, nu) : weights(c, cons, delta, dinf, nu);
-            if (mod == 0u) {
+            if (mod == 0u && pg == NULL) {
                 continue;
             }
             /* J_c: column a_j × (p − o_j) for the carrying joint and every joint above it, 0 elsewhere; u = J_c θ̇⁰ */
@@ -703,8 +776,11 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
                 }
                 u[r] = t;
             }
+            /* the approach funnel first, then the obstacles modulate its result */
+            const int funneled = pg != NULL && approach_funnel(c, p, pg, u);
             const dsm_real(*cn)[3] = (const dsm_real(*)[3])nrm;
-            if (!(fixed ? apply_body(c, mod, nu, cn, u, um) : apply(c, mod, nu, cn, u, um))) {
+            const int modded = fixed ? apply_body(c, mod, nu, cn, u, um) : apply(c, mod, nu, cn, u, um);
+            if (!(modded || funneled)) {
                 continue;
             }
             ++active;

@@ -334,6 +334,14 @@ static void test_config(void)
     BAD(link_radius, DSM_R(-0.01));
     BAD(link_radius, DSM_R(11.0));
     GOOD(link_radius, 0);
+    BAD(approach_radius, DSM_R(-0.01));
+    BAD(approach_radius, (dsm_real)NAN);
+    BAD(approach_radius, DSM_R(10.5));
+    GOOD(approach_radius, 0);
+    BAD(approach_angle, 0);
+    BAD(approach_angle, DSM_R(1.4));
+    BAD(approach_angle, (dsm_real)INFINITY);
+    GOOD(approach_angle, DSM_APPROACH_ANGLE_MAX);
 #undef BAD
 #undef GOOD
 }

@@ -73,7 +73,10 @@ typedef struct dsm_controller_config {
     int32_t avoid;       /* 1: the avoidance stage runs when obstacles are set (default); 0: off (with obstacles
                           * the tick then only measures min_clearance; its command is that of no obstacles) */
     int32_t avoid_links; /* distal link segments per effector with control points (2), 0..DSM_MAX_JOINTS */
-    dsm_real avoid_margin, avoid_influence, avoid_gain, hand_radius, link_radius; /* 0.005, 0.05, 1e3, 0.01, 0.01 */
+    dsm_real avoid_margin, avoid_influence, avoid_gain, hand_radius, link_radius; /* 0.003, 0.05, 1e3, 0.01, 0.01 */
+    /* the approach funnel of a hand whose goal lies on a grasp target: radius (m; 0: off), the cone's
+     * half-angle about +z (rad); DSM_APPROACH_* defaults */
+    dsm_real approach_radius, approach_angle;
 } dsm_controller_config;
 
 /* Control points of the avoidance stage: at most P points on each of at most n link segments per effector. */
@@ -136,6 +139,8 @@ typedef struct dsm_controller {
     int32_t obs_moving;                         /* 1 when some obstacle has a velocity */
     uint32_t obs_all_mask, obs_hand_mask;       /* bit k: obstacle k avoided by link points / by hand points */
     dsm_real goal_clear[DSM_MAX_EFFECTORS][DSM_MAX_OBSTACLES]; /* δ^g of each hand goal (set_goal, set_obstacles) */
+    int8_t goal_approach[DSM_MAX_EFFECTORS]; /* 1: that hand's goal lies on a grasp target (the funnel acts) */
+    dsm_real approach_c0, approach_c1;       /* cos of approach_angle and of approach_angle + the fade angle */
     int32_t avoid_run;                          /* 1 when the tick runs the stage: obstacles set */
     /* the stage and its goal check, set by dsm_controller_set_obstacles while obstacles are set (NULL
      * otherwise): reached only through these, so an image that never sets obstacles links neither */

@@ -41,6 +41,15 @@ typedef enum dsm_shape {
 #define DSM_AVOID_GAIN DSM_R(1e3)           /* avoid_gain κ: weight of the modulated velocities */
 #define DSM_AVOID_HAND_RADIUS DSM_R(0.01)   /* hand_radius, m */
 #define DSM_AVOID_LINK_RADIUS DSM_R(0.01)   /* link_radius, m */
+#define DSM_APPROACH_RADIUS DSM_R(0.05)     /* approach_radius, m: the funnel acts fully within it of the goal */
+#define DSM_APPROACH_ANGLE DSM_R(0.6108652381980153) /* approach_angle, rad (35°): the cone about +z */
+/* The funnel fades out from approach_radius to (1 + DSM_APPROACH_FADE_RADIUS) times it, and in from the cone
+ * over DSM_APPROACH_FADE_ANGLE; approach_angle may be at most DSM_APPROACH_ANGLE_MAX; below
+ * DSM_APPROACH_AXIS_EPS the direction towards the cone's axis is +x (the point straight below the goal). */
+#define DSM_APPROACH_FADE_RADIUS DSM_R(0.4)
+#define DSM_APPROACH_FADE_ANGLE DSM_R(0.2617993877991494) /* rad (15°) */
+#define DSM_APPROACH_ANGLE_MAX DSM_R(1.3089969389957472)  /* rad: π/2 − the fade angle */
+#define DSM_APPROACH_AXIS_EPS DSM_R(1e-9)
 /* Fixed constants of the stage: control points per link segment (P), the norm below which a normal falls
  * back to its default direction. */
 #define DSM_AVOID_POINTS_PER_LINK 3

@@ -30,6 +30,9 @@ from .gmr import weights
 from .limits import MAX_GAMMA0, MAX_JOINTS, OBSTACLE_MAX_SIZE
 from .model import MODULATIONS, Model
 from .obstacles import (
+    APPROACH_ANGLE_MAX,
+    DEFAULT_APPROACH_ANGLE,
+    DEFAULT_APPROACH_RADIUS,
     DEFAULT_AVOID,
     DEFAULT_AVOID_GAIN,
     DEFAULT_AVOID_INFLUENCE,
@@ -189,7 +192,8 @@ class ControllerConfig:
     γ0, the modulation (None: the model's) and the clock with ρ_full (docs/numerics.md §5), and the
     avoidance stage (§8): ``avoid`` (the stage runs whenever obstacles are set), ``avoid_links`` (distal
     link segments per effector with control points), ``avoid_margin`` and ``avoid_influence`` (m),
-    ``avoid_gain`` κ, ``hand_radius`` and ``link_radius`` (m)."""
+    ``avoid_gain`` κ, ``hand_radius`` and ``link_radius`` (m), and the approach funnel of a hand whose goal
+    is on a grasp target: ``approach_radius`` (m; 0: off) and ``approach_angle`` (rad, the cone about +z)."""
 
     alpha: float = DEFAULT_ALPHA
     beta: float = DEFAULT_BETA
@@ -204,12 +208,15 @@ class ControllerConfig:
     avoid_gain: float = DEFAULT_AVOID_GAIN
     hand_radius: float = DEFAULT_HAND_RADIUS
     link_radius: float = DEFAULT_LINK_RADIUS
+    approach_radius: float = DEFAULT_APPROACH_RADIUS
+    approach_angle: float = DEFAULT_APPROACH_ANGLE
 
     def validate(self) -> None:
         """ControllerError (DSM_E_ARG) unless dsm_controller_init would accept it: alpha, beta > 0,
         gamma0 >= 0, a known modulation (or None) and clock, 0 < rho_full <= 1; avoid_links in
         0..MAX_JOINTS; avoid_margin, hand_radius, link_radius in [0, 10 m]; avoid_influence in (0, 10 m];
-        0 < avoid_gain <= AVOID_GAIN_MAX; every number finite."""
+        0 < avoid_gain <= AVOID_GAIN_MAX; approach_radius in [0, 10 m], approach_angle in
+        (0, APPROACH_ANGLE_MAX]; every number finite."""
         if self.modulation is not None and self.modulation not in MODULATIONS:
             raise ControllerError(f"modulation must be one of {MODULATIONS}, got {self.modulation!r}")
         if self.clock not in CLOCKS:
@@ -232,6 +239,12 @@ class ControllerConfig:
                                   f"got {self.avoid_influence!r}")
         if not 0.0 < self.avoid_gain <= AVOID_GAIN_MAX:
             raise ControllerError(f"avoid_gain must be in (0, {AVOID_GAIN_MAX:g}], got {self.avoid_gain!r}")
+        if not 0.0 <= self.approach_radius <= OBSTACLE_MAX_SIZE:
+            raise ControllerError(f"approach_radius must be in [0, {OBSTACLE_MAX_SIZE:g}] m, "
+                                  f"got {self.approach_radius!r}")
+        if not 0.0 < self.approach_angle <= APPROACH_ANGLE_MAX:
+            raise ControllerError(f"approach_angle must be in (0, {APPROACH_ANGLE_MAX:.6g}] rad, "
+                                  f"got {self.approach_angle!r}")
 
 
 # ---- the controller --------------------------------------------------------------------------------
@@ -682,7 +695,8 @@ class Controller:
                     stage = avoid(a_eq, b_eq, dth_raw, cp, self._obstacles, margin=cfg.avoid_margin,
                                   influence=cfg.avoid_influence, gain=cfg.avoid_gain, hand_radius=cfg.hand_radius,
                                   link_radius=cfg.link_radius, tick=self.model.tick, solve=self.avoid,
-                                  goal_x=self._g2[:m])
+                                  goal_x=self._g2[:m], approach_radius=cfg.approach_radius,
+                                  approach_angle=cfg.approach_angle)
                 except (np.linalg.LinAlgError, ValueError):
                     return self._fail(Status.DSM_E_NOT_SPD,
                                       f"tick {k}: avoidance matrix not positive definite", hold_on_error)

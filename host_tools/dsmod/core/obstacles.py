@@ -53,6 +53,8 @@ __all__ = [
     "ObstacleGoalWarning",
     "PointModulation",
     "Shape",
+    "approach_funnel",
+    "approach_goal",
     "avoid",
     "control_point_kinematics",
     "control_point_layout",
@@ -238,6 +240,17 @@ DEFAULT_AVOID_INFLUENCE = 0.05  # m, δ from which an obstacle has no effect (η
 DEFAULT_AVOID_GAIN = 1e3  # κ, the weight of the modulated velocities in the second solve
 DEFAULT_HAND_RADIUS = 0.01  # m
 DEFAULT_LINK_RADIUS = 0.01  # m
+#: The approach funnel of a hand whose goal is on a grasp target (numerics.md §8, "The approach funnel"):
+#: full within DEFAULT_APPROACH_RADIUS of the goal, fading out to (1 + APPROACH_FADE_RADIUS) times it; outside
+#: the cone of half-angle DEFAULT_APPROACH_ANGLE about +z, fading in over APPROACH_FADE_ANGLE beyond it.
+DEFAULT_APPROACH_RADIUS = 0.05  # m; 0 switches the funnel off
+DEFAULT_APPROACH_ANGLE = math.radians(35.0)  # rad
+APPROACH_FADE_RADIUS = 0.4  # of the approach radius
+APPROACH_FADE_ANGLE = math.radians(15.0)  # rad
+#: Largest approach_angle (the cone and its fade stay within the upper half-space).
+APPROACH_ANGLE_MAX = 0.5 * math.pi - APPROACH_FADE_ANGLE
+#: Below this norm the direction towards the cone's axis is undefined (the point straight below the goal): +x.
+APPROACH_AXIS_EPS = 1e-9
 #: DSM_AVOID_POINTS_PER_LINK: control points per link segment, at f = j/P, j = 1..P.
 AVOID_POINTS_PER_LINK = 3
 #: Below this norm (m) a sphere's, capsule's or cylinder's direction is undefined: a fixed axis is taken.
@@ -458,7 +471,9 @@ class PointModulation:
     """The modulation of one control point's velocity: ``u`` in, ``u_mod`` = ũ out (m per tick);
     ``obstacles`` the indices (into the list) of the obstacles considered, with their ``delta`` δ_k,
     ``gamma`` Γ_k, ``eta`` η_k, ``omega`` ω_k, ``nu`` ν_k and normals ``n`` (|O|, 3); ``v_bar`` v̄;
-    ``modulated`` the indices whose update was applied (a < 0 and ν > 0); ``active`` if any was."""
+    ``modulated`` the indices whose update was applied (a < 0 and ν > 0); ``approach_nu`` the approach
+    funnel's weight ν (0 where it does not act) and ``approached`` whether it changed the velocity; ``active``
+    if the funnel or any obstacle did."""
 
     u: NDArray[np.float64]
     u_mod: NDArray[np.float64]
@@ -471,10 +486,12 @@ class PointModulation:
     n: NDArray[np.float64]
     v_bar: NDArray[np.float64]
     modulated: tuple[int, ...]
+    approach_nu: float = 0.0
+    approached: bool = False
 
     @property
     def active(self) -> bool:
-        return bool(self.modulated)
+        return bool(self.modulated) or self.approached
 
     @property
     def min_delta(self) -> float:
@@ -539,6 +556,66 @@ def modulation_step(w: ArrayLike, n: ArrayLike, nu: float) -> tuple[NDArray[np.f
     return np.array([cn * n0 + ct * (w0 - a * n0), cn * n1 + ct * (w1 - a * n1), cn * n2 + ct * (w2 - a * n2)]), True
 
 
+def approach_goal(obstacles: Sequence[Obstacle], goal: ArrayLike, radius: float,
+                  margin: float = DEFAULT_AVOID_MARGIN) -> bool:
+    """Whether a hand with this ``goal`` approaches a grasp target: the goal lies within ``radius`` + ``margin``
+    of some obstacle flagged :data:`FLAG_GRASP_TARGET` (d(goal) ≤ radius + margin)."""
+    gx = _xyz(goal)
+    return any(ob.grasp_target and distance(ob, gx) - radius - margin <= 0.0 for ob in obstacles)
+
+
+def approach_funnel(p: ArrayLike, u: ArrayLike, goal: ArrayLike, radius: float = DEFAULT_APPROACH_RADIUS,
+                    angle: float = DEFAULT_APPROACH_ANGLE) -> tuple[NDArray[np.float64], float, bool]:
+    """The approach funnel (docs/numerics.md §8) of a hand point at ``p`` with velocity ``u`` (m per tick) and
+    its ``goal``: with e = p − g, ℓ = ‖e‖, ĝ = e/ℓ, c = e_z/ℓ (the cosine of the angle from +z), the weight
+    ν = s(c)·q(ℓ) — s = 1 below the cone's fade, ((c − c₁)/(c₀ − c₁) → (1 − t)²) across it, 0 inside the cone
+    (c ≥ c₀ = cos angle, c₁ = cos(angle + APPROACH_FADE_ANGLE)); q = 1 within ``radius``, (1 − t)² across the
+    fade to (1 + APPROACH_FADE_RADIUS)·radius, 0 beyond — and, when the point moves towards the goal
+    (a = ⟨ĝ, u⟩ < 0) with ν > 0, ``u − ν a (ĝ + ê)`` with ê the unit direction towards the cone's axis
+    tangent to the sphere about g (ẑ − c ĝ normalised; +x where that is below APPROACH_AXIS_EPS): the
+    approach speed is turned, by the share ν, into a climb towards the cone. Returns (u', ν, applied)."""
+    p0, p1, p2 = _xyz(p)
+    g0, g1, g2 = _xyz(goal)
+    u0, u1, u2 = (float(v) for v in np.asarray(u, dtype=float).reshape(3))
+    unchanged = (np.array([u0, u1, u2]), 0.0, False)
+    if not radius > 0.0:
+        return unchanged
+    e0, e1, e2 = p0 - g0, p1 - g1, p2 - g2
+    l2 = e0 * e0 + e1 * e1 + e2 * e2
+    r_out = radius * (1.0 + APPROACH_FADE_RADIUS)
+    if not (l2 > 0.0 and l2 < r_out * r_out):
+        return unchanged
+    ell = math.sqrt(l2)
+    h0, h1, h2 = e0 / ell, e1 / ell, e2 / ell
+    c = h2
+    c0 = math.cos(angle)
+    c1 = math.cos(angle + APPROACH_FADE_ANGLE)
+    if not c < c0:
+        return unchanged  # inside the cone
+    if c <= c1:
+        s = 1.0
+    else:
+        ts = 1.0 - (c - c1) / (c0 - c1)
+        s = ts * ts
+    if ell <= radius:
+        q = 1.0
+    else:
+        tq = 1.0 - (ell - radius) / (r_out - radius)
+        q = tq * tq
+    nu = s * q
+    a = h0 * u0 + h1 * u1 + h2 * u2
+    if not (a < 0.0 and nu > 0.0):
+        return (np.array([u0, u1, u2]), nu, False)
+    t0, t1, t2 = -c * h0, -c * h1, 1.0 - c * h2
+    tn = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    if tn < APPROACH_AXIS_EPS:
+        t0, t1, t2 = 1.0, 0.0, 0.0
+    else:
+        t0, t1, t2 = t0 / tn, t1 / tn, t2 / tn
+    k = nu * a
+    return (np.array([u0 - k * (h0 + t0), u1 - k * (h1 + t1), u2 - k * (h2 + t2)]), nu, True)
+
+
 def modulate_point(
     p: ArrayLike,
     u: ArrayLike,
@@ -549,15 +626,23 @@ def modulate_point(
     influence: float = DEFAULT_AVOID_INFLUENCE,
     tick: float = 0.01,
     goal: ArrayLike | None = None,
+    approach_radius: float = DEFAULT_APPROACH_RADIUS,
+    approach_angle: float = DEFAULT_APPROACH_ANGLE,
 ) -> PointModulation:
     """Khansari's modulation of the velocity ``u`` (m per tick) of a control point at ``p`` with radius
     ``radius`` (docs/numerics.md §8, "The modulation of one point"): over the obstacles it avoids (all, less
     the grasp targets for a ``hand`` point), in list order, δ_k = d_k(p) − radius − margin, Γ_k, η_k,
     Khansari's ω_k, ν_k = ω_k η_k; v̄ = Σ ν_k v_k·tick; w = u − v̄; the sequential update of
     :func:`modulation_step` per obstacle; ũ = w + v̄. A ``hand`` point with its effector's ``goal`` (the task
-    goal g2_x of that effector) uses the goal-aware influence D_k of :func:`goal_influence` in place of δ_inf."""
+    goal g2_x of that effector) uses the goal-aware influence D_k of :func:`goal_influence` in place of δ_inf;
+    if that goal lies on a grasp target (:func:`approach_goal`), its velocity first passes the approach
+    funnel (:func:`approach_funnel`), and the obstacles modulate the result."""
     pt = _xyz(p)
-    uu = np.asarray(u, dtype=float).reshape(3).copy()
+    u_in = np.asarray(u, dtype=float).reshape(3).copy()
+    uu = u_in.copy()
+    fnu, fapplied = 0.0, False
+    if hand and goal is not None and approach_radius > 0.0 and approach_goal(obstacles, goal, radius, margin):
+        uu, fnu, fapplied = approach_funnel(pt, uu, goal, approach_radius, approach_angle)
     idx = considered(obstacles, hand)
     obs = [obstacles[i] for i in idx]
     m = len(obs)
@@ -580,8 +665,9 @@ def modulate_point(
         w, applied = modulation_step(w, normals[k], float(nu[k]))
         if applied:
             modulated.append(idx[k])
-    return PointModulation(u=uu, u_mod=w + v_bar, obstacles=idx, delta=delta, gamma=gam, eta=eta, omega=omega,
-                           nu=nu, n=normals, v_bar=v_bar, modulated=tuple(modulated))
+    return PointModulation(u=u_in, u_mod=w + v_bar, obstacles=idx, delta=delta, gamma=gam, eta=eta, omega=omega,
+                           nu=nu, n=normals, v_bar=v_bar, modulated=tuple(modulated), approach_nu=fnu,
+                           approached=fapplied)
 
 
 # ---- the stage: the second, weighted Eq. 21 solve ----------------------------------------------------
@@ -620,13 +706,16 @@ def avoid(
     tick: float = 0.01,
     solve: bool = True,
     goal_x: ArrayLike | None = None,
+    approach_radius: float = DEFAULT_APPROACH_RADIUS,
+    approach_angle: float = DEFAULT_APPROACH_ANGLE,
 ) -> AvoidResult:
     """Step 6b (docs/numerics.md §8, "The solve"): with A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d and
     θ̇⁰ = A⁻¹b, every control point gets u_c = J_c θ̇⁰ and ũ_c (:func:`modulate_point`); no active point:
     θ̇* = θ̇⁰ (the same array values, bit for bit); else θ̇* = (A + κ Σ_active J_cᵀJ_c)⁻¹ (b + κ Σ_active J_cᵀũ_c)
     by Cholesky (``numpy.linalg.LinAlgError`` if that fails). ``solve=False`` measures the clearance only
     (θ̇* = θ̇⁰ whatever the points: avoidance off). ``goal_x`` (m = 3E values, the task goal g2_x) gives each
-    hand point its effector's goal for the goal-aware influence."""
+    hand point its effector's goal for the goal-aware influence and the approach funnel (``approach_radius``
+    0: no funnel)."""
     th0 = np.asarray(dtheta0, dtype=float)
     gxs = None if goal_x is None else np.asarray(goal_x, dtype=float).reshape(-1, 3)
     P = len(cp)
@@ -638,7 +727,8 @@ def avoid(
         u[i] = cp.J[i] @ th0
         pm = modulate_point(cp.p[i], u[i], obstacles, hand_radius if c.hand else link_radius, c.hand,
                             margin=margin, influence=influence, tick=tick,
-                            goal=None if (gxs is None or not c.hand) else gxs[c.effector])
+                            goal=None if (gxs is None or not c.hand) else gxs[c.effector],
+                            approach_radius=approach_radius, approach_angle=approach_angle)
         mods.append(pm)
         active[i] = pm.active
         clearance = min(clearance, pm.min_delta)

@@ -469,8 +469,9 @@ class CController:
     own real type (f32 → build/host-float, f64 → build/host). alpha/beta/gamma0/modulation/clock/rho_full None → the
     blob's; ``config`` (a :class:`~dsmod.core.controller.ControllerConfig`) gives every field at once (its
     modulation None: the blob's), the keywords then override it. The avoidance stage's fields (``avoid``,
-    ``avoid_links``, ``avoid_margin``, ``avoid_influence``, ``avoid_gain``, ``hand_radius``, ``link_radius``;
-    None → the DSM_AVOID_* defaults) are dsm_controller_config's. :meth:`set_obstacles` gives the obstacles.
+    ``avoid_links``, ``avoid_margin``, ``avoid_influence``, ``avoid_gain``, ``hand_radius``, ``link_radius``,
+    ``approach_radius``, ``approach_angle``; None → the DSM_AVOID_* / DSM_APPROACH_* defaults) are
+    dsm_controller_config's. :meth:`set_obstacles` gives the obstacles.
     ``set_goal`` raises :class:`ControllerError` on a bad goal; an out-of-workspace goal (DSM_E_WORKSPACE)
     is applied and only reported in ``goal_status`` / ``ik_residual``, as the Python reference does by
     default; a hand goal inside an inflated obstacle (DSM_E_OBSTACLE) is applied and warned
@@ -485,7 +486,8 @@ class CController:
                  config: ControllerConfig | None = None, avoid: bool | None = None,
                  avoid_links: int | None = None, avoid_margin: float | None = None,
                  avoid_influence: float | None = None, avoid_gain: float | None = None,
-                 hand_radius: float | None = None, link_radius: float | None = None) -> None:
+                 hand_radius: float | None = None, link_radius: float | None = None,
+                 approach_radius: float | None = None, approach_angle: float | None = None) -> None:
         if isinstance(source, CModel):
             self.cmodel = source
             rt = source.rt
@@ -506,9 +508,11 @@ class CController:
             cfg.avoid_links = int(config.avoid_links)
             cfg.avoid_margin, cfg.avoid_influence = config.avoid_margin, config.avoid_influence
             cfg.avoid_gain, cfg.hand_radius, cfg.link_radius = config.avoid_gain, config.hand_radius, config.link_radius
+            cfg.approach_radius, cfg.approach_angle = config.approach_radius, config.approach_angle
         for name, value in (("avoid_links", avoid_links), ("avoid_margin", avoid_margin),
                             ("avoid_influence", avoid_influence), ("avoid_gain", avoid_gain),
-                            ("hand_radius", hand_radius), ("link_radius", link_radius)):
+                            ("hand_radius", hand_radius), ("link_radius", link_radius),
+                            ("approach_radius", approach_radius), ("approach_angle", approach_angle)):
             if value is not None:
                 setattr(cfg, name, value)
         if avoid is not None:
