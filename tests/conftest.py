@@ -13,6 +13,8 @@ Skips say why (a binary not built, no private network namespace, ...); with ``DS
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import dsmod
@@ -26,6 +28,19 @@ from require_all import pytest_make_collect_report, pytest_runtest_makereport  #
 DEMOS = REPO / "data" / "demos"
 
 MODEL_K = {"paper1d": 6, "hoap2": 5, "shape_s": 6, "shape_loop": 6}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _model_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """``dsmod sim`` without a blob keeps the models it trains (dsmod.loop.model_cache): in the session's own
+    folder here, never the user's cache (the child processes inherit it)."""
+    old = os.environ.get("DSMOD_CACHE_DIR")
+    os.environ["DSMOD_CACHE_DIR"] = str(tmp_path_factory.mktemp("model-cache"))
+    yield
+    if old is None:
+        os.environ.pop("DSMOD_CACHE_DIR", None)
+    else:
+        os.environ["DSMOD_CACHE_DIR"] = old
 
 
 @pytest.fixture(scope="session")

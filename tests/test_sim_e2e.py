@@ -9,6 +9,7 @@ the joint server mid-movement; the shipped log and its regeneration.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -180,10 +181,11 @@ def test_dsmod_sim_compare_default_path(loop_binaries: None, tmp_path: Path) -> 
     # the README's main command: no options but --compare (and --json here): train on the shipped log,
     # export, run the moved handle with and without modulation, side by side
     out = tmp_path / "cmp.json"
+    env = {**os.environ, "DSMOD_CACHE_DIR": str(tmp_path / "cache")}  # an empty model cache: it trains
     r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--compare", "--avoid", "off", "--json", str(out)],
-                       capture_output=True, text=True, timeout=180)
+                       capture_output=True, text=True, timeout=180, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
-    for step in ("training on", "exported the parameter blob", "running the loop"):
+    for step in ("training on", "cached the trained model", "exported the parameter blob", "running the loop"):
         assert step in r.stderr, r.stderr
     d = json.loads(out.read_text())
     mod, flat = d["modulated"], d["unmodulated"]

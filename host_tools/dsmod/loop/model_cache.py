@@ -165,11 +165,13 @@ def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot:
     when an entry for the same demonstrations, options and code is there (``hit``), else trained as the
     loop trains it (:func:`dsmod.loop.sim.simulate` without a blob or model) and stored. ``say`` receives
     one line saying which (and the training's own lines)."""
+    from ..core.dataset import check_limits
     from .lcmlog import load_demos
     from .sim import _train_default
 
     say = say or (lambda _msg: None)
     where = Path(folder) if folder is not None else cache_dir()
+    check_limits(n_components=n_components)  # -K beyond the firmware's maximum: before reading anything
     ds = load_demos(demos, robot=robot)
     parts = _parts(demos_digest(ds), n_components, robot)
     key = entry_key(parts)
