@@ -153,7 +153,7 @@ dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len)
 
 /* Lᵀ(u + s·v) for a packed lower L (row-major, entry (i, j) at i(i+1)/2 + j): Σ_{i >= j} L_ij (u_i + s v_i);
  * v NULL: Lᵀu. */
-static void lt_mul(const dsm_real *low, int32_t n, const dsm_real *u, const dsm_real *v, dsm_real s, dsm_real *out)
+DSM_INLINE void lt_mul(const dsm_real *low, int32_t n, const dsm_real *u, const dsm_real *v, dsm_real s, dsm_real *out)
 {
     for (int32_t j = 0; j < n; ++j) {
         out[j] = DSM_R(0.0);
@@ -167,7 +167,7 @@ static void lt_mul(const dsm_real *low, int32_t n, const dsm_real *u, const dsm_
     }
 }
 
-static dsm_real dot(const dsm_real *a, const dsm_real *b, int32_t n)
+DSM_INLINE dsm_real dot(const dsm_real *a, const dsm_real *b, int32_t n)
 {
     dsm_real s = DSM_R(0.0);
     for (int32_t i = 0; i < n; ++i) {
@@ -287,6 +287,33 @@ dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_
     return DSM_OK;
 }
 
+/* The guard for n joints (unrolled when n is a constant); returns λ. */
+DSM_INLINE dsm_real guard_kernel(const dsm_real *low, int32_t n, const dsm_real *theta_rel, const dsm_real *f_theta,
+                                 dsm_real *step)
+{
+    dsm_real y[DSM_MAX_JOINTS], a[DSM_MAX_JOINTS], b[DSM_MAX_JOINTS];
+    lt_mul(low, n, theta_rel, NULL, DSM_R(0.0), y);
+    lt_mul(low, n, theta_rel, f_theta, DSM_R(1.0), a);
+    lt_mul(low, n, step, f_theta, DSM_R(-1.0), b);
+    const dsm_real v0 = dot(y, y, n), vf = dot(a, a, n);
+    const dsm_real c = DSM_R(0.5) * (v0 + vf);
+    dsm_real vab = DSM_R(0.0);
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real s = a[i] + b[i];
+        vab += s * s;
+    }
+    if (vab <= c) {
+        return DSM_R(1.0);
+    }
+    const dsm_real bb = dot(b, b, n), adb = dot(a, b, n);
+    const dsm_real disc = adb * adb + bb * (c - vf);
+    const dsm_real lam = (-adb + (disc > DSM_R(0.0) ? dsm_sqrt_pos(disc) : DSM_R(0.0))) / bb;
+    for (int32_t i = 0; i < n; ++i) {
+        step[i] = f_theta[i] + lam * (step[i] - f_theta[i]);
+    }
+    return lam;
+}
+
 dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const dsm_real *f_theta, dsm_real *step,
                            dsm_real *lambda)
 {
@@ -296,29 +323,14 @@ dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const 
     if (f->loaded != DSM_FIELD_LOADED) {
         return DSM_E_NOT_INIT;
     }
-    const int32_t n = f->n;
-    dsm_real y[DSM_MAX_JOINTS], a[DSM_MAX_JOINTS], b[DSM_MAX_JOINTS];
-    lt_mul(f->l_theta, n, theta_rel, NULL, DSM_R(0.0), y);
-    lt_mul(f->l_theta, n, theta_rel, f_theta, DSM_R(1.0), a);
-    lt_mul(f->l_theta, n, step, f_theta, DSM_R(-1.0), b);
-    const dsm_real v0 = dot(y, y, n), vf = dot(a, a, n);
-    const dsm_real c = DSM_R(0.5) * (v0 + vf);
-    dsm_real vab = DSM_R(0.0);
-    for (int32_t i = 0; i < n; ++i) {
-        const dsm_real s = a[i] + b[i];
-        vab += s * s;
-    }
-    if (vab <= c) {
-        if (lambda != NULL) {
-            *lambda = DSM_R(1.0);
-        }
-        return DSM_OK;
-    }
-    const dsm_real bb = dot(b, b, n), adb = dot(a, b, n);
-    const dsm_real disc = adb * adb + bb * (c - vf);
-    const dsm_real lam = (-adb + (disc > DSM_R(0.0) ? dsm_sqrt_pos(disc) : DSM_R(0.0))) / bb;
-    for (int32_t i = 0; i < n; ++i) {
-        step[i] = f_theta[i] + lam * (step[i] - f_theta[i]);
+    dsm_real lam;
+#if DSM_FAST_JOINTS > 0
+    if (f->n == DSM_FAST_JOINTS) {
+        lam = guard_kernel(f->l_theta, DSM_FAST_JOINTS, theta_rel, f_theta, step);
+    } else
+#endif
+    {
+        lam = guard_kernel(f->l_theta, f->n, theta_rel, f_theta, step);
     }
     if (lambda != NULL) {
         *lambda = lam;
