@@ -157,7 +157,11 @@ def run_shapes(args: argparse.Namespace) -> int:
     cmd = "dsmod experiment shapes" + (f" --shapes {args.shapes}" if args.shapes != "s,loop,c,hook" else "") + (
         f" --grid {args.grid}" if args.grid != 16 else "") + (f" --folds {args.folds}" if args.folds else "")
     md = render_shapes_markdown(result, cmd)
-    _emit(args.output, md)
+    if args.output:
+        write_markdown(args.output, md, title="# Handwriting shapes: the modulation modes and the DMP peer")
+        print(f"[experiment] table -> {args.output}")
+    else:
+        sys.stdout.write(md)
     return 0
 
 
