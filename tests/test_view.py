@@ -85,8 +85,8 @@ def _free_port() -> int:
 
 
 # ---- oracles -------------------------------------------------------------------------------------------
-def log_states(path: Path) -> list[np.ndarray]:
-    """The joint positions of every dsm.joint_state_t in the log, in order (read here, not by the view)."""
+def log_joint_states(path: Path) -> list[tuple[int, np.ndarray]]:
+    """(utime, joint positions) of every dsm.joint_state_t in the log, in order (read here, not by the view)."""
     import lcm
     from dsmod.msg import joint_state_t
 
@@ -96,10 +96,15 @@ def log_states(path: Path) -> list[np.ndarray]:
         for ev in log:
             if ev.channel == "DSM_JOINT_STATE":
                 m = joint_state_t.decode(ev.data)
-                out.append(np.array(m.position[: m.num_joints]))
+                out.append((int(m.utime), np.array(m.position[: m.num_joints])))
     finally:
         log.close()
     return out
+
+
+def log_states(path: Path) -> list[np.ndarray]:
+    """The joint positions of every dsm.joint_state_t in the log, in order."""
+    return [th for _u, th in log_joint_states(path)]
 
 
 def project(cam: dict[str, Any], p: np.ndarray) -> tuple[float, float]:
@@ -283,6 +288,17 @@ def test_links_are_rigid_and_as_long_as_the_description_says() -> None:
     assert len(lks) == sum(np.linalg.norm(j["translation"]) > 0 for j in desc["joints"]) + len(desc["effectors"])
 
 
+def test_the_view_package_has_no_import_cycle() -> None:
+    """The view's modules import each other without a cycle (the analysis of tests/test_layers.py: every runtime
+    import, function-local ones included), and so does the whole applications layer they are part of."""
+    from test_layers import PACKAGE, import_cycle, layer_files
+
+    cycle = import_cycle(sorted((PACKAGE / "apps" / "view").glob("*.py")))
+    assert cycle is None, " -> ".join(cycle or [])
+    cycle = import_cycle(layer_files("apps"))
+    assert cycle is None, " -> ".join(cycle or [])
+
+
 # ---- bad input: one line each -----------------------------------------------------------------------------
 def _write_log(path: Path, events: list[tuple[str, bytes]]) -> None:
     import lcm
@@ -356,20 +372,53 @@ def test_without_the_viewer_one_line_says_how_to_install_it(tmp_path: Path) -> N
 
 
 # ---- dsmod sim --view: the view follows a live run ----------------------------------------------------------
+LIVE_VIEWPORT = {"width": 960, "height": 600}  # fewer pixels for software WebGL to draw while the run goes on
+
+
+def set_follow(page: Any, on: bool) -> None:
+    """Tick (or untick) the live view's "Follow live" box in the page."""
+    import view_browser as vb
+
+    # force: the panel's readout above it is rewritten a few times a second, so the box is never "stable"
+    page.page.get_by_label("Follow live").set_checked(on, force=True, timeout=vb.TIMEOUT_S * 1000)
+
+
+def hold_live(page: Any, state: Path, png: Path) -> dict[str, Any]:
+    """Untick "Follow live" and screenshot the frame the view holds then (the run goes on): once the view
+    reports the hold (its state: not following, a frame, a client's camera) and the panel shows that frame.
+    The view's state at the screenshot (still that frame)."""
+    import view_browser as vb
+
+    set_follow(page, False)
+    s = vb.wait_state(state, lambda s: s["live"] and not s["follow"] and vb.has_camera(s))
+    f = s["frame"]
+    page.wait_text(rf"live — frame {f} of")
+    page.dismiss_notifications()
+    page.settle()
+    page.screenshot(png)
+    return vb.wait_state(state, lambda s: s["frame"] == f and not s["follow"] and vb.has_camera(s))
+
+
 def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None, bucket_model: Path,
                                               tmp_path: Path) -> None:
-    """A real-time run (two target switches, at 8 s and 16 s, keep it going): the page shows live frames 5 s or
-    more apart while the run is on, and the picture has changed between them; every hand the view drew is FK of
-    a joint state of the run's own log, in the run's order; then the replay; SIGTERM ends the command with the
-    run's status."""
+    """A real-time run (target switches at 8, 16 and 24 s, each 3 cm or more from where the hand went since the
+    one before: it moves 2.5 cm after any moment up to the last switch), its view in the browser: the page
+    shows live frames; "Follow live" unticked holds one (the run goes on) and the screenshot has the hand marker
+    where FK of the joint state the view names for that draw (its utime, looked up in the run's own log)
+    projects; ticked again, the view follows the run until the hand drawn has moved 2.5 cm, and a second hold
+    shows the marker there, away from the first place. Every hand the view drew live is FK of the log's joint
+    state with the utime the view names for that draw, in the run's order; then the replay; SIGTERM ends the
+    command with the run's status."""
     import view_browser as vb
 
     port = _free_port()
     state = tmp_path / "state.json"
     log = tmp_path / "live.lcmlog"
+    result = tmp_path / "run.json"
     proc = subprocess.Popen([sys.executable, "-m", "dsmod.cli", "sim", "--view", str(port), "--no-open", "--realtime",
-                             "--model", str(bucket_model), "--log", str(log), "--max-ticks", "2500",
-                             "--switch", "800:0.10,0.12,-0.03", "--switch", "1600:0.10,0.15,-0.03"],
+                             "--model", str(bucket_model), "--log", str(log), "--json", str(result), "--record",
+                             "--max-ticks", "3200", "--switch", "800:0.10,0.12,-0.03",
+                             "--switch", "1600:0.10,0.18,-0.03", "--switch", "2400:0.13,0.12,-0.03"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=_env(DSMOD_VIEW_STATE=str(state)), start_new_session=True)
     try:
@@ -389,14 +438,18 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
 
         watcher = threading.Thread(target=follow, daemon=True)
         watcher.start()
-        shown = []
+        held: list[dict[str, Any]] = []
         with vb.browser() as ctx:
             page = vb.Page(ctx, f"http://127.0.0.1:{port}/")
-            f = 100
-            for k in range(2):  # two live frames in the page, 5 s or more apart: the arm has moved between
-                f = page.wait_frame("live", f + 500)
-                shown.append(f)
-                page.screenshot(tmp_path / f"live{k}.png")
+            page.page.set_viewport_size(LIVE_VIEWPORT)
+            page.wait_frame("live", 50)
+            held.append(hold_live(page, state, tmp_path / "live0.png"))
+            set_follow(page, True)  # follow the run again until the hand drawn is 2.5 cm from the first hold's
+            h0, f0 = np.array(held[0]["hands"][0]), held[0]["frame"]
+            vb.wait_state(state, lambda s: s["live"] and s["follow"] and s["frame"] > f0
+                          and float(np.linalg.norm(np.array(s["hands"][0]) - h0)) > 0.025)
+            held.append(hold_live(page, state, tmp_path / "live1.png"))
+            set_follow(page, True)
             page.wait_text(r"replay — frame \d+ of")  # the run has ended: a replay now
             console = page.console
         done.set()
@@ -410,24 +463,42 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
             proc.wait()
     assert "Traceback" not in err
     assert proc.returncode == (0 if "GRASP" in out else 1), (out, err)
-    assert shown[1] >= shown[0] + 500
-    states = log_states(log)
-    hands = np.array([hand_fk(th) for th in states])
+    # each draw names the joint state it drew by that state's utime (the joint server's clock, one state per
+    # tick): the state with that utime that the run's log (lcm-logger) or its trace (the orchestrator's own
+    # subscription, from the goal on) holds, put through FK here, is the hand drawn
+    states = log_joint_states(log)
+    by_utime = {u: th for u, th in states}
+    assert len(by_utime) == len(states), "the run's joint states do not have one utime each"
+    trace = json.loads(result.read_text())["trace"]
+    for u, th in zip(trace["state_utime"], trace["state_position"], strict=True):
+        np.testing.assert_array_equal(by_utime.setdefault(u, np.array(th)), th)  # the two records agree
     live = [s for s in seen if s["live"]]
     assert len(live) > 20 and live[-1]["frame"] - live[0]["frame"] > 500
-    prev = 0
-    for s in live:  # each hand drawn is FK of a joint state of the run, in the run's order (the log is the
-        # oracle; under load lcm-logger may drop a message, so the indices are not compared)
-        match = np.flatnonzero(np.max(np.abs(hands - np.array(s["hands"][0])), axis=1) < 1e-12)
-        later = match[match >= prev]
-        assert later.size, f"frame {s['frame']}: no joint state of the run (at or after {prev}) has this hand"
-        prev = int(later[0])
+    utimes = [s["utime"] for s in live]
+    assert all(a < b for a, b in zip(utimes, utimes[1:], strict=False)), "the live view went back in time"
+    compared = 0
+    for s in live:
+        th = by_utime.get(s["utime"])
+        if th is None:  # before the goal, and lcm-logger had not subscribed yet (or dropped it): no oracle
+            continue
+        np.testing.assert_allclose(s["hands"][0], hand_fk(th), atol=1e-12, err_msg=f"frame {s['frame']}")
+        compared += 1
+    assert compared > 20, f"{compared} of {len(live)} drawn states are in the run's log or trace"
+    # the held frames on the screen: the marker at FK of the log's state with the draw's utime, not elsewhere
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
-    imgs = []
-    for k in range(2):
+    imgs, uvs = [], []
+    for k, s in enumerate(held):
+        assert s["live"] and s["utime"] in by_utime, f"hold {k}: frame {s['frame']} is in neither log nor trace"
         shutil.copy(tmp_path / f"live{k}.png", ARTEFACTS / f"live{k}.png")
         imgs.append(load_png(tmp_path / f"live{k}.png"))
-        assert magenta(imgs[-1]).sum() > 30  # the hand marker is drawn
+        uvs.append({cid: project(cam, hand_fk(by_utime[s["utime"]])) for cid, cam in s["clients"].items()})
+        for cid, cam in s["clients"].items():
+            assert marker_near(imgs[k], cam, uvs[k][cid]) >= 30, f"hold {k}: no hand marker at {uvs[k][cid]}"
+        assert magenta(imgs[k]).sum() < 4000
+    assert held[1]["frame"] > held[0]["frame"]
+    for cid, cam in held[0]["clients"].items():
+        assert math.dist(uvs[0][cid], uvs[1][cid]) > 20  # 2.5 cm apart in the world, apart on the screen
+        assert marker_near(imgs[0], cam, uvs[1][cid], radius=3.0) == 0, "the first hold has the marker of the second"
     canvas = slice(0, imgs[0].shape[1] * 2 // 3)
     assert np.mean(np.abs(imgs[0][:, canvas] - imgs[1][:, canvas]) > 30) > 0.001  # the picture moved
 
@@ -527,7 +598,7 @@ for k in range(3000):  # at most 60 s; the test ends it sooner
 
 def test_view_follows_the_bus_of_its_namespace_live(chromium: None, tmp_path: Path) -> None:
     """dsmod view without a log, beside a publisher of joint states in one private network namespace: the page
-    shows live frames, the hand drawn where FK of the posture published at that index puts it."""
+    shows live frames, the hand drawn where FK of the posture published with that state's utime puts it."""
     from netns import LCM_URL
 
     ok, why = netns_available()
@@ -557,7 +628,10 @@ def test_view_follows_the_bus_of_its_namespace_live(chromium: None, tmp_path: Pa
     assert errors(json.loads((tmp_path / "console.json").read_text())) == []
     s = json.loads((tmp_path / "live.json").read_text())
     robot = load_robot("hoap2")
-    k = s["frame"]  # the view's first frame is the publisher's first state (the view listened before it began)
+    # the draw names the state it drew by its utime, 20000 k for the publisher's k-th posture (the frame index
+    # is not k when the bus drops a datagram under load)
+    k, rest = divmod(s["utime"], 20000)
+    assert rest == 0 and 50 <= k < 3000 and s["frame"] <= k, s
     th = robot.clamp(robot.rest + 0.002 * k * np.array([0.0, -1.0, 0.5, 0.5, 1.0]))
     np.testing.assert_allclose(s["hands"][0], robot.fk(th)[:3], atol=1e-12)
     ARTEFACTS.mkdir(parents=True, exist_ok=True)

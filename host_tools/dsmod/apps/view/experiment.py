@@ -135,8 +135,9 @@ def serve_experiment(path: str, pick: str, *, port: int, open_browser: bool, mod
     from ...core.robot import load_robot
     from ...core.train import train
     from ...loop.lcmlog import load_demos
-    from . import Service, _serve, check_port, scene_for
     from .record import read_log
+    from .server import check_port
+    from .service import Service, scene_for, serve
     from .skill import skill_from_model
 
     data = load_runs(path)
@@ -171,4 +172,4 @@ def serve_experiment(path: str, pick: str, *, port: int, open_browser: bool, mod
                              demos if demos.exists() else None)
     svc = Service(rec, robot, title=f"{Path(path).name}, handle {pick}", port=port, open_browser=open_browser,
                   skill=lambda: skill, scene=scene_for(robot), notes=notes)
-    return _serve(svc)
+    return serve(svc)

@@ -28,7 +28,7 @@ from typing import Any
 from .record import Recording
 from .tap import HEADER
 
-__all__ = ["BusSource", "TapSource", "attach_to_sim", "sim_with_view"]
+__all__ = ["BusSource", "TapSource", "attach_to_sim", "serve_live", "sim_with_view"]
 
 REPORT_ENV = "DSMOD_SIM_REPORT"
 TAP_READY_TIMEOUT_S = 15.0
@@ -123,6 +123,26 @@ class BusSource:
         self._stop.set()
         self._thread.join(timeout=5)
         self.lc.close()
+
+
+def serve_live(*, port: int, open_browser: bool, robot: str | None = None, model: str | None = None,
+               lcm_url: str | None = None, say: Callable[[str], None]) -> int:
+    """``dsmod view`` without a log: follow the LCM bus of this network namespace live (it listens before the
+    address is printed: the view has every state published after that line)."""
+    from ...core.robot import load_robot
+    from .service import Service, scene_for, serve, skill_loader
+
+    rec = Recording(source="the LCM bus")
+    rob = load_robot(robot or "hoap2")
+    rec.n_joints = rob.n_joints
+    src = BusSource(rec, lcm_url)
+    try:
+        svc = Service(rec, rob, title=f"live, LCM bus {lcm_url or os.environ.get('LCM_DEFAULT_URL') or '(default)'}",
+                      port=port, open_browser=open_browser, skill=skill_loader(rob, model, None, say), live=True,
+                      scene=scene_for(rob))
+        return serve(svc)
+    finally:
+        src.stop()
 
 
 def _other_netns(pid: int) -> bool:
@@ -244,7 +264,7 @@ def sim_with_view(args: argparse.Namespace, run: Callable[[argparse.Namespace], 
 
     from ...core.robot import load_robot
     from ...loop.sim import DEFAULT_SCENE_DEMOS, SCENE_ROBOT
-    from . import Service, scene_for
+    from .service import Service, scene_for
     from .skill import skill_from_blob, skill_from_model
 
     if args.compare:

@@ -23,7 +23,17 @@ from typing import Any
 import numpy as np
 
 from ...core.robot import Robot
-from . import geometry as geo
+from .geometry import (
+    JOINT_RADIUS,
+    LINK_RADIUS,
+    Solid,
+    bucket_solids,
+    link_points,
+    links,
+    obstacle_solids,
+    robot_base_solids,
+    tray_solids,
+)
 from .record import Recording
 
 __all__ = ["TOPICS", "export_mcap"]
@@ -49,7 +59,7 @@ def _color(fgm: Any, rgb: tuple[int, int, int], a: float = 1.0) -> Any:
     return fgm.Color(r=rgb[0] / 255.0, g=rgb[1] / 255.0, b=rgb[2] / 255.0, a=float(a))
 
 
-def _solids(fgm: Any, sols: list[geo.Solid]) -> dict[str, list[Any]]:
+def _solids(fgm: Any, sols: list[Solid]) -> dict[str, list[Any]]:
     from .server import _quat_yaw, _quat_z_to
 
     out: dict[str, list[Any]] = {"cubes": [], "spheres": [], "cylinders": []}
@@ -86,8 +96,8 @@ def export_mcap(rec: Recording, robot: Robot, path: str | os.PathLike[str], scen
 
     from .server import HAND_COLOR, HAND_MARKER_RADIUS, JOINT_COLOR, LINK_COLOR, _quat_z_to
 
-    lks = geo.links(robot)
-    base = _solids(fgm, geo.robot_base_solids(robot))
+    lks = links(robot)
+    base = _solids(fgm, robot_base_solids(robot))
     out = Path(path)
     last_scene: Any = "unset"
     with foxglove.open_mcap(str(out), allow_overwrite=True):
@@ -95,13 +105,13 @@ def export_mcap(rec: Recording, robot: Robot, path: str | os.PathLike[str], scen
             ns = int(round(1e9 * rec.t[f]))
             stamp = fgm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
             theta = rec.theta[f]
-            A, B, origins = geo.link_points(robot, theta, lks)
+            A, B, origins = link_points(robot, theta, lks)
             qs = _quat_z_to(B - A)
             cyl = [fgm.CylinderPrimitive(pose=_pose(fgm, 0.5 * (a + b), q), bottom_scale=1.0, top_scale=1.0,
-                                         size=fgm.Vector3(x=2 * geo.LINK_RADIUS, y=2 * geo.LINK_RADIUS,
+                                         size=fgm.Vector3(x=2 * LINK_RADIUS, y=2 * LINK_RADIUS,
                                                           z=float(np.linalg.norm(b - a))),
                                          color=_color(fgm, LINK_COLOR)) for a, b, q in zip(A, B, qs, strict=True)]
-            d = 2 * geo.JOINT_RADIUS
+            d = 2 * JOINT_RADIUS
             sph = [fgm.SpherePrimitive(pose=_pose(fgm, o), size=fgm.Vector3(x=d, y=d, z=d),
                                        color=_color(fgm, JOINT_COLOR)) for o in origins]
             hands = robot.fk(theta).reshape(-1, 3) if robot.n_effectors else np.zeros((0, 3))
@@ -125,11 +135,11 @@ def export_mcap(rec: Recording, robot: Robot, path: str | os.PathLike[str], scen
             if key != last_scene:
                 ents = []
                 if sr is not None and scene in ("bucket", "tray"):
-                    sols = (geo.tray_solids(sr.handle, sr.yaw) if scene == "tray" else
-                            geo.bucket_solids(sr.handle, sr.yaw))
+                    sols = (tray_solids(sr.handle, sr.yaw) if scene == "tray" else
+                            bucket_solids(sr.handle, sr.yaw))
                     ents.append(fgm.SceneEntity(timestamp=stamp, frame_id=FRAME_ID, id="scene", **_solids(fgm, sols)))
                 ents.append(fgm.SceneEntity(timestamp=stamp, frame_id=FRAME_ID, id="obstacles",
-                                            **_solids(fgm, geo.obstacle_solids(rec.obstacles(f)))))
+                                            **_solids(fgm, obstacle_solids(rec.obstacles(f)))))
                 foxglove.log(TOPICS[2], fgm.SceneUpdate(entities=ents), log_time=ns)
                 last_scene = key
     return len(rec)

@@ -89,6 +89,7 @@ class Recording:
     channels: dict[str, str] = field(default_factory=lambda: dict(CHANNELS))
     # per frame
     t: list[float] = field(default_factory=list)
+    utime: list[int] = field(default_factory=list)  # the joint state's own utime (its id on the bus)
     theta: list[NDArray[np.float64]] = field(default_factory=list)
     status_of: list[int] = field(default_factory=list)  # index into statuses, -1 none yet
     task_of: list[int] = field(default_factory=list)
@@ -209,6 +210,7 @@ class Recording:
             self._t_offset = self.t[-1] + max(step, 0.0) - 1e-6 * (utime - self._utime0)
         self._last_utime = utime
         self.t.append(self._t_offset + 1e-6 * (utime - self._utime0))
+        self.utime.append(utime)
         self.theta.append(theta)
         for col in (self.status_of, self.task_of, self.goal_of, self.scene_of, self.obstacles_of):
             col.append(col[-1] if col else -1)

@@ -9,8 +9,11 @@ paths), and in the panel the frame's readout, the timeline (γ, phase, following
 clearance up to the frame), play/pause, speed and a time scrubber.
 
 With ``$DSMOD_VIEW_STATE`` set to a file, every redraw writes there (JSON, replaced atomically) the frame
-shown, the hand positions drawn and each client's camera as the browser reported it (position, wxyz in the
-OpenCV convention, fov, image size): what a browser test needs to project a point and check the pixels.
+shown, the ``utime`` of its joint state (the state's id on the bus: a live test looks up which posture it
+published), whether a live view follows the newest frame (``follow``), the hand positions drawn from that
+state and each client's camera as the browser reported it (position, wxyz in the OpenCV convention, fov,
+image size): what a browser test needs to project a point and check the pixels. Frame, utime and hands are
+those of one draw (set together by the render thread that writes the file).
 """
 
 from __future__ import annotations
@@ -33,7 +36,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...core.robot import Robot
-from . import geometry as geo
+from .geometry import (
+    JOINT_RADIUS,
+    LINK_RADIUS,
+    LinkClearance,
+    Solid,
+    bucket_solids,
+    link_clearances,
+    link_points,
+    links,
+    obstacle_solids,
+    robot_base_solids,
+    tray_solids,
+)
 from .record import STATE_NAMES, Recording
 from .skill import TUBE_TICKS_DIV, Skill, SkillPath
 
@@ -145,7 +160,7 @@ class View:
         self._skill_wanted: tuple[Any, ...] | None = None
         self._skill_lock = threading.Lock()
         self._skill_event = threading.Event()
-        self.links = geo.links(robot)
+        self.links = links(robot)
         self.play = _Play(follow=live, frame=0 if live else max(len(rec) - 1, 0))  # a replay opens on its end
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -158,9 +173,13 @@ class View:
         self._redraw_skill = False
         self._hands: NDArray[np.float64] = np.zeros((0, 3))
         self._shown_frame = -1
+        self._shown_utime = -1
+        self._robot_key: tuple[int, ...] = ()
+        self._path_frame = -1
         self._scene_note = ""
         self._plot_key: Any = None
         self._client_ready = threading.Event()
+        self._client_drawn = threading.Event()
         self._path_drawn = 0.0
         self._readout_drawn = 0.0
 
@@ -198,8 +217,25 @@ class View:
         client.camera.on_update(lambda _cam: self._client_ready.set())
 
     def wait_for_client(self, timeout: float) -> bool:
-        """Wait until a browser shows the view (its canvas reported its camera); False after ``timeout`` s."""
-        return self._client_ready.wait(timeout)
+        """Wait until a browser shows the view: its canvas reported its camera, then drew the scene (a small
+        render of it came back: a browser without a GPU takes seconds, more on a loaded machine, for its first
+        picture); False after ``timeout`` s."""
+        t_end = time.monotonic() + timeout
+        if self._client_drawn.is_set():
+            return True
+        if not self._client_ready.wait(timeout):
+            return False
+        for client in list(self.server.get_clients().values()):
+            left = t_end - time.monotonic()
+            if left <= 0:
+                break
+            try:
+                client.camera.get_render(16, 16, timeout=left)
+            except Exception:  # gone, or no picture in time: the next one, else not shown
+                continue
+            self._client_drawn.set()
+            return True
+        return False
 
     @property
     def url(self) -> str:
@@ -341,7 +377,7 @@ class View:
         z_floor = -0.14
         s.add_grid("/ground", width=0.6, height=0.6, cell_size=0.05, position=(0.1, 0.0, z_floor),
                    plane="xy", section_size=0.25)
-        for sol in geo.robot_base_solids(self.robot):
+        for sol in robot_base_solids(self.robot):
             self._solid("/robot/base/" + sol.name, sol)
         self._cyl = _unit_cylinder()
         self._ball = _unit_sphere()
@@ -363,7 +399,7 @@ class View:
                                                              color=HAND_COLOR, subdivisions=3, cast_shadow=False)
         self._draw_ghosts(self._recorded_demos())
 
-    def _solid(self, name: str, sol: geo.Solid) -> None:
+    def _solid(self, name: str, sol: Solid) -> None:
         s = self.server.scene
         op = None if sol.opacity >= 1.0 else sol.opacity
         if sol.kind == "box":
@@ -565,47 +601,28 @@ class View:
     def _draw_frame(self, frame: int, n: int) -> None:
         rec, rob = self.rec, self.robot
         theta = rec.theta[frame]
-        A, B, origins = geo.link_points(rob, theta, self.links)
-        d = B - A
-        L = len(self.links)
+        A, B, origins = link_points(rob, theta, self.links)
         obstacles = rec.obstacles(frame)
-        clear = geo.link_clearances(rob, theta, obstacles, self.links)
-        colors = np.tile(np.array(LINK_COLOR, dtype=np.uint8), (L, 1))
-        for c in clear:
-            if c.link >= 0:
-                colors[c.link] = _clearance_color(c.delta)
-        h = self._drawn["/robot/links"]
-        h.batched_positions = 0.5 * (A + B)
-        h.batched_wxyzs = _quat_z_to(d)
-        h.batched_scales = np.column_stack([np.full(L, geo.LINK_RADIUS), np.full(L, geo.LINK_RADIUS),
-                                            np.linalg.norm(d, axis=1)])
-        h.batched_colors = colors
-        balls = np.vstack([origins, A, B])
-        r = np.concatenate([np.full(len(origins), geo.JOINT_RADIUS), np.full(2 * L, geo.LINK_RADIUS)])
-        jb = self._drawn["/robot/joints"]
-        jb.batched_positions = balls
-        jb.batched_scales = r
-        jb.batched_colors = np.vstack([np.tile(np.array(JOINT_COLOR, dtype=np.uint8), (len(origins), 1)),
-                                       colors, colors])
-        hands = rob.fk(theta).reshape(-1, 3) if rob.n_effectors else np.zeros((0, 3))
-        for e, x in enumerate(hands):
-            self._drawn[f"/robot/hand{e}"].position = tuple(float(v) for v in x)
-        self._hands = hands
-        self._shown_frame = frame
+        clear = link_clearances(rob, theta, obstacles, self.links)
+        robot_key = (frame, rec.obstacles_of[frame])
+        if robot_key != self._robot_key:  # a held frame (live, not following) is not sent again
+            self._draw_robot(frame, A, B, origins, clear)
+            self._draw_clearance_labels(A, B, clear, obstacles)
+            self._robot_key = robot_key
         # hand path of the current movement (or demonstration) up to the frame
-        first = self._path_start(frame)
         now = time.monotonic()
-        if rob.n_effectors and (not self.live or now - self._path_drawn >= LIVE_SLOW_S):
+        if rob.n_effectors and self._path_frame != frame and (not self.live or now - self._path_drawn >= LIVE_SLOW_S):
+            first = self._path_start(frame)
             # at most PATH_POINTS points (the last one the frame's): a slow browser keeps up
             idx = np.unique(np.linspace(first, frame, min(frame - first + 1, PATH_POINTS)).round().astype(int))
             hp = rob.fk(np.array([rec.theta[i] for i in idx]))
             for e in range(rob.n_effectors):
                 self._lines(f"/trace/hand{e}", hp[:, 3 * e: 3 * e + 3], PATH_COLOR, 2.5)
             self._path_drawn = now
+            self._path_frame = frame
         self._draw_goal(frame)
         self._draw_scene(frame)
         self._draw_obstacles(frame, obstacles)
-        self._draw_clearance_labels(A, B, clear, obstacles)
         if not self.live or now - self._readout_drawn >= LIVE_SLOW_S:
             self._readout(frame, n, clear)
             self._readout_drawn = now
@@ -623,6 +640,37 @@ class View:
                         hnd.visible = vis[name]
         with self.frame_changed:
             self.frame_changed.notify_all()
+
+    def _draw_robot(self, frame: int, A: NDArray[np.float64], B: NDArray[np.float64], origins: NDArray[np.float64],
+                    clear: list[LinkClearance]) -> None:
+        """The robot at ``frame``: links coloured by clearance, joints, hand markers."""
+        rec, rob = self.rec, self.robot
+        theta = rec.theta[frame]
+        d = B - A
+        L = len(self.links)
+        colors = np.tile(np.array(LINK_COLOR, dtype=np.uint8), (L, 1))
+        for c in clear:
+            if c.link >= 0:
+                colors[c.link] = _clearance_color(c.delta)
+        h = self._drawn["/robot/links"]
+        h.batched_positions = 0.5 * (A + B)
+        h.batched_wxyzs = _quat_z_to(d)
+        h.batched_scales = np.column_stack([np.full(L, LINK_RADIUS), np.full(L, LINK_RADIUS),
+                                            np.linalg.norm(d, axis=1)])
+        h.batched_colors = colors
+        balls = np.vstack([origins, A, B])
+        r = np.concatenate([np.full(len(origins), JOINT_RADIUS), np.full(2 * L, LINK_RADIUS)])
+        jb = self._drawn["/robot/joints"]
+        jb.batched_positions = balls
+        jb.batched_scales = r
+        jb.batched_colors = np.vstack([np.tile(np.array(JOINT_COLOR, dtype=np.uint8), (len(origins), 1)),
+                                       colors, colors])
+        hands = rob.fk(theta).reshape(-1, 3) if rob.n_effectors else np.zeros((0, 3))
+        for e, x in enumerate(hands):
+            self._drawn[f"/robot/hand{e}"].position = tuple(float(v) for v in x)
+        self._hands = hands
+        self._shown_frame = frame
+        self._shown_utime = rec.utime[frame]
 
     def _path_start(self, frame: int) -> int:
         rec = self.rec
@@ -672,8 +720,8 @@ class View:
             return
         self._remove("/scene/")
         if pose is not None:
-            sols = (geo.tray_solids(pose[0], pose[1]) if self.scene_kind == "tray" else
-                    geo.bucket_solids(pose[0], pose[1]))
+            sols = (tray_solids(pose[0], pose[1]) if self.scene_kind == "tray" else
+                    bucket_solids(pose[0], pose[1]))
             for sol in sols:
                 self._solid("/scene/" + sol.name, sol)
             self._scene_note = pose[2]
@@ -684,12 +732,12 @@ class View:
         if self._drawn_key("obstacles") == key:
             return
         self._remove("/obstacles/")
-        for sol in geo.obstacle_solids(obstacles):
+        for sol in obstacle_solids(obstacles):
             self._solid("/obstacles/" + sol.name, sol)
         self._keys["obstacles"] = key
 
     def _draw_clearance_labels(self, A: NDArray[np.float64], B: NDArray[np.float64],
-                               clear: list[geo.LinkClearance], obstacles: list[Any]) -> None:
+                               clear: list[LinkClearance], obstacles: list[Any]) -> None:
         if not clear:
             self._remove("/clearance/")
             return
@@ -704,7 +752,7 @@ class View:
                 h.text = text
                 h.position = mid
 
-    def _readout(self, frame: int, n: int, clear: list[geo.LinkClearance]) -> None:
+    def _readout(self, frame: int, n: int, clear: list[LinkClearance]) -> None:
         rec = self.rec
         st, task = rec.status(frame), rec.task(frame)
         mode = "live" if self.live else "replay"
@@ -752,9 +800,9 @@ class View:
             clients[str(cid)] = {"position": [float(v) for v in cam.position], "wxyz": [float(v) for v in cam.wxyz],
                                  "fov": float(cam.fov), "image_width": int(cam.image_width),
                                  "image_height": int(cam.image_height)}
-        state = {"frame": self._shown_frame, "n_frames": len(self.rec), "live": self.live,
-                 "playing": self.play.playing, "hands": self._hands.tolist(), "clients": clients,
-                 "skill": self.skill_state}
+        state = {"frame": self._shown_frame, "utime": self._shown_utime, "n_frames": len(self.rec),
+                 "live": self.live, "follow": self.play.follow, "playing": self.play.playing,
+                 "hands": self._hands.tolist(), "clients": clients, "skill": self.skill_state}
         tmp = Path(self._state_path + ".tmp")
         tmp.write_text(json.dumps(state))
         os.replace(tmp, self._state_path)
