@@ -7,6 +7,8 @@ the closed form of the guard's bound.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -169,3 +171,54 @@ def test_guard_keeps_the_decrease() -> None:
             assert np.allclose(out, f + lam * (step - f), rtol=0, atol=1e-15)
             n_cut += 1
     assert n_kept > 100 and n_cut > 100
+
+
+@pytest.fixture(scope="module")
+def reach() -> tuple[AutonomousField, object, np.ndarray, np.ndarray]:
+    from dsmod.core.robot import load_robot
+
+    robot = load_robot("hoap2")
+    data = training_data(read_demos(REPO / "data/demos/hoap2_reach"), n_steps=120, robot=robot)
+    field = fit_field(data.positions, data.velocities, data.m, 4, max_nfev=25)
+    floor = 1e-4 * np.maximum(np.var(data.velocities.reshape(-1, data.m + data.n), axis=0), 1e-12)
+    return field, robot, data.positions, floor
+
+
+def test_closed_loop_with_eq21_and_the_guard(reach: tuple[AutonomousField, object, np.ndarray, np.ndarray]) -> None:
+    """Task and joint blocks through Eq. 21 (m = 3, n = 5, the Hoap2 arm), the ideal plant: with the guard V_θ
+    falls every tick by at least the guard's factor ½(1 + e^{-2ε}), from the demonstrations' starts, from starts
+    pushed 0.3 rad away and towards goals moved 3 cm (the goal posture by the controller's IK), and the hand ends
+    at the goal; without the guard (Eq. 21's step as it is) V_θ is not monotone somewhere on the way."""
+    from dsmod.core.autonomous import autonomous_step
+    from dsmod.core.controller import ik
+
+    field, robot, pos, floor = reach
+    rob: Any = robot
+    m = field.m
+    rng = np.random.default_rng(8)
+    end = pos[:, -1].mean(0)
+    factor = 0.5 * (1 + np.exp(-2 * field.eps))
+    rises_unguarded = 0
+    n_cut = 0
+    for trial in range(8):
+        th0 = pos[trial % pos.shape[0], 0, m:] + (rng.normal(0, 0.3, 5) if trial >= 3 else 0.0)
+        gx = end[:m] + (rng.normal(0, 0.03, 3) if trial % 2 else 0.0)
+        gth = ik(rob, gx, end[m:]) if trial % 2 else end[m:]
+        goal = np.concatenate([rob.fk(gth), gth])
+        for guarded in (True, False):
+            th = rob.clamp(th0.copy())
+            v_prev = lyapunov(field.L_theta, th - gth)[0]
+            for _ in range(1500):
+                st = autonomous_step(field, th, rob.fk(th), goal, floor, rob.jacobian(th))
+                th = th + (st.dtheta if guarded else st.dtheta_eq21)
+                v = lyapunov(field.L_theta, th - gth)[0]
+                if guarded:
+                    assert v <= factor * v_prev * (1 + 1e-9) + 1e-28  # down to round-off of θ (1e-14 rad)
+                    n_cut += st.lam < 1
+                elif v > v_prev * (1 + 1e-12):
+                    rises_unguarded += 1
+                v_prev = v
+            if guarded:
+                assert np.max(np.abs(th - gth)) < 1e-6
+                assert np.linalg.norm(rob.fk(th) - goal[:m]) < 1e-6
+    assert n_cut > 0 and rises_unguarded > 0  # the guard had work to do, and it was needed

@@ -50,7 +50,9 @@ from .gmm import fit_gmm
 
 __all__ = [
     "AutonomousField",
+    "AutonomousStep",
     "FieldEval",
+    "autonomous_step",
     "fit_field",
     "field_eval",
     "gating",
@@ -513,3 +515,44 @@ def parse_field_section(buf: bytes, k: int, m: int, n: int, real_size: int) -> A
               "L_x": np.eye(m), "L_theta": lt, "sighat": got["sighat"].reshape(k, m + n),
               "scalars": np.array([m, n, got["scalars"][0], got["scalars"][1]])}
     return AutonomousField.from_arrays(arrays)
+
+
+# ---- the tick's steps 1–6a (docs/numerics.md §9) ----------------------------------------------------------
+@dataclass(frozen=True)
+class AutonomousStep:
+    """One autonomous tick before the avoidance stage and the safety clamps: the field's step ``f`` (d), the
+    weights ``W`` (d, [x; θ]), Eq. 21's joint step ``dtheta_eq21`` (n), the guarded step ``dtheta`` (n) and the
+    guard's λ (1: unchanged)."""
+
+    f: NDArray[np.float64]
+    W: NDArray[np.float64]
+    dtheta_eq21: NDArray[np.float64]
+    dtheta: NDArray[np.float64]
+    lam: float
+
+
+def autonomous_step(field: AutonomousField, theta: ArrayLike, x: ArrayLike, goal: ArrayLike, floor: ArrayLike,
+                    jacobian: ArrayLike | None = None) -> AutonomousStep:
+    """Steps 1–6a of the autonomous tick at the measured joints ``theta`` (n) with x = FK(θ) (m) and the goal
+    g2 = ``goal`` (d, [x; θ]): the field at ξ − g2, W = weights(var, ``floor``) (numerics.md §3), Eq. 21 with
+    the Jacobian ``jacobian`` (m, n; m > 0), the Lyapunov guard."""
+    from scipy.linalg import cho_factor, cho_solve
+
+    from .gmr import weights
+
+    m = field.m
+    th = np.asarray(theta, dtype=float)
+    xi = np.concatenate([np.asarray(x, dtype=float).reshape(-1), th])
+    rel = xi - np.asarray(goal, dtype=float)
+    ev = field_eval(field, rel)
+    f, var = ev.f[0], ev.var[0]
+    w = weights(var, floor)
+    if m == 0:
+        return AutonomousStep(f=f, W=w, dtheta_eq21=f[m:].copy(), dtheta=f[m:].copy(), lam=1.0)
+    j = np.asarray(jacobian, dtype=float)
+    jtw = j.T * w[None, :m]
+    a = np.diag(w[m:]) + jtw @ j
+    b = w[m:] * f[m:] + jtw @ f[:m]
+    dth0 = cho_solve(cho_factor(a, lower=True), b)
+    dth, lam = lyapunov_guard(field.L_theta, rel[m:], f[m:], dth0)
+    return AutonomousStep(f=f, W=w, dtheta_eq21=dth0, dtheta=dth, lam=lam)
