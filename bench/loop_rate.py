@@ -40,13 +40,21 @@ def _env(workers: bool) -> dict[str, str]:
     return env
 
 
-def _outcomes(path: Path) -> list[tuple[Any, ...]]:
+def _outcomes(path: Path) -> list[dict[str, Any]]:
     d = json.loads(path.read_text())
-    out = []
-    for part in sorted(d["runs"]):
-        for r in d["runs"][part]:
-            out.append(tuple((k, json.dumps(v, sort_keys=True)) for k, v in sorted(r.items()) if k != "wall_time_s"))
-    return out
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for part in sorted(d["runs"]) for r in d["runs"][part]]
+
+
+def compare(fresh: Path, persistent: Path) -> dict[str, int]:
+    """Run for run, the experiment's outcomes of both: how many equal, how many differ, and of those how many
+    are a loop error on one side (the loop could not run: not a difference of the two ways of running it)."""
+    a, b = _outcomes(fresh), _outcomes(persistent)
+    same = sum(x == y for x, y in zip(a, b, strict=False))
+    err = [(str(x.get("outcome", "")).startswith("error"), str(y.get("outcome", "")).startswith("error"))
+           for x, y in zip(a, b, strict=False) if x != y]
+    return {"runs": len(a), "runs_other": len(b), "same": same, "differ": len(err),
+            "error_fresh": sum(e for e, _ in err), "error_persistent": sum(e for _, e in err),
+            "differ_without_error": sum(not (e or f) for e, f in err)}
 
 
 def rows_rate(work: Path, model: Path, physics: str, workers: bool, smoke: bool) -> dict[str, Any]:
@@ -134,7 +142,9 @@ def measure(work: Path, smoke: bool = False, say: Any = print) -> dict[str, Any]
             r = rows_rate(work, model_path, physics, workers, smoke)
             say(f"loop_rate:   {r['runs']} runs in {r['experiment_wall_s']:.1f} s = {r['runs_per_s']:.2f} runs/s")
             pair.append(r)
-        pair[1]["same_runs"] = _outcomes(Path(pair[0]["json"])) == _outcomes(Path(pair[1]["json"]))
+        pair[1]["compare"] = compare(Path(pair[0]["json"]), Path(pair[1]["json"]))
+        pair[1]["same_runs"] = pair[1]["compare"]["differ"] == 0 and pair[1]["compare"]["runs"] == pair[1][
+            "compare"]["runs_other"]
         out["rows"] += pair
     for physics in ("kinematic", "mujoco"):
         n = 300 if smoke else TICKS
@@ -161,7 +171,12 @@ def render(r: dict[str, Any]) -> list[str]:
     for x in rows:
         f = fresh[x["physics"]]
         speed = x["runs_per_s"] / f["runs_per_s"] if f["runs_per_s"] > 0 else float("nan")
+        c = x.get("compare")
         same = "" if not x["workers"] else ("yes" if x.get("same_runs") else "**no**")
+        if x["workers"] and c is not None and not x.get("same_runs"):
+            same += (f": {c['same']} of {c['runs']} equal; of the {c['differ']} others {c['error_fresh']} a loop error "
+                     f"in fresh processes, {c['error_persistent']} in the workers, {c['differ_without_error']} "
+                     "both ran")
         lines.append(f"| {x['physics']} | {'persistent' if x['workers'] else 'fresh'} | {x['runs']} | "
                      f"{x['experiment_wall_s']:.1f} | {x['runs_per_s']:.2f} | {speed:.1f} | {same} | "
                      f"{x['load_at_start']:.1f} / {x['load_at_end']:.1f} |")

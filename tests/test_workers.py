@@ -282,3 +282,24 @@ def test_the_orchestrators_safety_check_against_numpy(tmp_path: Path) -> None:
         assert loop.unsafe == expected
     finally:
         loop.lc.close()
+
+
+@pytest.mark.filterwarnings("ignore:--handle")  # the goal out of reach: what the test is about
+def test_a_failed_run_fails_as_in_fresh_processes(blobs: dict[str, Path]) -> None:
+    """A goal the node rejects (3 m away: no goal for this robot; it never starts the movement) fails the run
+    with the message the fresh loop gives; the worker is not counted as crashed and makes the next run as fresh
+    processes do."""
+    bad = SimSpec.of(blob=blobs["k4"], handle=(3.0, 0.0, 0.0), check_goals=False, avoid=False)
+    good = SimSpec.of(blob=blobs["k4"], avoid=False)
+    with pytest.raises(SimError) as fresh_err:
+        simulate(bad)
+    (fresh_good,) = _fresh([good])
+    with workers.pool(1) as p:
+        assert p is not None
+        with pytest.raises(SimError) as pooled_err:
+            simulate(bad)
+        pooled_good = simulate(good).to_dict()
+        assert p.crashes == 0
+    assert "did not start the movement: goal 1 (x = 3, 0, 0)" in str(fresh_err.value)
+    assert str(pooled_err.value) == str(fresh_err.value)
+    _same(fresh_good, pooled_good, "the run after the failed one")

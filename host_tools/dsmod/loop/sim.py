@@ -266,7 +266,9 @@ class SimResult:
             obst = (f", obstacles {len(self.obstacles)} (avoid {'on' if self.avoid else 'off'}, node used "
                     f"{self.obstacles_used}, min clearance {clear})")
         return (
-            f"{'GRASP' if self.success else 'no grasp'} ({self.outcome}) gamma0={g}: "
+            (f"sequence {self.sequence.get('state')}{', placed' if self.success else ''} " if self.sequence else
+             f"{'GRASP' if self.success else 'no grasp'} ")
+            + f"({self.outcome}) gamma0={g}: "
             f"ticks {self.ticks}, final error {1000 * self.final_error:.1f} mm to the handle"
             f"{reach}{goal}, "
             f"contact ticks {self.contact_ticks}, max penetration {1000 * self.max_penetration:.1f} mm, "
@@ -324,17 +326,9 @@ class LoopPlan:
 # ---- model / blob --------------------------------------------------------------------------------------
 def _train_default(demos: Path, K: int | None, say: Callable[[str], None] | None = None,
                    robot: str = "hoap2") -> Any:
-    from ..core.train import train
-    from .lcmlog import load_demos
+    from .model_cache import train_model  # one training call, with the cache (dsmod sim) and without
 
-    say = say or (lambda _msg: None)
-    t0 = time.monotonic()
-    ds = load_demos(demos, robot=robot)
-    say(f"training on {demos} ({len(ds)} demonstrations, "
-        + ("K by BIC" if K is None else f"K = {K}") + ") ...")
-    model = train(ds, n_components=K, robot=robot)
-    say(f"trained: K = {model.n_components}, T = {model.n_steps} ticks ({time.monotonic() - t0:.1f} s)")
-    return model
+    return train_model(demos, K, say, robot)
 
 
 def _resolve_model(spec: SimSpec, say: Callable[[str], None]) -> Any:
@@ -533,7 +527,7 @@ def _lcm_types() -> Any:
 class _Loop:
     """The orchestrator's LCM side: subscriptions, the lockstep gate, schedules, outcome."""
 
-    def __init__(self, spec: SimSpec, plan: LoopPlan, children: Children) -> None:
+    def __init__(self, spec: SimSpec, plan: LoopPlan, children: Children, lc: Any = None) -> None:
         from . import lcmbus  # not lcm.LCM: its receiver dies of one malformed datagram (dsmod.loop.lcmbus)
 
         self.dsm = _lcm_types()
@@ -542,7 +536,8 @@ class _Loop:
         self.ch = spec.channel_map
         self.children = children
         self.robot = robot = spec.robot
-        self.lc = lcmbus.LCM(spec.lcm_url or "")
+        # the bus: liblcm, or an endpoint with its interface (dsmod.loop.udpm, the persistent workers')
+        self.lc = lc if lc is not None else lcmbus.LCM(spec.lcm_url or "")
         self.lockstep = spec.lockstep
         self.gate = self.lockstep and spec.gate
         self.tick_s = plan.tick_s
@@ -640,7 +635,7 @@ class _Loop:
             self.trace["hand"].append(list(msg.hand_position))
             self.trace["hands"].append(list(msg.hands_position[: 3 * max(1, int(msg.num_hands))]))
             self.trace["contact"].append(int(msg.in_contact))
-            self.trace["handle"].append(list(msg.handle_position))  # moves while the hand holds the bucket
+            self.trace["handle"].append(list(msg.bucket_handle))  # where the bucket's handle point is now
             self.trace["held"].append(int(msg.held))
 
     def _on_status(self, channel: str, data: bytes) -> None:

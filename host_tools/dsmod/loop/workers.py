@@ -185,7 +185,8 @@ class _Server:
 
     # -- one run
     def run(self, run_id: int, spec: Any, plan: Any, event: Callable[[str], None]) -> dict[str, Any]:
-        from . import lcmbus, sim
+        from . import sim
+        from .udpm import Udpm
 
         dsm = self.dsm
         self.run_id = run_id
@@ -194,7 +195,7 @@ class _Server:
         # the node: a reset (it re-executes itself with the run's arguments), or a new one when none runs or
         # the run needs another binary; either acknowledges once subscribed. A socket of this step's own: what
         # the node sent before (its last run) stays out of the run's loop.
-        ctl = lcmbus.LCM("")
+        ctl = Udpm("")
         acks: dict[tuple[int, int], Any] = {}
         ctl.subscribe(ch["reset_ack"], self._ack_handler(acks))
         try:
@@ -220,7 +221,7 @@ class _Server:
             ctl.close()
         # the joint server: reset in place, or a new one for another command line (it is up when its first
         # state arrives: subscribed)
-        loop = sim._Loop(spec, plan, self.children)
+        loop = sim._Loop(spec, plan, self.children, lc=Udpm(""))  # the bus read in this thread (dsmod.loop.udpm)
         try:
             loop.lc.subscribe(ch["reset_ack"], self._ack_handler(acks))
             watch = ["hoap2_sim", "dsm_node"]
@@ -267,7 +268,9 @@ def serve(workdir: Path, inp: IO[str] | None = None, out: IO[str] | None = None)
     from .spec import SimSpec
 
     inp = inp or sys.stdin
-    out = out or sys.stdout
+    if out is None:  # the answers on a copy of stdout; anything else printed goes to stderr
+        out = os.fdopen(os.dup(sys.stdout.fileno()), "w")
+        os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
     server = _Server(workdir)
     report(f"worker {os.getpid()}")
     try:
@@ -475,8 +478,8 @@ class Pool:
                 raise SimError(f"the run crashed its worker twice: {ans.get('error', '')}")
             self._idle.put(w)
             self._slots.release()
-            if "error" in ans:
-                raise SimError(str(ans["error"]))
+            if "error" in ans:  # as the fresh loop reports it (the orchestrator's last line)
+                raise SimError(f"the simulation loop failed (exit 1): dsmod sim: {ans['error']}")
             with self._lock:
                 self.runs += 1
             result: dict[str, Any] = ans["result"]
