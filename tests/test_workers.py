@@ -230,6 +230,9 @@ def test_poolable_and_the_reset_keys() -> None:
     assert workers.sim_key(b) != workers.sim_key(["hoap2_sim", "--rate", "500"])
     assert workers.publish_mode(a) == 1 and workers.publish_mode(b) == 0
     assert workers.publish_mode(["--no-obstacles-publish"]) == 2
+    # the node built here takes resets; a binary without node_control (the joint server's) is run fresh
+    assert workers.node_resettable(find_binary("dsm_node"))
+    assert not workers.node_resettable(find_binary("hoap2_sim"))
 
 
 def test_the_orchestrators_safety_check_against_numpy(tmp_path: Path) -> None:

@@ -1272,7 +1272,8 @@ def _run_all(specs: Sequence[SimSpec], say: Say, labels: Sequence[str] = (), che
         from . import workers
 
         pool = workers.active()
-        if separate and pool is not None and all(workers.poolable(s) for s, _ in prepared):
+        if separate and pool is not None and all(workers.poolable(s) and workers.node_resettable(p.node_argv[0])
+                                                 for s, p in prepared):
             # persistent workers (dsmod.loop.workers): the same runs, without starting processes for each
             for (s, p), label in zip(prepared, labels, strict=True):
                 say(_running_message(s, p, label))

@@ -62,6 +62,7 @@ __all__ = [
     "WorkerCrash",
     "active",
     "enabled",
+    "node_resettable",
     "pool",
     "poolable",
     "publish_mode",
@@ -92,6 +93,26 @@ def poolable(spec: Any) -> bool:
     return bool(spec.network == "netns" and spec.with_sim and spec.lockstep and spec.gate and spec.log is None
                 and spec.restart_sim_at is None and spec.restart_node_at is None and not spec.channels
                 and not spec.lcm_url and not spec.sim_args)
+
+
+_RESETTABLE: dict[tuple[str, int, int], bool] = {}
+
+
+def node_resettable(node: str | os.PathLike[str]) -> bool:
+    """Whether the controller node binary takes resets (it was built with firmware/desktop/node_control.c:
+    its text names $DSM_NODE_RESET_CHANNEL); a node that does not is run in fresh processes instead. Cached
+    by path, size and modification time."""
+    try:
+        st = os.stat(node)
+    except OSError:
+        return False
+    key = (os.fspath(node), st.st_size, st.st_mtime_ns)
+    if key not in _RESETTABLE:
+        try:
+            _RESETTABLE[key] = NODE_RESET_ENV.encode() in Path(node).read_bytes()
+        except OSError:
+            _RESETTABLE[key] = False
+    return _RESETTABLE[key]
 
 
 # ---- what a reset can change -------------------------------------------------------------------------
