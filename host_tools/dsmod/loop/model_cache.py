@@ -9,8 +9,8 @@ again. An entry is found by a key made of
   name or its time stamp: the same content anywhere hits, a changed sample misses;
 * the training options: K (``-K``; None = chosen over the default range) and the robot;
 * the code that trains: the source of ``dsmod.core`` (its robot descriptions too), of the log reader and
-  of the loop's training call, with the numpy, scipy and dsmod versions — another version of any of them
-  never uses an entry made by this one.
+  of :func:`train_model` (the loop's training call, with or without the cache), with the numpy, scipy and
+  dsmod versions — another version of any of them never uses an entry made by this one.
 
 Where: ``$DSMOD_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/dsmod/models``, else ``~/.cache/dsmod/models``.
 Each entry is ``KEY.npz`` (the model, :meth:`dsmod.Model.save`) and ``KEY.json`` (what it was made from:
@@ -39,7 +39,7 @@ import numpy as np
 from ..core.demos import Demonstration
 
 __all__ = ["CACHE_ENV", "MAX_ENTRIES", "CachedModel", "cache_dir", "cached_model", "code_digest", "demos_digest",
-           "entry_key"]
+           "entry_key", "train_model", "with_cached_model"]
 
 #: Overrides where the cache lives.
 CACHE_ENV = "DSMOD_CACHE_DIR"
@@ -84,7 +84,7 @@ def _version(dist: str) -> str:
 def code_digest() -> str:
     """SHA-256 of the code that trains (the module docstring) and the library versions."""
     from .. import __version__
-    from . import lcmlog, sim
+    from . import lcmlog
 
     pkg = Path(__file__).resolve().parents[1]
     files = sorted(p for p in (pkg / "core").rglob("*") if p.is_file() and p.suffix in (".py", ".json", ".urdf"))
@@ -93,8 +93,29 @@ def code_digest() -> str:
     for p in files:
         h.update(f"{p.relative_to(pkg)} {p.stat().st_size}\n".encode())
         h.update(p.read_bytes())
-    h.update(inspect.getsource(sim._train_default).encode())
+    h.update(inspect.getsource(train_model).encode())
     return h.hexdigest()
+
+
+def train_model(demos: str | os.PathLike[str], n_components: int | None, say: Say | None = None,
+                robot: str = "hoap2") -> Any:
+    """The model the loop trains when a run has neither a blob nor a model (:func:`dsmod.loop.sim.simulate`,
+    with or without this cache): ``dsmod.train`` on ``demos`` read for ``robot``, K = ``n_components`` or
+    chosen over the default range; ``say`` gets what it does, one line per K fitted."""
+    from ..core.train import check_limits, train
+    from .lcmlog import load_demos
+
+    say = say or (lambda _msg: None)
+    t0 = time.monotonic()
+    check_limits(n_components=n_components)  # a -K beyond the firmware's maximum: before reading anything
+    ds = load_demos(demos, robot=robot)
+    say(f"training on {demos} ({len(ds)} demonstrations, "
+        + ("K by BIC" if n_components is None else f"K = {n_components}") + ") ...")
+    # one line per K fitted (and the choice), as dsmod train prints them: the search takes seconds to minutes
+    model = train(ds, n_components=n_components, robot=robot, progress=lambda msg: say(f"training: {msg}"),
+                  progress_every=0)
+    say(f"trained: K = {model.n_components}, T = {model.n_steps} ticks ({time.monotonic() - t0:.1f} s)")
+    return model
 
 
 def _parts(demos_sha: str, n_components: int | None, robot: str) -> dict[str, Any]:
@@ -163,11 +184,10 @@ def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot:
                  folder: str | os.PathLike[str] | None = None) -> CachedModel:
     """The model ``dsmod sim`` trains on ``demos`` (with ``n_components``, for ``robot``): from the cache
     when an entry for the same demonstrations, options and code is there (``hit``), else trained as the
-    loop trains it (:func:`dsmod.loop.sim.simulate` without a blob or model) and stored. ``say`` receives
+    loop trains it (:func:`train_model`) and stored. ``say`` receives
     one line saying which (and the training's own lines)."""
     from ..core.dataset import check_limits
     from .lcmlog import load_demos
-    from .sim import _train_default
 
     say = say or (lambda _msg: None)
     where = Path(folder) if folder is not None else cache_dir()
@@ -182,7 +202,7 @@ def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot:
             f"{meta['demos']}: the same demonstrations and options; --no-cache trains again)")
         return CachedModel(str(model_path), model_path, True, meta)
     t0 = time.monotonic()
-    model = _train_default(Path(demos), n_components, say, robot)
+    model = train_model(demos, n_components, say, robot)
     meta = {**parts, "demos": str(demos), "K": int(model.n_components), "T": int(model.n_steps),
             "train_s": round(time.monotonic() - t0, 3), "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     try:
@@ -198,17 +218,15 @@ def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot:
     return CachedModel(str(model_path), model_path, False, meta)
 
 
-
-def with_cached_model(spec: Any, say: Say | None = None, folder: str | os.PathLike[str] | None = None) -> Any:
+def with_cached_model(spec: Any, say: Say | None = None, folder: str | os.PathLike[str] | None = None,
+                      check: Callable[[Any], None] | None = None) -> Any:
     """``spec`` (a :class:`~dsmod.loop.spec.SimSpec`) with the model it would train taken from the cache
-    (:func:`cached_model`) when it has neither a blob nor a model; unchanged otherwise. What the loop
-    checks before it trains (the namespace, the binaries) is checked first, so a run that cannot start
-    trains nothing."""
+    (:func:`cached_model`) when it has neither a blob nor a model; unchanged otherwise. ``check(spec)``
+    first (``dsmod sim``: what the loop checks before it trains, the namespace and the binaries), so a run
+    that cannot start trains nothing."""
     if spec.blob is not None or spec.model is not None:
         return spec
-    from .sim import _checked
-    from .spec import SCENE_ROBOT
-
-    _checked(spec)
-    got = cached_model(spec.demos_or_default, spec.n_components, SCENE_ROBOT[spec.scene], say, folder)
+    if check is not None:
+        check(spec)
+    got = cached_model(spec.demos_or_default, spec.n_components, spec.robot.name, say, folder)  # the scene's robot
     return spec.replace(model=got.model)
