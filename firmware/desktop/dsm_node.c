@@ -290,16 +290,30 @@ static int parse_options(int argc, char **argv, node_options *o)
                 return -1;
             }
             break;
-        case O_MOD:
-            if (strcmp(optarg, "velocity") == 0 || strcmp(optarg, "0") == 0) {
-                o->modulation = DSM_MODULATION_VELOCITY;
-            } else if (strcmp(optarg, "acceleration") == 0 || strcmp(optarg, "1") == 0) {
-                o->modulation = DSM_MODULATION_ACCELERATION;
+        case O_MOD: { /* a mode's name or code, from the runtime's table (dsm/dsm_modulation.h) */
+            const dsm_modulation_mode *mode = NULL;
+            char *end = NULL;
+            const long code = strtol(optarg, &end, 10);
+            int32_t named = -1;
+            if (dsm_modulation_code(optarg, &named) == DSM_OK) {
+                o->modulation = named;
+            } else if (end != optarg && *end == '\0' && code >= 0 && code < DSM_MODULATION_CODES &&
+                       dsm_modulation_get((int32_t)code, &mode) == DSM_OK) {
+                o->modulation = (int)code;
             } else {
-                fprintf(stderr, "dsm_node: --modulation must be velocity or acceleration, got '%s'\n", optarg);
+                fprintf(stderr, "dsm_node: --modulation must be ");
+                int shown = 0;
+                for (int32_t k = 0; k < DSM_MODULATION_CODES; ++k) {
+                    if (dsm_modulation_get(k, &mode) == DSM_OK) {
+                        fprintf(stderr, "%s%s", shown == 0 ? "" : " or ", mode->name);
+                        shown += 1;
+                    }
+                }
+                fprintf(stderr, ", got '%s'\n", optarg);
                 return -1;
             }
             break;
+        }
         case O_MAX: {
             char *end = NULL;
             errno = 0;

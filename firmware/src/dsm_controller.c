@@ -4,6 +4,7 @@
 #include "dsm/dsm_gmr.h"
 #include "dsm/dsm_kinematics.h"
 #include "dsm/dsm_linalg.h"
+#include "dsm/dsm_modulation.h"
 #include "dsm_avoid.h"
 #include "dsm_fk.h"
 #include "dsm_fixed.h"
@@ -40,9 +41,9 @@ DSM_INLINE void zero_r(dsm_real *dst, int32_t count)
 
 static int cfg_valid(const dsm_controller_config *cfg)
 {
+    const dsm_modulation_mode *mode;
     return DSM_ISFINITE(cfg->alpha) && DSM_ISFINITE(cfg->beta) && DSM_ISFINITE(cfg->gamma0) && cfg->alpha > 0 &&
-           cfg->beta > 0 && cfg->gamma0 >= 0 &&
-           (cfg->modulation == DSM_MODULATION_VELOCITY || cfg->modulation == DSM_MODULATION_ACCELERATION) &&
+           cfg->beta > 0 && cfg->gamma0 >= 0 && dsm_modulation_get(cfg->modulation, &mode) == DSM_OK &&
            (cfg->clock == DSM_CLOCK_TIME || cfg->clock == DSM_CLOCK_PHASE) && DSM_ISFINITE(cfg->rho_full) &&
            cfg->rho_full > 0 && cfg->rho_full <= 1;
 }
@@ -433,106 +434,23 @@ typedef dsm_real fin_acc;
 DSM_INLINE fin_acc fin_add(fin_acc acc, const dsm_real *v, int32_t count) { return dsm_nonfinite_acc(acc, v, count); }
 DSM_INLINE int fin_ok(fin_acc acc) { return acc == 0; }
 #endif
-/* Checks of values computed in a loop: fin_put takes value i (x − x terms), fin_flush adds them. With SSE2
- * they are gathered in buf (FIN_GATHER entries) for fin_add's vector adds; else each is added at once and
- * buf stays unused (one entry, no stack). */
-#if DSM_VLANES > 1
-#define FIN_GATHER DSM_MAX_OUT
-#else
-#define FIN_GATHER 1
-#endif
-DSM_INLINE fin_acc fin_put(fin_acc acc, dsm_real *buf, int32_t i, dsm_real x)
+/* The end of a tick, after Eq. 21, for n joints and d = m + n outputs: v^s2 (v2n) and the Eq. 21 solution
+ * checked finite, then the mode's states advanced (by Δs = c->dphase; the mode checks its own and stores
+ * nothing unless all are finite); only then is v^s2 committed. */
+DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_modulation_mode *mode, const dsm_real *v2n,
+                                   const int32_t n, const int32_t d, const int fixed)
 {
-#if DSM_VLANES > 1
-    buf[i] = x;
-    return acc;
-#else
-    (void)buf;
-    (void)i;
-    return acc + x;
-#endif
-}
-DSM_INLINE fin_acc fin_flush(fin_acc acc, const dsm_real *buf, int32_t count)
-{
-#if DSM_VLANES > 1
-    return fin_add(acc, buf, count);
-#else
-    (void)buf;
-    (void)count;
-    return acc;
-#endif
-}
-
-/* The end of a tick, after Eq. 21, for n joints and d = m + n outputs: the next unmodulated states (s1 in
- * velocity mode, the path ξ^o, ξ̇^o_prev in acceleration mode for s < T; advanced by Δs = c->dphase), then
- * every new state, v^s2 (v2n) and the Eq. 21 solution checked finite; only then is anything committed. The
- * next states go through the buffers nx, nv (d entries), or with nx = nv = NULL are computed again for the
- * commit (the same expressions: inline with constant sizes the compiler keeps the first results in
- * registers, no buffer on the stack). */
-DSM_INLINE dsm_status commit_sized(dsm_controller *c, const dsm_real *v2n, const int32_t n, const int32_t d,
-                                   dsm_real *nx, dsm_real *nv)
-{
-    const dsm_real ds = c->dphase, a = ds * c->alpha, b = c->beta;
-    const int vel = c->cfg.modulation == DSM_MODULATION_VELOCITY;
-    const int path = !vel && c->phase < (dsm_real)c->model->T; /* else the path stays frozen */
     fin_acc acc = fin_add((fin_acc){0}, v2n, d);
     acc = fin_add(acc, c->dtheta_raw, n);
-    dsm_real chk[FIN_GATHER];
-    if (vel) {
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real v = c->s1_v[i];
-            const dsm_real v1 = v + a * (-v + b * (c->g1[i] - c->s1_xi[i]));
-            const dsm_real x1 = c->s1_xi[i] + ds * v1;
-            if (nx != NULL) {
-                nv[i] = v1;
-                nx[i] = x1;
-            }
-            acc = fin_put(acc, chk, i, (v1 - v1) + (x1 - x1));
-        }
-        acc = fin_flush(acc, chk, d);
-    } else if (path) {
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real x1 = c->path_xi[i] + ds * c->xi_dot_o[i];
-            if (nx != NULL) {
-                nx[i] = x1;
-            }
-            acc = fin_put(acc, chk, i, (x1 - x1) + (c->xi_dot_o[i] - c->xi_dot_o[i]));
-        }
-        acc = fin_flush(acc, chk, d);
-    }
     if (!fin_ok(acc)) {
         return DSM_E_NONFINITE;
     }
-    if (vel && nx != NULL) {
-        copy_r(c->s1_xi, nx, d);
-        copy_r(c->s1_v, nv, d);
-    } else if (vel) {
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real v = c->s1_v[i];
-            const dsm_real v1 = v + a * (-v + b * (c->g1[i] - c->s1_xi[i]));
-            const dsm_real x1 = c->s1_xi[i] + ds * v1;
-            c->s1_v[i] = v1;
-            c->s1_xi[i] = x1;
-        }
-    } else if (path && nx != NULL) {
-        copy_r(c->path_xi, nx, d);
-        copy_r(c->path_v_prev, c->xi_dot_o, d);
-    } else if (path) {
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real v1 = c->xi_dot_o[i];
-            c->path_xi[i] = c->path_xi[i] + ds * v1;
-            c->path_v_prev[i] = v1;
-        }
+    const dsm_status st = fixed ? mode->advance_fast(c) : mode->advance(c);
+    if (st != DSM_OK) {
+        return st;
     }
     copy_r(c->s2_v, v2n, d);
     return DSM_OK;
-}
-
-/* commit_sized for any shape, with buffers, out of line (they do not add to the FK / Eq. 21 frames). */
-static DSM_NOINLINE dsm_status commit_states(dsm_controller *c, const dsm_real *v2n)
-{
-    dsm_real nx[DSM_MAX_OUT], nv[DSM_MAX_OUT];
-    return commit_sized(c, v2n, c->model->n, c->model->d, nx, nv);
 }
 
 /* §5 step 7 after a successful Eq. 21 (finite: the solution was checked finite and the bounds are): the
@@ -570,16 +488,14 @@ DSM_INLINE void safety_sized(dsm_controller *c, const dsm_real *theta_measured, 
 }
 
 /* Steps 1.-7. of a tick whose arguments are checked, for n joints and m task coordinates: instantiated for
- * the shipped shape (tick_fixed: fixed = 1, n and m constants, the loops unrolled, the new states in
- * registers, the commit and the safety step inline) and for every other shape (tick_general: fixed = 0,
- * commit_states out of line). Both perform the same operations in the same order, so they
- * compute the same numbers. */
+ * the shipped shape (tick_fixed: fixed = 1, n and m constants, the loops unrolled, the safety step inline)
+ * and for every other shape (tick_general: fixed = 0). Both perform the same operations in the same order,
+ * so they compute the same numbers. */
 DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measured, dsm_real *theta_cmd,
                                  dsm_real *dtheta, const int32_t n, const int32_t m, const int fixed, const int avoid)
 {
     const dsm_model *md = c->model;
     const int32_t d = m + n, T = md->T, k = c->k;
-    const dsm_real a = c->alpha, b = c->beta;
     if (!fin_ok(fin_add((fin_acc){0}, theta_measured, n))) {
         return step_fail(c, DSM_E_NONFINITE, theta_cmd, dtheta);
     }
@@ -611,37 +527,19 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
         return step_fail(c, st, theta_cmd, dtheta);
     }
     copy_r(c->xi_meas + m, theta_measured, n);
-    /* 2.-5.: e, the reaching DS from the measured state (v^s2 of the next tick, committed only on success)
-     * and ξ̇^d; the unmodulated s1 / path states are advanced in commit_sized() */
+    /* 2.-5.: the modulation mode (dsm_modulation.c): e, ξ̇^d and v^s2 of the next tick (committed only on
+     * success, as the mode's own states, advanced in commit_sized()) */
+    const dsm_modulation_mode *mode;
+    st = dsm_modulation_get(c->cfg.modulation, &mode);
+    if (st != DSM_OK) {
+        return step_fail(c, st, theta_cmd, dtheta);
+    }
     dsm_real v2n[DSM_MAX_OUT];
-    const dsm_real *xo = c->xi_dot_o, *g2 = c->g2, *xm = c->xi_meas, *v2 = c->s2_v;
-    dsm_real *e = c->e, *xdd = c->xi_dot_d;
-    if (c->cfg.modulation == DSM_MODULATION_VELOCITY) {
-        const dsm_real r = s < Tr ? (Tr - s) / Tr : DSM_R(0.0);
-        const dsm_real gam = c->cfg.gamma0 * (r * r);
-        const dsm_real *v1 = c->s1_v;
-        c->gamma = gam;
-        for (int32_t i = 0; i < d; ++i) {
-            const dsm_real ei = xo[i] - v1[i];
-            const dsm_real v = v2[i];
-            const dsm_real vn = v + a * (-v + b * (g2[i] - xm[i]));
-            e[i] = ei;
-            v2n[i] = vn;
-            xdd[i] = vn + gam * ei;
-        }
+    dsm_real *xdd = c->xi_dot_d;
+    if (fixed) {
+        mode->desired_fast(c, s, v2n);
     } else {
-        const dsm_real *pv = c->path_v_prev, *px = c->path_xi, *g1 = c->g1;
-        c->gamma = 0;
-        for (int32_t i = 0; i < d; ++i) {
-            /* full α, not Δs·α: this term cancels the reaching DS's own step, which runs every tick, so a
-             * held arm keeps v^s2 at the path's velocity (numerics.md §5, the phase clock) */
-            const dsm_real ei = s < Tr ? (xo[i] - pv[i]) - a * (-pv[i] + b * (g1[i] - px[i])) : DSM_R(0.0);
-            const dsm_real v = v2[i];
-            const dsm_real vn = (v + a * (-v + b * (g2[i] - xm[i]))) + ei;
-            e[i] = ei;
-            v2n[i] = vn;
-            xdd[i] = vn;
-        }
+        mode->desired(c, s, v2n);
     }
     /* 6. Eq. 21 */
 #if DSM_FAST_SHAPE
@@ -655,7 +553,7 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
         st = c->avoid_stage(c);
     }
     if (st == DSM_OK) {
-        st = fixed ? commit_sized(c, v2n, n, d, NULL, NULL) : commit_states(c, v2n);
+        st = commit_sized(c, mode, v2n, n, d, fixed);
     }
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);

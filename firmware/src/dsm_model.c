@@ -3,6 +3,7 @@
 
 #include "dsm/dsm_crc32.h"
 #include "dsm/dsm_model.h"
+#include "dsm/dsm_modulation.h"
 #include "dsm_math.h"
 
 #if defined(__BYTE_ORDER__) && (__BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__)
@@ -177,10 +178,11 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
     }
     /* header fields whose rule is DSM_E_FORMAT */
     const int v2 = version >= 2u;
-    const uint32_t known = DSM_FLAG_ACCELERATION | DSM_FLAG_MOMENT | (v2 ? DSM_FLAG_PHASE : 0u);
+    const uint32_t known = DSM_FLAG_MODE_LOW | DSM_FLAG_MOMENT | (v2 ? DSM_FLAG_PHASE | DSM_FLAG_MODE_HIGH : 0u);
     const uint32_t rho_ppm = v2 ? rd_u32(blob + 40) : DSM_BLOB_DEFAULT_RHO_FULL;
-    if ((flags & ~known) != 0u || uT < 1u || uT > DSM_BLOB_MAX_T || uik > DSM_BLOB_MAX_IK_ITERS || rho_ppm < 1u ||
-        rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
+    const dsm_modulation_mode *mode;
+    if ((flags & ~known) != 0u || dsm_modulation_get(DSM_FLAGS_MODE(flags), &mode) != DSM_OK || uT < 1u ||
+        uT > DSM_BLOB_MAX_T || uik > DSM_BLOB_MAX_IK_ITERS || rho_ppm < 1u || rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
         return DSM_E_FORMAT;
     }
     for (size_t i = v2 ? 44u : 40u; i < DSM_BLOB_HEADER_SIZE; ++i) {
@@ -388,7 +390,7 @@ static dsm_status derive(const blob_header *h, dsm_model *model)
     model->d = 3 * E + n;
     model->T = (int32_t)h->T;
     model->ik_iters = (int32_t)h->ik_iters;
-    model->modulation = (flags & DSM_FLAG_ACCELERATION) != 0u ? 1 : 0;
+    model->modulation = DSM_FLAGS_MODE(flags);
     model->variance = (flags & DSM_FLAG_MOMENT) != 0u ? 1 : 0;
     model->clock = (flags & DSM_FLAG_PHASE) != 0u ? 1 : 0;
     model->rho_full = (dsm_real)h->rho_ppm / (dsm_real)DSM_BLOB_RHO_FULL_SCALE;

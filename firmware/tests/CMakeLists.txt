@@ -2,7 +2,7 @@
 add_library(dsm_testutil STATIC dsm_test.c)
 target_link_libraries(dsm_testutil PUBLIC dsm)
 target_compile_options(dsm_testutil PRIVATE -Wall -Wextra -Werror -Wshadow -Wvla -Wconversion)
-foreach(_t test_loader test_stages test_controller test_kinematics test_obstacle)
+foreach(_t test_loader test_stages test_controller test_kinematics test_obstacle test_modulation)
   add_executable(${_t} ${_t}.c)
   target_link_libraries(${_t} PRIVATE dsm_testutil dsm m)
   target_compile_options(${_t} PRIVATE -Wall -Wextra -Werror -Wshadow -Wvla)

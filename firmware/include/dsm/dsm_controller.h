@@ -51,6 +51,7 @@ extern "C" {
 #define DSM_GAMMA0_MAX DSM_R(100.0)
 #endif
 
+/* The codes of the shipped modulation modes (their table: dsm/dsm_modulation.h, src/dsm_modulation.c). */
 typedef enum dsm_modulation { DSM_MODULATION_VELOCITY = 0, DSM_MODULATION_ACCELERATION = 1 } dsm_modulation;
 
 /* The clock that indexes the modulation (docs/numerics.md §5, "The phase clock"): the tick k, or the phase
@@ -66,7 +67,7 @@ typedef enum dsm_clock { DSM_CLOCK_TIME = 0, DSM_CLOCK_PHASE = 1 } dsm_clock;
 /* Unscaled gains (per tick for a movement of t_ref ticks: the controller uses gain · t_ref / T). */
 typedef struct dsm_controller_config {
     dsm_real alpha, beta, gamma0;
-    int32_t modulation; /* dsm_modulation */
+    int32_t modulation; /* the mode code: dsm_modulation, or another entry of dsm/dsm_modulation.h */
     int32_t clock;      /* dsm_clock */
     dsm_real rho_full;  /* ρ at which the phase runs at full rate, 0 < rho_full <= 1 */
     /* the avoidance stage (docs/numerics.md §8; defaults DSM_AVOID_* of dsm_obstacle.h) */
@@ -170,7 +171,8 @@ typedef struct dsm_controller {
 DSM_NODISCARD dsm_status dsm_controller_config_default(const dsm_model *model, dsm_controller_config *cfg);
 
 /* Bind to a loaded model (kept by pointer: it must outlive the controller), check cfg (NULL = default;
- * alpha, beta > 0, gamma0 >= 0, all finite, modulation 0/1, clock 0/1, 0 < rho_full <= 1; avoid 0/1,
+ * alpha, beta > 0, gamma0 >= 0, all finite, a modulation code of the table (dsm_modulation_get), clock 0/1,
+ * 0 < rho_full <= 1; avoid 0/1,
  * avoid_links 0..DSM_MAX_JOINTS, avoid_margin, hand_radius, link_radius in [0, DSM_OBSTACLE_MAX_SIZE],
  * avoid_influence in (0, DSM_OBSTACLE_MAX_SIZE], avoid_gain in (0, DSM_AVOID_GAIN_MAX], all finite; else
  * DSM_E_ARG), place the control points, clear the obstacle list, reset, goal g2 = g1. */

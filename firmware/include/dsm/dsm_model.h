@@ -21,6 +21,11 @@ extern "C" {
 #define DSM_BLOB_MIN_TICK 1e-4
 #define DSM_BLOB_MAX_TICK 10.0
 #define DSM_FLAG_ACCELERATION 0x1u /* bit 0: modulation 0 velocity, 1 acceleration */
+/* The modulation mode's code (dsm/dsm_modulation.h): its bit 0 is flag bit 0, its bits 1-4 are flag bits 4-7
+ * (version 2; no shipped mode has a code above 1). A code no mode has is DSM_E_FORMAT. */
+#define DSM_FLAG_MODE_LOW DSM_FLAG_ACCELERATION
+#define DSM_FLAG_MODE_HIGH 0xF0u
+#define DSM_FLAGS_MODE(flags) ((int32_t)(((flags) & DSM_FLAG_MODE_LOW) | (((flags) & DSM_FLAG_MODE_HIGH) >> 3)))
 #define DSM_FLAG_MOMENT 0x2u       /* bit 1: variance 0 paper, 1 moment */
 #define DSM_FLAG_PHASE 0x4u        /* bit 2 (version 2): clock 0 time-anchored, 1 phase */
 /* Header offset 40 (version 2): ρ_full of the phase clock in millionths, 1..DSM_BLOB_RHO_FULL_SCALE. A
@@ -62,7 +67,7 @@ typedef struct dsm_model {
     int32_t d;         /* outputs m + n */
     int32_t T;         /* ticks of the movement */
     int32_t ik_iters;  /* damped Gauss-Newton steps of the goal IK */
-    int32_t modulation; /* dsm_modulation of the blob flags */
+    int32_t modulation; /* the modulation mode code of the blob flags (dsm/dsm_modulation.h) */
     int32_t variance;   /* dsm_variance of the blob flags */
     int32_t clock;      /* dsm_clock of the blob flags (version 1: time) */
     /* scalars, in blob order */

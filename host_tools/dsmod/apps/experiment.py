@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..core import modulation as modes
 from ..core.controller import DEFAULT_GAMMA0
 from ..core.obstacles import Obstacle, distance, parse_obstacle
 from ..core.paths import REPO
@@ -106,14 +107,13 @@ PUSH_JOINT = 1  # shoulder pitch
 PUSH_AT = 0.5
 CLOCKS = ("time", "phase")
 RETRY_PAUSES_S = (5.0, 30.0)  # a failed loop run is tried again after these pauses
-MODES = ("velocity", "acceleration")
+MODES = modes.names()  # every registered modulation mode (dsmod.core.modulation) has its rows
 PARTS = ("rows", "peer", "sweep", "obstruction", "push", "clutter")
 #: the main rows: (name, γ0, modulation mode); the tuned row and the peer are added by their parts. Each runs
 #: with the node's obstacle avoidance off (the paper's controller) and on (``+ obstacles``), as --avoid says.
 ROWS: tuple[tuple[str, float, str], ...] = (
     ("unmodulated", 0.0, "velocity"),
-    ("velocity", DEFAULT_GAMMA0, "velocity"),
-    ("acceleration", DEFAULT_GAMMA0, "acceleration"),
+    *((m, DEFAULT_GAMMA0, m) for m in MODES),
 )
 AVOID_CHOICES = ("both", "on", "off")  # --avoid: which of the two the tables show
 AVOID_OF = {"both": (False, True), "on": (True,), "off": (False,)}
@@ -1008,8 +1008,8 @@ def _targets(result: dict[str, Any]) -> list[str]:
     return L
 
 
-_LABEL = {"unmodulated": "unmodulated (γ0 = 0)", "velocity": f"velocity (γ0 = {DEFAULT_GAMMA0:g})",
-          "acceleration": "acceleration"}
+_LABEL = {"unmodulated": "unmodulated (γ0 = 0)",
+          **{m: f"{m} (γ0 = {DEFAULT_GAMMA0:g})" if modes.get(m).uses_gamma else m for m in MODES}}
 
 
 def _condition_rows(runs: Sequence[RunOutcome], clocks: Sequence[str], avoid: bool) -> list[str]:

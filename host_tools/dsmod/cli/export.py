@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ..core import modulation as modes
 from ..core.controller import (
     CLOCKS,
     DEFAULT_ALPHA,
@@ -54,7 +55,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--ik-iters", type=int, default=DEFAULT_IK_ITERS,
                    help=f"damped Gauss-Newton steps of the goal IK (task goal to joint goal; 0..{MAX_IK_ITERS}, "
                    f"default {DEFAULT_IK_ITERS})")
-    p.add_argument("--modulation", choices=("velocity", "acceleration"), default=None,
+    p.add_argument("--modulation", choices=modes.names(), default=None,
                    help="override the model's modulation")
     p.add_argument("--variance", choices=("paper", "moment"), default=None,
                    help="override the model's variance")

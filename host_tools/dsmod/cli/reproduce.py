@@ -6,6 +6,7 @@ import argparse
 import warnings
 from typing import Any
 
+from ..core import modulation as modes
 from ..core.controller import CLOCKS, DEFAULT_GAMMA0
 from ..core.events import parse_hold, parse_perturb, parse_switch, parse_vector
 from ..core.limits import MAX_RUN_TICKS
@@ -55,7 +56,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--robot", help="robot description (name or FILE.json:NAME); default the model's")
     p.add_argument("--gamma0", type=float, default=DEFAULT_GAMMA0,
                    help=f"modulation gain gamma0 (default {DEFAULT_GAMMA0:g})")
-    p.add_argument("--modulation", choices=("velocity", "acceleration"), help="default: the model's")
+    p.add_argument("--modulation", choices=modes.names(), help="default: the model's")
     p.add_argument("--ticks", type=int,
                    help=f"number of ticks, 1..{MAX_RUN_TICKS} (default: until settled, at most 20 T)")
     p.add_argument(

@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from ..core import modulation as modes
 from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
 from ..core.events import parse_vector
 from ..core.obstacles import parse_obstacle
@@ -56,7 +57,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     gain.add_argument("--gamma-table", metavar="FILE",
                       help="pick gamma0 for the handle from a gamma table (dsmod tune-gamma --table): "
                       "inverse-distance weighting over the tuned goals (of the same start posture if any)")
-    p.add_argument("--modulation", choices=["velocity", "acceleration"], default=None,
+    p.add_argument("--modulation", choices=modes.names(), default=None,
                    help="override the blob's modulation in the node: velocity (the paper's) or acceleration "
                    "(default: the blob's)")
     p.add_argument("--clock", choices=CLOCKS, default=None,

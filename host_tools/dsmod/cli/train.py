@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..core import modulation as modes
 from ..core.demos import Demonstration
 from ..core.gmm import CRITERIA
 from ..core.limits import MAX_COMPONENTS
@@ -99,7 +100,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("slices", "kmeans++"), default=dflt["init"],
                    help="EM initialisation: slices (K equal time slices, deterministic) or kmeans++ (seeded by "
                    f"--seed) (default {dflt['init']})")
-    p.add_argument("--modulation", choices=("velocity", "acceleration"), default=dflt["modulation"],
+    p.add_argument("--modulation", choices=modes.names(), default=dflt["modulation"],
                    help="how the GMR modulates the DS: velocity (the paper's) or acceleration (the residual of the "
                    f"generalised path as an acceleration) (default {dflt['modulation']})")
     p.add_argument("--variance", choices=("paper", "moment"), default=dflt["variance"],

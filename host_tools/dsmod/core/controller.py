@@ -26,9 +26,11 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
+from . import modulation as modes
 from .gmr import weights
 from .limits import MAX_GAMMA0, MAX_JOINTS, OBSTACLE_MAX_SIZE
-from .model import MODULATIONS, Model
+from .model import Model
+from .modulation import ModeStates, TickInput, ds_update
 from .obstacles import (
     APPROACH_ANGLE_MAX,
     DEFAULT_APPROACH_ANGLE,
@@ -97,18 +99,11 @@ class ControllerError(ValueError):
         self.status = status
 
 
-# ---- stages ----------------------------------------------------------------------------------------
-def ds_update(v: ArrayLike, xi: ArrayLike, goal: ArrayLike, alpha: float, beta: float) -> NDArray[np.float64]:
-    """One tick of the point-attractor DS (Eq. 9, 12, 14, 16): ``v + α(−v + β(goal − ξ))``."""
-    v = np.asarray(v, dtype=float)
-    return v + alpha * (-v + beta * (np.asarray(goal, dtype=float) - np.asarray(xi, dtype=float)))
-
-
+# ---- stages (ds_update: dsmod.core.modulation, re-exported) -----------------------------------------
 def gamma(k: float, T: int, gamma0: float = DEFAULT_GAMMA0) -> float:
     """Modulation factor γ_k = γ0 · (max(T − k, 0) / T)² (the paper's misprinted formula, corrected); k is
     the tick or, with the phase clock, the phase s."""
-    r = max(T - k, 0) / T
-    return float(gamma0 * (r * r))
+    return modes.gamma(k, T, gamma0)
 
 
 def phase_rate(step_made: ArrayLike, step_commanded: ArrayLike, rho_full: float) -> float:
@@ -217,8 +212,8 @@ class ControllerConfig:
         0..MAX_JOINTS; avoid_margin, hand_radius, link_radius in [0, 10 m]; avoid_influence in (0, 10 m];
         0 < avoid_gain <= AVOID_GAIN_MAX; approach_radius in [0, 10 m], approach_angle in
         (0, APPROACH_ANGLE_MAX]; every number finite."""
-        if self.modulation is not None and self.modulation not in MODULATIONS:
-            raise ControllerError(f"modulation must be one of {MODULATIONS}, got {self.modulation!r}")
+        if self.modulation is not None and not modes.is_known(self.modulation):
+            raise ControllerError(f"modulation must be one of {modes.names()}, got {self.modulation!r}")
         if self.clock not in CLOCKS:
             raise ControllerError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
         if not (self.alpha > 0 and self.beta > 0 and self.gamma0 >= 0
@@ -383,8 +378,8 @@ class Controller:
                 Status.DSM_E_ARG,
             )
         mod = model.modulation if config.modulation is None else config.modulation
-        if mod not in MODULATIONS:
-            raise ControllerError(f"modulation must be one of {MODULATIONS}, got {mod!r}", Status.DSM_E_ARG)
+        if not modes.is_known(mod):
+            raise ControllerError(f"modulation must be one of {modes.names()}, got {mod!r}", Status.DSM_E_ARG)
         if not (config.alpha > 0 and config.beta > 0 and t_ref > 0 and config.gamma0 >= 0 and model.n_steps >= 1):
             raise ControllerError(
                 "alpha, beta, t_ref must be > 0, gamma0 >= 0 and the model's T >= 1", Status.DSM_E_ARG
@@ -392,6 +387,7 @@ class Controller:
         config.validate()
         self._config = config
         self.modulation: str = mod
+        self._mode = modes.get(mod)
         self.clock: str = config.clock
         self.rho_full = float(config.rho_full)
         self.alpha, self.beta, self.gamma0, self.t_ref = (
@@ -638,7 +634,6 @@ class Controller:
             ds = phase_rate(th - self._prev_theta, self._prev_step, self.rho_full)
         else:
             ds = 1.0
-        a_s = ds * a  # the replay's gain this tick: Δs·α (= α with Δs = 1)
         tau = float(min(s, T))
         x = self.fk(th)
         xi = np.concatenate([x, th])
@@ -648,27 +643,13 @@ class Controller:
         w = weights(var, self.floor)
         if not np.all(np.isfinite(w)):
             return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite GMR weights", hold_on_error)
-        # 2-5.
-        v_s1, xi_s1, xi_o, xdo_prev = self._v_s1, self._xi_s1, self._xi_o, self._xdo_prev
-        if self.modulation == "velocity":
-            e = mean - v_s1
-            v_s1 = ds_update(v_s1, xi_s1, self._g1, a_s, b)
-            xi_s1 = xi_s1 + ds * v_s1
-            v_s2 = ds_update(self._v_s2, xi, self._g2, a, b)
-            gam = gamma(s, T, self.gamma0)
-            xi_dot_d = v_s2 + gam * e
-        else:
-            if s < T:
-                # full α, not Δs·α: the term cancels the reaching DS's own step below, which runs every
-                # tick, so a held arm keeps v^s2 at the path's velocity (numerics.md §5, the phase clock)
-                e = (mean - xdo_prev) - a * (-xdo_prev + b * (self._g1 - xi_o))
-                xi_o = xi_o + ds * mean
-                xdo_prev = mean.copy()
-            else:
-                e = np.zeros(self.d)
-            v_s2 = ds_update(self._v_s2, xi, self._g2, a, b) + e
-            gam = 0.0
-            xi_dot_d = v_s2
+        # 2-5. the modulation mode (dsmod.core.modulation)
+        ms = self._mode.tick(
+            TickInput(mean=mean, xi=xi, g1=self._g1, g2=self._g2, v_s2=self._v_s2, alpha=a, beta=b, s=s, ds=ds,
+                      T=T, gamma0=self.gamma0),
+            ModeStates(xi_s1=self._xi_s1, v_s1=self._v_s1, xi_o=self._xi_o, xdo_prev=self._xdo_prev))
+        e, v_s2, gam, xi_dot_d = ms.e, ms.v_s2, ms.gamma, ms.xi_dot_d
+        v_s1, xi_s1, xi_o, xdo_prev = ms.states.v_s1, ms.states.xi_s1, ms.states.xi_o, ms.states.xdo_prev
         # 6. Eq. 21 (a non-finite desired velocity is reported as such, as the C runtime does, not as a
         # failed factorisation)
         if not np.all(np.isfinite(xi_dot_d)):

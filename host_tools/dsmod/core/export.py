@@ -28,6 +28,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from . import modulation as modes
 from .controller import (
     CLOCKS,
     DEFAULT_ALPHA,
@@ -42,7 +43,7 @@ from .controller import (
 )
 from .gmr import gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_IK_ITERS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
-from .model import MODULATIONS, Model, ModelError
+from .model import Model, ModelError
 from .status import Status
 
 __all__ = [
@@ -65,21 +66,38 @@ __all__ = [
     "layout",
     "reseal",
     "table_counts",
+    "mode_code",
+    "mode_flags",
 ]
 
 MAGIC = b"DSMB"
 VERSION = 2  # written; the reader takes MIN_VERSION..VERSION
 MIN_VERSION = 1  # version 1: no clock flag, no ρ_full (the time clock)
 HEADER_SIZE = 64
-FLAG_ACCELERATION = 0x1
+FLAG_MODE_LOW = 0x1  # bit 0 of the modulation mode's code (0 velocity, 1 acceleration)
+FLAG_ACCELERATION = FLAG_MODE_LOW  # the acceleration mode's code, 1, is this bit alone
 FLAG_MOMENT = 0x2
 FLAG_PHASE = 0x4  # version 2: the phase clock
+FLAG_MODE_HIGH = 0xF0  # version 2: bits 1-4 of the mode's code (codes 2..31; no shipped mode has one)
 RHO_FULL_SCALE = 1_000_000  # header offset 40 (version 2): ρ_full in millionths
 UNBOUNDED = 1e30  # limits and velocity limit of robotless (joint-only) models
 
 Real = Literal["f32", "f64"]
 _REAL_SIZE = {"f32": 4, "f64": 8}
 _DTYPE: dict[int, np.dtype[np.float32] | np.dtype[np.float64]] = {4: np.dtype("<f4"), 8: np.dtype("<f8")}
+
+
+def mode_flags(code: int) -> int:
+    """The flag bits of modulation mode code ``code`` (0..31): its bit 0 in flag bit 0, its bits 1-4 in flag
+    bits 4-7 (docs/blob-format.md)."""
+    if not 0 <= code <= modes.MAX_CODE:
+        raise ValueError(f"a modulation code is in 0..{modes.MAX_CODE}, got {code}")
+    return (code & 0x1) | ((code >> 1) << 4)
+
+
+def mode_code(flags: int) -> int:
+    """The modulation mode code the flags hold (the inverse of :func:`mode_flags`)."""
+    return (flags & FLAG_MODE_LOW) | ((flags & FLAG_MODE_HIGH) >> 3)
 
 
 class BlobError(ValueError):
@@ -153,7 +171,9 @@ class Blob:
 
     @property
     def modulation(self) -> str:
-        return MODULATIONS[self.flags & FLAG_ACCELERATION]
+        """The name of the blob's modulation mode (parse_blob refuses a code no registered mode has)."""
+        mode = modes.by_code(mode_code(self.flags))
+        return mode.name if mode is not None else f"code {mode_code(self.flags)}"
 
     @property
     def variance(self) -> str:
@@ -344,8 +364,7 @@ def to_blob(
             raise BlobError(exc.code, exc.message) from None
     modulation = model.modulation if modulation is None else modulation
     variance = model.variance if variance is None else variance
-    if modulation not in MODULATIONS:
-        raise ValueError(f"modulation must be one of {MODULATIONS}, got {modulation!r}")
+    mode = modes.get(modulation)
     if variance not in ("paper", "moment"):
         raise ValueError(f"variance must be 'paper' or 'moment', got {variance!r}")
     if clock not in CLOCKS:
@@ -383,8 +402,10 @@ def to_blob(
         lower, upper, vmax = rob.lower, rob.upper, rob.vmax
         margin = rob.limit_margin
     tab = model.tables if check else gmr_tables(model.priors, model.means, model.covs, check=False)
-    flags = (FLAG_ACCELERATION if modulation == "acceleration" else 0) | (
-        FLAG_MOMENT if variance == "moment" else 0) | (FLAG_PHASE if clock == "phase" else 0)
+    if version < 2 and mode.code > 1:
+        raise ValueError(f"a version-1 blob has codes 0 and 1 only: modulation {modulation!r} has {mode.code}")
+    flags = mode_flags(mode.code) | (FLAG_MOMENT if variance == "moment" else 0) | (
+        FLAG_PHASE if clock == "phase" else 0)
     length = blob_length(k, n, e, rsize)
     header = struct.pack("<4s9I", MAGIC, version, rsize, flags, k, n, e,
                          int(model.n_steps) & 0xFFFFFFFF, int(ik_iters), length)
@@ -442,8 +463,10 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     if stored != computed:
         raise BlobError("DSM_E_CRC", f"CRC-32 mismatch (stored 0x{stored:08x}, computed 0x{computed:08x})")
     v2 = version >= 2
-    if flags & ~(FLAG_ACCELERATION | FLAG_MOMENT | (FLAG_PHASE if v2 else 0)):
+    if flags & ~(FLAG_MODE_LOW | FLAG_MOMENT | (FLAG_PHASE | FLAG_MODE_HIGH if v2 else 0)):
         raise BlobError("DSM_E_FORMAT", f"unknown flag bits 0x{flags:08x}")
+    if modes.by_code(mode_code(flags)) is None:
+        raise BlobError("DSM_E_FORMAT", f"modulation code {mode_code(flags)}: no such mode")
     if not 1 <= t_steps <= MAX_T:
         raise BlobError("DSM_E_FORMAT", f"T={t_steps} ticks (must be 1..{MAX_T})")
     if ik_iters > MAX_IK_ITERS:

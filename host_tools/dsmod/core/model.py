@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from . import modulation as modes
 from .coords import check_coords, column
 from .gmr import VARIANCE_MODES, GmrResult, GmrTables, Variance, gmr, gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
@@ -37,8 +38,9 @@ if TYPE_CHECKING:
 __all__ = ["Model", "ModelError", "MODEL_FORMAT", "MODULATIONS", "random_model"]
 
 MODEL_FORMAT = "dsmod-model-1"
-MODULATIONS = ("velocity", "acceleration")
-Modulation = Literal["velocity", "acceleration"]
+#: The shipped modulation modes; every mode the registry knows is dsmod.core.modulation.names().
+MODULATIONS = tuple(m.name for m in modes.BUILTIN)
+Modulation = str  # a registered mode's name (dsmod.core.modulation)
 PRIOR_SUM_TOL = 1e-9  # the f64 loader's tolerance on the sum of the priors
 AXIS_TOL = 1e-3  # the loader's tolerance on the length of a joint axis
 _ARRAYS = ("priors", "means", "covs", "start", "end", "var_data")
@@ -104,8 +106,8 @@ class Model:
         if self.robot is not None and (self.robot.m != self.m or self.robot.n_joints != self.n):
             raise ValueError(f"robot {self.robot.name!r} has m={self.robot.m}, n={self.robot.n_joints}; "
                              f"model has m={self.m}, n={self.n}")
-        if self.modulation not in MODULATIONS:
-            raise ValueError(f"modulation must be one of {MODULATIONS}")
+        if not modes.is_known(self.modulation):
+            raise ValueError(f"modulation must be one of {modes.names()}")
         self.names, self.units = check_coords(self.names, self.units, d, "model")
 
     # ---- derived ---------------------------------------------------------------------------------
@@ -146,9 +148,9 @@ class Model:
         t_steps = self.n_steps
         if isinstance(t_steps, bool) or not isinstance(t_steps, (int, np.integer)) or not 1 <= t_steps <= MAX_T:
             raise ModelError("DSM_E_FORMAT", f"T={t_steps!r} ticks, must be an integer in 1..{MAX_T}")
-        if self.modulation not in MODULATIONS or self.variance not in VARIANCE_MODES:
+        if not modes.is_known(self.modulation) or self.variance not in VARIANCE_MODES:
             raise ModelError("DSM_E_FORMAT", f"modulation {self.modulation!r} / variance {self.variance!r}: "
-                             f"must be one of {MODULATIONS} / {VARIANCE_MODES}")
+                             f"must be one of {modes.names()} / {VARIANCE_MODES}")
         if rob is not None:
             for i, p in enumerate(rob.parents):
                 if not -1 <= p < i:

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import modulation as modes
 from .coords import rate_label, rate_unit, state_label, state_name, state_unit
 
 if TYPE_CHECKING:
@@ -188,9 +189,10 @@ def _speeds(ax: Any, traj: Trajectory, events: dict[str, list[int]]) -> None:
 
 
 def gamma_shown(traj: Trajectory) -> NDArray[np.bool_]:
-    """The ticks where γ means something: velocity modulation, before T, reported by the engine."""
+    """The ticks where γ means something: a mode that uses it (velocity), before T, reported by the engine."""
     k = traj.ticks[:-1]
-    return (traj.modulation == "velocity") & (k < traj.n_steps) & np.isfinite(traj.gamma)
+    uses = modes.is_known(traj.modulation) and modes.get(traj.modulation).uses_gamma
+    return uses & (k < traj.n_steps) & np.isfinite(traj.gamma)
 
 
 def _gamma(ax: Any, traj: Trajectory, events: dict[str, list[int]]) -> None:
@@ -203,7 +205,9 @@ def _gamma(ax: Any, traj: Trajectory, events: dict[str, list[int]]) -> None:
         ax.set_ylabel("γ")
         title = "modulation γ and max |θ̇*|"
     else:
-        why = "acceleration modulation" if traj.modulation != "velocity" else "not reported by the engine"
+        why = (f"{traj.modulation} modulation" if not (modes.is_known(traj.modulation)
+                                                       and modes.get(traj.modulation).uses_gamma)
+               else "not reported by the engine")
         ax.set_yticks([])
         title = f"max |θ̇*| (no γ: {why})"
     ax2 = ax.twinx()

@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import modulation as modes
 from .controller import CLOCKS, DEFAULT_CLOCK, DEFAULT_GAMMA0, Controller
 from .dataset import check_limits
 from .demos import Demonstration, read_demos
 from .export import to_blob
 from .gmm import CRITERIA, Criterion, Init
 from .gmr import VARIANCE_MODES, Variance
-from .model import MODULATIONS, Model, Modulation
+from .model import Model, Modulation
 from .obstacles import DEFAULT_AVOID, Obstacle
 from .reproduce import Trajectory, _engine, reproduce
 from .robot import Robot, load_robot
@@ -84,7 +85,7 @@ class Skill:
 
     def _check(self) -> None:
         """One-line ValueError for an option train or the controller would refuse."""
-        for name, value, allowed in (("modulation", self.modulation, MODULATIONS),
+        for name, value, allowed in (("modulation", self.modulation, modes.names()),
                                      ("variance", self.variance, VARIANCE_MODES),
                                      ("criterion", self.criterion, CRITERIA), ("clock", self.clock, CLOCKS)):
             if value not in allowed:

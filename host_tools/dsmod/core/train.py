@@ -17,12 +17,13 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from . import modulation as modes
 from .dataset import TrainingData, _as_robot, check_limits, default_n_steps, training_data
 from .demos import Demonstration
 from .gmm import CRITERIA, Criterion, GmmFit, Init, KSelection, choose_k, fit_gmm
 from .gmr import VARIANCE_MODES, Variance
 from .limits import MAX_COMPONENTS
-from .model import MODULATIONS, Model, Modulation
+from .model import Model, Modulation
 from .robot import Robot
 
 __all__ = ["train", "training_data", "TrainingData", "default_n_steps", "check_limits", "KRangeWarning",
@@ -75,8 +76,10 @@ def train(
     every = progress_every if progress_every > 0 else max_iter + 1  # no fit reaches it: its summary only
     if variance not in VARIANCE_MODES:
         raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
-    if modulation not in MODULATIONS:
-        raise ValueError(f"modulation must be one of {MODULATIONS}, got {modulation!r}")
+    mode = modes.get(modulation)
+    if mode.training_input != "time":
+        raise ValueError(f"modulation {modulation!r} needs a GMM on {mode.training_input!r}: training makes one "
+                         "on time only (numerics.md §1)")
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
     check_limits(n_components=n_components, k_range=None if n_components is not None else (k_range[0], k_range[1]),

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..core import modulation as modes
 from ..core.controller import ControllerConfig, ControllerError, TickRecord
 from ..core.export import Real, to_blob
 from ..core.model import Model
@@ -524,8 +525,8 @@ class CController:
         if gamma0 is not None:
             cfg.gamma0 = gamma0
         if modulation is not None:
-            if isinstance(modulation, str):
-                cfg.modulation = {"velocity": 0, "acceleration": 1}.get(modulation, modulation)
+            if isinstance(modulation, str):  # a name no mode has: -1, which dsm_controller_init refuses
+                cfg.modulation = modes.get(modulation).code if modes.is_known(modulation) else -1
             else:
                 cfg.modulation = modulation
         if clock is not None:
@@ -535,7 +536,8 @@ class CController:
         self.ptr = ffi.new("dsm_controller *")
         rt._check(lib.dsm_controller_init(self.ptr, self.cmodel.ptr, cfg), "dsm_controller_init")
         self.m, self.n, self.d, self.T = self.cmodel.m, self.cmodel.n, self.cmodel.d, self.cmodel.T
-        self.modulation = "acceleration" if int(self.ptr.cfg.modulation) == 1 else "velocity"
+        mode = modes.by_code(int(self.ptr.cfg.modulation))
+        self.modulation = mode.name if mode is not None else f"code {int(self.ptr.cfg.modulation)}"
         self.clock = "phase" if int(self.ptr.cfg.clock) == 1 else "time"
         self.goal_status = 0
         self.last: TickRecord | None = None

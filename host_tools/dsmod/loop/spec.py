@@ -36,9 +36,9 @@ from typing import Any, TypeVar
 import numpy as np
 
 from ..core import events
+from ..core import modulation as modes
 from ..core.controller import CLOCKS
 from ..core.limits import MAX_GAMMA0, MAX_OBSTACLES, MAX_RUN_TICKS
-from ..core.model import MODULATIONS
 from ..core.obstacles import Obstacle, parse_obstacle, validate_obstacles
 from ..core.paths import REPO
 from ..core.robot import Robot, load_robot
@@ -351,8 +351,8 @@ class SimSpec:
             raise ValueError(f"--physics must be one of {', '.join(PHYSICS)}, got {self.physics!r}")
         if self.scene == "tray" and self.physics != "kinematic":
             raise ValueError("--scene tray: the kinematic joint server only (no --physics mujoco)")
-        if self.modulation is not None and self.modulation not in MODULATIONS:
-            raise ValueError(f"--modulation must be one of {', '.join(MODULATIONS)}, got {self.modulation!r}")
+        if self.modulation is not None and not modes.is_known(self.modulation):
+            raise ValueError(f"--modulation must be one of {', '.join(modes.names())}, got {self.modulation!r}")
         if self.clock is not None and self.clock not in CLOCKS:
             raise ValueError(f"--clock must be one of {', '.join(CLOCKS)}, got {self.clock!r}")
         if self.rho_full is not None and not (math.isfinite(self.rho_full) and 0.0 < self.rho_full <= 1.0):
