@@ -306,3 +306,23 @@ def test_a_failed_run_fails_as_in_fresh_processes(blobs: dict[str, Path]) -> Non
     assert "did not start the movement: goal 1 (x = 3, 0, 0)" in str(fresh_err.value)
     assert str(pooled_err.value) == str(fresh_err.value)
     _same(fresh_good, pooled_good, "the run after the failed one")
+
+
+def test_a_node_without_resets_runs_in_fresh_processes(blobs: dict[str, Path], tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """A node that never acknowledges a reset (here the real node started without the variables that turn its
+    resets on, as a build without node_control's calls would be): the worker gives up on it after the
+    acknowledgement's bound, the pool stops using that binary, and the run is made in fresh processes: the
+    same result."""
+    node = tmp_path / "dsm_node_without_resets"
+    real = find_binary("dsm_node")
+    node.write_text(f"#!/bin/sh\nexec env -u DSM_NODE_RESET_CHANNEL -u DSM_NODE_RESET_ACK {real} \"$@\"\n")
+    node.chmod(0o755)
+    spec = SimSpec.of(blob=blobs["k4"], avoid=False, node_bin=str(node))
+    (fresh,) = _fresh([spec])
+    monkeypatch.setenv("DSMOD_WORKER_ACK_TIMEOUT_S", "3")
+    with workers.pool(1) as p:
+        assert p is not None and p.takes(str(node))
+        pooled = simulate(spec).to_dict()
+        assert not p.takes(str(node)) and p.runs == 0 and p.crashes == 0
+    _same(fresh, pooled, "the run of a node without resets")

@@ -1272,31 +1272,37 @@ def _run_all(specs: Sequence[SimSpec], say: Say, labels: Sequence[str] = (), che
         from . import workers
 
         pool = workers.active()
-        if separate and pool is not None and all(workers.poolable(s) and workers.node_resettable(p.node_argv[0])
+        said = False
+        if separate and pool is not None and all(workers.poolable(s) and pool.takes(p.node_argv[0])
                                                  for s, p in prepared):
             # persistent workers (dsmod.loop.workers): the same runs, without starting processes for each
             for (s, p), label in zip(prepared, labels, strict=True):
                 say(_running_message(s, p, label))
-            if len(prepared) == 1:
-                results = [SimResult.from_dict(pool.run(*prepared[0]))]
-            else:
-                from concurrent.futures import ThreadPoolExecutor
+            said = True
+            try:
+                if len(prepared) == 1:
+                    results = [SimResult.from_dict(pool.run(*prepared[0]))]
+                else:
+                    from concurrent.futures import ThreadPoolExecutor
 
-                with ThreadPoolExecutor(max_workers=len(prepared)) as ex:
-                    results = [SimResult.from_dict(d) for d in ex.map(lambda sp: pool.run(*sp), prepared)]
-        elif separate:
+                    with ThreadPoolExecutor(max_workers=len(prepared)) as ex:
+                        results = [SimResult.from_dict(d) for d in ex.map(lambda sp: pool.run(*sp), prepared)]
+            except workers.Unsupported:
+                results = []  # the node takes no resets: fresh processes, as without a pool
+        if separate and not results:
             runs = [_Run(s, p) for s, p in prepared]
             try:
                 with signals_raise():  # SIGTERM / SIGHUP too: every orchestrator is stopped below
                     for r, label in zip(runs, labels, strict=True):
-                        say(_running_message(r.spec, r.plan, label))
+                        if not said:
+                            say(_running_message(r.spec, r.plan, label))
                         r.start()
                     deadline = time.monotonic() + max(s.timeout_s for s, _ in prepared)
                     results = [r.wait(deadline) for r in runs]
             finally:
                 if any(r.proc is not None and r.proc.poll() is None for r in runs):
                     _stop_all(runs)
-        else:
+        elif not separate:
             for (s, p), label in zip(prepared, labels, strict=True):
                 say(_running_message(s, p, label))
                 results.append(SimResult.from_dict(_inside(s, p)))

@@ -59,6 +59,7 @@ __all__ = [
     "NODE_RESET_ENV",
     "WORKERS_ENV",
     "Pool",
+    "Unsupported",
     "WorkerCrash",
     "active",
     "enabled",
@@ -72,12 +73,17 @@ __all__ = [
 WORKERS_ENV = "DSMOD_WORKERS"  # "0": no pools, every run in fresh processes
 NODE_RESET_ENV = "DSM_NODE_RESET_CHANNEL"  # the node subscribes its reset channel when this names it
 NODE_ACK_ENV = "DSM_NODE_RESET_ACK"  # a node started with this run id acknowledges it once subscribed
-ACK_TIMEOUT_S = 20.0  # a reset not acknowledged in this long: the worker is broken
+ACK_TIMEOUT_S = 20.0  # a reset not acknowledged in this long: the worker is broken ($DSMOD_WORKER_ACK_TIMEOUT_S)
 STOP_GRACE_S = 5.0
 
 
 class WorkerCrash(SimError):
     """A worker died or stopped answering: the run it had is made again on a new worker (once)."""
+
+
+class Unsupported(SimError):
+    """The controller node takes no resets (a build whose dsm_node.c does not call node_control): the pool
+    stops using it, and the run is made in fresh processes."""
 
 
 def enabled() -> bool:
@@ -185,11 +191,12 @@ class _Server:
     # -- acknowledgements
     def _wait_ack(self, lc: Any, acks: dict[tuple[int, int], Any], source: int, what: str,
                   watch: Sequence[str], also: Callable[[], bool] = lambda: True) -> None:
-        t_end = time.monotonic() + ACK_TIMEOUT_S
+        limit = float(os.environ.get("DSMOD_WORKER_ACK_TIMEOUT_S", ACK_TIMEOUT_S))
+        t_end = time.monotonic() + limit
         key = (source, self.run_id)
         while key not in acks or not also():
             if time.monotonic() > t_end:
-                raise WorkerCrash(f"{what}: no acknowledgement of run {self.run_id} within {ACK_TIMEOUT_S:g} s "
+                raise WorkerCrash(f"{what}: no acknowledgement of run {self.run_id} within {limit:g} s "
                                   f"({'; '.join(f'{n}: {self.children.tail(n)}' for n in watch)})")
             self.children.check(watch)
             lc.handle_timeout(20)
@@ -219,9 +226,11 @@ class _Server:
         ctl = Udpm("")
         acks: dict[tuple[int, int], Any] = {}
         ctl.subscribe(ch["reset_ack"], self._ack_handler(acks))
+        started = False
         try:
             exe = plan.node_argv[0]
             if self.node_exe != exe or not self.children.alive("dsm_node"):
+                started = True
                 self.children.stop("dsm_node")
                 event("node_start")
                 os.environ[NODE_ACK_ENV] = str(run_id)
@@ -237,7 +246,12 @@ class _Server:
                 m.argv = [str(a) for a in plan.node_argv[1:]]
                 m.argc = len(m.argv)
                 ctl.publish(ch["node_reset"], m.encode())
-            self._wait_ack(ctl, acks, dsm.reset_ack_t.SOURCE_NODE, "dsm_node", ["dsm_node"])
+            try:
+                self._wait_ack(ctl, acks, dsm.reset_ack_t.SOURCE_NODE, "dsm_node", ["dsm_node"])
+            except WorkerCrash as exc:
+                if started and self.children.alive("dsm_node"):  # up, but silent: built without resets
+                    raise Unsupported(f"{exe} takes no resets ({exc})") from None
+                raise
         finally:
             ctl.close()
         # the joint server: reset in place, or a new one for another command line (it is up when its first
@@ -313,7 +327,8 @@ def serve(workdir: Path, inp: IO[str] | None = None, out: IO[str] | None = None)
                     print(f"dsmod worker: run {rid}{' (crash)' if crash else ''}: {exc}", file=sys.stderr, flush=True)
                     server.close()  # the next run starts from new children
                     server.sim_key, server.node_exe = None, None
-                    _write(out, {"id": rid, "error": str(exc), "crash": crash})
+                    _write(out, {"id": rid, "error": str(exc), "crash": crash and not isinstance(exc, Unsupported),
+                                 "unsupported": isinstance(exc, Unsupported), "node": req["plan"]["node_argv"][0]})
                     continue
                 _write(out, {"id": rid, "result": res})
     except KeyboardInterrupt:
@@ -440,6 +455,15 @@ class Pool:
         self.crashes = 0
         self.runs = 0
         self.closed = False
+        self._no_resets: set[str] = set()  # node binaries found to take no resets
+
+    def takes(self, node: str) -> bool:
+        """Whether the pool makes runs of this node binary (it takes resets: :func:`node_resettable`, and no
+        worker found it silent)."""
+        with self._lock:
+            if node in self._no_resets:
+                return False
+        return node_resettable(node)
 
     def _take(self) -> _Worker:
         self._slots.acquire()
@@ -490,6 +514,12 @@ class Pool:
                 ans = w.run(rid, payload, float(spec.timeout_s), self.on_event)
             except WorkerCrash as exc:
                 ans = {"error": str(exc), "crash": True}
+            if ans.get("unsupported"):
+                with self._lock:
+                    self._no_resets.add(str(ans.get("node", "")))
+                self._retire(w)
+                self._slots.release()
+                raise Unsupported(str(ans.get("error", "")))
             if ans.get("crash") or not w.alive():
                 self.crashes += 1
                 self._retire(w)
