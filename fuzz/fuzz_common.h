@@ -129,12 +129,14 @@ static inline dsm_status fz_step(dsm_controller *c, const dsm_real *theta)
     memcpy(held, c->last_cmd, sizeof held);
     const int32_t k0 = c->k;
     const uint32_t err0 = c->error_count;
-    /* the clock (numerics.md §5): s before the tick, and whether the arm stood still after a command */
+    /* the clock (numerics.md §5): s before the tick, and whether the arm stood still after a command that
+     * asked more than the standing following error the clock tolerates */
     const dsm_real s0 = c->phase;
     double cc = 0.0;
     int still = 1;
     for (int32_t i = 0; i < n; ++i) {
-        cc += (double)c->prev_step[i] * (double)c->prev_step[i];
+        const double ci = (double)c->prev_step[i] - (double)c->phase_lag[i];
+        cc += ci * ci;
         still = still && theta[i] == c->prev_theta[i];
     }
     const int held_after_command = c->cfg.clock == DSM_CLOCK_PHASE && k0 > 0 && still &&

@@ -1,13 +1,23 @@
 """The phase clock of numerics.md §5: its rate, the unobstructed run equal to the time-anchored one (to the
-bit, with the ideal plant), and a hold that stops the phase, after which the movement resumes and ends at
-the goal."""
+bit, with the ideal plant), a hold that stops the phase, after which the movement resumes and ends at
+the goal, and the standing following error it tolerates (a plant that sags or lags keeps the phase on time,
+a hold on it still stops the phase, a push is not taken as lag)."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import dsmod
 import numpy as np
 import pytest
-from dsmod.core.controller import DEFAULT_RHO_FULL, PHASE_MIN_STEP, Controller, ControllerError, phase_rate
+from dsmod.core.controller import (
+    DEFAULT_RHO_FULL,
+    PHASE_MIN_STEP,
+    Controller,
+    ControllerError,
+    phase_lag_update,
+    phase_rate,
+)
 from dsmod.core.reproduce import reproduce
 
 MODES = ("velocity", "acceleration")
@@ -120,22 +130,149 @@ def test_held_acceleration_mode_keeps_the_path_velocity(model_hoap2: dsmod.Model
     assert float(np.max(np.linalg.norm(cut - free_x[: len(cut)], axis=1))) <= 1e-3
 
 
-def test_a_partial_follower_slows_the_phase(model_paper1d: dsmod.Model) -> None:
-    """A plant that makes a fixed fraction f of every commanded step gives Δs = f / ρ_full each tick."""
-    c = Controller(model_paper1d, clock="phase")
-    theta = model_paper1d.start.copy()
-    f = 0.5
-    prev = np.zeros(model_paper1d.n)
-    for k in range(20):
-        cmd, dth = c.step(theta)
+def test_phase_lag_update_learns_while_following_keeps_while_held_and_is_bounded() -> None:
+    b = np.array([0.0009765625, 0.0, -0.001953125])  # powers of two: exact arithmetic
+    f = np.array([0.001953125, 0.0009765625, -0.001953125])
+    c = np.array([0.0078125, -0.015625, 0.00390625])
+    np.testing.assert_array_equal(phase_lag_update(b, f, 0.0, c), b)  # held: kept to the bit
+    np.testing.assert_array_equal(phase_lag_update(b, f, 1.0, c), f)  # following: the last error
+    np.testing.assert_array_equal(phase_lag_update(b, f, 0.5, c), 0.5 * (b + f))
+    # a following error of many steps (a push): b moves by one commanded step, towards it
+    big = np.array([0.25, -0.125, 0.0])
+    got = phase_lag_update(b, big, 1.0, c)
+    assert np.linalg.norm(got - b) == pytest.approx(np.linalg.norm(c), rel=1e-15)
+    u, v = got - b, big - b
+    assert float(np.dot(u, v)) == pytest.approx(np.linalg.norm(u) * np.linalg.norm(v), rel=1e-12)
+
+
+# ---- a plant with a standing following error: the rate the equations give, the phase on time ------------
+#: the standing error of hoap2_sim's PD servo (--servo-gravity off --servo-ki 0) over the bucket reach,
+#: rad: θ_cmd,k−1 − θ*_k measured at its default handle (numerics.md §5)
+SAG = np.array([3.4e-3, -0.56e-3, 0.28e-3, 0.0, -0.4e-3])
+Plant = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
+
+
+def _run(c: Controller, start: np.ndarray, plant: Plant, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ticks of ``c`` against ``plant(k, θ_cmd,k, θ*_k) → θ*_k+1``: phases s_k, Δs_k and the measured θ*_k."""
+    th = start.copy()
+    ph, ds, ths = [], [], []
+    for k in range(n):
+        cmd, _ = c.step(th)
         assert c.last is not None
-        if k == 0:
-            assert c.last.dphase == 1.0
-        elif np.linalg.norm(prev) > PHASE_MIN_STEP:
-            assert c.last.dphase == pytest.approx(f / DEFAULT_RHO_FULL, rel=1e-12)
-        prev = dth
-        theta = theta + f * dth
-    assert 1 + 19 * f / DEFAULT_RHO_FULL - 1e-9 <= c.phase <= 20
+        ph.append(c.last.phase)
+        ds.append(c.last.dphase)
+        ths.append(th.copy())
+        th = plant(k, cmd, th)
+    return np.array(ph), np.array(ds), np.array(ths)
+
+
+def _rates(ths: np.ndarray, cmds: np.ndarray, rho_full: float, tolerate: bool) -> np.ndarray:
+    """Δs_k evaluated from the recorded states and commands by the equations of numerics.md §5 written out
+    here, with the standing error learned (``tolerate``) or not (the rate of before: b = 0)."""
+    out = [1.0]
+    b = np.zeros(ths.shape[1])
+    for k in range(1, len(ths)):
+        c = cmds[k - 1] - ths[k - 1]
+        a = ths[k] - ths[k - 1]
+        ch = c - b
+        cc = float(ch @ ch)
+        ds = 1.0 if cc <= PHASE_MIN_STEP**2 else min(max(float(a @ ch) / cc / rho_full, 0.0), 1.0)
+        out.append(ds)
+        if tolerate:
+            db = ds * ((c - a) - b)
+            nb, nc = float(db @ db), float(c @ c)
+            b = b + (db * np.sqrt(nc / nb) if nb > nc else db)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_sagging_plant_keeps_the_phase_on_time(mode: str, model_hoap2: dsmod.Model) -> None:
+    """A plant that stands SAG short of every command (θ*_k+1 = θ_cmd,k − SAG), unobstructed: the phase runs on
+    time — only the first tick, before the error is learned, may run below full rate (k − s < 1 through
+    the whole run). The rate of before, evaluated on the same states, falls to 0.2–0.4 during the movement
+    and stalls at rest (the servo's hold of the arm looks like a held arm): 11–33 ticks behind by T."""
+    T = model_hoap2.n_steps
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    c = Controller(model_hoap2, modulation=mode, clock="phase")
+    c.set_goal(x=gx)
+    cmds: list[np.ndarray] = []
+
+    def plant(k: int, cmd: np.ndarray, th: np.ndarray) -> np.ndarray:
+        cmds.append(cmd.copy())
+        return cmd - SAG
+
+    ph, ds, ths = _run(c, model_hoap2.start[3:], plant, 2 * T)
+    k = np.arange(len(ph))
+    assert np.all(k - ph < 1.0), float(np.max(k - ph))
+    np.testing.assert_array_equal(ds[2:], 1.0)
+    np.testing.assert_allclose(ds, _rates(ths, np.array(cmds), DEFAULT_RHO_FULL, True), rtol=0, atol=1e-12)
+    before = _rates(ths, np.array(cmds), DEFAULT_RHO_FULL, False)
+    assert float(np.min(before[1:T])) < 0.5 and float(T - np.sum(before[:T])) > 10.0
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_steady_partial_follower_runs_on_time_after_its_first_ticks(mode: str, model_hoap2: dsmod.Model) -> None:
+    """A plant that makes half of every commanded step (a servo without velocity feed-forward): the first
+    tick slows the phase by the projection (Δs = 0.5 / ρ_full, the lag not yet learned), the following ones
+    learn the lag and run at full rate within 3 ticks; the rate of before trails by 86 ticks at T."""
+    T = model_hoap2.n_steps
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    c = Controller(model_hoap2, modulation=mode, clock="phase")
+    c.set_goal(x=gx)
+    ph, ds, _ = _run(c, model_hoap2.start[3:], lambda k, cmd, th: th + 0.5 * (cmd - th), 2 * T)
+    assert ds[1] == pytest.approx(0.5 / DEFAULT_RHO_FULL, rel=1e-12)
+    np.testing.assert_array_equal(ds[4:], 1.0)
+    assert T - ph[T] < 1.0
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_hold_on_a_sagging_plant_stops_the_phase_for_the_held_ticks(mode: str, model_hoap2: dsmod.Model) -> None:
+    """The sagging plant held 0.6 s at 30 % of T: the learned error is kept through the hold (to the bit), the
+    phase stands for exactly the held ticks, and after the release it runs at full rate again."""
+    T = model_hoap2.n_steps
+    h0, count = int(0.3 * T), int(round(0.6 / model_hoap2.tick))
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    c = Controller(model_hoap2, modulation=mode, clock="phase")
+    c.set_goal(x=gx)
+    lags: list[np.ndarray] = []
+
+    def plant(k: int, cmd: np.ndarray, th: np.ndarray) -> np.ndarray:
+        lags.append(np.asarray(c.state()["phase_lag"]).copy())
+        return th if h0 <= k < h0 + count else cmd - SAG
+
+    ph, ds, _ = _run(c, model_hoap2.start[3:], plant, 2 * T)
+    np.testing.assert_array_equal(ds[h0 + 1 : h0 + count + 1], 0.0)  # every tick that saw the held posture
+    assert ph[h0 + count + 1] == ph[h0 + 1]
+    for j in range(h0 + 1, h0 + count + 1):
+        np.testing.assert_array_equal(lags[j], lags[h0])
+    assert np.linalg.norm(lags[h0] - SAG) < 1e-12  # the sag it had learned
+    np.testing.assert_array_equal(ds[h0 + count + 4 :], 1.0)
+    k = np.arange(len(ph))
+    assert count <= (k - ph)[-1] < count + 1.5
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_push_is_not_taken_as_lag(mode: str, model_hoap2: dsmod.Model) -> None:
+    """The ideal plant pushed 0.1 rad (20 commanded steps) along its motion at 50 % of T: the learned error
+    moves by one commanded step only, so the phase is back at full rate within 4 ticks and loses less than a
+    tick (measured 0.48, 2 ticks below full rate); learned whole, without the bound, the push would cost 7–8
+    ticks over 10–12 slowed ticks."""
+    T = model_hoap2.n_steps
+    kp = T // 2
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+    c = Controller(model_hoap2, modulation=mode, clock="phase")
+    c.set_goal(x=gx)
+
+    def plant(k: int, cmd: np.ndarray, th: np.ndarray) -> np.ndarray:
+        if k + 1 != kp:
+            return cmd
+        step = cmd - th
+        return cmd + 0.1 * step / np.linalg.norm(step)
+
+    ph, ds, _ = _run(c, model_hoap2.start[3:], plant, 2 * T)
+    np.testing.assert_array_equal(ds[:kp + 1], 1.0)  # ideal plant, and a push along the path is no slowdown
+    np.testing.assert_array_equal(ds[kp + 4 :], 1.0)
+    assert 0.0 < T - ph[T] < 1.0
 
 
 def test_reset_restarts_the_phase(model_paper1d: dsmod.Model) -> None:
@@ -179,6 +316,47 @@ def test_c_phase_clock_matches_the_reference(model_hoap2: dsmod.Model, real: str
         tim = reproduce_c(model_hoap2, real=real, **{**kw, "clock": "time"})
         np.testing.assert_array_equal(tim.theta, got.theta)
         np.testing.assert_array_equal(got.phase, np.arange(got.n_ticks, dtype=float))
+
+
+@pytest.mark.parametrize("real", ["f64", "f32"])
+@pytest.mark.parametrize("mode", MODES)
+def test_c_phase_clock_tolerates_the_same_lag(model_hoap2: dsmod.Model, real: str, mode: str) -> None:
+    """Python and C on the sagging plant with a hold and a push (every branch of the learned error: learned,
+    kept, bounded): the same phase, Δs and commands (f64 1e-9; f32 within its precision)."""
+    from dsmod.core.export import to_blob
+    from dsmod.cruntime import CController
+    from firmware_util import F32_REL, runtime
+
+    runtime(real)
+    T = model_hoap2.n_steps
+    h0, count, kp = int(0.3 * T), 40, int(0.6 * T)
+    gx = model_hoap2.end[:3] + np.array([0.02, -0.02, 0.01])
+
+    def plant(k: int, cmd: np.ndarray, th: np.ndarray) -> np.ndarray:
+        if h0 <= k < h0 + count:
+            return th
+        nxt = cmd - SAG
+        if k + 1 == kp:
+            step = cmd - th
+            nxt = nxt + 0.1 * step / np.linalg.norm(step)
+        return nxt
+
+    ref = Controller(model_hoap2, modulation=mode, clock="phase")
+    ref.set_goal(x=gx)
+    got = CController(to_blob(model_hoap2, real=real, clock="phase"), real=real, modulation=mode)
+    got.set_goal(x=gx)
+    p_ref, d_ref, t_ref = _run(ref, model_hoap2.start[3:], plant, 2 * T)
+    p_got, d_got, t_got = _run(got, model_hoap2.start[3:], plant, 2 * T)  # type: ignore[arg-type]
+    span = float(np.max(np.ptp(t_ref, axis=0)))
+    if real == "f64":
+        assert float(np.max(np.abs(p_got - p_ref))) <= 1e-9
+        assert float(np.max(np.abs(d_got - d_ref))) <= 1e-9
+        assert float(np.max(np.abs(t_got - t_ref))) <= 1e-9
+    else:
+        assert float(np.max(np.abs(p_got - p_ref))) <= 1e-3 * T
+        assert float(np.max(np.abs(t_got - t_ref))) <= F32_REL * span
+    np.testing.assert_array_equal(d_ref[h0 + 1 : h0 + count + 1], 0.0)
+    np.testing.assert_array_equal(d_got[h0 + 1 : h0 + count + 1], 0.0)
 
 
 def test_a_version_1_blob_loads_and_means_the_time_clock(model_hoap2: dsmod.Model) -> None:

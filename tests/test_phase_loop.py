@@ -1,7 +1,8 @@
 """The phase clock through the LCM loop (lockstep, private network namespace, hoap2_sim's servo): the node's
 controller_status phase. Unobstructed, it trails the tick k by at most the bound of numerics.md §5; held
 0.6 s at 30 % of T (the simulator's hold), it stops for exactly the held ticks and the run still ends at
-the goal. A blob whose clock is not the one asked for is refused."""
+the goal; the same on the physics plant with either servo (the PD one sags under gravity). A blob whose
+clock is not the one asked for is refused."""
 
 from __future__ import annotations
 
@@ -65,6 +66,43 @@ def test_held_phase_stops_during_the_hold_and_the_run_ends_at_the_goal(model_hoa
     assert s[-1] >= T
     assert k[-1] - s[-1] == pytest.approx(count, abs=PHASE_LAG_BOUND)
     assert res.final_error < 1e-3 and res.outcome == "converged"
+
+
+#: hoap2_sim --physics mujoco's servos (hoap2_sim/README.md, "Servo"): the default (gravity feed-forward and
+#: integral action) and the PD servo alone, which stands 3–4 mrad short of its command under gravity
+PHYSICS_SERVOS = {"default": (), "pd": ("--servo-gravity", "off", "--servo-ki", "0")}
+#: numerics.md §5: max (k − s) over an unobstructed physics run, either servo (the first tick's Δs only:
+#: the standing error is learned from the second on) [ticks]
+PHYSICS_LAG_BOUND = 1.0
+
+
+@pytest.mark.usefixtures("loop_binaries")
+@pytest.mark.parametrize("servo", list(PHYSICS_SERVOS))
+def test_the_phase_keeps_time_on_the_physical_plant_and_stops_while_held(model_hoap2: dsmod.Model, servo: str,
+                                                                        tmp_path: Path) -> None:
+    """The MuJoCo plant, whose servos lag and (the PD servo) sag under gravity: unobstructed the phase trails k
+    by less than a tick over the whole run (with the rate of before, ρ on the step commanded alone, this run
+    trailed 2.7 ticks on the default servo, and 731 on the PD servo, whose hold of the arm at rest looked like
+    a held arm: the phase stalled short of T); held 0.6 s at 30 % of T (a weld of every joint), the phase
+    stops for the held ticks and the run resumes."""
+    T, tick = model_hoap2.n_steps, model_hoap2.tick
+    h0, count = int(round(0.3 * T)), int(round(0.6 / tick))
+    blob = tmp_path / "phase.bin"
+    blob.write_bytes(to_blob(model_hoap2, real="f64", clock="phase"))
+    args = PHYSICS_SERVOS[servo]
+    free = run_sim(blob, clock="phase", handle=HANDLES[0], record=True, sim_args=args, avoid=False,
+                   physics="mujoco")
+    k, s = _running(free)
+    assert len(k) > T and k[-1] > T
+    assert (k - s).min() >= 0.0 and (k - s).max() < PHYSICS_LAG_BOUND, (k - s).max()
+    held = run_sim(blob, clock="phase", handle=HANDLES[0], record=True, sim_args=args, avoid=False,
+                   physics="mujoco", perturb=[f"{h0}:hold@0.6"], min_ticks=h0 + count + 2)
+    k, s = _running(held)
+    ds = np.diff(s)
+    during = (k[1:] > h0 + 1) & (k[1:] <= h0 + count)  # the weld's first tick may still give a little
+    assert np.all(ds[during] <= 0.05), float(np.max(ds[during]))
+    assert count - 2 <= float(np.max(k - s)) <= count + PHYSICS_LAG_BOUND + 1
+    assert s[-1] >= T
 
 
 @pytest.mark.usefixtures("node_bin")

@@ -150,6 +150,7 @@ dsm_status dsm_controller_reset(dsm_controller *c)
     copy_r(c->theta_cmd, c->last_cmd, n);
     zero_r(c->prev_theta, n);
     zero_r(c->prev_step, n);
+    zero_r(c->phase_lag, n);
     zero_r(c->dtheta, n);
     zero_r(c->dtheta_raw, n);
     zero_r(c->h, K);
@@ -370,13 +371,14 @@ dsm_status dsm_state_check(const dsm_model *model, const dsm_real *theta, const 
     return DSM_OK;
 }
 
-/* Δs of tick k > 0 with the phase clock: ρ = ⟨a, c⟩ / ⟨c, c⟩, a = θ*_k − prev_theta the step made, c =
- * prev_step the step commanded; clamp(ρ / ρ_full, 0, 1), or 1 when ‖c‖ <= DSM_PHASE_MIN_STEP. */
+/* Δs of tick k > 0 with the phase clock: ρ = ⟨a, ĉ⟩ / ⟨ĉ, ĉ⟩, a = θ*_k − prev_theta the step made, ĉ =
+ * prev_step − phase_lag the step commanded less the standing following error b; clamp(ρ / ρ_full, 0, 1), or 1
+ * when ‖ĉ‖ <= DSM_PHASE_MIN_STEP. */
 static dsm_real phase_rate(const dsm_controller *c, const dsm_real *theta, int32_t n)
 {
     dsm_real ac = 0, cc = 0;
     for (int32_t i = 0; i < n; ++i) {
-        const dsm_real ci = c->prev_step[i];
+        const dsm_real ci = c->prev_step[i] - c->phase_lag[i];
         ac += (theta[i] - c->prev_theta[i]) * ci;
         cc += ci * ci;
     }
@@ -385,6 +387,26 @@ static dsm_real phase_rate(const dsm_controller *c, const dsm_real *theta, int32
     }
     const dsm_real r = (ac / cc) / c->cfg.rho_full;
     return r > 0 ? (r < 1 ? r : DSM_R(1.0)) : DSM_R(0.0);
+}
+
+/* After a successful tick k > 0 with the phase clock: b ← b + Δb, Δb = Δs·(f − b), f = prev_step − (θ*_k −
+ * prev_theta) what the last command left undone, Δb shortened to ‖prev_step‖ when longer (numerics.md §5):
+ * learned while the arm follows, kept while it is held. Two passes, no buffer: Δb is computed twice alike. */
+static void phase_lag_learn(dsm_controller *c, const dsm_real *theta, dsm_real ds, int32_t n)
+{
+    dsm_real nb = 0, nc = 0;
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real ci = c->prev_step[i];
+        const dsm_real db = ds * ((ci - (theta[i] - c->prev_theta[i])) - c->phase_lag[i]);
+        nb += db * db;
+        nc += ci * ci;
+    }
+    const int shorten = nb > nc;
+    const dsm_real scale = shorten ? DSM_SQRT(nc / nb) : DSM_R(1.0);
+    for (int32_t i = 0; i < n; ++i) {
+        const dsm_real db = ds * ((c->prev_step[i] - (theta[i] - c->prev_theta[i])) - c->phase_lag[i]);
+        c->phase_lag[i] += shorten ? db * scale : db;
+    }
 }
 
 static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cmd, dsm_real *dtheta)
@@ -557,6 +579,10 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     }
     if (st != DSM_OK) {
         return step_fail(c, st, theta_cmd, dtheta);
+    }
+    /* the phase clock's standing following error, from the inputs of this tick (before step 7 replaces them) */
+    if (c->cfg.clock == DSM_CLOCK_PHASE && k > 0) {
+        phase_lag_learn(c, theta_measured, ds, n);
     }
     /* 7. the safety step */
     if (fixed) {

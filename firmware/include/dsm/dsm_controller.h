@@ -114,6 +114,7 @@ typedef struct dsm_controller {
     dsm_real last_cmd[DSM_MAX_JOINTS];  /* last valid θ_cmd (reset: clamp(θ̄_0)) */
     dsm_real prev_theta[DSM_MAX_JOINTS]; /* θ* of the last successful tick (phase clock) */
     dsm_real prev_step[DSM_MAX_JOINTS];  /* θ̇*_out of the last successful tick (phase clock) */
+    dsm_real phase_lag[DSM_MAX_JOINTS];  /* b: the standing following error the phase clock tolerates */
     dsm_real ik_residual;               /* of the last set_goal with an x goal, else 0 */
     int32_t last_status;                /* status of the last step */
     uint32_t error_count;               /* failed steps */

@@ -65,6 +65,7 @@ __all__ = [
     "eq21_system",
     "gamma",
     "ik",
+    "phase_lag_update",
     "phase_rate",
     "solve_eq21",
 ]
@@ -116,6 +117,21 @@ def phase_rate(step_made: ArrayLike, step_commanded: ArrayLike, rho_full: float)
         return 1.0
     rho = float(np.dot(a, c)) / cc
     return min(max(rho / rho_full, 0.0), 1.0)
+
+
+def phase_lag_update(lag: ArrayLike, following_error: ArrayLike, dphase: float,
+                     step_commanded: ArrayLike) -> NDArray[np.float64]:
+    """The standing following error b the phase clock tolerates, after tick k: ``b + Δb`` with
+    ``Δb = Δs·(f − b)``, f = θ_cmd,k−1 − θ*_k (what the last command left undone), shortened to the length
+    of the step commanded c when longer (numerics.md §5, the phase clock): learned while the arm follows,
+    kept while it is held (Δs = 0), never more than one commanded step per tick (a push is not a lag)."""
+    b = np.asarray(lag, dtype=float)
+    db = dphase * (np.asarray(following_error, dtype=float) - b)
+    c = np.asarray(step_commanded, dtype=float)
+    nb, nc = float(np.dot(db, db)), float(np.dot(c, c))
+    if nb > nc:
+        db = db * math.sqrt(nc / nb)
+    return np.asarray(b + db, dtype=float)
 
 
 def eq21_system(
@@ -524,6 +540,7 @@ class Controller:
             "phase": self._s,
             "prev_theta": self._prev_theta.copy(),
             "prev_step": self._prev_step.copy(),
+            "phase_lag": self._lag.copy(),
             "xi_s1": self._xi_s1.copy(),
             "v_s1": self._v_s1.copy(),
             "v_s2": self._v_s2.copy(),
@@ -542,6 +559,7 @@ class Controller:
         self._s = 0.0
         self._prev_theta = np.zeros(self.n)  # θ*_{k−1} and θ̇*_out of tick k − 1 (phase clock)
         self._prev_step = np.zeros(self.n)
+        self._lag = np.zeros(self.n)  # b, the standing following error the phase clock tolerates
         self._xi_s1 = start.copy()
         self._v_s1 = np.zeros(self.d)
         self._v_s2 = np.zeros(self.d)
@@ -631,9 +649,11 @@ class Controller:
         a, b = self.alpha_eff, self.beta_eff
         s = self._s
         if self.clock == "phase" and k > 0:
-            ds = phase_rate(th - self._prev_theta, self._prev_step, self.rho_full)
+            made = th - self._prev_theta
+            ds = phase_rate(made, self._prev_step - self._lag, self.rho_full)
+            lag = phase_lag_update(self._lag, self._prev_step - made, ds, self._prev_step)
         else:
-            ds = 1.0
+            ds, lag = 1.0, self._lag
         tau = float(min(s, T))
         x = self.fk(th)
         xi = np.concatenate([x, th])
@@ -696,6 +716,7 @@ class Controller:
         self._v_s1, self._xi_s1, self._v_s2, self._xi_o, self._xdo_prev = v_s1, xi_s1, v_s2, xi_o, xdo_prev
         self._last_cmd = cmd
         self._prev_theta, self._prev_step = th.copy(), dth.copy()
+        self._lag = lag
         self.last = TickRecord(
             k=k,
             tau=tau,
