@@ -1,7 +1,7 @@
 """The C field and guard (firmware/src/dsm_field.c) against the Python reference (dsmod.core.autonomous), both
 precisions: the field's step, variance and gating weights at random states, the guard's step and λ.
 
-The two functions are compiled here with cffi from their sources (the runtime's own exp from dsm_math.c), so
+The functions are compiled here with cffi from the runtime's sources (firmware/src, its own exp included), so
 the check holds for the file as written, in the build's warnings (-Werror -Wconversion -Wdouble-promotion).
 Bounds: double 1e-12 relative to the largest value (the runtime's exp differs from numpy's by ≤ 2 ulp, its
 skipped components weigh < 2^-53.8), float 1e-4 of the range (docs/numerics.md: parity).
@@ -47,12 +47,12 @@ size_t dsm_field_section_length(int32_t K, int32_t m, int32_t n);
 """
 FLAGS = ["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
          "-Wvla", "-fno-fast-math"]
-SOURCES = [REPO / "firmware/src/dsm_field.c", REPO / "firmware/src/dsm_math.c", REPO / "firmware/src/dsm_crc32.c"]
+SOURCES = sorted((REPO / "firmware/src").glob("*.c"))  # dsm_field.c and the runtime it calls
 
 
 def _module(real: str, tmp: Path) -> Any:
-    key = hashlib.sha256(b"".join(p.read_bytes() for p in [*SOURCES, REPO / "firmware/include/dsm/dsm_field.h",
-                                                          REPO / "firmware/src/dsm_math.h"]) + real.encode())
+    key = hashlib.sha256(b"".join(p.read_bytes() for p in [*SOURCES, *sorted((REPO / "firmware").rglob("*.h"))])
+                         + real.encode())
     name = f"_dsm_field_{real}_{key.hexdigest()[:12]}"
     ffi = cffi.FFI()
     ffi.cdef(CDEF.format(real=real))
@@ -253,3 +253,79 @@ def test_field_section_round_trip_and_loader(cmod: tuple[str, Any]) -> None:
     v2 = bytearray(blob)
     v2[4] = 2
     assert lib.dsm_field_load(cf, bytes(v2), len(v2)) == 3  # version
+
+
+STEP_CDEF = """
+typedef double dsm_real;
+typedef struct dsm_field { uint32_t loaded; int32_t K, m, n, p; ...; } dsm_field;
+typedef struct dsm_model { uint32_t loaded; ...; } dsm_model;
+int dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len);
+int dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len);
+int dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_real *theta, const dsm_real *g2,
+                   dsm_real *xi_dot_d, dsm_real *w, dsm_real *dtheta, dsm_real *lambda);
+"""
+
+
+def test_field_step_parity(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """dsm_field_step (FK and Jacobian of the runtime, the field, W, Eq. 21, the guard) against
+    dsmod.core.autonomous.autonomous_step for the Hoap2 arm (m = 3, n = 5), double: <= 1e-9 rad per tick
+    (the parity rule of the reproductions), at random postures around the demonstrations and moved goals."""
+    import struct
+    import zlib
+
+    from dsmod.core.autonomous import autonomous_step
+    from dsmod.core.export import to_blob
+    from dsmod.core.train import train
+
+    demos = read_demos(REPO / "data/demos/hoap2_reach")
+    model = train(demos, n_components=4, n_steps=120, robot="hoap2", progress=lambda _m: None)
+    data = training_data(demos, n_steps=120, robot="hoap2")
+    f = fit_field(data.positions, data.velocities, data.m, 4, max_nfev=15)
+    v2 = to_blob(model, real="f64")
+    body = bytearray(v2[:-4] + field_section(f, 8))
+    struct.pack_into("<I", body, 4, 3)
+    flags = struct.unpack_from("<I", body, 12)[0]
+    struct.pack_into("<I", body, 12, (flags & ~1) | (1 << 4))
+    struct.pack_into("<I", body, 36, len(body) + 4)
+    v3 = bytes(body + struct.pack("<I", zlib.crc32(bytes(body)) & 0xFFFFFFFF))
+
+    ffi = cffi.FFI()
+    ffi.cdef(STEP_CDEF)
+    name = "_dsm_field_step_" + hashlib.sha256(b"".join(p.read_bytes() for p in sorted(
+        (REPO / "firmware").rglob("*.[ch]")) if "firmware/src" in str(p) or "include" in str(p))).hexdigest()[:12]
+    ffi.set_source(name, '#include "dsm/dsm_field.h"\n#include "dsm/dsm_model.h"\n',
+                   sources=[str(p) for p in sorted((REPO / "firmware/src").glob("*.c"))],
+                   include_dirs=[str(REPO / "firmware/include"), str(REPO / "firmware/src")],
+                   extra_compile_args=FLAGS)
+    tmp = tmp_path_factory.mktemp("field_step")
+    lib_path = ffi.compile(tmpdir=str(tmp), verbose=False)
+    spec = importlib.util.spec_from_file_location(name, lib_path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    cffi_ffi, lib = mod.ffi, mod.lib
+    md = cffi_ffi.new("dsm_model *")
+    assert lib.dsm_model_load(md, v2, len(v2)) == 0
+    cf = cffi_ffi.new("dsm_field *")
+    assert lib.dsm_field_load(cf, v3, len(v3)) == 0
+    rob = model.robot
+    assert rob is not None
+    rng = np.random.default_rng(21)
+    worst = 0.0
+    n_cut = 0
+    for _ in range(300):
+        th = rob.clamp(data.positions[rng.integers(6), rng.integers(121), 3:] + rng.normal(0, 0.2, 5))
+        gth = rob.clamp(model.end[3:] + rng.normal(0, 0.05, 5))
+        goal = np.concatenate([rob.fk(gth), gth])
+        ref = autonomous_step(f, th, rob.fk(th), goal, model.var_floor, rob.jacobian(th))
+        xd, w, dth = cffi_ffi.new("double[22]"), cffi_ffi.new("double[22]"), cffi_ffi.new("double[16]")
+        lam = cffi_ffi.new("double *")
+        assert lib.dsm_field_step(cf, md, cffi_ffi.new("double[]", list(th)), cffi_ffi.new("double[]", list(goal)),
+                                  xd, w, dth, lam) == 0
+        got = np.array([dth[i] for i in range(5)])
+        worst = max(worst, float(np.max(np.abs(got - ref.dtheta))))
+        assert np.allclose([w[i] for i in range(8)], ref.W, rtol=1e-10, atol=0)
+        n_cut += ref.lam < 1
+    assert worst <= 1e-9, worst
+    assert n_cut > 0

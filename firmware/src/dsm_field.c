@@ -6,6 +6,10 @@
  * product. The guard: three triangular products Lᵀv and one square root. */
 #include "dsm/dsm_field.h"
 #include "dsm/dsm_crc32.h"
+#include "dsm/dsm_gmr.h"
+#include "dsm/dsm_kinematics.h"
+#include "dsm/dsm_linalg.h"
+#include "dsm/dsm_model.h"
 #include "dsm_math.h"
 
 static uint32_t rd_u32(const uint8_t *p)
@@ -151,29 +155,23 @@ dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len)
     return DSM_OK;
 }
 
-/* Lᵀ(u + s·v) for a packed lower L (row-major, entry (i, j) at i(i+1)/2 + j): Σ_{i >= j} L_ij (u_i + s v_i);
- * v NULL: Lᵀu. */
-DSM_INLINE void lt_mul(const dsm_real *low, int32_t n, const dsm_real *u, const dsm_real *v, dsm_real s, dsm_real *out)
+/* Lᵀu for a packed lower L (row-major, entry (i, j) at i(i+1)/2 + j): (Lᵀu)_j = Σ_{i >= j} L_ij u_i. */
+DSM_INLINE void lt_mul(const dsm_real *low, int32_t n, const dsm_real *u, dsm_real *out)
 {
+    DSM_UNROLL
     for (int32_t j = 0; j < n; ++j) {
         out[j] = DSM_R(0.0);
     }
+    int32_t at = 0;
+    DSM_UNROLL
     for (int32_t i = 0; i < n; ++i) {
-        const dsm_real *row = low + (i * (i + 1)) / 2;
-        const dsm_real ui = v != NULL ? u[i] + s * v[i] : u[i];
+        const dsm_real ui = u[i];
+        DSM_UNROLL
         for (int32_t j = 0; j <= i; ++j) {
-            out[j] += row[j] * ui;
+            out[j] += low[at + j] * ui;
         }
+        at += i + 1;
     }
-}
-
-DSM_INLINE dsm_real dot(const dsm_real *a, const dsm_real *b, int32_t n)
-{
-    dsm_real s = DSM_R(0.0);
-    for (int32_t i = 0; i < n; ++i) {
-        s += a[i] * b[i];
-    }
-    return s;
 }
 
 /* The field for compile-time sizes when called with constants (the shipped shape, m = 3, n = 5, and the free
@@ -291,21 +289,25 @@ dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_
 DSM_INLINE dsm_real guard_kernel(const dsm_real *low, int32_t n, const dsm_real *theta_rel, const dsm_real *f_theta,
                                  dsm_real *step)
 {
-    dsm_real y[DSM_MAX_JOINTS], a[DSM_MAX_JOINTS], b[DSM_MAX_JOINTS];
-    lt_mul(low, n, theta_rel, NULL, DSM_R(0.0), y);
-    lt_mul(low, n, theta_rel, f_theta, DSM_R(1.0), a);
-    lt_mul(low, n, step, f_theta, DSM_R(-1.0), b);
-    const dsm_real v0 = dot(y, y, n), vf = dot(a, a, n);
-    const dsm_real c = DSM_R(0.5) * (v0 + vf);
-    dsm_real vab = DSM_R(0.0);
+    /* y = Lᵀθ̃, a = y + Lᵀf, b = Lᵀstep − Lᵀf, and their products in one pass */
+    dsm_real y[DSM_MAX_JOINTS], lf[DSM_MAX_JOINTS], ls[DSM_MAX_JOINTS];
+    lt_mul(low, n, theta_rel, y);
+    lt_mul(low, n, f_theta, lf);
+    lt_mul(low, n, step, ls);
+    dsm_real v0 = DSM_R(0.0), vf = DSM_R(0.0), vab = DSM_R(0.0), bb = DSM_R(0.0), adb = DSM_R(0.0);
+    DSM_UNROLL
     for (int32_t i = 0; i < n; ++i) {
-        const dsm_real s = a[i] + b[i];
-        vab += s * s;
+        const dsm_real ai = y[i] + lf[i], bi = ls[i] - lf[i], si = ai + bi;
+        v0 += y[i] * y[i];
+        vf += ai * ai;
+        vab += si * si;
+        bb += bi * bi;
+        adb += ai * bi;
     }
+    const dsm_real c = DSM_R(0.5) * (v0 + vf);
     if (vab <= c) {
         return DSM_R(1.0);
     }
-    const dsm_real bb = dot(b, b, n), adb = dot(a, b, n);
     const dsm_real disc = adb * adb + bb * (c - vf);
     const dsm_real lam = (-adb + (disc > DSM_R(0.0) ? dsm_sqrt_pos(disc) : DSM_R(0.0))) / bb;
     for (int32_t i = 0; i < n; ++i) {
@@ -336,4 +338,62 @@ dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const 
         *lambda = lam;
     }
     return DSM_OK;
+}
+
+dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_real *theta, const dsm_real *g2,
+                          dsm_real *xi_dot_d, dsm_real *w, dsm_real *dtheta, dsm_real *lambda)
+{
+    if (f == NULL || md == NULL || theta == NULL || g2 == NULL || xi_dot_d == NULL || w == NULL || dtheta == NULL) {
+        return DSM_E_ARG;
+    }
+    if (f->loaded != DSM_FIELD_LOADED || md->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    if (f->m != md->m || f->n != md->n) {
+        return DSM_E_ARG;
+    }
+    const int32_t m = f->m, n = f->n, d = m + n;
+    dsm_real rel[DSM_MAX_OUT], var[DSM_MAX_OUT], J[DSM_MAX_TASK * DSM_MAX_JOINTS];
+    dsm_status st = DSM_OK;
+    if (m > 0) {
+        st = dsm_fk_jacobian(md, theta, rel, J);
+        if (st != DSM_OK) {
+            return st;
+        }
+    }
+    for (int32_t i = 0; i < m; ++i) {
+        rel[i] -= g2[i];
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        rel[m + i] = theta[i] - g2[m + i];
+    }
+    st = dsm_field_eval(f, rel, xi_dot_d, var, NULL);
+    if (st != DSM_OK) {
+        return st;
+    }
+    st = dsm_gmr_weights(md, var, w);
+    if (st != DSM_OK) {
+        return st;
+    }
+    dsm_real acc = DSM_R(0.0);
+    for (int32_t i = 0; i < d; ++i) {
+        acc += (xi_dot_d[i] - xi_dot_d[i]) + (w[i] - w[i]);
+    }
+    if (!(acc == DSM_R(0.0))) {
+        return DSM_E_NONFINITE;
+    }
+    if (m == 0) {
+        for (int32_t i = 0; i < n; ++i) {
+            dtheta[i] = xi_dot_d[i];
+        }
+        if (lambda != NULL) {
+            *lambda = DSM_R(1.0);
+        }
+        return DSM_OK;
+    }
+    st = dsm_eq21_solve(m, n, J, w, w + m, xi_dot_d, xi_dot_d + m, dtheta);
+    if (st != DSM_OK) {
+        return st;
+    }
+    return dsm_field_guard(f, rel + m, xi_dot_d + m, dtheta, lambda);
 }

@@ -63,6 +63,16 @@ DSM_NODISCARD dsm_status dsm_field_eval(const dsm_field *f, const dsm_real *rel,
 DSM_NODISCARD dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const dsm_real *f_theta,
                                          dsm_real *step, dsm_real *lambda);
 
+/* Steps 1-6a of the autonomous tick (docs/numerics.md §9) at the measured joints theta (n) towards g2 (d):
+ * x = FK(θ) and J (dsm_fk_jacobian), the field at ξ − g2 (xi_dot_d, d values), W = dsm_gmr_weights of its
+ * variance (w, d values, [x; θ]), Eq. 21 (m > 0; m = 0: θ̇ = f_θ) and the guard (dtheta, n values; lambda may
+ * be NULL). The field and the model must have the same m and n (DSM_E_ARG otherwise); the statuses of the
+ * stages otherwise (DSM_E_NOT_SPD from Eq. 21, DSM_E_NONFINITE for a non-finite field step or weight). */
+struct dsm_model;
+DSM_NODISCARD dsm_status dsm_field_step(const dsm_field *f, const struct dsm_model *md, const dsm_real *theta,
+                                        const dsm_real *g2, dsm_real *xi_dot_d, dsm_real *w, dsm_real *dtheta,
+                                        dsm_real *lambda);
+
 #ifdef __cplusplus
 }
 #endif
