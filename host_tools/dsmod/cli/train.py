@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import re
 import sys
 import warnings
 from collections.abc import Callable, Sequence
@@ -18,9 +19,17 @@ from ..core.model import Model
 from ..core.train import DEFAULT_CRITERION, DEFAULT_K_RANGE, KRangeWarning, check_limits, train
 from ..loop.channels import CHANNELS
 from ..loop.lcmlog import load_demos
+from .progress import Progress
 
 #: --verbose: EM iterations between two progress lines of one fit
 VERBOSE_EVERY = 25
+#: the progress line of a finished fit (dsmod.core.gmm.fit_gmm): one step of the bar
+FIT_DONE = re.compile(r"^K=\d+: \d+ EM iterations")
+
+
+def _is_tty(stream: Any) -> bool:
+    isatty = getattr(stream, "isatty", None)
+    return bool(isatty()) if callable(isatty) else False
 
 
 def _k_range(text: str) -> tuple[int, int]:
@@ -37,14 +46,30 @@ def run(args: argparse.Namespace) -> int:
     check_limits(n_components=args.K, k_range=None if args.K is not None else args.k_range, n_steps=args.steps,
                  tick=args.tick)  # before reading anything
     demos = load_demos(args.demos, channel=args.channel)
+    lo, hi = (args.K, args.K) if args.K is not None else args.k_range
+    # on a terminal a bar below the lines counts the fits (one per K) and the seconds; elsewhere the lines only
+    bar = Progress(hi - lo + 1, "[train]", sys.stderr) if not args.quiet and _is_tty(sys.stderr) else None
+
     def progress(msg: str) -> None:
-        if not args.quiet:
+        if args.quiet:
+            return
+        if bar is None:
             sys.stderr.write(f"[train] {msg}\n")
             sys.stderr.flush()
+            return
+        bar.message(f"[train] {msg}")
+        if FIT_DONE.match(msg) or msg.startswith("skipping"):
+            bar.advance(note=f"{msg.split(':')[0]} fitted")
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", KRangeWarning)
-        model = _train(demos, args, progress)
+    if bar is not None:
+        bar.follow(lambda: bar.done, 1.0)  # the seconds go on during a long fit
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", KRangeWarning)
+            model = _train(demos, args, progress)
+    finally:
+        if bar is not None:
+            bar.close()
     for w in caught:
         if issubclass(w.category, KRangeWarning):
             print(f"dsmod: warning: {w.message}", file=sys.stderr, flush=True)
