@@ -485,7 +485,7 @@ void MujocoPlant::observe() {
       e[3 + k] = rel[k];
     }
     for (int k = 0; k < 4; ++k) e[6 + k] = rq[k];
-    e[10] = 1.0;  // torquescale
+    e[10] = 0.0;  // torquescale 0: a ball joint at the handle point, as a bucket hangs from its bail
     d->eq_active[grasp_eq_] = 1;
     task_.held = true;
   }

@@ -84,7 +84,8 @@ class MujocoPlant final : public Plant {
   void push(const Eigen::VectorXd& offset, double duration_s) override;
   void hold(const std::vector<bool>& mask, double duration_s) override;
   // Closed: at the first step with the grasp flag on (or the tip within the grasp radius), the model's weld "grasp_hold" (the grasping hand's body
-  // and the bucket) is switched on at the relative pose of that step; open switches it off. A model without
+  // and the bucket) is switched on at the relative position of that step, as a ball joint at the bucket's handle
+  // point (torquescale 0: the bucket hangs from its bail and stays upright); open switches it off. A model without
   // the weld ignores the hand.
   void gripper(bool close) override;
   void step() override;

@@ -358,8 +358,9 @@ class _Writer:
         for name in r.joint_names:
             self.out(2, f'<joint name={quoteattr("hold_" + name)} joint1={quoteattr(name)} '
                         f'polycoef="0 1 0 0 0" active="false" solref="0.002 1" solimp="0.999 0.9999 0.001"/>')
-        # the closed hand holding the bucket (dsm.gripper_t): hoap2_sim switches it on at a grasp, the bucket
-        # welded to the body of the grasping hand (effector 0) at the relative pose it has then
+        # the closed hand holding the bucket (dsm.gripper_t): hoap2_sim switches it on at a grasp, the bucket's
+        # handle point held at the body of the grasping hand (effector 0) where it is then (a ball joint there:
+        # hoap2_sim sets torquescale 0, the bucket hangs from its bail)
         hand = r.joint_names[int(r.effector_joints[0])]
         self.out(2, f'<weld name="grasp_hold" body1={quoteattr(hand)} body2="bucket" active="false" '
                     f'solref="0.004 1"/>')
