@@ -74,7 +74,9 @@
 #include "dsm_goal_t.h"
 #include "dsm_joint_command_t.h"
 #include "dsm_joint_state_t.h"
+#include "node_control.h"
 #include "node_obstacles.h"
+#include "node_repertoire.h"
 
 #define NODE_MAX_BLOB (1u << 20)
 
@@ -96,6 +98,7 @@ typedef struct node_options {
     const char *blob_path;
     const char *lcm_url;
     const char *ch_state, *ch_goal, *ch_command, *ch_status, *ch_obstacles;
+    const char *ch_sequence, *ch_task, *ch_gripper; /* the repertoire (node_repertoire.h) */
     double period_ms;   /* 0 = the blob's tick */
     double timeout_ms;
     double gamma0;      /* < 0 = the blob's */
@@ -139,6 +142,7 @@ static void usage(FILE *f)
           "                         50); exits with the reason when the system does not permit it\n"
           "  --quiet                no messages on stderr except errors\n",
           f);
+    fputs(node_rep_usage(), f);
 }
 
 static int parse_double(const char *s, double *out)
@@ -203,7 +207,12 @@ static int parse_options(int argc, char **argv, node_options *o)
         O_RT,
         O_COB,
         O_AVO,
-        O_OTM
+        O_OTM,
+        O_SKL,
+        O_SKN,
+        O_CSQ,
+        O_CTK,
+        O_CGR
     };
     static const struct option longopts[] = {{"blob", required_argument, NULL, O_BLOB},
                                              {"lcm-url", required_argument, NULL, O_URL},
@@ -226,6 +235,11 @@ static int parse_options(int argc, char **argv, node_options *o)
                                              {"obstacles-channel", required_argument, NULL, O_COB},
                                              {"avoid", required_argument, NULL, O_AVO},
                                              {"obstacle-timeout-ms", required_argument, NULL, O_OTM},
+                                             {"skill", required_argument, NULL, O_SKL},
+                                             {"skill-name", required_argument, NULL, O_SKN},
+                                             {"channel-sequence", required_argument, NULL, O_CSQ},
+                                             {"channel-task", required_argument, NULL, O_CTK},
+                                             {"channel-gripper", required_argument, NULL, O_CGR},
                                              {NULL, 0, NULL, 0}};
     *o = (node_options){.blob_path = NULL,
                         .lcm_url = NULL,
@@ -234,6 +248,9 @@ static int parse_options(int argc, char **argv, node_options *o)
                         .ch_command = "DSM_JOINT_COMMAND",
                         .ch_status = "DSM_CONTROLLER_STATUS",
                         .ch_obstacles = "DSM_OBSTACLES",
+                        .ch_sequence = "DSM_SEQUENCE",
+                        .ch_task = "DSM_TASK_STATUS",
+                        .ch_gripper = "DSM_GRIPPER",
                         .period_ms = 0.0,
                         .timeout_ms = 100.0,
                         .gamma0 = -1.0,
@@ -256,6 +273,15 @@ static int parse_options(int argc, char **argv, node_options *o)
         case O_CCM: o->ch_command = optarg; break;
         case O_CSS: o->ch_status = optarg; break;
         case O_COB: o->ch_obstacles = optarg; break;
+        case O_CSQ: o->ch_sequence = optarg; break;
+        case O_CTK: o->ch_task = optarg; break;
+        case O_CGR: o->ch_gripper = optarg; break;
+        case O_SKL:
+            if (node_rep_option_skill(optarg) != 0) return -1;
+            break;
+        case O_SKN:
+            if (node_rep_option_name(optarg) != 0) return -1;
+            break;
         case O_AVO:
             if (strcmp(optarg, "on") == 0) {
                 o->avoid = 1;
@@ -576,6 +602,7 @@ static void on_goal(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_g
     if (msg->has_gamma0 && !(isfinite(msg->gamma0) && msg->gamma0 >= 0.0 && msg->gamma0 <= (double)DSM_GAMMA0_MAX)) {
         ok = 0;
     }
+    if (node_rep_find(msg->skill) < 0) ok = 0; /* a skill this node does not hold */
     if (!ok) {
         ib->rejected_goals++;
     } else {
@@ -696,6 +723,7 @@ static void publish_status(node *nd)
     s.deadline_misses = nd->deadline_misses;
     s.max_abs_error = nd->max_abs_error;
     s.phase = (double)nd->ctrl.phase; /* s of the next tick: = tick with the time clock */
+    node_rep_status(&s);
     dsm_controller_status_t_publish(nd->lcm, nd->opt.ch_status, &s);
     nd->goal_warning = (int32_t)DSM_OK; /* reported once */
 }
@@ -927,6 +955,28 @@ static int start_movement(node *nd, const tick_input *in)
     return 1;
 }
 
+/* The skill a goal names (node_repertoire.h), made the one in use when it is another: handover = 1 for a
+ * switch mid-motion (the controller state handed over), 0 before a start. 0, or -1 (not switched). */
+static int use_skill(node *nd, const dsm_goal_t *g, int handover)
+{
+    const int32_t j = node_rep_find(g->skill);
+    if (j < 0 || j == node_rep_active()) return j < 0 ? -1 : 0;
+    dsm_status st = node_rep_activate(j, &nd->model, &nd->ctrl, handover, &nd->gamma0_default);
+    if (st == DSM_OK && nd->have_obstacles) {
+        st = dsm_controller_set_obstacles(&nd->ctrl, nd->obstacles.obs, nd->obstacles.count);
+    }
+    if (st != DSM_OK) {
+        nd->last_status = (int32_t)st;
+        fprintf(stderr, "dsm_node: goal %d: skill '%s' not taken: %s\n", (int)g->goal_id, node_rep_name(j),
+                dsm_status_name(st));
+        return -1;
+    }
+    if (!nd->opt.quiet)
+        fprintf(stderr, "dsm_node: goal %d: skill '%s'%s\n", (int)g->goal_id, node_rep_name(j),
+                handover ? ", switched mid-motion" : "");
+    return 0;
+}
+
 /* A pending goal: a start (a start needs a fresh state in real time, only a state in lockstep, where the
  * server waits for the first command; otherwise the request is kept until one arrives) or a target switch
  * (tick counter and states go on). Returns 1 if a movement started. */
@@ -935,7 +985,7 @@ static int handle_goal(node *nd, const tick_input *in, int fresh)
     if (!in->goal_pending) return 0;
     if (in->goal_start) {
         const int startable = nd->opt.lockstep ? in->have_state : fresh;
-        if (startable) return start_movement(nd, in);
+        if (startable) return use_skill(nd, &in->goal, 0) == 0 && start_movement(nd, in);
         inbox *ib = &nd->ib;
         pthread_mutex_lock(&ib->mutex);
         if (!ib->goal_pending) ib->goal = in->goal;
@@ -943,7 +993,7 @@ static int handle_goal(node *nd, const tick_input *in, int fresh)
         ib->goal_start = 1;
         pthread_mutex_unlock(&ib->mutex);
     } else if (nd->started) {
-        apply_goal(nd, &in->goal);
+        if (use_skill(nd, &in->goal, 1) == 0) apply_goal(nd, &in->goal);
     }
     return 0;
 }
@@ -1014,6 +1064,7 @@ static void step_controller(node *nd, const tick_input *in)
     dsm_real th[DSM_MAX_JOINTS], cmd[DSM_MAX_JOINTS], dth[DSM_MAX_JOINTS];
     for (int32_t i = 0; i < n; ++i) th[i] = (dsm_real)in->pos[i];
     dsm_status st = dsm_controller_step(&nd->ctrl, th, cmd, dth);
+    if (st == DSM_OK) node_rep_limit(&nd->model, th, cmd, dth); /* the first tick after a skill switch */
     nd->last_status = (int32_t)(st == DSM_OK && nd->goal_warning != (int32_t)DSM_OK ? nd->goal_warning : (int32_t)st);
     nd->stepped_seq = in->seq;
     nd->answered_utime = in->utime;
@@ -1046,6 +1097,8 @@ static int node_tick(node *nd, int64_t now)
     tick_input in;
     take_inbox(&nd->ib, &in);
     take_obstacles(nd, &in); /* before a goal that came with it: set_goal checks against the new list */
+    if (in.goal_pending && !node_seq_owns(&in.goal)) node_seq_cancel(); /* a goal from outside */
+    if (node_seq_take(nd->lcm, nd->opt.ch_gripper, &in.goal)) in.goal_pending = in.goal_start = 1; /* step 1 */
     int fresh = state_fresh(nd, &in, now);
     if (handle_goal(nd, &in, fresh)) fresh = 1;
     if (!nd->started) return tick_waiting(nd, in.seq);
@@ -1060,6 +1113,11 @@ static int node_tick(node *nd, int64_t now)
         answer_blind(nd, &in);
     } else {
         step_controller(nd, &in);
+        dsm_goal_t next; /* a sequence moving on: the next step's skill and goal from the next tick on */
+        if (node_seq_after_tick(nd->lcm, nd->opt.ch_gripper, nd->state == DSM_CONTROLLER_STATUS_T_STATE_RUNNING,
+                                nd->max_abs_error, &next) &&
+            use_skill(nd, &next, 1) == 0)
+            apply_goal(nd, &next);
     }
     publish_command(nd, in.utime);
     nd->last_step_pub_ns = now;
@@ -1121,6 +1179,7 @@ static void run_lockstep(node *nd)
             break;
         }
         node_tick(nd, mono_ns());
+        if (node_control_pending()) break; /* a persistent loop's reset: re-executed in main */
     }
 }
 
@@ -1140,6 +1199,8 @@ int main(int argc, char **argv)
     if (nd.opt.modulation >= 0) cfg.modulation = nd.opt.modulation;
     cfg.avoid = nd.opt.avoid;
     nd.gamma0_default = cfg.gamma0;
+    const node_rep_overrides rep_ov = {nd.opt.gamma0, nd.opt.modulation, nd.opt.avoid};
+    if (node_rep_load(&nd.model, &cfg, &rep_ov, nd.opt.quiet) != 0) return 1;
     st = dsm_controller_init(&nd.ctrl, &nd.model, &cfg);
     if (st != DSM_OK) {
         fprintf(stderr, "dsm_node: controller init failed: %s\n", dsm_status_name(st));
@@ -1158,7 +1219,7 @@ int main(int argc, char **argv)
     pthread_mutex_init(&nd.ib.mutex, NULL);
     nd.ib.n = nd.model.n;
     nd.ib.m = nd.model.m;
-    nd.ib.model = &nd.model;
+    nd.ib.model = node_rep_model0(); /* the robot of every skill: never rewritten by a skill switch */
     nd.ib.state_tol = nd.opt.state_tol;
     nd.ib.jump_tol = nd.opt.jump_tol;
     nd.ib.min_dt_s = 1e-9 * (double)nd.period_ns;
@@ -1192,8 +1253,13 @@ int main(int argc, char **argv)
         dsm_joint_state_t_subscribe(nd.lcm, nd.opt.ch_state, on_state, &nd.ib);
     dsm_goal_t_subscription_t *sub_goal = dsm_goal_t_subscribe(nd.lcm, nd.opt.ch_goal, on_goal, &nd.ib);
     lcm_subscription_t *sub_obstacles = lcm_subscribe(nd.lcm, nd.opt.ch_obstacles, on_obstacles, &nd.ib);
-    if (sub_state == NULL || sub_goal == NULL || sub_obstacles == NULL) {
+    if (sub_state == NULL || sub_goal == NULL || sub_obstacles == NULL ||
+        node_rep_subscribe(nd.lcm, nd.opt.ch_sequence, nd.opt.ch_task) != 0) {
         fprintf(stderr, "dsm_node: cannot subscribe\n");
+        lcm_destroy(nd.lcm);
+        return 1;
+    }
+    if (node_control_start(nd.lcm, nd.opt.lockstep, argv[0]) != 0) { /* $DSM_NODE_RESET_CHANNEL */
         lcm_destroy(nd.lcm);
         return 1;
     }
@@ -1211,6 +1277,7 @@ int main(int argc, char **argv)
             dsm_joint_state_t_unsubscribe(nd.lcm, sub_state);
             dsm_goal_t_unsubscribe(nd.lcm, sub_goal);
             lcm_unsubscribe(nd.lcm, sub_obstacles);
+            node_rep_unsubscribe(nd.lcm);
             lcm_destroy(nd.lcm);
             return 1;
         }
@@ -1233,7 +1300,9 @@ int main(int argc, char **argv)
     dsm_joint_state_t_unsubscribe(nd.lcm, sub_state);
     dsm_goal_t_unsubscribe(nd.lcm, sub_goal);
     lcm_unsubscribe(nd.lcm, sub_obstacles);
+    node_rep_unsubscribe(nd.lcm);
+    node_control_stop(nd.lcm);
     lcm_destroy(nd.lcm);
     pthread_mutex_destroy(&nd.ib.mutex);
-    return 0;
+    return node_control_exec() == 0 ? 0 : 1; /* a pending reset re-executes the node: no return */
 }
