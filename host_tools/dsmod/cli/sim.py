@@ -12,7 +12,9 @@ from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
 from ..core.events import parse_vector
 from ..core.obstacles import parse_obstacle
 from ..core.robot import Robot
-from ..loop.sim import compare, compare_table, simulate
+from ..loop.model_cache import with_cached_model
+from ..loop.repertoire import chain, chain_skills, parse_sequence, parse_skill
+from ..loop.sim import _checked, compare, compare_table, simulate
 from ..loop.spec import (
     DEFAULT_BUCKET_YAW,
     DEFAULT_HANDLE,
@@ -42,6 +44,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     src.add_argument("--model", help="model file (.npz, dsmod train): exported here")
     src.add_argument("--demos", help="demonstrations to train on when neither --blob nor --model is given")
     src.add_argument("-K", "--components", type=int, default=None, help="GMM components for that training")
+    src.add_argument("--no-cache", dest="cache", action="store_false", default=True,
+                     help="train again and leave the cache alone (default: a model trained on the same "
+                     "demonstrations with the same -K by this version is taken from the cache, "
+                     "$DSMOD_CACHE_DIR or $XDG_CACHE_HOME/dsmod/models, else ~/.cache/dsmod/models)")
     p.add_argument("--handle", help=f"bucket handle x,y,z in the chest frame [m] (default "
                    f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)}: moved from the demonstrated one)")
     p.add_argument("--scene", choices=SCENES, default="bucket",
@@ -73,6 +79,22 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    "holds every joint where it is; repeatable")
     p.add_argument("--switch", action="append", default=[], metavar="TICK:[x=]X,Y,Z",
                    help="move the target (goal x) before controller tick TICK (>= 1); repeatable")
+    rep = p.add_argument_group("the motor repertoire (docs/repertoire.md)")
+    rep.add_argument("--skill", action="append", default=[], metavar="NAME=PATH",
+                     help="one more skill for the node: a blob, a model file or demonstrations (trained here); "
+                     "repeatable, at most 4 skills with the first")
+    rep.add_argument("--skill-name", help="the node's name of the first skill (--blob/--model/--demos; "
+                     "default 'default')")
+    rep.add_argument("--sequence", metavar="STEPS|FILE.json",
+                     help="the node runs these steps by itself instead of the one goal: "
+                     "SKILL@X,Y,Z:UNTIL[=TOL]:TIMEOUT[:GRIPPER] separated by ';' (UNTIL grasped, at_goal or "
+                     "timeout; GRIPPER keep, close or open), or a JSON list of steps; exit 0 when it is done (and a "
+                     "chain that sets the bucket down placed it within 2 cm, upright within 5 degrees)")
+    rep.add_argument("--chain", action="store_true",
+                     help="the shipped chain: grasp (data/bucket) -> lift-and-place (data/lift_place) -> retreat "
+                     "(data/retreat) of the bucket at --handle to --place")
+    rep.add_argument("--place", help="with --chain: where the bucket's handle is set down x,y,z "
+                     "(default 0.1,0.06,-0.03)")
     add_obstacle_options(p)
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
@@ -162,12 +184,28 @@ def spec_of(args: argparse.Namespace) -> SimSpec:
         gamma0 = gamma0_from_table(args.gamma_table, handle, posture, sayer("dsmod sim"), robot)
     if args.compare and args.log:
         raise ValueError("--compare: --log is for one run (run without --compare to record it)")
+    skills = tuple(parse_skill(s) for s in args.skill)
+    skill_name = args.skill_name
+    sequence: tuple[Any, ...] = ()
+    if args.chain:
+        if args.sequence or args.skill:
+            raise ValueError("--chain: the shipped chain's skills and steps (no --sequence or --skill with it)")
+        place = parse_vector(args.place, 3, "--place") if args.place else None
+        sequence = chain(handle if handle is not None else DEFAULT_HANDLE, *([place] if place else []))
+        paths = chain_skills()
+        skill_name = "grasp"
+        skills = (("lift", str(paths["lift"])), ("retreat", str(paths["retreat"])))
+    elif args.place:
+        raise ValueError("--place goes with --chain")
+    elif args.sequence:
+        sequence = parse_sequence(args.sequence)
     return SimSpec(
         blob=args.blob, model=args.model, demos=args.demos, n_components=args.components, scene=args.scene,
         handle=handle, bucket_yaw=args.bucket_yaw, start_posture=posture, gamma0=gamma0,
         modulation=args.modulation, clock=args.clock, rho_full=args.rho_full,
         perturb=tuple(parse_perturb(s, robot) for s in args.perturb),
         switch=tuple(parse_switch(s) for s in args.switch), obstacles=obstacles_of(args),
+        skills=skills, skill_name=skill_name, sequence=sequence,
         avoid=args.avoid == "on", physics=args.physics, lockstep=args.lockstep, max_ticks=args.max_ticks,
         timeout_ms=args.timeout_ms, stop_on_grasp=args.stop_on_grasp, network=args.network,
         with_sim=args.network == "netns" or args.with_sim, lcm_url=args.lcm_url, node_bin=args.node_bin,
@@ -181,6 +219,8 @@ def run(args: argparse.Namespace) -> int:
         return sim_with_view(args, run)
     say = sayer("dsmod sim")
     spec = spec_of(args)
+    if getattr(args, "cache", True):  # neither --blob nor --model: the trained model from the cache
+        spec = with_cached_model(spec, say, check=_checked)  # the loop's checks first: nothing trains in vain
     if args.compare:
         cmp = compare(spec, progress=say)
         print(compare_table(cmp))

@@ -44,6 +44,8 @@ from ..core.paths import REPO
 from ..core.robot import Robot, load_robot
 from .channels import CHANNELS
 from .preflight import check_posture
+from .repertoire import Step, sequence_max_ticks
+from .repertoire import check_spec as check_repertoire
 from .teacher import HANDLE, TRAY_CENTER, TRAY_HALF_WIDTH
 
 __all__ = [
@@ -287,6 +289,12 @@ class SimSpec:
     # -- events
     perturb: tuple[Perturbation, ...] = ()
     switch: tuple[Switch, ...] = ()
+    # -- the motor repertoire (docs/repertoire.md, dsmod.loop.repertoire): more skills (name, blob / model file /
+    #    demonstrations), the node's name of the first one, and a sequence of steps the node runs by itself
+    #    (sent instead of the one goal)
+    skills: tuple[tuple[str, str], ...] = ()
+    skill_name: str | None = None
+    sequence: tuple[Step, ...] = ()
     # -- obstacles: extra objects in the joint server's scene; with avoid it publishes them and the scene's
     #    own (the bucket's), and the node avoids them; avoid False: the node as before the avoidance stage
     obstacles: tuple[Obstacle, ...] = ()
@@ -336,6 +344,8 @@ class SimSpec:
             put(name, None if v is None else float(v))
         put("perturb", tuple(self.perturb))
         put("switch", tuple(self.switch))
+        put("skills", tuple((str(k), os.fspath(v)) for k, v in self.skills))
+        put("sequence", tuple(self.sequence))
         put("obstacles", tuple(self.obstacles))
         put("channels", tuple((str(k), str(v)) for k, v in self.channels))
         put("sim_args", tuple(str(a) for a in self.sim_args))
@@ -359,6 +369,8 @@ class SimSpec:
             raise ValueError(f"--rho-full must be in (0, 1], got {self.rho_full:g}")
         if self.gamma0 is not None and not (math.isfinite(self.gamma0) and 0.0 <= self.gamma0 <= MAX_GAMMA0):
             raise ValueError(f"--gamma0 must be finite and in [0, {MAX_GAMMA0:g}], got {self.gamma0:g}")
+        if self.skills or self.sequence or self.skill_name is not None:
+            check_repertoire(self)
         if self.max_ticks is not None and not 1 <= self.max_ticks <= MAX_RUN_TICKS:
             raise ValueError(f"--max-ticks must be in 1..{MAX_RUN_TICKS}, got {self.max_ticks}")
         if self.min_ticks is not None and not 0 <= self.min_ticks <= MAX_RUN_TICKS:
@@ -440,6 +452,8 @@ class SimSpec:
 
     def ticks_limit(self, T: int) -> int:
         """The tick limit for a model of T ticks."""
+        if self.max_ticks is None and self.sequence:
+            return sequence_max_ticks(self.sequence, T)
         return self.max_ticks if self.max_ticks is not None else DEFAULT_MAX_TICKS_FACTOR * T
 
     def node_timeout_ms(self) -> float:
