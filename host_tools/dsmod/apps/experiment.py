@@ -42,6 +42,7 @@ is replaced (so a hand-written discussion around the table survives regeneration
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import inspect
 import os
@@ -699,8 +700,12 @@ def run_bucket_experiment(
     if n_reused:
         say(f"{n_reused} of the {len(unique)} runs taken from the earlier run(s)")
     lock = threading.Lock()
+    from ..loop import workers
+
+    # the loop runs through `jobs` persistent workers (dsmod.loop.workers: reset between runs, not restarted)
+    loops = workers.pool(jobs) if run is None else contextlib.nullcontext()
     try:
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
+        with loops, ThreadPoolExecutor(max_workers=jobs) as pool:
             futs = {pool.submit(one, s): s for s in unique if s not in done}
             for fut in as_completed(futs):
                 spec = futs[fut]
