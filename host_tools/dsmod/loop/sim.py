@@ -381,6 +381,9 @@ def check_blob_clock(params: Any, path: Path, clock: str | None, rho_full: float
 
 #: The float node beside the double one in a host build (firmware/desktop/CMakeLists.txt).
 F32_NODE = "dsm_node_f32"
+#: The safety check of a float node's commands allows this many float32 epsilons (times the largest joint
+#: limit) beyond the double bounds: the node's bound, lower + margin, and its clamped command are floats.
+F32_BOUND_ULPS = 4.0
 
 
 def node_real(node: Path) -> str | None:
@@ -585,11 +588,15 @@ class _Loop:
         self.lo = robot.lower + robot.limit_margin
         self.hi = robot.upper - robot.limit_margin
         self.step = robot.vmax * self.model_tick
-        # the bounds of the safety check per joint as doubles (the same sums numpy makes element by element)
-        self._lo_tol = [float(v) for v in self.lo - 1e-9]
-        self._hi_tol = [float(v) for v in self.hi + 1e-9]
+        # the bounds of the safety check per joint as doubles (the same sums numpy makes element by element);
+        # the float node (an f32 blob) clamps in float arithmetic, a few float roundings of the double bounds
+        # away (measured: 1.1e-7 rad below the elbow's lower bound), which is no violation
+        tol = 1e-9 if plan.real != "f32" else 1e-9 + F32_BOUND_ULPS * float(np.finfo(np.float32).eps) * max(
+            1.0, float(np.max(np.abs(np.concatenate([robot.lower, robot.upper])))))
+        self._lo_tol = [float(v) for v in self.lo - tol]
+        self._hi_tol = [float(v) for v in self.hi + tol]
         self._step = [float(v) for v in self.step]
-        self._step_tol = [float(v) for v in self.step + 1e-9]
+        self._step_tol = [float(v) for v in self.step + tol]
         self.checked = 0
         self.unsafe = 0
         self.intervals: list[int] = []
