@@ -38,6 +38,15 @@ def short(rev: str = BASELINE_REV) -> str:
     return rev[:7]
 
 
+#: the baseline's name in the reports: the day of BASELINE_REV (the tree before the tick / EM work)
+BASELINE_DATE = "2026-12-15"
+
+
+def label(rev: str = BASELINE_REV) -> str:
+    """The baseline as the reports name it: of BASELINE_DATE for BASELINE_REV, else the revision's short form."""
+    return f"of {BASELINE_DATE}" if rev == BASELINE_REV else short(rev)
+
+
 def source(build: Path, rev: str = BASELINE_REV) -> Path:
     """The baseline's tree (extracted once; the marker file names the revision)."""
     src = build / f"baseline-{short(rev)}" / "src"

@@ -186,6 +186,13 @@ def baseline_tick_bench(real: str) -> Path:
     return build_tick_bench(real, BUILD, baseline.source(BUILD), f"baseline-{baseline.short()}")
 
 
+def _baseline_label(rev: str) -> str:
+    """The baseline's name in the tables (bench/baseline.py: its date, not its revision)."""
+    import baseline  # bench/baseline.py
+
+    return baseline.label(rev)
+
+
 def _json_line(out: str) -> dict[str, Any]:
     return json.loads(out.strip().splitlines()[-1])
 
@@ -456,7 +463,7 @@ def render_tick(r: dict[str, Any]) -> list[str]:
     c64 = f64t["median_ns"]
     py, gq = r["python"], r["gmr"]
     b64t, b32t, b64i, b32i = r["base_f64_time"], r["base_f32_time"], r["base_f64_instr"], r["base_f32_instr"]
-    bl = r["baseline"][:7]
+    bl = _baseline_label(r["baseline"])
     rows = [
         ("C double, dsm_controller_step", c64, f64i["whole"], f64i["step"]),
         ("C float, dsm_controller_step", f32t["median_ns"], f32i["whole"], f32i["step"]),
@@ -528,9 +535,9 @@ def render_tick(r: dict[str, Any]) -> list[str]:
         "blob load, reset and goal IK; *dsm_controller_step* = callgrind `--toggle-collect=dsm_controller_step` "
         "(callees, libm included) / ticks.",
         f"- Build: libdsm.a of the host presets (CMake Release, -O2, the tick's sources at -O3, "
-        "firmware/CMakeLists.txt), the driver at -O2; the baseline is the repository at "
-        f"{r['baseline'][:12]} built by its own presets (all at -O2), its blobs trained and exported by its own "
-        "dsmod.",
+        "firmware/CMakeLists.txt), the driver at -O2; the baseline is the repository "
+        f"{_baseline_label(r['baseline'])} (before the tick and EM work) built by its own presets (all at -O2), "
+        "its blobs trained and exported by its own dsmod.",
         f"- Target C double ≤ {TARGET_INSTR_F64:,} instructions per whole tick: {f64i['whole']:,.0f} (baseline "
         f"{b64i['whole']:,.0f}, {f64i['whole'] / b64i['whole']:.2f}×) — {verdict(f64i['whole'], TARGET_INSTR_F64)}"
         + ("" if f64i["whole"] <= TARGET_INSTR_F64 else _x86_reason(r)) + ".",
@@ -607,7 +614,7 @@ def section_scaling(work: Path, smoke: bool) -> dict[str, Any]:
 
 def render_scaling(r: dict[str, Any]) -> list[str]:
     ks, joints = r["ks"], r["joints"]
-    bl = r["baseline"][:7]
+    bl = _baseline_label(r["baseline"])
     out = [
         "C double, callgrind instructions per whole tick (difference method above), synthetic models with T = "
         f"{r['T']}: n = 5 is hoap2 (m = 3), n = 9 hoap2_bimanual (two arms, m = 6), n = 16 a 16-joint chain "
@@ -659,7 +666,7 @@ def render_m4(r: dict[str, Any]) -> list[str]:
     out = m4count.render(r, {
         "runtime_text": TARGET_RUNTIME_TEXT, "image_flash": TARGET_IMAGE_FLASH, "static_ram": TARGET_STATIC_RAM,
         "tick_stack": TARGET_TICK_STACK, "instr": TARGET_M4_INSTR}, verdict, r.get("baseline"),
-        f"baseline {r['baseline_rev'][:7]}")
+        f"baseline {_baseline_label(r['baseline_rev'])}")
     if "baseline_error" in r:
         out.append(f"Baseline image not measured: {r['baseline_error']}")
     if r["runtime_text"] > TARGET_RUNTIME_TEXT:
@@ -863,7 +870,7 @@ def _training(smoke: bool) -> dict[str, Any]:
 
 def render_training(r: dict[str, Any]) -> list[str]:
     d, s, g, b = r["dsmod"], r["sklearn"], r["gmr"], r["baseline"]
-    bl = r["baseline_rev"][:7]
+    bl = _baseline_label(r["baseline_rev"])
     n = r["N"]
 
     def mem(x: dict[str, Any]) -> str:

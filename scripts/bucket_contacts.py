@@ -20,6 +20,7 @@ import sys
 
 import numpy as np
 from dsmod.apps.peer_obstacle import bucket_obstacles
+from dsmod.core.controller import DEFAULT_GAMMA0
 from dsmod.core.model import Model
 from dsmod.core.obstacles import distance, parse_obstacle
 from dsmod.core.robot import load_robot
@@ -40,15 +41,15 @@ def main(argv: list[str]) -> int:
     robot = load_robot("hoap2")
     starts = np.asarray(data["meta"]["starts"])
     mode, _, ob = want.partition("+")
-    sel = [r for r in data["runs"][part] if r["kind"] == "dsmod" and r["modulation"] == mode and r["gamma0"] == 2.0
-           and r["avoid"] == (ob == "obstacles") and r["clock"] == "time" and r["start"] > 0 and not r["feasible"]
-           and not r["success"]]
+    sel = [r for r in data["runs"][part] if r["kind"] == "dsmod" and r["modulation"] == mode
+           and r["gamma0"] == DEFAULT_GAMMA0 and r["avoid"] == (ob == "obstacles") and r["clock"] == "time"
+           and r["start"] > 0 and not r["feasible"] and not r["success"]]
     print(f"{len(sel)} failed feasible new-start runs of {want} in {part}; looking at {min(limit, len(sel))}")
     tally: collections.Counter[str] = collections.Counter()
     for r in sel[:limit]:
         h = tuple(r["handle"])
         extra = [parse_obstacle(r["clutter"])] if r["clutter"] else []
-        res = run_sim(model=model, handle=h, start_posture=starts[r["start"]], gamma0=2.0, modulation=mode,
+        res = run_sim(model=model, handle=h, start_posture=starts[r["start"]], gamma0=DEFAULT_GAMMA0, modulation=mode,
                       avoid=r["avoid"], obstacles=extra, record=True)
         pos = np.asarray(res.trace["state_position"])[:, : robot.n_joints]
         con = np.asarray(res.trace["contact"])

@@ -483,11 +483,17 @@ dsm_status dsm_fk_frames(const dsm_model *model, const dsm_real *theta, dsm_real
 
 dsm_status dsm_fk(const dsm_model *model, const dsm_real *theta, dsm_real *x)
 {
+    if (x == NULL) {
+        return DSM_E_ARG;
+    }
     return dsm_fk_jacobian(model, theta, x, NULL);
 }
 
 dsm_status dsm_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *J)
 {
+    if (J == NULL) {
+        return DSM_E_ARG;
+    }
     return dsm_fk_jacobian(model, theta, NULL, J);
 }
 

@@ -17,6 +17,7 @@ DSM_NODISCARD dsm_status dsm_fk_jacobian(const dsm_model *model, const dsm_real 
  * general code path for every model). */
 DSM_NODISCARD dsm_status dsm_fk_frames(const dsm_model *model, const dsm_real *theta, dsm_real *origins, dsm_real *axes,
                                        dsm_real *x);
+/* x alone (m values) / the m×n Jacobian alone (row-major), as dsm_fk_jacobian; x / J NULL: DSM_E_ARG. */
 DSM_NODISCARD dsm_status dsm_fk(const dsm_model *model, const dsm_real *theta, dsm_real *x);
 DSM_NODISCARD dsm_status dsm_jacobian(const dsm_model *model, const dsm_real *theta, dsm_real *J);
 

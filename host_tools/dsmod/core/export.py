@@ -44,7 +44,7 @@ from .controller import (
 from .gmr import gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_IK_ITERS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
 from .model import Model, ModelError
-from .status import Status
+from .status import LoaderError
 
 __all__ = [
     "Blob",
@@ -100,20 +100,9 @@ def mode_code(flags: int) -> int:
     return (flags & FLAG_MODE_LOW) | ((flags & FLAG_MODE_HIGH) >> 3)
 
 
-class BlobError(ValueError):
-    """A blob breaks a rule of docs/blob-format.md; ``code`` names the C status (e.g. ``"DSM_E_CRC"``)."""
-
-    def __init__(self, code: str, message: str) -> None:
-        if code not in Status.__members__:
-            raise KeyError(code)
-        super().__init__(f"{code}: {message}")
-        self.code = code
-        self.message = message
-
-    @property
-    def status(self) -> Status:
-        """The dsm_status."""
-        return Status[self.code]
+class BlobError(LoaderError):
+    """A blob breaks a rule of docs/blob-format.md; ``code`` names the C status (e.g. ``"DSM_E_CRC"``); the
+    message reads ``MESSAGE (CODE)`` as every loader's."""
 
 
 @dataclass(frozen=True, eq=False)

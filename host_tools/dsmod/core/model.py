@@ -30,7 +30,7 @@ from .coords import check_coords, column
 from .gmr import VARIANCE_MODES, GmrResult, GmrTables, Variance, gmr, gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
 from .robot import Robot
-from .status import Status
+from .status import LoaderError
 
 if TYPE_CHECKING:
     from .demos import Demonstration
@@ -46,21 +46,10 @@ AXIS_TOL = 1e-3  # the loader's tolerance on the length of a joint axis
 _ARRAYS = ("priors", "means", "covs", "start", "end", "var_data")
 
 
-class ModelError(ValueError):
+class ModelError(LoaderError):
     """A model breaks a rule of the firmware's loader; ``code`` names the status the loader gives the blob
-    of this model (``"DSM_E_WEIGHTS"`` ..., a member name of :class:`~dsmod.core.status.Status`)."""
-
-    def __init__(self, code: str, message: str) -> None:
-        if code not in Status.__members__:
-            raise KeyError(code)
-        super().__init__(f"{message} ({code})")
-        self.code = code
-        self.message = message
-
-    @property
-    def status(self) -> Status:
-        """The dsm_status."""
-        return Status[self.code]
+    of this model (``"DSM_E_WEIGHTS"`` ..., a member name of :class:`~dsmod.core.status.Status`); the message
+    reads ``MESSAGE (CODE)`` as every loader's."""
 
 
 @dataclass(eq=False)

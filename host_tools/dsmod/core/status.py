@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-__all__ = ["Status", "status_name"]
+__all__ = ["LoaderError", "Status", "status_name"]
 
 
 class Status(IntEnum):
@@ -39,3 +39,21 @@ def status_name(status: int) -> str:
         return Status(int(status)).name
     except ValueError:
         return f"status {int(status)}"
+
+
+class LoaderError(ValueError):
+    """A rule of the firmware's loader broken (the base of ``ModelError`` and ``BlobError``): ``code`` is the
+    name of the dsm_status the loader gives (``"DSM_E_CRC"`` ...), ``message`` says what is wrong; every such
+    error reads ``MESSAGE (CODE)``."""
+
+    def __init__(self, code: str, message: str) -> None:
+        if code not in Status.__members__:
+            raise KeyError(code)
+        super().__init__(f"{message} ({code})")
+        self.code = code
+        self.message = message
+
+    @property
+    def status(self) -> Status:
+        """The dsm_status."""
+        return Status[self.code]

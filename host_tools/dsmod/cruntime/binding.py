@@ -36,8 +36,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..core import modulation as modes
-from ..core.controller import ControllerConfig, ControllerError, TickRecord
-from ..core.export import Real, to_blob
+from ..core.controller import DEFAULT_GAMMA0, ControllerConfig, ControllerError, TickRecord
+from ..core.export import BlobError, Real, to_blob
 from ..core.model import Model
 from ..core.obstacles import Obstacle, ObstacleGoalWarning
 from ..core.paths import REPO
@@ -170,7 +170,11 @@ def _import_from(path: Path, name: str) -> Any:
 
 def _compile(build: Path, info: dict[str, Any]) -> Any:
     """Compile (once per content hash) and import the cffi module for the library of ``build``."""
-    import cffi
+    try:
+        import cffi
+    except ImportError:
+        raise CRuntimeError("the C runtime's binding needs cffi, which is not installed: "
+                            "pip install cffi (scripts/setup.sh installs it)") from None
 
     real = info["real"]
     include = Path(info["include"])
@@ -353,7 +357,7 @@ class CRuntime:
         self._check(self.lib.dsm_ds_update(d, alpha, beta, gp, xp, vp), "dsm_ds_update")
         return va[:d].astype(float)
 
-    def gamma(self, k: int, T: int, gamma0: float = 2.0) -> float:
+    def gamma(self, k: int, T: int, gamma0: float = DEFAULT_GAMMA0) -> float:
         return float(self.lib.dsm_gamma(gamma0, k, T))
 
     # obstacles (docs/numerics.md §8)
@@ -393,7 +397,7 @@ class CRuntime:
 
 
 class CModel:
-    """A dsm_model loaded from blob bytes (raises :class:`dsmod.core.export.BlobError`-like ValueError)."""
+    """A dsm_model loaded from blob bytes (raises :class:`dsmod.core.export.BlobError` with the loader's status)."""
 
     def __init__(self, rt: CRuntime, blob: bytes) -> None:
         self.rt = rt
@@ -408,7 +412,7 @@ class CModel:
             if st == Status.DSM_E_REAL and other not in (None, rt.real):
                 hint = (f" (an {other} blob on the {rt.real} runtime: CController(blob) picks the runtime by the "
                         f"blob, or give real={other!r})")
-            raise ValueError(f"dsm_model_load: {rt.status_name(st)}{hint}")
+            raise BlobError(rt.status_name(st), f"dsm_model_load refused the blob{hint}")
         s = self.ptr
         self.K, self.n, self.E, self.m, self.d, self.T = s.K, s.n, s.E, s.m, s.d, s.T
 
@@ -742,7 +746,7 @@ def _model_blob(model: Model, robot: Robot | None, real: Real, gamma0: float, mo
 
 
 def _factory(real: Real) -> ControllerFactory:
-    def factory(model: Model, robot: Robot | None = None, gamma0: float = 2.0,
+    def factory(model: Model, robot: Robot | None = None, gamma0: float = DEFAULT_GAMMA0,
                 modulation: str | None = None, clock: str = "time", avoid: bool = True) -> CController:
         blob = _model_blob(model, robot, real, gamma0, modulation, clock)
         return CController(blob, real=real, avoid=avoid)
@@ -767,10 +771,8 @@ def reproduce_c(model: Model, *, real: Real = "f64", **kwargs: Any) -> Trajector
 
 
 def _register() -> None:
-    try:
-        from ..core.reproduce import register_engine
-    except ImportError:  # pragma: no cover - reproduce.py not present
-        return
+    from ..core.reproduce import register_engine
+
     register_engine("c", _factory("f64"))
     register_engine("c-f32", _factory("f32"))
 

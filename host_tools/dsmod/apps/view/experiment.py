@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from ...core.controller import DEFAULT_GAMMA0
+
 __all__ = ["pick_run", "rerun", "serve_experiment"]
 
 PICK_TOL = 1e-6  # m: a --pick matches a handle within this in x and y
@@ -72,7 +74,7 @@ def pick_run(data: dict[str, Any], pick: str, source: str) -> tuple[dict[str, An
         kinds = ", ".join(sorted({str(r.get("kind")) for r in here}))
         raise ValueError(f"{source}: the runs at {x:g},{y:g} start {s} are {kinds} runs only: no dsmod run to "
                          "re-run through the loop")
-    paper = [r for r in dsm if r.get("modulation") == "velocity" and float(r.get("gamma0", 0)) == 2.0
+    paper = [r for r in dsm if r.get("modulation") == "velocity" and float(r.get("gamma0", 0)) == DEFAULT_GAMMA0
              and r.get("clock", "time") == "time" and not r.get("perturb") and not r.get("clutter")]
     return (paper or dsm)[0], here
 
