@@ -8,6 +8,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/prctl.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -77,6 +78,11 @@ int node_control_start(lcm_t *lcm, int lockstep, const char *argv0)
     g_ctl.argv0 = argv0;
     const char *ack = getenv(ACK_ENV);
     if (ack != NULL) {
+        /* started by a reset (execv of /proc/self/exe names the process "exe"): the program's name again */
+        const char *base = argv0 != NULL ? strrchr(argv0, '/') : NULL;
+        (void)prctl(PR_SET_NAME,
+                    (unsigned long)(uintptr_t)(base != NULL ? base + 1 : (argv0 != NULL ? argv0 : "dsm_node")), 0UL,
+                    0UL, 0UL);
         char *end = NULL;
         errno = 0;
         const long long id = strtoll(ack, &end, 10);
