@@ -53,19 +53,26 @@ static void on_reset(const lcm_recv_buf_t *rbuf, const char *channel, const dsm_
     (void)channel;
     (void)user;
     if (g_ctl.pending) return; /* the first one wins; the node is on its way out */
-    if (msg->argc < 1 || msg->argc > NODE_CONTROL_MAX_ARGS) {
-        publish_ack(g_ctl.lcm, msg->run_id, 1, "argc outside 1..64");
+    const char *flat = (const char *)msg->args; /* the rows one after the other: one flat buffer */
+    const size_t cap = sizeof msg->args;
+    if (msg->argc < 1 || msg->argc > NODE_CONTROL_MAX_ARGS || msg->args_len < 1 || (size_t)msg->args_len > cap) {
+        publish_ack(g_ctl.lcm, msg->run_id, 1, "argc outside 1..64 or args_len outside 1..16384");
         return;
     }
+    size_t at = 0;
     for (int i = 0; i < msg->argc; ++i) {
-        if (msg->argv[i] == NULL || strlen(msg->argv[i]) > NODE_CONTROL_MAX_ARG) {
-            publish_ack(g_ctl.lcm, msg->run_id, 1, "an argument longer than 4095 bytes");
+        const char *end = memchr(flat + at, '\0', (size_t)msg->args_len - at);
+        const size_t len = end == NULL ? 0 : (size_t)(end - (flat + at));
+        if (end == NULL || len > NODE_CONTROL_MAX_ARG) {
+            publish_ack(g_ctl.lcm, msg->run_id, 1, "an argument not NUL-ended within args_len, or longer than 4095");
             return;
         }
+        memcpy(g_ctl.args[i], flat + at, len + 1);
+        at += len + 1;
     }
-    for (int i = 0; i < msg->argc; ++i) {
-        const size_t len = strlen(msg->argv[i]);
-        memcpy(g_ctl.args[i], msg->argv[i], len + 1);
+    if (at != (size_t)msg->args_len) {
+        publish_ack(g_ctl.lcm, msg->run_id, 1, "args_len is not the arguments' length");
+        return;
     }
     g_ctl.argc = msg->argc;
     g_ctl.run_id = msg->run_id;

@@ -159,10 +159,14 @@ void LcmServer::on_reset(const dsm::sim_reset_t& m) {
                                   std::to_string(n) + " joints (finite)");
     if (m.publish_obstacles < dsm::sim_reset_t::PUBLISH_AUTO || m.publish_obstacles > dsm::sim_reset_t::PUBLISH_OFF)
       throw std::invalid_argument("publish_obstacles: unknown value " + std::to_string(m.publish_obstacles));
-    if (m.num_extras < 0 || m.num_extras > 16 || static_cast<std::size_t>(m.num_extras) != m.extras.size())
-      throw std::invalid_argument("num_extras: " + std::to_string(m.num_extras));
+    if (m.num_extras < 0 || m.num_extras > 16) throw std::invalid_argument("num_extras: " + std::to_string(m.num_extras));
     std::vector<Obstacle> extras;
-    for (const std::string& e : m.extras) extras.push_back(parse_obstacle(e));
+    for (int k = 0; k < m.num_extras; ++k) {  // each NUL-padded in its row (the whole row: no NUL, refused)
+      const auto* row = reinterpret_cast<const char*>(m.extras[k]);
+      const std::size_t len = static_cast<std::size_t>(std::find(row, row + 256, '\0') - row);
+      if (len == 256) throw std::invalid_argument("extra object " + std::to_string(k) + ": not NUL-terminated");
+      extras.push_back(parse_obstacle(std::string(row, len)));
+    }
     sim_.set_extras(extras);  // nothing changes when it throws
     sim_.set_mode(Mode::Servo);
     sim_.reset(h, m.yaw, Eigen::Map<const Eigen::VectorXd>(m.posture, n));

@@ -243,8 +243,13 @@ class _Server:
                 m = dsm.node_reset_t()
                 m.utime = int(time.time() * 1e6)
                 m.run_id = run_id
-                m.argv = [str(a) for a in plan.node_argv[1:]]
-                m.argc = len(m.argv)
+                flat = b"".join(str(a).encode() + b"\0" for a in plan.node_argv[1:])
+                if len(flat) > 16 * 1024 or len(plan.node_argv) - 1 > 64:
+                    raise SimError(f"the node's {len(plan.node_argv) - 1} arguments do not fit a node_reset_t")
+                m.argc = len(plan.node_argv) - 1
+                m.args_len = len(flat)
+                flat = flat.ljust(16 * 1024, b"\0")
+                m.args = [flat[1024 * i:1024 * (i + 1)] for i in range(16)]
                 ctl.publish(ch["node_reset"], m.encode())
             try:
                 self._wait_ack(ctl, acks, dsm.reset_ack_t.SOURCE_NODE, "dsm_node", ["dsm_node"])
@@ -276,8 +281,11 @@ class _Server:
             r.num_joints = len(post)
             r.posture = post + [0.0] * (16 - len(post))
             r.publish_obstacles = publish_mode(plan.sim_argv)
-            r.extras = _extras(plan.sim_argv)
-            r.num_extras = len(r.extras)
+            extras = [e.encode() for e in _extras(plan.sim_argv)]
+            if len(extras) > 16 or any(len(e) > 255 for e in extras):
+                raise SimError("the extra objects do not fit a sim_reset_t (16 of at most 255 bytes)")
+            r.num_extras = len(extras)
+            r.extras = [e.ljust(256, b"\0") for e in extras] + [bytes(256)] * (16 - len(extras))
             n0 = loop.state_msgs
             loop.lc.publish(ch["sim_reset"], r.encode())
             self._wait_ack(loop.lc, acks, dsm.reset_ack_t.SOURCE_SIM, "hoap2_sim", watch,

@@ -16,11 +16,11 @@ class node_reset_t(object):
     same run_id on DSM_LOOP_ACK once the new node has subscribed its channels.
     """
 
-    __slots__ = ["utime", "run_id", "argc", "argv"]
+    __slots__ = ["utime", "run_id", "argc", "args_len", "args"]
 
-    __typenames__ = ["int64_t", "int64_t", "int16_t", "string"]
+    __typenames__ = ["int64_t", "int64_t", "int16_t", "int16_t", "byte"]
 
-    __dimensions__ = [None, None, None, ["argc"]]
+    __dimensions__ = [None, None, None, None, [16, 1024]]
 
     def __init__(self):
         self.utime = 0
@@ -29,10 +29,16 @@ class node_reset_t(object):
         """ LCM Type: int64_t """
         self.argc = 0
         """ LCM Type: int16_t """
-        self.argv = []
+        self.args_len = 0
         """
-        1..64
-        LCM Type: string[argc]
+        1..64 arguments
+        LCM Type: int16_t
+        """
+
+        self.args = [ b"" for dim0 in range(16) ]
+        """
+        bytes of args in use, at most 16 * 1024
+        LCM Type: byte[16][1024]
         """
 
 
@@ -43,12 +49,9 @@ class node_reset_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqh", self.utime, self.run_id, self.argc))
-        for i0 in range(self.argc):
-            __argv_encoded = self.argv[i0].encode('utf-8')
-            buf.write(struct.pack('>I', len(__argv_encoded)+1))
-            buf.write(__argv_encoded)
-            buf.write(b"\0")
+        buf.write(struct.pack(">qqhh", self.utime, self.run_id, self.argc, self.args_len))
+        for i0 in range(16):
+            buf.write(bytearray(self.args[i0][:1024]))
 
     @staticmethod
     def decode(data: bytes):
@@ -63,17 +66,16 @@ class node_reset_t(object):
     @staticmethod
     def _decode_one(buf):
         self = node_reset_t()
-        self.utime, self.run_id, self.argc = struct.unpack(">qqh", buf.read(18))
-        self.argv = []
-        for i0 in range(self.argc):
-            __argv_len = struct.unpack('>I', buf.read(4))[0]
-            self.argv.append(buf.read(__argv_len)[:-1].decode('utf-8', 'replace'))
+        self.utime, self.run_id, self.argc, self.args_len = struct.unpack(">qqhh", buf.read(20))
+        self.args = []
+        for i0 in range(16):
+            self.args.append(buf.read(1024))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if node_reset_t in parents: return 0
-        tmphash = (0x2f445516d06664) & 0xffffffffffffffff
+        tmphash = (0x3de2f04d9e023b1) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -20,12 +20,15 @@ class sim_reset_t(object):
 
     __slots__ = ["utime", "run_id", "handle", "yaw", "num_joints", "posture", "publish_obstacles", "num_extras", "extras"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "int16_t", "double", "int8_t", "int8_t", "string"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "int16_t", "double", "int8_t", "int8_t", "byte"]
 
-    __dimensions__ = [None, None, [3], None, None, [16], None, None, ["num_extras"]]
+    __dimensions__ = [None, None, [3], None, None, [16], None, None, [16, 256]]
 
     PUBLISH_AUTO = 0
-    """ each in the --obstacle grammar (physics: must be the model's, as --obstacle) """
+    """
+    the first num_extras: each in the --obstacle grammar, NUL-padded (physics: must
+    be the model's, as --obstacle)
+    """
     PUBLISH_ON = 1
     """ when the scene has extra objects (hoap2_sim's default) """
     PUBLISH_OFF = 2
@@ -72,10 +75,10 @@ class sim_reset_t(object):
         LCM Type: int8_t
         """
 
-        self.extras = []
+        self.extras = [ b"" for dim0 in range(16) ]
         """
         extra objects of the scene, 0..16
-        LCM Type: string[num_extras]
+        LCM Type: byte[16][256]
         """
 
 
@@ -91,11 +94,8 @@ class sim_reset_t(object):
         buf.write(struct.pack(">dh", self.yaw, self.num_joints))
         buf.write(struct.pack('>16d', *self.posture[:16]))
         buf.write(struct.pack(">bb", self.publish_obstacles, self.num_extras))
-        for i0 in range(self.num_extras):
-            __extras_encoded = self.extras[i0].encode('utf-8')
-            buf.write(struct.pack('>I', len(__extras_encoded)+1))
-            buf.write(__extras_encoded)
-            buf.write(b"\0")
+        for i0 in range(16):
+            buf.write(bytearray(self.extras[i0][:256]))
 
     @staticmethod
     def decode(data: bytes):
@@ -116,15 +116,14 @@ class sim_reset_t(object):
         self.posture = struct.unpack('>16d', buf.read(128))
         self.publish_obstacles, self.num_extras = struct.unpack(">bb", buf.read(2))
         self.extras = []
-        for i0 in range(self.num_extras):
-            __extras_len = struct.unpack('>I', buf.read(4))[0]
-            self.extras.append(buf.read(__extras_len)[:-1].decode('utf-8', 'replace'))
+        for i0 in range(16):
+            self.extras.append(buf.read(256))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if sim_reset_t in parents: return 0
-        tmphash = (0xf587702dd91ff6c5) & 0xffffffffffffffff
+        tmphash = (0x542533371f4ccb73) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
