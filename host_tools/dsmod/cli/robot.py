@@ -4,6 +4,7 @@ writes synthetic reach-from-above demonstrations for a robot with one end-effect
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 import numpy as np
@@ -61,7 +62,8 @@ def _run_teach(args: argparse.Namespace) -> int:
         if not args.target:
             raise ValueError("--target x,y,z is needed for the reach")
         target = np.asarray(parse_vector(args.target, 3, "--target"))
-        demos = teach_reach(rob, target, n_demos=args.n, seed=args.seed)
+        demos = teach_reach(rob, target, n_demos=args.n, seed=args.seed,  # IK per sample: seconds each
+                            progress=lambda msg: print(f"dsmod robot teach: {msg}", file=sys.stderr, flush=True))
         what = "reaching"
     files = save_demos_csv(demos, args.output)
     print(f"wrote {len(files)} demonstrations of robot {rob.name} {what} ({', '.join(f'{v:g}' for v in target)}) "

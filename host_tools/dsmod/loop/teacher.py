@@ -23,7 +23,7 @@ kernels, libm) round differently in the last bits: the joint angles agree to abo
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -204,13 +204,14 @@ REACH_LIFT = 0.08  # m: how far above the target the hand passes before it comes
 
 def teach_reach(robot: Robot | str, target: ArrayLike, n_demos: int = 6, seed: int = 0, tick: float = 0.01,
                 target_jitter: float = 0.01, start_jitter: float = 0.05,
-                max_residual: float = 1e-3) -> list[Demonstration]:
+                max_residual: float = 1e-3, progress: Callable[[str], None] | None = None) -> list[Demonstration]:
     """``n_demos`` demonstrations of reaching ``target`` (3,) from above with the robot's one end-effector:
     start posture = rest + jitter (``start_jitter`` rad, every joint), via-points above the target
     (``REACH_LIFT`` up) and the target (jittered by ``target_jitter`` m), durations ≈1.8–2.6 s; θ by
     damped least-squares IK per sample seeded at the previous one (the redundancy of a 7-DOF arm is
     resolved by the damped minimum-norm step from the posture it has). Raises ValueError if the path
-    leaves the workspace by more than ``max_residual`` metres."""
+    leaves the workspace by more than ``max_residual`` metres. ``progress`` gets a line per demonstration
+    made (``demonstration I of N: S samples, ...``)."""
     rob = load_robot(robot)
     if rob.n_effectors != 1:
         raise ValueError(f"teach_reach: robot {rob.name!r} has {rob.n_effectors} end-effectors, needs one")
@@ -239,6 +240,9 @@ def teach_reach(robot: Robot | str, target: ArrayLike, n_demos: int = 6, seed: i
         if worst > max_residual:
             raise ValueError(f"reach teacher: hand path unreachable for robot {rob.name!r} (IK residual {worst:.3g} m)")
         out.append(Demonstration(t, theta, rob.fk(theta), source=f"teach_reach({rob.name!r}, seed={seed})[{i}]"))
+        if progress is not None:
+            progress(f"demonstration {i + 1} of {n_demos}: {n_samples} samples, {t[-1]:.2f} s, IK residual "
+                     f"{worst:.2g} m")
     return out
 
 
