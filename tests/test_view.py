@@ -379,8 +379,11 @@ def set_follow(page: Any, on: bool) -> None:
     """Tick (or untick) the live view's "Follow live" box in the page."""
     import view_browser as vb
 
-    # force: the panel's readout above it is rewritten a few times a second, so the box is never "stable"
-    page.page.get_by_label("Follow live").set_checked(on, force=True, timeout=vb.TIMEOUT_S * 1000)
+    # a click event on the box itself, not a mouse click at its place: the panel's text above it is rewritten a
+    # few times a second and moves it (the view's state says whether the click took)
+    box = page.page.get_by_label("Follow live")
+    if box.is_checked(timeout=vb.TIMEOUT_S * 1000) != on:
+        box.dispatch_event("click", timeout=vb.TIMEOUT_S * 1000)
 
 
 def hold_live(page: Any, state: Path, png: Path) -> dict[str, Any]:
