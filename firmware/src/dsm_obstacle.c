@@ -5,11 +5,14 @@
  * The formulas and their operation order are those of host_tools/dsmod/core/obstacles.py. Only + − × ÷,
  * sqrt, min, max enter, and the sine and cosine of a box's yaw (once, in dsm_controller_set_obstacles). */
 #include "dsm/dsm_obstacle.h"
+#include "dsm/dsm_approx.h"
 #include "dsm/dsm_controller.h"
 #include "dsm/dsm_linalg.h"
 #include "dsm_avoid.h"
 #include "dsm_fixed.h"
 #include "dsm_math.h"
+
+#include <string.h>
 
 #define PACKED(i) (((i) * ((i) + 1)) / 2)
 
@@ -70,7 +73,7 @@ static void yaw_cos_sin(const dsm_obstacle *o, dsm_real *cy, dsm_real *sy)
         *sy = 0;
         return;
     }
-    dsm_sincos_r(o->yaw, sy, cy);
+    dsm_approx_sincos(o->yaw, sy, cy); /* dsm_sincos_r out of line: outside the tick, only its size counts */
 }
 
 /* n = w / ‖w‖, or +z when ‖w‖ < DSM_AVOID_NORMAL_EPS */
@@ -347,9 +350,11 @@ dsm_status dsm_controller_set_obstacles(dsm_controller *c, const dsm_obstacle *o
     }
     int32_t moving = 0;
     uint32_t grasp = 0;
+    if (count > 0) {
+        memcpy(c->obstacles, obs, (size_t)count * sizeof obs[0]);
+    }
     for (int32_t k = 0; k < count; ++k) {
         grasp |= (uint32_t)((obs[k].flags & DSM_OBSTACLE_GRASP_TARGET) != 0u) << k;
-        c->obstacles[k] = obs[k];
         yaw_cos_sin(&obs[k], &c->obs_cos[k], &c->obs_sin[k]);
         obstacle_ball(&obs[k], c->obs_bound[k]);
         ball_reach(&c->cfg, c->obs_bound[k]);
@@ -371,9 +376,8 @@ dsm_status dsm_controller_set_obstacles(dsm_controller *c, const dsm_obstacle *o
 int dsm_avoid_goal(dsm_controller *c)
 {
     int blocked = 0;
-    dsm_real sa, s1;
-    dsm_sincos_r(c->cfg.approach_angle, &sa, &c->approach_c0);
-    dsm_sincos_r(c->cfg.approach_angle + DSM_APPROACH_FADE_ANGLE, &s1, &c->approach_c1);
+    dsm_approx_sincos(c->cfg.approach_angle, NULL, &c->approach_c0);
+    dsm_approx_sincos(c->cfg.approach_angle + DSM_APPROACH_FADE_ANGLE, NULL, &c->approach_c1);
     for (int32_t i = 0; i < c->n_points; ++i) {
         const dsm_control_point *cp = &c->points[i];
         if (!cp->hand) {
@@ -384,16 +388,14 @@ int dsm_avoid_goal(dsm_controller *c)
         c->goal_approach[e] = 0;
         for (int32_t k = 0; k < c->n_obstacles; ++k) {
             const dsm_obstacle *o = &c->obstacles[k];
-            c->goal_clear[e][k] = (dsm_real)INFINITY;
-            if ((o->flags & DSM_OBSTACLE_GRASP_TARGET) != 0u) {
-                /* the goal on a grasp target (within hand_radius + margin of it): the approach funnel acts */
-                const dsm_real dt =
-                    (obstacle_sdf(o, c->obs_cos[k], c->obs_sin[k], x, NULL) - c->cfg.hand_radius) - c->cfg.avoid_margin;
-                c->goal_approach[e] |= (int8_t)(dt <= 0);
-                continue;
-            }
             const dsm_real delta =
                 (obstacle_sdf(o, c->obs_cos[k], c->obs_sin[k], x, NULL) - c->cfg.hand_radius) - c->cfg.avoid_margin;
+            if ((o->flags & DSM_OBSTACLE_GRASP_TARGET) != 0u) {
+                /* the goal on a grasp target (within hand_radius + margin of it): the approach funnel acts */
+                c->goal_clear[e][k] = (dsm_real)INFINITY;
+                c->goal_approach[e] |= (int8_t)(delta <= 0);
+                continue;
+            }
             c->goal_clear[e][k] = delta;
             blocked |= delta < 0;
         }
