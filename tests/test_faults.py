@@ -619,7 +619,7 @@ def _check_trace(res: Any, robot: Any) -> None:
 def test_loop_node_killed_and_restarted_mid_motion(loop_binaries: None, blob_file: Path, hoap2: Any,
                                                     lockstep: bool) -> None:
     res = run_sim(blob_file, handle=HANDLE, restart_node_at=60, timeout_ms=150, record=True,
-                  lockstep=lockstep, max_ticks=800)
+                  lockstep=lockstep, max_ticks=1100)
     assert any("controller node killed" in n for n in res.notes), res.notes
     _check_trace(res, hoap2)
     tr = res.trace

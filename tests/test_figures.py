@@ -5,6 +5,7 @@ closed form, a fresh reproduction, the model's mixture parameters)."""
 from __future__ import annotations
 
 import argparse
+import math
 
 import dsmod
 import numpy as np
@@ -226,8 +227,41 @@ def _khansari(u: np.ndarray, n: np.ndarray, delta: float, influence: float) -> n
     return E @ D @ np.linalg.inv(E) @ u
 
 
+def _funnel(u: np.ndarray, p: np.ndarray, g: np.ndarray, radius: float, angle: float) -> np.ndarray:
+    """The approach funnel (docs/numerics.md §8) in spherical coordinates about the goal: the angle θ from +z
+    by arccos, ν = s·q with s = 1 beyond θ_a + 15°, ((θ-side fade of cos θ) … 0 at θ_a), q = 1 within R and
+    (1 − (ℓ − R)/(0.4 R))² up to 1.4 R; the radial component towards g scaled by 1 − ν, ν·|radial| added
+    along the polar direction towards +z."""
+    e = p - g
+    ell = float(np.linalg.norm(e))
+    if ell == 0.0 or ell >= 1.4 * radius:
+        return u
+    theta = math.acos(max(-1.0, min(1.0, e[2] / ell)))
+    if theta <= angle:
+        return u
+    c, c0, c1 = math.cos(theta), math.cos(angle), math.cos(angle + math.radians(15.0))
+    s = 1.0 if theta >= angle + math.radians(15.0) else (1.0 - (c - c1) / (c0 - c1)) ** 2
+    q = 1.0 if ell <= radius else (1.0 - (ell - radius) / (0.4 * radius)) ** 2
+    phi = math.atan2(e[1], e[0])
+    radial = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)])
+    polar_up = -np.array([math.cos(theta) * math.cos(phi), math.cos(theta) * math.sin(phi), -math.sin(theta)])
+    a = float(radial @ u)
+    if a >= 0.0:
+        return u
+    nu = s * q
+    return u - nu * a * radial + nu * abs(a) * polar_up
+
+
 def test_obstacle_field_is_khansaris_matrix_around_the_bucket(tmp_path) -> None:
-    from dsmod.core.obstacles import DEFAULT_AVOID_INFLUENCE, DEFAULT_AVOID_MARGIN, DEFAULT_HAND_RADIUS
+    """The hand point's field of the figure: the approach funnel about the handle (the goal lies on the bar, a
+    grasp target), then Khansari's matrix of the bucket body, each against its own oracle."""
+    from dsmod.core.obstacles import (
+        DEFAULT_APPROACH_ANGLE,
+        DEFAULT_APPROACH_RADIUS,
+        DEFAULT_AVOID_INFLUENCE,
+        DEFAULT_AVOID_MARGIN,
+        DEFAULT_HAND_RADIUS,
+    )
 
     res = F.fig_obstacle_field(tmp_path / "field.png", n=(25, 21))
     _png(res)
@@ -249,14 +283,17 @@ def test_obstacle_field_is_khansaris_matrix_around_the_bucket(tmp_path) -> None:
             assert res.data["delta"][i, j] == pytest.approx(delta, abs=1e-12)
             rho = min(float(np.linalg.norm(p - h)) / d_inf, 1.0)
             influence = delta_goal + (d_inf - delta_goal) * rho  # shrinks to the goal's clearance at the goal
-            np.testing.assert_allclose(um[i, j], _khansari(u[i, j], n, delta, influence), rtol=1e-9, atol=1e-15)
+            uf = _funnel(u[i, j], p, h, DEFAULT_APPROACH_RADIUS, DEFAULT_APPROACH_ANGLE)
+            np.testing.assert_allclose(um[i, j], _khansari(uf, n, delta, influence), rtol=1e-9, atol=1e-15)
             checked += 1
-            if n @ u[i, j] < 0.0 and delta <= 0.0:  # on or in the inflated body: no velocity into it
+            if n @ uf < 0.0 and delta <= 0.0:  # on or in the inflated body: no velocity into it
                 approached += 1
                 assert n @ um[i, j] == pytest.approx(0.0, abs=1e-15)
     assert checked > 300 and approached > 5
-    # far from the bucket the field is the reaching field itself
-    far = res.data["delta"] > d_inf
+    # far from the bucket and outside the funnel the field is the reaching field itself
+    dist = np.hypot(xs[None, :] - h[0], zs[:, None] - h[2])
+    far = (res.data["delta"] > d_inf) & (dist >= 1.4 * DEFAULT_APPROACH_RADIUS)
+    assert np.count_nonzero(far) > 20
     np.testing.assert_array_equal(um[far], u[far])
 
 

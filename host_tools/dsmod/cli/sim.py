@@ -100,7 +100,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="joint server advances one tick per command: deterministic, fast (default)")
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="run on the wall clock")
-    p.add_argument("--max-ticks", type=int, default=None, help="tick limit (default 4 T)")
+    p.add_argument("--max-ticks", type=int, default=None, help="tick limit (default 5 T)")
     p.add_argument("--timeout-ms", type=float, default=None, help="node's joint-state timeout")
     p.add_argument("--network", choices=["netns", "real"], default="netns",
                    help="netns: private network namespace (default); real: the real network (real robot)")

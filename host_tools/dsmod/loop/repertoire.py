@@ -257,14 +257,13 @@ def check_spec(spec: Any) -> None:
         raise ValueError("--sequence: the node moves the goals itself (no --switch with it)")
 
 
-def prepare_skills(spec: Any, work: Path, real: str, say: Any) -> Any:
+def prepare_skills(spec: Any, work: Path, real: str, say: Any, robot: str = "hoap2") -> Any:
     """The spec with every extra skill as a blob file: a blob as it is, a model file exported, demonstrations
-    trained (the model cache's model, :func:`dsmod.loop.model_cache.cached_model`) and exported into
-    ``work``."""
+    trained for ``robot`` (the scene's; the model cache's model, :func:`dsmod.loop.model_cache.cached_model`)
+    and exported into ``work``."""
     from ..core.export import to_blob
     from ..core.model import Model
     from .model_cache import cached_model
-    from .spec import SCENE_ROBOT
 
     out = []
     for name, path in spec.skills:
@@ -277,7 +276,7 @@ def prepare_skills(spec: Any, work: Path, real: str, say: Any) -> Any:
         if p.suffix == ".npz":
             model = Model.load(p)
         else:
-            got = cached_model(p, None, SCENE_ROBOT[spec.scene], say)
+            got = cached_model(p, None, robot, say)
             model = got.model if not isinstance(got.model, str) else Model.load(got.model)
         blob = work / f"skill_{name}.bin"
         blob.write_bytes(to_blob(model, real="f32" if real == "f32" else "f64"))

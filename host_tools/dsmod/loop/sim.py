@@ -1143,7 +1143,7 @@ def _prepare(spec: SimSpec, work: Path, say: Say) -> tuple[SimSpec, LoopPlan]:
         raise ValueError(f"{blob_path}: no such blob file")
     params = load_blob(blob_path)  # the format's one reader: every rule, either real size
     if spec.skills:  # every skill a blob of the first one's real type
-        spec = repertoire.prepare_skills(spec, work, params.real, say)
+        spec = repertoire.prepare_skills(spec, work, params.real, say, SCENE_ROBOT[spec.scene])
     check_blob_clock(params, blob_path, spec.clock, spec.rho_full)
     try:
         node = node_for_blob(params.real, spec.node_bin)
@@ -1276,9 +1276,10 @@ def _run_all(specs: Sequence[SimSpec], say: Say, labels: Sequence[str] = (), che
             prepared.append(_prepare(s, work, say))
         separate = all(s.network == "netns" for s, _ in prepared) and not netns.inside()
         results: list[SimResult] = []
-        from . import workers
-
-        pool = workers.active()
+        # a pool exists only inside dsmod.loop.workers.pool(), so only once that module is imported (looked up,
+        # not imported here: the workers build on this module)
+        workers: Any = sys.modules.get(f"{__package__}.workers")
+        pool = workers.active() if workers is not None else None
         said = False
         if separate and pool is not None and all(workers.poolable(s) and pool.takes(p.node_argv[0])
                                                  for s, p in prepared):

@@ -85,7 +85,7 @@ SCENES = tuple(SCENE_ROBOT)
 DEFAULT_SCENE_DEMOS = {"bucket": DEFAULT_DEMOS, "tray": REPO / "data" / "tray" / "demos.lcmlog"}
 #: where the processes talk: a private network namespace of the run's own, or the real network (a real robot)
 NETWORKS = ("netns", "real")
-DEFAULT_MAX_TICKS_FACTOR = 4  # tick limit = factor · T
+DEFAULT_MAX_TICKS_FACTOR = 5  # tick limit = factor · T (an approach from above comes to rest after ~4.3 T)
 DEFAULT_WALL_LIMIT_S = 120.0  # real time: the run ends after this long
 DEFAULT_TIMEOUT_S = 300.0  # the whole run, start-up included
 DEFAULT_RECORD_N = 6  # dsmod demos record: demonstrations
