@@ -16,6 +16,7 @@ set(DSM_SOURCES
   src/dsm_linalg.c
   src/dsm_controller.c
   src/dsm_modulation.c
+  src/dsm_field.c
   src/dsm_obstacle.c
   src/dsm_math.c)
 
@@ -39,7 +40,7 @@ endif()
 # sources, e.g. -march=x86-64-v3 on an AVX2 machine: the same results bit for bit (ISO C, no contraction into
 # FMA), fewer instructions (three-operand forms), but the library then runs only on such CPUs.
 set(DSM_TICK_SOURCES src/dsm_gmr.c src/dsm_kinematics.c src/dsm_linalg.c src/dsm_dynamics.c src/dsm_controller.c
-    src/dsm_modulation.c src/dsm_obstacle.c src/dsm_math.c)
+    src/dsm_modulation.c src/dsm_field.c src/dsm_obstacle.c src/dsm_math.c)
 set(DSM_TICK_OPT "" CACHE STRING "Optimisation flag of the tick's sources (empty: by build type, none: off)")
 set(DSM_TICK_ARCH "" CACHE STRING "Target flags of the tick's sources, e.g. -march=x86-64-v3 (empty: none)")
 set(_dsm_tick_opt "${DSM_TICK_OPT}")

@@ -16,7 +16,7 @@ mkdir -p "$OUT/models"
 .venv/bin/python fuzz/gen_seeds.py models "$OUT/models"
 SRC=(firmware/src/dsm_crc32.c firmware/src/dsm_info.c firmware/src/dsm_model.c firmware/src/dsm_kinematics.c
      firmware/src/dsm_gmr.c firmware/src/dsm_dynamics.c firmware/src/dsm_linalg.c firmware/src/dsm_controller.c
-     firmware/src/dsm_modulation.c firmware/src/dsm_obstacle.c firmware/src/dsm_math.c)
+     firmware/src/dsm_modulation.c firmware/src/dsm_obstacle.c firmware/src/dsm_field.c firmware/src/dsm_math.c)
 # -fno-sanitize-recover: any UBSan report is fatal (libFuzzer records it as a crash)
 FLAGS=(-std=c11 -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
        -Wall -Wextra -Ifirmware/include -Ifirmware/src -Ifuzz)

@@ -11,7 +11,7 @@ mkdir -p "$OUT"
 [ -f build/fuzz/models/fz_models_$REAL.c ] || .venv/bin/python fuzz/gen_seeds.py models build/fuzz/models
 SRC=(firmware/src/dsm_crc32.c firmware/src/dsm_info.c firmware/src/dsm_model.c firmware/src/dsm_kinematics.c
      firmware/src/dsm_gmr.c firmware/src/dsm_dynamics.c firmware/src/dsm_linalg.c firmware/src/dsm_controller.c
-     firmware/src/dsm_modulation.c firmware/src/dsm_obstacle.c firmware/src/dsm_math.c)
+     firmware/src/dsm_modulation.c firmware/src/dsm_obstacle.c firmware/src/dsm_field.c firmware/src/dsm_math.c)
 defs=(); [ "$REAL" = f32 ] && defs=(-DDSM_REAL_FLOAT=1)
 FLAGS=(-std=c11 -g -O0 -fsanitize=fuzzer -fprofile-instr-generate -fcoverage-mapping -Ifirmware/include -Ifirmware/src
        -Ifuzz)

@@ -136,7 +136,8 @@ def test_header_codes(model_hoap2):
         return reseal(buf) if seal else bytes(buf)
 
     assert code_of(patch("magic", "4s", b"DSMX")) == "DSM_E_MAGIC"
-    assert code_of(patch("version", "<I", 3)) == "DSM_E_VERSION"
+    assert code_of(patch("version", "<I", 4)) == "DSM_E_VERSION"
+    assert code_of(patch("version", "<I", 3)) == "DSM_E_SIZE"  # version 3 has a field section after the tables
     assert code_of(patch("version", "<I", 0)) == "DSM_E_VERSION"
     assert code_of(patch("real_size", "<I", 2)) == "DSM_E_REAL"
     assert code_of(good, real="f32") == "DSM_E_REAL"

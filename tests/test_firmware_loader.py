@@ -185,8 +185,9 @@ def test_header_rules(blobs) -> None:
     rt, real, bs = blobs
     b = bs[0]
     _check(rt, b"XSMB" + b.data[4:], real, "DSM_E_MAGIC")
-    _check(rt, b.with_u32("version", 3, crc=False), real, "DSM_E_VERSION")
-    _check(rt, b.with_u32("version", 3), real, "DSM_E_VERSION")
+    _check(rt, b.with_u32("version", 4, crc=False), real, "DSM_E_VERSION")
+    _check(rt, b.with_u32("version", 4), real, "DSM_E_VERSION")
+    _check(rt, b.with_u32("version", 3), real, "DSM_E_SIZE")  # version 3: a field section after the tables
     _check(rt, b.with_u32("version", 0), real, "DSM_E_VERSION")
     other = "f32" if real == "f64" else "f64"
     assert rt.load_status(b.with_u32("real_size", 12 - b.rsize)) == S["DSM_E_REAL"]

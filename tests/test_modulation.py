@@ -122,7 +122,7 @@ def test_the_registry_refuses_clashes() -> None:
         modes.register(ModulationMode("other", 32, _open_loop_tick))
     with pytest.raises(ValueError, match="shipped"):
         modes.unregister("velocity")
-    assert modes.names() == ("velocity", "acceleration")
+    assert modes.names() == ("velocity", "acceleration", "autonomous")
 
 
 @pytest.mark.parametrize("code", range(32))

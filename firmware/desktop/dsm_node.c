@@ -669,6 +669,11 @@ typedef struct node {
     int32_t blind_entries;              /* entries into BLIND */
 } node;
 
+/* the learnt field of a version-3 blob (the autonomous mode; docs/numerics.md §9), bound to the controller of
+ * the --blob's skill */
+static dsm_field node_field;
+static int node_has_field;
+
 static int load_blob(const char *path, dsm_model *model)
 {
     static uint8_t buf[NODE_MAX_BLOB];
@@ -688,6 +693,16 @@ static int load_blob(const char *path, dsm_model *model)
     if (st != DSM_OK) {
         fprintf(stderr, "dsm_node: blob '%s' rejected: %s (status %d)\n", path, dsm_status_name(st), (int)st);
         return -1;
+    }
+    node_has_field = 0;
+    if (len >= 8u && buf[4] >= (uint8_t)DSM_FIELD_BLOB_VERSION) {
+        st = dsm_field_load(&node_field, buf, len);
+        if (st != DSM_OK) {
+            fprintf(stderr, "dsm_node: blob '%s': field section rejected: %s (status %d)\n", path,
+                    dsm_status_name(st), (int)st);
+            return -1;
+        }
+        node_has_field = 1;
     }
     return 0;
 }
@@ -962,6 +977,7 @@ static int use_skill(node *nd, const dsm_goal_t *g, int handover)
     const int32_t j = node_rep_find(g->skill);
     if (j < 0 || j == node_rep_active()) return j < 0 ? -1 : 0;
     dsm_status st = node_rep_activate(j, &nd->model, &nd->ctrl, handover, &nd->gamma0_default);
+    if (st == DSM_OK && j == 0 && node_has_field) st = dsm_controller_set_field(&nd->ctrl, &node_field);
     if (st == DSM_OK && nd->have_obstacles) {
         st = dsm_controller_set_obstacles(&nd->ctrl, nd->obstacles.obs, nd->obstacles.count);
     }
@@ -1202,6 +1218,7 @@ int main(int argc, char **argv)
     const node_rep_overrides rep_ov = {nd.opt.gamma0, nd.opt.modulation, nd.opt.avoid};
     if (node_rep_load(&nd.model, &cfg, &rep_ov, nd.opt.quiet) != 0) return 1;
     st = dsm_controller_init(&nd.ctrl, &nd.model, &cfg);
+    if (st == DSM_OK && node_has_field) st = dsm_controller_set_field(&nd.ctrl, &node_field);
     if (st != DSM_OK) {
         fprintf(stderr, "dsm_node: controller init failed: %s\n", dsm_status_name(st));
         return 1;

@@ -1,6 +1,7 @@
 /* dsm_controller.c - the controller tick, goal setting and the goal IK (docs/numerics.md §5). */
 #include "dsm/dsm_controller.h"
 #include "dsm/dsm_dynamics.h"
+#include "dsm/dsm_field.h"
 #include "dsm/dsm_gmr.h"
 #include "dsm/dsm_kinematics.h"
 #include "dsm/dsm_linalg.h"
@@ -118,6 +119,8 @@ dsm_status dsm_controller_init(dsm_controller *c, const dsm_model *model, const 
     copy_r(c->g2, model->end, model->d);
     c->ik_residual = 0;
     c->error_count = 0u;
+    c->field = NULL;
+    c->field_lambda = DSM_R(1.0);
     dsm_avoid_init(c);
     c->initialised = DSM_CONTROLLER_INIT;
     return dsm_controller_reset(c);
@@ -409,6 +412,26 @@ static void phase_lag_learn(dsm_controller *c, const dsm_real *theta, dsm_real d
     }
 }
 
+dsm_status dsm_controller_set_field(dsm_controller *c, const dsm_field *field)
+{
+    if (c == NULL) {
+        return DSM_E_ARG;
+    }
+    if (c->initialised != DSM_CONTROLLER_INIT || c->model == NULL || c->model->loaded != DSM_MODEL_LOADED) {
+        return DSM_E_NOT_INIT;
+    }
+    if (field != NULL) {
+        if (field->loaded != DSM_FIELD_LOADED) {
+            return DSM_E_NOT_INIT;
+        }
+        if (field->K != c->model->K || field->m != c->model->m || field->n != c->model->n) {
+            return DSM_E_ARG;
+        }
+    }
+    c->field = field;
+    return DSM_OK;
+}
+
 static dsm_status step_fail(dsm_controller *c, dsm_status st, dsm_real *theta_cmd, dsm_real *dtheta)
 {
     const int32_t n = c->model->n;
@@ -509,6 +532,41 @@ DSM_INLINE void safety_sized(dsm_controller *c, const dsm_real *theta_measured, 
     }
 }
 
+/* The tick of a mode on the state (autonomous, numerics.md §9): its field_tick for steps 1-6a, then step 7 as
+ * every mode; no mode state to advance. */
+static DSM_NOINLINE dsm_status tick_field(dsm_controller *c, const dsm_modulation_mode *mode,
+                                          const dsm_real *theta_measured, dsm_real *theta_cmd, dsm_real *dtheta,
+                                          const dsm_real s, const dsm_real ds)
+{
+    const dsm_model *md = c->model;
+    const int32_t n = md->n, k = c->k;
+    const dsm_real Tr = (dsm_real)md->T;
+    c->tau = s < Tr ? s : Tr;
+    copy_r(c->xi_meas + md->m, theta_measured, n);
+    /* the avoidance stage does not compose with the field yet: a tick with obstacles set fails */
+    dsm_status st = c->n_obstacles > 0 ? DSM_E_ARG : mode->field_tick(c, theta_measured);
+    if (st == DSM_OK && !fin_ok(fin_add((fin_acc){0}, c->dtheta_raw, n))) {
+        st = DSM_E_NONFINITE;
+    }
+    if (st != DSM_OK) {
+        return step_fail(c, st, theta_cmd, dtheta);
+    }
+    if (c->cfg.clock == DSM_CLOCK_PHASE && k > 0) {
+        phase_lag_learn(c, theta_measured, ds, n);
+    }
+    safety_sized(c, theta_measured, n, NULL, NULL);
+    if (theta_cmd != NULL) {
+        copy_r(theta_cmd, c->theta_cmd, n);
+    }
+    if (dtheta != NULL) {
+        copy_r(dtheta, c->dtheta, n);
+    }
+    c->k = k < INT32_MAX ? k + 1 : k;
+    c->phase = s + ds;
+    c->last_status = DSM_OK;
+    return DSM_OK;
+}
+
 /* Steps 1.-7. of a tick whose arguments are checked, for n joints and m task coordinates: instantiated for
  * the shipped shape (tick_fixed: fixed = 1, n and m constants, the loops unrolled, the safety step inline)
  * and for every other shape (tick_general: fixed = 0). Both perform the same operations in the same order,
@@ -525,9 +583,17 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     const dsm_real ds = (c->cfg.clock == DSM_CLOCK_PHASE && k > 0) ? phase_rate(c, theta_measured, n) : DSM_R(1.0);
     const dsm_real s = c->phase, Tr = (dsm_real)T;
     c->dphase = ds;
+    const dsm_modulation_mode *mode;
+    dsm_status st = dsm_modulation_get(c->cfg.modulation, &mode);
+    if (st != DSM_OK) {
+        return step_fail(c, st, theta_cmd, dtheta);
+    }
+    if (mode->field_tick != NULL) {
+        return tick_field(c, mode, theta_measured, theta_cmd, dtheta, s, ds);
+    }
     /* 1. GMR at τ */
     c->tau = s < Tr ? s : Tr;
-    dsm_status st = dsm_gmr(md, c->tau, md->variance, c->h, c->xi_dot_o, c->var);
+    st = dsm_gmr(md, c->tau, md->variance, c->h, c->xi_dot_o, c->var);
     if (st == DSM_OK) {
 #if DSM_FAST_SHAPE
         if (fixed) {
@@ -551,11 +617,6 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     copy_r(c->xi_meas + m, theta_measured, n);
     /* 2.-5.: the modulation mode (dsm_modulation.c): e, ξ̇^d and v^s2 of the next tick (committed only on
      * success, as the mode's own states, advanced in commit_sized()) */
-    const dsm_modulation_mode *mode;
-    st = dsm_modulation_get(c->cfg.modulation, &mode);
-    if (st != DSM_OK) {
-        return step_fail(c, st, theta_cmd, dtheta);
-    }
     dsm_real v2n[DSM_MAX_OUT];
     dsm_real *xdd = c->xi_dot_d;
     if (fixed) {

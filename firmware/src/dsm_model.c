@@ -3,6 +3,7 @@
 
 #include "dsm/dsm_crc32.h"
 #include "dsm/dsm_model.h"
+#include "dsm/dsm_field.h"
 #include "dsm/dsm_modulation.h"
 #include "dsm_math.h"
 
@@ -151,7 +152,7 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
         return DSM_E_MAGIC;
     }
     const uint32_t version = rd_u32(blob + 4);
-    if (version < DSM_BLOB_MIN_VERSION || version > DSM_BLOB_VERSION) {
+    if (version < DSM_BLOB_MIN_VERSION || version > DSM_BLOB_MAX_VERSION) {
         return DSM_E_VERSION;
     }
     if (rd_u32(blob + 8) != (uint32_t)sizeof(dsm_real)) {
@@ -169,7 +170,10 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
         return DSM_E_DIMENSION;
     }
     const int32_t K = (int32_t)uK, n = (int32_t)un, E = (int32_t)uE;
-    const size_t want = dsm_blob_length(K, n, E);
+    /* version 3: the field section (dsm_field_load reads it) between the tables and the CRC */
+    const size_t want = dsm_blob_length(K, n, E) + (version >= DSM_FIELD_BLOB_VERSION
+                                                        ? dsm_field_section_length(K, 3 * E, n)
+                                                        : 0u);
     if ((size_t)total != want || want > len) {
         return DSM_E_SIZE;
     }
@@ -181,7 +185,10 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
     const uint32_t known = DSM_FLAG_MODE_LOW | DSM_FLAG_MOMENT | (v2 ? DSM_FLAG_PHASE | DSM_FLAG_MODE_HIGH : 0u);
     const uint32_t rho_ppm = v2 ? rd_u32(blob + 40) : DSM_BLOB_DEFAULT_RHO_FULL;
     const dsm_modulation_mode *mode;
-    if ((flags & ~known) != 0u || dsm_modulation_get(DSM_FLAGS_MODE(flags), &mode) != DSM_OK || uT < 1u ||
+    /* the field section is there exactly for the autonomous mode */
+    const int on_field = DSM_FLAGS_MODE(flags) == (int32_t)DSM_FIELD_MODE_CODE;
+    if ((flags & ~known) != 0u || dsm_modulation_get(DSM_FLAGS_MODE(flags), &mode) != DSM_OK ||
+        on_field != (version >= DSM_FIELD_BLOB_VERSION) || uT < 1u ||
         uT > DSM_BLOB_MAX_T || uik > DSM_BLOB_MAX_IK_ITERS || rho_ppm < 1u || rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
         return DSM_E_FORMAT;
     }

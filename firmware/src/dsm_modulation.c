@@ -2,6 +2,7 @@
  * bodies for d outputs (desired, advance: dsm/dsm_modulation.h says what each does), MODE_FUNCTIONS(mode) and
  * one line of `modes` below at its code. */
 #include "dsm/dsm_modulation.h"
+#include "dsm/dsm_field.h"
 #include "dsm_fixed.h"
 #include "dsm_math.h"
 
@@ -101,10 +102,10 @@ DSM_INLINE dsm_status acceleration_advance_d(dsm_controller *c, const int32_t d)
         fn##_desired_d(c, s, v2n, DSM_FAST_OUT);                                \
     }                                                                           \
     static dsm_status fn##_advance_fast(dsm_controller *c) { return fn##_advance_d(c, DSM_FAST_OUT); }
-#define MODE_ENTRY(name, fn) {name, fn##_desired, fn##_advance, fn##_desired_fast, fn##_advance_fast}
+#define MODE_ENTRY(name, fn) {name, fn##_desired, fn##_advance, fn##_desired_fast, fn##_advance_fast, NULL}
 #else
 #define MODE_FAST(fn)
-#define MODE_ENTRY(name, fn) {name, fn##_desired, fn##_advance, fn##_desired, fn##_advance}
+#define MODE_ENTRY(name, fn) {name, fn##_desired, fn##_advance, fn##_desired, fn##_advance, NULL}
 #endif
 #define MODE_FUNCTIONS(fn)                                                                                             \
     static void fn##_desired(dsm_controller *c, dsm_real s, dsm_real *v2n) { fn##_desired_d(c, s, v2n, c->model->d); } \
@@ -114,10 +115,47 @@ DSM_INLINE dsm_status acceleration_advance_d(dsm_controller *c, const int32_t d)
 MODE_FUNCTIONS(velocity)
 MODE_FUNCTIONS(acceleration)
 
+/* ---- autonomous (docs/numerics.md §9): the learnt field of the state replaces steps 1-6a; no state, e = 0,
+ * γ = 0. desired / advance are what the tick would call for a mode without field_tick: ξ̇^d as it stands, v^s2
+ * kept, nothing advanced. ---- */
+static void autonomous_desired(dsm_controller *c, dsm_real s, dsm_real *v2n)
+{
+    (void)s;
+    const int32_t d = c->model->d;
+    c->gamma = 0;
+    for (int32_t i = 0; i < d; ++i) {
+        c->e[i] = 0;
+        v2n[i] = c->s2_v[i];
+    }
+}
+
+static dsm_status autonomous_advance(dsm_controller *c)
+{
+    (void)c;
+    return DSM_OK;
+}
+
+static dsm_status autonomous_field_tick(dsm_controller *c, const dsm_real *theta)
+{
+    if (c->field == NULL) {
+        return DSM_E_NOT_INIT;
+    }
+    const int32_t d = c->model->d;
+    c->gamma = 0;
+    for (int32_t i = 0; i < d; ++i) {
+        c->e[i] = 0;
+    }
+    return dsm_field_step(c->field, c->model, theta, c->g2, c->xi_dot_d, c->w, c->dtheta_raw, &c->field_lambda);
+}
+
+_Static_assert(DSM_MODULATION_AUTONOMOUS == DSM_FIELD_MODE_CODE, "the autonomous mode's code is the field's");
+
 /* ---- the table: one line per mode, at its code ---- */
 static const dsm_modulation_mode modes[DSM_MODULATION_CODES] = {
     [DSM_MODULATION_VELOCITY] = MODE_ENTRY("velocity", velocity),
     [DSM_MODULATION_ACCELERATION] = MODE_ENTRY("acceleration", acceleration),
+    [DSM_MODULATION_AUTONOMOUS] = {"autonomous", autonomous_desired, autonomous_advance, autonomous_desired,
+                             autonomous_advance, autonomous_field_tick},
 };
 
 dsm_status dsm_modulation_get(int32_t code, const dsm_modulation_mode **mode)

@@ -80,7 +80,7 @@ int main(void)
     work[0] = 'X';
     CHECK_EQ_INT(load_copy(good_len), DSM_E_MAGIC);
     reset_work();
-    set_u32(4, DSM_BLOB_VERSION + 1u);
+    set_u32(4, DSM_BLOB_MAX_VERSION + 1u);
     CHECK_EQ_INT(load_copy(good_len), DSM_E_VERSION);
     reset_work();
     set_u32(4, 0u);

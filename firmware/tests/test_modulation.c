@@ -31,8 +31,10 @@ int main(void)
     CHECK(mode != NULL && mode->desired != NULL && mode->advance != NULL && mode->desired_fast != NULL &&
           mode->advance_fast != NULL);
     CHECK_EQ_INT(dsm_modulation_get(DSM_MODULATION_ACCELERATION, &mode), DSM_OK);
-    CHECK(mode != NULL && strcmp(mode->name, "acceleration") == 0);
-    const int32_t unknown[] = {-1, 2, 3, 7, DSM_MODULATION_CODES - 1, DSM_MODULATION_CODES, 1000, INT32_MIN};
+    CHECK(mode != NULL && strcmp(mode->name, "acceleration") == 0 && mode->field_tick == NULL);
+    CHECK_EQ_INT(dsm_modulation_get(DSM_MODULATION_AUTONOMOUS, &mode), DSM_OK);
+    CHECK(mode != NULL && strcmp(mode->name, "autonomous") == 0 && mode->field_tick != NULL);
+    const int32_t unknown[] = {-1, 3, 4, 7, DSM_MODULATION_CODES - 1, DSM_MODULATION_CODES, 1000, INT32_MIN};
     for (size_t i = 0; i < sizeof unknown / sizeof unknown[0]; ++i) {
         mode = (const dsm_modulation_mode *)&ctl; /* anything but NULL: the call must clear it */
         CHECK_EQ_INT(dsm_modulation_get(unknown[i], &mode), DSM_E_ARG);
@@ -40,7 +42,7 @@ int main(void)
     }
     int known = 0;
     for (int32_t k = 0; k < DSM_MODULATION_CODES; ++k) known += dsm_modulation_get(k, &mode) == DSM_OK;
-    CHECK_EQ_INT(known, 2);
+    CHECK_EQ_INT(known, 3);
     CHECK_EQ_INT(dsm_modulation_get(0, NULL), DSM_E_ARG);
 
     /* names to codes */
@@ -49,6 +51,8 @@ int main(void)
     CHECK_EQ_INT(code, DSM_MODULATION_VELOCITY);
     CHECK_EQ_INT(dsm_modulation_code("acceleration", &code), DSM_OK);
     CHECK_EQ_INT(code, DSM_MODULATION_ACCELERATION);
+    CHECK_EQ_INT(dsm_modulation_code("autonomous", &code), DSM_OK);
+    CHECK_EQ_INT(code, DSM_MODULATION_AUTONOMOUS);
     const char *bad[] = {"", "jerk", "velocit", "velocityx", "Velocity", "0"};
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; ++i) {
         code = -5;
@@ -75,11 +79,19 @@ int main(void)
     for (int i = 0; i < 5; ++i) th[i] = model.start[3 + i];
     CHECK_EQ_INT(dsm_controller_step(&ctl, th, cmd, dth), DSM_OK);
     const dsm_real s1 = ctl.s1_xi[0], v2 = ctl.s2_v[0];
-    ctl.cfg.modulation = 2;
+    ctl.cfg.modulation = 3;
     CHECK_EQ_INT(dsm_controller_step(&ctl, th, cmd, dth), DSM_E_ARG);
     CHECK_EQ_INT(ctl.k, 1);
     CHECK(ctl.s1_xi[0] == s1 && ctl.s2_v[0] == v2);
     for (int i = 0; i < 5; ++i) CHECK(cmd[i] == ctl.last_cmd[i] && dth[i] == 0);
+    /* the autonomous mode without a field bound: DSM_E_NOT_INIT, nothing advances */
+    ctl.cfg.modulation = DSM_MODULATION_AUTONOMOUS;
+    CHECK_EQ_INT(dsm_controller_step(&ctl, th, cmd, dth), DSM_E_NOT_INIT);
+    CHECK_EQ_INT(ctl.k, 1);
+    CHECK(ctl.s1_xi[0] == s1 && ctl.s2_v[0] == v2);
+    for (int i = 0; i < 5; ++i) CHECK(cmd[i] == ctl.last_cmd[i] && dth[i] == 0);
+    CHECK_EQ_INT(dsm_controller_set_field(&ctl, NULL), DSM_OK);
+    CHECK_EQ_INT(dsm_controller_set_field(NULL, NULL), DSM_E_ARG);
     ctl.cfg.modulation = DSM_MODULATION_VELOCITY;
     CHECK_EQ_INT(dsm_controller_step(&ctl, th, cmd, dth), DSM_OK);
     CHECK_EQ_INT(ctl.k, 2);
@@ -89,6 +101,7 @@ int main(void)
     CHECK_EQ_INT(model.modulation, DSM_MODULATION_VELOCITY);
     CHECK_EQ_INT(dsm_model_load(&model, blob, blob_v2(&s, DSM_FLAG_ACCELERATION | DSM_FLAG_PHASE)), DSM_OK);
     CHECK_EQ_INT(model.modulation, DSM_MODULATION_ACCELERATION);
+    /* code 2 (autonomous) is refused in a version-2 blob: its field section is version 3's */
     for (uint32_t c = 2; c < (uint32_t)DSM_MODULATION_CODES; ++c) {
         const uint32_t flags = (c & 1u) | ((c >> 1) << 4);
         CHECK_EQ_INT(DSM_FLAGS_MODE(flags), (int32_t)c);

@@ -17,6 +17,7 @@
 #include "dsm/dsm_dynamics.h"
 #include "dsm/dsm_controller.h"
 #include "dsm/dsm_modulation.h"
+#include "dsm/dsm_field.h"
 #include "dsm/dsm_info.h"
 
 #endif /* DSM_H */

@@ -52,7 +52,11 @@ extern "C" {
 #endif
 
 /* The codes of the shipped modulation modes (their table: dsm/dsm_modulation.h, src/dsm_modulation.c). */
-typedef enum dsm_modulation { DSM_MODULATION_VELOCITY = 0, DSM_MODULATION_ACCELERATION = 1 } dsm_modulation;
+typedef enum dsm_modulation {
+    DSM_MODULATION_VELOCITY = 0,
+    DSM_MODULATION_ACCELERATION = 1,
+    DSM_MODULATION_AUTONOMOUS = 2 /* = DSM_FIELD_MODE_CODE (dsm_field.h) */
+} dsm_modulation;
 
 /* The clock that indexes the modulation (docs/numerics.md §5, "The phase clock"): the tick k, or the phase
  * s that advances by Δs = clamp(ρ / ρ_full, 0, 1) per tick, ρ the projection of the step the robot made
@@ -163,6 +167,10 @@ typedef struct dsm_controller {
     dsm_real avoid_S[DSM_MAX_JOINTS * (DSM_MAX_JOINTS + 1) / 2];
     dsm_real avoid_s[DSM_MAX_JOINTS];
     uint8_t avoid_done[DSM_MAX_CONTROL_POINTS];
+    /* the learnt field of the autonomous mode (docs/numerics.md §9; dsm_controller_set_field; NULL: none) and
+     * the guard's λ of the last tick that ran it (1: the step unchanged) */
+    const struct dsm_field *field;
+    dsm_real field_lambda;
 } dsm_controller;
 
 #define DSM_CONTROLLER_INIT 0x4354524Cu /* "CTRL" */
@@ -196,6 +204,14 @@ DSM_NODISCARD dsm_status dsm_controller_set_goal(dsm_controller *c, const dsm_re
  * DSM_E_ARG for count < 0 or > DSM_MAX_OBSTACLES or for a model with m = 0 (no control points). The tick
  * and the goal check use the list from the next call on; nothing else of the state changes. */
 DSM_NODISCARD dsm_status dsm_controller_set_obstacles(dsm_controller *c, const dsm_obstacle *obs, int32_t count);
+
+/* The learnt field the autonomous mode runs on (dsm_field_load of the same blob; kept by pointer: it must
+ * outlive the controller; NULL unbinds). DSM_E_ARG for c NULL or a field whose K, m, n are not the model's,
+ * DSM_E_NOT_INIT for a controller or field not initialised. init leaves none bound; a tick of the autonomous
+ * mode without one fails with DSM_E_NOT_INIT. The avoidance stage does not run with the field yet: a tick of
+ * the autonomous mode while obstacles are set fails with DSM_E_ARG (the last command held). */
+struct dsm_field;
+DSM_NODISCARD dsm_status dsm_controller_set_field(dsm_controller *c, const struct dsm_field *field);
 
 /* The modulation factor γ0 of the following ticks (cfg.gamma0), e.g. sent with a new goal: the blob is not
  * touched; tick counter and states go on (call before the first tick of a movement for a clean run). Only

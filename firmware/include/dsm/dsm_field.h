@@ -13,7 +13,11 @@ extern "C" {
 #endif
 
 /* Largest gating dimension p (m when m > 0, else n) and the length of a packed lower triangle. */
-#define DSM_FIELD_MAX_GATE (DSM_MAX_TASK > DSM_MAX_JOINTS ? DSM_MAX_TASK : DSM_MAX_JOINTS)
+#if DSM_MAX_TASK > DSM_MAX_JOINTS /* chosen by the preprocessor: the array lengths stay plain constants */
+#define DSM_FIELD_MAX_GATE DSM_MAX_TASK
+#else
+#define DSM_FIELD_MAX_GATE DSM_MAX_JOINTS
+#endif
 #define DSM_FIELD_TRI(p) ((p) * ((p) + 1) / 2)
 
 /* A field. Packed lower triangles are row-major: entry (i, j), j <= i, at i(i+1)/2 + j. Matrices A are

@@ -12,6 +12,7 @@ extern "C" {
 #define DSM_BLOB_MAGIC "DSMB"
 #define DSM_BLOB_VERSION 2u     /* the version written by the exporter */
 #define DSM_BLOB_MIN_VERSION 1u /* the oldest version the loader reads (v1: time clock, no ρ_full) */
+#define DSM_BLOB_MAX_VERSION 3u /* the newest it reads (v3: v2 + the field section of the autonomous mode) */
 #define DSM_BLOB_HEADER_SIZE 64u
 #define DSM_BLOB_MAX_IK_ITERS 1000u
 /* Bounds of a movement: T ticks of the movement, the tick in seconds. A blob (and a model file, in the host
@@ -111,13 +112,14 @@ typedef struct dsm_model {
 _Static_assert(DSM_MAX_EFFECTORS <= 8 * (int)sizeof(((dsm_model *)0)->eff_mask[0]), "eff_mask: one bit per effector");
 _Static_assert(DSM_MAX_ROT_SLOTS <= INT8_MAX, "rot_slot: a slot index in an int8_t");
 
-/* Length in bytes of a blob (version 1 or 2: the same layout) of these dimensions for this build's real size (CRC included). */
+/* Length in bytes of a blob (version 1 or 2: the same layout) of these dimensions for this build's real size (CRC
+ * included); a version-3 blob (the autonomous mode) has dsm_field_section_length(K, 3E, n) more before its CRC. */
 size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
 
 /* Parse and check a parameter blob (docs/blob-format.md, every rule, in the order stated there):
  *   len < 64                         DSM_E_SIZE
  *   magic                            DSM_E_MAGIC
- *   version not 1..DSM_BLOB_VERSION  DSM_E_VERSION
+ *   version not 1..DSM_BLOB_MAX_VERSION DSM_E_VERSION
  *   real size != sizeof(dsm_real)    DSM_E_REAL
  *   K, n, E out of range             DSM_E_DIMENSION
  *   total length != computed or > len DSM_E_SIZE

@@ -30,6 +30,10 @@ typedef struct dsm_modulation_mode {
      * constant), called only for a model of that shape; the general ones where the build has no such copy */
     void (*desired_fast)(dsm_controller *c, dsm_real s, dsm_real *v2n);
     dsm_status (*advance_fast)(dsm_controller *c);
+    /* a mode on the state (autonomous; NULL for the time-indexed ones): steps 1-6a of the tick at the measured
+     * joints theta (c->xi_dot_d, c->w, c->dtheta_raw, c->e = 0, c->gamma = 0), replacing the GMR, desired and
+     * Eq. 21; it keeps no state, so advance is not called. DSM_OK or the status of the failed stage. */
+    dsm_status (*field_tick)(dsm_controller *c, const dsm_real *theta);
 } dsm_modulation_mode;
 
 /* The entry of mode code `code` in *mode: DSM_OK, or DSM_E_ARG (and *mode = NULL) for a code no mode has

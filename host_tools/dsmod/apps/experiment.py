@@ -108,7 +108,9 @@ PUSH_JOINT = 1  # shoulder pitch
 PUSH_AT = 0.5
 CLOCKS = ("time", "phase")
 RETRY_PAUSES_S = (5.0, 30.0)  # a failed loop run is tried again after these pauses
-MODES = modes.names()  # every registered modulation mode (dsmod.core.modulation) has its rows
+# every registered time-indexed modulation mode (dsmod.core.modulation) has its rows; a mode on the state
+# (autonomous) runs on a model trained with its field, which the experiment does not train yet
+MODES = tuple(m for m in modes.names() if modes.get(m).training_input == "time")
 PARTS = ("rows", "peer", "sweep", "obstruction", "push", "clutter")
 #: the main rows: (name, γ0, modulation mode); the tuned row and the peer are added by their parts. Each runs
 #: with the node's obstacle avoidance off (the paper's controller) and on (``+ obstacles``), as --avoid says.

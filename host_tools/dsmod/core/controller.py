@@ -27,6 +27,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from . import modulation as modes
+from .autonomous import autonomous_step, field_eval
 from .gmr import weights
 from .limits import MAX_GAMMA0, MAX_JOINTS, OBSTACLE_MAX_SIZE
 from .model import Model
@@ -404,6 +405,11 @@ class Controller:
         self._config = config
         self.modulation: str = mod
         self._mode = modes.get(mod)
+        # a mode on the state (autonomous) runs the model's learnt field instead of steps 1–6a (numerics.md §9)
+        self._field = model.autonomous if self._mode.training_input == "state" else None
+        if self._mode.training_input == "state" and self._field is None:
+            raise ControllerError(f"modulation {mod!r} runs on the learnt field of the state: the model has none "
+                                  f"(train with modulation={mod!r})", Status.DSM_E_ARG)
         self.clock: str = config.clock
         self.rho_full = float(config.rho_full)
         self.alpha, self.beta, self.gamma0, self.t_ref = (
@@ -630,6 +636,47 @@ class Controller:
             raise ControllerError(message, status)
         return self._last_cmd.copy(), np.zeros(self.n)
 
+    def _step_field(self, th: NDArray[np.float64], x: NDArray[np.float64], xi: NDArray[np.float64], tau: float,
+                    s: float, ds: float, lag: NDArray[np.float64],
+                    hold_on_error: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Steps 1–6a of the autonomous tick (numerics.md §9: the field at ξ − g2, W, Eq. 21, the guard), then
+        step 7 as every mode; the mode keeps no state (e = 0, γ = 0, v^s1, v^s2, ξ^s1, ξ^o unchanged)."""
+        m, n, k = self.m, self.n, self._k
+        fld = self._field
+        assert fld is not None
+        if self._obstacles:  # as the C runtime: the stage does not compose with the field yet
+            return self._fail(Status.DSM_E_ARG, f"tick {k}: the avoidance stage does not run with modulation "
+                              f"{self.modulation!r} yet (obstacles set)", hold_on_error)
+        ev = field_eval(fld, xi - self._g2)
+        f, var = ev.f[0], ev.var[0]
+        w = weights(var, self.floor)
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(w))):
+            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite field step or weights", hold_on_error)
+        jac = self.robot.jacobian(th) if m > 0 else np.zeros((0, n))  # type: ignore[union-attr]
+        try:
+            st = autonomous_step(fld, th, x, self._g2, self.floor, jac if m > 0 else None)
+        except (np.linalg.LinAlgError, ValueError):
+            return self._fail(Status.DSM_E_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite", hold_on_error)
+        dth_raw = st.dtheta
+        if not np.all(np.isfinite(dth_raw)):
+            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
+        cmd = np.clip(th + np.clip(dth_raw, -self.vstep, self.vstep), self.lower, self.upper)
+        cmd = np.clip(cmd, th - self.vstep, th + self.vstep)
+        dth = cmd - th
+        self._last_cmd = cmd
+        self._prev_theta, self._prev_step = th.copy(), dth.copy()
+        self._lag = lag
+        self.last = TickRecord(
+            k=k, tau=tau, theta=th.copy(), x=x, mean=f.copy(), var=var.copy(), W_x=w[:m].copy(),
+            W_theta=w[m:].copy(), e=np.zeros(self.d), v_s1=self._v_s1.copy(), xi_s1=self._xi_s1.copy(),
+            v_s2=self._v_s2.copy(), xi_o=self._xi_o.copy(), gamma=0.0, xi_dot_d=f.copy(), J=jac,
+            dtheta_raw=dth_raw, dtheta=dth, theta_cmd=cmd.copy(), phase=s, dphase=ds,
+            dtheta_eq21=st.dtheta_eq21.copy(), avoid_active=0, min_clearance=math.inf, avoid=None,
+        )
+        self._k = k + 1
+        self._s = s + ds
+        return cmd.copy(), dth.copy()
+
     def step(
         self, theta_measured: ArrayLike, hold_on_error: bool = False
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -657,6 +704,8 @@ class Controller:
         tau = float(min(s, T))
         x = self.fk(th)
         xi = np.concatenate([x, th])
+        if self._field is not None:
+            return self._step_field(th, x, xi, tau, s, ds, lag, hold_on_error)
         # 1. GMR
         g = self.model.gmr(tau)
         mean, var = g.mean[0], g.var[0]

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import modulation as modes
+from .autonomous import AutonomousField, field_section, field_section_length, parse_field_section
 from .controller import (
     CLOCKS,
     DEFAULT_ALPHA,
@@ -73,6 +74,7 @@ __all__ = [
 MAGIC = b"DSMB"
 VERSION = 2  # written; the reader takes MIN_VERSION..VERSION
 MIN_VERSION = 1  # version 1: no clock flag, no ρ_full (the time clock)
+FIELD_VERSION = 3  # version 3: version 2 + the field section of a mode on the state (autonomous) before the CRC
 HEADER_SIZE = 64
 FLAG_MODE_LOW = 0x1  # bit 0 of the modulation mode's code (0 velocity, 1 acceleration)
 FLAG_ACCELERATION = FLAG_MODE_LOW  # the acceleration mode's code, 1, is this bit alone
@@ -145,6 +147,8 @@ class Blob:
     mu_out: NDArray[np.float64]  # (K, d)
     slope: NDArray[np.float64]
     sighat: NDArray[np.float64]
+    #: the learnt field of a version-3 blob (the autonomous mode; numbers in double), None otherwise
+    field: AutonomousField | None = None
 
     @property
     def m(self) -> int:
@@ -360,6 +364,12 @@ def to_blob(
         raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
     if version not in (MIN_VERSION, VERSION):
         raise ValueError(f"version must be {MIN_VERSION} or {VERSION}, got {version!r}")
+    on_state = mode.training_input == "state"
+    if on_state:
+        if model.autonomous is None:
+            raise ValueError(f"modulation {modulation!r} runs on the learnt field of the state: the model has none "
+                             f"(train with modulation={modulation!r})")
+        version = FIELD_VERSION  # the blob carries the field
     if version < 2 and clock != "time":
         raise ValueError("a version-1 blob has no clock field: only the time clock")
     rho_ppm = round(float(rho_full) * RHO_FULL_SCALE) if np.isfinite(rho_full) else 0
@@ -395,7 +405,8 @@ def to_blob(
         raise ValueError(f"a version-1 blob has codes 0 and 1 only: modulation {modulation!r} has {mode.code}")
     flags = mode_flags(mode.code) | (FLAG_MOMENT if variance == "moment" else 0) | (
         FLAG_PHASE if clock == "phase" else 0)
-    length = blob_length(k, n, e, rsize)
+    fbytes = field_section(model.autonomous, rsize) if on_state and model.autonomous is not None else b""
+    length = blob_length(k, n, e, rsize) + len(fbytes)
     header = struct.pack("<4s9I", MAGIC, version, rsize, flags, k, n, e,
                          int(model.n_steps) & 0xFFFFFFFF, int(ik_iters), length)
     header += struct.pack("<I20x", rho_ppm) if version >= 2 else bytes(24)
@@ -412,7 +423,7 @@ def to_blob(
         raise BlobError("DSM_E_NONFINITE", "the model holds a NaN or infinite number")
     with np.errstate(over="ignore", invalid="ignore"):
         reals = flat.astype(_DTYPE[rsize]).tobytes()
-    body = header + ints + pad + reals
+    body = header + ints + pad + reals + fbytes
     out = body + struct.pack("<I", zlib.crc32(body))
     assert len(out) == length
     if check:
@@ -433,8 +444,9 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     if buf[:4] != MAGIC:
         raise BlobError("DSM_E_MAGIC", f"magic {buf[:4]!r}, expected {MAGIC!r}")
     version, rsize, flags, k, n, e, t_steps, ik_iters, total = struct.unpack_from("<9I", buf, 4)
-    if not MIN_VERSION <= version <= VERSION:
-        raise BlobError("DSM_E_VERSION", f"format version {version}, this reader knows {MIN_VERSION}..{VERSION}")
+    if not MIN_VERSION <= version <= FIELD_VERSION:
+        raise BlobError("DSM_E_VERSION",
+                        f"format version {version}, this reader knows {MIN_VERSION}..{FIELD_VERSION}")
     want_size = None if real is None else _real_arg(real)
     if rsize not in (4, 8) or (want_size is not None and rsize != want_size):
         expected = "4 or 8" if want_size is None else str(want_size)
@@ -443,7 +455,8 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         raise BlobError("DSM_E_DIMENSION", f"K={k}, n={n}, E={e} outside 1..{max_components}, "
                                            f"1..{max_joints}, 0..{max_effectors}")
     lay = BlobLayout(K=k, n=n, E=e, real_size=rsize)
-    length = lay.length
+    flen = field_section_length(k, 3 * e, n, rsize) if version >= FIELD_VERSION else 0
+    length = lay.length + flen
     if total != length or length > len(buf):
         raise BlobError("DSM_E_SIZE", f"length field {total}, dimensions need {length}, "
                                       f"buffer holds {len(buf)}")
@@ -454,8 +467,12 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     v2 = version >= 2
     if flags & ~(FLAG_MODE_LOW | FLAG_MOMENT | (FLAG_PHASE | FLAG_MODE_HIGH if v2 else 0)):
         raise BlobError("DSM_E_FORMAT", f"unknown flag bits 0x{flags:08x}")
-    if modes.by_code(mode_code(flags)) is None:
+    blob_mode = modes.by_code(mode_code(flags))
+    if blob_mode is None:
         raise BlobError("DSM_E_FORMAT", f"modulation code {mode_code(flags)}: no such mode")
+    if (version >= FIELD_VERSION) != (blob_mode.training_input == "state"):
+        raise BlobError("DSM_E_FORMAT", f"modulation {blob_mode.name!r} in a version-{version} blob (the field "
+                                        f"section, version {FIELD_VERSION}, is there exactly for a mode on the state)")
     if not 1 <= t_steps <= MAX_T:
         raise BlobError("DSM_E_FORMAT", f"T={t_steps} ticks (must be 1..{MAX_T})")
     if ik_iters > MAX_IK_ITERS:
@@ -528,6 +545,17 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     def f64(name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
         return tables[name].astype(float).reshape(shape)
 
+    fld: AutonomousField | None = None
+    if flen:
+        at = lay.length - 4
+        raw = buf[at : at + flen]
+        if not np.all(np.isfinite(np.frombuffer(raw, dtype=_DTYPE[rsize]))):
+            raise BlobError("DSM_E_NONFINITE", "non-finite real in the field section")
+        try:
+            fld = parse_field_section(raw, k, 3 * e, n, rsize)
+        except ValueError as exc:
+            raise BlobError("DSM_E_FORMAT", f"field section: {exc}") from None
+
     return Blob(
         version=version, real_size=rsize, flags=flags, K=k, n=n, E=e, T=t_steps, ik_iters=ik_iters,
         length=length, crc=stored, parents=parents.copy(), effector_joints=eff.copy(),
@@ -537,7 +565,7 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         upper=f64("upper", (n,)), vmax=f64("vmax", (n,)), tips=f64("tips", (e, 3)),
         start=f64("start", (d,)), end=f64("end", (d,)), var_floor=f64("var_floor", (d,)),
         priors=f64("priors", (k,)), mu_t=f64("mu_t", (k,)), var_t=f64("var_t", (k,)),
-        mu_out=f64("mu_out", (k, d)), slope=f64("slope", (k, d)), sighat=f64("sighat", (k, d)),
+        mu_out=f64("mu_out", (k, d)), slope=f64("slope", (k, d)), sighat=f64("sighat", (k, d)), field=fld,
     )
 
 

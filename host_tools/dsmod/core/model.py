@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import modulation as modes
+from .autonomous import AutonomousField
 from .coords import check_coords, column
 from .gmr import VARIANCE_MODES, GmrResult, GmrTables, Variance, gmr, gmr_tables
 from .limits import MAX_COMPONENTS, MAX_EFFECTORS, MAX_JOINTS, MAX_T, MAX_TICK, MIN_TICK
@@ -78,6 +79,9 @@ class Model:
     # joints in rad; dsmod.core.coords); kept in the file's metadata when set
     names: tuple[str, ...] | None = None
     units: tuple[str, ...] | None = None
+    # the learnt field of the state (docs/numerics.md §9): what a mode with training_input "state" (autonomous)
+    # runs on; None for the time-indexed modes. Its K, m, n are the model's (the blob's field section).
+    autonomous: AutonomousField | None = None
 
     def __post_init__(self) -> None:
         self.priors = np.asarray(self.priors, dtype=float)
@@ -97,6 +101,10 @@ class Model:
                              f"model has m={self.m}, n={self.n}")
         if not modes.is_known(self.modulation):
             raise ValueError(f"modulation must be one of {modes.names()}")
+        if self.autonomous is not None and (self.autonomous.m != self.m or self.autonomous.n != self.n
+                                            or self.autonomous.n_components != k):
+            raise ValueError(f"the autonomous field has K={self.autonomous.n_components}, m={self.autonomous.m}, "
+                             f"n={self.autonomous.n}; the model K={k}, m={self.m}, n={self.n}")
         self.names, self.units = check_coords(self.names, self.units, d, "model")
 
     # ---- derived ---------------------------------------------------------------------------------
@@ -140,6 +148,14 @@ class Model:
         if not modes.is_known(self.modulation) or self.variance not in VARIANCE_MODES:
             raise ModelError("DSM_E_FORMAT", f"modulation {self.modulation!r} / variance {self.variance!r}: "
                              f"must be one of {modes.names()} / {VARIANCE_MODES}")
+        if modes.get(self.modulation).training_input == "state" and self.autonomous is None:
+            raise ModelError("DSM_E_FORMAT", f"modulation {self.modulation!r} runs on the learnt field of the state: "
+                             f"the model has none (train with modulation={self.modulation!r})")
+        if self.autonomous is not None:
+            try:
+                self.autonomous.check()
+            except ValueError as exc:
+                raise ModelError("DSM_E_FORMAT", f"autonomous field: {exc}") from None
         if rob is not None:
             for i, p in enumerate(rob.parents):
                 if not -1 <= p < i:
@@ -221,9 +237,12 @@ class Model:
         }
         if self.names is not None:  # absent otherwise: files without names are as before
             meta["names"], meta["units"] = list(self.names), list(self.units or ())
+        extra: dict[str, Any] = ({} if self.autonomous is None else
+                 {f"field_{key}": v for key, v in self.autonomous.arrays().items()})  # absent: as before
         with open(path, "wb") as fh:
             np.savez(
                 fh,
+                **extra,
                 meta=np.array(json.dumps(meta, sort_keys=True)),
                 priors=self.priors,
                 means=self.means,
@@ -256,6 +275,8 @@ class Model:
                 if not missing:
                     raw_meta = str(z["meta"])
                     arrays: dict[str, Any] = {key: np.asarray(z[key], dtype=float) for key in _ARRAYS}
+                    field_arrays = {key[6:]: np.asarray(z[key], dtype=float) for key in names
+                                    if key.startswith("field_")}
         except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError) as exc:
             why = " ".join(str(exc).split()) or type(exc).__name__
             raise ValueError(f"{path}: not a readable dsmod model file (truncated or corrupt: {why})") from None
@@ -298,6 +319,11 @@ class Model:
         if "robot" not in meta:
             raise ValueError(f"{path}: model metadata has no 'robot' (null for a model without one)")
         robot = None if meta["robot"] is None else _robot_from_meta(path, meta["robot"])
+        try:
+            if field_arrays:
+                fields_["autonomous"] = AutonomousField.from_arrays(field_arrays)
+        except (ValueError, KeyError, IndexError) as exc:
+            raise ValueError(f"{path}: the autonomous field is not readable ({exc})") from None
         try:
             model = cls(robot=robot, **fields_, **arrays)
         except ValueError as exc:

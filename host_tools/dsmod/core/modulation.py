@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "AUTONOMOUS",
     "BUILTIN",
     "ModeStates",
     "ModeStep",
@@ -104,7 +105,8 @@ class ModulationMode:
     """One modulation mode. ``code`` is its blob code (0..MAX_CODE; docs/blob-format.md: bit 0 of the flags
     is the code's lowest bit, flag bits 4–7 the others). ``uses_gamma``: γ0 and the reported γ mean something
     (plots and tables show γ only then). ``training_input``: the GMM input the mode needs from training
-    (``"time"``: v = [t, ξ̇], numerics.md §1, the only one ``dsmod train`` makes)."""
+    (``"time"``: v = [t, ξ̇], numerics.md §1; ``"state"``: the time GMM and the learnt field of the state,
+    numerics.md §9, which replaces the tick's steps 1–6a)."""
 
     name: str
     code: int
@@ -146,12 +148,21 @@ def _acceleration_tick(t: TickInput, st: ModeStates) -> ModeStep:
                     states=ModeStates(xi_s1=st.xi_s1, v_s1=st.v_s1, xi_o=xi_o, xdo_prev=xdo_prev))
 
 
+def _autonomous_tick(t: TickInput, st: ModeStates) -> ModeStep:
+    """The autonomous mode has no steps 2–5: the controller replaces steps 1–6a by the learnt field of the
+    state (numerics.md §9, :func:`dsmod.core.autonomous.autonomous_step`); this entry reports e = 0, γ = 0,
+    ξ̇^d = the field's step (given as ``mean``) and leaves every state unchanged."""
+    return ModeStep(e=np.zeros(t.mean.shape[0]), v_s2=t.v_s2, xi_dot_d=t.mean.copy(), gamma=0.0, states=st)
+
+
 VELOCITY = ModulationMode("velocity", 0, _velocity_tick, uses_gamma=True,
                           summary="the paper's: ξ̇^d = v^s2 + γ (ξ̇^o − v^s1)")
 ACCELERATION = ModulationMode("acceleration", 1, _acceleration_tick,
                               summary="the generalised path's residual as an acceleration of v^s2")
+AUTONOMOUS = ModulationMode("autonomous", 2, _autonomous_tick, training_input="state",
+                            summary="a learnt time-invariant field of the state, stable by construction")
 #: The shipped modes, in code order (the first is the default of training and export).
-BUILTIN: tuple[ModulationMode, ...] = (VELOCITY, ACCELERATION)
+BUILTIN: tuple[ModulationMode, ...] = (VELOCITY, ACCELERATION, AUTONOMOUS)
 
 _MODES: dict[str, ModulationMode] = {m.name: m for m in BUILTIN}
 

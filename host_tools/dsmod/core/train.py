@@ -77,9 +77,9 @@ def train(
     if variance not in VARIANCE_MODES:
         raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
     mode = modes.get(modulation)
-    if mode.training_input != "time":
+    if mode.training_input not in ("time", "state"):
         raise ValueError(f"modulation {modulation!r} needs a GMM on {mode.training_input!r}: training makes one "
-                         "on time only (numerics.md §1)")
+                         "on time (numerics.md §1) and the field of the state (numerics.md §9) only")
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
     check_limits(n_components=n_components, k_range=None if n_components is not None else (k_range[0], k_range[1]),
@@ -123,7 +123,16 @@ def train(
                                **sel.table()}
         if sel.at_edge:
             info["k_warning"] = sel.at_edge
+    field = None
+    if mode.training_input == "state":
+        # the learnt field of the state (numerics.md §9) with the time GMM's K; the time GMM stays in the model
+        # (the blob's tables, the weights' floor, the other modes)
+        from .autonomous import fit_field
+
+        field = fit_field(data.positions, data.velocities, data.m, fit.priors.size, reg=reg, seed=seed,
+                          progress=say)
     model = Model(
+        autonomous=field,
         priors=fit.priors,
         means=fit.means,
         covs=fit.covs,

@@ -25,6 +25,7 @@ import json
 import math
 import os
 import re
+import struct
 import subprocess
 import sys
 import warnings
@@ -415,6 +416,13 @@ class CModel:
             raise BlobError(rt.status_name(st), f"dsm_model_load refused the blob{hint}")
         s = self.ptr
         self.K, self.n, self.E, self.m, self.d, self.T = s.K, s.n, s.E, s.m, s.d, s.T
+        # a version-3 blob carries the learnt field of the autonomous mode (dsm_field_load of the same bytes)
+        self.field: Any = None
+        if struct.unpack_from("<I", self.blob, 4)[0] >= 3:
+            self.field = rt.ffi.new("dsm_field *")
+            fst = int(rt.lib.dsm_field_load(self.field, self._buf, len(self.blob)))
+            if fst != 0:
+                raise BlobError(rt.status_name(fst), "dsm_field_load refused the blob's field section")
 
     def __repr__(self) -> str:
         """One line: the runtime's real type and the model's sizes."""
@@ -539,6 +547,8 @@ class CController:
             cfg.rho_full = rho_full
         self.ptr = ffi.new("dsm_controller *")
         rt._check(lib.dsm_controller_init(self.ptr, self.cmodel.ptr, cfg), "dsm_controller_init")
+        if self.cmodel.field is not None:
+            rt._check(lib.dsm_controller_set_field(self.ptr, self.cmodel.field), "dsm_controller_set_field")
         self.m, self.n, self.d, self.T = self.cmodel.m, self.cmodel.n, self.cmodel.d, self.cmodel.T
         mode = modes.by_code(int(self.ptr.cfg.modulation))
         self.modulation = mode.name if mode is not None else f"code {int(self.ptr.cfg.modulation)}"

@@ -98,10 +98,11 @@ def code_digest() -> str:
 
 
 def train_model(demos: str | os.PathLike[str], n_components: int | None, say: Say | None = None,
-                robot: str = "hoap2") -> Any:
+                robot: str = "hoap2", modulation: str = "velocity") -> Any:
     """The model the loop trains when a run has neither a blob nor a model (:func:`dsmod.loop.sim.simulate`,
     with or without this cache): ``dsmod.train`` on ``demos`` read for ``robot``, K = ``n_components`` or
-    chosen over the default range; ``say`` gets what it does, one line per K fitted."""
+    chosen over the default range; ``say`` gets what it does, one line per K fitted. ``modulation``: the
+    model's (a mode on the state, autonomous, also fits the learnt field: numerics.md §9)."""
     from ..core.train import check_limits, train
     from .lcmlog import load_demos
 
@@ -113,14 +114,16 @@ def train_model(demos: str | os.PathLike[str], n_components: int | None, say: Sa
         + ("K by BIC" if n_components is None else f"K = {n_components}") + ") ...")
     # one line per K fitted (and the choice), as dsmod train prints them: the search takes seconds to minutes
     model = train(ds, n_components=n_components, robot=robot, progress=lambda msg: say(f"training: {msg}"),
-                  progress_every=0)
+                  progress_every=0, modulation=modulation)
     say(f"trained: K = {model.n_components}, T = {model.n_steps} ticks ({time.monotonic() - t0:.1f} s)")
     return model
 
 
-def _parts(demos_sha: str, n_components: int | None, robot: str) -> dict[str, Any]:
-    return {"format": ENTRY_FORMAT, "demos_sha256": demos_sha, "options": {"n_components": n_components,
-            "robot": robot}, "code_sha256": code_digest()}
+def _parts(demos_sha: str, n_components: int | None, robot: str, modulation: str = "velocity") -> dict[str, Any]:
+    options: dict[str, Any] = {"n_components": n_components, "robot": robot}
+    if modulation != "velocity":  # the keys of the velocity models as before
+        options["modulation"] = modulation
+    return {"format": ENTRY_FORMAT, "demos_sha256": demos_sha, "options": options, "code_sha256": code_digest()}
 
 
 def entry_key(parts: dict[str, Any]) -> str:
@@ -181,7 +184,7 @@ def _lookup(folder: Path, key: str, parts: dict[str, Any]) -> dict[str, Any] | N
 
 
 def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot: str, say: Say | None = None,
-                 folder: str | os.PathLike[str] | None = None) -> CachedModel:
+                 folder: str | os.PathLike[str] | None = None, modulation: str = "velocity") -> CachedModel:
     """The model ``dsmod sim`` trains on ``demos`` (with ``n_components``, for ``robot``): from the cache
     when an entry for the same demonstrations, options and code is there (``hit``), else trained as the
     loop trains it (:func:`train_model`) and stored. ``say`` receives
@@ -193,7 +196,7 @@ def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot:
     where = Path(folder) if folder is not None else cache_dir()
     check_limits(n_components=n_components)  # -K beyond the firmware's maximum: before reading anything
     ds = load_demos(demos, robot=robot)
-    parts = _parts(demos_digest(ds), n_components, robot)
+    parts = _parts(demos_digest(ds), n_components, robot, modulation)
     key = entry_key(parts)
     model_path = where / f"{key}.npz"
     meta = _lookup(where, key, parts)
@@ -202,7 +205,7 @@ def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot:
             f"{meta['demos']}: the same demonstrations and options; --no-cache trains again)")
         return CachedModel(str(model_path), model_path, True, meta)
     t0 = time.monotonic()
-    model = train_model(demos, n_components, say, robot)
+    model = train_model(demos, n_components, say, robot, modulation)
     meta = {**parts, "demos": str(demos), "K": int(model.n_components), "T": int(model.n_steps),
             "train_s": round(time.monotonic() - t0, 3), "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     try:
@@ -218,6 +221,16 @@ def cached_model(demos: str | os.PathLike[str], n_components: int | None, robot:
     return CachedModel(str(model_path), model_path, False, meta)
 
 
+def training_modulation(modulation: str | None) -> str:
+    """The modulation a run's model is trained with: a mode on the state (autonomous) needs its own training
+    (the learnt field); every other mode runs on the velocity model (the node overrides the mode)."""
+    from ..core import modulation as modes
+
+    if modulation is not None and modes.is_known(modulation) and modes.get(modulation).training_input == "state":
+        return modulation
+    return "velocity"
+
+
 def with_cached_model(spec: Any, say: Say | None = None, folder: str | os.PathLike[str] | None = None,
                       check: Callable[[Any], None] | None = None) -> Any:
     """``spec`` (a :class:`~dsmod.loop.spec.SimSpec`) with the model it would train taken from the cache
@@ -228,5 +241,6 @@ def with_cached_model(spec: Any, say: Say | None = None, folder: str | os.PathLi
         return spec
     if check is not None:
         check(spec)
-    got = cached_model(spec.demos_or_default, spec.n_components, spec.robot.name, say, folder)  # the scene's robot
+    got = cached_model(spec.demos_or_default, spec.n_components, spec.robot.name, say, folder,
+                       training_modulation(spec.modulation))  # the scene's robot
     return spec.replace(model=got.model)

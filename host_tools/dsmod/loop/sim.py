@@ -325,17 +325,18 @@ class LoopPlan:
 
 # ---- model / blob --------------------------------------------------------------------------------------
 def _train_default(demos: Path, K: int | None, say: Callable[[str], None] | None = None,
-                   robot: str = "hoap2") -> Any:
-    from .model_cache import train_model  # one training call, with the cache (dsmod sim) and without
+                   robot: str = "hoap2", modulation: str | None = None) -> Any:
+    from .model_cache import train_model, training_modulation  # one training call, with the cache and without
 
-    return train_model(demos, K, say, robot)
+    return train_model(demos, K, say, robot, training_modulation(modulation))
 
 
 def _resolve_model(spec: SimSpec, say: Callable[[str], None]) -> Any:
     """A Model: the spec's, one loaded from its model file, or one trained on its demonstrations (default:
     the scene's shipped log) for the scene's robot."""
     if spec.model is None:
-        return _train_default(spec.demos_or_default, spec.n_components, say, SCENE_ROBOT[spec.scene])
+        return _train_default(spec.demos_or_default, spec.n_components, say, SCENE_ROBOT[spec.scene],
+                              spec.modulation)
     if isinstance(spec.model, str):
         from ..core.model import Model
 

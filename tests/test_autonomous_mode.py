@@ -1,0 +1,218 @@
+"""The autonomous modulation as a mode of both engines (docs/numerics.md §9): trained by ``dsmod.train`` /
+``dsmod train --modulation autonomous``, kept by the model file, exported as a version-3 blob with its field
+section, run by the Python controller and by the C runtime through ``dsmod.reproduce`` (double ≤ 1e-9 rad on
+every tick, float ≤ 1e-4 of the range), and end to end by ``dsmod sim --lockstep``.
+
+Oracles: the C runtime against the Python reference; the Lyapunov function V_θ = ‖L_θᵀ(θ − g_θ)‖² evaluated
+directly from the field's factor along the Python reproduction (the bound the guard guarantees,
+½(1 + e^{−2ε}) per tick, or e^{−2ε} for m = 0); the goal reached from moved starts; the blob's field read back
+equal to the model's; the loaders' status rules.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import dsmod
+import numpy as np
+import pytest
+from dsmod.core.controller import Controller, ControllerError
+from dsmod.core.export import BlobError, parse_blob, reseal, to_blob
+from dsmod.core.model import Model, ModelError
+from dsmod.core.obstacles import Obstacle
+from dsmod.core.reproduce import reproduce
+from dsmod.core.status import Status
+from dsmod.cruntime import reproduce_c
+from firmware_util import F32_REL, runtime
+from repo import REPO
+
+K = 3
+
+
+def _quiet(_msg: str) -> None:
+    pass
+
+
+@pytest.fixture(scope="module")
+def auto_hoap2(hoap2_demos: list[Any]) -> Model:
+    return dsmod.train(hoap2_demos, n_components=K, n_steps=60, robot="hoap2", modulation="autonomous",
+                       progress=_quiet)
+
+
+@pytest.fixture(scope="module")
+def auto_shape(shape_s_demos: list[Any]) -> Model:
+    return dsmod.train(shape_s_demos, n_components=K, n_steps=80, modulation="autonomous", progress=_quiet)
+
+
+def test_training_saves_and_validates_the_field(auto_hoap2: Model, tmp_path: Path) -> None:
+    f = auto_hoap2.autonomous
+    assert auto_hoap2.modulation == "autonomous" and f is not None
+    assert (f.n_components, f.m, f.n) == (K, 3, 5) and f.rho < 1.0
+    p = tmp_path / "m.npz"
+    auto_hoap2.save(p)
+    back = Model.load(p)
+    assert back.autonomous is not None
+    for key, v in f.arrays().items():
+        assert np.array_equal(back.autonomous.arrays()[key], v), key
+    # a model of the mode without its field is refused by validation and by the controller
+    bare = Model(**{**{k: getattr(auto_hoap2, k) for k in (
+        "priors", "means", "covs", "n_steps", "m", "n", "start", "end", "var_data", "robot")},
+        "modulation": "autonomous"})
+    with pytest.raises(ModelError, match="learnt field"):
+        bare.validate()
+    with pytest.raises(ControllerError, match="learnt field"):
+        Controller(bare)
+
+
+def test_blob_version_3_carries_the_field(auto_hoap2: Model) -> None:
+    b64 = to_blob(auto_hoap2)
+    pb = parse_blob(b64)
+    assert pb.version == 3 and pb.modulation == "autonomous" and pb.field is not None
+    for key, v in auto_hoap2.autonomous.arrays().items():  # type: ignore[union-attr]
+        if key != "L_x":  # not stored (the tick needs L_θ only)
+            assert np.array_equal(pb.field.arrays()[key], v), key
+    # the same model exported for a time-indexed mode: a version-2 blob without the section, as before
+    bv = to_blob(auto_hoap2, modulation="velocity")
+    assert parse_blob(bv).version == 2 and parse_blob(bv).field is None
+    # both loaders: version 3 only with the mode's code, and the section's reals checked
+    for real in ("f64", "f32"):
+        rt = runtime(real)
+        blob = to_blob(auto_hoap2, real=real)
+        assert rt.load_status(blob) == 0
+        v2 = bytearray(blob)
+        struct.pack_into("<I", v2, 4, 2)
+        bad = reseal(v2)
+        with pytest.raises(BlobError) as exc:
+            parse_blob(bad)
+        assert rt.load_status(bad) == exc.value.status  # DSM_E_SIZE: a version-2 length
+        nan = bytearray(blob)
+        at = len(blob) - 4 - 2 * (8 if real == "f64" else 4)  # ε, the section's second-to-last real
+        struct.pack_into("<d" if real == "f64" else "<f", nan, at, float("nan"))
+        nan_b = reseal(nan)
+        with pytest.raises(BlobError, match="NONFINITE"):
+            parse_blob(nan_b)
+        ffi, lib = rt.ffi, rt.lib
+        fld = ffi.new("dsm_field *")
+        assert lib.dsm_field_load(fld, nan_b, len(nan_b)) == Status.DSM_E_NONFINITE
+
+
+@pytest.mark.parametrize("which", ["hoap2", "shape"])
+def test_python_reproduction_descends_and_converges(which: str, auto_hoap2: Model, auto_shape: Model) -> None:
+    """Along the controller's own closed loop (ideal plant θ ← θ_cmd), on every tick whose step no clamp
+    changed (the step bound and the joint limits are a projection that may raise V, numerics.md §9), V_θ =
+    ‖L_θᵀ(θ − g_θ)‖² falls by the guaranteed factor; every start reaches the goal."""
+    model = auto_hoap2 if which == "hoap2" else auto_shape
+    f = model.autonomous
+    assert f is not None
+    m = model.m
+    factor = 0.5 * (1 + np.exp(-2 * f.eps)) if m > 0 else np.exp(-2 * f.eps)
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(3):
+        start = model.start[m:] + rng.normal(0, 0.1, model.n)
+        goal = model.end[m:] + rng.normal(0, 0.03, model.n)
+        if model.robot is not None:
+            start, goal = model.robot.clamp(start), model.robot.clamp(goal)
+        c = Controller(model)
+        c.set_goal(theta=goal)
+        th = start
+        for _k in range(20 * model.n_steps):
+            cmd, _ = c.step(th)
+            r = c.last
+            assert r is not None and r.gamma == 0.0 and not np.any(r.e)
+            y0, y1 = (th - goal) @ f.L_theta, (cmd - goal) @ f.L_theta
+            if np.array_equal(cmd, th + r.dtheta_raw):  # no clamp changed the step
+                assert y1 @ y1 <= factor * (y0 @ y0) * (1 + 1e-12) + 1e-30
+                checked += 1
+            th = cmd
+        assert np.max(np.abs(th - goal)) < 1e-6
+    assert checked > 20 * model.n_steps  # most ticks are unclamped: the check is not vacuous
+
+
+@pytest.mark.parametrize("real", ["f64", "f32"])
+@pytest.mark.parametrize("which", ["hoap2", "shape"])
+def test_c_runtime_equals_reference(real: str, which: str, auto_hoap2: Model, auto_shape: Model) -> None:
+    runtime(real)
+    model = auto_hoap2 if which == "hoap2" else auto_shape
+    m = model.m
+    rng = np.random.default_rng(11)
+    start = model.start[m:] + rng.normal(0, 0.1, model.n)
+    goal = model.end[m:] + rng.normal(0, 0.03, model.n)
+    if model.robot is not None:
+        start, goal = model.robot.clamp(start), model.robot.clamp(goal)
+    kw: dict[str, Any] = dict(start_theta=start, goal_theta=goal, modulation="autonomous",
+                              n_ticks=3 * model.n_steps, perturb=(model.n_steps // 2, 0.05 * np.ones(model.n)))
+    ref = reproduce(model, engine="python", **kw)
+    got = reproduce_c(model, real=real, **kw)
+    assert got.theta.shape == ref.theta.shape
+    err = float(np.max(np.abs(got.theta - ref.theta)))
+    span = float(np.max(np.ptp(ref.theta, axis=0)))
+    assert span > 1e-3
+    if real == "f64":
+        assert err <= 1e-9, err
+        for name in ("W", "xi_dot_d", "dtheta"):
+            a, b = getattr(got, name), getattr(ref, name)
+            assert np.max(np.abs(a - b)) <= 1e-8 * (np.max(np.abs(b)) + 1e-300) + 1e-12, name
+    else:
+        assert err <= F32_REL * span, (err, span)
+
+
+def test_a_tick_with_obstacles_fails_in_both_engines(auto_hoap2: Model) -> None:
+    """The avoidance stage does not compose with the field yet: both engines fail the tick (DSM_E_ARG) and
+    hold the last command; without obstacles the same controller ticks."""
+    from dsmod.cruntime import CController
+
+    ob = Obstacle.sphere((0.3, 0.3, 0.3), 0.02)
+    th = auto_hoap2.start[3:]
+    for c in (Controller(auto_hoap2), CController(to_blob(auto_hoap2), real="f64")):
+        c.set_obstacles([ob])
+        with pytest.raises(ControllerError) as exc:
+            c.step(th)
+        assert exc.value.status == Status.DSM_E_ARG
+        held, dth = c.step(th, hold_on_error=True)
+        assert np.array_equal(held, c.last_command) and not np.any(dth)
+        c.set_obstacles([])
+        c.step(th)
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO / "host_tools")}
+    return subprocess.run([sys.executable, "-m", "dsmod.cli", *args], capture_output=True, text=True, cwd=cwd,
+                          env=env, timeout=600)
+
+
+def test_cli_train_export_reproduce(tmp_path: Path) -> None:
+    demos = REPO / "data" / "demos" / "hoap2_reach"
+    r = _cli("train", str(demos), "--robot", "hoap2", "-K", "2", "--modulation", "autonomous", "-o",
+             str(tmp_path / "m.npz"), cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    model = Model.load(tmp_path / "m.npz")
+    assert model.modulation == "autonomous" and model.autonomous is not None
+    r = _cli("export", str(tmp_path / "m.npz"), "-o", str(tmp_path / "p.bin"), cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    pb = parse_blob((tmp_path / "p.bin").read_bytes())
+    assert pb.version == 3 and pb.modulation == "autonomous"
+
+
+def test_sim_lockstep_converges(loop_binaries: None, tmp_path: Path) -> None:
+    """dsmod sim --modulation autonomous --lockstep: trained on the shipped bucket log at K = 3 (the field
+    fitted with it), exported as version 3, run by dsm_node against the kinematic joint server: the hand
+    converges to the handle; every command safe, no state or goal refused. (The avoidance stage does not
+    compose with the field yet: the run is made with it off, and its straight approach touches the bucket.)"""
+    out = tmp_path / "r.json"
+    env = {**os.environ, "DSMOD_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(REPO / "host_tools")}
+    r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--modulation", "autonomous", "-K", "3",
+                        "--lockstep", "--avoid", "off", "--json", str(out)], capture_output=True, text=True,
+                       env=env, timeout=600)
+    assert out.exists(), r.stdout + r.stderr
+    assert "autonomous field" in r.stdout + r.stderr  # the model trained here, with its field
+    res = json.loads(out.read_text())
+    assert res["final_error"] < 1e-3 and res["at_handle"], res
+    assert res["unsafe_commands"] == 0 and res["rejected_states"] == 0 and res["rejected_goals"] == 0
+    assert res["timeouts"] == 0 and res["commands_checked"] >= res["ticks"]
