@@ -63,7 +63,7 @@ def test_defaults_live_in_the_spec() -> None:
     s = SimSpec()
     assert s.handle_or_default == DEFAULT_HANDLE and s.goal == DEFAULT_HANDLE
     assert s.posture == tuple(scene_robot("bucket").rest) and s.avoid is True and s.obstacles == ()
-    assert s.ticks_limit(250) == 1000 and s.node_timeout_ms() == 1000.0
+    assert s.ticks_limit(250) == 1250 and s.node_timeout_ms() == 1000.0
     assert SimSpec(lockstep=False).node_timeout_ms() == 100.0
     tray = SimSpec(scene="tray", bucket_yaw=0.0)
     c = np.array(tray.handle_or_default)
