@@ -207,6 +207,12 @@ def test_sim_lockstep_converges(loop_binaries: None, tmp_path: Path) -> None:
     compose with the field yet: the run is made with it off, and its straight approach touches the bucket.)"""
     out = tmp_path / "r.json"
     env = {**os.environ, "DSMOD_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(REPO / "host_tools")}
+    # with the avoidance stage on (the default) the run is refused before anything trains: one line
+    r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--modulation", "autonomous", "--lockstep"],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode != 0 and r.stderr.strip().splitlines()[-1] == (
+        "dsmod: error: --modulation autonomous does not run with the avoidance stage yet: give --avoid off")
+    assert not (tmp_path / "cache").exists()
     r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--modulation", "autonomous", "-K", "3",
                         "--lockstep", "--avoid", "off", "--json", str(out)], capture_output=True, text=True,
                        env=env, timeout=600)
