@@ -35,8 +35,10 @@ MAX_LEN = {"fuzz_blob_loader": 4096, "fuzz_controller": 1024}
 def harnesses() -> Path:
     if shutil.which("clang-14") is None:
         pytest.skip("clang-14 not installed (apt-get install clang-14 libclang-rt-14-dev)")
+    # a guard against a hung build only: building every harness with ASan and UBSan takes minutes, far longer on a
+    # loaded machine (900 s was exceeded at a load average of 25 on 2 cores)
     r = subprocess.run(["bash", str(FUZZ / "build.sh"), str(OUT)], cwd=REPO, capture_output=True, text=True,
-                       timeout=900)
+                       timeout=3600)
     if r.returncode != 0:
         pytest.fail(f"fuzz/build.sh failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
     return OUT
