@@ -698,8 +698,8 @@ static int load_blob(const char *path, dsm_model *model)
     if (len >= 8u && buf[4] >= (uint8_t)DSM_FIELD_BLOB_VERSION) {
         st = dsm_field_load(&node_field, buf, len);
         if (st != DSM_OK) {
-            fprintf(stderr, "dsm_node: blob '%s': field section rejected: %s (status %d)\n", path,
-                    dsm_status_name(st), (int)st);
+            fprintf(stderr, "dsm_node: blob '%s': field section rejected: %s (status %d)\n", path, dsm_status_name(st),
+                    (int)st);
             return -1;
         }
         node_has_field = 1;

@@ -171,9 +171,8 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
     }
     const int32_t K = (int32_t)uK, n = (int32_t)un, E = (int32_t)uE;
     /* version 3: the field section (dsm_field_load reads it) between the tables and the CRC */
-    const size_t want = dsm_blob_length(K, n, E) + (version >= DSM_FIELD_BLOB_VERSION
-                                                        ? dsm_field_section_length(K, 3 * E, n)
-                                                        : 0u);
+    const size_t want =
+        dsm_blob_length(K, n, E) + (version >= DSM_FIELD_BLOB_VERSION ? dsm_field_section_length(K, 3 * E, n) : 0u);
     if ((size_t)total != want || want > len) {
         return DSM_E_SIZE;
     }
@@ -188,8 +187,8 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
     /* the field section is there exactly for the autonomous mode */
     const int on_field = DSM_FLAGS_MODE(flags) == (int32_t)DSM_FIELD_MODE_CODE;
     if ((flags & ~known) != 0u || dsm_modulation_get(DSM_FLAGS_MODE(flags), &mode) != DSM_OK ||
-        on_field != (version >= DSM_FIELD_BLOB_VERSION) || uT < 1u ||
-        uT > DSM_BLOB_MAX_T || uik > DSM_BLOB_MAX_IK_ITERS || rho_ppm < 1u || rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
+        on_field != (version >= DSM_FIELD_BLOB_VERSION) || uT < 1u || uT > DSM_BLOB_MAX_T ||
+        uik > DSM_BLOB_MAX_IK_ITERS || rho_ppm < 1u || rho_ppm > DSM_BLOB_RHO_FULL_SCALE) {
         return DSM_E_FORMAT;
     }
     for (size_t i = v2 ? 44u : 40u; i < DSM_BLOB_HEADER_SIZE; ++i) {

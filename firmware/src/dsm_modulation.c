@@ -155,7 +155,7 @@ static const dsm_modulation_mode modes[DSM_MODULATION_CODES] = {
     [DSM_MODULATION_VELOCITY] = MODE_ENTRY("velocity", velocity),
     [DSM_MODULATION_ACCELERATION] = MODE_ENTRY("acceleration", acceleration),
     [DSM_MODULATION_AUTONOMOUS] = {"autonomous", autonomous_desired, autonomous_advance, autonomous_desired,
-                             autonomous_advance, autonomous_field_tick},
+                                   autonomous_advance, autonomous_field_tick},
 };
 
 dsm_status dsm_modulation_get(int32_t code, const dsm_modulation_mode **mode)
