@@ -38,6 +38,7 @@ typedef struct dsm_field {{
     uint32_t loaded; int32_t K, m, n, p;
     dsm_real gate_mean[16][16]; dsm_real gate_linv[16][136]; dsm_real gate_lw0[16];
     dsm_real a_x[16][36]; dsm_real a_theta[16][256]; dsm_real l_theta[136]; dsm_real sighat[16][22];
+    ...;
 }} dsm_field;
 int dsm_field_eval(const dsm_field *f, const dsm_real *rel, dsm_real *xi_dot, dsm_real *var, dsm_real *h);
 int dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const dsm_real *f_theta, dsm_real *step,

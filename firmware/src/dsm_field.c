@@ -5,12 +5,15 @@
  * product each), the runtime's own exp for the kept ones, then per kept component one m x m and one n x n
  * product. The guard: three triangular products Lᵀv and one square root. */
 #include "dsm/dsm_field.h"
+#include "dsm/dsm_controller.h"
 #include "dsm/dsm_crc32.h"
 #include "dsm/dsm_gmr.h"
 #include "dsm/dsm_kinematics.h"
 #include "dsm/dsm_linalg.h"
 #include "dsm/dsm_model.h"
 #include "dsm_math.h"
+
+static dsm_status field_tick(struct dsm_controller *c, const dsm_real *theta);
 
 static uint32_t rd_u32(const uint8_t *p)
 {
@@ -22,16 +25,6 @@ static dsm_real rd_real(const uint8_t *p)
     dsm_real v;
     memcpy(&v, p, sizeof v); /* little-endian IEEE-754, the host order of x86 and Cortex-M */
     return v;
-}
-
-size_t dsm_field_section_length(int32_t K, int32_t m, int32_t n)
-{
-    if (K < 1 || K > DSM_MAX_COMPONENTS || m < 0 || m > DSM_MAX_TASK || n < 1 || n > DSM_MAX_JOINTS) {
-        return 0u;
-    }
-    const int32_t p = m > 0 ? m : n;
-    const int32_t count = K * p + K * DSM_FIELD_TRI(p) + K + K * m * m + K * n * n + DSM_FIELD_TRI(n) + K * (m + n) + 2;
-    return (size_t)count * sizeof(dsm_real);
 }
 
 /* Bytes of a version-2 blob's header and tables before the CRC (docs/blob-format.md, "Total length"). */
@@ -49,6 +42,7 @@ dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len)
         return DSM_E_ARG;
     }
     f->loaded = 0u;
+    f->tick = NULL;
     if (len < 64u) {
         return DSM_E_SIZE;
     }
@@ -151,6 +145,7 @@ dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len)
     f->m = m;
     f->n = n;
     f->p = p;
+    f->tick = field_tick;
     f->loaded = DSM_FIELD_LOADED;
     return DSM_OK;
 }
@@ -396,4 +391,10 @@ dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_rea
         return st;
     }
     return dsm_field_guard(f, rel + m, xi_dot_d + m, dtheta, lambda);
+}
+
+/* The autonomous tick's steps 1-6a on the field bound to the controller c (the hook dsm_field_load sets). */
+static dsm_status field_tick(struct dsm_controller *c, const dsm_real *theta)
+{
+    return dsm_field_step(c->field, c->model, theta, c->g2, c->xi_dot_d, c->w, c->dtheta_raw, &c->field_lambda);
 }

@@ -59,6 +59,18 @@ size_t dsm_blob_length(int32_t K, int32_t n, int32_t E)
     return real_offset(n, E) + sizeof(dsm_real) * real_count(K, n, E) + 4u;
 }
 
+/* Declared in dsm_field.h; here, beside the length of the tables, because the loader checks a version-3 blob's
+ * total length with it: an image that never loads a field links nothing of dsm_field.c. */
+size_t dsm_field_section_length(int32_t K, int32_t m, int32_t n)
+{
+    if (K < 1 || K > DSM_MAX_COMPONENTS || m < 0 || m > DSM_MAX_TASK || n < 1 || n > DSM_MAX_JOINTS) {
+        return 0u;
+    }
+    const int32_t p = m > 0 ? m : n;
+    const int32_t count = K * p + K * DSM_FIELD_TRI(p) + K + K * m * m + K * n * n + DSM_FIELD_TRI(n) + K * (m + n) + 2;
+    return (size_t)count * sizeof(dsm_real);
+}
+
 /* Read `count` reals from *cur into dst, advancing *cur. */
 static void rd_reals(const uint8_t **cur, dsm_real *dst, int32_t count)
 {

@@ -135,9 +135,12 @@ static dsm_status autonomous_advance(dsm_controller *c)
     return DSM_OK;
 }
 
+/* the field's steps through the bound field's tick (set by dsm_field_load): the table names no field code, so an
+ * image that never loads a field links none of dsm_field.c */
 static dsm_status autonomous_field_tick(dsm_controller *c, const dsm_real *theta)
 {
-    if (c->field == NULL) {
+    const dsm_field *f = c->field;
+    if (f == NULL || f->tick == NULL) {
         return DSM_E_NOT_INIT;
     }
     const int32_t d = c->model->d;
@@ -145,18 +148,21 @@ static dsm_status autonomous_field_tick(dsm_controller *c, const dsm_real *theta
     for (int32_t i = 0; i < d; ++i) {
         c->e[i] = 0;
     }
-    return dsm_field_step(c->field, c->model, theta, c->g2, c->xi_dot_d, c->w, c->dtheta_raw, &c->field_lambda);
+    return f->tick(c, theta);
 }
 
 _Static_assert(DSM_MODULATION_AUTONOMOUS == DSM_FIELD_MODE_CODE, "the autonomous mode's code is the field's");
 
-/* ---- the table: one line per mode, at its code ---- */
-static const dsm_modulation_mode modes[DSM_MODULATION_CODES] = {
+/* ---- the table: one line per mode, at its code; as long as the largest code + 1 (the codes above it have no
+ * mode, and a table of all DSM_MODULATION_CODES entries would be flash of zeros in every image) ---- */
+static const dsm_modulation_mode modes[] = {
     [DSM_MODULATION_VELOCITY] = MODE_ENTRY("velocity", velocity),
     [DSM_MODULATION_ACCELERATION] = MODE_ENTRY("acceleration", acceleration),
     [DSM_MODULATION_AUTONOMOUS] = {"autonomous", autonomous_desired, autonomous_advance, autonomous_desired,
                                    autonomous_advance, autonomous_field_tick},
 };
+#define MODE_COUNT ((int32_t)(sizeof modes / sizeof modes[0]))
+_Static_assert(sizeof modes / sizeof modes[0] <= DSM_MODULATION_CODES, "a mode's code is one of the blob's codes");
 
 dsm_status dsm_modulation_get(int32_t code, const dsm_modulation_mode **mode)
 {
@@ -164,7 +170,7 @@ dsm_status dsm_modulation_get(int32_t code, const dsm_modulation_mode **mode)
         return DSM_E_ARG;
     }
     *mode = NULL;
-    if (code < 0 || code >= DSM_MODULATION_CODES || modes[code].desired == NULL) {
+    if (code < 0 || code >= MODE_COUNT || modes[code].desired == NULL) {
         return DSM_E_ARG;
     }
     *mode = &modes[code];
@@ -176,7 +182,7 @@ dsm_status dsm_modulation_code(const char *name, int32_t *code)
     if (name == NULL || code == NULL) {
         return DSM_E_ARG;
     }
-    for (int32_t k = 0; k < DSM_MODULATION_CODES; ++k) {
+    for (int32_t k = 0; k < MODE_COUNT; ++k) {
         const char *p = modes[k].name, *q = name;
         if (p == NULL) {
             continue;

@@ -20,6 +20,8 @@ extern "C" {
 #endif
 #define DSM_FIELD_TRI(p) ((p) * ((p) + 1) / 2)
 
+struct dsm_controller;
+
 /* A field. Packed lower triangles are row-major: entry (i, j), j <= i, at i(i+1)/2 + j. Matrices A are
  * row-major d_b x d_b. Only the first K / p / m / n / d entries are meaningful. */
 typedef struct dsm_field {
@@ -32,6 +34,10 @@ typedef struct dsm_field {
     dsm_real a_theta[DSM_MAX_COMPONENTS][DSM_MAX_JOINTS * DSM_MAX_JOINTS];
     dsm_real l_theta[DSM_FIELD_TRI(DSM_MAX_JOINTS)]; /* P_θ = L Lᵀ, L lower with a positive diagonal */
     dsm_real sighat[DSM_MAX_COMPONENTS][DSM_MAX_OUT];
+    /* steps 1-6a of the autonomous tick on the controller this field is bound to (dsm_controller_set_field),
+     * set by dsm_field_load (NULL while not loaded): the modulation table reaches the field's code only through
+     * it, so an image that never loads a field links none of dsm_field.c */
+    dsm_status (*tick)(struct dsm_controller *c, const dsm_real *theta);
 } dsm_field;
 
 #define DSM_FIELD_LOADED 0x46494C44u /* "FILD" */
@@ -41,14 +47,14 @@ typedef struct dsm_field {
 #define DSM_FIELD_BLOB_VERSION 3u
 
 /* Bytes of the field section for K components, m task dims, n joints in this build's real size (0 for counts
- * out of range). */
+ * out of range). Defined in dsm_model.c (the loader checks a version-3 blob's length with it). */
 size_t dsm_field_section_length(int32_t K, int32_t m, int32_t n);
 
 /* Read the field section of an autonomous blob (version >= 3, mode code DSM_FIELD_MODE_CODE) into *f: the
  * header's rules (size, magic, version, real size, dimensions, total length, CRC) with dsm_model_load's
  * statuses, then every real finite (DSM_E_NONFINITE), the triangular factors' diagonals > 0, ε > 0 and
  * 0 < ρ < 1 (DSM_E_FORMAT), sighat >= 0 (DSM_E_VARIANCE). A blob of another mode: DSM_E_FORMAT. On failure
- * *f is marked not loaded. */
+ * *f is marked not loaded (and its tick NULL). */
 DSM_NODISCARD dsm_status dsm_field_load(dsm_field *f, const uint8_t *blob, size_t len);
 
 /* The field at the state relative to the goal rel = ξ − g (d = m + n values, [x; θ]): the step xi_dot (d)
