@@ -308,6 +308,37 @@ def test_bucket_scene_approach_funnel(model_hoap2, real: str, mod: str) -> None:
 
 
 @pytest.mark.parametrize("real", REALS)
+def test_the_funnel_stands_aside_within_the_contact_distance_in_both_engines(model_hoap2, real: str) -> None:
+    """The hand from behind and below the handle ends its descent outside the cone within the bar's contact
+    distance (ℓ_c = 14 mm): across the contact fade (7–14 mm) and in the release (within 7 mm); both engines
+    agree there, and the release changes the path (the Python run with ℓ_c forced to 0 differs)."""
+    h = HANDLE.copy()
+    obs = bucket(h, np.pi / 2)
+    _compare(model_hoap2, real, obs, goal_x=h, modulation="acceleration", start_theta=START_BEHIND)
+    kw = dict(goal_x=h, modulation="acceleration", start_theta=START_BEHIND, n_ticks=2 * model_hoap2.n_steps,
+              obstacles=obs)
+
+    class NoRelease(Controller):  # the reference with every contact distance 0
+        def _approach_contacts(self):  # type: ignore[no-untyped-def]
+            return tuple(None if c is None else 0.0 for c in super()._approach_contacts())
+
+    def no_release(model, **k):
+        return NoRelease(model, robot=k.get("robot"), config=ControllerConfig(
+            gamma0=k.get("gamma0", DEFAULT_GAMMA0), modulation=k.get("modulation"), clock=k.get("clock", "time"),
+            avoid=k.get("avoid", True)))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ObstacleGoalWarning)
+        on = reproduce(model_hoap2, engine="python", **kw)
+        off = reproduce(model_hoap2, controller_factory=no_release, **kw)
+    e = on.x[:, :3] - h
+    ell = np.linalg.norm(e, axis=1)
+    side = e[:, 2] < np.cos(np.radians(35.0)) * ell  # outside the cone
+    assert np.any(side & (ell > 0.007) & (ell < 0.014)) and np.any(side & (ell < 0.007))
+    assert float(np.max(np.linalg.norm(on.x[:, :3] - off.x[:, :3], axis=1))) > 1e-5
+
+
+@pytest.mark.parametrize("real", REALS)
 def test_bucket_scene_avoidance_off_measures_only(model_hoap2, real: str) -> None:
     """Avoidance off: the commands of no obstacles (the stage only measures the clearance), both engines."""
     runtime(real)

@@ -16,6 +16,7 @@ from dsmod.core.obstacles import (
     Obstacle,
     ObstacleError,
     Shape,
+    approach_contact,
     approach_funnel,
     approach_goal,
     avoid,
@@ -632,6 +633,71 @@ def test_the_funnel_acts_only_for_a_goal_on_a_grasp_target() -> None:
     assert not modulate_point(p, u, obs, 0.01, hand=False, goal=h).approached  # link points: no funnel
     far = h + [0.0, 0.0, 0.06]  # a goal above the bar
     assert not modulate_point(p, u, obs, 0.01, hand=True, goal=far).approached
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points p (N, 3) to the segment a–b, by projection clamped to it."""
+    ab = b - a
+    t = np.clip((p - a) @ ab / float(ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
+def test_the_contact_distance_is_where_the_hand_touches_the_target() -> None:
+    """ℓ_c against brute force: the largest radius about the goal within which a hand sphere of 1 cm centred
+    anywhere touches the 4 mm bar (distance to the segment ≤ 1.4 cm on 20,000 directions, by bisection); None for a
+    goal off every grasp target."""
+    h = np.array([0.1, 0.12, -0.03])
+    obs = _bucket(h)
+    a, b = h - [0.0, 0.025, 0.0], h + [0.0, 0.025, 0.0]  # the bar's axis (_bucket)
+    dirs = np.random.default_rng(5).normal(size=(20000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    for off in ([0.0, 0.0, 0.0], [0.0, 0.0, 0.002], [0.0, 0.003, -0.004], [0.0, 0.0, 0.004], [0.0, 0.0, 0.01]):
+        g = h + np.array(off)
+        lc = approach_contact(obs, g, 0.01, 0.003)
+        assert lc is not None
+        lo, hi = 0.0, 0.03  # bisection on "every point of the sphere of radius r about g touches"
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if np.all(_segment_distance(g + mid * dirs, a, b) <= 0.014) else (lo, mid)
+        assert lc == pytest.approx(lo, abs=1e-6), (off, lc, lo)
+    assert approach_contact(obs, h + [0.0, 0.0, 0.05], 0.01, 0.003) is None
+    assert approach_contact(obs[:1], h, 0.01, 0.003) is None
+
+
+def test_the_funnel_stands_aside_within_the_contact_distance() -> None:
+    """Within ℓ_c of the goal the hand touches the target: the funnel is off within ℓ_c/2, scaled by t² across
+    (ℓ_c/2, ℓ_c) (t = 2ℓ/ℓ_c − 1) and untouched beyond; a hand sphere that has come down onto the bar and
+    overshot 8 mm below its axis goes straight back up to the goal (path ≤ 1.01 × 8 mm), where without the
+    release it would climb the 8 mm sphere round to the cone (a path over 1.5 times longer)."""
+    rng = np.random.default_rng(12)
+    g = np.array([0.1, 0.12, -0.03])
+    lc = 0.014
+    for _ in range(2000):
+        d = rng.normal(0.0, 1.0, 3)
+        p = g + d / np.linalg.norm(d) * rng.uniform(0.0005, 0.03)
+        u = rng.normal(0.0, 0.003, 3)
+        ell = float(np.linalg.norm(p - g))
+        out, nu, applied = approach_funnel(p, u, g, 0.05, math.radians(35.0), lc)
+        free, nu0, applied0 = approach_funnel(p, u, g, 0.05, math.radians(35.0), 0.0)
+        if ell <= lc / 2:
+            assert nu == 0.0 and not applied and np.array_equal(out, u)
+        elif ell < lc:
+            t = 2.0 * ell / lc - 1.0
+            assert nu == pytest.approx(nu0 * t * t, rel=1e-12, abs=1e-15)
+        else:
+            assert nu == nu0 and applied == applied0 and np.array_equal(out, free)
+    obs = _bucket(g)
+    lengths = {}
+    for release in (True, False):
+        x = g - [0.0, 0.0, 0.008]
+        path = [x.copy()]
+        for _ in range(600):
+            x = x + modulate_point(x, 0.02 * (g - x), obs, 0.01, hand=True, margin=0.003, goal=g,
+                                   contact="auto" if release else 0.0).u_mod
+            path.append(x.copy())
+        assert np.linalg.norm(x - g) < 1e-4, release
+        lengths[release] = float(np.sum(np.linalg.norm(np.diff(np.array(path), axis=0), axis=1)))
+    assert lengths[True] <= 1.01 * 0.008 and lengths[False] > 1.5 * 0.008, lengths
 
 
 def _from_above(path: np.ndarray, h: np.ndarray) -> bool | None:

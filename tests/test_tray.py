@@ -24,7 +24,7 @@ from cpu_kinds import POSITION_TOL, assert_recording_matches
 from dsmod import load_demos
 from dsmod.core.robot import load_robot
 from dsmod.loop.record import record_demos
-from dsmod.loop.sim import run_compare
+from dsmod.loop.sim import run_compare, run_sim
 from dsmod.loop.teacher import TRAY_CENTER, TRAY_HALF_WIDTH
 from repo import REPO
 
@@ -152,9 +152,13 @@ def test_lockstep_tray_grasps_modulated_and_the_scene_agrees_with_geometry(loop_
     assert mod.success and mod.at_handle and mod.from_above and mod.contact_ticks == 0, mod.summary()
     assert len(mod.hands_error) == 2 and max(mod.hands_error) <= GRASP_R
     assert mod.unsafe_commands == 0 and mod.commands_checked > 0
-    # unmodulated: straight to the handles, through the tray's edge or a bar from the side
-    assert not flat.success and flat.contact_ticks > 0, flat.summary()
-    for res in (mod, flat):
+    # unmodulated: the avoidance keeps the arms off the tray, but the straight approach from below does not
+    # reach the handles from above
+    assert not flat.success, flat.summary()
+    # unmodulated without the avoidance stage: straight to the handles, through the tray's edge or a bar
+    bare = run_sim(model=str(tray_model), scene="tray", handle=list(center), gamma0=0.0, avoid=False, record=True)
+    assert not bare.success and bare.contact_ticks > 0, bare.summary()
+    for res in (mod, flat, bare):
         chk = _check(res.trace, center)
         # the task status's per-hand tips are the Python FK of the published joint states
         hands = np.array(res.trace["hands"], dtype=float).reshape(-1, 2, 3)
@@ -164,4 +168,4 @@ def test_lockstep_tray_grasps_modulated_and_the_scene_agrees_with_geometry(loop_
             assert chk["contact_ticks"] == 0
             assert chk["at"] == [True, True] and chk["above"] == [True, True]
         else:
-            assert chk["contact_ticks"] > 0
+            assert (chk["contact_ticks"] > 0) == (res.contact_ticks > 0), res.summary()

@@ -239,9 +239,11 @@ void dsm_avoid_init(dsm_controller *c)
     int32_t np = 0;
     for (int32_t e = 0; e < DSM_MAX_EFFECTORS; ++e) {
         c->goal_approach[e] = 0;
+        c->approach_contact[e] = 0;
     }
     c->approach_c0 = 1;
     c->approach_c1 = 1;
+    c->approach_r_out = 0;
     for (int32_t e = 0; e < md->E; ++e) {
         /* the chain c_1 .. c_L, root to eff_joint[e] */
         int32_t chain[DSM_MAX_JOINTS], L = 0;
@@ -378,6 +380,7 @@ int dsm_avoid_goal(dsm_controller *c)
     int blocked = 0;
     dsm_approx_sincos(c->cfg.approach_angle, NULL, &c->approach_c0);
     dsm_approx_sincos(c->cfg.approach_angle + DSM_APPROACH_FADE_ANGLE, NULL, &c->approach_c1);
+    c->approach_r_out = c->cfg.approach_radius * (DSM_R(1.0) + DSM_APPROACH_FADE_RADIUS);
     for (int32_t i = 0; i < c->n_points; ++i) {
         const dsm_control_point *cp = &c->points[i];
         if (!cp->hand) {
@@ -386,14 +389,20 @@ int dsm_avoid_goal(dsm_controller *c)
         const int32_t e = -1 - cp->to;
         const dsm_real *x = c->g2 + 3 * e;
         c->goal_approach[e] = 0;
+        c->approach_contact[e] = 0;
         for (int32_t k = 0; k < c->n_obstacles; ++k) {
             const dsm_obstacle *o = &c->obstacles[k];
-            const dsm_real delta =
-                (obstacle_sdf(o, c->obs_cos[k], c->obs_sin[k], x, NULL) - c->cfg.hand_radius) - c->cfg.avoid_margin;
+            const dsm_real d = obstacle_sdf(o, c->obs_cos[k], c->obs_sin[k], x, NULL);
+            const dsm_real delta = (d - c->cfg.hand_radius) - c->cfg.avoid_margin;
             if ((o->flags & DSM_OBSTACLE_GRASP_TARGET) != 0u) {
-                /* the goal on a grasp target (within hand_radius + margin of it): the approach funnel acts */
+                /* the goal on a grasp target (within hand_radius + margin of it): the approach funnel acts,
+                 * standing aside within the contact distance ℓ_c = max(0, hand_radius − d) of the goal */
                 c->goal_clear[e][k] = (dsm_real)INFINITY;
-                c->goal_approach[e] |= (int8_t)(delta <= 0);
+                if (delta <= 0) {
+                    const dsm_real lc = c->cfg.hand_radius - d;
+                    c->goal_approach[e] = 1;
+                    c->approach_contact[e] = lc > c->approach_contact[e] ? lc : c->approach_contact[e];
+                }
                 continue;
             }
             c->goal_clear[e][k] = delta;
@@ -501,14 +510,14 @@ DSM_INLINE int apply_body(const dsm_controller *c, uint32_t mod, const dsm_real 
     return active;
 }
 
-/* The approach funnel (docs/numerics.md §8) of a hand point at p with goal g on its velocity u (m per tick, in
- * place): with e = p − g, ℓ = ‖e‖, ĝ = e/ℓ, c = ĝ_z, ν = s(c)·q(ℓ); when the point moves towards the goal
- * (a = ⟨ĝ, u⟩ < 0) with ν > 0, u ← u − ν a (ĝ + ê), ê the unit direction towards the cone's axis tangent to the
- * sphere about g. Returns 1 when u changed. */
-DSM_INLINE int approach_funnel(const dsm_controller *c, const dsm_real *p, const dsm_real *g, dsm_real *u)
+/* The approach funnel (docs/numerics.md §8) of a hand point at p with goal g (contact distance lc) on its
+ * velocity u (m per tick, in place): with e = p − g, ℓ = ‖e‖, ĝ = e/ℓ, c = ĝ_z, ν = s(c)·q(ℓ)·q_c(ℓ); when the
+ * point moves towards the goal (a = ⟨ĝ, u⟩ < 0) with ν > 0, u ← u − ν a (ĝ + ê), ê the unit direction towards
+ * the cone's axis tangent to the sphere about g. Returns 1 when u changed. */
+DSM_INLINE int approach_funnel(const dsm_controller *c, const dsm_real *p, const dsm_real *g, dsm_real lc, dsm_real *u)
 {
     const dsm_real radius = c->cfg.approach_radius;
-    const dsm_real r_out = radius * (DSM_R(1.0) + DSM_APPROACH_FADE_RADIUS);
+    const dsm_real r_out = c->approach_r_out;
     const dsm_real e0 = p[0] - g[0], e1 = p[1] - g[1], e2 = p[2] - g[2];
     const dsm_real l2 = e0 * e0 + e1 * e1 + e2 * e2;
     if (!(l2 > 0 && l2 < r_out * r_out)) {
@@ -528,6 +537,14 @@ DSM_INLINE int approach_funnel(const dsm_controller *c, const dsm_real *p, const
     if (!(ell <= radius)) {
         const dsm_real tq = DSM_R(1.0) - (ell - radius) / (r_out - radius);
         qv = tq * tq;
+    }
+    if (ell < lc) {
+        const dsm_real r_in = lc * (DSM_R(1.0) - DSM_APPROACH_CONTACT_FADE);
+        if (!(ell > r_in)) {
+            return 0; /* the hand touches the target: the funnel stands aside */
+        }
+        const dsm_real ti = (ell - r_in) / (lc - r_in);
+        qv = qv * (ti * ti);
     }
     const dsm_real nu = sv * qv;
     const dsm_real a = (h0 * u[0] + h1 * u[1]) + h2 * u[2];
@@ -695,8 +712,7 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
         const dsm_real *fgoal = NULL;
         if (last->hand && cfg->avoid && cfg->approach_radius > 0 && c->goal_approach[-1 - last->to]) {
             const dsm_real *g = c->g2 + 3 * (-1 - last->to);
-            const dsm_real r_out = cfg->approach_radius * (DSM_R(1.0) + DSM_APPROACH_FADE_RADIUS);
-            fgoal = ball_within(mid, g, r_out + half) ? g : NULL;
+            fgoal = ball_within(mid, g, c->approach_r_out + half) ? g : NULL;
         }
         if (seg == 0u && fgoal == NULL) {
             continue;
@@ -779,7 +795,7 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
                 u[r] = t;
             }
             /* the approach funnel first, then the obstacles modulate its result */
-            const int funneled = pg != NULL && approach_funnel(c, p, pg, u);
+            const int funneled = pg != NULL && approach_funnel(c, p, pg, c->approach_contact[-1 - last->to], u);
             const dsm_real(*cn)[3] = (const dsm_real(*)[3])nrm;
             const int modded = fixed ? apply_body(c, mod, nu, cn, u, um) : apply(c, mod, nu, cn, u, um);
             if (!(modded || funneled)) {

@@ -147,6 +147,8 @@ typedef struct dsm_controller {
     dsm_real goal_clear[DSM_MAX_EFFECTORS][DSM_MAX_OBSTACLES]; /* δ^g of each hand goal (set_goal, set_obstacles) */
     int8_t goal_approach[DSM_MAX_EFFECTORS]; /* 1: that hand's goal lies on a grasp target (the funnel acts) */
     dsm_real approach_c0, approach_c1;       /* cos of approach_angle and of approach_angle + the fade angle */
+    dsm_real approach_r_out;                 /* (1 + DSM_APPROACH_FADE_RADIUS) approach_radius */
+    dsm_real approach_contact[DSM_MAX_EFFECTORS]; /* ℓ_c of each hand goal on a grasp target (the funnel's) */
     int32_t avoid_run;                          /* 1 when the tick runs the stage: obstacles set */
     /* the stage and its goal check, set by dsm_controller_set_obstacles while obstacles are set (NULL
      * otherwise): reached only through these, so an image that never sets obstacles links neither */

@@ -48,6 +48,9 @@ typedef enum dsm_shape {
  * DSM_APPROACH_AXIS_EPS the direction towards the cone's axis is +x (the point straight below the goal). */
 #define DSM_APPROACH_FADE_RADIUS DSM_R(0.4)
 #define DSM_APPROACH_FADE_ANGLE DSM_R(0.2617993877991494) /* rad (15°) */
+/* Within a hand goal's contact distance ℓ_c (the hand sphere touches the grasp target there) the funnel stands
+ * aside: fully from (1 − DSM_APPROACH_CONTACT_FADE) ℓ_c inwards, fading in up to ℓ_c. */
+#define DSM_APPROACH_CONTACT_FADE DSM_R(0.5)
 #define DSM_APPROACH_ANGLE_MAX DSM_R(1.3089969389957472)  /* rad: π/2 − the fade angle */
 #define DSM_APPROACH_AXIS_EPS DSM_R(1e-9)
 /* Fixed constants of the stage: control points per link segment (P), the norm below which a normal falls

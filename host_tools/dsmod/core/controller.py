@@ -47,6 +47,7 @@ from .obstacles import (
     Obstacle,
     ObstacleError,
     ObstacleGoalWarning,
+    approach_contact,
     avoid,
     control_point_kinematics,
     control_point_layout,
@@ -439,6 +440,7 @@ class Controller:
         self.control_points = (control_point_layout(self.robot, int(config.avoid_links))
                                if self.robot is not None and self.m > 0 else ())
         self._obstacles: tuple[Obstacle, ...] = ()
+        self._approach: tuple[float | None, ...] = ()  # per effector: the funnel's contact distance, None: off
         #: indices of the obstacles the last goal's hand position lies in (inflated; grasp targets excepted)
         self.goal_obstacles: tuple[int, ...] = ()
         self.last: TickRecord | None = None
@@ -513,6 +515,15 @@ class Controller:
         if obs and self.m == 0:
             raise ControllerError("obstacles need control points: the model is joint-only (m = 0)", Status.DSM_E_ARG)
         self._obstacles = obs
+        self._approach = self._approach_contacts()
+
+    def _approach_contacts(self) -> tuple[float | None, ...]:
+        """Per effector, the :func:`approach_contact` of its hand goal (g2_x) on the obstacles set (None: no
+        funnel), held from set_goal / set_obstacles as the C runtime holds it."""
+        cfg = self._config
+        gx = self._g2[: self.m].reshape(-1, 3) if self.m else np.zeros((0, 3))
+        return tuple(approach_contact(self._obstacles, x, cfg.hand_radius, cfg.avoid_margin) if self._obstacles
+                     else None for x in gx)
 
     def goal_blocked(self, g_x: ArrayLike) -> tuple[int, ...]:
         """The obstacles (indices, grasp targets excepted) that hold the hand position of some effector with a
@@ -606,6 +617,7 @@ class Controller:
             g2 = np.concatenate([gx, th])
         self.ik_residual = residual
         self._g2 = g2
+        self._approach = self._approach_contacts()
         self.goal_obstacles = self.goal_blocked(g2[:m]) if self._obstacles else ()
         if self.goal_obstacles:
             names = ", ".join(self._obstacles[k].spec() for k in self.goal_obstacles)
@@ -746,7 +758,7 @@ class Controller:
                                   influence=cfg.avoid_influence, gain=cfg.avoid_gain, hand_radius=cfg.hand_radius,
                                   link_radius=cfg.link_radius, tick=self.model.tick, solve=self.avoid,
                                   goal_x=self._g2[:m], approach_radius=cfg.approach_radius,
-                                  approach_angle=cfg.approach_angle)
+                                  approach_angle=cfg.approach_angle, approach_contacts=self._approach)
                 except (np.linalg.LinAlgError, ValueError):
                     return self._fail(Status.DSM_E_NOT_SPD,
                                       f"tick {k}: avoidance matrix not positive definite", hold_on_error)

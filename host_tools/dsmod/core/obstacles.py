@@ -33,7 +33,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
@@ -53,6 +53,7 @@ __all__ = [
     "ObstacleGoalWarning",
     "PointModulation",
     "Shape",
+    "approach_contact",
     "approach_funnel",
     "approach_goal",
     "avoid",
@@ -247,6 +248,9 @@ DEFAULT_APPROACH_RADIUS = 0.05  # m; 0 switches the funnel off
 DEFAULT_APPROACH_ANGLE = math.radians(35.0)  # rad
 APPROACH_FADE_RADIUS = 0.4  # of the approach radius
 APPROACH_FADE_ANGLE = math.radians(15.0)  # rad
+#: Within the contact distance ℓ_c of the goal (the hand touches the grasp target there) the funnel stands
+#: aside: fully from (1 − APPROACH_CONTACT_FADE) ℓ_c inwards, fading in up to ℓ_c.
+APPROACH_CONTACT_FADE = 0.5  # of the contact distance
 #: Largest approach_angle (the cone and its fade stay within the upper half-space).
 APPROACH_ANGLE_MAX = 0.5 * math.pi - APPROACH_FADE_ANGLE
 #: Below this norm the direction towards the cone's axis is undefined (the point straight below the goal): +x.
@@ -560,17 +564,37 @@ def approach_goal(obstacles: Sequence[Obstacle], goal: ArrayLike, radius: float,
                   margin: float = DEFAULT_AVOID_MARGIN) -> bool:
     """Whether a hand with this ``goal`` approaches a grasp target: the goal lies within ``radius`` + ``margin``
     of some obstacle flagged :data:`FLAG_GRASP_TARGET` (d(goal) ≤ radius + margin)."""
+    return approach_contact(obstacles, goal, radius, margin) is not None
+
+
+def approach_contact(obstacles: Sequence[Obstacle], goal: ArrayLike, radius: float,
+                     margin: float = DEFAULT_AVOID_MARGIN) -> float | None:
+    """The contact distance ℓ_c of a hand of ``radius`` whose ``goal`` lies on a grasp target
+    (:func:`approach_goal`; None when it does not): max over those targets, in list order, of
+    max(0, radius − d(goal)) — the hand sphere touches the target wherever its centre is within ℓ_c of the
+    goal (docs/numerics.md §8, "The approach funnel")."""
     gx = _xyz(goal)
-    return any(ob.grasp_target and distance(ob, gx) - radius - margin <= 0.0 for ob in obstacles)
+    out: float | None = None
+    for ob in obstacles:
+        if not ob.grasp_target:
+            continue
+        d = distance(ob, gx)
+        if d - radius - margin <= 0.0:
+            lc = max(0.0, radius - d)
+            out = lc if out is None else max(out, lc)
+    return out
 
 
 def approach_funnel(p: ArrayLike, u: ArrayLike, goal: ArrayLike, radius: float = DEFAULT_APPROACH_RADIUS,
-                    angle: float = DEFAULT_APPROACH_ANGLE) -> tuple[NDArray[np.float64], float, bool]:
+                    angle: float = DEFAULT_APPROACH_ANGLE,
+                    contact: float = 0.0) -> tuple[NDArray[np.float64], float, bool]:
     """The approach funnel (docs/numerics.md §8) of a hand point at ``p`` with velocity ``u`` (m per tick) and
     its ``goal``: with e = p − g, ℓ = ‖e‖, ĝ = e/ℓ, c = e_z/ℓ (the cosine of the angle from +z), the weight
     ν = s(c)·q(ℓ) — s = 1 below the cone's fade, ((c − c₁)/(c₀ − c₁) → (1 − t)²) across it, 0 inside the cone
     (c ≥ c₀ = cos angle, c₁ = cos(angle + APPROACH_FADE_ANGLE)); q = 1 within ``radius``, (1 − t)² across the
-    fade to (1 + APPROACH_FADE_RADIUS)·radius, 0 beyond — and, when the point moves towards the goal
+    fade to (1 + APPROACH_FADE_RADIUS)·radius, 0 beyond, times the contact fade (0 within
+    (1 − APPROACH_CONTACT_FADE)·``contact`` of the goal, t² across the fade to ``contact``, 1 beyond: the hand
+    touches the target there and the funnel stands aside) — and, when the point moves towards the goal
     (a = ⟨ĝ, u⟩ < 0) with ν > 0, ``u − ν a (ĝ + ê)`` with ê the unit direction towards the cone's axis
     tangent to the sphere about g (ẑ − c ĝ normalised; +x where that is below APPROACH_AXIS_EPS): the
     approach speed is turned, by the share ν, into a climb towards the cone. Returns (u', ν, applied)."""
@@ -602,6 +626,12 @@ def approach_funnel(p: ArrayLike, u: ArrayLike, goal: ArrayLike, radius: float =
     else:
         tq = 1.0 - (ell - radius) / (r_out - radius)
         q = tq * tq
+    if ell < contact:
+        r_in = contact * (1.0 - APPROACH_CONTACT_FADE)
+        if not ell > r_in:
+            return (np.array([u0, u1, u2]), 0.0, False)  # the hand touches the target: the funnel stands aside
+        ti = (ell - r_in) / (contact - r_in)
+        q = q * (ti * ti)
     nu = s * q
     a = h0 * u0 + h1 * u1 + h2 * u2
     if not (a < 0.0 and nu > 0.0):
@@ -628,6 +658,7 @@ def modulate_point(
     goal: ArrayLike | None = None,
     approach_radius: float = DEFAULT_APPROACH_RADIUS,
     approach_angle: float = DEFAULT_APPROACH_ANGLE,
+    contact: float | None | Literal["auto"] = "auto",
 ) -> PointModulation:
     """Khansari's modulation of the velocity ``u`` (m per tick) of a control point at ``p`` with radius
     ``radius`` (docs/numerics.md §8, "The modulation of one point"): over the obstacles it avoids (all, less
@@ -635,14 +666,17 @@ def modulate_point(
     Khansari's ω_k, ν_k = ω_k η_k; v̄ = Σ ν_k v_k·tick; w = u − v̄; the sequential update of
     :func:`modulation_step` per obstacle; ũ = w + v̄. A ``hand`` point with its effector's ``goal`` (the task
     goal g2_x of that effector) uses the goal-aware influence D_k of :func:`goal_influence` in place of δ_inf;
-    if that goal lies on a grasp target (:func:`approach_goal`), its velocity first passes the approach
-    funnel (:func:`approach_funnel`), and the obstacles modulate the result."""
+    if that goal lies on a grasp target (:func:`approach_contact`; ``contact`` gives its result when known:
+    None, no funnel), its velocity first passes the approach funnel (:func:`approach_funnel`), and the
+    obstacles modulate the result."""
     pt = _xyz(p)
     u_in = np.asarray(u, dtype=float).reshape(3).copy()
     uu = u_in.copy()
     fnu, fapplied = 0.0, False
-    if hand and goal is not None and approach_radius > 0.0 and approach_goal(obstacles, goal, radius, margin):
-        uu, fnu, fapplied = approach_funnel(pt, uu, goal, approach_radius, approach_angle)
+    if hand and goal is not None and approach_radius > 0.0:
+        lc = approach_contact(obstacles, goal, radius, margin) if contact == "auto" else contact
+        if lc is not None:
+            uu, fnu, fapplied = approach_funnel(pt, uu, goal, approach_radius, approach_angle, lc)
     idx = considered(obstacles, hand)
     obs = [obstacles[i] for i in idx]
     m = len(obs)
@@ -708,6 +742,7 @@ def avoid(
     goal_x: ArrayLike | None = None,
     approach_radius: float = DEFAULT_APPROACH_RADIUS,
     approach_angle: float = DEFAULT_APPROACH_ANGLE,
+    approach_contacts: Sequence[float | None] | None = None,
 ) -> AvoidResult:
     """Step 6b (docs/numerics.md §8, "The solve"): with A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d and
     θ̇⁰ = A⁻¹b, every control point gets u_c = J_c θ̇⁰ and ũ_c (:func:`modulate_point`); no active point:
@@ -715,7 +750,8 @@ def avoid(
     by Cholesky (``numpy.linalg.LinAlgError`` if that fails). ``solve=False`` measures the clearance only
     (θ̇* = θ̇⁰ whatever the points: avoidance off). ``goal_x`` (m = 3E values, the task goal g2_x) gives each
     hand point its effector's goal for the goal-aware influence and the approach funnel (``approach_radius``
-    0: no funnel)."""
+    0: no funnel); ``approach_contacts`` the per-effector :func:`approach_contact` of those goals when the
+    caller holds them (computed here when None)."""
     th0 = np.asarray(dtheta0, dtype=float)
     gxs = None if goal_x is None else np.asarray(goal_x, dtype=float).reshape(-1, 3)
     P = len(cp)
@@ -728,7 +764,8 @@ def avoid(
         pm = modulate_point(cp.p[i], u[i], obstacles, hand_radius if c.hand else link_radius, c.hand,
                             margin=margin, influence=influence, tick=tick,
                             goal=None if (gxs is None or not c.hand) else gxs[c.effector],
-                            approach_radius=approach_radius, approach_angle=approach_angle)
+                            approach_radius=approach_radius, approach_angle=approach_angle,
+                            contact="auto" if approach_contacts is None else approach_contacts[c.effector])
         mods.append(pm)
         active[i] = pm.active
         clearance = min(clearance, pm.min_delta)
