@@ -171,6 +171,29 @@ def test_design_and_tables_with_a_scripted_loop() -> None:
     assert "| velocity | time | 1/1 = 100 % | 0/1 = 0 % |" in md  # the push table
 
 
+def test_clocks_and_the_tuned_row_can_be_left_out() -> None:
+    """clocks=("time",), tuned=False: every dsmod run on the time-anchored blob, no tuned runs, and the tables
+    neither show phase rows nor claim that something is missing."""
+    calls: list[dict] = []
+    model = train(load_demos(DEFAULT_DEMOS, robot="hoap2"), n_components=4, robot="hoap2")
+
+    def fake(**kw):  # noqa: ANN003, ANN202
+        calls.append(kw)
+        return _FakeResult(True)
+
+    res = E.run_bucket_experiment(grid=(1, 1), n_starts=1, sub_grid=(1, 1), jobs=1, run=fake, model=model,
+                                  parts=("rows",), clocks=("time",), tuned=False)
+    assert tuple(res["meta"]["clocks"]) == ("time",)
+    assert "tuned" not in res["runs"] or not res["runs"]["tuned"]
+    assert len(res["runs"]["rows"]) == 2 * 3 * 2  # pairs × conditions × avoidance off/on
+    assert calls and all("phase" not in str(c["blob"]) for c in calls)
+    md = E.render_markdown(res)
+    assert "| phase |" not in md and "missing" not in md
+    assert "| acceleration + obstacles | time | 1/1 = 100 % |" in md
+    with pytest.raises(ValueError, match="clocks: unknown"):
+        E.run_bucket_experiment(grid=(1, 1), n_starts=1, run=fake, model=model, parts=("rows",), clocks=("tick",))
+
+
 def test_small_grid_through_the_lcm_loop_with_the_peers_and_clutter(tmp_path, capsys) -> None:
     """``--quick --parts rows,peer,clutter`` through the real loop: the demonstrated handle from rest and one
     new start, every condition with the node's avoidance off and on, both DMP peers, one clutter object per

@@ -467,6 +467,8 @@ def run_bucket_experiment(
     couplings: Sequence[str] = ("",),
     clutter_dsmod: bool = True,
     reuse: Sequence[dict[str, Any]] = (),
+    clocks: Sequence[str] = CLOCKS,
+    tuned: bool = True,
 ) -> dict[str, Any]:
     """Run the experiment; returns ``{"runs": {part: [RunOutcome...]}, "meta": {...}}``. ``model``: a Model
     or a model file (default: trained from ``demos``, default the shipped ``data/bucket/demos.lcmlog``).
@@ -514,8 +516,11 @@ def run_bucket_experiment(
     box = demonstrated_box(demo_list, robot)
     mean_start = np.mean([np.asarray(d.theta[0], dtype=float) for d in demo_list], axis=0)
     starts = start_postures(n_starts, robot, mean_start, seed=start_seed)
-    clocks = CLOCKS if clock_available() else ("time",)
-    tune = tuner()
+    bad_clocks = [c for c in clocks if c not in CLOCKS]
+    if bad_clocks or not clocks:
+        raise ValueError(f"clocks: unknown {', '.join(bad_clocks) or '(none given)'}; known: {', '.join(CLOCKS)}")
+    clocks = tuple(c for c in CLOCKS if c in clocks and (c == "time" or clock_available())) or ("time",)
+    tune: Any = tuner() if tuned else None
     # the node's avoidance and the joint server's extra objects: in the loop, or a scripted loop (tests)
     loop_obstacles = run is not None or avoid_available()
     if not loop_obstacles and ("clutter" in parts or extra):
@@ -1026,7 +1031,8 @@ def _condition_rows(runs: Sequence[RunOutcome], clocks: Sequence[str], avoid: bo
         label = _LABEL[name] + (" + obstacles" if avoid else "")
         for c in CLOCKS:
             if c not in clocks:
-                L.append(f"| {label} | {c} | missing: the blob export has no phase clock yet | | | |")
+                if not clock_available():
+                    L.append(f"| {label} | {c} | missing: the blob export has no phase clock yet | | | |")
                 continue
             L.append(f"| {label} | {c} | " + _row_cells(_sel(runs, kind="dsmod", gamma0=g, modulation=m, clock=c,
                                                               avoid=avoid)) + " |")
@@ -1096,7 +1102,7 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
         for a in avoids if rows else ():
             L += _condition_rows(rows, clocks, a)
             tuned = _sel(runs.get("tuned", []), avoid=a)
-            if not tuned and not a:
+            if not tuned and not a and not meta.get("tuner_available", True):
                 L.append("| velocity + γ0 tuned by trial | | missing: dsmod.apps.tune is not there | | | |")
             for c in clocks:
                 sel = _sel(tuned, clock=c)

@@ -13,6 +13,7 @@ from typing import Any
 from ..apps import experiment
 from ..apps.experiment import (
     AVOID_CHOICES,
+    CLOCKS,
     CLUTTER_DRAWS,
     CLUTTER_SEED,
     DEFAULT_NEAR,
@@ -90,6 +91,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     b.add_argument("--json", dest="json_path", help="also write every run as JSON here")
     b.add_argument("--physics", choices=PHYSICS, default="kinematic",
                    help="the joint server's plant (default kinematic; mujoco: physics, every part and the peers)")
+    b.add_argument("--clocks", default="time,phase", metavar="CLOCKS",
+                   help="comma-separated clocks of the dsmod rows: time, phase (default both)")
+    b.add_argument("--no-tuned", dest="tuned", action="store_false",
+                   help="leave out the row with γ0 tuned by trial (its searches are most of the runs)")
     b.add_argument("--avoid", choices=("on", "off", "both"), default="both",
                    help="the rows and the clutter part with the node's obstacle avoidance on, off, or both "
                    "(default both: the tables show both; off also leaves out the obstacle-aware DMP peer)")
@@ -232,13 +237,17 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--avoid must be one of on, off, both, got {args.avoid!r}")
     obstacles = [parse_obstacle(o) for o in args.obstacle]
     couplings = [parse_coupling(c).spec() for c in args.peer_coupling] or [""]
+    clocks = [c for c in args.clocks.split(",") if c]
+    bad = [c for c in clocks if c not in CLOCKS]
+    if bad or not clocks:
+        raise ValueError(f"--clocks: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(CLOCKS)}")
     result = run_bucket_experiment(
         grid=grid, n_starts=args.starts, start_seed=args.seed, sub_grid=sub_grid, spacing=args.spacing, near=args.near,
         demos=args.demos, model=args.model, jobs=args.jobs, parts=parts, physics=args.physics, avoid=args.avoid,
         obstacles=obstacles, clutter_draws=args.clutter_draws, clutter_seed=args.clutter_seed, couplings=couplings,
         clutter_dsmod=args.clutter_conditions == "all",
         reuse=[experiment.result_from_json(json.loads(Path(f).read_text())) for f in args.reuse],
-        progress=lambda msg: print(f"[experiment] {msg}", flush=True))
+        clocks=clocks, tuned=args.tuned, progress=lambda msg: print(f"[experiment] {msg}", flush=True))
     cmd = "dsmod experiment bucket " + " ".join(
         a for a in [f"--grid {args.grid}", f"--sub-grid {args.sub_grid}", f"--starts {args.starts}",
                     f"--seed {args.seed}" if args.seed != START_SEED else "",
@@ -247,6 +256,8 @@ def run(args: argparse.Namespace) -> int:
                     f"--parts {','.join(parts)}" if len(parts) != len(PARTS) else "",
                     f"--physics {args.physics}" if args.physics != "kinematic" else "",
                     f"--avoid {args.avoid}" if args.avoid != "both" else "",
+                    f"--clocks {','.join(clocks)}" if set(clocks) != set(CLOCKS) else "",
+                    "--no-tuned" if not args.tuned else "",
                     *[f"--obstacle {o}" for o in args.obstacle],
                     f"--clutter-draws {args.clutter_draws}" if "clutter" in parts
                     and args.clutter_draws != CLUTTER_DRAWS else "",
