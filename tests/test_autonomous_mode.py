@@ -102,6 +102,34 @@ def test_blob_version_3_carries_the_field(auto_hoap2: Model) -> None:
         assert lib.dsm_field_load(fld, nan_b, len(nan_b)) == Status.DSM_E_NONFINITE
 
 
+def test_model_loader_refuses_a_non_finite_field_section(auto_hoap2: Model) -> None:
+    """dsm_model_load (not only dsm_field_load) refuses a version-3 blob with a NaN or an infinity anywhere in
+    the field section, with DSM_E_NONFINITE as parse_blob does; the same blob with a finite change at that real
+    still loads in dsm_model_load (whose only rule on the section's values is finiteness)."""
+    for real in ("f64", "f32"):
+        rt = runtime(real)
+        size, fmt = (8, "<d") if real == "f64" else (4, "<f")
+        blob = to_blob(auto_hoap2, real=real)
+        section = len(blob) - 4  # the section ends where the CRC starts ...
+        v2_len = len(to_blob(auto_hoap2, real=real, modulation="velocity")) - 4  # ... after version 2's tables
+        n_reals = (section - v2_len) // size
+        assert n_reals * size == section - v2_len and n_reals > 10
+        for index in (0, n_reals // 2, n_reals - 1):  # the first gate mean, one inside, ρ
+            at = v2_len + index * size
+            for value in (float("nan"), float("inf"), -float("inf")):
+                bad = bytearray(blob)
+                struct.pack_into(fmt, bad, at, value)
+                bad_b = reseal(bad)
+                with pytest.raises(BlobError) as exc:
+                    parse_blob(bad_b)
+                assert exc.value.status == Status.DSM_E_NONFINITE
+                assert rt.load_status(bad_b) == Status.DSM_E_NONFINITE, (real, index, value)
+            near = bytearray(blob)
+            (old,) = struct.unpack_from(fmt, blob, at)
+            struct.pack_into(fmt, near, at, old * 0.5)  # finite (ρ halved stays in (0, 1))
+            assert rt.load_status(reseal(near)) == 0, (real, index)
+
+
 @pytest.mark.parametrize("which", ["hoap2", "shape"])
 def test_python_reproduction_descends_and_converges(which: str, auto_hoap2: Model, auto_shape: Model) -> None:
     """Along the controller's own closed loop (ideal plant θ ← θ_cmd), on every tick whose step no clamp

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -330,3 +331,41 @@ def test_field_step_parity(tmp_path_factory: pytest.TempPathFactory) -> None:
         n_cut += ref.lam < 1
     assert worst <= 1e-9, worst
     assert n_cut > 0
+
+
+def _doc_field_rows() -> list[str]:
+    """The count column of the field-section table of docs/blob-format.md, in its order (read from the
+    document: an oracle independent of dsmod.core.autonomous)."""
+    text = (REPO / "docs" / "blob-format.md").read_text()
+    part = text.split("## Field section (version 3)", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^\| ([^|]+?) \| (?!field section entry)[^|]+\|$", part, flags=re.M)
+
+
+@pytest.mark.parametrize("which", range(len(FIELDS)))
+def test_field_section_is_the_format_document(which: int) -> None:
+    """The bytes field_section writes are the document's table: each row's count (evaluated for the field's
+    K, p, m, n, d) slices out that row's numbers, in the document's order and packing (packed lower triangles
+    row-major, matrices row-major), and the lengths of the Python and the document's formula F agree."""
+    f = FIELDS[which]
+    k, p, m, n, d = f.n_components, f.p, f.m, f.n, f.d
+    rows = _doc_field_rows()
+    assert len(rows) == 8, rows
+    env = {"K": k, "p": p, "m": m, "n": n, "d": d}
+    exprs = [re.sub(r"(?<=[\w)])\(", "*(", c.replace("·", "*").replace("²", "**2")) for c in rows]
+    values_of = [eval(e, {}, env) for e in exprs]  # noqa: S307
+    counts = [int(v) for v in values_of]
+    assert counts == values_of  # whole numbers
+    tri_p, tri_n = np.tril_indices(p), np.tril_indices(n)
+    want = [f.gate_mean.reshape(-1), np.concatenate([g[tri_p] for g in f.gate_linv]), f.gate_lw0,
+            f.A_x.reshape(-1), f.A_theta.reshape(-1), f.L_theta[tri_n], f.sighat.reshape(-1),
+            np.array([f.eps, f.rho])]
+    raw = np.frombuffer(field_section(f, 8), dtype="<f8")
+    assert raw.size == sum(counts)
+    at = 0
+    for count, values in zip(counts, want, strict=True):
+        assert count == values.size
+        assert np.array_equal(raw[at:at + count], values)
+        at += count
+    formula = k * p + k * p * (p + 1) // 2 + k + k * m * m + k * n * n + n * (n + 1) // 2 + k * d + 2  # F / R
+    for size in (4, 8):
+        assert field_section_length(k, m, n, size) == size * formula == size * sum(counts)

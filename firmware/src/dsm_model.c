@@ -1,4 +1,4 @@
-/* dsm_model.c - the parameter blob loader (docs/blob-format.md, version 1). */
+/* dsm_model.c - the parameter blob loader (docs/blob-format.md, versions 1-3). */
 #include <string.h>
 
 #include "dsm/dsm_crc32.h"
@@ -150,6 +150,7 @@ static int assign_rot_slots(dsm_model *model)
 typedef struct blob_header {
     uint32_t flags, T, ik_iters, rho_ppm;
     int32_t K, n, E;
+    size_t field_len; /* bytes of the field section (version 3), else 0 */
 } blob_header;
 
 /* Header checks up to the CRC, in the order of docs/blob-format.md: size, magic, version, real size,
@@ -183,8 +184,8 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
     }
     const int32_t K = (int32_t)uK, n = (int32_t)un, E = (int32_t)uE;
     /* version 3: the field section (dsm_field_load reads it) between the tables and the CRC */
-    const size_t want =
-        dsm_blob_length(K, n, E) + (version >= DSM_FIELD_BLOB_VERSION ? dsm_field_section_length(K, 3 * E, n) : 0u);
+    const size_t field_len = version >= DSM_FIELD_BLOB_VERSION ? dsm_field_section_length(K, 3 * E, n) : 0u;
+    const size_t want = dsm_blob_length(K, n, E) + field_len;
     if ((size_t)total != want || want > len) {
         return DSM_E_SIZE;
     }
@@ -215,6 +216,7 @@ static dsm_status check_header(const uint8_t *blob, size_t len, blob_header *h)
     h->K = K;
     h->n = n;
     h->E = E;
+    h->field_len = field_len;
     return DSM_OK;
 }
 
@@ -246,10 +248,10 @@ static dsm_status read_int_tables(const uint8_t *blob, const blob_header *h, dsm
     return DSM_OK;
 }
 
-/* Every real of the blob finite, before any value rule. */
-static dsm_status check_reals_finite(const uint8_t *real_start, const blob_header *h)
+/* `nreal` reals from real_start all finite (DSM_E_NONFINITE otherwise): the tables' before any value rule, the
+ * field section's after them (docs/blob-format.md, "Version 3"). */
+static dsm_status check_reals_finite(const uint8_t *real_start, size_t nreal)
 {
-    const size_t nreal = real_count(h->K, h->n, h->E);
     for (size_t i = 0; i < nreal; ++i) {
         const dsm_real v = rd_real(real_start + i * sizeof(dsm_real));
         if (!DSM_ISFINITE(v)) {
@@ -461,10 +463,16 @@ dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len)
     const int32_t d = 3 * h.E + h.n;
     const uint8_t *cur = blob + real_offset(h.n, h.E);
     /* the integer tables, every real finite, then the real tables in blob order with their value rules */
-    if ((st = read_int_tables(blob, &h, model)) != DSM_OK || (st = check_reals_finite(cur, &h)) != DSM_OK ||
+    if ((st = read_int_tables(blob, &h, model)) != DSM_OK ||
+        (st = check_reals_finite(cur, real_count(h.K, h.n, h.E))) != DSM_OK ||
         (st = read_scalars(&cur, model)) != DSM_OK || (st = read_kinematics(&cur, h.n, h.E, model)) != DSM_OK ||
         (st = read_demonstrations(&cur, d, model)) != DSM_OK || (st = read_gmr(&cur, h.K, d, model)) != DSM_OK ||
         (st = derive(&h, model)) != DSM_OK) {
+        return st;
+    }
+    /* version 3: every real of the field section finite (its other rules are dsm_field_load's) */
+    st = check_reals_finite(blob + dsm_blob_length(h.K, h.n, h.E) - 4u, h.field_len / sizeof(dsm_real));
+    if (st != DSM_OK) {
         return st;
     }
     model->loaded = DSM_MODEL_LOADED;

@@ -133,6 +133,7 @@ size_t dsm_blob_length(int32_t K, int32_t n, int32_t E);
  *   variance floor <= 0              DSM_E_VARIANCE
  *   prior <= 0 or sum off            DSM_E_WEIGHTS
  *   var_t <= 0, sighat < 0           DSM_E_VARIANCE
+ *   a real of the field section (v3) non-finite   DSM_E_NONFINITE (its other rules: dsm_field_load)
  * Never reads outside blob[0, len). On failure *model is left marked not loaded. The blob may be
  * unaligned. Reals are read as little-endian IEEE-754 (the host byte order of x86 and Cortex-M). */
 DSM_NODISCARD dsm_status dsm_model_load(dsm_model *model, const uint8_t *blob, size_t len);
