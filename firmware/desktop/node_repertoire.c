@@ -27,6 +27,10 @@ typedef struct rep_skill {
     const char *path; /* --skill file (NULL: the --blob's) */
     dsm_model model;
     dsm_controller_config cfg;
+    /* the learnt field of a version-3 blob (the autonomous mode), bound with the skill; the --blob's (skill 0)
+     * is dsm_node.c's */
+    int has_field;
+    dsm_field field;
 } rep_skill;
 
 /* One step of a sequence, checked and converted. */
@@ -161,7 +165,7 @@ const char *node_rep_usage(void)
 
 /* ---- loading -------------------------------------------------------------------------------------- */
 
-static int load_file(const char *path, dsm_model *model)
+static int load_file(const char *path, dsm_model *model, dsm_field *field, int *has_field)
 {
     static uint8_t buf[REP_MAX_BLOB];
     FILE *f = fopen(path, "rb");
@@ -180,6 +184,16 @@ static int load_file(const char *path, dsm_model *model)
     if (st != DSM_OK) {
         fprintf(stderr, "dsm_node: skill blob '%s' rejected: %s (status %d)\n", path, dsm_status_name(st), (int)st);
         return -1;
+    }
+    *has_field = 0;
+    if (len >= 8u && buf[4] >= (uint8_t)DSM_FIELD_BLOB_VERSION) {
+        const dsm_status fs = dsm_field_load(field, buf, len);
+        if (fs != DSM_OK) {
+            fprintf(stderr, "dsm_node: skill blob '%s': field section rejected: %s (status %d)\n", path,
+                    dsm_status_name(fs), (int)fs);
+            return -1;
+        }
+        *has_field = 1;
     }
     return 0;
 }
@@ -214,6 +228,7 @@ int node_rep_load(const dsm_model *model0, const dsm_controller_config *cfg0, co
     s0->path = NULL;
     s0->model = *model0;
     s0->cfg = *cfg0;
+    s0->has_field = 0;
     R.count = 1;
     R.active = 0;
     R.quiet = quiet;
@@ -221,7 +236,7 @@ int node_rep_load(const dsm_model *model0, const dsm_controller_config *cfg0, co
         rep_skill *s = &R.skills[R.count];
         memcpy(s->name, R.opt_name[i], strlen(R.opt_name[i]) + 1);
         s->path = R.opt_path[i];
-        if (load_file(s->path, &s->model) != 0) return -1;
+        if (load_file(s->path, &s->model, &s->field, &s->has_field) != 0) return -1;
         const char *why = other_robot(model0, &s->model);
         if (why != NULL) {
             fprintf(stderr, "dsm_node: skill '%s' (%s) is for another robot than the --blob's: its %s differ\n",
@@ -233,6 +248,7 @@ int node_rep_load(const dsm_model *model0, const dsm_controller_config *cfg0, co
         if (st == DSM_OK) {
             static dsm_controller probe; /* the configuration is one the controller takes */
             st = dsm_controller_init(&probe, &s->model, &s->cfg);
+            if (st == DSM_OK && s->has_field) st = dsm_controller_set_field(&probe, &s->field);
         }
         if (st != DSM_OK) {
             fprintf(stderr, "dsm_node: skill '%s': controller configuration failed: %s\n", s->name,
@@ -297,7 +313,8 @@ dsm_status node_rep_activate(int32_t j, dsm_model *work, dsm_controller *ctrl, i
     for (int32_t i = 0; i < m * n; ++i) jac[i] = ctrl->jac[i];
     const int moving = handover && ctrl->k > 0; /* the old skill ticked: its last tick is the motion */
     *work = R.skills[j].model;
-    const dsm_status st = dsm_controller_init(ctrl, work, &R.skills[j].cfg);
+    dsm_status st = dsm_controller_init(ctrl, work, &R.skills[j].cfg);
+    if (st == DSM_OK && R.skills[j].has_field) st = dsm_controller_set_field(ctrl, &R.skills[j].field);
     if (st != DSM_OK) return st;
     R.active = j;
     *gamma0_default = R.skills[j].cfg.gamma0;

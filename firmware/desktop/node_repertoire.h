@@ -63,7 +63,8 @@ const char *node_rep_name(int32_t index);
  * (also a name that is not NUL-padded ASCII). */
 int32_t node_rep_find(const int8_t name[NODE_SKILL_NAME_LEN]);
 
-/* Make skill j the one in use: its model copied into *work, *ctrl initialised on it (its configuration),
+/* Make skill j the one in use: its model copied into *work, *ctrl initialised on it (its configuration) and,
+ * for a --skill of a version-3 blob, given that blob's learnt field (skill 0's is the caller's to bind),
  * *gamma0_default its γ0. handover = 1: a switch mid-motion: the motion in progress handed over (see above)
  * and the next tick's step limited (node_rep_limit). The obstacle list and the goal are the caller's to set
  * again. The old model and controller are read before they are overwritten. */
