@@ -191,6 +191,27 @@ def test_c_runtime_equals_reference(real: str, which: str, auto_hoap2: Model, au
         assert err <= F32_REL * span, (err, span)
 
 
+@pytest.mark.parametrize("real", ["f64", "f32"])
+def test_c_tick_records_the_measured_hand_and_jacobian(real: str, auto_hoap2: Model) -> None:
+    """An autonomous tick of the C runtime leaves x = FK(θ*) and J(θ*) in its intermediates (dsm_controller's
+    xi_meas and jac, which a node reads for the hand error and a skill switch), as every mode's tick does;
+    oracle: the robot description's FK and Jacobian in Python at the same postures (f64 1e-12, f32 1e-5)."""
+    from dsmod.cruntime import CController
+
+    rob = auto_hoap2.robot
+    assert rob is not None
+    c = CController(to_blob(auto_hoap2, real=real), real=real)
+    c.set_goal(x=auto_hoap2.end[:3] + np.array([0.01, -0.01, 0.0]))
+    rng = np.random.default_rng(5)
+    tol = 1e-12 if real == "f64" else 1e-5
+    for _ in range(20):
+        th = rob.clamp(auto_hoap2.start[3:] + rng.normal(0, 0.3, auto_hoap2.n))
+        c.step(th)
+        assert c.last is not None
+        np.testing.assert_allclose(c.last.x, rob.fk(th), rtol=0, atol=tol)
+        np.testing.assert_allclose(c.last.J, rob.jacobian(th), rtol=0, atol=tol)
+
+
 def test_a_tick_with_obstacles_fails_in_both_engines(auto_hoap2: Model) -> None:
     """The avoidance stage does not compose with the field yet: both engines fail the tick (DSM_E_ARG) and
     hold the last command; without obstacles the same controller ticks."""

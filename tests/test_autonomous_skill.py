@@ -6,7 +6,9 @@ command) inside a private network namespace.
 Oracle: the Python reference controller of the autonomous model (docs/numerics.md §9, a mode without state:
 each tick's command depends only on the measured posture and the goal) on the states the node measured; the
 first tick after a switch mid-motion is the reference's step limited as docs/repertoire.md says (within
-vmax·tick of the step before the switch, then the safety step).
+vmax·tick of the step before the switch, then the safety step); a switch away from the autonomous skill hands
+its motion over with its own tick's J(θ*) (the velocity skill's reference given that state); and ``dsmod sim``
+end to end, where the joint server measures the hand.
 
 This file is also the scenario script (``python tests/test_autonomous_skill.py SCENARIO NODE DIR OUT.json``,
 DIR holding the blobs), run by pytest through ``dsmod.loop.netns``.
@@ -15,6 +17,8 @@ DIR holding the blobs), run by pytest through ``dsmod.loop.netns``.
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 from typing import Any
@@ -192,6 +196,26 @@ def test_a_movement_started_on_an_autonomous_skill_runs_on_its_field(start_auto:
     assert run["statuses"][-1]["skill_switches"] == 2 and run["statuses"][-1]["rejected_goals"] == 0
     _check_auto_ticks(run, models, blobs, hoap2, range(0, TO_VEL), limited_first=False)
     _check_auto_ticks(run, models, blobs, hoap2, range(TO_AUTO, N_TICKS), limited_first=True)
+    # the switch from the autonomous skill hands its motion over to the velocity skill as from any other
+    # (docs/repertoire.md): v^s2 = [J(θ*)·Δθ; Δθ] with the autonomous tick's own J(θ*) and Δθ
+    cmds, states = run["commands"], run["states"]
+    tick = models["vel"].tick
+    v = hoap2.vmax * tick
+    lo, hi = hoap2.lower + hoap2.limit_margin, hoap2.upper - hoap2.limit_margin
+    ref = _reference(models["vel"], (blobs / "vel.bin").read_bytes(), SWITCH_X)
+    th0 = np.array(states[TO_VEL - 1])
+    prev = np.array(cmds[TO_VEL - 1]["position"]) - th0
+    ref._v_s2 = np.concatenate([hoap2.jacobian(th0) @ prev, prev])
+    ref._last_cmd = np.array(cmds[TO_VEL - 1]["position"])
+    ref._prev_theta, ref._prev_step = th0.copy(), prev.copy()
+    for k in range(TO_VEL, TO_AUTO):
+        th = np.array(states[k])
+        c, d = ref.step(th)
+        if k == TO_VEL:  # the first tick after the switch: held within vmax·tick of the step before
+            want = np.clip(np.clip(th + np.clip(d, prev - v, prev + v), lo, hi), th - v, th + v) - th
+            assert np.allclose(np.array(cmds[k]["position"]) - th, want, rtol=0, atol=1e-9)
+        else:
+            assert np.allclose(cmds[k]["position"], c, rtol=0, atol=1e-9), k
     # the field moves the arm (a held command, as after a failed tick, would leave it at rest)
     moved = np.abs(np.array(run["states"][TO_VEL - 1]) - run["states"][0])
     assert float(np.max(moved)) > 0.05, moved
@@ -208,3 +232,22 @@ def test_a_switch_to_an_autonomous_skill_runs_on_its_field(node_bin: Path, blobs
     assert running[0]["skill_index"] == 0 and running[TO_AUTO]["skill_index"] == 1
     assert run["statuses"][-1]["skill_switches"] == 1  # the goal at TO_VEL names the skill in use
     _check_auto_ticks(run, models, blobs, hoap2, range(TO_AUTO, N_TICKS), limited_first=True)
+
+
+def test_dsmod_sim_sequence_on_an_autonomous_skill(loop_binaries: None, blobs: Path, tmp_path: Path) -> None:
+    """``dsmod sim --skill auto=AUTO.bin --sequence auto@HANDLE:at_goal...`` (the avoidance stage off: it does
+    not compose with the field yet): the node runs the step on the autonomous skill, the hand reaches the
+    handle as the joint server measures it, and the step ends by its condition well before its timeout (the
+    node's hand error is the autonomous tick's own FK)."""
+    out = tmp_path / "r.json"
+    env = {**os.environ, "DSMOD_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(REPO / "host_tools")}
+    seq = "auto@{:.2f},{:.2f},{:.2f}:at_goal=0.005:600".format(*HANDLE)
+    r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--blob", str(blobs / "vel.bin"), "--skill",
+                        f"auto={blobs / 'auto.bin'}", "--sequence", seq, "--avoid", "off", "--json", str(out)],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert out.exists(), r.stdout + r.stderr
+    res = json.loads(out.read_text())
+    assert res["success"] and res["at_handle"] and res["final_error"] < 1e-3, res
+    assert res["ticks"] < 400, res["ticks"]  # at_goal met (the step's timeout is 600 ticks)
+    assert res["unsafe_commands"] == 0 and res["rejected_states"] == 0 and res["rejected_goals"] == 0
+    assert res["timeouts"] == 0

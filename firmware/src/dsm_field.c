@@ -335,12 +335,11 @@ dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const 
     return DSM_OK;
 }
 
-dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_real *theta, const dsm_real *g2,
-                          dsm_real *xi_dot_d, dsm_real *w, dsm_real *dtheta, dsm_real *lambda)
+/* Steps 1-6a with x = FK(θ) (m values) and J(θ) (m x n) stored in the caller's x and jac. */
+static dsm_status step_at(const dsm_field *f, const dsm_model *md, const dsm_real *theta, const dsm_real *g2,
+                          dsm_real *x, dsm_real *jac, dsm_real *xi_dot_d, dsm_real *w, dsm_real *dtheta,
+                          dsm_real *lambda)
 {
-    if (f == NULL || md == NULL || theta == NULL || g2 == NULL || xi_dot_d == NULL || w == NULL || dtheta == NULL) {
-        return DSM_E_ARG;
-    }
     if (f->loaded != DSM_FIELD_LOADED || md->loaded != DSM_MODEL_LOADED) {
         return DSM_E_NOT_INIT;
     }
@@ -348,16 +347,16 @@ dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_rea
         return DSM_E_ARG;
     }
     const int32_t m = f->m, n = f->n, d = m + n;
-    dsm_real rel[DSM_MAX_OUT], var[DSM_MAX_OUT], J[DSM_MAX_TASK * DSM_MAX_JOINTS];
+    dsm_real rel[DSM_MAX_OUT], var[DSM_MAX_OUT];
     dsm_status st = DSM_OK;
     if (m > 0) {
-        st = dsm_fk_jacobian(md, theta, rel, J);
+        st = dsm_fk_jacobian(md, theta, x, jac);
         if (st != DSM_OK) {
             return st;
         }
     }
     for (int32_t i = 0; i < m; ++i) {
-        rel[i] -= g2[i];
+        rel[i] = x[i] - g2[i];
     }
     for (int32_t i = 0; i < n; ++i) {
         rel[m + i] = theta[i] - g2[m + i];
@@ -386,15 +385,27 @@ dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_rea
         }
         return DSM_OK;
     }
-    st = dsm_eq21_solve(m, n, J, w, w + m, xi_dot_d, xi_dot_d + m, dtheta);
+    st = dsm_eq21_solve(m, n, jac, w, w + m, xi_dot_d, xi_dot_d + m, dtheta);
     if (st != DSM_OK) {
         return st;
     }
     return dsm_field_guard(f, rel + m, xi_dot_d + m, dtheta, lambda);
 }
 
-/* The autonomous tick's steps 1-6a on the field bound to the controller c (the hook dsm_field_load sets). */
+dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_real *theta, const dsm_real *g2,
+                          dsm_real *xi_dot_d, dsm_real *w, dsm_real *dtheta, dsm_real *lambda)
+{
+    if (f == NULL || md == NULL || theta == NULL || g2 == NULL || xi_dot_d == NULL || w == NULL || dtheta == NULL) {
+        return DSM_E_ARG;
+    }
+    dsm_real x[DSM_MAX_TASK], jac[DSM_MAX_TASK * DSM_MAX_JOINTS];
+    return step_at(f, md, theta, g2, x, jac, xi_dot_d, w, dtheta, lambda);
+}
+
+/* The autonomous tick's steps 1-6a on the field bound to the controller c (the hook dsm_field_load sets), the
+ * measured state's FK and Jacobian stored in the tick's intermediates (c->xi_meas, c->jac) as every mode's. */
 static dsm_status field_tick(struct dsm_controller *c, const dsm_real *theta)
 {
-    return dsm_field_step(c->field, c->model, theta, c->g2, c->xi_dot_d, c->w, c->dtheta_raw, &c->field_lambda);
+    return step_at(c->field, c->model, theta, c->g2, c->xi_meas, c->jac, c->xi_dot_d, c->w, c->dtheta_raw,
+                   &c->field_lambda);
 }
