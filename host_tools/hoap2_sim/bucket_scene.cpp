@@ -74,7 +74,7 @@ void BucketScene::observe(const std::vector<LimbPose>& limbs) {
   state_.handle_distance = approach_.distance();
   state_.at_handle = approach_.at();
   state_.from_above = approach_.above();
-  state_.orientation_ok = bar_.orientation_ok(hand.rotation, p_);
+  state_.orientation_ok = bar_.orientation_ok(hand.forearm, p_);
 
   const std::size_t per_limb = spheres_per_limb(p_);
   touch_.resize(per_limb * limbs.size(), 0);

@@ -20,9 +20,10 @@
 // Grasp (limb 0 only). at_handle: |tip − h| ≤ grasp_radius. from_above: evaluated when the tip enters
 // that sphere, over the last `approach_length` of hand path (arc length) ending at the entry point: every
 // point at least h_z − approach_z_tol high, and a net descent of at least `approach_descent`; latched
-// while the tip stays inside. orientation_ok: the hand x-axis (the forearm direction, the hand has no
-// wrist) makes an angle of at least `min_bar_angle_deg` with the bar (the palm can close around it) and is
-// at most `max_elevation_deg` above the horizontal (the hand points forward/down onto the bar).
+// while the tip stays inside. orientation_ok: the limb's direction (LimbPose::forearm: the Hoap2's hand
+// x-axis, the forearm direction, its hand has no wrist; a 7-DOF arm's tool axis) makes an angle of at
+// least `min_bar_angle_deg` with the bar (the palm can close around it) and is at most
+// `max_elevation_deg` above the horizontal (the hand points forward/down onto the bar).
 // grasp = at_handle ∧ from_above ∧ orientation_ok ∧ no contact since the last reset.
 //
 // The way over the rim (limb 0): over_rim latches when the tip first comes within bucket_radius +

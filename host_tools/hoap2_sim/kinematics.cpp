@@ -25,6 +25,35 @@ Eigen::Matrix3d rpy_rotation(const Eigen::Vector3d& rpy) {
       .toRotationMatrix();
 }
 
+// The unit direction of a tip offset: exactly ±x, ±y or ±z for a tip on a coordinate axis, +x at the origin.
+Eigen::Vector3d forearm_direction(const Eigen::Vector3d& tip) {
+  int nonzero = 0;
+  int axis = 0;
+  for (int k = 0; k < 3; ++k)
+    if (tip[k] != 0.0) {
+      ++nonzero;
+      axis = k;
+    }
+  if (nonzero == 0) return Eigen::Vector3d::UnitX();
+  if (nonzero == 1) return (tip[axis] > 0.0 ? 1.0 : -1.0) * Eigen::Vector3d::Unit(axis);
+  return tip.normalized();
+}
+
+// The robot of a description file: `robot`, or with `robot` empty "hoap2" if the file has it, else the file's only
+// robot. Throws naming what the file has.
+std::string pick_robot(const json& robots, const std::string& robot) {
+  std::string known;
+  for (auto it = robots.begin(); it != robots.end(); ++it) known += (known.empty() ? "" : ", ") + it.key();
+  if (!robot.empty()) {
+    if (!robots.contains(robot)) throw std::runtime_error("unknown robot '" + robot + "'; the file has: " + known);
+    return robot;
+  }
+  if (robots.contains("hoap2")) return "hoap2";
+  if (robots.size() == 1) return robots.begin().key();
+  throw std::runtime_error("the file has " + std::to_string(robots.size()) + " robots (" + known +
+                           "): name one with --robot");
+}
+
 }  // namespace
 
 Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
@@ -40,14 +69,10 @@ Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
     if (doc.value("format", std::string()) != "dsmod-robot-1")
       throw std::runtime_error("not a dsmod robot description (format dsmod-robot-1)");
     const json& robots = doc.at("robots");
-    if (!robots.contains(robot)) {
-      std::string known;
-      for (auto it = robots.begin(); it != robots.end(); ++it) known += (known.empty() ? "" : ", ") + it.key();
-      throw std::runtime_error("unknown robot '" + robot + "'; the file has: " + known);
-    }
-    const json& d = robots.at(robot);
+    const std::string name = pick_robot(robots, robot);
+    const json& d = robots.at(name);
     Kinematics k;
-    k.name_ = robot;
+    k.name_ = name;
     const double margin = d.value("limit_margin", 0.01);
     int index = 0;
     for (const json& jj : d.at("joints")) {
@@ -79,6 +104,7 @@ Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
       if (e.joint < 0 || e.joint >= k.joints()) throw std::runtime_error("end-effector " + e.name + " on a missing joint");
       e.tip = vec3(ee.at("tip"), "end-effector " + e.name + " tip");
       if (ee.contains("rpy")) e.tool = rpy_rotation(vec3(ee.at("rpy"), "end-effector " + e.name + " rpy"));
+      e.forearm = forearm_direction(e.tip);
       k.effectors_.push_back(e);
     }
     k.rest_ = Eigen::VectorXd::Zero(k.joints());
@@ -90,7 +116,8 @@ Kinematics Kinematics::load(const std::string& path, const std::string& robot) {
     }
     return k;
   } catch (const json::exception& e) {
-    throw std::runtime_error(path + ": robot '" + robot + "': " + e.what());
+    throw std::runtime_error(path + ": robot '" + (robot.empty() ? std::string("(default)") : robot) + "': " +
+                             e.what());
   } catch (const std::runtime_error& e) {
     const std::string msg = e.what();
     if (msg.rfind(path, 0) == 0) throw;
@@ -146,6 +173,11 @@ Eigen::Matrix3d Kinematics::hand_rotation(const Frames& f, int e) const {
 
 Eigen::Matrix3d Kinematics::tool_rotation(const Frames& f, int e) const {
   return f.joint[static_cast<std::size_t>(effector(e).joint)].linear() * effector(e).tool;
+}
+
+LimbPose Kinematics::limb(const Frames& f, int e) const {
+  const Eigen::Matrix3d r = hand_rotation(f, e);
+  return {hand(f, e), wrist_base(f, e), r, r * effector(e).forearm};
 }
 
 Eigen::VectorXd Kinematics::fk(const Eigen::VectorXd& q) const {

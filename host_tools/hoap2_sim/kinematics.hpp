@@ -10,6 +10,8 @@
 #include <string>
 #include <vector>
 
+#include "scene.hpp"
+
 namespace hoap2 {
 
 struct Joint {
@@ -28,6 +30,9 @@ struct Effector {
   int joint = 0;
   Eigen::Vector3d tip = Eigen::Vector3d::Zero();
   Eigen::Matrix3d tool = Eigen::Matrix3d::Identity();  // tool frame orientation in the joint frame
+  // the limb's direction in the joint frame: the unit tip offset (its joint's origin -> the tip; +x exactly for a
+  // tip on the +x axis such as the Hoap2's forearm), +x for a tip at the joint's origin
+  Eigen::Vector3d forearm = Eigen::Vector3d::UnitX();
 };
 
 // All joint frames of one posture (world = chest frame).
@@ -37,7 +42,8 @@ struct Frames {
 
 class Kinematics {
  public:
-  // Loads robot `robot` of description file `path`; throws std::runtime_error("PATH: problem").
+  // Loads robot `robot` of description file `path` (empty: "hoap2" if the file has it, else the file's only
+  // robot); throws std::runtime_error("PATH: problem").
   static Kinematics load(const std::string& path, const std::string& robot);
 
   const std::string& name() const { return name_; }
@@ -55,6 +61,9 @@ class Kinematics {
   Eigen::Vector3d wrist_base(const Frames& f, int e) const;      // origin of the effector's joint (elbow)
   Eigen::Matrix3d hand_rotation(const Frames& f, int e) const;   // rotation of the effector's joint frame
   Eigen::Matrix3d tool_rotation(const Frames& f, int e) const;   // rotation of the effector's tool frame
+  // the pose of limb e as the scenes see it (scene.hpp): tip, its joint's origin, that frame's rotation and the
+  // limb's direction (rotation · Effector::forearm)
+  LimbPose limb(const Frames& f, int e) const;
   Eigen::VectorXd fk(const Eigen::VectorXd& q) const;            // x: the effectors stacked, 3 each
 
  private:

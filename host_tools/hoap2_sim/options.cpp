@@ -48,9 +48,12 @@ std::vector<double> to_list(const std::string& opt, const std::string& s) {
 
 std::string usage() {
   return R"(usage: hoap2_sim [options]
-Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
-  --robot-file PATH       robot description file (default: the repository's host_tools/dsmod/core/robots/hoap2.json)
-  --robot NAME            hoap2 | hoap2_bimanual (default hoap2)
+Simulated joint server speaking LCM: the Hoap2 by default, or any robot description the host tools take
+(dsmod robot import); see host_tools/hoap2_sim/README.md.
+  --robot-file PATH       robot description file (default: the repository's host_tools/dsmod/core/robots/hoap2.json;
+                          e.g. data/robots/panda.json)
+  --robot NAME            the robot of that file: hoap2 | hoap2_bimanual in the default one (default: hoap2 if the
+                          file has it, else the file's only robot)
   --fk                    no LCM: read postures from stdin (one per line, numbers separated by spaces or
                           commas), print the end-effector positions (%.17g), one line each
   --bench N               no LCM: step the plant N internal steps holding the start posture, print the rate
@@ -79,7 +82,8 @@ Simulated Hoap2 joint server speaking LCM (see host_tools/hoap2_sim/README.md).
   --tau S                 servo time constant (default 0.015; order 2: natural frequency 1/tau)
   --zeta Z                order-2 damping ratio (default 1)
   --ff-gain K             velocity feed-forward weight (default 1)
-  --handle x,y,z          handle position, chest frame (default 0.10,0.12,-0.03)
+  --handle x,y,z          handle position in the robot's base frame (the Hoap2's chest; default 0.10,0.12,-0.03;
+                          dsmod sim places it for other robots and sends it with CMD_RESET)
   --bucket-yaw RAD        direction of the handle bar about z (default pi/2: bar along y)
   --scene bucket|tray     the task scene (default bucket); tray (two hands, e.g. --robot hoap2_bimanual): a
                           tray with two handle bars, --handle its centre (default 0.11,0,-0.03), --bucket-yaw

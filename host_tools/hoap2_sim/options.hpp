@@ -27,7 +27,7 @@ struct Channels {
 
 struct Options {
   std::string robot_file;
-  std::string robot = "hoap2";
+  std::string robot;  // empty: "hoap2" if the file has it, else the file's only robot
   bool fk_mode = false;
   bool gravity_mode = false;     // --gravity (mujoco): postures on stdin, the servo's gravity feed-forward out
   std::int64_t bench_steps = 0;  // --bench N: step the plant N internal steps, no LCM, print the rate

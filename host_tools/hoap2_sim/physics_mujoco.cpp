@@ -451,7 +451,9 @@ void MujocoPlant::observe() {
     const Eigen::Vector3d tip = vec3(d->site_xpos + 3 * site_[e]);
     const Eigen::Vector3d elbow = vec3(d->xpos + 3 * elbow_body_[e]);
     const Eigen::Matrix3d rot = mat3(d->xmat + 9 * elbow_body_[e]);
-    limbs.push_back({a * (tip - bp) + h, a * (elbow - bp) + h, a * rot});
+    const Eigen::Matrix3d limb_rot = a * rot;
+    limbs.push_back({a * (tip - bp) + h, a * (elbow - bp) + h, limb_rot,
+                     limb_rot * kin_.effector(static_cast<int>(e)).forearm});
     if (e == 0) {
       task_.hand = tip;
       task_.rotation = rot;

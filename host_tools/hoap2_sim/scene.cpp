@@ -34,8 +34,8 @@ double HandleBar::touch(const Eigen::Vector3d& c, double r, bool hand_region, bo
   return state == 2 ? pen : 0.0;
 }
 
-bool HandleBar::orientation_ok(const Eigen::Matrix3d& r, const SceneParams& p) const {
-  const Eigen::Vector3d u = r.col(0).normalized();
+bool HandleBar::orientation_ok(const Eigen::Vector3d& forearm, const SceneParams& p) const {
+  const Eigen::Vector3d u = forearm.normalized();
   const bool across = std::abs(u.dot(d)) <= std::cos(p.min_bar_angle_deg * kDeg);
   const bool not_up = u.z() <= std::sin(p.max_elevation_deg * kDeg);
   return across && not_up;

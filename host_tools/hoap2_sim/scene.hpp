@@ -64,8 +64,9 @@ struct SceneParams {
 
 struct LimbPose {
   Eigen::Vector3d tip;
-  Eigen::Vector3d elbow;
-  Eigen::Matrix3d rotation;  // hand frame; column 0 = forearm direction
+  Eigen::Vector3d elbow;     // the origin of the tip's joint frame (the Hoap2's elbow, a 7-DOF arm's last joint)
+  Eigen::Matrix3d rotation;  // that joint frame (the Hoap2: column 0 = forearm direction)
+  Eigen::Vector3d forearm;   // the limb's direction: rotation · the unit tip offset (Kinematics::limb)
 };
 
 struct TaskState {
@@ -128,9 +129,10 @@ struct HandleBar {
   // hand came down onto this bar (closing), or with the contact normal within top_touch_deg of +z, closing.
   double touch(const Eigen::Vector3d& c, double r, bool hand_region, bool closing, double top_touch_deg,
                std::int8_t& touch) const;
-  // The grasp orientation against this bar: the hand x-axis (forearm direction) at least min_bar_angle_deg
-  // from the bar and at most max_elevation_deg above the horizontal.
-  bool orientation_ok(const Eigen::Matrix3d& r, const SceneParams& p) const;
+  // The grasp orientation against this bar: the limb's direction (LimbPose::forearm: the Hoap2's forearm, the
+  // tool axis of an arm whose tip lies on it) at least min_bar_angle_deg from the bar and at most
+  // max_elevation_deg above the horizontal.
+  bool orientation_ok(const Eigen::Vector3d& forearm, const SceneParams& p) const;
   // The bar as an obstacle record: a capsule from h − length/2 · d to h + length/2 · d, a grasp target.
   Obstacle obstacle(std::int32_t id) const;
 };

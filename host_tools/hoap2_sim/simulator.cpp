@@ -121,7 +121,7 @@ void Simulator::observe_scene() {
   std::vector<LimbPose> limbs;
   limbs.reserve(static_cast<std::size_t>(kin_.effectors()));
   for (int e = 0; e < kin_.effectors(); ++e)
-    limbs.push_back({kin_.hand(f, e), kin_.wrist_base(f, e), kin_.hand_rotation(f, e)});
+    limbs.push_back(kin_.limb(f, e));
   scene_->observe(limbs);
 }
 

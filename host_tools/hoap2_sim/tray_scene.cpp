@@ -64,7 +64,7 @@ void TrayScene::observe(const std::vector<LimbPose>& limbs) {
     state_.hand_distance[k] = h.distance();
     state_.hand_at_handle[k] = h.at();
     state_.hand_from_above[k] = h.above();
-    orientation = orientation && bars_[k].orientation_ok(limbs[k].rotation, p_);
+    orientation = orientation && bars_[k].orientation_ok(limbs[k].forearm, p_);
   }
 
   const std::size_t per_limb = spheres_per_limb(p_);

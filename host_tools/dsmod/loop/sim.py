@@ -75,7 +75,7 @@ import numpy as np
 
 from ..core.robot import ROBOT_FILE, Robot
 from . import netns, repertoire
-from .preflight import GOAL_MISSED_M, check_sim_inputs
+from .preflight import GOAL_MISSED_M, check_model_fits, check_sim_inputs
 from .process import (
     PARENT_ENV,
     Children,
@@ -130,6 +130,7 @@ __all__ = [
     "check_goal_reach",
     "compare_table",
     "compare_to_dict",
+    "fitting_robot",
     "goal_ik_residual",
     "hoap2_sim_options",
     "node_argv",
@@ -142,6 +143,8 @@ __all__ = [
     "sim_argv",
     "sim_control",
     "simulate",
+    "teach_scene",
+    "with_model",
 ]
 
 RESET_POSTURE_TOL_PHYSICS = 0.02  # rad: a physics reset's first state within this of the posture
@@ -228,6 +231,7 @@ class SimResult:
     # a sequence run (SimSpec.sequence, docs/repertoire.md): its state, the tick each step began at, where the
     # bucket ended (and how far from the place a chain that sets it down meant)
     sequence: dict[str, Any] = field(default_factory=dict)
+    robot: str = "hoap2"  # the robot the joint server drove (its name in its description file)
     trace: dict[str, Any] = field(default_factory=dict)  # with record=True: per-tick data (see run_sim)
     notes: list[str] = field(default_factory=list)
 
@@ -331,11 +335,83 @@ def _train_default(demos: Path, K: int | None, say: Callable[[str], None] | None
     return train_model(demos, K, say, robot, training_modulation(modulation))
 
 
+def teach_scene(spec: SimSpec, folder: Path, say: Callable[[str], None]) -> Path:
+    """The demonstrations a run of a robot without a shipped log trains on (:attr:`SimSpec.taught`): the bucket
+    teacher's (:func:`~dsmod.loop.teacher.teach_bucket`: the hand lifted over the rim, over the handle, down onto
+    it, IK per sample) for the run's robot at its demonstrated handle, :data:`~dsmod.loop.spec.DEFAULT_RECORD_N`
+    of them with the shipped log's seed, written as CSV under ``folder``; returns that folder."""
+    from ..core.demos import save_demos_csv
+    from .spec import DEFAULT_RECORD_N, DEFAULT_RECORD_SEED
+    from .teacher import teach_bucket
+
+    robot = spec.robot
+    h = spec.demonstrated_handle
+    say(f"teaching {DEFAULT_RECORD_N} demonstrations of {robot.name} in the bucket scene (handle at "
+        f"{', '.join(f'{v:.3f}' for v in h)}, seed {DEFAULT_RECORD_SEED}) ...")
+    demos = teach_bucket(DEFAULT_RECORD_N, seed=DEFAULT_RECORD_SEED, handle=h, robot=robot)
+    out = folder / f"{robot.name}_bucket_demos"
+    save_demos_csv(demos, out)
+    return out
+
+
+def with_model(spec: SimSpec, say: Callable[[str], None], check: Callable[[SimSpec], None] | None = None
+               ) -> SimSpec:
+    """``spec`` with the model it would train taken from the model cache
+    (:func:`dsmod.loop.model_cache.with_cached_model`; a robot without a shipped log: trained on the bucket
+    teacher's demonstrations for it, :func:`teach_scene`, keyed by their content like any other); unchanged
+    when it has a blob or a model. ``check(spec)`` first: a run that cannot start trains nothing."""
+    from .model_cache import cached_model, training_modulation, with_cached_model
+
+    if not spec.taught:
+        return with_cached_model(spec, say, check=check)
+    if check is not None:
+        check(spec)
+    with tempfile.TemporaryDirectory(prefix="dsmod-teach-") as tmp:
+        demos = teach_scene(spec, Path(tmp), say)
+        got = cached_model(demos, spec.n_components, spec.robot_info.load, say,
+                           modulation=training_modulation(spec.modulation))
+    return spec.replace(model=got.model)
+
+
+def fitting_robot(blob: str | os.PathLike[str] | None, model: str | os.PathLike[str] | None,
+                  scene: str = "bucket") -> str | None:
+    """The shipped robot a blob file (else a model file) is for: the first of the scene's robot and
+    :data:`~dsmod.loop.spec.SHIPPED_ROBOT_FILES` (the Panda) whose kinematic description it carries
+    (:func:`~dsmod.loop.preflight.check_blob_fits`); None when it fits none of them (or cannot be read: the
+    checks of the run say why)."""
+    from ..core.model import Model
+    from .preflight import check_blob_fits, read_blob
+    from .spec import SHIPPED_ROBOT_FILES, resolve_robot
+
+    try:
+        params: Any = read_blob(blob) if blob is not None else Model.load(model) if model is not None else None
+    except (ValueError, OSError):
+        return None
+    if params is None:
+        return None
+    for name in (SCENE_ROBOT[scene], *SHIPPED_ROBOT_FILES):
+        robot = resolve_robot(name, scene).robot
+        try:
+            if blob is not None:
+                check_blob_fits(params, robot, "blob")
+            else:
+                check_model_fits(params, robot, "model")
+        except ValueError:
+            continue
+        return name
+    return None
+
+
 def _resolve_model(spec: SimSpec, say: Callable[[str], None]) -> Any:
     """A Model: the spec's, one loaded from its model file, or one trained on its demonstrations (default:
-    the scene's shipped log) for the scene's robot."""
+    the scene's shipped log; a robot without one: the bucket teacher's, :func:`teach_scene`) for the run's
+    robot."""
+    if spec.model is None and spec.taught:
+        with tempfile.TemporaryDirectory(prefix="dsmod-teach-") as tmp:
+            return _train_default(teach_scene(spec, Path(tmp), say), spec.n_components, say,
+                                  spec.robot_info.load, spec.modulation)
     if spec.model is None:
-        return _train_default(spec.demos_or_default, spec.n_components, say, SCENE_ROBOT[spec.scene],
+        return _train_default(spec.demos_or_default, spec.n_components, say, spec.robot_info.load,
                               spec.modulation)
     if isinstance(spec.model, str):
         from ..core.model import Model
@@ -457,9 +533,11 @@ def sim_control(command: int, *, handle: Sequence[float] | None = None, posture:
 
 
 # ---- command lines of the children -----------------------------------------------------------------
-def hoap2_sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None) -> list[str]:
-    """Command-line options of hoap2_sim for this run (see ``hoap2_sim --help``)."""
-    opts = ["--robot-file", str(ROBOT_FILE), "--robot", robot.name,
+def hoap2_sim_options(robot: Robot, period_ms: float, lockstep: bool, lcm_url: str | None,
+                      robot_file: str | os.PathLike[str] | None = None) -> list[str]:
+    """Command-line options of hoap2_sim for this run (see ``hoap2_sim --help``): ``robot`` of the description
+    file ``robot_file`` (default the package's, :data:`~dsmod.core.robot.ROBOT_FILE`)."""
+    opts = ["--robot-file", os.fspath(robot_file) if robot_file is not None else str(ROBOT_FILE), "--robot", robot.name,
             "--rate", f"{1000.0 / period_ms:.17g}"]
     opts.append("--lockstep" if lockstep else "--realtime")
     if lcm_url:
@@ -503,7 +581,8 @@ def sim_argv(spec: SimSpec, sim: str | os.PathLike[str], period_ms: float,
     channels that differ from the defaults, then ``sim_args``."""
     from .channels import CHANNELS
 
-    argv = [os.fspath(sim), *hoap2_sim_options(spec.robot, period_ms, spec.lockstep, spec.lcm_url)]
+    argv = [os.fspath(sim), *hoap2_sim_options(spec.robot, period_ms, spec.lockstep, spec.lcm_url,
+                                               spec.robot_info.file)]
     if spec.scene == "tray":
         argv += ["--scene", "tray"]
     for key, chan in spec.channels:
@@ -1116,6 +1195,7 @@ def _result(loop: _Loop, spec: SimSpec, plan: LoopPlan, outcome: str, grasp_tick
         avoid=spec.avoid,
         obstacles_used=loop.obstacles_used,
         min_clearance=loop.min_clearance,
+        robot=loop.robot.name,
     )
     if spec.sequence:
         res.sequence = loop.seq.result(task)
@@ -1144,7 +1224,7 @@ def _prepare(spec: SimSpec, work: Path, say: Say) -> tuple[SimSpec, LoopPlan]:
         raise ValueError(f"{blob_path}: no such blob file")
     params = load_blob(blob_path)  # the format's one reader: every rule, either real size
     if spec.skills:  # every skill a blob of the first one's real type
-        spec = repertoire.prepare_skills(spec, work, params.real, say, SCENE_ROBOT[spec.scene])
+        spec = repertoire.prepare_skills(spec, work, params.real, say, spec.robot_info.load)
     check_blob_clock(params, blob_path, spec.clock, spec.rho_full)
     try:
         node = node_for_blob(params.real, spec.node_bin)
@@ -1258,7 +1338,8 @@ def _stop_all(runs: Sequence[_Run]) -> None:
 
 
 def _running_message(spec: SimSpec, plan: LoopPlan, label: str = "") -> str:
-    return (f"running the loop{label}: {'hoap2_sim + ' if spec.with_sim else ''}{plan.node} ({plan.real} blob), "
+    robot = "" if spec.robot_info.shipped else f"{spec.robot.name}, "
+    return (f"running the loop{label}: {robot}{'hoap2_sim + ' if spec.with_sim else ''}{plan.node} ({plan.real} blob), "
             f"{'lockstep' if spec.lockstep else 'real time'}, "
             f"gamma0 {'of the model' if spec.gamma0 is None else f'{spec.gamma0:g}'}, handle "
             f"({', '.join(f'{v:.3f}' for v in spec.handle_or_default)})"

@@ -41,12 +41,12 @@ from ..core.controller import CLOCKS
 from ..core.limits import MAX_GAMMA0, MAX_OBSTACLES, MAX_RUN_TICKS
 from ..core.obstacles import Obstacle, parse_obstacle, validate_obstacles
 from ..core.paths import REPO
-from ..core.robot import Robot, load_robot
+from ..core.robot import ROBOT_FILE, Robot, load_robot
 from .channels import CHANNELS
-from .preflight import check_posture
+from .preflight import GOAL_MISSED_M, check_posture
 from .repertoire import Step, sequence_max_ticks
 from .repertoire import check_spec as check_repertoire
-from .teacher import HANDLE, TRAY_CENTER, TRAY_HALF_WIDTH
+from .teacher import HANDLE, HOAP2_ROBOTS, TRAY_CENTER, TRAY_HALF_WIDTH, bucket_reach_residual, default_bucket_handle
 
 __all__ = [
     "DEFAULT_BUCKET_YAW",
@@ -61,7 +61,9 @@ __all__ = [
     "PHYSICS",
     "SCENES",
     "SCENE_ROBOT",
+    "SHIPPED_ROBOT_FILES",
     "Perturbation",
+    "RobotRef",
     "RecordSpec",
     "SimSpec",
     "Switch",
@@ -70,6 +72,7 @@ __all__ = [
     "from_jsonable",
     "parse_perturb",
     "parse_switch",
+    "resolve_robot",
     "scene_robot",
     "to_jsonable",
 ]
@@ -92,12 +95,80 @@ DEFAULT_RECORD_N = 6  # dsmod demos record: demonstrations
 DEFAULT_RECORD_SEED = 7  # and the teacher's seed (the shipped log's)
 
 
+#: robots shipped as description files beside the package's Hoap2 (``dsmod sim --robot NAME``)
+SHIPPED_ROBOT_FILES = {"panda": REPO / "data" / "robots" / "panda.json"}
+
+
 @functools.lru_cache(maxsize=8)
 def scene_robot(scene: str) -> Robot:
     """The robot of a scene (:data:`SCENE_ROBOT`), loaded once per process."""
     if scene not in SCENE_ROBOT:
         raise ValueError(f"--scene must be one of {', '.join(SCENES)}, got {scene!r}")
     return load_robot(SCENE_ROBOT[scene])
+
+
+@dataclass(frozen=True)
+class RobotRef:
+    """The robot a run drives: the description (``robot``), the file the joint server reads it from
+    (``hoap2_sim --robot-file FILE --robot NAME``) and the reference :func:`~dsmod.core.robot.load_robot` takes
+    (``load``: what training and reading demonstrations are given, a name of the package's file or
+    ``FILE.json:NAME``)."""
+
+    robot: Robot
+    file: Path
+    load: str
+
+    @property
+    def shipped(self) -> bool:
+        """One of the package's Hoap2 descriptions (the robots of the shipped scenes, their logs, MuJoCo's
+        masses)."""
+        return self.file == ROBOT_FILE and self.robot.name in HOAP2_ROBOTS
+
+
+def _robot_path(ref: str) -> str:
+    """``FILE.json[:NAME]`` with FILE absolute (the orchestrator inside the namespace reads it too)."""
+    path, sep, name = ref.partition(":") if ".json:" in ref else (ref, "", "")
+    return os.path.abspath(path) + sep + name
+
+
+@functools.lru_cache(maxsize=16)
+def resolve_robot(ref: str | None, scene: str = "bucket") -> RobotRef:
+    """The robot of ``dsmod sim --robot REF`` for ``scene``: None, the scene's (:data:`SCENE_ROBOT`); a name of
+    the package's description file (hoap2, hoap2_bimanual) or of :data:`SHIPPED_ROBOT_FILES` (panda); or a
+    description file ``FILE.json`` (its one robot) / ``FILE.json:NAME`` (``dsmod robot import`` writes
+    them). ValueError (one line) for anything else."""
+    if ref is None:
+        return RobotRef(scene_robot(scene), ROBOT_FILE, SCENE_ROBOT[scene])
+    if ref in SHIPPED_ROBOT_FILES:
+        path = str(SHIPPED_ROBOT_FILES[ref])
+        return RobotRef(load_robot(path), Path(path), path)
+    if ".json" in ref:
+        load = _robot_path(ref)
+        robot = load_robot(load)
+        return RobotRef(robot, Path(load.partition(".json")[0] + ".json"), load)
+    try:
+        robot = load_robot(ref)
+    except ValueError:
+        known = ", ".join([*SCENE_ROBOT.values(), *SHIPPED_ROBOT_FILES])
+        raise ValueError(f"--robot: unknown robot {ref!r} (one of {known}, or a description file FILE.json[:NAME] "
+                         "of dsmod robot import)") from None
+    return RobotRef(robot, ROBOT_FILE, ref)
+
+
+@functools.lru_cache(maxsize=64)
+def _reach_residual(load: str, handle: tuple[float, ...]) -> float:
+    return bucket_reach_residual(load, handle)
+
+
+def check_scene_reach(handle: Sequence[float], ref: RobotRef, what: str = "--handle") -> None:
+    """ValueError (one line) unless the hand of ``ref``'s robot reaches the bucket handle from above: the
+    teacher's IK along the way from the hand at rest to above the handle and down onto it
+    (:func:`~dsmod.loop.teacher.bucket_reach_residual`) within GOAL_MISSED_M."""
+    res = _reach_residual(ref.load, tuple(float(v) for v in handle))
+    if res > GOAL_MISSED_M:
+        raise ValueError(f"{what} ({', '.join(f'{v:g}' for v in handle)}) is out of reach of {ref.robot.name}'s "
+                         f"hand from above: the IK stays {1000 * res:.1f} mm from the way down onto it (place the "
+                         "bucket nearer, e.g. with --bucket-at)")
 
 
 # ---- schedules ---------------------------------------------------------------------------------------
@@ -277,6 +348,7 @@ class SimSpec:
     n_components: int | None = None
     # -- the scene and the task
     scene: str = "bucket"
+    robot_ref: str | None = None  # the robot (resolve_robot): None the scene's; a name or FILE.json[:NAME]
     handle: tuple[float, ...] | None = None  # the bucket handle / the tray's centre; None: the scene's default
     bucket_yaw: float = DEFAULT_BUCKET_YAW
     start_posture: tuple[float, ...] | None = None  # None: the robot's rest posture
@@ -334,6 +406,9 @@ class SimSpec:
 
         for name in ("blob", "demos", "log", "json_path", "node_bin", "sim_bin", "lcm_url"):
             put(name, _opt_path(getattr(self, name)))
+        if self.robot_ref is not None:
+            ref = os.fspath(self.robot_ref)
+            put("robot_ref", _robot_path(ref) if ".json" in ref else ref)
         if isinstance(self.model, os.PathLike):
             put("model", os.fspath(self.model))
         put("handle", _floats(self.handle))
@@ -361,6 +436,15 @@ class SimSpec:
             raise ValueError(f"--physics must be one of {', '.join(PHYSICS)}, got {self.physics!r}")
         if self.scene == "tray" and self.physics != "kinematic":
             raise ValueError("--scene tray: the kinematic joint server only (no --physics mujoco)")
+        ref = self.robot_info
+        hands = 2 if self.scene == "tray" else 1
+        if ref.robot.n_effectors != hands:
+            raise ValueError(f"--robot {ref.robot.name}: the {self.scene} scene needs a robot with "
+                             f"{'two end-effectors' if hands == 2 else 'one end-effector'}, it has "
+                             f"{ref.robot.n_effectors}")
+        if self.physics != "kinematic" and not ref.shipped:
+            raise ValueError(f"--physics {self.physics}: the MuJoCo model has the Hoap2's masses only "
+                             f"(dsmod.loop.mjcf); {ref.robot.name} runs on the kinematic joint server")
         if self.modulation is not None and not modes.is_known(self.modulation):
             raise ValueError(f"--modulation must be one of {', '.join(modes.names())}, got {self.modulation!r}")
         if self.clock is not None and self.clock not in CLOCKS:
@@ -406,22 +490,41 @@ class SimSpec:
             check_goal_reach(self.goal, robot, "--handle")
             for s in self.switch:
                 check_goal_reach(s.x, robot, f"--switch at tick {s.tick}")
+            if not ref.shipped:  # a robot of its own: the bucket where its hand comes down onto it
+                check_scene_reach(self.goal, ref)
         unknown = [k for k, _ in self.channels if k not in CHANNELS]
         if unknown:
             raise ValueError(f"channels: unknown key {unknown[0]!r} (one of {', '.join(CHANNELS)})")
 
     # -- what follows from it
     @property
+    def robot_info(self) -> RobotRef:
+        """The run's robot, its file and load reference (:func:`resolve_robot`)."""
+        return resolve_robot(self.robot_ref, self.scene)
+
+    @property
     def robot(self) -> Robot:
-        """The scene's robot (:func:`scene_robot`)."""
-        return scene_robot(self.scene)
+        """The run's robot: ``robot_ref``'s, by default the scene's (:func:`scene_robot`)."""
+        return self.robot_info.robot
+
+    @property
+    def demonstrated_handle(self) -> tuple[float, ...]:
+        """Where the bucket teacher demonstrates the grasp for the run's robot
+        (:func:`~dsmod.loop.teacher.default_bucket_handle`: the Hoap2's :data:`DEMONSTRATED_HANDLE`)."""
+        ref = self.robot_info
+        return DEMONSTRATED_HANDLE if ref.shipped else default_bucket_handle(ref.robot)
 
     @property
     def handle_or_default(self) -> tuple[float, ...]:
-        """The handle (tray: the tray's centre), or the scene's default."""
+        """The handle (tray: the tray's centre), or the scene's default: for the bucket the demonstrated handle
+        moved by :data:`DEFAULT_HANDLE_SHIFT` (the Hoap2's :data:`DEFAULT_HANDLE`)."""
         if self.handle is not None:
             return self.handle
-        return tuple(float(v) for v in (TRAY_CENTER if self.scene == "tray" else DEFAULT_HANDLE))
+        if self.scene == "tray":
+            return tuple(float(v) for v in TRAY_CENTER)
+        if self.robot_info.shipped:
+            return tuple(float(v) for v in DEFAULT_HANDLE)
+        return tuple(float(a + b) for a, b in zip(self.demonstrated_handle, DEFAULT_HANDLE_SHIFT, strict=True))
 
     @property
     def goal(self) -> tuple[float, ...]:
@@ -445,6 +548,12 @@ class SimSpec:
     def channel_map(self) -> dict[str, str]:
         """Every channel of the run: :data:`~dsmod.loop.channels.CHANNELS` with the spec's overrides."""
         return {**CHANNELS, **dict(self.channels)}
+
+    @property
+    def taught(self) -> bool:
+        """The run trains on demonstrations the bucket teacher makes for its robot: neither blob, model nor
+        demonstrations given, and a robot without a shipped log (any but the Hoap2s)."""
+        return self.blob is None and self.model is None and not self.demos and not self.robot_info.shipped
 
     @property
     def demos_or_default(self) -> Path:
@@ -475,7 +584,7 @@ class SimSpec:
         unknown = sorted(set(kw) - names)
         if unknown:
             raise TypeError(f"SimSpec: unknown keyword {unknown[0]!r}")
-        robot = scene_robot(str(kw.get("scene", "bucket")))
+        robot = resolve_robot(kw.get("robot_ref"), str(kw.get("scene", "bucket"))).robot
         return cls(perturb=tuple(p if isinstance(p, Perturbation) else parse_perturb(p, robot) for p in perturb),
                    switch=tuple(s if isinstance(s, Switch) else parse_switch(s) for s in switch),
                    obstacles=tuple(o if isinstance(o, Obstacle) else parse_obstacle(o) for o in obstacles),

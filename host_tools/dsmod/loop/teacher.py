@@ -41,6 +41,12 @@ __all__ = [
     "teach_bucket",
     "dls_ik",
     "bucket_clearance",
+    "BucketPlace",
+    "default_bucket_handle",
+    "bucket_reach_residual",
+    "approach_frame",
+    "teacher_weights",
+    "HOAP2_ROBOTS",
     "teach_reach",
     "REACH_LIFT",
     "teach_tray",
@@ -114,25 +120,51 @@ class BucketPlan:
 
 
 _JOINT_WEIGHTS = np.array([0.25, 1.0, 1.0, 1.0, 1.0])  # a teacher moves the waist little
+#: the shipped Hoap2 descriptions: a humanoid whose chest frame looks along +x, the bucket in front of its body
+HOAP2_ROBOTS = ("hoap2", "hoap2_bimanual")
+
+
+def teacher_weights(robot: Robot) -> NDArray[np.float64]:
+    """How readily the bucket teacher moves each joint: the Hoap2's waist little (``_JOINT_WEIGHTS``), every
+    joint of any other robot alike."""
+    if robot.name == "hoap2" and robot.n_joints == len(_JOINT_WEIGHTS):
+        return _JOINT_WEIGHTS
+    return np.ones(robot.n_joints)
+
+
+def approach_frame(robot: Robot, handle: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The horizontal directions the bucket teacher comes from: ``u``, from the robot towards the bucket (the
+    Hoap2: its chest's forward axis +x; any other robot: from its base's vertical axis out to the handle),
+    and ``v`` = z × u. The lift point lies on the robot's side of the bucket along −u."""
+    if robot.name in HOAP2_ROBOTS:
+        return np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    h = np.asarray(handle, dtype=float).reshape(3)
+    d = float(np.hypot(h[0], h[1]))
+    u = np.array([1.0, 0.0, 0.0]) if d < 1e-9 else np.array([h[0] / d, h[1] / d, 0.0])
+    return u, np.array([-u[1], u[0], 0.0])
 
 
 def plan_bucket(rng: np.random.Generator, handle: ArrayLike = HANDLE, robot: Robot | str = "hoap2",
                 handle_jitter: float = 0.01, start_jitter: float = 0.05) -> BucketPlan:
-    """Draw one demonstration plan with natural variability (timing, path, start posture, handle position)."""
+    """Draw one demonstration plan with natural variability (timing, path, start posture, handle position).
+    The via-points are written in the :func:`approach_frame` (u towards the bucket, v across, z up): for the
+    Hoap2 u = +x, v = +y exactly, the plans it always drew."""
     rob = load_robot(robot)
     h = np.asarray(handle, dtype=float) + np.clip(rng.normal(0.0, handle_jitter, 3) * [1.0, 1.0, 0.3],
                                                    -2.5 * handle_jitter, 2.5 * handle_jitter)
-    start = rob.clamp(rob.rest + np.clip(rng.normal(0.0, start_jitter, rob.n_joints) * _JOINT_WEIGHTS,
+    start = rob.clamp(rob.rest + np.clip(rng.normal(0.0, start_jitter, rob.n_joints) * teacher_weights(rob),
                                          -2.5 * start_jitter, 2.5 * start_jitter))
     x0 = rob.fk(start)[:3]
-    # lift: in front of the body, outside the bucket, above the rim
-    lift = np.array([
-        h[0] - BUCKET_RADIUS - 0.008 + rng.normal(0.0, 0.004),
-        0.5 * (x0[1] + h[1]) + rng.normal(0.0, 0.004),
-        h[2] + 0.022 + rng.normal(0.0, 0.003),
-    ])
-    over = np.array([h[0] - 0.005 + rng.normal(0.0, 0.004), h[1] + rng.normal(0.0, 0.004),
-                     h[2] + 0.04 + rng.normal(0.0, 0.004)])
+    u, v = approach_frame(rob, handle)
+    ez = np.array([0.0, 0.0, 1.0])
+    hu, hv, x0v = float(h @ u), float(h @ v), float(x0 @ v)
+    # lift: on the robot's side of the bucket, outside it, above the rim
+    lift_u = hu - BUCKET_RADIUS - 0.008 + rng.normal(0.0, 0.004)
+    lift_v = 0.5 * (x0v + hv) + rng.normal(0.0, 0.004)
+    lift = lift_u * u + lift_v * v + (h[2] + 0.022 + rng.normal(0.0, 0.003)) * ez
+    over_u = hu - 0.005 + rng.normal(0.0, 0.004)
+    over_v = hv + rng.normal(0.0, 0.004)
+    over = over_u * u + over_v * v + (h[2] + 0.04 + rng.normal(0.0, 0.004)) * ez
     points = np.vstack([lift, over, h])
     base = np.array([[0.0, 0.42], [0.28, 0.72], [0.58, 1.0]])
     jit = rng.normal(0.0, 0.025, (3, 2))
@@ -171,7 +203,79 @@ def bucket_trajectory(plan: BucketPlan, tick: float = 0.01, robot: Robot | str =
     tau = t / t[-1]
     x0 = rob.fk(plan.start_theta)[:3]
     path = _superpose(tau, x0, plan.points, plan.windows)
-    return t, _ik_along(rob, path, plan.start_theta, _JOINT_WEIGHTS, max_residual, "bucket teacher: hand path")
+    return t, _ik_along(rob, path, plan.start_theta, teacher_weights(rob), max_residual,
+                        "bucket teacher: hand path")
+
+
+# ---- where the bucket stands, for any robot -------------------------------------------------------------
+@dataclass(frozen=True)
+class BucketPlace:
+    """The bucket handle's place relative to the robot's base and reach: ``reach`` the horizontal distance from
+    the base's vertical axis as a fraction of the arm's reach (:meth:`Robot.reach`, the bound of the loop's
+    reach check), ``azimuth`` the direction about the base's z axis from +x [rad], ``height`` the handle's
+    height above the base origin [m]."""
+
+    reach: float
+    azimuth: float
+    height: float
+
+    def handle(self, robot: Robot) -> NDArray[np.float64]:
+        """The handle point (3,) in the robot's base frame."""
+        d = self.reach * float(robot.reach()[0])
+        return np.array([d * np.cos(self.azimuth), d * np.sin(self.azimuth), self.height])
+
+    @classmethod
+    def of(cls, robot: Robot, handle: ArrayLike) -> BucketPlace:
+        """The place of a handle point."""
+        h = np.asarray(handle, dtype=float).reshape(3)
+        return cls(float(np.hypot(h[0], h[1]) / robot.reach()[0]), float(np.arctan2(h[1], h[0])), float(h[2]))
+
+
+#: the default place of any robot but the Hoap2, from its hand at rest: this much of the reach farther out
+#: and lower, and this much further round (counter-clockwise seen from above). Lower by 5 % of the reach, the
+#: rim stays above a straight way from the hand at rest (as the Hoap2's bucket): an unmodulated reach runs into
+#: the bar from the side there (measured on the Panda with --avoid off: 404 contact ticks, no grasp; the
+#: modulated run grasps with -K 3 and touches the bar from the side as well with the BIC's K = 9; with the
+#: avoidance on both grasp); 15 % lower, a straight reach came down onto the handle with the avoidance off too
+PLACE_OUT = 0.15
+PLACE_DOWN = 0.05
+PLACE_TURN = float(np.radians(10.0))
+
+
+def default_bucket_handle(robot: Robot | str) -> tuple[float, float, float]:
+    """Where the bucket teacher demonstrates the grasp for ``robot``: the Hoap2's :data:`HANDLE`; for any
+    other robot with one end-effector, in front of and below its hand at rest (:data:`PLACE_OUT`,
+    :data:`PLACE_DOWN` of the reach, :data:`PLACE_TURN` round). For the shipped Panda that is (0.513, 0.090,
+    0.416) m, which the teacher's IK reaches from above (:func:`bucket_reach_residual`)."""
+    rob = load_robot(robot)
+    if rob.name in HOAP2_ROBOTS:
+        return HANDLE
+    if rob.n_effectors != 1:
+        raise ValueError(f"the bucket scene needs a robot with one end-effector, {rob.name!r} has "
+                         f"{rob.n_effectors}")
+    rest = BucketPlace.of(rob, rob.fk(rob.rest)[:3])
+    reach = float(rob.reach()[0])
+    place = BucketPlace(rest.reach + PLACE_OUT, rest.azimuth + PLACE_TURN, rest.height - PLACE_DOWN * reach)
+    return tuple(float(v) for v in place.handle(rob))  # type: ignore[return-value]
+
+
+def bucket_reach_residual(robot: Robot | str, handle: ArrayLike, lift: float = 0.04,
+                          start: ArrayLike | None = None, samples: int = 40) -> float:
+    """How far the teacher's IK (:func:`dls_ik`, per sample seeded at the last) stays from the way a hand
+    takes onto the handle from above: from the hand at ``start`` (default rest) straight to ``lift`` above
+    the handle, then down onto it; the worst residual [m] along it (below 1e-3: reachable from above)."""
+    rob = load_robot(robot)
+    h = np.asarray(handle, dtype=float).reshape(3)
+    th = rob.rest.copy() if start is None else np.asarray(start, dtype=float)
+    x0 = rob.fk(th)[:3]
+    above = h + np.array([0.0, 0.0, lift])
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    path = np.vstack([x0 + s * (above - x0), above + s[1:] * (h - above)])
+    worst = 0.0
+    for x in path:
+        th, res = dls_ik(rob, x, th, weights=teacher_weights(rob), iters=60, tol=1e-9)
+        worst = max(worst, res)
+    return worst
 
 
 def bucket_clearance(x: ArrayLike, handle: ArrayLike = HANDLE, radius: float = BUCKET_RADIUS,
