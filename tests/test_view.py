@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import socket
@@ -403,26 +404,40 @@ def hold_live(page: Any, state: Path, png: Path) -> dict[str, Any]:
     return vb.wait_state(state, lambda s: s["frame"] == f and not s["follow"] and vb.has_camera(s))
 
 
+SWITCH_TARGETS = ("0.10,0.12,-0.03", "0.10,0.18,-0.03", "0.13,0.12,-0.03")  # 3 cm or more apart, each in reach
+SWITCH_EVERY = 800  # ticks: the hand reaches each target before the next switch
+LIVE_RUN_TICKS = 90_000  # 15 min of real time: the hang guard of the live run (the test ends it sooner)
+
+
+def live_switches(ticks: int) -> list[str]:
+    """--switch arguments cycling through SWITCH_TARGETS every SWITCH_EVERY ticks up to ``ticks``: the run never
+    comes to rest before its tick limit, and after any moment the hand moves 2.5 cm or more (wherever it is, one
+    of the three targets, pairwise 3 cm or more apart, is farther than that)."""
+    out = []
+    for k, tick in enumerate(range(SWITCH_EVERY, ticks, SWITCH_EVERY)):
+        out += ["--switch", f"{tick}:{SWITCH_TARGETS[k % len(SWITCH_TARGETS)]}"]
+    return out
+
+
 def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None, bucket_model: Path,
                                               tmp_path: Path) -> None:
-    """A real-time run (target switches at 8, 16 and 24 s, each 3 cm or more from where the hand went since the
-    one before: it moves 2.5 cm after any moment up to the last switch), its view in the browser: the page
-    shows live frames; "Follow live" unticked holds one (the run goes on) and the screenshot has the hand marker
-    where FK of the joint state the view names for that draw (its utime, looked up in the run's own log)
-    projects; ticked again, the view follows the run until the hand drawn has moved 2.5 cm, and a second hold
-    shows the marker there, away from the first place. Every hand the view drew live is FK of the log's joint
-    state with the utime the view names for that draw, in the run's order; then the replay; SIGTERM ends the
-    command with the run's status."""
+    """A real-time run that lasts until the test stops it (its target switches every 8 s up to a tick limit of
+    15 min, the hang guard), its view in the browser: the page shows live frames; "Follow live" unticked holds
+    one (the run goes on) and the screenshot has the hand marker where FK of the joint state the view names for
+    that draw (its utime, looked up in the run's own log) projects; ticked again, the view follows the run until
+    the hand drawn has moved 2.5 cm, and a second hold shows the marker there, away from the first place; ticked
+    again, the view follows the run 500 frames past the first live one. Every hand the view drew live is FK of
+    the log's joint state with the utime the view names for that draw, in the run's order. Then SIGTERM stops the
+    run: the command says so (``stopped by SIGTERM at tick K``) and exits with 1, its log closed. Every wait is
+    on what the page or the view reports; how fast the browser draws decides only how long the test takes."""
     import view_browser as vb
 
     port = _free_port()
     state = tmp_path / "state.json"
     log = tmp_path / "live.lcmlog"
-    result = tmp_path / "run.json"
     proc = subprocess.Popen([sys.executable, "-m", "dsmod.cli", "sim", "--view", str(port), "--no-open", "--realtime",
-                             "--model", str(bucket_model), "--log", str(log), "--json", str(result), "--record",
-                             "--max-ticks", "3200", "--switch", "800:0.10,0.12,-0.03",
-                             "--switch", "1600:0.10,0.18,-0.03", "--switch", "2400:0.13,0.12,-0.03"],
+                             "--model", str(bucket_model), "--log", str(log), "--max-ticks", str(LIVE_RUN_TICKS),
+                             *live_switches(LIVE_RUN_TICKS)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=_env(DSMOD_VIEW_STATE=str(state)), start_new_session=True)
     try:
@@ -446,7 +461,7 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
         with vb.browser() as ctx:
             page = vb.Page(ctx, f"http://127.0.0.1:{port}/")
             page.page.set_viewport_size(LIVE_VIEWPORT)
-            page.wait_frame("live", 50)
+            first = page.wait_frame("live", 50)
             held.append(hold_live(page, state, tmp_path / "live0.png"))
             set_follow(page, True)  # follow the run again until the hand drawn is 2.5 cm from the first hold's
             h0, f0 = np.array(held[0]["hands"][0]), held[0]["frame"]
@@ -454,46 +469,48 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
                           and float(np.linalg.norm(np.array(s["hands"][0]) - h0)) > 0.025)
             held.append(hold_live(page, state, tmp_path / "live1.png"))
             set_follow(page, True)
-            page.wait_text(r"replay — frame \d+ of")  # the run has ended: a replay now
+            f1 = held[1]["frame"]
+            vb.wait_state(state, lambda s: s["live"] and s["follow"] and s["frame"] > max(f1, first + 500))
             console = page.console
         done.set()
         watcher.join()
         assert errors(console) == []
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=60)
+        proc.send_signal(signal.SIGTERM)  # the run still runs: this stops it
+        out, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert "Traceback" not in err
-    assert proc.returncode == (0 if "GRASP" in out else 1), (out, err)
+    assert proc.returncode == 1, (out, err)
+    stop = re.search(r"^stopped by SIGTERM at tick (\d+) \((\d+) joint states followed live\): no outcome$", out,
+                     re.MULTILINE)
+    assert stop is not None, (out, err)
+    live = [s for s in seen if s["live"]]
+    assert int(stop[2]) >= live[-1]["n_frames"]
     # each draw names the joint state it drew by that state's utime (the joint server's clock, one state per
-    # tick): the state with that utime that the run's log (lcm-logger) or its trace (the orchestrator's own
-    # subscription, from the goal on) holds, put through FK here, is the hand drawn
+    # tick): the state with that utime in the run's log (lcm-logger, closed when the run was stopped), put
+    # through FK here, is the hand drawn
     states = log_joint_states(log)
     by_utime = {u: th for u, th in states}
     assert len(by_utime) == len(states), "the run's joint states do not have one utime each"
-    trace = json.loads(result.read_text())["trace"]
-    for u, th in zip(trace["state_utime"], trace["state_position"], strict=True):
-        np.testing.assert_array_equal(by_utime.setdefault(u, np.array(th)), th)  # the two records agree
-    live = [s for s in seen if s["live"]]
     assert len(live) > 20 and live[-1]["frame"] - live[0]["frame"] > 500
     utimes = [s["utime"] for s in live]
     assert all(a < b for a, b in zip(utimes, utimes[1:], strict=False)), "the live view went back in time"
     compared = 0
     for s in live:
         th = by_utime.get(s["utime"])
-        if th is None:  # before the goal, and lcm-logger had not subscribed yet (or dropped it): no oracle
+        if th is None:  # lcm-logger had not subscribed yet, or dropped it: no oracle
             continue
         np.testing.assert_allclose(s["hands"][0], hand_fk(th), atol=1e-12, err_msg=f"frame {s['frame']}")
         compared += 1
-    assert compared > 20, f"{compared} of {len(live)} drawn states are in the run's log or trace"
+    assert compared > 20, f"{compared} of {len(live)} drawn states are in the run's log"
     # the held frames on the screen: the marker at FK of the log's state with the draw's utime, not elsewhere
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     imgs, uvs = [], []
     for k, s in enumerate(held):
-        # (held while live, hold_live says; the screenshot may come after the run ended: the frame stays held)
-        assert s["utime"] in by_utime, f"hold {k}: frame {s['frame']} is in neither log nor trace"
+        assert s["live"] and not s["follow"], f"hold {k}: {s}"
+        assert s["utime"] in by_utime, f"hold {k}: frame {s['frame']} is not in the run's log"
         shutil.copy(tmp_path / f"live{k}.png", ARTEFACTS / f"live{k}.png")
         imgs.append(load_png(tmp_path / f"live{k}.png"))
         uvs.append({cid: project(cam, hand_fk(by_utime[s["utime"]])) for cid, cam in s["clients"].items()})
@@ -506,6 +523,44 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
         assert marker_near(imgs[0], cam, uvs[1][cid], radius=3.0) == 0, "the first hold has the marker of the second"
     canvas = slice(0, imgs[0].shape[1] * 2 // 3)
     assert np.mean(np.abs(imgs[0][:, canvas] - imgs[1][:, canvas]) > 30) > 0.001  # the picture moved
+
+
+def test_sim_view_replays_the_run_once_it_has_ended(chromium: None, loop_binaries: None, bucket_model: Path,
+                                                     tmp_path: Path) -> None:
+    """A lockstep run with its view (it starts once the browser has drawn the page, and ends by its outcome):
+    the page turns into a replay of it at its last frame, the hand drawn there FK of the joint state with the
+    utime the view names, looked up in the run's log; SIGTERM then ends the command with the run's status."""
+    import view_browser as vb
+
+    port = _free_port()
+    state = tmp_path / "state.json"
+    log = tmp_path / "run.lcmlog"
+    proc = subprocess.Popen([sys.executable, "-m", "dsmod.cli", "sim", "--view", str(port), "--no-open",
+                             "--model", str(bucket_model), "--log", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_env(DSMOD_VIEW_STATE=str(state)), start_new_session=True)
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == f"serving on http://127.0.0.1:{port}/"
+        with vb.browser() as ctx:
+            page = vb.Page(ctx, f"http://127.0.0.1:{port}/")
+            shown = page.wait_text(r"replay — frame (\d+) of (\d+)")
+            s = vb.wait_state(state, lambda s: not s["live"] and s["frame"] == s["n_frames"] - 1 and vb.has_camera(s))
+            console = page.console
+        proc.send_signal(signal.SIGTERM)  # the replay: the command ends with the run's status
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert "Traceback" not in err
+    assert errors(console) == []
+    assert "GRASP" in out, (out, err)  # the run's result line
+    assert proc.returncode == 0, err
+    assert shown[1] == shown[2] == str(s["n_frames"] - 1)
+    by_utime = dict(log_joint_states(log))
+    assert s["utime"] in by_utime
+    np.testing.assert_allclose(s["hands"][0], hand_fk(by_utime[s["utime"]]), atol=1e-12)
 
 
 # ---- dsmod view --experiment: one situation of an experiment's JSON, run again --------------------------------

@@ -8,12 +8,18 @@ once the tap has subscribed. The orchestrator opens the FIFO for each report and
 for a reader, so it cannot start a child (nor send the goal) before the tap listens: the view sees the run
 from its first joint state. Every report line is passed on to the file ``$DSMOD_SIM_REPORT`` named before, if
 any.
+
+The run of ``dsmod sim --view`` is watched (:func:`watched`): it ends by its outcome or its tick limit, never by
+the wall clock, and SIGTERM while it runs stops it cleanly (its loop stopped, its log closed): the command
+prints ``stopped by SIGTERM at tick K (N joint states followed live): no outcome`` and exits with 1. SIGTERM
+once the run has ended (the replay) exits with the run's status.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import shutil
 import signal
@@ -25,10 +31,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from ...loop.spec import SimSpec
 from .record import Recording
 from .tap import HEADER
 
-__all__ = ["BusSource", "TapSource", "attach_to_sim", "serve_live", "sim_with_view"]
+__all__ = ["BusSource", "TapSource", "attach_to_sim", "serve_live", "sim_with_view", "watched"]
 
 REPORT_ENV = "DSMOD_SIM_REPORT"
 TAP_READY_TIMEOUT_S = 15.0
@@ -257,6 +264,29 @@ def _model_for(model: str | None, demos: Any, K: int | None, robot: Any, say: Ca
     return m
 
 
+def watched(spec: SimSpec) -> SimSpec:
+    """The run of ``dsmod sim --view`` (``dsmod sim`` applies this to its spec when the view runs it): a watched
+    run ends by its outcome, its tick limit (``--max-ticks``; real time: ticks × the tick) or when it is stopped
+    (SIGTERM, Ctrl-C), never by the wall-clock guards of a run nobody watches (120 s of real time, 300 s for a
+    whole run): a browser on a loaded machine may take minutes to show what the run does."""
+    return spec.replace(wall_limit_s=math.inf, timeout_s=math.inf)
+
+
+def _by_sigterm(exc: KeyboardInterrupt, svc: Any) -> bool:
+    """Whether the interrupt is SIGTERM: the view's own handler (:class:`~.service.Service`), or, while the run
+    runs, that of :func:`dsmod.loop.process.signals_raise` (``KeyboardInterrupt("signal 15")``)."""
+    return bool(svc.terminated) or str(exc) == f"signal {int(signal.SIGTERM)}"
+
+
+def _stopped(rec: Recording) -> str:
+    """The result line of a run stopped by SIGTERM: the last controller tick and the joint states followed."""
+    with rec.lock:
+        n = len(rec)
+        st = rec.status(n - 1) if n else None
+    at = f" at tick {int(st['tick'])}" if st is not None else " before the run started"
+    return f"stopped by SIGTERM{at} ({n} joint states followed live): no outcome"
+
+
 def sim_with_view(args: argparse.Namespace, run: Callable[[argparse.Namespace], int]) -> int:
     """``dsmod sim --view [PORT]``: serve the view, then the run (``run(args)``, the ``dsmod sim`` command
     itself) with the view following it live, then the replay until interrupted (see :mod:`dsmod.apps.view`)."""
@@ -277,6 +307,7 @@ def sim_with_view(args: argparse.Namespace, run: Callable[[argparse.Namespace], 
     rec = Recording(source="dsmod sim (live)")
     pool = ThreadPoolExecutor(max_workers=1)
     model_future: Future[Any] | None = None
+    model_file: str | None = args.model  # the run gets the model as a file: the one given, or the one trained here
     demos = args.demos or (None if args.model or args.blob else DEFAULT_SCENE_DEMOS[args.scene])
     if args.blob:
         def skill() -> Any:
@@ -287,18 +318,22 @@ def sim_with_view(args: argparse.Namespace, run: Callable[[argparse.Namespace], 
         def skill() -> Any:
             assert model_future is not None
             m = model_future.result()
-            where = f" trained on {demos}" if demos else (f" from {args.model}" if args.model else "")
+            where = f" trained on {demos}" if demos else (f" from {model_file}" if model_file else "")
             return skill_from_model(m, f"K = {m.n_components}, T = {m.n_steps}, {m.modulation} mode{where}",
                                     robot, demos)
     svc = Service(rec, robot, title="dsmod sim, live", port=args.view, open_browser=not args.no_open, skill=skill,
                   live=True, scene=scene_for(robot))
+    code: int | None = None
+    tmp = tempfile.TemporaryDirectory(prefix="dsmod-view-model-")
     try:
         svc.start()
         if not svc.view.wait_for_client(0.0):
             say(f"the run starts when a browser shows {svc.view.url} (at the latest in {CLIENT_WAIT_S:g} s)")
             svc.view.wait_for_client(CLIENT_WAIT_S)
-        if model_future is not None:
-            args.model = model_future.result()  # trained (or loaded) once, for the run and the view
+        if model_future is not None and model_file is None:  # trained once, for the run and the view
+            model_file = str(Path(tmp.name) / "model.npz")
+            model_future.result().save(model_file)
+            args.model = model_file
         args._in_view = True
         with attach_to_sim(rec, say, args.lcm_url) as info:
             code = run(args)
@@ -307,6 +342,14 @@ def sim_with_view(args: argparse.Namespace, run: Callable[[argparse.Namespace], 
         say(f"the run has ended; the view replays it at {svc.view.url} until interrupted (Ctrl-C)")
         svc.wait()
         return code
+    except KeyboardInterrupt as exc:
+        if not _by_sigterm(exc, svc):
+            raise  # Ctrl-C: interrupted (130)
+        if code is not None:  # the run had ended: the replay is over, with the run's status
+            return code
+        print(_stopped(rec), flush=True)  # the run's loop is stopped and its log closed by now
+        return 1
     finally:
         svc.stop()
         pool.shutdown(wait=False, cancel_futures=True)
+        tmp.cleanup()

@@ -252,9 +252,13 @@ class View:
             self.server = None
 
     def finish_live(self, note: str | None = None) -> None:
-        """The live source has ended: the view becomes a replay (paused at the last frame)."""
-        self.live = False
-        self.play.follow = False
+        """The live source has ended: the view becomes a replay, paused at the last frame if it followed the
+        source (a frame held with "Follow live" unticked stays shown)."""
+        with self.rec.lock:  # the render thread reads the playback state under this lock
+            if self.play.follow:
+                self.play.frame = max(len(self.rec) - 1, 0)
+            self.live = False
+            self.play.follow = False
         if note:
             self.notes.append(note)
         self._set_notes()

@@ -120,6 +120,11 @@ class Service:
                 print(f"dsmod view: no display here: open {self.view.url} in a browser", file=sys.stderr,
                       flush=True)
 
+    @property
+    def terminated(self) -> bool:
+        """Whether SIGTERM has arrived since :meth:`start` (while this view's handler was in place)."""
+        return self._term.is_set()
+
     def _on_term(self, signum: int, frame: object) -> None:
         self._term.set()
         if not self._waiting:
