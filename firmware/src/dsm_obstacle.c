@@ -661,6 +661,98 @@ DSM_INLINE dsm_status chol_solve(dsm_real *ap, const int32_t n, dsm_real *x)
 }
 #endif
 
+#if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
+/* The shipped shape's copies of the stage's matrix parts (n = DSM_FAST_JOINTS, m = DSM_FAST_TASK): the same
+ * operations in the same order as the loops of stage_sized, every loop unrolled, the matrices in registers. */
+enum { FX_N = DSM_FAST_JOINTS, FX_M = DSM_FAST_TASK };
+
+/* (A + κ S) x = b + κ s, A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d, by Cholesky (as chol_solve) */
+DSM_INLINE dsm_status weighted_solve_fx(const dsm_controller *c, const dsm_real *S, const dsm_real *s, dsm_real *x)
+{
+    const dsm_real *J = c->jac, *wx = c->w, *wt = c->w + FX_M, *xd = c->xi_dot_d;
+    const dsm_real kappa = c->cfg.avoid_gain;
+    dsm_real a[FX_N][FX_N], wv[FX_M];
+    DSM_UNROLL
+    for (int32_t j = 0; j < FX_N; ++j) {
+        DSM_UNROLL
+        for (int32_t r = 0; r < FX_M; ++r) {
+            wv[r] = wx[r] * J[r * FX_N + j];
+        }
+        DSM_UNROLL
+        for (int32_t i = j; i < FX_N; ++i) {
+            dsm_real t = 0;
+            DSM_UNROLL
+            for (int32_t r = 0; r < FX_M; ++r) {
+                t += J[r * FX_N + i] * wv[r];
+            }
+            a[i][j] = (i == j ? wt[i] + t : t) + kappa * S[PACKED(i) + j];
+        }
+    }
+    DSM_UNROLL
+    for (int32_t r = 0; r < FX_M; ++r) {
+        wv[r] = wx[r] * xd[r];
+    }
+    dsm_real y[FX_N];
+    DSM_UNROLL
+    for (int32_t i = 0; i < FX_N; ++i) {
+        dsm_real t = 0;
+        DSM_UNROLL
+        for (int32_t r = 0; r < FX_M; ++r) {
+            t += J[r * FX_N + i] * wv[r];
+        }
+        y[i] = (wt[i] * xd[FX_M + i] + t) + kappa * s[i];
+    }
+    DSM_UNROLL
+    for (int32_t j = 0; j < FX_N; ++j) {
+        dsm_real sj = a[j][j];
+        DSM_UNROLL
+        for (int32_t k = 0; k < j; ++k) {
+            sj -= a[j][k] * a[j][k];
+        }
+        if (!(sj > 0) || !DSM_ISFINITE(sj)) {
+            return DSM_E_NOT_SPD;
+        }
+        const dsm_real ljj = dsm_sqrt_pos(sj);
+        a[j][j] = ljj;
+        DSM_UNROLL
+        for (int32_t i = j + 1; i < FX_N; ++i) {
+            dsm_real t = a[i][j];
+            DSM_UNROLL
+            for (int32_t k = 0; k < j; ++k) {
+                t -= a[i][k] * a[j][k];
+            }
+            a[i][j] = t / ljj;
+        }
+    }
+    DSM_UNROLL
+    for (int32_t i = 0; i < FX_N; ++i) {
+        dsm_real t = y[i];
+        DSM_UNROLL
+        for (int32_t k = 0; k < i; ++k) {
+            t -= a[i][k] * y[k];
+        }
+        y[i] = t / a[i][i];
+    }
+    DSM_UNROLL
+    for (int32_t i = FX_N - 1; i >= 0; --i) {
+        dsm_real t = y[i];
+        DSM_UNROLL
+        for (int32_t k = i + 1; k < FX_N; ++k) {
+            t -= a[k][i] * y[k];
+        }
+        y[i] = t / a[i][i];
+    }
+    DSM_UNROLL
+    for (int32_t i = 0; i < FX_N; ++i) {
+        if (!DSM_ISFINITE(y[i])) {
+            return DSM_E_NONFINITE;
+        }
+        x[i] = y[i];
+    }
+    return DSM_OK;
+}
+#endif
+
 /* The stage for n joints and m task coordinates (constants in the shipped shape's copy): per link segment, the
  * obstacles whose balls come within the influence distance of the segment's ball; per point of such a segment
  * those that come within it of the point; a point near some obstacle gets every δ exactly, its Jacobian, u,
@@ -818,6 +910,11 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
     if (active == 0) {
         return DSM_OK; /* θ̇* = θ̇⁰ bit for bit */
     }
+#if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
+    if (fixed) {
+        return weighted_solve_fx(c, S, s, c->dtheta_raw);
+    }
+#endif
     /* (A + κ S) θ̇* = b + κ s, A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d */
     const dsm_real *J = c->jac, *wx = c->w, *wt = c->w + m, *xd = c->xi_dot_d;
     const dsm_real kappa = cfg->avoid_gain;
