@@ -130,6 +130,35 @@ def test_model_loader_refuses_a_non_finite_field_section(auto_hoap2: Model) -> N
             assert rt.load_status(reseal(near)) == 0, (real, index)
 
 
+def test_both_readers_refuse_a_gating_factor_without_a_positive_diagonal(auto_hoap2: Model) -> None:
+    """A gating factor Λ_k whose diagonal entry is 0 or negative (Σ_k⁻¹ = Λ_kᵀΛ_k would not come from a
+    Cholesky factor): dsm_field_load refuses it with DSM_E_FORMAT and parse_blob with DSM_E_FORMAT too;
+    dsm_model_load, whose only rule on the section is finiteness, loads the blob. The entry is located from the
+    documented layout (docs/blob-format.md): after the K·p gate means, Λ_0's packed (1, 1) entry is its third."""
+    f = auto_hoap2.autonomous
+    assert f is not None
+    k, p = f.n_components, f.p
+    for real in ("f64", "f32"):
+        rt = runtime(real)
+        size, fmt = (8, "<d") if real == "f64" else (4, "<f")
+        blob = to_blob(auto_hoap2, real=real)
+        start = len(to_blob(auto_hoap2, real=real, modulation="velocity")) - 4  # the section's first byte
+        at = start + (k * p + 2) * size  # Λ_0 (1, 1): packed index 1·2/2 + 1 = 2
+        (orig,) = struct.unpack_from(fmt, blob, at)
+        assert orig == pytest.approx(f.gate_linv[0, 1, 1], rel=1e-6)
+        for value in (0.0, -orig):
+            bad = bytearray(blob)
+            struct.pack_into(fmt, bad, at, value)
+            bad_b = reseal(bad)
+            with pytest.raises(BlobError) as exc:
+                parse_blob(bad_b)
+            assert exc.value.status == Status.DSM_E_FORMAT and "gate_linv" in str(exc.value)
+            fld = rt.ffi.new("dsm_field *")
+            assert rt.lib.dsm_field_load(fld, bad_b, len(bad_b)) == Status.DSM_E_FORMAT
+            assert rt.load_status(bad_b) == 0
+        assert rt.lib.dsm_field_load(rt.ffi.new("dsm_field *"), blob, len(blob)) == 0
+
+
 @pytest.mark.parametrize("which", ["hoap2", "shape"])
 def test_python_reproduction_descends_and_converges(which: str, auto_hoap2: Model, auto_shape: Model) -> None:
     """Along the controller's own closed loop (ideal plant θ ← θ_cmd), on every tick whose step no clamp

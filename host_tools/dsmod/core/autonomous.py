@@ -152,6 +152,8 @@ class AutonomousField:
             dg = np.diagonal(getattr(self, name))
             if not np.all(dg > 0):
                 raise ValueError(f"autonomous field: {name} must have a positive diagonal")
+        if not np.all(np.diagonal(self.gate_linv, axis1=1, axis2=2) > 0):  # as dsm_field_load
+            raise ValueError("autonomous field: gate_linv must have a positive diagonal")
 
     def contraction(self) -> float:
         """max_k ‖L⁻ᵀ-frame step map‖₂ = max over both blocks and every k of ‖I + Lᵀ A_k L⁻ᵀ‖₂ (< 1: stable)."""
