@@ -104,6 +104,27 @@ def test_links_stay_inside_the_repository_and_exist(page: Path) -> None:
     assert not problems, "\n".join(problems)
 
 
+_HASH_LABEL = re.compile(r"`[0-9a-f]{7,40}`")
+
+
+def hash_labels(text: str) -> list[str]:
+    """The commit hashes a page quotes as code spans (``abc1234``): a label a reader cannot resolve to a release
+    or a date; pages name the state of the code (a feature, a date) instead."""
+    prose = _prose(text)
+    return [f"line {_line(prose, m.start())}: {m.group(0)}" for m in _HASH_LABEL.finditer(prose)]
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(REPO)))
+def test_pages_quote_no_commit_hash_as_a_label(page: Path) -> None:
+    found = hash_labels(page.read_text(encoding="utf-8"))
+    assert not found, "\n".join(found)
+
+
+def test_hash_labels_are_found() -> None:
+    assert hash_labels("measured on `9b95a03` and `deadbeefcafe`.") == ["line 1: `9b95a03`", "line 1: `deadbeefcafe`"]
+    assert hash_labels("a `dsm_node` run, `0.25` s, `abc123` (6 digits)\n```\n`1234567`\n```\n") == []
+
+
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(REPO)))
 def test_named_paths_stay_inside_the_repository_and_exist(page: Path) -> None:
     problems = span_problems(page, page.read_text(encoding="utf-8"))
