@@ -666,6 +666,35 @@ DSM_INLINE dsm_status chol_solve(dsm_real *ap, const int32_t n, dsm_real *x)
  * operations in the same order as the loops of stage_sized, every loop unrolled, the matrices in registers. */
 enum { FX_N = DSM_FAST_JOINTS, FX_M = DSM_FAST_TASK };
 
+/* J_c (column a_j × (p − o_j) for the joints of the mask anc, 0 elsewhere) and u = J_c θ̇⁰, as in stage_sized */
+DSM_INLINE void point_jacobian_fx(const dsm_controller *c, uint32_t anc, const dsm_real *p, const dsm_real *th0,
+                                  dsm_real (*jc)[DSM_MAX_JOINTS], dsm_real *u)
+{
+    DSM_UNROLL
+    for (int32_t j = 0; j < FX_N; ++j) {
+        if ((anc >> j & 1u) != 0u) {
+            const dsm_real *a = c->axes[j], *o = c->org[j];
+            const dsm_real b0 = p[0] - o[0], b1 = p[1] - o[1], b2 = p[2] - o[2];
+            jc[0][j] = a[1] * b2 - a[2] * b1;
+            jc[1][j] = a[2] * b0 - a[0] * b2;
+            jc[2][j] = a[0] * b1 - a[1] * b0;
+        } else {
+            jc[0][j] = 0;
+            jc[1][j] = 0;
+            jc[2][j] = 0;
+        }
+    }
+    DSM_UNROLL
+    for (int r = 0; r < 3; ++r) {
+        dsm_real t = 0;
+        DSM_UNROLL
+        for (int32_t j = 0; j < FX_N; ++j) {
+            t += jc[r][j] * th0[j];
+        }
+        u[r] = t;
+    }
+}
+
 /* (A + κ S) x = b + κ s, A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d, by Cholesky (as chol_solve) */
 DSM_INLINE dsm_status weighted_solve_fx(const dsm_controller *c, const dsm_real *S, const dsm_real *s, dsm_real *x)
 {
@@ -867,24 +896,40 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
             }
             /* J_c: column a_j × (p − o_j) for the carrying joint and every joint above it, 0 elsewhere; u = J_c θ̇⁰ */
             dsm_real jc[3][DSM_MAX_JOINTS], u[3], um[3];
-            for (int32_t j = 0; j < n; ++j) {
-                jc[0][j] = 0;
-                jc[1][j] = 0;
-                jc[2][j] = 0;
-            }
-            for (int32_t j = cp->joint; j >= 0; j = md->parent[j]) {
-                const dsm_real *a = c->axes[j], *o = c->org[j];
-                const dsm_real b0 = p[0] - o[0], b1 = p[1] - o[1], b2 = p[2] - o[2];
-                jc[0][j] = a[1] * b2 - a[2] * b1;
-                jc[1][j] = a[2] * b0 - a[0] * b2;
-                jc[2][j] = a[0] * b1 - a[1] * b0;
-            }
-            for (int r = 0; r < 3; ++r) {
-                dsm_real t = 0;
-                for (int32_t j = 0; j < n; ++j) {
-                    t += jc[r][j] * th0[j];
+#if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
+            if (fixed) {
+                /* the carrying joints: 0 .. cp->joint on a serial chain (the parent of i is i − 1) */
+                uint32_t anc = 0;
+                if (md->fk_path != DSM_FK_GENERAL) {
+                    anc = (2u << cp->joint) - 1u;
+                } else {
+                    for (int32_t j = cp->joint; j >= 0; j = md->parent[j]) {
+                        anc |= 1u << j;
+                    }
                 }
-                u[r] = t;
+                point_jacobian_fx(c, anc, p, th0, jc, u);
+            } else
+#endif
+            {
+                for (int32_t j = 0; j < n; ++j) {
+                    jc[0][j] = 0;
+                    jc[1][j] = 0;
+                    jc[2][j] = 0;
+                }
+                for (int32_t j = cp->joint; j >= 0; j = md->parent[j]) {
+                    const dsm_real *a = c->axes[j], *o = c->org[j];
+                    const dsm_real b0 = p[0] - o[0], b1 = p[1] - o[1], b2 = p[2] - o[2];
+                    jc[0][j] = a[1] * b2 - a[2] * b1;
+                    jc[1][j] = a[2] * b0 - a[0] * b2;
+                    jc[2][j] = a[0] * b1 - a[1] * b0;
+                }
+                for (int r = 0; r < 3; ++r) {
+                    dsm_real t = 0;
+                    for (int32_t j = 0; j < n; ++j) {
+                        t += jc[r][j] * th0[j];
+                    }
+                    u[r] = t;
+                }
             }
             /* the approach funnel first, then the obstacles modulate its result */
             const int funneled = pg != NULL && approach_funnel(c, p, pg, c->approach_contact[-1 - last->to], u);
