@@ -38,7 +38,9 @@ from .tap import HEADER
 __all__ = ["BusSource", "TapSource", "attach_to_sim", "serve_live", "sim_with_view", "watched"]
 
 REPORT_ENV = "DSMOD_SIM_REPORT"
-TAP_READY_TIMEOUT_S = 15.0
+# the tap says when it has subscribed, or exits (its error): this bound only guards a tap that hangs; a tap at
+# nice 10 on a loaded machine takes seconds to start, and the run waits for it (the view has its first state)
+TAP_READY_TIMEOUT_S = 120.0
 CLIENT_WAIT_S = 30.0  # dsmod sim --view: the run waits this long at most for a browser to show the view
 
 
