@@ -2,12 +2,11 @@
 over the grid"): every handle of the 3 × 3 grid (3 cm apart around (0.10, 0.12, -0.03) m) × the rest posture and
 the experiment's new starts (seed 11), each through the whole LCM loop (dsm_node with the three skills,
 hoap2_sim, lockstep, private network namespace), on the physics plant by default. The skills are the shipped
-demonstrations' models (K by dsmod train's default criterion, from the model cache). A pair the experiment calls
-infeasible (its feasible_pair: the handle out of reach, or the start hand under the bucket) is run and reported
-but not counted, and so is one whose place (the demonstrated one, (0.10, 0.06, -0.03) m) is off the table, which
-stands under the bucket where it is reset (14 cm square): the bucket set down there falls. Success: the node's
-sequence done and the bucket's handle where the physics left it within 2 cm of the place, upright within 5
-degrees.
+demonstrations' models (K by dsmod train's default criterion, from the model cache), the place the demonstrated
+one, (0.10, 0.06, -0.03) m, for every handle (the physics scene's table holds it: dsmod.loop.repertoire.table_scene).
+A pair the experiment calls infeasible (its feasible_pair: the handle out of reach, or the start hand under the
+bucket) is run and reported but not counted. Success: the node's sequence done and the bucket's handle where the
+physics left it within 2 cm of the place, upright within 5 degrees.
 
     .venv/bin/python scripts/chain_grid.py [--physics mujoco|kinematic] [--starts 8] [-j 2] [--json OUT.json]
 
@@ -34,7 +33,6 @@ def main(argv: list[str] | None = None) -> int:
     from dsmod.core.export import load_blob, to_blob
     from dsmod.core.model import Model
     from dsmod.core.robot import load_robot
-    from dsmod.loop.mjcf import Scene
     from dsmod.loop.model_cache import cached_model
     from dsmod.loop.repertoire import PLACE_TOL_M, UPRIGHT_TOL_RAD, chain, chain_skills
     from dsmod.loop.sim import goal_ik_residual, simulate
@@ -63,19 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     nx, ny = (int(v) for v in args.grid.split("x"))
     handles = bucket_grid(nx, ny)
 
-    table_half = Scene().table_half
-
-    def off_table(h: tuple[float, ...]) -> bool:
-        """The place is not over the table, which stands under the bucket where it is reset (the physics scene:
-        a square of 2 table_half): the bucket set down there falls."""
-        return max(abs(a - b) for a, b in zip(PLACE[:2], h[:2], strict=True)) > table_half
-
     def one(job: tuple[int, int]) -> dict[str, Any]:
         hi, si = job
         h = tuple(float(v) for v in handles[hi])
         why = feasible_pair(robot, h, starts[si], goal_ik_residual(params, robot, h))
-        if not why and off_table(h):
-            why = "the place is off the table"
         spec = SimSpec(blob=str(blobs["grasp"]), skill_name="grasp", handle=h,
                        start_posture=tuple(float(v) for v in starts[si]),
                        skills=(("lift", str(blobs["lift"])), ("retreat", str(blobs["retreat"]))),

@@ -2,7 +2,8 @@
 scripted joint server written here (an ideal plant: the next measured state is the last command), inside a
 private network namespace: several skills on one node, a skill switch mid-motion (the commands against the
 Python reference controller given the handed-over state of docs/repertoire.md), a sequence the node runs by
-itself (each move-on condition, the timeout that fails it), bad input (unknown skills, refused sequences),
+itself (each move-on condition, "settled" against its definition evaluated here on the plant's states, the
+timeout that fails it), bad input (unknown skills, refused sequences),
 and loading within the static limit (NODE_MAX_SKILLS = 4) and refusing one too many or another robot's skill.
 
 This file is also the scenario script (``python tests/test_node_repertoire.py SCENARIO NODE DIR OUT.json``,
@@ -31,6 +32,10 @@ STEP2_TICKS = 50
 STEP3_TICKS = 30
 HOT_GAMMA0 = 100.0  # the largest γ0 a goal may carry: the new skill's first step wants a jump
 GRASP_AT = 25  # the plant's task status reports the grasp from this tick of the grasp step on
+SETTLE_TOL_WIDE = 0.03  # the hand enters it still moving fast: 'settled' must wait for the stillness
+SETTLE_TOL_HELD = 0.08  # the held arm stands within it (5 cm from SEQ_G2): 'settled' holds there
+SETTLE_TOL_TIGHT = 0.004  # the held arm stands outside it: 'settled' never holds, the timeout fails the step
+SETTLE_TIMEOUT = 60
 
 
 def _name(s: str) -> list[int]:
@@ -50,6 +55,7 @@ class _Plant:
         self.states: list[list[float]] = []
         self.grippers: list[dict[str, Any]] = []
         self.grasp = 0
+        self.held = False  # the arm held where it is: the next state is the last one, whatever the command
         bus.lc.subscribe("DSM_GRIPPER", self._on_gripper)
 
     def _on_gripper(self, ch: str, data: bytes) -> None:
@@ -75,7 +81,8 @@ class _Plant:
         """One tick: the state (the last command), then what ``before`` sends, then wait for the answer."""
         n = len(self.bus.commands)
         if n:
-            self.pos = np.array(self.bus.commands[-1]["position"])
+            if not self.held:
+                self.pos = np.array(self.bus.commands[-1]["position"])
             self.utime += 10000
             self.task()
             if before is not None:
@@ -231,7 +238,54 @@ def _scenario_sequence(node: str, folder: str) -> dict[str, Any]:
     return out
 
 
-_SCENARIOS = {"switch": _scenario_switch, "sequence": _scenario_sequence,
+def _scenario_settled(node: str, folder: str) -> dict[str, Any]:
+    """'settled' steps: a refused one (tolerance 0), then 'grasp' to SEQ_G1 until settled within
+    SETTLE_TOL_WIDE; 'reach' to SEQ_G2 until settled within SETTLE_TOL_HELD with the arm held where step 2
+    begins (still, 5 cm short: within the tolerance); 'reach' until settled within SETTLE_TOL_TIGHT, the arm
+    still held (still but outside it): the step fails after SETTLE_TIMEOUT ticks."""
+    from dsmod.core.robot import load_robot
+
+    rob = load_robot("hoap2")
+    bus = RepBus()
+    proc = start_node([node, "--blob", f"{folder}/grasp.bin", "--skill-name", "grasp", "--skill",
+                       f"reach={folder}/reach.bin", "--lockstep", "--timeout-ms", "5000"])
+    plant = _Plant(bus, rob.rest)
+    S = bus.dsm.sequence_t
+    try:
+        plant.up()
+        bad = sequence_msg(bus.dsm, 200, [{"skill": "grasp", "x": SEQ_G1, "until": S.UNTIL_SETTLED, "timeout": 10,
+                                           "tol": 0.0}])
+        bus.lc.publish("DSM_SEQUENCE", bad.encode())
+        bus.drain(0.1)
+        plant.utime += 1000
+        plant.bus.state(plant.utime, plant.pos)
+        bus.pump(lambda: bus.statuses[-1]["rejected_sequences"] >= 1, what="the refusal")
+        out: dict[str, Any] = {"after_bad": {"commands": len(bus.commands), "status": bus.statuses[-1]}}
+        steps = [
+            {"skill": "grasp", "x": SEQ_G1, "until": S.UNTIL_SETTLED, "timeout": 800, "tol": SETTLE_TOL_WIDE},
+            {"skill": "reach", "x": SEQ_G2, "until": S.UNTIL_SETTLED, "timeout": SETTLE_TIMEOUT,
+             "tol": SETTLE_TOL_HELD},
+            {"skill": "reach", "x": SEQ_G2, "until": S.UNTIL_SETTLED, "timeout": SETTLE_TIMEOUT,
+             "tol": SETTLE_TOL_TIGHT},
+        ]
+        bus.lc.publish("DSM_SEQUENCE", sequence_msg(bus.dsm, 8, steps).encode())
+        plant.tick()
+        after_end = 0
+        for _ in range(2000):
+            st = bus.statuses[-1]
+            after_end += st["sequence_state"] in (2, 3)
+            if after_end > 5:
+                break
+            plant.held = st["sequence_step"] >= 1  # from the first state step 2 answers on
+            plant.tick()
+        bus.drain(0.05)
+    finally:
+        rc, err = stop_node(proc)
+    out.update(commands=bus.commands, states=plant.states, statuses=bus.statuses, exit_code=rc, stderr=err)
+    return out
+
+
+_SCENARIOS = {"switch": _scenario_switch, "sequence": _scenario_sequence, "settled": _scenario_settled,
               "switch_hot": lambda node, folder: _scenario_switch(node, folder, gamma0=HOT_GAMMA0)}
 
 
@@ -486,3 +540,66 @@ def _check_sequence(sequence_run: dict[str, Any], hoap2: Any, bound_slack: float
         dv = np.abs(np.array(cmds[k]["velocity"]) - np.array(cmds[k - 1]["velocity"])) * 0.01
         assert np.all(dv <= bound + bound_slack)
     assert sequence_run["exit_code"] == 0, sequence_run["stderr"]
+
+
+# ---- "settled": within the tolerance and still, NODE_SETTLE_TICKS ticks in a row --------------------------
+def test_settle_constants_are_the_nodes() -> None:
+    """dsmod.loop.repertoire's SETTLE_TICKS and SETTLE_SPEED are node_repertoire.h's."""
+    import re
+
+    from dsmod.loop.repertoire import SETTLE_SPEED, SETTLE_TICKS, UNTIL
+
+    h = (REPO / "firmware" / "desktop" / "node_repertoire.h").read_text()
+    assert int(re.search(r"#define NODE_SETTLE_TICKS (\d+)", h).group(1)) == SETTLE_TICKS  # type: ignore[union-attr]
+    assert float(re.search(r"#define NODE_SETTLE_SPEED ([0-9.e-]+)", h).group(1)) == SETTLE_SPEED  # type: ignore[union-attr]
+    from dsmod import msg as dsm
+
+    assert UNTIL["settled"] == dsm.sequence_t.UNTIL_SETTLED
+
+
+def test_sequence_moves_on_when_settled(node_bin: Path, blobs: Path, need_netns: None, tmp_path: Path,
+                                        hoap2: Any) -> None:
+    """The oracle: the definition evaluated on the states the plant sent (the hand by the robot's FK): the
+    step moves on at the first tick ending NODE_SETTLE_TICKS ticks in a row that are within the tolerance and
+    moved at most NODE_SETTLE_SPEED·tick since the tick before (a step's first tick does not count); the
+    status of that tick shows the next step, which runs from the tick after."""
+    from dsmod.loop.repertoire import SETTLE_SPEED, SETTLE_TICKS
+
+    run = run_scenario(__file__, "settled", node_bin, blobs, tmp_path)
+    assert run["after_bad"]["commands"] == 0 and run["after_bad"]["status"]["rejected_sequences"] == 1
+    assert "tolerance" in run["stderr"]
+    st = [s for s in run["statuses"] if s["sequence_id"] == 8 and s["state"] == 1]
+    begins: dict[int, int] = {}
+    for i, s in enumerate(st):
+        begins.setdefault(s["sequence_step"], i)
+    assert sorted(begins) == [0, 1, 2]
+    states = run["states"]
+    hand = np.array([hoap2.fk(np.array(th)) for th in states])
+    tick = 0.01
+
+    def settle_tick(first: int, goal: Any, tol: float, last: int) -> int | None:
+        count = 0
+        for k in range(first, last):
+            still = k > first and float(np.max(np.abs(hand[k] - hand[k - 1]))) <= SETTLE_SPEED * tick
+            err = float(np.max(np.abs(hand[k] - np.asarray(goal))))
+            count = count + 1 if still and err <= tol else 0
+            if count >= SETTLE_TICKS:
+                return k
+        return None
+
+    # step 1: the hand enters the wide tolerance while moving; the node waits until it is still there
+    k1 = settle_tick(0, SEQ_G1, SETTLE_TOL_WIDE, begins[1] + 1)
+    assert k1 == begins[1], (k1, begins[1])
+    enter = next(k for k in range(len(hand)) if np.max(np.abs(hand[k] - SEQ_G1)) <= SETTLE_TOL_WIDE)
+    assert k1 - enter > SETTLE_TICKS  # 'at goal' within the tolerance would have moved on at `enter`
+    assert float(np.max(np.abs(hand[enter] - hand[enter - 1]))) > 3 * SETTLE_SPEED * tick  # still moving there
+    # step 2: the arm held 5 cm short of SEQ_G2, within SETTLE_TOL_HELD: settled after the step's first tick
+    # and NODE_SETTLE_TICKS still ones
+    assert np.max(np.abs(hand[begins[1]] - SEQ_G2)) > 0.04
+    assert settle_tick(begins[1] + 1, SEQ_G2, SETTLE_TOL_HELD, begins[2] + 1) == begins[2]
+    assert begins[2] - begins[1] == SETTLE_TICKS + 1
+    # step 3: still but outside SETTLE_TOL_TIGHT: never settled, failed at its timeout
+    fail = next(i for i, s in enumerate(st) if s["sequence_state"] == 3)
+    assert fail - begins[2] == SETTLE_TIMEOUT and st[-1]["sequence_step"] == 2
+    assert settle_tick(begins[2] + 1, SEQ_G2, SETTLE_TOL_TIGHT, len(st)) is None
+    assert run["exit_code"] == 0, run["stderr"]

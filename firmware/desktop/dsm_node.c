@@ -1131,7 +1131,7 @@ static int node_tick(node *nd, int64_t now)
         step_controller(nd, &in);
         dsm_goal_t next; /* a sequence moving on: the next step's skill and goal from the next tick on */
         if (node_seq_after_tick(nd->lcm, nd->opt.ch_gripper, nd->state == DSM_CONTROLLER_STATUS_T_STATE_RUNNING,
-                                nd->max_abs_error, &next) &&
+                                nd->max_abs_error, &nd->ctrl, &next) &&
             use_skill(nd, &next, 1) == 0)
             apply_goal(nd, &next);
     }

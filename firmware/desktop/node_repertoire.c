@@ -77,6 +77,10 @@ static struct {
     int32_t seq_step;
     int32_t step_tick;
     int64_t step_task0; /* task_count when the step started: a grasp flag must come after it */
+    /* UNTIL_SETTLED: the measured hand (joints) of the step's last tick, and the ticks in a row settled */
+    dsm_real settle_prev[DSM_MAX_OUT];
+    int settle_have;
+    int32_t settle_ticks;
     lcm_subscription_t *sub_seq, *sub_task;
 } R = {.count = 0, .name0 = "default", .mutex = PTHREAD_MUTEX_INITIALIZER};
 
@@ -442,8 +446,8 @@ static int sequence_from_msg(const dsm_sequence_t *msg, rep_sequence *out, const
         g->start = k == 0 ? 1 : 0;
         s->until = msg->until[k];
         if (s->until != DSM_SEQUENCE_T_UNTIL_TIMEOUT && s->until != DSM_SEQUENCE_T_UNTIL_AT_GOAL &&
-            s->until != DSM_SEQUENCE_T_UNTIL_GRASPED) {
-            *why = "a step's condition is none of timeout, at goal, grasped";
+            s->until != DSM_SEQUENCE_T_UNTIL_GRASPED && s->until != DSM_SEQUENCE_T_UNTIL_SETTLED) {
+            *why = "a step's condition is none of timeout, at goal, grasped, settled";
             return -1;
         }
         s->timeout = msg->timeout_ticks[k];
@@ -452,8 +456,9 @@ static int sequence_from_msg(const dsm_sequence_t *msg, rep_sequence *out, const
             return -1;
         }
         s->tolerance = msg->tolerance[k];
-        if (s->until == DSM_SEQUENCE_T_UNTIL_AT_GOAL && !(isfinite(s->tolerance) && s->tolerance > 0.0)) {
-            *why = "an at-goal step's tolerance is not a positive number";
+        if ((s->until == DSM_SEQUENCE_T_UNTIL_AT_GOAL || s->until == DSM_SEQUENCE_T_UNTIL_SETTLED) &&
+            !(isfinite(s->tolerance) && s->tolerance > 0.0)) {
+            *why = "an at-goal or settled step's tolerance is not a positive number";
             return -1;
         }
         s->gripper = msg->gripper[k];
@@ -552,6 +557,8 @@ static void begin_step(lcm_t *lcm, const char *ch_gripper, int32_t k)
 {
     R.seq_step = k;
     R.step_tick = 0;
+    R.settle_have = 0;
+    R.settle_ticks = 0;
     pthread_mutex_lock(&R.mutex);
     R.step_task0 = R.task_count;
     pthread_mutex_unlock(&R.mutex);
@@ -586,7 +593,25 @@ void node_seq_cancel(void)
     if (R.seq_state == DSM_CONTROLLER_STATUS_T_SEQ_RUNNING) R.seq_state = DSM_CONTROLLER_STATUS_T_SEQ_NONE;
 }
 
-int node_seq_after_tick(lcm_t *lcm, const char *ch_gripper, int ok, double err, dsm_goal_t *next)
+/* UNTIL_SETTLED after a tick (node_repertoire.h): 1 when the hand has been within tol of the goal and still
+ * for NODE_SETTLE_TICKS ticks in a row. */
+static int settled(int ok, double err, double tol, const dsm_controller *ctrl)
+{
+    const dsm_model *md = ctrl->model;
+    const int32_t count = md->m > 0 ? md->m : md->d; /* the coordinates of the at-goal error */
+    const double step = NODE_SETTLE_SPEED * (double)md->tick;
+    int still = ok && R.settle_have;
+    for (int32_t i = 0; still && i < count; ++i) {
+        still = fabs((double)(ctrl->xi_meas[i] - R.settle_prev[i])) <= step;
+    }
+    R.settle_have = ok;
+    for (int32_t i = 0; ok && i < count; ++i) R.settle_prev[i] = ctrl->xi_meas[i];
+    R.settle_ticks = still && err <= tol ? R.settle_ticks + 1 : 0;
+    return R.settle_ticks >= NODE_SETTLE_TICKS;
+}
+
+int node_seq_after_tick(lcm_t *lcm, const char *ch_gripper, int ok, double err, const dsm_controller *ctrl,
+                        dsm_goal_t *next)
 {
     if (R.seq_state != DSM_CONTROLLER_STATUS_T_SEQ_RUNNING) return 0;
     const rep_step *s = &R.seq.steps[R.seq_step];
@@ -596,6 +621,8 @@ int node_seq_after_tick(lcm_t *lcm, const char *ch_gripper, int ok, double err, 
         met = R.step_tick >= s->timeout;
     } else if (s->until == DSM_SEQUENCE_T_UNTIL_AT_GOAL) {
         met = ok && err <= s->tolerance;
+    } else if (s->until == DSM_SEQUENCE_T_UNTIL_SETTLED) {
+        met = settled(ok, err, s->tolerance, ctrl);
     } else {
         pthread_mutex_lock(&R.mutex);
         met = R.task_grasp && R.task_count > R.step_task0;

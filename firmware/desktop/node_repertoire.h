@@ -1,7 +1,7 @@
 /* node_repertoire.h - dsm_node's motor repertoire: several skills (parameter blobs of one robot) on one node,
  * a switch of skill mid-motion that hands the controller state over, and a sequence of skills the node runs
  * by itself from one dsm.sequence_t (DSM_SEQUENCE), moving on at a condition (the task status's grasp flag,
- * the hand at the step's goal, a number of ticks).
+ * the hand at the step's goal, the hand settled near it, a number of ticks).
  *
  * Memory is static: at most NODE_MAX_SKILLS skills (the --blob's included; a build-time constant,
  * -DNODE_MAX_SKILLS=N), each a dsm_model held here, the one in use copied into the node's model; at most
@@ -33,6 +33,20 @@
 #endif
 #define NODE_SKILL_NAME_LEN 16 /* bytes of goal_t.skill / sequence_t.skill[i]: names of 1..16 characters */
 #define NODE_MAX_STEPS 16      /* sequence_t.MAX */
+
+/* UNTIL_SETTLED: a step moves on when, on NODE_SETTLE_TICKS consecutive successful ticks of the step, the
+ * hand is within the step's tolerance of its goal (|x* - g2_x|inf, the at-goal error; a joint-only model:
+ * |theta* - g2_theta|inf) and still: every coordinate of x* (theta*) moved at most NODE_SETTLE_SPEED times the
+ * model's tick since the tick before. The first tick of a step has no tick before and does not count; a tick
+ * that fails or breaks either bound starts the count again. The arm that comes to rest short of its goal
+ * (a servo carrying a load) moves on there; one that stops farther than the tolerance fails at the timeout. */
+#ifndef NODE_SETTLE_TICKS
+#define NODE_SETTLE_TICKS 20
+#endif
+#ifndef NODE_SETTLE_SPEED
+#define NODE_SETTLE_SPEED 0.005 /* m/s (rad/s for a joint-only model) */
+#endif
+_Static_assert(NODE_SETTLE_TICKS >= 1, "NODE_SETTLE_TICKS: at least one tick");
 
 _Static_assert(NODE_MAX_SKILLS >= 1 && NODE_MAX_SKILLS <= 127, "NODE_MAX_SKILLS: 1..127 (an int8_t index)");
 
@@ -86,9 +100,11 @@ int node_seq_owns(const dsm_goal_t *goal);
 /* A goal from outside the sequence (DSM_GOAL) ends the sequence in use (SEQ_NONE). */
 void node_seq_cancel(void);
 /* After a tick that answered a state during a movement (ok: the tick succeeded; err: the node's
- * max_abs_error): the step's tick count and its condition. Returns 1 when the next step starts, its goal
- * (a target switch, start = 0, naming its skill) in *next and its gripper action published. */
-int node_seq_after_tick(lcm_t *lcm, const char *ch_gripper, int ok, double err, dsm_goal_t *next);
+ * max_abs_error; ctrl: the controller of that tick, whose xi_meas is the measured state): the step's tick
+ * count and its condition. Returns 1 when the next step starts, its goal (a target switch, start = 0,
+ * naming its skill) in *next and its gripper action published. */
+int node_seq_after_tick(lcm_t *lcm, const char *ch_gripper, int ok, double err, const dsm_controller *ctrl,
+                        dsm_goal_t *next);
 
 /* The repertoire's fields of the controller status. */
 void node_rep_status(dsm_controller_status_t *s);

@@ -24,7 +24,8 @@ rest posture, so the waist carries both arms.
 The scene: a bucket as a free body whose origin is the handle point (the grasp target, z up, local x along
 the handle bar): a bottom disc, a cylindrical wall of ``WALL_SEGMENTS`` boxes, the rim ``rim_drop`` below the
 handle point, and a bail handle (the bar, ``handle_length`` long, and two side pieces down to the rim). It
-stands on a table (a mocap body: ``hoap2_sim`` puts it under the bucket at every reset), and a floor lies
+stands on a table (a mocap body: ``hoap2_sim`` puts it under the bucket at every reset; a square, or with
+``Scene.table_holds`` a rectangle that also holds the places a chain sets the bucket down at), and a floor lies
 ``floor_depth`` below the waist (where the Webots robot stands), so a bucket knocked off the table comes to
 rest instead of falling for ever. Collision classes:
 the arm (upper arm, forearm) touches the bucket, its handle and the table; the hand (the last
@@ -147,6 +148,10 @@ class Scene:
     friction: float = 0.8  # sliding friction, bucket and table
     table_half: float = 0.07  # half side of the square table top
     table_thickness: float = 0.02
+    # (x, y) places the table also holds (a chain's place, chest frame): the top is then the smallest rectangle
+    # holding the table_half square around the handle and the one around each place; hoap2_sim puts it under
+    # the bucket at every reset, so it holds each place as seen from ``handle``
+    table_holds: tuple[tuple[float, float], ...] = ()
     hand_radius: float = 0.01
     hand_length: float = 0.03
     forearm_radius: float = 0.01
@@ -302,9 +307,14 @@ class _Writer:
     def table(self, depth: int) -> None:
         s = self.scene
         top = s.handle[2] - s.rim_drop - s.bucket_height
+        size, at = f"{_f(s.table_half)} {_f(s.table_half)}", "0 0"
+        if s.table_holds:  # the rectangle holding the square around the handle and around every place
+            pts = np.array([s.handle[:2], *s.table_holds], dtype=float)
+            lo, hi = pts.min(axis=0) - s.table_half, pts.max(axis=0) + s.table_half
+            size, at = _v((hi - lo) / 2), _v((hi + lo) / 2 - np.asarray(s.handle[:2], dtype=float))
         self.out(depth, f'<body name="table" mocap="true" pos="{_f(s.handle[0])} {_f(s.handle[1])} {_f(top)}">')
-        self.out(depth + 1, f'<geom name="table_top" type="box" size="{_f(s.table_half)} {_f(s.table_half)} '
-                            f'{_f(s.table_thickness / 2)}" pos="0 0 {_f(-s.table_thickness / 2)}" '
+        self.out(depth + 1, f'<geom name="table_top" type="box" size="{size} '
+                            f'{_f(s.table_thickness / 2)}" pos="{at} {_f(-s.table_thickness / 2)}" '
                             f'friction="{_f(s.friction)} 0.005 0.0001" contype="{TABLE}" '
                             f'conaffinity="{ARM | HAND | BUCKET}" rgba="0.55 0.4 0.25 1"/>')
         self.out(depth, "</body>")

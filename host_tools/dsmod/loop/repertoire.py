@@ -5,8 +5,8 @@ file or demonstrations each), a sequence of steps the controller node runs by it
 A :class:`Step` is (skill, goal x, condition to move on, timeout in ticks, tolerance, gripper action). The
 command-line form (``dsmod sim --sequence``) is ``SKILL@X,Y,Z:UNTIL[=TOL]:TIMEOUT[:GRIPPER]``, steps separated
 by ``;`` (or a JSON file: a list of objects with the fields of :class:`Step`); UNTIL is ``grasped``,
-``at_goal`` or ``timeout``, GRIPPER ``keep`` (default), ``close`` or ``open``. :data:`CHAIN` is the shipped
-chain grasp → lift-and-place → retreat, :func:`chain_skills` its skills' demonstrations.
+``at_goal``, ``settled`` or ``timeout``, GRIPPER ``keep`` (default), ``close`` or ``open``. :data:`CHAIN` is the
+shipped chain grasp → lift-and-place → retreat, :func:`chain_skills` its skills' demonstrations.
 """
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ __all__ = [
     "GRIPPER",
     "MAX_SKILLS",
     "MAX_STEPS",
+    "SETTLE_SPEED",
+    "SETTLE_TICKS",
     "UNTIL",
     "Step",
     "chain",
@@ -37,9 +39,16 @@ __all__ = [
     "place_of",
     "sequence_max_ticks",
     "sequence_message",
+    "table_scene",
 ]
 
-UNTIL = {"timeout": 0, "at_goal": 1, "grasped": 2}  # sequence_t.UNTIL_*
+UNTIL = {"timeout": 0, "at_goal": 1, "grasped": 2, "settled": 3}  # sequence_t.UNTIL_*
+#: "settled" (the node's NODE_SETTLE_TICKS and NODE_SETTLE_SPEED, firmware/desktop/node_repertoire.h): the hand
+#: within the step's tolerance of its goal and still — every coordinate of the measured hand (a joint-only
+#: model: every joint) moved at most SETTLE_SPEED × the model's tick since the tick before — on SETTLE_TICKS
+#: consecutive ticks of the step
+SETTLE_TICKS = 20
+SETTLE_SPEED = 0.005  # m/s (rad/s for a joint-only model)
 GRIPPER = {"keep": 0, "close": 1, "open": 2}  # sequence_t.GRIPPER_*
 MAX_STEPS = 16  # sequence_t.MAX
 MAX_SKILLS = 4  # NODE_MAX_SKILLS of firmware/desktop/node_repertoire.h (the first skill included)
@@ -58,8 +67,10 @@ def _check_name(name: str, what: str, empty: bool = False) -> None:
 class Step:
     """One step of a sequence: run ``skill`` ("" = the skill in use) toward the hand goal ``x`` until
     ``until`` holds ("grasped": the joint server's grasp flag; "at_goal": the hand within ``tolerance`` m of
-    ``x``, per coordinate; "timeout": ``timeout_ticks`` ticks), at most ``timeout_ticks`` ticks (a condition
-    that has not held by then fails the sequence); ``gripper`` acts when the step starts."""
+    ``x``, per coordinate; "settled": the hand within ``tolerance`` of ``x`` and still, below
+    :data:`SETTLE_SPEED`, for :data:`SETTLE_TICKS` ticks in a row; "timeout": ``timeout_ticks`` ticks), at
+    most ``timeout_ticks`` ticks (a condition that has not held by then fails the sequence); ``gripper`` acts
+    when the step starts."""
 
     skill: str
     x: tuple[float, ...]
@@ -81,15 +92,16 @@ class Step:
         if self.timeout_ticks < 1:
             raise ValueError(f"sequence step {self.skill!r}: timeout must be at least 1 tick (a step without one "
                              f"could wait for ever), got {self.timeout_ticks}")
-        if self.until == "at_goal" and not (math.isfinite(self.tolerance) and self.tolerance > 0):
-            raise ValueError(f"sequence step {self.skill!r}: at_goal needs a tolerance > 0, got {self.tolerance:g}")
+        if self.until in ("at_goal", "settled") and not (math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ValueError(f"sequence step {self.skill!r}: {self.until} needs a tolerance > 0, got "
+                             f"{self.tolerance:g}")
         if self.gripper not in GRIPPER:
             raise ValueError(f"sequence step {self.skill!r}: gripper must be one of {', '.join(GRIPPER)}, "
                              f"got {self.gripper!r}")
 
     def spec(self) -> str:
         """The command-line form."""
-        tol = f"={self.tolerance!r}" if self.until == "at_goal" else ""
+        tol = f"={self.tolerance!r}" if self.until in ("at_goal", "settled") else ""
         grip = "" if self.gripper == "keep" else f":{self.gripper}"
         return f"{self.skill}@{','.join(repr(v) for v in self.x)}:{self.until}{tol}:{self.timeout_ticks}{grip}"
 
@@ -183,7 +195,23 @@ def place_of(steps: Sequence[Step]) -> tuple[float, ...] | None:
     return None
 
 
+def table_scene(spec: Any) -> Any:
+    """The physics scene (:class:`dsmod.loop.mjcf.Scene`) of a run whose sequence sets the bucket down
+    (:func:`place_of`): the table under the bucket at the run's handle also holds the place (a rectangle
+    holding the table's square around each), so the bucket set down at any place the chain is asked for
+    stands on the table. None (the default scene, the square under the bucket) for any other run."""
+    place = place_of(spec.sequence) if spec.sequence else None
+    if place is None or spec.scene != "bucket":
+        return None
+    from .mjcf import Scene
+
+    hx, hy, hz = (float(v) for v in spec.handle_or_default[:3])
+    return Scene(handle=(hx, hy, hz), yaw=float(spec.bucket_yaw), table_holds=((float(place[0]), float(place[1])),))
+
+
 # ---- the shipped chain --------------------------------------------------------------------------------
+PLACE_TOL_M = 0.02  # the chain's target: the bucket placed within 2 cm of the place
+UPRIGHT_TOL_RAD = math.radians(5.0)  # and upright within 5 degrees
 CHAIN_SKILLS = {"grasp": "data/bucket/demos.lcmlog", "lift": "data/lift_place/demos",
                 "retreat": "data/retreat/demos"}
 
@@ -193,23 +221,23 @@ def chain_skills() -> dict[str, Path]:
     return {k: REPO / v for k, v in CHAIN_SKILLS.items()}
 
 
-LIFT_TICKS = 450  # the lift-and-place skill's T (2.2-2.8 s demonstrated) and its settling
+LIFT_TICKS = 900  # the lift-and-place step's timeout: the skill's T (2.2-2.8 s demonstrated) 3.5 times over
 
 
 def chain(handle: Sequence[float] = (0.10, 0.12, -0.03), place: Sequence[float] = (0.10, 0.06, -0.03),
           retreat_to: Sequence[float] | None = None) -> tuple[Step, ...]:
     """grasp → lift-and-place → retreat: grasp the handle (until the grasp flag), close the hand and carry
-    the bucket to ``place`` for :data:`LIFT_TICKS` ticks (the skill's movement and its coming to rest there:
-    on the physics plant the loaded arm stands up to 15 mm short of its goal, so "at goal" within a few mm
-    would never hold), open the hand and retreat to ``retreat_to`` (default: the hand's rest position of
-    hoap2) for 400 ticks."""
+    the bucket to ``place`` until the hand has settled there (within :data:`PLACE_TOL_M`, the chain's own
+    target, and still: on the physics plant the loaded arm comes to rest up to 15 mm short of its goal, which
+    "at goal" within a few mm never accepts), at most :data:`LIFT_TICKS` ticks, open the hand and retreat to
+    ``retreat_to`` (default: the hand's rest position of hoap2) for 400 ticks."""
     if retreat_to is None:
         from ..core.robot import load_robot
 
         rob = load_robot("hoap2")
         retreat_to = tuple(float(v) for v in rob.fk(rob.rest)[:3])
     return (Step("grasp", tuple(handle), "grasped", 900),
-            Step("lift", tuple(place), "timeout", LIFT_TICKS, gripper="close"),
+            Step("lift", tuple(place), "settled", LIFT_TICKS, PLACE_TOL_M, gripper="close"),
             Step("retreat", tuple(retreat_to), "timeout", 400, gripper="open"))
 
 
@@ -222,8 +250,6 @@ def steps_to_jsonable(steps: Sequence[Step]) -> list[dict[str, Any]]:
 
 # ---- a run of the loop with skills and a sequence (SimSpec.skills / skill_name / sequence) -----------------
 DEFAULT_SKILL_NAME = "default"  # the node's name of its --blob skill unless told (dsm_node --skill-name)
-PLACE_TOL_M = 0.02  # the chain's target: the bucket placed within 2 cm of the place
-UPRIGHT_TOL_RAD = math.radians(5.0)  # and upright within 5 degrees
 
 
 def check_spec(spec: Any) -> None:

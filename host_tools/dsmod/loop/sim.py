@@ -1246,8 +1246,9 @@ def _prepare(spec: SimSpec, work: Path, say: Say) -> tuple[SimSpec, LoopPlan]:
         from .mjcf import write_mjcf
 
         # the extra objects are bodies of the physics model too (hoap2_sim checks them against --obstacle)
-        mjcf = (write_mjcf(work / "hoap2.xml", robot, obstacles=spec.obstacles) if spec.obstacles
-                else write_mjcf(work / "hoap2.xml", robot))
+        scene = repertoire.table_scene(spec)  # a chain that sets the bucket down: its table holds the place
+        mjcf = (write_mjcf(work / "hoap2.xml", robot, scene, obstacles=spec.obstacles) if spec.obstacles
+                else write_mjcf(work / "hoap2.xml", robot, scene))
     sim = sim_argv(spec, find_binary("hoap2_sim", spec.sim_bin), period, mjcf) if spec.with_sim else []
     logger: list[str] = []
     if spec.log is not None:

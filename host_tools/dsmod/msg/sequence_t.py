@@ -28,8 +28,13 @@ class sequence_t(object):
     """ move on after timeout_ticks """
     UNTIL_GRASPED = 2
     """ move on when the hand is within tolerance of the step's goal """
-    GRIPPER_KEEP = 0
+    UNTIL_SETTLED = 3
     """ move on at the task status's grasp flag (DSM_TASK_STATUS), or its hold """
+    GRIPPER_KEEP = 0
+    """
+    move on when the hand is within tolerance of the step's goal and still
+    (the node's NODE_SETTLE_SPEED) for NODE_SETTLE_TICKS ticks in a row
+    """
     GRIPPER_CLOSE = 1
     GRIPPER_OPEN = 2
 
@@ -91,8 +96,8 @@ class sequence_t(object):
 
         self.gripper = [ 0 for dim0 in range(16) ]
         """
-        UNTIL_AT_GOAL: |x* - g2_x| (joint-only model: |theta* - g2_theta|) at or
-        below it, > 0, m (rad)
+        UNTIL_AT_GOAL, UNTIL_SETTLED: |x* - g2_x| (joint-only model:
+        |theta* - g2_theta|) at or below it, > 0, m (rad)
         LCM Type: int8_t[16]
         """
 
