@@ -494,7 +494,7 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
     states = log_joint_states(log)
     by_utime = {u: th for u, th in states}
     assert len(by_utime) == len(states), "the run's joint states do not have one utime each"
-    assert len(live) > 20 and live[-1]["frame"] - live[0]["frame"] > 500
+    assert len(live) > 20 and live[-1]["frame"] > first + 500  # (the watcher samples what the view drew)
     utimes = [s["utime"] for s in live]
     assert all(a < b for a, b in zip(utimes, utimes[1:], strict=False)), "the live view went back in time"
     compared = 0
