@@ -102,6 +102,14 @@ class ControllerError(ValueError):
         self.status = status
 
 
+class _TickFailure(Exception):
+    """A tick that fails (nothing committed): raised inside :meth:`Controller.step`, which reports it."""
+
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status, self.message = status, message
+
+
 # ---- stages (ds_update: dsmod.core.modulation, re-exported) -----------------------------------------
 def gamma(k: float, T: int, gamma0: float = DEFAULT_GAMMA0) -> float:
     """Modulation factor γ_k = γ0 · (max(T − k, 0) / T)² (the paper's misprinted formula, corrected); k is
@@ -338,6 +346,34 @@ class TickRecord:
         )
 
 
+def _resolve_config(config: ControllerConfig | None, given: dict[str, object]) -> ControllerConfig:
+    """The configuration of :class:`Controller`: ``config``, or one made of the keyword settings ``given``; a
+    keyword that differs from its default and from ``config`` is refused."""
+    if config is None:
+        return ControllerConfig(**given)  # type: ignore[arg-type]
+    base = ControllerConfig()
+    for name, v in given.items():
+        if v != getattr(base, name) and v != getattr(config, name):
+            raise ControllerError(f"{name}={v!r} given beside config with {name}={getattr(config, name)!r}")
+    return config
+
+
+def _matching_robot(model: Model, robot: Robot | None) -> Robot | None:
+    """``robot``, else the model's; refused if a task-space model has none or its sizes differ from the model's."""
+    rob = robot if robot is not None else model.robot
+    if model.m > 0 and rob is None:
+        raise ControllerError(
+            f"model has m={model.m} task dimensions but no robot: give robot=", Status.DSM_E_ARG
+        )
+    if rob is not None and (rob.m != model.m or rob.n_joints != model.n):
+        raise ControllerError(
+            f"robot {rob.name!r} has m={rob.m}, n={rob.n_joints}; "
+            f"model has m={model.m}, n={model.n}",
+            Status.DSM_E_ARG,
+        )
+    return rob
+
+
 class Controller:
     """The reference controller of docs/numerics.md §5 for a trained :class:`~dsmod.Model`.
 
@@ -374,27 +410,10 @@ class Controller:
         rho_full: float = DEFAULT_RHO_FULL,
         config: ControllerConfig | None = None,
     ) -> None:
-        given = {"alpha": alpha, "beta": beta, "gamma0": gamma0, "modulation": modulation, "clock": clock,
-                 "rho_full": rho_full}
-        if config is None:
-            config = ControllerConfig(**given)  # type: ignore[arg-type]
-        else:
-            base = ControllerConfig()
-            for name, v in given.items():
-                if v != getattr(base, name) and v != getattr(config, name):
-                    raise ControllerError(f"{name}={v!r} given beside config with {name}={getattr(config, name)!r}")
+        config = _resolve_config(config, {"alpha": alpha, "beta": beta, "gamma0": gamma0, "modulation": modulation,
+                                          "clock": clock, "rho_full": rho_full})
         self.model = model
-        self.robot = robot if robot is not None else model.robot
-        if model.m > 0 and self.robot is None:
-            raise ControllerError(
-                f"model has m={model.m} task dimensions but no robot: give robot=", Status.DSM_E_ARG
-            )
-        if self.robot is not None and (self.robot.m != model.m or self.robot.n_joints != model.n):
-            raise ControllerError(
-                f"robot {self.robot.name!r} has m={self.robot.m}, n={self.robot.n_joints}; "
-                f"model has m={model.m}, n={model.n}",
-                Status.DSM_E_ARG,
-            )
+        self.robot = _matching_robot(model, robot)
         mod = model.modulation if config.modulation is None else config.modulation
         if not modes.is_known(mod):
             raise ControllerError(f"modulation must be one of {modes.names()}, got {mod!r}", Status.DSM_E_ARG)
@@ -404,13 +423,7 @@ class Controller:
             )
         config.validate()
         self._config = config
-        self.modulation: str = mod
-        self._mode = modes.get(mod)
-        # a mode on the state (autonomous) runs the model's learnt field instead of steps 1–6a (numerics.md §9)
-        self._field = model.autonomous if self._mode.training_input == "state" else None
-        if self._mode.training_input == "state" and self._field is None:
-            raise ControllerError(f"modulation {mod!r} runs on the learnt field of the state: the model has none "
-                                  f"(train with modulation={mod!r})", Status.DSM_E_ARG)
+        self._set_mode(mod)
         self.clock: str = config.clock
         self.rho_full = float(config.rho_full)
         self.alpha, self.beta, self.gamma0, self.t_ref = (
@@ -423,14 +436,7 @@ class Controller:
         self.ik_tol = ik_tol
         self.T = int(model.n_steps)
         self.m, self.n, self.d = model.m, model.n, model.d
-        if self.robot is not None:
-            self.lower = self.robot.lower + self.robot.limit_margin
-            self.upper = self.robot.upper - self.robot.limit_margin
-            self.vstep = self.robot.vmax * model.tick
-        else:
-            self.lower = np.full(self.n, -np.inf)
-            self.upper = np.full(self.n, np.inf)
-            self.vstep = np.full(self.n, np.inf)
+        self._set_limits()
         self.floor = model.var_floor
         self._g1 = model.end.copy()
         self._g2 = model.end.copy()
@@ -445,6 +451,27 @@ class Controller:
         self.goal_obstacles: tuple[int, ...] = ()
         self.last: TickRecord | None = None
         self.reset()
+
+    def _set_mode(self, mod: str) -> None:
+        """The modulation mode ``mod`` (known) and, for a mode on the state, the model's learnt field."""
+        self.modulation: str = mod
+        self._mode = modes.get(mod)
+        # a mode on the state (autonomous) runs the model's learnt field instead of steps 1–6a (numerics.md §9)
+        self._field = self.model.autonomous if self._mode.training_input == "state" else None
+        if self._mode.training_input == "state" and self._field is None:
+            raise ControllerError(f"modulation {mod!r} runs on the learnt field of the state: the model has none "
+                                  f"(train with modulation={mod!r})", Status.DSM_E_ARG)
+
+    def _set_limits(self) -> None:
+        """The limit box (shrunk by the margin) and the step bound vmax·tick of step 7; infinite without a robot."""
+        if self.robot is not None:
+            self.lower = self.robot.lower + self.robot.limit_margin
+            self.upper = self.robot.upper - self.robot.limit_margin
+            self.vstep = self.robot.vmax * self.model.tick
+        else:
+            self.lower = np.full(self.n, -np.inf)
+            self.upper = np.full(self.n, np.inf)
+            self.vstep = np.full(self.n, np.inf)
 
     def __repr__(self) -> str:
         """One line: the model's sizes, robot, modes, the next tick (no arrays)."""
@@ -697,7 +724,7 @@ class Controller:
         On invalid input (wrong size, non-finite) or a failed solve the state is not advanced; raises
         :class:`ControllerError`, or with ``hold_on_error=True`` returns the last valid command and zero
         velocity (``last.status`` tells which)."""
-        m, n, T, k = self.m, self.n, self.T, self._k
+        n, T, k = self.n, self.T, self._k
         th = np.asarray(theta_measured, dtype=float)
         if th.shape != (n,):
             return self._fail(
@@ -705,36 +732,78 @@ class Controller:
             )
         if not np.all(np.isfinite(th)):
             return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint measurement", hold_on_error)
-        a, b = self.alpha_eff, self.beta_eff
         s = self._s
+        ds, lag = self._phase_advance(th, k)
+        tau = float(min(s, T))
+        x = self.fk(th)
+        xi = np.concatenate([x, th])
+        if self._field is not None:
+            return self._step_field(th, x, xi, tau, s, ds, lag, hold_on_error)
+        try:
+            return self._step_modulated(th, x, xi, tau, s, ds, lag)
+        except _TickFailure as failure:
+            status, message = failure.status, failure.message
+        return self._fail(status, message, hold_on_error)
+
+    def _phase_advance(self, th: NDArray[np.float64], k: int) -> tuple[float, NDArray[np.float64]]:
+        """Δs of this tick and the phase lag after it: the phase clock's (from the step made since the last
+        tick), else Δs = 1 and the lag unchanged."""
         if self.clock == "phase" and k > 0:
             made = th - self._prev_theta
             ds = phase_rate(made, self._prev_step - self._lag, self.rho_full)
             lag = phase_lag_update(self._lag, self._prev_step - made, ds, self._prev_step)
         else:
             ds, lag = 1.0, self._lag
-        tau = float(min(s, T))
-        x = self.fk(th)
-        xi = np.concatenate([x, th])
-        if self._field is not None:
-            return self._step_field(th, x, xi, tau, s, ds, lag, hold_on_error)
+        return ds, lag
+
+    def _step_modulated(self, th: NDArray[np.float64], x: NDArray[np.float64], xi: NDArray[np.float64], tau: float,
+                        s: float, ds: float,
+                        lag: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Steps 1–7 of a mode on time (GMR, the mode's steps 2–5, Eq. 21 and the avoidance stage, the safety
+        step), then the commit; a failure raises :class:`_TickFailure` with nothing committed."""
+        T, k = self.T, self._k
+        a, b = self.alpha_eff, self.beta_eff
         # 1. GMR
         g = self.model.gmr(tau)
         mean, var = g.mean[0], g.var[0]
         w = weights(var, self.floor)
         if not np.all(np.isfinite(w)):
-            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite GMR weights", hold_on_error)
+            raise _TickFailure(Status.DSM_E_NONFINITE, f"tick {k}: non-finite GMR weights")
         # 2-5. the modulation mode (dsmod.core.modulation)
         ms = self._mode.tick(
             TickInput(mean=mean, xi=xi, g1=self._g1, g2=self._g2, v_s2=self._v_s2, alpha=a, beta=b, s=s, ds=ds,
                       T=T, gamma0=self.gamma0),
             ModeStates(xi_s1=self._xi_s1, v_s1=self._v_s1, xi_o=self._xi_o, xdo_prev=self._xdo_prev))
-        e, v_s2, gam, xi_dot_d = ms.e, ms.v_s2, ms.gamma, ms.xi_dot_d
-        v_s1, xi_s1, xi_o, xdo_prev = ms.states.v_s1, ms.states.xi_s1, ms.states.xi_o, ms.states.xdo_prev
+        xi_dot_d = ms.xi_dot_d
         # 6. Eq. 21 (a non-finite desired velocity is reported as such, as the C runtime does, not as a
         # failed factorisation)
         if not np.all(np.isfinite(xi_dot_d)):
-            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite desired velocity", hold_on_error)
+            raise _TickFailure(Status.DSM_E_NONFINITE, f"tick {k}: non-finite desired velocity")
+        jac, dth_raw, stage = self._joint_velocity(th, w, xi_dot_d)
+        if not np.all(np.isfinite(dth_raw)):
+            raise _TickFailure(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint velocity")
+        # 7. safety: the step within ±vmax·tick, the target into the limit box, then the command within
+        # ±vmax·tick of θ* again (a posture measured outside the box moves back by at most vmax·tick)
+        cmd = np.clip(th + np.clip(dth_raw, -self.vstep, self.vstep), self.lower, self.upper)
+        cmd = np.clip(cmd, th - self.vstep, th + self.vstep)
+        dth = cmd - th  # the step actually commanded: no velocity feed-forward into a joint limit
+        # commit
+        st = ms.states
+        self._v_s1, self._xi_s1, self._v_s2 = st.v_s1, st.xi_s1, ms.v_s2
+        self._xi_o, self._xdo_prev = st.xi_o, st.xdo_prev
+        self._last_cmd = cmd
+        self._prev_theta, self._prev_step = th.copy(), dth.copy()
+        self._lag = lag
+        self.last = self._tick_record(th, x, tau, s, ds, mean, var, w, ms, jac, dth_raw, dth, cmd, stage)
+        self._k = k + 1
+        self._s = s + ds
+        return cmd.copy(), dth.copy()
+
+    def _joint_velocity(self, th: NDArray[np.float64], w: NDArray[np.float64], xi_dot_d: NDArray[np.float64],
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64], AvoidResult | None]:
+        """Steps 6 and 6b: (J, θ̇* before the safety step, the avoidance stage's result or None); m = 0: J is
+        (0, n) and θ̇* = θ̇^d. A failed factorisation raises :class:`_TickFailure`."""
+        m, n, k = self.m, self.n, self._k
         stage: AvoidResult | None = None
         if m > 0:
             jac = self.robot.jacobian(th)  # type: ignore[union-attr]  # m > 0: __init__ made sure of a robot
@@ -746,9 +815,7 @@ class Controller:
                 else:
                     dth_raw = solve_eq21(w[m:], w[:m], jac, xi_dot_d[m:], xi_dot_d[:m])
             except (np.linalg.LinAlgError, ValueError):
-                return self._fail(
-                    Status.DSM_E_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite", hold_on_error
-                )
+                raise _TickFailure(Status.DSM_E_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite") from None
             # 6b. the avoidance stage (numerics.md §8): with avoid off it only measures the clearance
             if self._obstacles and np.all(np.isfinite(dth_raw)):
                 cfg = self._config
@@ -760,26 +827,24 @@ class Controller:
                                   goal_x=self._g2[:m], approach_radius=cfg.approach_radius,
                                   approach_angle=cfg.approach_angle, approach_contacts=self._approach)
                 except (np.linalg.LinAlgError, ValueError):
-                    return self._fail(Status.DSM_E_NOT_SPD,
-                                      f"tick {k}: avoidance matrix not positive definite", hold_on_error)
+                    raise _TickFailure(Status.DSM_E_NOT_SPD,
+                                       f"tick {k}: avoidance matrix not positive definite") from None
                 dth_raw = stage.dtheta
         else:
             jac = np.zeros((0, n))
             dth_raw = xi_dot_d.copy()
-        if not np.all(np.isfinite(dth_raw)):
-            return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
-        # 7. safety: the step within ±vmax·tick, the target into the limit box, then the command within
-        # ±vmax·tick of θ* again (a posture measured outside the box moves back by at most vmax·tick)
-        cmd = np.clip(th + np.clip(dth_raw, -self.vstep, self.vstep), self.lower, self.upper)
-        cmd = np.clip(cmd, th - self.vstep, th + self.vstep)
-        dth = cmd - th  # the step actually commanded: no velocity feed-forward into a joint limit
-        # commit
-        self._v_s1, self._xi_s1, self._v_s2, self._xi_o, self._xdo_prev = v_s1, xi_s1, v_s2, xi_o, xdo_prev
-        self._last_cmd = cmd
-        self._prev_theta, self._prev_step = th.copy(), dth.copy()
-        self._lag = lag
-        self.last = TickRecord(
-            k=k,
+        return jac, dth_raw, stage
+
+    def _tick_record(self, th: NDArray[np.float64], x: NDArray[np.float64], tau: float, s: float, ds: float,
+                     mean: NDArray[np.float64], var: NDArray[np.float64], w: NDArray[np.float64],
+                     ms: modes.ModeStep, jac: NDArray[np.float64], dth_raw: NDArray[np.float64],
+                     dth: NDArray[np.float64], cmd: NDArray[np.float64],
+                     stage: AvoidResult | None) -> TickRecord:
+        """The :class:`TickRecord` of a committed tick of a mode on time (copies of every array it keeps)."""
+        m = self.m
+        st = ms.states
+        return TickRecord(
+            k=self._k,
             tau=tau,
             theta=th.copy(),
             x=x,
@@ -787,13 +852,13 @@ class Controller:
             var=var.copy(),
             W_x=w[:m].copy(),
             W_theta=w[m:].copy(),
-            e=np.asarray(e, dtype=float),
-            v_s1=v_s1.copy(),
-            xi_s1=xi_s1.copy(),
-            v_s2=v_s2.copy(),
-            xi_o=xi_o.copy(),
-            gamma=gam,
-            xi_dot_d=xi_dot_d.copy(),
+            e=np.asarray(ms.e, dtype=float),
+            v_s1=st.v_s1.copy(),
+            xi_s1=st.xi_s1.copy(),
+            v_s2=ms.v_s2.copy(),
+            xi_o=st.xi_o.copy(),
+            gamma=ms.gamma,
+            xi_dot_d=ms.xi_dot_d.copy(),
             J=jac,
             dtheta_raw=dth_raw,
             dtheta=dth,
@@ -805,6 +870,3 @@ class Controller:
             min_clearance=math.inf if stage is None else stage.min_clearance,
             avoid=stage,
         )
-        self._k = k + 1
-        self._s = s + ds
-        return cmd.copy(), dth.copy()
