@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -12,19 +13,22 @@ from ..core.controller import CLOCKS, DEFAULT_RHO_FULL
 from ..core.events import parse_vector
 from ..core.obstacles import parse_obstacle
 from ..core.robot import Robot
-from ..loop.model_cache import with_cached_model
 from ..loop.repertoire import chain, chain_skills, parse_sequence, parse_skill
-from ..loop.sim import _checked, compare, compare_table, simulate
+from ..loop.sim import _checked, compare, compare_table, fitting_robot, simulate, with_model
 from ..loop.spec import (
     DEFAULT_BUCKET_YAW,
     DEFAULT_HANDLE,
     PHYSICS,
+    SCENE_ROBOT,
     SCENES,
+    SHIPPED_ROBOT_FILES,
     SimSpec,
     parse_perturb,
     parse_switch,
+    resolve_robot,
     scene_robot,
 )
+from ..loop.teacher import BucketPlace
 
 #: what ``dsmod sim`` exits with (its --help says so)
 EXIT_STATUS = ("exit status: 0 when the run grasps (with --compare: when the modulated run grasps), 1 when "
@@ -34,6 +38,7 @@ EXIT_STATUS = ("exit status: 0 when the run grasps (with --compare: when the mod
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dsmod sim`` on an argparse subparsers object."""
+    # one function: a declarative list of the command's options, read top to bottom as its --help
     p = subparsers.add_parser(
         "sim", help="run the LCM loop: joint server + controller node, grasp the bucket",
         description="Start the Hoap2 joint server and the controller node (inside a private network "
@@ -48,8 +53,22 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                      help="train again and leave the cache alone (default: a model trained on the same "
                      "demonstrations with the same -K by this version is taken from the cache, "
                      "$DSMOD_CACHE_DIR or $XDG_CACHE_HOME/dsmod/models, else ~/.cache/dsmod/models)")
-    p.add_argument("--handle", help=f"bucket handle x,y,z in the chest frame [m] (default "
-                   f"{','.join(f'{v:g}' for v in DEFAULT_HANDLE)}: moved from the demonstrated one)")
+    p.add_argument("--handle", help=f"bucket handle x,y,z in the robot's base frame (the Hoap2's chest) [m] "
+                   f"(default {','.join(f'{v:g}' for v in DEFAULT_HANDLE)}: moved from the demonstrated one; "
+                   "another robot: its demonstrated handle, dsmod.loop.teacher.default_bucket_handle, moved 3 cm "
+                   "along y)")
+    p.add_argument("--robot", metavar="NAME|FILE.json[:NAME]",
+                   help="the robot the joint server drives: hoap2 (the bucket's default), hoap2_bimanual (the "
+                   "tray's), "
+                   + ", ".join(f"{k} (data/robots/{v.name})" for k, v in SHIPPED_ROBOT_FILES.items())
+                   + ", or a description file of dsmod robot import; without --blob/--model/--demos a robot "
+                   "other than the Hoap2 trains on the bucket teacher's demonstrations for it (default: the "
+                   "scene's robot, or the shipped robot a --blob or --model is for)")
+    p.add_argument("--bucket-at", metavar="REACH,AZIMUTH,HEIGHT",
+                   help="place the bucket handle relative to the robot's base: REACH the horizontal distance from "
+                   "the base's vertical axis as a fraction of the arm's reach, AZIMUTH [deg] about the base's z "
+                   "axis from +x, HEIGHT [m] above the base origin (instead of --handle; a handle the hand does "
+                   "not reach from above is refused for robots other than the Hoap2)")
     p.add_argument("--scene", choices=SCENES, default="bucket",
                    help="bucket (default; hoap2, one hand) or tray: the two-arm tray task on hoap2_bimanual, "
                    "--handle its centre (default 0.11,0,-0.03), both hands judged; trains on "
@@ -175,8 +194,27 @@ def sayer(prog: str) -> Callable[[str], None]:
 def spec_of(args: argparse.Namespace) -> SimSpec:
     """The run the command line asks for: every option parsed against the scene's robot (loaded once) and
     validated once, by :class:`~dsmod.loop.spec.SimSpec`."""
-    robot = scene_robot(args.scene)
-    handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
+    robot_ref = getattr(args, "robot", None)
+    asked = robot_ref
+    if args.scene == "bucket" and (args.blob or args.model):
+        fits = fitting_robot(args.blob, None if args.blob else args.model, args.scene)
+        if robot_ref is None:
+            robot_ref = fits if fits != SCENE_ROBOT[args.scene] else None  # the blob names its robot
+        elif fits is not None and (resolve_robot(fits, args.scene).robot.name
+                                   != resolve_robot(robot_ref, args.scene).robot.name):
+            what = "--blob" if args.blob else "--model"
+            raise ValueError(f"{args.blob or args.model}: a {what} for {fits}, but --robot {asked} was asked for "
+                             f"(run it with --robot {fits}, or train one for {asked})")
+    robot = resolve_robot(robot_ref, args.scene).robot
+    if getattr(args, "bucket_at", None):
+        if args.handle:
+            raise ValueError("--bucket-at places the handle: give it or --handle, not both")
+        f, az, z = parse_vector(args.bucket_at, 3, "--bucket-at")
+        if not 0.0 < f <= 1.0:
+            raise ValueError(f"--bucket-at: REACH is a fraction of the arm's reach in (0, 1], got {f:g}")
+        handle: tuple[float, ...] | None = tuple(float(v) for v in BucketPlace(f, math.radians(az), z).handle(robot))
+    else:
+        handle = parse_vector(args.handle, 3, "--handle") if args.handle else None
     posture = (parse_vector(args.start_posture, robot.n_joints, "--start-posture")
                if args.start_posture else None)
     gamma0 = args.gamma0
@@ -188,6 +226,8 @@ def spec_of(args: argparse.Namespace) -> SimSpec:
     skill_name = args.skill_name
     sequence: tuple[Any, ...] = ()
     if args.chain:
+        if robot_ref is not None and robot.name != "hoap2":
+            raise ValueError(f"--chain: the shipped chain's skills are the Hoap2's, not {robot.name}'s")
         if args.sequence or args.skill:
             raise ValueError("--chain: the shipped chain's skills and steps (no --sequence or --skill with it)")
         place = parse_vector(args.place, 3, "--place") if args.place else None
@@ -201,6 +241,7 @@ def spec_of(args: argparse.Namespace) -> SimSpec:
         sequence = parse_sequence(args.sequence)
     return SimSpec(
         blob=args.blob, model=args.model, demos=args.demos, n_components=args.components, scene=args.scene,
+        robot_ref=robot_ref,
         handle=handle, bucket_yaw=args.bucket_yaw, start_posture=posture, gamma0=gamma0,
         modulation=args.modulation, clock=args.clock, rho_full=args.rho_full,
         perturb=tuple(parse_perturb(s, robot) for s in args.perturb),
@@ -219,8 +260,12 @@ def run(args: argparse.Namespace) -> int:
         return sim_with_view(args, run)
     say = sayer("dsmod sim")
     spec = spec_of(args)
+    if getattr(args, "_in_view", False):  # --view: a watched run, no wall-clock limit (dsmod.apps.view.live)
+        from ..apps.view.live import watched
+
+        spec = watched(spec)
     if getattr(args, "cache", True):  # neither --blob nor --model: the trained model from the cache
-        spec = with_cached_model(spec, say, check=_checked)  # the loop's checks first: nothing trains in vain
+        spec = with_model(spec, say, check=_checked)  # the loop's checks first: nothing trains in vain
     if args.compare:
         cmp = compare(spec, progress=say)
         print(compare_table(cmp))
