@@ -794,9 +794,7 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
     const dsm_real infl = cfg->avoid_influence, margin = cfg->avoid_margin;
     const int hand_wider = cfg->hand_radius > cfg->link_radius;
     dsm_real *th0 = c->dtheta_eq21;
-    for (int32_t i = 0; i < n; ++i) {
-        th0[i] = c->dtheta_raw[i];
-    }
+    memcpy(th0, c->dtheta_raw, (size_t)n * sizeof *th0); /* distinct fields (a loop compiles to memmove) */
 #if defined(__OPTIMIZE_SIZE__)
     dsm_real *S = c->avoid_S, *s = c->avoid_s; /* where size counts: in the struct, the tick's stack stays small */
     uint8_t *done = c->avoid_done;
@@ -897,7 +895,19 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
             /* J_c: column a_j × (p − o_j) for the carrying joint and every joint above it, 0 elsewhere; u = J_c θ̇⁰ */
             dsm_real jc[3][DSM_MAX_JOINTS], u[3], um[3];
 #if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
-            if (fixed) {
+            if (fixed && cp->hand) {
+                /* a hand point lies on its effector (f = 1 on the tip segment; p = A + (B − A) is B up to
+                 * rounding): its J_c is the tick's task Jacobian of that effector */
+                const dsm_real *jt = c->jac + 3 * (-1 - cp->to) * DSM_FAST_JOINTS;
+                for (int r = 0; r < 3; ++r) {
+                    dsm_real t = 0;
+                    for (int32_t j = 0; j < DSM_FAST_JOINTS; ++j) {
+                        jc[r][j] = jt[r * DSM_FAST_JOINTS + j];
+                        t += jc[r][j] * th0[j];
+                    }
+                    u[r] = t;
+                }
+            } else if (fixed) {
                 /* the carrying joints: 0 .. cp->joint on a serial chain (the parent of i is i − 1) */
                 uint32_t anc = 0;
                 if (md->fk_path != DSM_FK_GENERAL) {
