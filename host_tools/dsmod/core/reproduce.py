@@ -345,12 +345,88 @@ def reproduce(
             raise ValueError(f"goal switch must be a dict with keys 'x', 'theta' and/or 'obstacles', got {g!r}")
     obs = tuple(obstacles) if obstacles else ()
     uses_obs = bool(obs) or any("obstacles" in g for _, g in switches)
+    ctrl, set_obs = _make_controller(model, factory, obs, uses_obs, robot=robot, gamma0=gamma0,
+                                     modulation=modulation, clock=clock, avoid=avoid,
+                                     engine=engine if controller_factory is None else "custom")
+    mod = getattr(ctrl, "modulation", modulation or model.modulation)
+    theta = model.start[m:].copy() if start_theta is None else _vector(start_theta, n, "start theta")
+    ctrl.set_goal(x=goal_x, theta=goal_theta)
+    perts = _events(perturb, "perturbation")
+    for _, dv in perts:
+        _vector(dv, n, "perturbation")
+    held = _held_ticks(hold)
+    last_event = max([e[0] for e in perts] + [e[0] for e in switches] + [k + 1 for k in held] + [0]) + 1
+    limit = int(n_ticks) if n_ticks is not None else MAX_TICKS_FACTOR * T
+    if m > 0 and robot is None:
+        raise ValueError(f"the model has m={m} task dimensions but no robot")
+    fk = (lambda th: np.zeros(0)) if robot is None or m == 0 else robot.fk
+
+    rows = _Rows(d=m + n, uses_obs=uses_obs)
+    # the settle rule applies only to a run without a fixed length, from tick max(T, last_event) on
+    settle_from = max(T, last_event) if n_ticks is None else None
+    theta = _run_ticks(ctrl, theta, rows, switches, perts, held, set_obs, limit, settle_from)
+    rows.th.append(theta)
+    return _trajectory(
+        model, rows, fk, mod=mod,
+        engine=engine if controller_factory is None else getattr(controller_factory, "__name__", "custom"),
+        clock=str(getattr(ctrl, "clock", clock or DEFAULT_CLOCK)),
+        obstacles=obs or next((tuple(g["obstacles"]) for _, g in switches if "obstacles" in g), ()),
+        avoid=bool(avoid) and uses_obs)
+
+
+def _trajectory(model: Model, rows: _Rows, fk: Callable[[NDArray[np.float64]], Any], *, mod: Any, engine: str,
+                clock: str, obstacles: tuple[Obstacle, ...], avoid: bool) -> Trajectory:
+    """The :class:`Trajectory` of a run's ``rows`` (FK by ``fk``)."""
+    n, m, T = model.n, model.m, model.n_steps
+    uses_obs = rows.uses_obs
+    thetas = np.array(rows.th).reshape(-1, n)
+    ntk = len(rows.dth)
+
+    def stack(rs: Sequence[NDArray[np.float64]], width: int) -> NDArray[np.float64]:
+        return np.array(rs, dtype=float).reshape(ntk, width)
+
+    d = m + n
+    return Trajectory(
+        ticks=np.arange(ntk + 1),
+        theta=thetas,
+        x=np.asarray(fk(thetas), dtype=float).reshape(ntk + 1, m),
+        dtheta=stack(rows.dth, n),
+        gamma=np.array(rows.gam, dtype=float),
+        goal=stack(rows.goal, d),
+        e=stack(rows.e, d),
+        W=stack(rows.w, d),
+        mean=stack(rows.mean, d),
+        xi_dot_d=stack(rows.xi_dot_d, d),
+        m=m,
+        n=n,
+        n_steps=T,
+        tick=model.tick,
+        modulation=str(mod),
+        engine=engine,
+        events=rows.events,
+        phase=np.array(rows.phase, dtype=float),
+        clock=clock,
+        obstacles=obstacles,
+        avoid=avoid,
+        min_clearance=np.array(rows.clear, dtype=float).reshape(-1) if uses_obs else np.full(ntk, math.inf),
+        avoid_active=(np.array(rows.active, dtype=np.int64).reshape(-1) if uses_obs
+                      else np.zeros(ntk, dtype=np.int64)),
+        names=model.names,
+        units=model.units,
+    )
+
+
+def _make_controller(model: Model, factory: ControllerFactory, obs: tuple[Obstacle, ...], uses_obs: bool, *,
+                     robot: Robot | None, gamma0: float, modulation: str | None, clock: str | None, avoid: bool,
+                     engine: str) -> tuple[ControllerLike, Callable[[list[Obstacle]], None] | None]:
+    """The controller of a run from ``factory`` (``engine``: its name in the error messages) and its
+    ``set_obstacles`` (None if it has none); the obstacles ``obs`` already set."""
     kw: dict[str, Any] = {"robot": robot, "gamma0": gamma0, "modulation": modulation}
     if clock is not None:
         kw["clock"] = clock
     if uses_obs:
         if not _takes(factory, "avoid"):
-            raise ValueError(f"engine {engine if controller_factory is None else 'custom'!r} takes no obstacles")
+            raise ValueError(f"engine {engine!r} takes no obstacles")
         kw["avoid"] = bool(avoid)
     ctrl = factory(model, **kw)
     set_obs = getattr(ctrl, "set_obstacles", None)
@@ -358,110 +434,96 @@ def reproduce(
         raise ValueError("the controller takes no obstacles (it has no set_obstacles)")
     if obs:
         set_obs(list(obs))  # type: ignore[misc]  # uses_obs: checked above
-    mod = getattr(ctrl, "modulation", modulation or model.modulation)
-    theta = model.start[m:].copy() if start_theta is None else _vector(start_theta, n, "start theta")
-    ctrl.set_goal(x=goal_x, theta=goal_theta)
-    perts = _events(perturb, "perturbation")
-    for _, dv in perts:
-        _vector(dv, n, "perturbation")
+    return ctrl, set_obs
+
+
+def _held_ticks(hold: Any) -> set[int]:
+    """The ticks during which the plant ignores the commands, from ``hold`` = (tick, count) or a list of them."""
     held: set[int] = set()
     for t0, count in _events(hold, "hold"):
         if not (isinstance(count, (int, np.integer)) and count >= 0):
             raise ValueError(f"hold at tick {t0} needs a tick count >= 0, got {count!r}")
         held.update(range(t0, t0 + int(count)))
-    last_event = max([e[0] for e in perts] + [e[0] for e in switches] + [k + 1 for k in held] + [0]) + 1
-    limit = int(n_ticks) if n_ticks is not None else MAX_TICKS_FACTOR * T
-    if m > 0 and robot is None:
-        raise ValueError(f"the model has m={m} task dimensions but no robot")
-    fk = (lambda th: np.zeros(0)) if robot is None or m == 0 else robot.fk
+    return held
 
-    d = m + n
-    th_rows, dth_rows, gam, goal, e_rows, w_rows, mean_rows, xi_dot_d_rows = [], [], [], [], [], [], [], []
-    phase: list[float] = []
-    clear: list[float] = []
-    active: list[int] = []
-    events: list[str] = []
+
+@dataclass
+class _Rows:
+    """The rows a run collects, one per tick (``th``: the measured joints, one more row at the end)."""
+
+    d: int
+    uses_obs: bool
+    th: list[NDArray[np.float64]] = field(default_factory=list)
+    dth: list[NDArray[np.float64]] = field(default_factory=list)
+    gam: list[float] = field(default_factory=list)
+    goal: list[NDArray[np.float64]] = field(default_factory=list)
+    e: list[NDArray[np.float64]] = field(default_factory=list)
+    w: list[NDArray[np.float64]] = field(default_factory=list)
+    mean: list[NDArray[np.float64]] = field(default_factory=list)
+    xi_dot_d: list[NDArray[np.float64]] = field(default_factory=list)
+    phase: list[float] = field(default_factory=list)
+    clear: list[float] = field(default_factory=list)
+    active: list[int] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+
+    def add_tick(self, dth: ArrayLike, rec: Any) -> None:
+        """The rows of one tick's step ``dth`` and its record ``rec`` (the controller's ``last``; None: NaN)."""
+        nan_d = np.full(self.d, np.nan)
+        self.dth.append(np.asarray(dth, dtype=float))
+        self.phase.append(float(getattr(rec, "phase", np.nan)) if rec is not None else np.nan)
+        if self.uses_obs:
+            self.clear.append(float(getattr(rec, "min_clearance", np.nan)) if rec is not None else np.nan)
+            self.active.append(int(getattr(rec, "avoid_active", 0)) if rec is not None else 0)
+        if rec is not None:
+            self.gam.append(float(rec.gamma))
+            self.e.append(np.asarray(rec.e, dtype=float))
+            self.w.append(np.concatenate([rec.W_x, rec.W_theta]))
+            self.mean.append(np.asarray(rec.mean, dtype=float))
+            self.xi_dot_d.append(np.asarray(rec.xi_dot_d, dtype=float))
+        else:
+            self.gam.append(np.nan)
+            self.e += [nan_d]
+            self.w += [nan_d]
+            self.mean += [nan_d]
+            self.xi_dot_d += [nan_d]
+
+
+def _run_ticks(ctrl: ControllerLike, theta: NDArray[np.float64], rows: _Rows, switches: list[tuple[int, Any]],
+               perts: list[tuple[int, Any]], held: set[int], set_obs: Callable[[list[Obstacle]], None] | None,
+               limit: int, settle_from: int | None) -> NDArray[np.float64]:
+    """The loop of the ideal plant: up to ``limit`` ticks (switches, then perturbations, then the tick), until
+    the settle rule holds from tick ``settle_from`` on (None: never); returns the last plant state."""
+    n = theta.size
     ip = isw = 0
-    nan_d = np.full(d, np.nan)
+    nan_d = np.full(rows.d, np.nan)
     for k in range(limit):
         while isw < len(switches) and switches[isw][0] == k:
             g = switches[isw][1]
             if "obstacles" in g:  # the objects moved with the goal (e.g. the bucket with its handle)
-                set_obs(list(g["obstacles"]))  # type: ignore[misc]  # uses_obs: checked above
+                set_obs(list(g["obstacles"]))  # type: ignore[misc]  # uses_obs: checked by _make_controller
             ctrl.set_goal(x=g.get("x"), theta=g.get("theta"))
-            events.append(f"goal switch at tick {k}")
+            rows.events.append(f"goal switch at tick {k}")
             isw += 1
         while ip < len(perts) and perts[ip][0] == k:
             theta = theta + _vector(perts[ip][1], n, "perturbation")
-            events.append(f"perturbation at tick {k}")
+            rows.events.append(f"perturbation at tick {k}")
             ip += 1
-        th_rows.append(theta)
-        goal.append(np.asarray(getattr(ctrl, "g2", nan_d), dtype=float).copy())
+        rows.th.append(theta)
+        rows.goal.append(np.asarray(getattr(ctrl, "g2", nan_d), dtype=float).copy())
         cmd, dth = ctrl.step(theta)
-        rec = getattr(ctrl, "last", None)
-        dth_rows.append(np.asarray(dth, dtype=float))
-        phase.append(float(getattr(rec, "phase", np.nan)) if rec is not None else np.nan)
-        if uses_obs:
-            clear.append(float(getattr(rec, "min_clearance", np.nan)) if rec is not None else np.nan)
-            active.append(int(getattr(rec, "avoid_active", 0)) if rec is not None else 0)
-        if rec is not None:
-            gam.append(float(rec.gamma))
-            e_rows.append(np.asarray(rec.e, dtype=float))
-            w_rows.append(np.concatenate([rec.W_x, rec.W_theta]))
-            mean_rows.append(np.asarray(rec.mean, dtype=float))
-            xi_dot_d_rows.append(np.asarray(rec.xi_dot_d, dtype=float))
-        else:
-            gam.append(np.nan)
-            e_rows += [nan_d]
-            w_rows += [nan_d]
-            mean_rows += [nan_d]
-            xi_dot_d_rows += [nan_d]
+        rows.add_tick(dth, getattr(ctrl, "last", None))
         if k in held:
-            events.append(f"held at tick {k}")
+            rows.events.append(f"held at tick {k}")
         else:
             theta = np.asarray(cmd, dtype=float).copy()
         if (
-            n_ticks is None
-            and k >= max(T, last_event)
-            and np.max(np.abs(dth_rows[-1])) < SETTLE_DTHETA
-            and np.max(np.abs(dth_rows[-1] - dth_rows[-2])) < SETTLE_DDTHETA
+            settle_from is not None
+            and k >= settle_from
+            and np.max(np.abs(rows.dth[-1])) < SETTLE_DTHETA
+            and np.max(np.abs(rows.dth[-1] - rows.dth[-2])) < SETTLE_DDTHETA
         ):
             break
-    th_rows.append(theta)
-    thetas = np.array(th_rows).reshape(-1, n)
-    ntk = len(dth_rows)
-
-    def stack(rows: Sequence[NDArray[np.float64]], width: int) -> NDArray[np.float64]:
-        return np.array(rows, dtype=float).reshape(ntk, width)
-
-    return Trajectory(
-        ticks=np.arange(ntk + 1),
-        theta=thetas,
-        x=np.asarray(fk(thetas), dtype=float).reshape(ntk + 1, m),
-        dtheta=stack(dth_rows, n),
-        gamma=np.array(gam, dtype=float),
-        goal=stack(goal, d),
-        e=stack(e_rows, d),
-        W=stack(w_rows, d),
-        mean=stack(mean_rows, d),
-        xi_dot_d=stack(xi_dot_d_rows, d),
-        m=m,
-        n=n,
-        n_steps=T,
-        tick=model.tick,
-        modulation=str(mod),
-        engine=engine if controller_factory is None else getattr(controller_factory, "__name__", "custom"),
-        events=events,
-        phase=np.array(phase, dtype=float),
-        clock=str(getattr(ctrl, "clock", clock or DEFAULT_CLOCK)),
-        obstacles=obs or next((tuple(g["obstacles"]) for _, g in switches if "obstacles" in g), ()),
-        avoid=bool(avoid) and uses_obs,
-        min_clearance=np.array(clear, dtype=float).reshape(-1) if uses_obs else np.full(ntk, math.inf),
-        avoid_active=(np.array(active, dtype=np.int64).reshape(-1) if uses_obs
-                      else np.zeros(ntk, dtype=np.int64)),
-        names=model.names,
-        units=model.units,
-    )
+    return theta
 
 
 def _takes(factory: ControllerFactory, name: str) -> bool:
