@@ -355,26 +355,9 @@ def to_blob(
             model.validate()
         except ModelError as exc:
             raise BlobError(exc.code, exc.message) from None
-    modulation = model.modulation if modulation is None else modulation
-    variance = model.variance if variance is None else variance
-    mode = modes.get(modulation)
-    if variance not in ("paper", "moment"):
-        raise ValueError(f"variance must be 'paper' or 'moment', got {variance!r}")
-    if clock not in CLOCKS:
-        raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
-    if version not in (MIN_VERSION, VERSION):
-        raise ValueError(f"version must be {MIN_VERSION} or {VERSION}, got {version!r}")
+    modulation, variance, mode, version, rho_ppm = _blob_settings(model, modulation, variance, clock, version,
+                                                                  rho_full)
     on_state = mode.training_input == "state"
-    if on_state:
-        if model.autonomous is None:
-            raise ValueError(f"modulation {modulation!r} runs on the learnt field of the state: the model has none "
-                             f"(train with modulation={modulation!r})")
-        version = FIELD_VERSION  # the blob carries the field
-    if version < 2 and clock != "time":
-        raise ValueError("a version-1 blob has no clock field: only the time clock")
-    rho_ppm = round(float(rho_full) * RHO_FULL_SCALE) if np.isfinite(rho_full) else 0
-    if version >= 2 and not 1 <= rho_ppm <= RHO_FULL_SCALE:
-        raise ValueError(f"rho_full must be in (0, 1] (stored to 1e-6), got {rho_full!r}")
     k, n, m = model.n_components, model.n, model.m
     if m % 3:
         raise ValueError(f"task dimension m={m} is not 3 per end-effector")
@@ -384,22 +367,7 @@ def to_blob(
                                            f"1..{MAX_JOINTS}, 0..{MAX_EFFECTORS}")
     if not 0 <= int(ik_iters) <= MAX_IK_ITERS:
         raise ValueError(f"ik_iters must be in 0..{MAX_IK_ITERS}, got {ik_iters}")
-    rob = model.robot
-    if rob is None:
-        if m:
-            raise ValueError("a model with task dimensions (m > 0) needs its robot to be exported")
-        parents = np.full(n, -1, dtype=np.int64)
-        eff = np.zeros(0, dtype=np.int64)
-        trans = np.zeros((n, 3))
-        axes = np.tile([0.0, 0.0, 1.0], (n, 1))
-        lower, upper, vmax = np.full(n, -UNBOUNDED), np.full(n, UNBOUNDED), np.full(n, UNBOUNDED)
-        tips = np.zeros((0, 3))
-        margin = 0.0
-    else:
-        parents, eff = rob.parents, rob.effector_joints
-        trans, axes, tips = rob.translations, rob.axes, rob.tips
-        lower, upper, vmax = rob.lower, rob.upper, rob.vmax
-        margin = rob.limit_margin
+    parents, eff, trans, axes, lower, upper, vmax, tips, margin = _robot_tables(model)
     tab = model.tables if check else gmr_tables(model.priors, model.means, model.covs, check=False)
     if version < 2 and mode.code > 1:
         raise ValueError(f"a version-1 blob has codes 0 and 1 only: modulation {modulation!r} has {mode.code}")
@@ -431,6 +399,56 @@ def to_blob(
     return out
 
 
+def _blob_settings(model: Model, modulation: str | None, variance: str | None, clock: str, version: int,
+                   rho_full: float) -> tuple[str, str, modes.ModulationMode, int, int]:
+    """The writer's settings checked: (modulation, variance, its mode, the format version — a mode on the state
+    writes version 3 —, ρ_full in millionths)."""
+    modulation = model.modulation if modulation is None else modulation
+    variance = model.variance if variance is None else variance
+    mode = modes.get(modulation)
+    if variance not in ("paper", "moment"):
+        raise ValueError(f"variance must be 'paper' or 'moment', got {variance!r}")
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+    if version not in (MIN_VERSION, VERSION):
+        raise ValueError(f"version must be {MIN_VERSION} or {VERSION}, got {version!r}")
+    if mode.training_input == "state":
+        if model.autonomous is None:
+            raise ValueError(f"modulation {modulation!r} runs on the learnt field of the state: the model has none "
+                             f"(train with modulation={modulation!r})")
+        version = FIELD_VERSION  # the blob carries the field
+    if version < 2 and clock != "time":
+        raise ValueError("a version-1 blob has no clock field: only the time clock")
+    rho_ppm = round(float(rho_full) * RHO_FULL_SCALE) if np.isfinite(rho_full) else 0
+    if version >= 2 and not 1 <= rho_ppm <= RHO_FULL_SCALE:
+        raise ValueError(f"rho_full must be in (0, 1] (stored to 1e-6), got {rho_full!r}")
+    return modulation, variance, mode, version, rho_ppm
+
+
+def _robot_tables(model: Model) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray,
+                                         float]:
+    """(parents, effector joints, translations, axes, lower, upper, vmax, tips, limit margin) of the model's
+    robot; a joint-only model without one gets base joints about z with unbounded limits."""
+    n, m = model.n, model.m
+    rob = model.robot
+    if rob is None:
+        if m:
+            raise ValueError("a model with task dimensions (m > 0) needs its robot to be exported")
+        parents = np.full(n, -1, dtype=np.int64)
+        eff = np.zeros(0, dtype=np.int64)
+        trans = np.zeros((n, 3))
+        axes = np.tile([0.0, 0.0, 1.0], (n, 1))
+        lower, upper, vmax = np.full(n, -UNBOUNDED), np.full(n, UNBOUNDED), np.full(n, UNBOUNDED)
+        tips = np.zeros((0, 3))
+        margin = 0.0
+    else:
+        parents, eff = rob.parents, rob.effector_joints
+        trans, axes, tips = rob.translations, rob.axes, rob.tips
+        lower, upper, vmax = rob.lower, rob.upper, rob.vmax
+        margin = rob.limit_margin
+    return parents, eff, trans, axes, lower, upper, vmax, tips, margin
+
+
 # ---- parser ------------------------------------------------------------------------------------------
 def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_COMPONENTS,
                max_joints: int = MAX_JOINTS, max_effectors: int = MAX_EFFECTORS) -> Blob:
@@ -439,6 +457,62 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     ``real`` is the runtime's dsm_real (``"f32"``/``"f64"``); None accepts either size. The maxima default
     to the firmware's compile-time maxima."""
     buf = bytes(data)
+    h = _parse_header(buf, real, max_components, max_joints, max_effectors)
+    k, n, e, rsize, lay = h.k, h.n, h.e, h.rsize, h.lay
+    rho_ppm = _check_header_fields(buf, h)
+    parents, eff = _int_tables(buf, h)
+    tables = _real_tables(buf, h)
+    d = lay.d
+    tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin = (float(v) for v in tables["scalars"])
+
+    def f64(name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        return tables[name].astype(float).reshape(shape)
+
+    fld: AutonomousField | None = None
+    if h.flen:
+        at = lay.length - 4
+        raw = buf[at : at + h.flen]
+        if not np.all(np.isfinite(np.frombuffer(raw, dtype=_DTYPE[rsize]))):
+            raise BlobError("DSM_E_NONFINITE", "non-finite real in the field section")
+        try:
+            fld = parse_field_section(raw, k, 3 * e, n, rsize)
+        except ValueError as exc:
+            raise BlobError("DSM_E_FORMAT", f"field section: {exc}") from None
+
+    return Blob(
+        version=h.version, real_size=rsize, flags=h.flags, K=k, n=n, E=e, T=h.t_steps, ik_iters=h.ik_iters,
+        length=h.length, crc=h.stored, parents=parents.copy(), effector_joints=eff.copy(),
+        tick=tick, alpha=alpha, beta=beta, t_ref=t_ref, gamma0=gamma0, ik_mu=ik_mu, ik_damping=ik_damping,
+        limit_margin=margin, rho_full=rho_ppm / RHO_FULL_SCALE,
+        translations=f64("translations", (n, 3)), axes=f64("axes", (n, 3)), lower=f64("lower", (n,)),
+        upper=f64("upper", (n,)), vmax=f64("vmax", (n,)), tips=f64("tips", (e, 3)),
+        start=f64("start", (d,)), end=f64("end", (d,)), var_floor=f64("var_floor", (d,)),
+        priors=f64("priors", (k,)), mu_t=f64("mu_t", (k,)), var_t=f64("var_t", (k,)),
+        mu_out=f64("mu_out", (k, d)), slope=f64("slope", (k, d)), sighat=f64("sighat", (k, d)), field=fld,
+    )
+
+
+@dataclass(frozen=True)
+class _Header:
+    """The header fields of a blob whose size, magic, version, real size, dimensions, length and CRC checked."""
+
+    version: int
+    rsize: int
+    flags: int
+    k: int
+    n: int
+    e: int
+    t_steps: int
+    ik_iters: int
+    lay: BlobLayout
+    flen: int
+    length: int
+    stored: int
+
+
+def _parse_header(buf: bytes, real: Real | None, max_components: int, max_joints: int,
+                  max_effectors: int) -> _Header:
+    """The loader's first checks, in its order: size, magic, version, real size, dimensions, length, CRC."""
     if len(buf) < HEADER_SIZE:
         raise BlobError("DSM_E_SIZE", f"{len(buf)} bytes, shorter than the 64-byte header")
     if buf[:4] != MAGIC:
@@ -464,6 +538,13 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     computed = zlib.crc32(buf[: length - 4])
     if stored != computed:
         raise BlobError("DSM_E_CRC", f"CRC-32 mismatch (stored 0x{stored:08x}, computed 0x{computed:08x})")
+    return _Header(version=version, rsize=rsize, flags=flags, k=k, n=n, e=e, t_steps=t_steps, ik_iters=ik_iters,
+                   lay=lay, flen=flen, length=length, stored=stored)
+
+
+def _check_header_fields(buf: bytes, h: _Header) -> int:
+    """The flags, the mode, T, ik_iters, ρ_full and the reserved bytes; returns ρ_full in millionths."""
+    version, flags, t_steps, ik_iters = h.version, h.flags, h.t_steps, h.ik_iters
     v2 = version >= 2
     if flags & ~(FLAG_MODE_LOW | FLAG_MOMENT | (FLAG_PHASE | FLAG_MODE_HIGH if v2 else 0)):
         raise BlobError("DSM_E_FORMAT", f"unknown flag bits 0x{flags:08x}")
@@ -483,6 +564,12 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         raise BlobError("DSM_E_FORMAT", f"rho_full {rho_ppm} millionths (must be 1..{RHO_FULL_SCALE})")
     if any(buf[HEADER_FIELDS["reserved" if v2 else "rho_full"] : HEADER_SIZE]):
         raise BlobError("DSM_E_FORMAT", "reserved header bytes are not zero")
+    return int(rho_ppm)
+
+
+def _int_tables(buf: bytes, h: _Header) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The parents and effector joints, checked (a tree in index order), and the zero padding after them."""
+    n, e, lay = h.n, h.e, h.lay
     ints = np.frombuffer(buf, dtype="<i4", count=n + e, offset=HEADER_SIZE).astype(np.int64)
     parents, eff = ints[:n], ints[n:]
     for i, p in enumerate(parents):
@@ -493,6 +580,13 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
             raise BlobError("DSM_E_FORMAT", f"end-effector {j} hangs from joint {q} (n={n})")
     if any(buf[lay.padding : lay.reals]):
         raise BlobError("DSM_E_FORMAT", "padding after the integer tables is not zero")
+    return parents, eff
+
+
+def _real_tables(buf: bytes, h: _Header) -> dict[str, NDArray]:
+    """The real tables by name (in the blob's real type), every rule on them checked in the loader's order:
+    finite, the scalars' ranges, unit axes, the limits, positive floors, priors and variances."""
+    n, rsize, lay = h.n, h.rsize, h.lay
     vals = np.frombuffer(buf, dtype=_DTYPE[rsize], count=lay.real_count, offset=lay.reals)
     if not np.all(np.isfinite(vals)):
         bad = int(np.flatnonzero(~np.isfinite(vals))[0])
@@ -500,7 +594,6 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
     d = lay.d
     tables: dict[str, NDArray] = {name: vals[first : first + count] for name, (first, count) in lay.tables.items()}
     sc = tables["scalars"]
-    tick, alpha, beta, t_ref, gamma0, ik_mu, ik_damping, margin = (float(v) for v in sc)
     rt = _DTYPE[rsize].type
     if not (rt(MIN_TICK) <= sc[0] <= rt(MAX_TICK) and sc[1] > 0 and sc[2] > 0 and sc[3] > 0 and sc[4] >= 0
             and sc[5] >= 0 and sc[6] > 0 and sc[7] >= 0):
@@ -541,32 +634,7 @@ def parse_blob(data: bytes, real: Real | None = None, max_components: int = MAX_
         lw0 = np.log(priors) - dt(0.5) * np.log(dt(2.0 * np.pi) * var_t)
     if not np.all(np.isfinite(lw0)):
         raise BlobError("DSM_E_VARIANCE", "log(prior) - log(2 pi var_t)/2 overflows")
-
-    def f64(name: str, shape: tuple[int, ...]) -> NDArray[np.float64]:
-        return tables[name].astype(float).reshape(shape)
-
-    fld: AutonomousField | None = None
-    if flen:
-        at = lay.length - 4
-        raw = buf[at : at + flen]
-        if not np.all(np.isfinite(np.frombuffer(raw, dtype=_DTYPE[rsize]))):
-            raise BlobError("DSM_E_NONFINITE", "non-finite real in the field section")
-        try:
-            fld = parse_field_section(raw, k, 3 * e, n, rsize)
-        except ValueError as exc:
-            raise BlobError("DSM_E_FORMAT", f"field section: {exc}") from None
-
-    return Blob(
-        version=version, real_size=rsize, flags=flags, K=k, n=n, E=e, T=t_steps, ik_iters=ik_iters,
-        length=length, crc=stored, parents=parents.copy(), effector_joints=eff.copy(),
-        tick=tick, alpha=alpha, beta=beta, t_ref=t_ref, gamma0=gamma0, ik_mu=ik_mu, ik_damping=ik_damping,
-        limit_margin=margin, rho_full=rho_ppm / RHO_FULL_SCALE,
-        translations=f64("translations", (n, 3)), axes=f64("axes", (n, 3)), lower=f64("lower", (n,)),
-        upper=f64("upper", (n,)), vmax=f64("vmax", (n,)), tips=f64("tips", (e, 3)),
-        start=f64("start", (d,)), end=f64("end", (d,)), var_floor=f64("var_floor", (d,)),
-        priors=f64("priors", (k,)), mu_t=f64("mu_t", (k,)), var_t=f64("var_t", (k,)),
-        mu_out=f64("mu_out", (k, d)), slope=f64("slope", (k, d)), sighat=f64("sighat", (k, d)), field=fld,
-    )
+    return tables
 
 
 def load_blob(path: str | Path, real: Real | None = None) -> Blob:
