@@ -449,6 +449,27 @@ def choose_k(
     """
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    ks = _k_values(k_range)
+    x = np.asarray(data, dtype=float)
+    folds = _heldout_folds(x, groups) if criterion == "heldout" else []
+    fits, bic, held = _fit_each_k(x, ks, folds, progress, kwargs)
+    if criterion == "bic":
+        best = min(fits, key=lambda k: (fits[k].bic, k))
+    elif criterion == "elbow":
+        best = bic_elbow(bic)
+    else:
+        best = max((k for k in fits if held.get(k) is not None), key=lambda k: (held[k], -k))
+    sel = KSelection(criterion=criterion, k=best, bic=bic, heldout=held,
+                     at_edge=edge_warning(best, ks, criterion, max(ks) if k_max is None else int(k_max)))
+    if progress is not None:
+        if sel.at_edge:
+            progress(f"warning: {sel.at_edge}")
+        progress(f"{_CRITERION_NAMES[criterion]} selects K={best}")
+    return fits[best], sel
+
+
+def _k_values(k_range: Iterable[int] | tuple[int, int]) -> list[int]:
+    """The K values of :func:`choose_k`'s ``k_range``, ascending: a pair (lo, hi) inclusive, or the values."""
     if isinstance(k_range, tuple) and len(k_range) == 2:
         lo, hi = int(k_range[0]), int(k_range[1])
         if lo < 1 or hi < lo:
@@ -458,18 +479,27 @@ def choose_k(
         ks = sorted({int(v) for v in k_range})
     if not ks:
         raise ValueError("empty K range")
-    x = np.asarray(data, dtype=float)
-    folds: list[tuple[NDArray[np.bool_], str]] = []
-    if criterion == "heldout":
-        if groups is None:
-            raise ValueError("criterion 'heldout' needs groups (one label per row)")
-        g = np.asarray(groups).reshape(-1)
-        if g.shape[0] != x.shape[0]:
-            raise ValueError(f"groups has {g.shape[0]} labels for {x.shape[0]} rows")
-        labels = list(dict.fromkeys(g.tolist()))
-        if len(labels) < 2:
-            raise ValueError("criterion 'heldout' needs at least two groups (demonstrations)")
-        folds = [(g == lab, str(lab)) for lab in labels]
+    return ks
+
+
+def _heldout_folds(x: NDArray[np.float64], groups: ArrayLike | None) -> list[tuple[NDArray[np.bool_], str]]:
+    """One fold per group of ``groups`` (one label per row of ``x``, at least two groups): its rows and name."""
+    if groups is None:
+        raise ValueError("criterion 'heldout' needs groups (one label per row)")
+    g = np.asarray(groups).reshape(-1)
+    if g.shape[0] != x.shape[0]:
+        raise ValueError(f"groups has {g.shape[0]} labels for {x.shape[0]} rows")
+    labels = list(dict.fromkeys(g.tolist()))
+    if len(labels) < 2:
+        raise ValueError("criterion 'heldout' needs at least two groups (demonstrations)")
+    return [(g == lab, str(lab)) for lab in labels]
+
+
+def _fit_each_k(x: NDArray[np.float64], ks: list[int], folds: list[tuple[NDArray[np.bool_], str]],
+                progress: Progress | None, kwargs: dict[str, object],
+                ) -> tuple[dict[int, GmmFit], dict[int, float | None], dict[int, float | None]]:
+    """Every K of ``ks`` fitted to all rows (and, with ``folds``, scored on each held-out fold): the fits, the
+    BIC and the held-out log-likelihood per row by K (None: K could not be fitted). ValueError if none could."""
     fits: dict[int, GmmFit] = {}
     bic: dict[int, float | None] = {}
     held: dict[int, float | None] = {}
@@ -498,16 +528,4 @@ def choose_k(
         bic[k] = fit.bic
     if not fits:
         raise ValueError("no K in the range could be fitted (" + "; ".join(reasons) + ")")
-    if criterion == "bic":
-        best = min(fits, key=lambda k: (fits[k].bic, k))
-    elif criterion == "elbow":
-        best = bic_elbow(bic)
-    else:
-        best = max((k for k in fits if held.get(k) is not None), key=lambda k: (held[k], -k))
-    sel = KSelection(criterion=criterion, k=best, bic=bic, heldout=held,
-                     at_edge=edge_warning(best, ks, criterion, max(ks) if k_max is None else int(k_max)))
-    if progress is not None:
-        if sel.at_edge:
-            progress(f"warning: {sel.at_edge}")
-        progress(f"{_CRITERION_NAMES[criterion]} selects K={best}")
-    return fits[best], sel
+    return fits, bic, held

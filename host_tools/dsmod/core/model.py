@@ -134,8 +134,26 @@ class Model:
         """Raise :class:`ModelError` unless the firmware's loader accepts this model's blob (f64): every
         rule of docs/blob-format.md that the model's numbers decide, in the loader's order. ``robot``
         replaces the model's robot description (as ``dsmod reproduce --robot`` does)."""
-        k, n, m = self.n_components, self.n, self.m
         rob = robot if robot is not None else self.robot
+        self._check_structure(rob)
+        try:
+            tick = float(self.tick)
+        except (TypeError, ValueError):
+            raise ModelError("DSM_E_FORMAT", f"tick {self.tick!r} is not a number") from None
+        with np.errstate(all="ignore"):
+            tab = gmr_tables(self.priors, self.means, self.covs, check=False)
+            var_floor = self.var_floor
+            self._check_finite(tick, rob, tab, var_floor)
+            if not MIN_TICK <= tick <= MAX_TICK:
+                raise ModelError("DSM_E_FORMAT", f"tick {tick:g} s outside {MIN_TICK:g}..{MAX_TICK:g} s")
+            if rob is not None:
+                _check_robot_numbers(rob, self.n)
+            _check_gmr_tables(tab, var_floor)
+
+    def _check_structure(self, rob: Robot | None) -> None:
+        """The rules of :meth:`validate` on sizes and kinds: dimensions, the robot's presence, T, the modulation
+        and variance, the autonomous field, the robot's tree."""
+        k, n, m = self.n_components, self.n, self.m
         if m % 3 or not (1 <= k <= MAX_COMPONENTS and 1 <= n <= MAX_JOINTS and 0 <= m // 3 <= MAX_EFFECTORS):
             raise ModelError("DSM_E_DIMENSION", f"K={k} components, n={n} joints, m={m} task dimensions: the "
                              f"firmware takes K 1..{MAX_COMPONENTS} (DSM_MAX_COMPONENTS), n 1..{MAX_JOINTS} "
@@ -163,60 +181,21 @@ class Model:
             for e, j in enumerate(rob.effector_joints):
                 if not 0 <= j < n:
                     raise ModelError("DSM_E_FORMAT", f"robot: end-effector {e} hangs from joint {j} (n={n})")
-        try:
-            tick = float(self.tick)
-        except (TypeError, ValueError):
-            raise ModelError("DSM_E_FORMAT", f"tick {self.tick!r} is not a number") from None
-        with np.errstate(all="ignore"):
-            tab = gmr_tables(self.priors, self.means, self.covs, check=False)
-            var_floor = self.var_floor
-            reals: list[tuple[str, NDArray[np.float64]]] = [("tick", np.array([tick]))]
-            if rob is not None:
-                reals += [("robot limit margin", np.array([rob.limit_margin])),
-                          ("robot translations", rob.translations), ("robot axes", rob.axes),
-                          ("robot lower limits", rob.lower), ("robot upper limits", rob.upper),
-                          ("robot velocity limits", rob.vmax), ("robot tips", rob.tips)]
-            reals += [("start", self.start), ("end", self.end), ("variance floor (eps_rel * var_data)", var_floor),
-                      ("priors", tab.prior), ("means", self.means), ("covariances", tab.var_t),
-                      ("covariances", tab.slope), ("covariances", tab.sighat)]
-            for name, arr in reals:
-                if not np.all(np.isfinite(np.asarray(arr, dtype=float))):
-                    raise ModelError("DSM_E_NONFINITE", f"{name}: a NaN or infinite number")
-            if not MIN_TICK <= tick <= MAX_TICK:
-                raise ModelError("DSM_E_FORMAT", f"tick {tick:g} s outside {MIN_TICK:g}..{MAX_TICK:g} s")
-            if rob is not None:
-                margin = float(rob.limit_margin)
-                if not margin >= 0:
-                    raise ModelError("DSM_E_FORMAT", f"robot: limit margin {margin:g} is negative")
-                norms = np.sqrt(np.sum(rob.axes * rob.axes, axis=1))
-                for i, nv in enumerate(norms):
-                    if not abs(nv - 1.0) <= AXIS_TOL:
-                        raise ModelError("DSM_E_FORMAT", f"robot: axis of joint {i} has length {nv:.6g}, not 1")
-                for i in range(n):
-                    if not (rob.upper[i] - rob.lower[i] > 2 * margin) or not rob.vmax[i] > 0:
-                        raise ModelError("DSM_E_FORMAT", f"robot: joint {i} has limits [{rob.lower[i]:g}, "
-                                         f"{rob.upper[i]:g}] with margin {margin:g} and vmax {rob.vmax[i]:g} "
-                                         "(needs upper - lower > 2 margin, vmax > 0)")
-            bad = np.flatnonzero(~(var_floor > 0))
-            if bad.size:
-                raise ModelError("DSM_E_VARIANCE", f"variance floor eps_rel * var_data of output {int(bad[0])} is "
-                                 f"{float(var_floor[bad[0]]):g}, not positive")
-            bad = np.flatnonzero(~(tab.prior > 0))
-            if bad.size:
-                raise ModelError("DSM_E_WEIGHTS", f"prior of component {int(bad[0])} is "
-                                 f"{float(tab.prior[bad[0]]):g}, not positive")
-            psum = math.fsum(float(p) for p in tab.prior)
-            if not abs(psum - 1.0) <= PRIOR_SUM_TOL:
-                raise ModelError("DSM_E_WEIGHTS", f"priors sum to {psum:.12g}, not 1 (tolerance {PRIOR_SUM_TOL:g})")
-            bad = np.flatnonzero(~(tab.var_t > 0))
-            if bad.size:
-                raise ModelError("DSM_E_VARIANCE", f"variance in t of component {int(bad[0])} is "
-                                 f"{float(tab.var_t[bad[0]]):g}, not positive")
-            if not np.all(tab.sighat >= 0):
-                raise ModelError("DSM_E_VARIANCE", "a conditional variance is negative")
-            lw0 = np.log(tab.prior) - 0.5 * np.log(2.0 * np.pi * tab.var_t)
-            if not np.all(np.isfinite(lw0)):
-                raise ModelError("DSM_E_VARIANCE", "log(prior) - log(2 pi var_t)/2 overflows")
+
+    def _check_finite(self, tick: float, rob: Robot | None, tab: GmrTables, var_floor: NDArray[np.float64]) -> None:
+        """Every real the blob would hold is finite (the first that is not is named)."""
+        reals: list[tuple[str, NDArray[np.float64]]] = [("tick", np.array([tick]))]
+        if rob is not None:
+            reals += [("robot limit margin", np.array([rob.limit_margin])),
+                      ("robot translations", rob.translations), ("robot axes", rob.axes),
+                      ("robot lower limits", rob.lower), ("robot upper limits", rob.upper),
+                      ("robot velocity limits", rob.vmax), ("robot tips", rob.tips)]
+        reals += [("start", self.start), ("end", self.end), ("variance floor (eps_rel * var_data)", var_floor),
+                  ("priors", tab.prior), ("means", self.means), ("covariances", tab.var_t),
+                  ("covariances", tab.slope), ("covariances", tab.sighat)]
+        for name, arr in reals:
+            if not np.all(np.isfinite(np.asarray(arr, dtype=float))):
+                raise ModelError("DSM_E_NONFINITE", f"{name}: a NaN or infinite number")
 
     # ---- persistence -----------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
@@ -428,3 +407,44 @@ def random_model(rng: np.random.Generator, robot: Robot | None, n: int | None = 
     var_data = np.full(d, 1e-5) * (1 + rng.random(d))
     return Model(priors=priors, means=means, covs=covs, n_steps=T, m=m, n=n, start=start, end=end,
                  var_data=var_data, robot=robot, modulation=modulation, variance=variance)
+
+
+def _check_robot_numbers(rob: Robot, n: int) -> None:
+    """The loader's rules on the robot's numbers: the margin, unit axes, the limits with the margin, vmax."""
+    margin = float(rob.limit_margin)
+    if not margin >= 0:
+        raise ModelError("DSM_E_FORMAT", f"robot: limit margin {margin:g} is negative")
+    norms = np.sqrt(np.sum(rob.axes * rob.axes, axis=1))
+    for i, nv in enumerate(norms):
+        if not abs(nv - 1.0) <= AXIS_TOL:
+            raise ModelError("DSM_E_FORMAT", f"robot: axis of joint {i} has length {nv:.6g}, not 1")
+    for i in range(n):
+        if not (rob.upper[i] - rob.lower[i] > 2 * margin) or not rob.vmax[i] > 0:
+            raise ModelError("DSM_E_FORMAT", f"robot: joint {i} has limits [{rob.lower[i]:g}, "
+                             f"{rob.upper[i]:g}] with margin {margin:g} and vmax {rob.vmax[i]:g} "
+                             "(needs upper - lower > 2 margin, vmax > 0)")
+
+
+def _check_gmr_tables(tab: GmrTables, var_floor: NDArray[np.float64]) -> None:
+    """The loader's rules on the GMR tables: positive floors, priors and variances in t, priors summing to 1,
+    conditional variances >= 0, the log-weight constant finite."""
+    bad = np.flatnonzero(~(var_floor > 0))
+    if bad.size:
+        raise ModelError("DSM_E_VARIANCE", f"variance floor eps_rel * var_data of output {int(bad[0])} is "
+                         f"{float(var_floor[bad[0]]):g}, not positive")
+    bad = np.flatnonzero(~(tab.prior > 0))
+    if bad.size:
+        raise ModelError("DSM_E_WEIGHTS", f"prior of component {int(bad[0])} is "
+                         f"{float(tab.prior[bad[0]]):g}, not positive")
+    psum = math.fsum(float(p) for p in tab.prior)
+    if not abs(psum - 1.0) <= PRIOR_SUM_TOL:
+        raise ModelError("DSM_E_WEIGHTS", f"priors sum to {psum:.12g}, not 1 (tolerance {PRIOR_SUM_TOL:g})")
+    bad = np.flatnonzero(~(tab.var_t > 0))
+    if bad.size:
+        raise ModelError("DSM_E_VARIANCE", f"variance in t of component {int(bad[0])} is "
+                         f"{float(tab.var_t[bad[0]]):g}, not positive")
+    if not np.all(tab.sighat >= 0):
+        raise ModelError("DSM_E_VARIANCE", "a conditional variance is negative")
+    lw0 = np.log(tab.prior) - 0.5 * np.log(2.0 * np.pi * tab.var_t)
+    if not np.all(np.isfinite(lw0)):
+        raise ModelError("DSM_E_VARIANCE", "log(prior) - log(2 pi var_t)/2 overflows")

@@ -74,55 +74,14 @@ def train(
     if progress_every < 0:
         raise ValueError(f"progress_every must be >= 0, got {progress_every}")
     every = progress_every if progress_every > 0 else max_iter + 1  # no fit reaches it: its summary only
-    if variance not in VARIANCE_MODES:
-        raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
-    mode = modes.get(modulation)
-    if mode.training_input not in ("time", "state"):
-        raise ValueError(f"modulation {modulation!r} needs a GMM on {mode.training_input!r}: training makes one "
-                         "on time (numerics.md §1) and the field of the state (numerics.md §9) only")
-    if criterion not in CRITERIA:
-        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
-    check_limits(n_components=n_components, k_range=None if n_components is not None else (k_range[0], k_range[1]),
-                 n_steps=n_steps, tick=tick)
-    if not eps_rel > 0:
-        raise ValueError(f"eps_rel must be positive, got {eps_rel}")
+    mode = _check_options(n_components, k_range, n_steps, tick, variance, modulation, eps_rel, criterion)
     rob = _as_robot(robot)
     data = training_data(demos, n_steps, rob, tick)
     say(f"{len(demos)} demonstrations, T={data.n_steps} ticks, {data.rows.shape[0]} rows of "
         f"dimension {data.rows.shape[1]} (m={data.m}, n={data.n})")
-    sel: KSelection | None = None
-    fit: GmmFit
-    if n_components is None:
-        crit: Criterion = criterion
-        if crit == "heldout" and len(demos) < 2:
-            say("one demonstration: nothing to hold out, K by BIC")
-            crit = "bic"
-        groups = np.repeat(np.arange(len(demos)), data.n_steps + 1)
-        fit, sel = choose_k(data.rows, (int(k_range[0]), int(k_range[1])), progress=say, criterion=crit,
-                            groups=groups if crit == "heldout" else None, k_max=MAX_COMPONENTS, reg=reg, tol=tol,
-                            max_iter=max_iter, init=init, seed=seed, progress_every=every)
-        if sel.at_edge:
-            warnings.warn(sel.at_edge, KRangeWarning, stacklevel=2)
-    else:
-        fit = fit_gmm(data.rows, int(n_components), reg=reg, tol=tol, max_iter=max_iter, init=init, seed=seed,
-                      progress=say, progress_every=every)
-    info = {
-        "n_demos": len(demos),
-        "sources": [d.source for d in demos],
-        "durations": [round(d.duration, 9) for d in demos],
-        "n_rows": int(data.rows.shape[0]),
-        "k_search": {} if sel is None else {str(k): v for k, v in sel.bic.items()},
-        "n_iter": fit.n_iter,
-        "converged": fit.converged,
-        "objective": [float(fit.objective[0]), float(fit.objective[-1])],
-        "init": init,
-        "seed": int(seed),
-    }
-    if sel is not None:
-        info["k_selection"] = {"criterion": sel.criterion, "range": [int(k_range[0]), int(k_range[1])],
-                               **sel.table()}
-        if sel.at_edge:
-            info["k_warning"] = sel.at_edge
+    fit, sel = _fit_time_gmm(data, len(demos), n_components, k_range, criterion, say, reg=reg, tol=tol,
+                             max_iter=max_iter, init=init, seed=seed, every=every)
+    info = _train_info(demos, data, fit, sel, k_range, init, seed)
     field = None
     if mode.training_input == "state":
         # the learnt field of the state (numerics.md §9) with the time GMM's K; the time GMM stays in the model
@@ -157,3 +116,69 @@ def train(
     )
     model.validate()  # never write a model the loader would reject
     return model
+
+
+def _check_options(n_components: int | None, k_range: tuple[int, int], n_steps: int | None, tick: float,
+                   variance: Variance, modulation: Modulation, eps_rel: float,
+                   criterion: Criterion) -> modes.ModulationMode:
+    """The settings of :func:`train` checked before anything is allocated; returns the modulation's mode."""
+    if variance not in VARIANCE_MODES:
+        raise ValueError(f"variance must be one of {VARIANCE_MODES}, got {variance!r}")
+    mode = modes.get(modulation)
+    if mode.training_input not in ("time", "state"):
+        raise ValueError(f"modulation {modulation!r} needs a GMM on {mode.training_input!r}: training makes one "
+                         "on time (numerics.md §1) and the field of the state (numerics.md §9) only")
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    check_limits(n_components=n_components, k_range=None if n_components is not None else (k_range[0], k_range[1]),
+                 n_steps=n_steps, tick=tick)
+    if not eps_rel > 0:
+        raise ValueError(f"eps_rel must be positive, got {eps_rel}")
+    return mode
+
+
+def _fit_time_gmm(data: TrainingData, n_demos: int, n_components: int | None, k_range: tuple[int, int],
+                  criterion: Criterion, say: Progress, *, reg: float, tol: float, max_iter: int, init: Init,
+                  seed: int, every: int) -> tuple[GmmFit, KSelection | None]:
+    """The GMM on time: of ``n_components``, or with K chosen over ``k_range`` by ``criterion`` (then also the
+    selection; a K at an end of the range warns, as from :func:`train`'s caller)."""
+    sel: KSelection | None = None
+    fit: GmmFit
+    if n_components is None:
+        crit: Criterion = criterion
+        if crit == "heldout" and n_demos < 2:
+            say("one demonstration: nothing to hold out, K by BIC")
+            crit = "bic"
+        groups = np.repeat(np.arange(n_demos), data.n_steps + 1)
+        fit, sel = choose_k(data.rows, (int(k_range[0]), int(k_range[1])), progress=say, criterion=crit,
+                            groups=groups if crit == "heldout" else None, k_max=MAX_COMPONENTS, reg=reg, tol=tol,
+                            max_iter=max_iter, init=init, seed=seed, progress_every=every)
+        if sel.at_edge:
+            warnings.warn(sel.at_edge, KRangeWarning, stacklevel=3)  # 3: the warning names train's caller
+    else:
+        fit = fit_gmm(data.rows, int(n_components), reg=reg, tol=tol, max_iter=max_iter, init=init, seed=seed,
+                      progress=say, progress_every=every)
+    return fit, sel
+
+
+def _train_info(demos: Sequence[Demonstration], data: TrainingData, fit: GmmFit, sel: KSelection | None,
+                k_range: tuple[int, int], init: Init, seed: int) -> dict[str, object]:
+    """``Model.info`` of a trained model: the data, the fit, the K search and its choice."""
+    info: dict[str, object] = {
+        "n_demos": len(demos),
+        "sources": [d.source for d in demos],
+        "durations": [round(d.duration, 9) for d in demos],
+        "n_rows": int(data.rows.shape[0]),
+        "k_search": {} if sel is None else {str(k): v for k, v in sel.bic.items()},
+        "n_iter": fit.n_iter,
+        "converged": fit.converged,
+        "objective": [float(fit.objective[0]), float(fit.objective[-1])],
+        "init": init,
+        "seed": int(seed),
+    }
+    if sel is not None:
+        info["k_selection"] = {"criterion": sel.criterion, "range": [int(k_range[0]), int(k_range[1])],
+                               **sel.table()}
+        if sel.at_edge:
+            info["k_warning"] = sel.at_edge
+    return info
