@@ -695,12 +695,22 @@ DSM_INLINE void point_jacobian_fx(const dsm_controller *c, uint32_t anc, const d
     }
 }
 
-/* (A + κ S) x = b + κ s, A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d, by Cholesky (as chol_solve) */
-DSM_INLINE dsm_status weighted_solve_fx(const dsm_controller *c, const dsm_real *S, const dsm_real *s, dsm_real *x)
+_Static_assert(DSM_FAST_TASK == 3, "the shipped shape's task rows are its one hand's");
+
+/* (A + κ S) x = b + κ s, A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d, by Cholesky (as chol_solve). hum: NULL,
+ * or the modulated velocity ũ of the hand point when it is active, whose J_c is the task Jacobian J (one hand):
+ * its share κ Jᵀ J of κ S and κ Jᵀ ũ of κ s then enter as the weights W_x + κ and the task term W_x ẋ^d + κ ũ
+ * (the same sums, rounded once less), not through S and s. */
+DSM_INLINE dsm_status weighted_solve_fx(const dsm_controller *c, const dsm_real *S, const dsm_real *s,
+                                        const dsm_real *hum, dsm_real *x)
 {
-    const dsm_real *J = c->jac, *wx = c->w, *wt = c->w + FX_M, *xd = c->xi_dot_d;
+    const dsm_real *J = c->jac, *wt = c->w + FX_M, *xd = c->xi_dot_d;
     const dsm_real kappa = c->cfg.avoid_gain;
-    dsm_real a[FX_N][FX_N], wv[FX_M];
+    dsm_real a[FX_N][FX_N], wv[FX_M], wx[FX_M];
+    DSM_UNROLL
+    for (int32_t r = 0; r < FX_M; ++r) {
+        wx[r] = hum != NULL ? c->w[r] + kappa : c->w[r];
+    }
     DSM_UNROLL
     for (int32_t j = 0; j < FX_N; ++j) {
         DSM_UNROLL
@@ -719,7 +729,7 @@ DSM_INLINE dsm_status weighted_solve_fx(const dsm_controller *c, const dsm_real 
     }
     DSM_UNROLL
     for (int32_t r = 0; r < FX_M; ++r) {
-        wv[r] = wx[r] * xd[r];
+        wv[r] = hum != NULL ? c->w[r] * xd[r] + kappa * hum[r] : c->w[r] * xd[r];
     }
     dsm_real y[FX_N];
     DSM_UNROLL
@@ -804,6 +814,10 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
 #endif
     int32_t active = 0;
     dsm_real minc = (dsm_real)INFINITY;
+#if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
+    dsm_real hum[3] = {0, 0, 0}; /* the active hand point's ũ (shipped shape) */
+    int hand_on = 0;
+#endif
     for (int32_t i = 0; i < PACKED(n); ++i) {
         S[i] = 0;
     }
@@ -949,6 +963,15 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
                 continue;
             }
             ++active;
+#if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
+            if (fixed && cp->hand) { /* its J_c is the task Jacobian: into the task rows (weighted_solve_fx) */
+                hum[0] = um[0];
+                hum[1] = um[1];
+                hum[2] = um[2];
+                hand_on = 1;
+                continue;
+            }
+#endif
             dsm_real *si = S;
             for (int32_t i = 0; i < n; si += ++i) {
                 const dsm_real j0 = jc[0][i], j1 = jc[1][i], j2 = jc[2][i];
@@ -967,7 +990,7 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
     }
 #if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
     if (fixed) {
-        return weighted_solve_fx(c, S, s, c->dtheta_raw);
+        return weighted_solve_fx(c, S, s, hand_on ? hum : NULL, c->dtheta_raw);
     }
 #endif
     /* (A + κ S) θ̇* = b + κ s, A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d */
