@@ -483,25 +483,87 @@ def run_bucket_experiment(
     results of earlier runs of the same design (the same model, starts and extra objects; results as
     :func:`result_from_json` gives them): a run they hold is taken from them, not made again (a 5 × 5 run
     after the 3 × 3 one makes only the outer positions' runs)."""
-    from ..core.controller import ik
-    from ..core.export import to_blob
-    from ..core.model import Model
-    from ..core.train import train
-    from ..loop.lcmlog import load_demos
-    from ..loop.sim import DEFAULT_DEMOS, SimError, parse_perturb, run_sim
+    from ..loop import workers
+    from ..loop.sim import run_sim
 
-    bad = [p for p in parts if p not in PARTS]
-    if bad or not parts:
-        raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
-    if physics not in ("kinematic", "mujoco"):
-        raise ValueError(f"--physics must be kinematic or mujoco, got {physics!r}")
-    if avoid not in AVOID_CHOICES:
-        raise ValueError(f"--avoid must be one of on, off, both, got {avoid!r}")
-    if clutter_draws < 1:
-        raise ValueError(f"--clutter-draws must be >= 1, got {clutter_draws}")
+    _check_experiment_options(parts, physics, avoid, clutter_draws)
     extra = tuple(o if isinstance(o, Obstacle) else parse_obstacle(o) for o in obstacles)
     say = progress or (lambda msg: None)
     t0 = time.monotonic()
+    plan = _plan_experiment(grid=grid, n_starts=n_starts, start_seed=start_seed, sub_grid=sub_grid, spacing=spacing,
+                            center=center, demos=demos, model=model, parts=parts, scripted=run is not None,
+                            avoid=avoid, extra=extra, clutter_draws=clutter_draws, clutter_seed=clutter_seed,
+                            couplings=couplings, clutter_dsmod=clutter_dsmod, clocks=clocks, tuned=tuned, say=say,
+                            t0=t0)
+    model, starts, unique = plan.model, plan.starts, plan.unique
+    jobs = max(1, min(int(jobs), os.cpu_count() or 1))
+    blobs = _write_blobs(model, plan.clocks)
+    runs_of = _BucketRuns(robot=plan.robot, model=model, starts=starts, goal_theta=plan.goal_theta, box=plan.box,
+                          near=near, feas=plan.feas, extra=extra, physics=physics,
+                          loop_obstacles=plan.loop_obstacles, runner=run or run_sim, blobs=blobs, tune=plan.tune,
+                          demo_list=plan.demo_list, unique=unique, run_peer=run_peer)
+    say(f"{len(plan.design.handles)} handle positions (sub-grid {len(plan.design.sub_handles)}) x {len(starts)} "
+        f"start postures (rest + {n_starts}); parts {', '.join(parts)}; clocks {', '.join(plan.clocks)}; "
+        f"{len(unique)} runs through the LCM loop, {jobs} at a time")
+    done, reused = _reused_outcomes(reuse, unique, starts, model, physics, extra)
+    n_reused = len(done)
+    if n_reused:
+        say(f"{n_reused} of the {len(unique)} runs taken from the earlier run(s)")
+    # the loop runs through `jobs` persistent workers (dsmod.loop.workers: reset between runs, not restarted)
+    loops = workers.pool(jobs) if run is None else contextlib.nullcontext()
+    try:
+        _run_all(runs_of.one, unique, done, jobs, loops, say, t0, n_reused)
+    finally:
+        for b in blobs.values():
+            b.unlink(missing_ok=True)
+    runs = {part: [done[s] for s in specs] for part, specs in plan.by_part.items()}
+    wall = time.monotonic() - t0
+    loop_runs = len(runs_of.memo) + sum(s.kind in ("dmp", "dmp_obstacle") and s not in reused for s in unique)
+    meta = _experiment_meta(plan, grid=grid, sub_grid=sub_grid, spacing=spacing, center=center, n_starts=n_starts,
+                            start_seed=start_seed, near=near, jobs=jobs, wall=wall, loop_runs=loop_runs,
+                            n_reused=n_reused, parts=parts, physics=physics, avoid=avoid, extra=extra,
+                            clutter_draws=clutter_draws, clutter_seed=clutter_seed, couplings=couplings)
+    return {"runs": runs, "meta": meta}
+
+
+@dataclass
+class _Plan:
+    """What a bucket experiment runs: the model and its demonstrations, the start postures, the goal postures,
+    the clutter objects, the design and its runs (by part and each once), and which pairs are feasible."""
+
+    robot: Robot
+    model: Any
+    demos_path: Path
+    demo_list: Sequence[Any]
+    box: tuple[NDArray[np.float64], NDArray[np.float64]]
+    mean_start: NDArray[np.float64]
+    starts: NDArray[np.float64]
+    clocks: tuple[str, ...]
+    tune: Any
+    loop_obstacles: bool
+    avoids: tuple[bool, ...]
+    goal_theta: dict[tuple[float, ...], NDArray[np.float64]]
+    clutter: dict[tuple[tuple[float, ...], int], tuple[str, ...]]
+    clutter_rejected: int
+    no_room: list[str]
+    design: Design
+    by_part: dict[str, list[RunSpec]]
+    feas: dict[tuple[tuple[float, ...], int], str]
+    unique: list[RunSpec]
+
+
+def _plan_experiment(*, grid: tuple[int, int], n_starts: int, start_seed: int, sub_grid: tuple[int, int],
+                     spacing: float, center: Sequence[float], demos: str | os.PathLike[str] | None, model: Any,
+                     parts: Sequence[str], scripted: bool, avoid: str, extra: tuple[Obstacle, ...],
+                     clutter_draws: int, clutter_seed: int, couplings: Sequence[str], clutter_dsmod: bool,
+                     clocks: Sequence[str], tuned: bool, say: Progress, t0: float) -> _Plan:
+    """The :class:`_Plan` of :func:`run_bucket_experiment`'s arguments (``scripted``: a scripted loop, which
+    takes obstacles); the model is trained or loaded here unless given."""
+    from ..core.model import Model
+    from ..core.train import train
+    from ..loop.lcmlog import load_demos
+    from ..loop.sim import DEFAULT_DEMOS
+
     robot = load_robot("hoap2")
     demos_path = Path(demos) if demos else DEFAULT_DEMOS
     demo_list = load_demos(demos_path, robot="hoap2")
@@ -516,39 +578,18 @@ def run_bucket_experiment(
     box = demonstrated_box(demo_list, robot)
     mean_start = np.mean([np.asarray(d.theta[0], dtype=float) for d in demo_list], axis=0)
     starts = start_postures(n_starts, robot, mean_start, seed=start_seed)
-    bad_clocks = [c for c in clocks if c not in CLOCKS]
-    if bad_clocks or not clocks:
-        raise ValueError(f"clocks: unknown {', '.join(bad_clocks) or '(none given)'}; known: {', '.join(CLOCKS)}")
-    clocks = tuple(c for c in CLOCKS if c in clocks and (c == "time" or clock_available())) or ("time",)
+    clocks = _experiment_clocks(clocks)
     tune: Any = tuner() if tuned else None
     # the node's avoidance and the joint server's extra objects: in the loop, or a scripted loop (tests)
-    loop_obstacles = run is not None or avoid_available()
+    loop_obstacles = scripted or avoid_available()
     if not loop_obstacles and ("clutter" in parts or extra):
         raise ValueError("the clutter part and --obstacle need the LCM loop's obstacles (run_sim(obstacles=...)), "
                          "which this build does not have")
     avoids = AVOID_OF[avoid] if loop_obstacles else (False,)
     handles, sub_handles = bucket_grid(*grid, spacing, center), bucket_grid(*sub_grid, spacing, center)
-    goal_theta: dict[tuple[float, ...], NDArray[np.float64]] = {}
-    residual: dict[tuple[float, ...], float] = {}
-    for hh in sorted({tuple(float(v) for v in h) for h in (*handles, *sub_handles)}):
-        th = ik(robot, np.asarray(hh), model.end[model.m:])
-        goal_theta[hh] = th
-        residual[hh] = float(np.linalg.norm(robot.fk(th)[:3] - np.asarray(hh)))
-    clutter: dict[tuple[tuple[float, ...], int], tuple[str, ...]] = {}
-    clutter_rejected = 0
-    no_room: list[str] = []
-    if "clutter" in parts:
-        for hh in (tuple(float(v) for v in h) for h in sub_handles):
-            for si in range(len(starts)):
-                specs_hs = []
-                for d in range(clutter_draws):
-                    ob, rejected = clutter_draw(robot, hh, starts[si], goal_theta[hh], d, clutter_seed)
-                    if ob is None:
-                        no_room.append(f"{hh[0]:.3f},{hh[1]:.3f} start {si}")
-                        break
-                    clutter_rejected += rejected
-                    specs_hs.append(ob.spec())
-                clutter[(hh, si)] = tuple(specs_hs)
+    goal_theta, residual = _goal_postures(robot, model, handles, sub_handles)
+    clutter, clutter_rejected, no_room = (_clutter_objects(robot, sub_handles, starts, goal_theta, clutter_draws,
+                                                           clutter_seed) if "clutter" in parts else ({}, 0, []))
     design = Design(handles, sub_handles, starts, tuple(parts), clocks, int(model.n_steps), float(model.tick),
                     tune is not None, avoids=avoids, obstacle_peer=avoid != "off", couplings=tuple(couplings),
                     clutter=clutter, clutter_dsmod=clutter_dsmod)
@@ -556,116 +597,196 @@ def run_bucket_experiment(
     all_handles = {h for specs in by_part.values() for h in (s.handle for s in specs)}
     feas = {(h, s): feasible_pair(robot, h, starts[s], residual[h]) for h in all_handles for s in range(len(starts))}
     unique = list(dict.fromkeys(s for specs in by_part.values() for s in specs))
-    jobs = max(1, min(int(jobs), os.cpu_count() or 1))
-    runner = run or run_sim
+    return _Plan(robot=robot, model=model, demos_path=demos_path, demo_list=demo_list, box=box,
+                 mean_start=mean_start, starts=starts, clocks=clocks, tune=tune, loop_obstacles=loop_obstacles,
+                 avoids=avoids, goal_theta=goal_theta, clutter=clutter, clutter_rejected=clutter_rejected,
+                 no_room=no_room, design=design, by_part=by_part, feas=feas, unique=unique)
+
+
+def _experiment_meta(plan: _Plan, *, grid: tuple[int, int], sub_grid: tuple[int, int], spacing: float,
+                     center: Sequence[float], n_starts: int, start_seed: int, near: float, jobs: int, wall: float,
+                     loop_runs: int, n_reused: int, parts: Sequence[str], physics: str, avoid: str,
+                     extra: tuple[Obstacle, ...], clutter_draws: int, clutter_seed: int,
+                     couplings: Sequence[str]) -> dict[str, Any]:
+    """The result's ``meta``: the design, the model, what ran, the date and the build's capabilities."""
+    robot, model, starts, box, feas, clutter = plan.robot, plan.model, plan.starts, plan.box, plan.feas, plan.clutter
+    return {
+        "grid": list(grid), "sub_grid": list(sub_grid), "spacing": spacing, "center": list(center),
+        "n_starts": n_starts, "start_seed": start_seed, "starts": starts.tolist(),
+        "mean_demo_start": plan.mean_start.tolist(),
+        "start_hands": [robot.fk(s)[:3].tolist() for s in starts], "near": near, "jobs": jobs,
+        "demonstrated_box": [box[0].tolist(), box[1].tolist()], "demos": str(plan.demos_path),
+        "K": model.n_components, "T": model.n_steps, "tick": float(model.tick), "wall_time_s": wall,
+        "n_runs": len(plan.unique), "loop_runs": loop_runs,
+        "reused": n_reused,
+        "date": _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
+        "parts": list(parts), "clocks": list(plan.clocks), "physics": physics,
+        "clock_available": clock_available(), "tuner_available": tuner() is not None,
+        "infeasible": {f"{h[0]:.3f},{h[1]:.3f} start {s}": why for (h, s), why in feas.items() if why},
+        "avoid": avoid, "avoids": list(plan.avoids), "avoid_available": plan.loop_obstacles,
+        "obstacles": [o.spec() for o in extra],
+        "clutter": {f"{h[0]:.3f},{h[1]:.3f} start {s}": list(v) for (h, s), v in clutter.items()},
+        "clutter_draws": clutter_draws, "clutter_seed": clutter_seed, "clutter_rejected": plan.clutter_rejected,
+        "clutter_no_room": plan.no_room,
+        "couplings": list(couplings),
+    }
+
+
+def _check_experiment_options(parts: Sequence[str], physics: str, avoid: str, clutter_draws: int) -> None:
+    """The options of :func:`run_bucket_experiment` that need nothing loaded, each refused in one line."""
+    bad = [p for p in parts if p not in PARTS]
+    if bad or not parts:
+        raise ValueError(f"--parts: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(PARTS)}")
+    if physics not in ("kinematic", "mujoco"):
+        raise ValueError(f"--physics must be kinematic or mujoco, got {physics!r}")
+    if avoid not in AVOID_CHOICES:
+        raise ValueError(f"--avoid must be one of on, off, both, got {avoid!r}")
+    if clutter_draws < 1:
+        raise ValueError(f"--clutter-draws must be >= 1, got {clutter_draws}")
+
+
+def _experiment_clocks(clocks: Sequence[str]) -> tuple[str, ...]:
+    """The clocks asked for, checked, in :data:`CLOCKS` order; the phase clock only where this build has it."""
+    bad_clocks = [c for c in clocks if c not in CLOCKS]
+    if bad_clocks or not clocks:
+        raise ValueError(f"clocks: unknown {', '.join(bad_clocks) or '(none given)'}; known: {', '.join(CLOCKS)}")
+    return tuple(c for c in CLOCKS if c in clocks and (c == "time" or clock_available())) or ("time",)
+
+
+def _goal_postures(robot: Robot, model: Any, handles: NDArray[np.float64], sub_handles: NDArray[np.float64],
+                   ) -> tuple[dict[tuple[float, ...], NDArray[np.float64]], dict[tuple[float, ...], float]]:
+    """Per handle position of either grid, the IK goal posture (seeded at the model's mean final posture) and
+    its residual (m)."""
+    from ..core.controller import ik
+
+    goal_theta: dict[tuple[float, ...], NDArray[np.float64]] = {}
+    residual: dict[tuple[float, ...], float] = {}
+    for hh in sorted({tuple(float(v) for v in h) for h in (*handles, *sub_handles)}):
+        th = ik(robot, np.asarray(hh), model.end[model.m:])
+        goal_theta[hh] = th
+        residual[hh] = float(np.linalg.norm(robot.fk(th)[:3] - np.asarray(hh)))
+    return goal_theta, residual
+
+
+def _clutter_objects(robot: Robot, sub_handles: NDArray[np.float64], starts: NDArray[np.float64],
+                     goal_theta: dict[tuple[float, ...], NDArray[np.float64]], clutter_draws: int, clutter_seed: int,
+                     ) -> tuple[dict[tuple[tuple[float, ...], int], tuple[str, ...]], int, list[str]]:
+    """The clutter part's objects per (sub-grid handle, start) pair (:func:`clutter_draw`), the draws rejected
+    in all, and the pairs with no room for an object."""
+    clutter: dict[tuple[tuple[float, ...], int], tuple[str, ...]] = {}
+    clutter_rejected = 0
+    no_room: list[str] = []
+    for hh in (tuple(float(v) for v in h) for h in sub_handles):
+        for si in range(len(starts)):
+            specs_hs = []
+            for d in range(clutter_draws):
+                ob, rejected = clutter_draw(robot, hh, starts[si], goal_theta[hh], d, clutter_seed)
+                if ob is None:
+                    no_room.append(f"{hh[0]:.3f},{hh[1]:.3f} start {si}")
+                    break
+                clutter_rejected += rejected
+                specs_hs.append(ob.spec())
+            clutter[(hh, si)] = tuple(specs_hs)
+    return clutter, clutter_rejected, no_room
+
+
+def _write_blobs(model: Any, clocks: Sequence[str]) -> dict[str, Path]:
+    """The model's f64 blob per clock, written to the temporary directory (the caller removes them)."""
+    from ..core.export import to_blob
+
     tmp = Path(os.environ.get("TMPDIR", "/tmp"))
     blobs: dict[str, Path] = {}
     for c in clocks:
         blobs[c] = tmp / f"dsmod-experiment-{os.getpid()}-{c}.bin"
         kw: dict[str, Any] = {"clock": c} if c != "time" else {}
         blobs[c].write_bytes(to_blob(model, real="f64", **kw))
-    peer = task_peer = None
-    if any(s.kind in ("dmp", "dmp_obstacle") for s in unique):
-        from .peer import fit_dmp, run_joint_trajectory
-        from .peer_obstacle import DEFAULT_COUPLING, bucket_obstacles, fit_task_dmp, parse_coupling
+    return blobs
 
-        peer = fit_dmp(demo_list, int(model.n_steps), float(model.tick))
-        if any(s.kind == "dmp_obstacle" for s in unique):
-            task_peer = fit_task_dmp(demo_list, int(model.n_steps), float(model.tick), robot)
-        play = run_peer or run_joint_trajectory
-    say(f"{len(design.handles)} handle positions (sub-grid {len(design.sub_handles)}) x {len(starts)} start "
-        f"postures (rest + {n_starts}); parts {', '.join(parts)}; clocks {', '.join(clocks)}; "
-        f"{len(unique)} runs through the LCM loop, {jobs} at a time")
 
-    memo: dict[tuple[Any, ...], Any] = {}
-    memo_lock = threading.Lock()
+class _BucketRuns:
+    """How one run of the experiment is made: through the loop (each situation once, memoised; γ0 found by
+    trials for the tuned rows) or, for the DMP peers, their trajectory played on the joint server; a failed
+    loop run is tried again."""
 
-    def extras(spec: RunSpec) -> list[Obstacle]:
+    def __init__(self, *, robot: Robot, model: Any, starts: NDArray[np.float64],
+                 goal_theta: dict[tuple[float, ...], NDArray[np.float64]],
+                 box: tuple[NDArray[np.float64], NDArray[np.float64]], near: float,
+                 feas: dict[tuple[tuple[float, ...], int], str], extra: tuple[Obstacle, ...], physics: str,
+                 loop_obstacles: bool, runner: Callable[..., Any], blobs: dict[str, Path], tune: Any,
+                 demo_list: Sequence[Any], unique: Sequence[RunSpec], run_peer: Callable[..., Any] | None) -> None:
+        self.robot, self.model, self.starts, self.goal_theta = robot, model, starts, goal_theta
+        self.box, self.near, self.feas, self.extra, self.physics = box, near, feas, extra, physics
+        self.loop_obstacles, self.runner, self.blobs, self.tune = loop_obstacles, runner, blobs, tune
+        self.memo: dict[tuple[Any, ...], Any] = {}
+        self.memo_lock = threading.Lock()
+        self.peer: Any = None
+        self.task_peer: Any = None
+        self.play: Callable[..., Any] | None = None
+        if any(s.kind in ("dmp", "dmp_obstacle") for s in unique):
+            from .peer import fit_dmp, run_joint_trajectory
+            from .peer_obstacle import fit_task_dmp
+
+            self.peer = fit_dmp(demo_list, int(model.n_steps), float(model.tick))
+            if any(s.kind == "dmp_obstacle" for s in unique):
+                self.task_peer = fit_task_dmp(demo_list, int(model.n_steps), float(model.tick), robot)
+            self.play = run_peer or run_joint_trajectory
+
+    def extras(self, spec: RunSpec) -> list[Obstacle]:
         """The objects of a run beyond the scene's own: --obstacle's, then its clutter object."""
-        return [*extra, *([parse_obstacle(spec.clutter)] if spec.clutter else [])]
+        return [*self.extra, *([parse_obstacle(spec.clutter)] if spec.clutter else [])]
 
-    def loop_run(spec: RunSpec, gamma0: float) -> Any:
+    def loop_run(self, spec: RunSpec, gamma0: float) -> Any:
         """One run of the loop, made once per (situation, γ0, clock, perturbation, avoidance, clutter)."""
+        from ..loop.sim import parse_perturb
+
         key = (spec.handle, spec.start, float(gamma0), spec.modulation, spec.clock, spec.perturb, spec.avoid,
                spec.clutter)
-        with memo_lock:
-            if key in memo:
-                return memo[key]
-        pert = [parse_perturb(spec.perturb, robot)] if spec.perturb else []
+        with self.memo_lock:
+            if key in self.memo:
+                return self.memo[key]
+        pert = [parse_perturb(spec.perturb, self.robot)] if spec.perturb else []
         min_ticks = (pert[0].tick + spec.hold_ticks + 1) if pert else None
-        kw: dict[str, Any] = {"physics": physics} if physics != "kinematic" else {}  # fakes: run_sim's keywords
-        if loop_obstacles:
-            kw.update(avoid=spec.avoid, obstacles=extras(spec))
-        res = runner(blob=blobs[spec.clock], handle=spec.handle, start_posture=starts[spec.start],
-                     gamma0=gamma0, modulation=spec.modulation, perturb=pert, min_ticks=min_ticks, **kw)
-        with memo_lock:
-            memo[key] = res
+        kw: dict[str, Any] = {"physics": self.physics} if self.physics != "kinematic" else {}  # fakes: run_sim's
+        if self.loop_obstacles:
+            kw.update(avoid=spec.avoid, obstacles=self.extras(spec))
+        res = self.runner(blob=self.blobs[spec.clock], handle=spec.handle, start_posture=self.starts[spec.start],
+                          gamma0=gamma0, modulation=spec.modulation, perturb=pert, min_ticks=min_ticks, **kw)
+        with self.memo_lock:
+            self.memo[key] = res
         return res
 
-    def one(spec: RunSpec) -> RunOutcome:
+    def one(self, spec: RunSpec) -> RunOutcome:
         """The run, tried again up to twice (after RETRY_PAUSES_S: a binary being rebuilt on a shared
         machine comes back) when the loop fails; a third failure is recorded as an error."""
+        from ..loop.sim import SimError
+
         why = ""
         for pause in (*RETRY_PAUSES_S, None):
             try:
-                return attempt(spec)
+                return self.attempt(spec)
             except (SimError, ValueError) as exc:
                 why = str(exc)
             if pause is not None:
                 time.sleep(pause)
-        region, _dist = region_of(np.asarray(spec.handle), box, near)
+        region, _dist = region_of(np.asarray(spec.handle), self.box, self.near)
         return RunOutcome(spec.handle, spec.start, spec.kind, spec.gamma0, spec.modulation, spec.clock,
-                          spec.perturb, region, feas[(spec.handle, spec.start)], False,
+                          spec.perturb, region, self.feas[(spec.handle, spec.start)], False,
                           f"error: {why[:300]}", 0, None, float("nan"), 0, 0.0, False, False, False, 0,
                           0.0, avoid=spec.avoid, clutter=spec.clutter, coupling=spec.coupling)
 
-    def attempt(spec: RunSpec) -> RunOutcome:
-        region, _dist = region_of(np.asarray(spec.handle), box, near)
+    def attempt(self, spec: RunSpec) -> RunOutcome:
+        """One try of the run: its outcome, or SimError / ValueError from the loop."""
+        from ..loop.sim import SimError
+
+        region, _dist = region_of(np.asarray(spec.handle), self.box, self.near)
         base: dict[str, Any] = {"handle": spec.handle, "start": spec.start, "kind": spec.kind, "gamma0": spec.gamma0,
                 "modulation": spec.modulation, "clock": spec.clock, "perturb": spec.perturb, "region": region,
-                "feasible": feas[(spec.handle, spec.start)]}
+                "feasible": self.feas[(spec.handle, spec.start)]}
         base.update(avoid=spec.avoid, clutter=spec.clutter, coupling=spec.coupling)
         try:
             if spec.kind in ("dmp", "dmp_obstacle"):
-                assert peer is not None
-                t1 = time.monotonic()
-                if spec.kind == "dmp":
-                    traj = peer.trajectory(starts[spec.start], goal_theta[spec.handle])
-                else:
-                    assert task_peer is not None
-                    cp = parse_coupling(spec.coupling) if spec.coupling else DEFAULT_COUPLING
-                    base["coupling"] = cp.spec()
-                    traj, _path = task_peer.trajectory(robot, starts[spec.start], spec.handle,
-                                                       [*bucket_obstacles(spec.handle), *extras(spec)], cp)
-                more = extras(spec)
-                pkw: dict[str, Any] = {"obstacles": more} if more else {}
-                if physics != "kinematic":  # fakes: run_joint_trajectory's keywords
-                    pkw["physics"] = physics
-                r = play(traj, float(model.tick), spec.handle, starts[spec.start], what=PEER_LABEL[spec.kind], **pkw)
-                return RunOutcome(**base, success=bool(r["success"]), outcome="played", ticks=int(r["ticks"]),
-                                  grasp_tick=r["grasp_tick"], final_error=float(r["final_error"]),
-                                  contact_ticks=int(r["contact_ticks"]), max_penetration=float(r["max_penetration"]),
-                                  at_handle=bool(r["at_handle"]), from_above=bool(r["from_above"]),
-                                  orientation_ok=bool(r["orientation_ok"]), deadline_misses=0,
-                                  wall_time_s=time.monotonic() - t1,
-                                  bucket_displacement=float(r.get("bucket_displacement", 0.0)))
-            trials: list[dict[str, Any]] = []
-            stopped = ""
-            if spec.kind == "tuned":
-                last: list[Any] = []
-                start_hand = robot.fk(starts[spec.start])[:3]
-
-                def trial(g: float) -> tuple[str, str]:
-                    last[:] = [loop_run(spec, g)]
-                    outcome, why = tune.classify(last[0], start_hand)
-                    return str(outcome), str(why)
-
-                tr = tune.tune_gamma(trial, spec.gamma0, max_trials=tune.DEFAULT_MAX_TRIALS)
-                trials = [dict(gamma0=t.gamma0, outcome=t.outcome, why=t.why) for t in tr.trials]
-                stopped = str(tr.stopped)
-                res = last[0]
-            else:
-                res = loop_run(spec, spec.gamma0)
+                return self._play_peer(spec, base)
+            trials, stopped, res = self._loop_result(spec)
         except SimError as exc:
             raise SimError(f"run (handle {spec.handle}, start {spec.start}, {spec.kind} {spec.modulation} "
                            f"γ0 {spec.gamma0:g} clock {spec.clock} {spec.perturb}): {exc}") from None
@@ -679,6 +800,63 @@ def run_bucket_experiment(
                           min_clearance=_num(getattr(res, "min_clearance", None)),
                           obstacles_used=int(getattr(res, "obstacles_used", 0)))
 
+    def _play_peer(self, spec: RunSpec, base: dict[str, Any]) -> RunOutcome:
+        """A DMP peer's run: its joint trajectory (the task-space one with the obstacle coupling for
+        ``dmp_obstacle``, whose coupling goes into ``base``) played on the joint server."""
+        from .peer_obstacle import DEFAULT_COUPLING, bucket_obstacles, parse_coupling
+
+        assert self.peer is not None and self.play is not None
+        t1 = time.monotonic()
+        if spec.kind == "dmp":
+            traj = self.peer.trajectory(self.starts[spec.start], self.goal_theta[spec.handle])
+        else:
+            assert self.task_peer is not None
+            cp = parse_coupling(spec.coupling) if spec.coupling else DEFAULT_COUPLING
+            base["coupling"] = cp.spec()
+            traj, _path = self.task_peer.trajectory(self.robot, self.starts[spec.start], spec.handle,
+                                                    [*bucket_obstacles(spec.handle), *self.extras(spec)], cp)
+        more = self.extras(spec)
+        pkw: dict[str, Any] = {"obstacles": more} if more else {}
+        if self.physics != "kinematic":  # fakes: run_joint_trajectory's keywords
+            pkw["physics"] = self.physics
+        r = self.play(traj, float(self.model.tick), spec.handle, self.starts[spec.start], what=PEER_LABEL[spec.kind],
+                      **pkw)
+        return RunOutcome(**base, success=bool(r["success"]), outcome="played", ticks=int(r["ticks"]),
+                          grasp_tick=r["grasp_tick"], final_error=float(r["final_error"]),
+                          contact_ticks=int(r["contact_ticks"]), max_penetration=float(r["max_penetration"]),
+                          at_handle=bool(r["at_handle"]), from_above=bool(r["from_above"]),
+                          orientation_ok=bool(r["orientation_ok"]), deadline_misses=0,
+                          wall_time_s=time.monotonic() - t1,
+                          bucket_displacement=float(r.get("bucket_displacement", 0.0)))
+
+    def _loop_result(self, spec: RunSpec) -> tuple[list[dict[str, Any]], str, Any]:
+        """A dsmod run's loop result, with the trials and why the search stopped for a tuned row (else none)."""
+        trials: list[dict[str, Any]] = []
+        stopped = ""
+        if spec.kind == "tuned":
+            tune = self.tune
+            last: list[Any] = []
+            start_hand = self.robot.fk(self.starts[spec.start])[:3]
+
+            def trial(g: float) -> tuple[str, str]:
+                last[:] = [self.loop_run(spec, g)]
+                outcome, why = tune.classify(last[0], start_hand)
+                return str(outcome), str(why)
+
+            tr = tune.tune_gamma(trial, spec.gamma0, max_trials=tune.DEFAULT_MAX_TRIALS)
+            trials = [dict(gamma0=t.gamma0, outcome=t.outcome, why=t.why) for t in tr.trials]
+            stopped = str(tr.stopped)
+            res = last[0]
+        else:
+            res = self.loop_run(spec, spec.gamma0)
+        return trials, stopped, res
+
+
+def _reused_outcomes(reuse: Sequence[dict[str, Any]], unique: Sequence[RunSpec], starts: NDArray[np.float64],
+                     model: Any, physics: str, extra: tuple[Obstacle, ...],
+                     ) -> tuple[dict[RunSpec, RunOutcome], set[RunSpec]]:
+    """The runs of ``unique`` that earlier results of the same design hold (ValueError if a design differs):
+    their outcomes, and the set of them."""
     done: dict[RunSpec, RunOutcome] = {}
     reused: set[RunSpec] = set()
     earlier: dict[tuple[Any, ...], RunOutcome] = {}
@@ -703,65 +881,37 @@ def run_bucket_experiment(
         if o_prev is not None:
             done[s] = o_prev
             reused.add(s)
-    n_reused = len(done)
-    if n_reused:
-        say(f"{n_reused} of the {len(unique)} runs taken from the earlier run(s)")
-    lock = threading.Lock()
-    from ..loop import workers
+    return done, reused
 
-    # the loop runs through `jobs` persistent workers (dsmod.loop.workers: reset between runs, not restarted)
-    loops = workers.pool(jobs) if run is None else contextlib.nullcontext()
-    try:
-        with loops, ThreadPoolExecutor(max_workers=jobs) as pool:
-            futs = {pool.submit(one, s): s for s in unique if s not in done}
-            for fut in as_completed(futs):
-                spec = futs[fut]
-                try:
-                    o = fut.result()
-                except BaseException:
-                    for f in futs:  # nothing more is started: the error ends the experiment now
-                        f.cancel()
-                    raise
-                with lock:
-                    done[spec] = o
-                    k = len(done)
-                el = time.monotonic() - t0
-                eta = el / max(k - n_reused, 1) * (len(unique) - k)
-                what = ("DMP peer" if o.kind == "dmp" else f"DMP + coupling ({o.coupling})" if o.kind == "dmp_obstacle"
-                        else f"{o.modulation} γ0 tuned ({len(o.trials)} trials) {o.clock}" if o.kind == "tuned"
-                        else f"{o.modulation} γ0 {o.gamma0:g} {o.clock}")
-                what += (" + obstacles" if o.avoid else "") + (f" {o.perturb}" if o.perturb else "")
-                what += f" clutter {_short(o.clutter)}" if o.clutter else ""
-                say(f"{k:4d}/{len(unique)} handle ({o.handle[0]:.3f}, {o.handle[1]:.3f}) start {o.start} {what}: "
-                    f"{'GRASP' if o.success else 'fail (' + o.failure + ')'} "
-                    f"[{el:.0f} s, ~{eta:.0f} s left]")
-    finally:
-        for b in blobs.values():
-            b.unlink(missing_ok=True)
-    runs = {part: [done[s] for s in specs] for part, specs in by_part.items()}
-    wall = time.monotonic() - t0
-    meta = {
-        "grid": list(grid), "sub_grid": list(sub_grid), "spacing": spacing, "center": list(center),
-        "n_starts": n_starts, "start_seed": start_seed, "starts": starts.tolist(),
-        "mean_demo_start": mean_start.tolist(),
-        "start_hands": [robot.fk(s)[:3].tolist() for s in starts], "near": near, "jobs": jobs,
-        "demonstrated_box": [box[0].tolist(), box[1].tolist()], "demos": str(demos_path),
-        "K": model.n_components, "T": model.n_steps, "tick": float(model.tick), "wall_time_s": wall,
-        "n_runs": len(unique), "loop_runs": len(memo) + sum(s.kind in ("dmp", "dmp_obstacle") and s not in reused
-                                                             for s in unique),
-        "reused": n_reused,
-        "date": _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
-        "parts": list(parts), "clocks": list(clocks), "physics": physics,
-        "clock_available": clock_available(), "tuner_available": tuner() is not None,
-        "infeasible": {f"{h[0]:.3f},{h[1]:.3f} start {s}": why for (h, s), why in feas.items() if why},
-        "avoid": avoid, "avoids": list(avoids), "avoid_available": loop_obstacles,
-        "obstacles": [o.spec() for o in extra],
-        "clutter": {f"{h[0]:.3f},{h[1]:.3f} start {s}": list(v) for (h, s), v in clutter.items()},
-        "clutter_draws": clutter_draws, "clutter_seed": clutter_seed, "clutter_rejected": clutter_rejected,
-        "clutter_no_room": no_room,
-        "couplings": list(couplings),
-    }
-    return {"runs": runs, "meta": meta}
+
+def _run_all(one: Callable[[RunSpec], RunOutcome], unique: Sequence[RunSpec], done: dict[RunSpec, RunOutcome],
+             jobs: int, loops: Any, say: Progress, t0: float, n_reused: int) -> None:
+    """Every run of ``unique`` not ``done`` yet, ``jobs`` at a time inside ``loops`` (the loop's workers), into
+    ``done``, one progress line each; the first error cancels the runs not started and ends it."""
+    lock = threading.Lock()
+    with loops, ThreadPoolExecutor(max_workers=jobs) as pool:
+        futs = {pool.submit(one, s): s for s in unique if s not in done}
+        for fut in as_completed(futs):
+            spec = futs[fut]
+            try:
+                o = fut.result()
+            except BaseException:
+                for f in futs:  # nothing more is started: the error ends the experiment now
+                    f.cancel()
+                raise
+            with lock:
+                done[spec] = o
+                k = len(done)
+            el = time.monotonic() - t0
+            eta = el / max(k - n_reused, 1) * (len(unique) - k)
+            what = ("DMP peer" if o.kind == "dmp" else f"DMP + coupling ({o.coupling})" if o.kind == "dmp_obstacle"
+                    else f"{o.modulation} γ0 tuned ({len(o.trials)} trials) {o.clock}" if o.kind == "tuned"
+                    else f"{o.modulation} γ0 {o.gamma0:g} {o.clock}")
+            what += (" + obstacles" if o.avoid else "") + (f" {o.perturb}" if o.perturb else "")
+            what += f" clutter {_short(o.clutter)}" if o.clutter else ""
+            say(f"{k:4d}/{len(unique)} handle ({o.handle[0]:.3f}, {o.handle[1]:.3f}) start {o.start} {what}: "
+                f"{'GRASP' if o.success else 'fail (' + o.failure + ')'} "
+                f"[{el:.0f} s, ~{eta:.0f} s left]")
 
 
 def _rel(path: str) -> str:
@@ -1044,14 +1194,33 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
     runs: dict[str, list[RunOutcome]] = result["runs"]
     meta = result["meta"]
     clocks = meta["clocks"]
+    avoids = _avoids(result)
+    L = _md_header(result, command)
+    L += _md_rows(runs, meta, avoids)
+    if "sweep" in runs:
+        L += _md_sweep(runs["sweep"], meta)
+    if "obstruction" in runs:
+        L += _md_obstruction(runs["obstruction"], meta)
+    if "push" in runs:
+        L += _md_push(runs["push"], meta)
+    if "clutter" in runs:
+        L += _clutter_section(runs["clutter"], meta, clocks, avoids)
+    L += _targets(result)
+    L += _md_position_maps(runs, avoids)
+    L += _md_failures(runs, meta)
+    L += _md_footer(runs, meta)
+    return "\n".join(L) + "\n"
+
+
+def _md_header(result: dict[str, Any], command: str) -> list[str]:
+    """The opening: how and where it ran, the model, the grid, the start postures and the feasible pairs."""
+    runs: dict[str, list[RunOutcome]] = result["runs"]
+    meta = result["meta"]
     lo, hi = meta["demonstrated_box"]
     date = meta.get("date") or _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
     cpu = platform.processor() or platform.machine()
-    n_pos = meta["grid"][0] * meta["grid"][1]
-    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
     ns = meta["n_starts"]
     moved = [r.bucket_displacement for r in runs.get("rows", []) if not r.feasible] or [0.0]
-    avoids = _avoids(result)
     wall = (f"{meta['wall_time_s']:.0f} s wall time" if "subset_of" not in meta else
             f"the central {meta['grid'][0]} × {meta['grid'][1]} positions of a {meta['subset_of']} run of "
             f"{meta['wall_time_s']:.0f} s wall time")
@@ -1086,12 +1255,20 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
         L.append(f"| {i}{' (rest)' if i == 0 else ''} | {', '.join(f'{v:.2f}' for v in q)} | "
                  f"{', '.join(f'{v:.3f}' for v in hand)} | {float(np.max(np.abs(np.asarray(q) - ms))):.2f} |")
     inf = meta["infeasible"]
-    n_main = n_pos * (ns + 1)
     L += ["", f"Feasible pairs: the controller's IK reaches the handle within {1000 * REACH_TOL:g} mm, and the "
           f"start hand is not within {100 * (BUCKET_RADIUS + FEASIBLE_MARGIN):g} cm of the bucket axis below the "
           f"rim. Infeasible: {len(inf)} of the pairs"
           + (" (" + "; ".join(f"{k}: {v}" for k, v in sorted(inf.items())) + ")" if inf else "") + "."]
-    # main rows
+    return L
+
+
+def _md_rows(runs: dict[str, list[RunOutcome]], meta: dict[str, Any], avoids: Sequence[bool]) -> list[str]:
+    """The main rows' table (dsmod conditions, the tuned rows, the DMP peers), if the run has them."""
+    clocks = meta["clocks"]
+    n_pos = meta["grid"][0] * meta["grid"][1]
+    ns = meta["n_starts"]
+    n_main = n_pos * (ns + 1)
+    L: list[str] = []
     rows = runs.get("rows", [])
     if rows or "peer" in runs:
         nf = len({(r.handle, r.start) for r in _feasible_new(rows or runs.get("peer", []))})
@@ -1121,50 +1298,74 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
         for _key, label, sel in _peer_groups(runs.get("peer", [])):
             L.append(f"| {label} | time | " + _row_cells(sel) + " |")
         L += ["", f"(The main rows: {n_main} pairs per condition including the rest start.)"]
-    if "sweep" in runs:
-        sw = runs["sweep"]
-        L += ["", f"### γ0 sweep ({n_sub} position{'s' if n_sub != 1 else ''} × {ns} new starts, time-anchored "
-              "clock; γ0 does not enter acceleration mode)", "",
-              "| γ0 | velocity: feasible | velocity: all | acceleration: feasible | acceleration: all |",
-              "|---|---|---|---|---|"]
-        for g in SWEEP_GAMMAS:
-            cells = []
-            for m in MODES:
-                sel = [r for r in _sel(sw, gamma0=g, modulation=m) if r.start > 0]
-                cells += [_rate([r for r in sel if not r.feasible]), _rate(sel)]
-            L.append(f"| {g:g} | " + " | ".join(cells) + " |")
-    if "obstruction" in runs:
-        ob = runs["obstruction"]
-        holds = sorted({r.perturb for r in ob if r.perturb}, key=lambda p: (int(p.split(":")[0]), p))
-        L += ["", f"### Obstruction: the arm held (feasible pairs of {n_sub} position{'s' if n_sub != 1 else ''} × "
-              f"{ns} new starts, "
-              f"γ0 = {DEFAULT_GAMMA0:g})", "",
-              "| mode | clock | unobstructed | " + " | ".join(
-                  f"hold {p.split('@')[1]} s at tick {p.split(':')[0]}" for p in holds) + " |",
-              "|---|---|---|" + "---|" * len(holds)]
+    return L
+
+
+def _md_sweep(sw: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]:
+    """The γ0 sweep's table."""
+    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
+    ns = meta["n_starts"]
+    L: list[str] = []
+    L += ["", f"### γ0 sweep ({n_sub} position{'s' if n_sub != 1 else ''} × {ns} new starts, time-anchored "
+          "clock; γ0 does not enter acceleration mode)", "",
+          "| γ0 | velocity: feasible | velocity: all | acceleration: feasible | acceleration: all |",
+          "|---|---|---|---|---|"]
+    for g in SWEEP_GAMMAS:
+        cells = []
         for m in MODES:
-            for c in clocks:
-                sel = _feasible_new(_sel(ob, modulation=m, clock=c))
-                free = _frac([r for r in sel if not r.perturb])
-                cells = [_rate([r for r in sel if not r.perturb])]
-                for p in holds:
-                    ps = [r for r in sel if r.perturb == p]
-                    kept = _frac(ps) / free if free > 0 else float("nan")
-                    cells.append(f"{_rate(ps)} (kept {100 * kept:.0f} %)")
-                L.append(f"| {m} | {c} | " + " | ".join(cells) + " |")
-    if "push" in runs:
-        pu = runs["push"]
-        L += ["", f"### Push: {PUSH_RAD:g} rad on joint {PUSH_JOINT} at {100 * PUSH_AT:g} % of T (feasible pairs "
-              f"of {n_sub} position{'s' if n_sub != 1 else ''} × {ns} new starts, γ0 = {DEFAULT_GAMMA0:g})", "",
-              "| mode | clock | unpushed | pushed |", "|---|---|---|---|"]
-        for m in MODES:
-            for c in clocks:
-                sel = _feasible_new(_sel(pu, modulation=m, clock=c))
-                L.append(f"| {m} | {c} | {_rate([r for r in sel if not r.perturb])} | "
-                         f"{_rate([r for r in sel if r.perturb])} |")
-    if "clutter" in runs:
-        L += _clutter_section(runs["clutter"], meta, clocks, avoids)
-    L += _targets(result)
+            sel = [r for r in _sel(sw, gamma0=g, modulation=m) if r.start > 0]
+            cells += [_rate([r for r in sel if not r.feasible]), _rate(sel)]
+        L.append(f"| {g:g} | " + " | ".join(cells) + " |")
+    return L
+
+
+def _md_obstruction(ob: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]:
+    """The obstruction part's table: each hold's grasp rate and the fraction of the unobstructed one kept."""
+    clocks = meta["clocks"]
+    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
+    ns = meta["n_starts"]
+    L: list[str] = []
+    holds = sorted({r.perturb for r in ob if r.perturb}, key=lambda p: (int(p.split(":")[0]), p))
+    L += ["", f"### Obstruction: the arm held (feasible pairs of {n_sub} position{'s' if n_sub != 1 else ''} × "
+          f"{ns} new starts, "
+          f"γ0 = {DEFAULT_GAMMA0:g})", "",
+          "| mode | clock | unobstructed | " + " | ".join(
+              f"hold {p.split('@')[1]} s at tick {p.split(':')[0]}" for p in holds) + " |",
+          "|---|---|---|" + "---|" * len(holds)]
+    for m in MODES:
+        for c in clocks:
+            sel = _feasible_new(_sel(ob, modulation=m, clock=c))
+            free = _frac([r for r in sel if not r.perturb])
+            cells = [_rate([r for r in sel if not r.perturb])]
+            for p in holds:
+                ps = [r for r in sel if r.perturb == p]
+                kept = _frac(ps) / free if free > 0 else float("nan")
+                cells.append(f"{_rate(ps)} (kept {100 * kept:.0f} %)")
+            L.append(f"| {m} | {c} | " + " | ".join(cells) + " |")
+    return L
+
+
+def _md_push(pu: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]:
+    """The push part's table."""
+    clocks = meta["clocks"]
+    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
+    ns = meta["n_starts"]
+    L: list[str] = []
+    L += ["", f"### Push: {PUSH_RAD:g} rad on joint {PUSH_JOINT} at {100 * PUSH_AT:g} % of T (feasible pairs "
+          f"of {n_sub} position{'s' if n_sub != 1 else ''} × {ns} new starts, γ0 = {DEFAULT_GAMMA0:g})", "",
+          "| mode | clock | unpushed | pushed |", "|---|---|---|---|"]
+    for m in MODES:
+        for c in clocks:
+            sel = _feasible_new(_sel(pu, modulation=m, clock=c))
+            L.append(f"| {m} | {c} | {_rate([r for r in sel if not r.perturb])} | "
+                     f"{_rate([r for r in sel if r.perturb])} |")
+    return L
+
+
+def _md_position_maps(runs: dict[str, list[RunOutcome]], avoids: Sequence[bool]) -> list[str]:
+    """Per condition of the main rows (time clock) and per peer, the grasps at each handle position."""
+    rows = runs.get("rows", [])
+    L: list[str] = []
     # per position maps of the main rows (time clock)
     if rows:
         xs = sorted({r.handle[0] for r in rows})
@@ -1183,6 +1384,12 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
                     sel = _feasible_new([r for r in sel_all if r.handle[0] == x and r.handle[1] == y])
                     cells.append(f"{sum(r.success for r in sel)}/{len(sel)}")
                 L.append(f"| {x:.3f} | " + " | ".join(cells) + " |")
+    return L
+
+
+def _md_failures(runs: dict[str, list[RunOutcome]], meta: dict[str, Any]) -> list[str]:
+    """Why the feasible new-start runs of the rows, tuned, peer and clutter parts failed, per condition."""
+    L: list[str] = []
     # why runs failed
     known = ["contact", "not at the handle", "not from above", "hand orientation"]
     L += ["", "### Why feasible new-start runs of the rows failed", "", "| part | condition | " + " | ".join(known)
@@ -1205,6 +1412,12 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
                 continue
             counts = [sum(f == k for f in fails) for k in known] + [sum(f not in known for f in fails)]
             L.append(f"| {part} | {key} | " + " | ".join(str(v) for v in counts) + " |")
+    return L
+
+
+def _md_footer(runs: dict[str, list[RunOutcome]], meta: dict[str, Any]) -> list[str]:
+    """The closing lines: runs that failed in the loop, deadline misses, what success and contact mean."""
+    L: list[str] = []
     misses = sum(r.deadline_misses for pr in runs.values() for r in pr)
     errors = [r.outcome for pr in runs.values() for r in pr if r.outcome.startswith("error")]
     if errors:
@@ -1221,7 +1434,7 @@ def render_markdown(result: dict[str, Any], command: str = "dsmod experiment buc
                   "passes around the bar it closes on).")
     L += ["", f"Deadline misses over all runs: {misses} (lockstep). Success = the joint server's grasp flag "
           f"(hand within 15 mm of the handle, arrived from above, orientation right, {judged}"]
-    return "\n".join(L) + "\n"
+    return L
 
 
 def write_markdown(path: str | Path, generated: str, title: str = "# The bucket experiment (the paper's §5.2)") -> None:
