@@ -86,55 +86,21 @@ def fit_dmp(demos: Sequence[Any], n_steps: int, tick: float) -> DmpPeer:
 def _inside(spec: dict[str, Any]) -> dict[str, Any]:
     """Stream the trajectory to hoap2_sim in lockstep (inside the namespace); the task status at the end."""
     from .. import msg as dsm
-    from ..loop import lcmbus
-    from ..loop.channels import CHANNELS
-    from ..loop.process import Children, SimError, signals_raise
-    from ..loop.sim import BOOT_TIMEOUT_S, RESET_POSTURE_TOL_PHYSICS, sim_control
+    from ..loop.process import Children, signals_raise
+    from ..loop.sim import RESET_POSTURE_TOL_PHYSICS
 
-    ch = CHANNELS
     theta = np.asarray(spec["theta"], dtype=float)
     tick = float(spec["tick"])
     n = theta.shape[1]
     handle = [float(v) for v in spec["handle"]]
     posture = [float(v) for v in spec["posture"]]
-    lc = lcmbus.LCM("")
-    latest: dict[str, Any] = {"state": None, "n_states": 0, "n_fresh": 0, "task": None}
-
-    def on_state(channel: str, data: bytes) -> None:
-        s = dsm.joint_state_t.decode(data)
-        prev = latest["state"]
-        latest["state"] = s
-        latest["n_states"] += 1
-        if prev is None or s.utime != prev.utime:  # the start guard repeats a state with the same utime
-            latest["n_fresh"] += 1
-
-    def on_task(channel: str, data: bytes) -> None:
-        latest["task"] = dsm.task_status_t.decode(data)
-
+    link = _SceneLink(handle, posture)
+    latest = link.latest
     reset_tol = 1e-9 if spec.get("physics", "kinematic") == "kinematic" else RESET_POSTURE_TOL_PHYSICS
-    lc.subscribe(ch["state"], on_state)
-    lc.subscribe(ch["task"], on_task)
-
-    def drain() -> None:
-        while lc.handle_timeout(0) > 0:
-            pass
-
-    def wait(cond: Any, what: str, children: Children) -> None:
-        t_end = time.monotonic() + BOOT_TIMEOUT_S
-        while not cond():
-            if time.monotonic() > t_end:
-                raise SimError(f"timed out waiting for {what} (hoap2_sim: {children.tail('hoap2_sim')})")
-            children.check(["hoap2_sim"])
-            lc.handle_timeout(20)
-
-    def control(command: int, **kw: Any) -> None:
-        drain()
-        m = sim_control(command, handle=handle, posture=posture, mode=kw.get("mode", 0))
-        lc.publish(ch["control"], m.encode())
 
     with signals_raise(), Children(Path(spec["workdir"])) as children:
         children.start("hoap2_sim", spec["sim_argv"])
-        wait(lambda: latest["n_states"] > 0, "the first joint state", children)
+        link.wait(lambda: latest["n_states"] > 0, "the first joint state", children)
         n0 = latest["n_states"]
 
         def reset_done() -> bool:
@@ -144,33 +110,18 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
                         and max(abs(a - b) for a, b in zip(s.position, posture, strict=False)) < reset_tol
                         and max(abs(a - b) for a, b in zip(tk.handle_position, handle, strict=True)) < 1e-12)
 
-        control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
-        control(dsm.sim_control_t.CMD_RESET)
-        wait(reset_done, "the scene reset", children)
+        link.control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_SERVO)
+        link.control(dsm.sim_control_t.CMD_RESET)
+        link.wait(reset_done, "the scene reset", children)
         samples = np.vstack([theta, np.repeat(theta[-1:], int(spec["settle"]), axis=0)])
         vel = np.vstack([np.zeros((1, n)), np.diff(samples, axis=0)]) / tick
         vel[theta.shape[0]:] = 0.0
-        grasp_tick = None
-        for j in range(samples.shape[0]):
-            cmd = dsm.joint_command_t()
-            cmd.utime = int(time.time() * 1e6)
-            cmd.state_utime = int(latest["state"].utime)  # lockstep: answer the newest state
-            cmd.num_joints = n
-            cmd.position = list(samples[j]) + [0.0] * (16 - n)
-            cmd.velocity = list(vel[j]) + [0.0] * (16 - n)
-            drain()
-            n_before = latest["n_fresh"]
-            lc.publish(ch["command"], cmd.encode())
-            wait(lambda n_before=n_before: latest["n_fresh"] > n_before, f"the joint state of sample {j}",
-                 children)
-            tk = latest["task"]
-            if grasp_tick is None and tk is not None and tk.grasp:
-                grasp_tick = j
+        grasp_tick = link.stream(samples, vel, children)
         t_drain = time.monotonic() + 0.05
         while time.monotonic() < t_drain:
-            lc.handle_timeout(5)
+            link.lc.handle_timeout(5)
         tk = latest["task"]
-        control(dsm.sim_control_t.CMD_QUIT)
+        link.control(dsm.sim_control_t.CMD_QUIT)
     return {
         "success": bool(tk.grasp), "grasp_tick": grasp_tick, "ticks": int(samples.shape[0]),
         "final_error": float(tk.handle_distance), "contact_ticks": int(tk.contact_ticks),
@@ -179,6 +130,82 @@ def _inside(spec: dict[str, Any]) -> dict[str, Any]:
         "bucket_displacement": float(tk.bucket_displacement), "bucket_tilt": float(tk.bucket_tilt),
         "peak_contact_force": float(tk.peak_contact_force),
     }
+
+
+class _SceneLink:
+    """The LCM side of a playback (inside the namespace): the newest joint state and task status of the joint
+    server, waits on them, its scene controls and the lockstep stream of joint commands."""
+
+    def __init__(self, handle: list[float], posture: list[float]) -> None:
+        from .. import msg as dsm
+        from ..loop import lcmbus
+        from ..loop.channels import CHANNELS
+
+        self.ch = CHANNELS
+        self.handle, self.posture = handle, posture
+        self.lc = lcmbus.LCM("")
+        self.latest: dict[str, Any] = {"state": None, "n_states": 0, "n_fresh": 0, "task": None}
+        latest = self.latest
+
+        def on_state(channel: str, data: bytes) -> None:
+            s = dsm.joint_state_t.decode(data)
+            prev = latest["state"]
+            latest["state"] = s
+            latest["n_states"] += 1
+            if prev is None or s.utime != prev.utime:  # the start guard repeats a state with the same utime
+                latest["n_fresh"] += 1
+
+        def on_task(channel: str, data: bytes) -> None:
+            latest["task"] = dsm.task_status_t.decode(data)
+
+        self.lc.subscribe(self.ch["state"], on_state)
+        self.lc.subscribe(self.ch["task"], on_task)
+
+    def drain(self) -> None:
+        while self.lc.handle_timeout(0) > 0:
+            pass
+
+    def wait(self, cond: Any, what: str, children: Any) -> None:
+        from ..loop.process import SimError
+        from ..loop.sim import BOOT_TIMEOUT_S
+
+        t_end = time.monotonic() + BOOT_TIMEOUT_S
+        while not cond():
+            if time.monotonic() > t_end:
+                raise SimError(f"timed out waiting for {what} (hoap2_sim: {children.tail('hoap2_sim')})")
+            children.check(["hoap2_sim"])
+            self.lc.handle_timeout(20)
+
+    def control(self, command: int, **kw: Any) -> None:
+        from ..loop.sim import sim_control
+
+        self.drain()
+        m = sim_control(command, handle=self.handle, posture=self.posture, mode=kw.get("mode", 0))
+        self.lc.publish(self.ch["control"], m.encode())
+
+    def stream(self, samples: NDArray[np.float64], vel: NDArray[np.float64], children: Any) -> int | None:
+        """Each sample as a joint command answering the newest joint state, then a wait for the next state; the
+        index of the first sample after which the joint server reports a grasp (None: none)."""
+        from .. import msg as dsm
+
+        latest, n = self.latest, samples.shape[1]
+        grasp_tick = None
+        for j in range(samples.shape[0]):
+            cmd = dsm.joint_command_t()
+            cmd.utime = int(time.time() * 1e6)
+            cmd.state_utime = int(latest["state"].utime)  # lockstep: answer the newest state
+            cmd.num_joints = n
+            cmd.position = list(samples[j]) + [0.0] * (16 - n)
+            cmd.velocity = list(vel[j]) + [0.0] * (16 - n)
+            self.drain()
+            n_before = latest["n_fresh"]
+            self.lc.publish(self.ch["command"], cmd.encode())
+            self.wait(lambda n_before=n_before: latest["n_fresh"] > n_before, f"the joint state of sample {j}",
+                      children)
+            tk = latest["task"]
+            if grasp_tick is None and tk is not None and tk.grasp:
+                grasp_tick = j
+        return grasp_tick
 
 
 def run_joint_trajectory(theta: NDArray[np.float64], tick: float, handle: Sequence[float],
