@@ -216,6 +216,13 @@ def _table_box(scene: Any, handle: Any) -> tuple[Any, Any, float]:
     return c[:2] - h[:2], c[:2] + h[:2], float(c[2] + h[2])
 
 
+def hoap2_rest_hand() -> Any:
+    from dsmod.core.robot import load_robot
+
+    rob = load_robot("hoap2")
+    return rob.fk(rob.rest)[:3]
+
+
 def test_the_chains_table_holds_its_place_for_every_grid_handle() -> None:
     from dsmod.loop.mjcf import Scene
     from dsmod.loop.repertoire import table_scene
@@ -226,7 +233,11 @@ def test_the_chains_table_holds_its_place_for_every_grid_handle() -> None:
                        sequence=chain(h, PLACE), physics="mujoco")
         lo, hi, _ = _table_box(table_scene(spec), h)
         for p in (PLACE, h):  # the bucket's bottom disc at the place and where it stands at the reset
-            assert np.all(lo <= np.array(p[:2]) - r) and np.all(np.array(p[:2]) + r <= hi), (h, p, lo, hi)
+            assert np.all(lo <= np.array(p[:2]) - r + 1e-9) and np.all(np.array(p[:2]) + r <= hi + 1e-9), (h, p)
+        # toward the robot the edge runs under the bucket's wall nearest to it, no nearer: clear of the hand at
+        # rest (x = 0.0155 m, the palm 1 cm thick) by 4 mm or more
+        assert lo[0] == pytest.approx(min(h[0], PLACE[0]) - r, abs=1e-9)
+        assert lo[0] - (hoap2_rest_hand()[0] + Scene().hand_radius) >= 0.004
         # the default table (the 14 cm square under the bucket) does not hold the place for the far row
         lo0, hi0, _ = _table_box(None, h)
         inside = bool(np.all(lo0 <= np.array(PLACE[:2])) and np.all(np.array(PLACE[:2]) <= hi0))
@@ -269,7 +280,7 @@ def test_chain_on_physics_places_where_the_square_table_ended(chain_blobs: dict[
                                                               loop_binaries: None) -> None:
     """The far row's handle (0.10, 0.15), 9 cm from the place (beyond the 14 cm table under the bucket): the
     chain places the bucket; the lift moved on settled, before its timeout and with the loaded hand short of
-    the place by more than a few-mm 'at goal' accepts."""
+    the place by more than a few-mm 'at goal' accepts; the retreat ends at the hand's rest position."""
     from dsmod.loop.repertoire import LIFT_TICKS, SETTLE_TICKS
     from dsmod.loop.sim import simulate
 
@@ -283,3 +294,5 @@ def test_chain_on_physics_places_where_the_square_table_ended(chain_blobs: dict[
     hand = np.asarray(res.trace["hand"], dtype=float)
     short = float(np.max(np.abs(hand[b[2] - 2] - PLACE)))
     assert 0.005 < short <= PLACE_TOL_M, short
+    # the retreat comes down in front of the table (its edge under the bucket's wall) to the rest position
+    assert res.goal_error < 0.002, res.goal_error

@@ -25,7 +25,8 @@ The scene: a bucket as a free body whose origin is the handle point (the grasp t
 the handle bar): a bottom disc, a cylindrical wall of ``WALL_SEGMENTS`` boxes, the rim ``rim_drop`` below the
 handle point, and a bail handle (the bar, ``handle_length`` long, and two side pieces down to the rim). It
 stands on a table (a mocap body: ``hoap2_sim`` puts it under the bucket at every reset; a square, or with
-``Scene.table_holds`` a rectangle that also holds the places a chain sets the bucket down at), and a floor lies
+``Scene.table_holds`` a rectangle that also holds the places a chain sets the bucket down at, its edge toward
+the robot no nearer than ``Scene.table_near``), and a floor lies
 ``floor_depth`` below the waist (where the Webots robot stands), so a bucket knocked off the table comes to
 rest instead of falling for ever. Collision classes:
 the arm (upper arm, forearm) touches the bucket, its handle and the table; the hand (the last
@@ -152,6 +153,8 @@ class Scene:
     # holding the table_half square around the handle and the one around each place; hoap2_sim puts it under
     # the bucket at every reset, so it holds each place as seen from ``handle``
     table_holds: tuple[tuple[float, float], ...] = ()
+    # with table_holds: the top's edge toward the robot (-x) no nearer than this x (None: the rectangle's)
+    table_near: float | None = None
     hand_radius: float = 0.01
     hand_length: float = 0.03
     forearm_radius: float = 0.01
@@ -311,6 +314,8 @@ class _Writer:
         if s.table_holds:  # the rectangle holding the square around the handle and around every place
             pts = np.array([s.handle[:2], *s.table_holds], dtype=float)
             lo, hi = pts.min(axis=0) - s.table_half, pts.max(axis=0) + s.table_half
+            if s.table_near is not None:
+                lo[0] = max(float(lo[0]), float(s.table_near))
             size, at = _v((hi - lo) / 2), _v((hi + lo) / 2 - np.asarray(s.handle[:2], dtype=float))
         self.out(depth, f'<body name="table" mocap="true" pos="{_f(s.handle[0])} {_f(s.handle[1])} {_f(top)}">')
         self.out(depth + 1, f'<geom name="table_top" type="box" size="{size} '

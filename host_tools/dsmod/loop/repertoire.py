@@ -195,18 +195,26 @@ def place_of(steps: Sequence[Step]) -> tuple[float, ...] | None:
     return None
 
 
+TABLE_NEAR_MARGIN = 0.0  # m: the table's edge toward the robot this far in front of the bucket's wall
+
+
 def table_scene(spec: Any) -> Any:
     """The physics scene (:class:`dsmod.loop.mjcf.Scene`) of a run whose sequence sets the bucket down
     (:func:`place_of`): the table under the bucket at the run's handle also holds the place (a rectangle
     holding the table's square around each), so the bucket set down at any place the chain is asked for
-    stands on the table. None (the default scene, the square under the bucket) for any other run."""
+    stands on the table; its edge toward the robot (-x) runs under the bucket's wall where the bucket stands
+    nearest the robot (the handle or the place, :data:`TABLE_NEAR_MARGIN` in front of it), no nearer, so the
+    arm coming back to rest passes in front of it. None (the default scene, the square under the bucket) for
+    any other run."""
     place = place_of(spec.sequence) if spec.sequence else None
     if place is None or spec.scene != "bucket":
         return None
     from .mjcf import Scene
 
     hx, hy, hz = (float(v) for v in spec.handle_or_default[:3])
-    return Scene(handle=(hx, hy, hz), yaw=float(spec.bucket_yaw), table_holds=((float(place[0]), float(place[1])),))
+    near = min(hx, float(place[0])) - Scene().bucket_radius - TABLE_NEAR_MARGIN
+    return Scene(handle=(hx, hy, hz), yaw=float(spec.bucket_yaw), table_holds=((float(place[0]), float(place[1])),),
+                 table_near=near)
 
 
 # ---- the shipped chain --------------------------------------------------------------------------------
