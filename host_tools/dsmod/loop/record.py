@@ -111,82 +111,148 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
     """The recording itself (inside the namespace). After each completed demonstration the summary so far
     goes to ``spec.result`` and (in-process logger) the log so far to ``spec.log``, both atomically:
     the summary first, so the log on disk never holds more demonstrations than the summary."""
-    import lcm
-
     from .. import msg as dsm  # the message types of the LCM package dsm
     from ..core.robot import load_robot
-    from . import lcmbus
-    from .teacher import HANDLE, TRAY_CENTER, bucket_trajectory, plan_bucket, teach_tray
 
     say = progress or (lambda _msg: None)
-    task = spec.task
-    robot = load_robot(TASK_ROBOT[task])
-    work = Path(spec.workdir)
-    log_path = Path(spec.log)
+    robot = load_robot(TASK_ROBOT[spec.task])
     result_path = Path(spec.result)
-    tick = spec.tick
-    lockstep = spec.lockstep
     in_process = spec.logger == "inprocess"
     n = spec.n
+    demonstration = _teacher(spec, robot)
+    bus = _RecordBus(spec)
+    summary: dict[str, Any] = {"demos": [], "n": n, "complete": False, "logger": spec.logger,
+                               "dropped_datagrams": 0}
+    _write_json(result_path, summary)
+    token = f"dsmod-record {os.getpid()} {time.time_ns()}".encode()
+    with signals_raise(), Children(Path(spec.workdir)) as children:
+        watch: list[str] = []
+        if not in_process:
+            children.start("lcm-logger", spec.logger_argv)
+            watch.append("lcm-logger")
+            bus.probe_logged(token + b" start", children, watch)
+        children.start("hoap2_sim", spec.sim_argv)
+        watch.append("hoap2_sim")
+        bus.wait(lambda: bus.latest["n_states"] > 0, "the first joint state", children, watch)
+        for i in range(n):
+            duration, pose, theta = demonstration(i)
+            bus.teach(i, pose, theta, robot.n_joints, children, watch)
+            tk = bus.latest["task"]
+            # samples: the joint states between this demonstration's markers (lockstep: one per teacher
+            # sample; real time: the joint server's ticks, which the wall clock decides); sent: the teacher's
+            # samples (commands published), the count a lockstep log is checked against
+            written = int(bus.latest["framed_states"])
+            summary["demos"].append({
+                "index": i, "samples": written, "sent": int(theta.shape[0]), "duration_s": duration,
+                "handle": [float(v) for v in pose],
+                "contact_ticks": int(tk.contact_ticks) if tk else -1,
+                "max_penetration": float(tk.max_penetration) if tk else float("nan"),
+                "grasp": bool(tk.grasp) if tk else False,
+            })
+            summary["complete"] = i == n - 1
+            summary["dropped_datagrams"] = bus.lc.dropped  # malformed deliveries refused (dsmod.loop.lcmbus)
+            _write_json(result_path, summary)
+            if in_process:
+                bus.save_log()
+                say(f"demonstration {i + 1} of {n} complete: {written} samples (written)")  # counted from 1
+            else:
+                say(f"demonstration {i + 1} of {n} complete: {written} samples (sent to lcm-logger)")
+        bus.control(dsm.sim_control_t.CMD_QUIT)
+        children.stop("hoap2_sim")
+        if not in_process:
+            bus.probe_logged(token + b" end", children, ["lcm-logger"])
+            rc = children.stop("lcm-logger", sig=2)  # SIGINT: the logger writes what it holds and closes
+            if rc not in (0, -2):
+                raise SimError(f"lcm-logger exited with status {rc}: {children.tail('lcm-logger')}")
+    return summary
+
+
+def _teacher(spec: RecordSpec, robot: Any) -> Callable[[int], tuple[float, Any, Any]]:
+    """The scripted teacher of ``spec.task``: i → (duration, scene pose — bucket handle or tray centre — and
+    joint trajectory) of demonstration i. The bucket's plans are drawn here, their trajectories made one at a
+    time when asked; the tray's are made here, one IK per sample."""
+    from .teacher import HANDLE, TRAY_CENTER, bucket_trajectory, plan_bucket, teach_tray
+
+    tick, n = spec.tick, spec.n
     rng = np.random.default_rng(spec.seed)
-    if task == "tray":
+    if spec.task == "tray":
         center = spec.handle if spec.handle else TRAY_CENTER
         # each plan: (duration, the tray's centre, the joint trajectory); made up front (one IK per sample)
         taught = teach_tray(n, seed=spec.seed, center=center, tick=tick, robot=robot)
         trays = [(float(d.t[-1]), np.asarray(d.x if d.x is not None else robot.fk(d.theta))[-1].reshape(2, 3).mean(0),
                   d.theta) for d in taught]
-    else:
-        handle = spec.handle if spec.handle else HANDLE
-        plans = [plan_bucket(rng, handle, robot) for _ in range(n)]  # the trajectories are made one at a time
 
-    def demonstration(i: int) -> tuple[float, Any, Any]:
-        """Duration, scene pose (bucket handle or tray centre) and joint trajectory of demonstration i."""
-        if task == "tray":
+        def tray_demonstration(i: int) -> tuple[float, Any, Any]:
             return trays[i]
+
+        return tray_demonstration
+    handle = spec.handle if spec.handle else HANDLE
+    plans = [plan_bucket(rng, handle, robot) for _ in range(n)]  # the trajectories are made one at a time
+
+    def bucket_demonstration(i: int) -> tuple[float, Any, Any]:
         _t, th = bucket_trajectory(plans[i], tick, robot)
         return float(plans[i].duration), plans[i].handle, th
-    ch = CHANNELS
-    lc = lcmbus.LCM(spec.lcm_url or "")  # not lcm.LCM: its receiver dies of one malformed datagram
-    # n_states: every joint state; n_fresh: those that are not a repeat of the previous one (lockstep: the
-    # server's start guard republishes its state, same utime, until the first command after a reset)
-    # framed_states: the joint states stored (in-process) or seen by the logger's side of the bus since the
-    # last BEGIN marker: what the log holds for the demonstration, the count its progress line reports
-    latest: dict[str, Any] = {"state": None, "n_states": 0, "n_fresh": 0, "task": None, "n_markers": 0,
-                              "framed": False, "framed_states": 0}
-    events: list[tuple[int, str, bytes]] = []  # in-process logger: each demonstration's events, in order
 
-    def on_state(channel: str, data: bytes) -> None:
-        s = dsm.joint_state_t.decode(data)
-        prev = latest["state"]
-        latest["state"] = s
-        latest["n_states"] += 1
-        if lockstep and prev is not None and s.utime == prev.utime:
-            return
-        latest["n_fresh"] += 1
-        if latest["framed"]:
-            latest["framed_states"] += 1
-        if in_process and latest["framed"]:
-            events.append((int(s.utime), channel, bytes(data)))
+    return bucket_demonstration
 
-    def on_marker(channel: str, data: bytes) -> None:
-        mk = dsm.demo_marker_t.decode(data)
-        latest["n_markers"] += 1
-        if mk.event == dsm.demo_marker_t.EVENT_BEGIN:
-            latest["framed"] = True
-            latest["framed_states"] = 0
-        if in_process and latest["framed"]:
-            events.append((int(mk.utime), channel, bytes(data)))
-        if mk.event == dsm.demo_marker_t.EVENT_END:
-            latest["framed"] = False
 
-    def on_task(channel: str, data: bytes) -> None:
-        latest["task"] = dsm.task_status_t.decode(data)
+class _RecordBus:
+    """The recorder's side of the bus (inside the namespace): the newest joint state and task status, the
+    markers seen, the in-process log's events, waits on them, the scene's controls, and one demonstration's
+    teaching (reset, BEGIN, the teacher's commands, END)."""
 
-    lc.subscribe(ch["state"], on_state)
-    lc.subscribe(ch["marker"], on_marker)
-    lc.subscribe(ch["task"], on_task)
+    def __init__(self, spec: RecordSpec) -> None:
+        from .. import msg as dsm
+        from . import lcmbus
 
-    def wait(cond: Callable[[], bool], what: str, children: Children, watch: Sequence[str],
+        self.spec = spec
+        self.lockstep = lockstep = spec.lockstep
+        in_process = spec.logger == "inprocess"
+        self.log_path = Path(spec.log)
+        self.ch = CHANNELS
+        self.lc = lcmbus.LCM(spec.lcm_url or "")  # not lcm.LCM: its receiver dies of one malformed datagram
+        # n_states: every joint state; n_fresh: those that are not a repeat of the previous one (lockstep: the
+        # server's start guard republishes its state, same utime, until the first command after a reset)
+        # framed_states: the joint states stored (in-process) or seen by the logger's side of the bus since the
+        # last BEGIN marker: what the log holds for the demonstration, the count its progress line reports
+        self.latest: dict[str, Any] = {"state": None, "n_states": 0, "n_fresh": 0, "task": None, "n_markers": 0,
+                                       "framed": False, "framed_states": 0}
+        latest = self.latest
+        self.events: list[tuple[int, str, bytes]] = []  # in-process logger: each demonstration's events, in order
+        events = self.events
+
+        def on_state(channel: str, data: bytes) -> None:
+            s = dsm.joint_state_t.decode(data)
+            prev = latest["state"]
+            latest["state"] = s
+            latest["n_states"] += 1
+            if lockstep and prev is not None and s.utime == prev.utime:
+                return
+            latest["n_fresh"] += 1
+            if latest["framed"]:
+                latest["framed_states"] += 1
+            if in_process and latest["framed"]:
+                events.append((int(s.utime), channel, bytes(data)))
+
+        def on_marker(channel: str, data: bytes) -> None:
+            mk = dsm.demo_marker_t.decode(data)
+            latest["n_markers"] += 1
+            if mk.event == dsm.demo_marker_t.EVENT_BEGIN:
+                latest["framed"] = True
+                latest["framed_states"] = 0
+            if in_process and latest["framed"]:
+                events.append((int(mk.utime), channel, bytes(data)))
+            if mk.event == dsm.demo_marker_t.EVENT_END:
+                latest["framed"] = False
+
+        def on_task(channel: str, data: bytes) -> None:
+            latest["task"] = dsm.task_status_t.decode(data)
+
+        self.lc.subscribe(self.ch["state"], on_state)
+        self.lc.subscribe(self.ch["marker"], on_marker)
+        self.lc.subscribe(self.ch["task"], on_task)
+
+    def wait(self, cond: Callable[[], bool], what: str, children: Children, watch: Sequence[str],
              poke: Callable[[], None] | None = None) -> None:
         t_end = time.monotonic() + BOOT_TIMEOUT_S
         t_poke = 0.0
@@ -199,46 +265,53 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
             if poke is not None and now >= t_poke:
                 poke()
                 t_poke = now + 0.05
-            lc.handle_timeout(20)
+            self.lc.handle_timeout(20)
 
-    def drain() -> None:
+    def drain(self) -> None:
         # everything already received is handled before anything that is answered is sent: while the
         # recorder computes a trajectory the start guard's repeats pile up, and a full socket buffer would
         # drop the answer (in lockstep, a wait that never ends)
-        while lc.handle_timeout(0) > 0:
+        while self.lc.handle_timeout(0) > 0:
             pass
 
-    def control(command: int, **kw: Any) -> None:
-        drain()
+    def control(self, command: int, **kw: Any) -> None:
+        self.drain()
         m = sim_control(command, handle=kw.get("handle"), posture=kw.get("posture"), mode=kw.get("mode", 0),
-                        yaw=spec.bucket_yaw)
-        lc.publish(ch["control"], m.encode())
+                        yaw=self.spec.bucket_yaw)
+        self.lc.publish(self.ch["control"], m.encode())
 
-    def marker(event: int, index: int, children: Children, watch: Sequence[str]) -> None:
+    def marker(self, event: int, index: int, children: Children, watch: Sequence[str]) -> None:
+        from .. import msg as dsm
+
+        latest = self.latest
         mk = dsm.demo_marker_t()
         mk.utime = int(latest["state"].utime)  # the joint server's clock: the log content is reproducible
         mk.event = event
         mk.index = index
-        drain()
+        self.drain()
         m0 = latest["n_markers"]
-        lc.publish(ch["marker"], mk.encode())
+        self.lc.publish(self.ch["marker"], mk.encode())
         # received back from the bus (and, in-process, stored) before anything else is sent
-        wait(lambda: latest["n_markers"] > m0, f"demo marker {event} of demonstration {index}", children,
-             watch)
+        self.wait(lambda: latest["n_markers"] > m0, f"demo marker {event} of demonstration {index}", children,
+                  watch)
 
-    def logger_has(token: bytes) -> bool:
+    def logger_has(self, token: bytes) -> bool:
         try:
-            return token in log_path.read_bytes()
+            return token in self.log_path.read_bytes()
         except OSError:
             return False
 
-    def probe_logged(token: bytes, children: Children, watch: Sequence[str]) -> None:
+    def probe_logged(self, token: bytes, children: Children, watch: Sequence[str]) -> None:
         """lcm-logger mode: publish a probe until it is in the logger's file (flushed every 10 ms): the
         logger is subscribed (first probe) or has written everything received before it (last probe)."""
-        wait(lambda: logger_has(token), "lcm-logger to write its probe message", children, watch,
-             poke=lambda: lc.publish(PROBE_CHANNEL, token))
+        self.wait(lambda: self.logger_has(token), "lcm-logger to write its probe message", children, watch,
+                  poke=lambda: self.lc.publish(PROBE_CHANNEL, token))
 
-    def save_log() -> None:
+    def save_log(self) -> None:
+        import lcm
+
+        events = self.events
+
         def write(p: Path) -> None:
             log = lcm.EventLog(str(p), "w", overwrite=True)
             try:
@@ -247,94 +320,58 @@ def _inside(spec: RecordSpec, progress: Progress | None = None) -> dict[str, Any
             finally:
                 log.close()
 
-        _write_atomic(log_path, write)
+        _write_atomic(self.log_path, write)
 
-    summary: dict[str, Any] = {"demos": [], "n": n, "complete": False, "logger": spec.logger,
-                               "dropped_datagrams": 0}
-    _write_json(result_path, summary)
-    token = f"dsmod-record {os.getpid()} {time.time_ns()}".encode()
-    with signals_raise(), Children(work) as children:
-        watch: list[str] = []
-        if not in_process:
-            children.start("lcm-logger", spec.logger_argv)
-            watch.append("lcm-logger")
-            probe_logged(token + b" start", children, watch)
-        children.start("hoap2_sim", spec.sim_argv)
-        watch.append("hoap2_sim")
-        wait(lambda: latest["n_states"] > 0, "the first joint state", children, watch)
-        for i in range(n):
-            duration, pose, theta = demonstration(i)
-            start = theta[0]
-            n0 = latest["n_states"]
+    def teach(self, i: int, pose: Any, theta: Any, n_joints: int, children: Children, watch: Sequence[str]) -> None:
+        """Demonstration i: the scene reset to ``pose`` and the start of ``theta`` in passive mode, BEGIN, one
+        teacher command per sample (lockstep: each after the state answering the previous; else on the wall
+        clock), END."""
+        from .. import msg as dsm
 
-            def reset_done(n0: int = n0, start: Any = start, pose: Any = pose) -> bool:
-                s, tk = latest["state"], latest["task"]
-                return (latest["n_states"] > n0 and s is not None and tk is not None
-                        and s.mode == dsm.joint_state_t.MODE_PASSIVE
-                        and float(np.max(np.abs(np.array(s.position[: robot.n_joints]) - start))) < 1e-9
-                        and float(np.max(np.abs(np.array(tk.handle_position) - pose))) < 1e-12)
+        latest, lockstep, tick = self.latest, self.lockstep, self.spec.tick
+        start = theta[0]
+        n0 = latest["n_states"]
 
-            control(dsm.sim_control_t.CMD_RESET, handle=pose, posture=start)
-            control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_PASSIVE)
-            wait(reset_done, f"the reset before demonstration {i}", children, watch)
-            marker(dsm.demo_marker_t.EVENT_BEGIN, i, children, watch)
-            vel = np.vstack([np.diff(theta, axis=0), np.zeros((1, theta.shape[1]))]) / tick
-            t_next = time.monotonic()
-            for j in range(theta.shape[0]):
-                cmd = dsm.joint_command_t()
-                cmd.utime = int(time.time() * 1e6)
-                # lockstep: answer the newest state (the server ignores a command for an older one)
-                cmd.state_utime = int(latest["state"].utime) if lockstep else 0
-                cmd.num_joints = robot.n_joints
-                # the segment of tick j ends at θ_j and has the velocity of the way there
-                v = vel[j - 1] if j > 0 else np.zeros(robot.n_joints)
-                cmd.position = list(theta[j]) + [0.0] * (16 - robot.n_joints)
-                cmd.velocity = list(v) + [0.0] * (16 - robot.n_joints)
-                drain()
-                n_before = latest["n_fresh"]
-                lc.publish(ch["teach"], cmd.encode())
-                if lockstep:
-                    def answered(n_before: int = n_before) -> bool:
-                        return bool(latest["n_fresh"] > n_before)
+        def reset_done(n0: int = n0, start: Any = start, pose: Any = pose) -> bool:
+            s, tk = latest["state"], latest["task"]
+            return (latest["n_states"] > n0 and s is not None and tk is not None
+                    and s.mode == dsm.joint_state_t.MODE_PASSIVE
+                    and float(np.max(np.abs(np.array(s.position[: n_joints]) - start))) < 1e-9
+                    and float(np.max(np.abs(np.array(tk.handle_position) - pose))) < 1e-12)
 
-                    wait(answered, f"the joint state of sample {j} of demonstration {i}", children, watch)
-                else:
-                    t_next += tick
-                    while time.monotonic() < t_next:
-                        lc.handle_timeout(max(1, int(1000 * (t_next - time.monotonic()))))
-            if not lockstep:
-                t_end = time.monotonic() + 3 * tick
-                while time.monotonic() < t_end:
-                    lc.handle_timeout(5)
-            marker(dsm.demo_marker_t.EVENT_END, i, children, watch)
-            tk = latest["task"]
-            # samples: the joint states between this demonstration's markers (lockstep: one per teacher
-            # sample; real time: the joint server's ticks, which the wall clock decides); sent: the teacher's
-            # samples (commands published), the count a lockstep log is checked against
-            written = int(latest["framed_states"])
-            summary["demos"].append({
-                "index": i, "samples": written, "sent": int(theta.shape[0]), "duration_s": duration,
-                "handle": [float(v) for v in pose],
-                "contact_ticks": int(tk.contact_ticks) if tk else -1,
-                "max_penetration": float(tk.max_penetration) if tk else float("nan"),
-                "grasp": bool(tk.grasp) if tk else False,
-            })
-            summary["complete"] = i == n - 1
-            summary["dropped_datagrams"] = lc.dropped  # malformed deliveries refused (dsmod.loop.lcmbus)
-            _write_json(result_path, summary)
-            if in_process:
-                save_log()
-                say(f"demonstration {i + 1} of {n} complete: {written} samples (written)")  # counted from 1
+        self.control(dsm.sim_control_t.CMD_RESET, handle=pose, posture=start)
+        self.control(dsm.sim_control_t.CMD_MODE, mode=dsm.joint_state_t.MODE_PASSIVE)
+        self.wait(reset_done, f"the reset before demonstration {i}", children, watch)
+        self.marker(dsm.demo_marker_t.EVENT_BEGIN, i, children, watch)
+        vel = np.vstack([np.diff(theta, axis=0), np.zeros((1, theta.shape[1]))]) / tick
+        t_next = time.monotonic()
+        for j in range(theta.shape[0]):
+            cmd = dsm.joint_command_t()
+            cmd.utime = int(time.time() * 1e6)
+            # lockstep: answer the newest state (the server ignores a command for an older one)
+            cmd.state_utime = int(latest["state"].utime) if lockstep else 0
+            cmd.num_joints = n_joints
+            # the segment of tick j ends at θ_j and has the velocity of the way there
+            v = vel[j - 1] if j > 0 else np.zeros(n_joints)
+            cmd.position = list(theta[j]) + [0.0] * (16 - n_joints)
+            cmd.velocity = list(v) + [0.0] * (16 - n_joints)
+            self.drain()
+            n_before = latest["n_fresh"]
+            self.lc.publish(self.ch["teach"], cmd.encode())
+            if lockstep:
+                def answered(n_before: int = n_before) -> bool:
+                    return bool(latest["n_fresh"] > n_before)
+
+                self.wait(answered, f"the joint state of sample {j} of demonstration {i}", children, watch)
             else:
-                say(f"demonstration {i + 1} of {n} complete: {written} samples (sent to lcm-logger)")
-        control(dsm.sim_control_t.CMD_QUIT)
-        children.stop("hoap2_sim")
-        if not in_process:
-            probe_logged(token + b" end", children, ["lcm-logger"])
-            rc = children.stop("lcm-logger", sig=2)  # SIGINT: the logger writes what it holds and closes
-            if rc not in (0, -2):
-                raise SimError(f"lcm-logger exited with status {rc}: {children.tail('lcm-logger')}")
-    return summary
+                t_next += tick
+                while time.monotonic() < t_next:
+                    self.lc.handle_timeout(max(1, int(1000 * (t_next - time.monotonic()))))
+        if not lockstep:
+            t_end = time.monotonic() + 3 * tick
+            while time.monotonic() < t_end:
+                self.lc.handle_timeout(5)
+        self.marker(dsm.demo_marker_t.EVENT_END, i, children, watch)
 
 
 # ---- read-back check, keeping what is good ---------------------------------------------------------
@@ -474,12 +511,7 @@ def record_demos(
     far in ``out.partial`` (see the module docstring). ``logger``: one of :data:`LOGGERS`. ``progress``
     receives one line per completed demonstration as it happens. ``timeout_s``: for the whole recording
     (default 120 s + 10 s per demonstration)."""
-    if n < 1:
-        raise ValueError(f"-n must be at least 1, got {n}")
-    if task not in TASKS:
-        raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {task!r}")
-    if logger not in LOGGERS:
-        raise ValueError(f"--logger must be one of {', '.join(LOGGERS)}, got {logger!r}")
+    _check_record_args(n, task, logger)
     say = progress or (lambda _msg: None)
     out_path = Path(out).resolve()
     if out_path.is_dir():
@@ -488,27 +520,14 @@ def record_demos(
     from ..core.robot import load_robot
 
     robot = load_robot(TASK_ROBOT[task])
-    fd, tmp_name = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".recording")
-    os.close(fd)
-    tmp_log = Path(tmp_name)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp_log, 0o666 & ~umask)  # the output gets a new file's usual mode, not mkstemp's 0600
+    tmp_log = _temporary_log(out_path)
     try:
         with tempfile.TemporaryDirectory(prefix="dsmod-record-") as tmp:
             work = Path(tmp)
             res_path = work / "result.json"
-            sim = [str(find_binary("hoap2_sim", sim_bin)), *hoap2_sim_options(robot, 1000.0 * tick, lockstep, lcm_url),
-                   *(["--utime-base", "0"] if lockstep else []), *(["--scene", "tray"] if task == "tray" else [])]
-            logger_argv: list[str] = []
-            if logger == "lcm-logger":
-                logger_argv = ([lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS, str(tmp_log)]
-                               + (["-l", lcm_url] if lcm_url else []))
-            spec = RecordSpec(workdir=str(work), log=str(tmp_log), result=str(res_path), task=task, n=int(n),
-                              seed=int(seed), tick=float(tick), lockstep=lockstep,
-                              handle=None if handle is None else tuple(float(v) for v in handle),
-                              bucket_yaw=float(bucket_yaw), lcm_url=lcm_url, logger=logger, sim_argv=tuple(sim),
-                              logger_argv=tuple(logger_argv))
+            spec = _record_spec(work, tmp_log, res_path, robot, task=task, n=n, seed=seed, tick=tick,
+                                lockstep=lockstep, handle=handle, bucket_yaw=bucket_yaw, lcm_url=lcm_url,
+                                logger=logger, sim_bin=sim_bin)
             spec_path = work / "spec.json"
             spec_path.write_text(json.dumps(spec.to_dict()))
             try:
@@ -541,6 +560,43 @@ def record_demos(
     summary["bytes"] = out_path.stat().st_size
     summary["log"] = str(out_path)
     return summary
+
+
+def _check_record_args(n: int, task: str, logger: str) -> None:
+    if n < 1:
+        raise ValueError(f"-n must be at least 1, got {n}")
+    if task not in TASKS:
+        raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {task!r}")
+    if logger not in LOGGERS:
+        raise ValueError(f"--logger must be one of {', '.join(LOGGERS)}, got {logger!r}")
+
+
+def _temporary_log(out_path: Path) -> Path:
+    """A new hidden file next to the output for the log being recorded, with a new file's usual mode."""
+    fd, tmp_name = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".recording")
+    os.close(fd)
+    tmp_log = Path(tmp_name)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_log, 0o666 & ~umask)  # the output gets a new file's usual mode, not mkstemp's 0600
+    return tmp_log
+
+
+def _record_spec(work: Path, tmp_log: Path, res_path: Path, robot: Any, *, task: str, n: int, seed: int,
+                 tick: float, lockstep: bool, handle: Sequence[float] | None, bucket_yaw: float,
+                 lcm_url: str | None, logger: str, sim_bin: str | os.PathLike[str] | None) -> RecordSpec:
+    """The recorder's :class:`RecordSpec`: the joint server's and (lcm-logger) the logger's command lines."""
+    sim = [str(find_binary("hoap2_sim", sim_bin)), *hoap2_sim_options(robot, 1000.0 * tick, lockstep, lcm_url),
+           *(["--utime-base", "0"] if lockstep else []), *(["--scene", "tray"] if task == "tray" else [])]
+    logger_argv: list[str] = []
+    if logger == "lcm-logger":
+        logger_argv = ([lcm_logger(), "-f", "-q", "--flush-interval", "10", "-c", LOG_CHANNELS, str(tmp_log)]
+                       + (["-l", lcm_url] if lcm_url else []))
+    return RecordSpec(workdir=str(work), log=str(tmp_log), result=str(res_path), task=task, n=int(n),
+                      seed=int(seed), tick=float(tick), lockstep=lockstep,
+                      handle=None if handle is None else tuple(float(v) for v in handle),
+                      bucket_yaw=float(bucket_yaw), lcm_url=lcm_url, logger=logger, sim_argv=tuple(sim),
+                      logger_argv=tuple(logger_argv))
 
 
 def complete_demonstrations(log: str | os.PathLike[str]) -> int:
