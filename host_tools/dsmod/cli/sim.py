@@ -106,8 +106,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                      "default 'default')")
     rep.add_argument("--sequence", metavar="STEPS|FILE.json",
                      help="the node runs these steps by itself instead of the one goal: "
-                     "SKILL@X,Y,Z:UNTIL[=TOL]:TIMEOUT[:GRIPPER] separated by ';' (UNTIL grasped, at_goal or "
-                     "timeout; GRIPPER keep, close or open), or a JSON list of steps; exit 0 when it is done (and a "
+                     "SKILL@X,Y,Z:UNTIL[=TOL]:TIMEOUT[:GRIPPER] separated by ';' (UNTIL grasped, at_goal, settled "
+                     "or timeout; GRIPPER keep, close or open), or a JSON list of steps; exit 0 when it is done (and a "
                      "chain that sets the bucket down placed it within 2 cm, upright within 5 degrees)")
     rep.add_argument("--chain", action="store_true",
                      help="the shipped chain: grasp (data/bucket) -> lift-and-place (data/lift_place) -> retreat "
