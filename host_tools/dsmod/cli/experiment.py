@@ -59,6 +59,7 @@ def _plain(text: str, namespace: Any) -> str:
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dsmod experiment``."""
+    # one function: a declarative list of the command's options, read top to bottom as its --help
     p = subparsers.add_parser(
         "experiment", help="run the paper's experiments through the LCM loop and tabulate them",
         description="Run an experiment through the LCM loop (dsmod sim, lockstep, private network namespaces) "
