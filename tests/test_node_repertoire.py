@@ -563,9 +563,21 @@ def test_sequence_moves_on_when_settled(node_bin: Path, blobs: Path, need_netns:
     step moves on at the first tick ending NODE_SETTLE_TICKS ticks in a row that are within the tolerance and
     moved at most NODE_SETTLE_SPEED·tick since the tick before (a step's first tick does not count); the
     status of that tick shows the next step, which runs from the tick after."""
+    _check_settled(run_scenario(__file__, "settled", node_bin, blobs, tmp_path), hoap2)
+
+
+def test_settled_on_the_float_node(float_node: Path, models: dict[str, Any], need_netns: None, tmp_path: Path,
+                                   hoap2: Any) -> None:
+    """The same on the runtime in float: its hand differs from the double FK here by ~1e-7 m, so the move-on
+    tick of the decelerating hand may differ by one; the held arm's steps are exact."""
+    for name, m in models.items():
+        (tmp_path / f"{name}.bin").write_bytes(to_blob(m, real="f32"))
+    _check_settled(run_scenario(__file__, "settled", float_node, tmp_path, tmp_path), hoap2, slack=1)
+
+
+def _check_settled(run: dict[str, Any], hoap2: Any, slack: int = 0) -> None:
     from dsmod.loop.repertoire import SETTLE_SPEED, SETTLE_TICKS
 
-    run = run_scenario(__file__, "settled", node_bin, blobs, tmp_path)
     assert run["after_bad"]["commands"] == 0 and run["after_bad"]["status"]["rejected_sequences"] == 1
     assert "tolerance" in run["stderr"]
     st = [s for s in run["statuses"] if s["sequence_id"] == 8 and s["state"] == 1]
@@ -588,8 +600,8 @@ def test_sequence_moves_on_when_settled(node_bin: Path, blobs: Path, need_netns:
         return None
 
     # step 1: the hand enters the wide tolerance while moving; the node waits until it is still there
-    k1 = settle_tick(0, SEQ_G1, SETTLE_TOL_WIDE, begins[1] + 1)
-    assert k1 == begins[1], (k1, begins[1])
+    k1 = settle_tick(0, SEQ_G1, SETTLE_TOL_WIDE, begins[1] + 1 + slack)
+    assert k1 is not None and abs(k1 - begins[1]) <= slack, (k1, begins[1])
     enter = next(k for k in range(len(hand)) if np.max(np.abs(hand[k] - SEQ_G1)) <= SETTLE_TOL_WIDE)
     assert k1 - enter > SETTLE_TICKS  # 'at goal' within the tolerance would have moved on at `enter`
     assert float(np.max(np.abs(hand[enter] - hand[enter - 1]))) > 3 * SETTLE_SPEED * tick  # still moving there
