@@ -697,6 +697,15 @@ DSM_INLINE void point_jacobian_fx(const dsm_controller *c, uint32_t anc, const d
 
 _Static_assert(DSM_FAST_TASK == 3, "the shipped shape's task rows are its one hand's");
 
+/* 1: an active hand point's share enters the weighted solve through the task rows (weighted_solve_fx). Double
+ * only: in float, W_x + κ keeps W_x to the precision of κ and the C runtime drifts further from the reference
+ * (measured on the bucket scenes of tests/test_obstacle_parity.py: 5.6e-5 of the range against 4.1e-5). */
+#if defined(DSM_REAL_FLOAT)
+#define STAGE_HAND_ROWS 0
+#else
+#define STAGE_HAND_ROWS 1
+#endif
+
 /* (A + κ S) x = b + κ s, A = W_θ + Jᵀ W_x J, b = W_θ θ̇^d + Jᵀ W_x ẋ^d, by Cholesky (as chol_solve). hum: NULL,
  * or the modulated velocity ũ of the hand point when it is active, whose J_c is the task Jacobian J (one hand):
  * its share κ Jᵀ J of κ S and κ Jᵀ ũ of κ s then enter as the weights W_x + κ and the task term W_x ẋ^d + κ ũ
@@ -815,7 +824,7 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
     int32_t active = 0;
     dsm_real minc = (dsm_real)INFINITY;
 #if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
-    dsm_real hum[3] = {0, 0, 0}; /* the active hand point's ũ (shipped shape) */
+    dsm_real hum[3] = {0, 0, 0}; /* the active hand point's ũ (shipped shape, STAGE_HAND_ROWS) */
     int hand_on = 0;
 #endif
     for (int32_t i = 0; i < PACKED(n); ++i) {
@@ -964,7 +973,7 @@ DSM_INLINE dsm_status stage_sized(dsm_controller *c, const int32_t n, const int3
             }
             ++active;
 #if DSM_FAST_SHAPE && !defined(__OPTIMIZE_SIZE__)
-            if (fixed && cp->hand) { /* its J_c is the task Jacobian: into the task rows (weighted_solve_fx) */
+            if (STAGE_HAND_ROWS && fixed && cp->hand) { /* J_c is the task Jacobian: into the task rows */
                 hum[0] = um[0];
                 hum[1] = um[1];
                 hum[2] = um[2];
