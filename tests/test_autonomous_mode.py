@@ -241,22 +241,56 @@ def test_c_tick_records_the_measured_hand_and_jacobian(real: str, auto_hoap2: Mo
         np.testing.assert_allclose(c.last.J, rob.jacobian(th), rtol=0, atol=tol)
 
 
-def test_a_tick_with_obstacles_fails_in_both_engines(auto_hoap2: Model) -> None:
-    """The avoidance stage does not compose with the field yet: both engines fail the tick (DSM_E_ARG) and
-    hold the last command; without obstacles the same controller ticks."""
+@pytest.mark.parametrize("real", ["f64", "f32"])
+def test_the_avoidance_stage_composes_with_the_field(auto_hoap2: Model, real: str) -> None:
+    """Step 6b on the field's step (numerics.md §9, step 5), the bucket of hoap2_sim about the handle: both
+    engines agree (double ≤ 1e-9 rad, float ≤ 1e-4 of the range) over runs from the model's start and from a
+    start behind and below the handle where the stage acts; with the stage the hand sphere keeps out of the
+    bucket body, which the field alone (avoidance off) drives it through."""
+    import warnings
+
+    from dsmod.core.obstacles import ObstacleGoalWarning, distance
+    from test_obstacle_parity import HANDLE, START_BEHIND, bucket
+
+    runtime(real)
+    h = HANDLE.copy()
+    obs = bucket(h, np.pi / 2)
+    for start in (None, START_BEHIND):
+        kw: dict[str, Any] = dict(goal_x=h, obstacles=obs, n_ticks=2 * auto_hoap2.n_steps)
+        if start is not None:
+            kw["start_theta"] = start
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ObstacleGoalWarning)
+            ref = reproduce(auto_hoap2, engine="python", **kw)
+            got = reproduce_c(auto_hoap2, real=real, **kw)
+            bare = reproduce(auto_hoap2, engine="python", avoid=False, **kw)
+        err = float(np.max(np.abs(got.theta - ref.theta)))
+        span = float(np.max(np.ptp(ref.theta, axis=0)))
+        assert err <= (1e-9 if real == "f64" else F32_REL * span), err
+        assert np.any(ref.avoid_active > 0)
+        if real == "f64":
+            np.testing.assert_array_equal(got.avoid_active, ref.avoid_active)
+        clear = [min(distance(obs[0], x[:3]) for x in t.x) - 0.01 for t in (ref, bare)]
+        assert clear[0] > -1e-3 and clear[1] < -0.005, clear
+
+
+def test_a_far_obstacle_leaves_the_field_step_bit_for_bit(auto_hoap2: Model) -> None:
+    """With obstacles set but no control point within their influence, the stage returns the field's guarded
+    step unchanged: the commands equal those of no obstacles bit for bit, in both engines."""
     from dsmod.cruntime import CController
 
     ob = Obstacle.sphere((0.3, 0.3, 0.3), 0.02)
     th = auto_hoap2.start[3:]
-    for c in (Controller(auto_hoap2), CController(to_blob(auto_hoap2), real="f64")):
-        c.set_obstacles([ob])
-        with pytest.raises(ControllerError) as exc:
-            c.step(th)
-        assert exc.value.status == Status.DSM_E_ARG
-        held, dth = c.step(th, hold_on_error=True)
-        assert np.array_equal(held, c.last_command) and not np.any(dth)
-        c.set_obstacles([])
-        c.step(th)
+    for make in (lambda: Controller(auto_hoap2), lambda: CController(to_blob(auto_hoap2), real="f64")):
+        with_ob, plain = make(), make()
+        with_ob.set_obstacles([ob])
+        a, b = th.copy(), th.copy()
+        for _ in range(40):
+            ca, _da = with_ob.step(a)
+            cb, _db = plain.step(b)
+            assert np.array_equal(ca, cb)
+            a, b = ca, cb
+        assert with_ob.last.avoid_active == 0 and np.isfinite(with_ob.last.min_clearance)
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -281,16 +315,10 @@ def test_cli_train_export_reproduce(tmp_path: Path) -> None:
 def test_sim_lockstep_converges(loop_binaries: None, tmp_path: Path) -> None:
     """dsmod sim --modulation autonomous --lockstep: trained on the shipped bucket log at K = 3 (the field
     fitted with it), exported as version 3, run by dsm_node against the kinematic joint server: the hand
-    converges to the handle; every command safe, no state or goal refused. (The avoidance stage does not
-    compose with the field yet: the run is made with it off, and its straight approach touches the bucket.)"""
+    converges to the handle; every command safe, no state or goal refused. (The run is made with the
+    avoidance off: the field's straight approach goes through the bucket; with it on, see README.)"""
     out = tmp_path / "r.json"
     env = {**os.environ, "DSMOD_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(REPO / "host_tools")}
-    # with the avoidance stage on (the default) the run is refused before anything trains: one line
-    r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--modulation", "autonomous", "--lockstep"],
-                       capture_output=True, text=True, env=env, timeout=120)
-    assert r.returncode != 0 and r.stderr.strip().splitlines()[-1] == (
-        "dsmod: error: --modulation autonomous does not run with the avoidance stage yet: give --avoid off")
-    assert not (tmp_path / "cache").exists()
     r = subprocess.run([sys.executable, "-m", "dsmod.cli", "sim", "--modulation", "autonomous", "-K", "3",
                         "--lockstep", "--avoid", "off", "--json", str(out)], capture_output=True, text=True,
                        env=env, timeout=600)

@@ -532,8 +532,8 @@ DSM_INLINE void safety_sized(dsm_controller *c, const dsm_real *theta_measured, 
     }
 }
 
-/* The tick of a mode on the state (autonomous, numerics.md §9): its field_tick for steps 1-6a, then step 7 as
- * every mode; no mode state to advance. */
+/* The tick of a mode on the state (autonomous, numerics.md §9): its field_tick for steps 1-6b (the avoidance
+ * stage while obstacles are set: dsm_field.c), then step 7 as every mode; no mode state to advance. */
 static DSM_NOINLINE dsm_status tick_field(dsm_controller *c, const dsm_modulation_mode *mode,
                                           const dsm_real *theta_measured, dsm_real *theta_cmd, dsm_real *dtheta,
                                           const dsm_real s, const dsm_real ds)
@@ -543,8 +543,7 @@ static DSM_NOINLINE dsm_status tick_field(dsm_controller *c, const dsm_modulatio
     const dsm_real Tr = (dsm_real)md->T;
     c->tau = s < Tr ? s : Tr;
     copy_r(c->xi_meas + md->m, theta_measured, n);
-    /* the avoidance stage does not compose with the field yet: a tick with obstacles set fails */
-    dsm_status st = c->n_obstacles > 0 ? DSM_E_ARG : mode->field_tick(c, theta_measured);
+    dsm_status st = mode->field_tick(c, theta_measured);
     if (st == DSM_OK && !fin_ok(fin_add((fin_acc){0}, c->dtheta_raw, n))) {
         st = DSM_E_NONFINITE;
     }

@@ -11,6 +11,7 @@
 #include "dsm/dsm_kinematics.h"
 #include "dsm/dsm_linalg.h"
 #include "dsm/dsm_model.h"
+#include "dsm_fk.h"
 #include "dsm_math.h"
 
 static dsm_status field_tick(struct dsm_controller *c, const dsm_real *theta);
@@ -402,10 +403,51 @@ dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_rea
     return step_at(f, md, theta, g2, x, jac, xi_dot_d, w, dtheta, lambda);
 }
 
-/* The autonomous tick's steps 1-6a on the field bound to the controller c (the hook dsm_field_load sets), the
- * measured state's FK and Jacobian stored in the tick's intermediates (c->xi_meas, c->jac) as every mode's. */
+/* Step 6b of the autonomous tick (numerics.md §9, step 5): the avoidance stage on the field's θ̇⁰. When the guard
+ * changed the step (λ < 1), ξ̇^d is taken as [J θ̇⁰; θ̇⁰], whose Eq. 21 solution is θ̇⁰, so that with no active
+ * control point the stage returns the guarded step. The stage needs the frames of every joint: FK again with
+ * them. */
+static dsm_status field_avoid(struct dsm_controller *c, const dsm_real *theta)
+{
+    const dsm_model *md = c->model;
+    const int32_t m = md->m, n = md->n;
+    dsm_status st = dsm_fk_all(md, theta, c->xi_meas, c->jac, c->org, c->axes);
+    if (st != DSM_OK) {
+        return st;
+    }
+    for (int32_t i = 0; i < n; ++i) {
+        c->xi_meas[m + i] = theta[i];
+    }
+    if (c->field_lambda < DSM_R(1.0)) {
+        const dsm_real *th0 = c->dtheta_raw;
+        for (int32_t r = 0; r < m; ++r) {
+            dsm_real t = 0;
+            for (int32_t j = 0; j < n; ++j) {
+                t += c->jac[r * n + j] * th0[j];
+            }
+            c->xi_dot_d[r] = t;
+        }
+        for (int32_t i = 0; i < n; ++i) {
+            c->xi_dot_d[m + i] = th0[i];
+        }
+    }
+    return c->avoid_stage(c);
+}
+
+/* The autonomous tick's steps 1-6b on the field bound to the controller c (the hook dsm_field_load sets), the
+ * measured state's FK and Jacobian stored in the tick's intermediates (c->xi_meas, c->jac) as every mode's;
+ * the avoidance stage while obstacles are set. */
 static dsm_status field_tick(struct dsm_controller *c, const dsm_real *theta)
 {
-    return step_at(c->field, c->model, theta, c->g2, c->xi_meas, c->jac, c->xi_dot_d, c->w, c->dtheta_raw,
-                   &c->field_lambda);
+    dsm_status st = step_at(c->field, c->model, theta, c->g2, c->xi_meas, c->jac, c->xi_dot_d, c->w, c->dtheta_raw,
+                            &c->field_lambda);
+    if (st == DSM_OK && c->avoid_run && c->avoid_stage != NULL) {
+        for (int32_t i = 0; i < c->model->n; ++i) {
+            if (!DSM_ISFINITE(c->dtheta_raw[i])) {
+                return DSM_E_NONFINITE;
+            }
+        }
+        st = field_avoid(c, theta);
+    }
+    return st;
 }

@@ -210,8 +210,8 @@ DSM_NODISCARD dsm_status dsm_controller_set_obstacles(dsm_controller *c, const d
 /* The learnt field the autonomous mode runs on (dsm_field_load of the same blob; kept by pointer: it must
  * outlive the controller; NULL unbinds). DSM_E_ARG for c NULL or a field whose K, m, n are not the model's,
  * DSM_E_NOT_INIT for a controller or field not initialised. init leaves none bound; a tick of the autonomous
- * mode without one fails with DSM_E_NOT_INIT. The avoidance stage does not run with the field yet: a tick of
- * the autonomous mode while obstacles are set fails with DSM_E_ARG (the last command held). */
+ * mode without one fails with DSM_E_NOT_INIT. While obstacles are set the avoidance stage runs on the field's
+ * step as on every mode's (docs/numerics.md §9, step 5). */
 struct dsm_field;
 DSM_NODISCARD dsm_status dsm_controller_set_field(dsm_controller *c, const struct dsm_field *field);
 

@@ -683,9 +683,6 @@ class Controller:
         m, n, k = self.m, self.n, self._k
         fld = self._field
         assert fld is not None
-        if self._obstacles:  # as the C runtime: the stage does not compose with the field yet
-            return self._fail(Status.DSM_E_ARG, f"tick {k}: the avoidance stage does not run with modulation "
-                              f"{self.modulation!r} yet (obstacles set)", hold_on_error)
         ev = field_eval(fld, xi - self._g2)
         f, var = ev.f[0], ev.var[0]
         w = weights(var, self.floor)
@@ -699,6 +696,21 @@ class Controller:
         dth_raw = st.dtheta
         if not np.all(np.isfinite(dth_raw)):
             return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
+        xd, stage = f, None
+        if self._obstacles:
+            # 6b (numerics.md §9, step 5): the stage on the field's θ̇⁰; a guarded step is the Eq. 21 solution
+            # of ξ̇^d = [J θ̇⁰; θ̇⁰], so with no active point the stage returns it
+            if st.lam < 1.0:
+                xd = np.concatenate([jac @ dth_raw, dth_raw])
+            a_eq, b_eq = eq21_system(w[m:], w[:m], jac, xd[m:], xd[:m])
+            try:
+                stage = self._avoid_stage(th, a_eq, b_eq, dth_raw)
+            except (np.linalg.LinAlgError, ValueError):
+                return self._fail(Status.DSM_E_NOT_SPD, f"tick {k}: avoidance matrix not positive definite",
+                                  hold_on_error)
+            dth_raw = stage.dtheta
+            if not np.all(np.isfinite(dth_raw)):
+                return self._fail(Status.DSM_E_NONFINITE, f"tick {k}: non-finite joint velocity", hold_on_error)
         cmd = np.clip(th + np.clip(dth_raw, -self.vstep, self.vstep), self.lower, self.upper)
         cmd = np.clip(cmd, th - self.vstep, th + self.vstep)
         dth = cmd - th
@@ -708,9 +720,10 @@ class Controller:
         self.last = TickRecord(
             k=k, tau=tau, theta=th.copy(), x=x, mean=f.copy(), var=var.copy(), W_x=w[:m].copy(),
             W_theta=w[m:].copy(), e=np.zeros(self.d), v_s1=self._v_s1.copy(), xi_s1=self._xi_s1.copy(),
-            v_s2=self._v_s2.copy(), xi_o=self._xi_o.copy(), gamma=0.0, xi_dot_d=f.copy(), J=jac,
+            v_s2=self._v_s2.copy(), xi_o=self._xi_o.copy(), gamma=0.0, xi_dot_d=xd.copy(), J=jac,
             dtheta_raw=dth_raw, dtheta=dth, theta_cmd=cmd.copy(), phase=s, dphase=ds,
-            dtheta_eq21=st.dtheta_eq21.copy(), avoid_active=0, min_clearance=math.inf, avoid=None,
+            dtheta_eq21=st.dtheta_eq21.copy(), avoid_active=0 if stage is None else stage.n_active,
+            min_clearance=math.inf if stage is None else stage.min_clearance, avoid=stage,
         )
         self._k = k + 1
         self._s = s + ds
@@ -818,14 +831,8 @@ class Controller:
                 raise _TickFailure(Status.DSM_E_NOT_SPD, f"tick {k}: Eq. 21 matrix not positive definite") from None
             # 6b. the avoidance stage (numerics.md §8): with avoid off it only measures the clearance
             if self._obstacles and np.all(np.isfinite(dth_raw)):
-                cfg = self._config
-                cp = control_point_kinematics(self.robot, self.control_points, th)
                 try:
-                    stage = avoid(a_eq, b_eq, dth_raw, cp, self._obstacles, margin=cfg.avoid_margin,
-                                  influence=cfg.avoid_influence, gain=cfg.avoid_gain, hand_radius=cfg.hand_radius,
-                                  link_radius=cfg.link_radius, tick=self.model.tick, solve=self.avoid,
-                                  goal_x=self._g2[:m], approach_radius=cfg.approach_radius,
-                                  approach_angle=cfg.approach_angle, approach_contacts=self._approach)
+                    stage = self._avoid_stage(th, a_eq, b_eq, dth_raw)
                 except (np.linalg.LinAlgError, ValueError):
                     raise _TickFailure(Status.DSM_E_NOT_SPD,
                                        f"tick {k}: avoidance matrix not positive definite") from None
@@ -834,6 +841,17 @@ class Controller:
             jac = np.zeros((0, n))
             dth_raw = xi_dot_d.copy()
         return jac, dth_raw, stage
+
+    def _avoid_stage(self, th: NDArray[np.float64], a_eq: NDArray[np.float64], b_eq: NDArray[np.float64],
+                     dth0: NDArray[np.float64]) -> AvoidResult:
+        """Step 6b (numerics.md §8) on θ̇⁰ = ``dth0`` with Eq. 21's A and b at the measured joints ``th``."""
+        cfg = self._config
+        cp = control_point_kinematics(self.robot, self.control_points, th)
+        return avoid(a_eq, b_eq, dth0, cp, self._obstacles, margin=cfg.avoid_margin, influence=cfg.avoid_influence,
+                     gain=cfg.avoid_gain, hand_radius=cfg.hand_radius, link_radius=cfg.link_radius,
+                     tick=self.model.tick, solve=self.avoid, goal_x=self._g2[: self.m],
+                     approach_radius=cfg.approach_radius, approach_angle=cfg.approach_angle,
+                     approach_contacts=self._approach)
 
     def _tick_record(self, th: NDArray[np.float64], x: NDArray[np.float64], tau: float, s: float, ds: float,
                      mean: NDArray[np.float64], var: NDArray[np.float64], w: NDArray[np.float64],

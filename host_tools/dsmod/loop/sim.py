@@ -1274,13 +1274,6 @@ def _check_network(spec: SimSpec) -> None:
 def _checked(spec: SimSpec) -> None:
     """What can be checked before anything is trained, exported or started: the namespace, the binaries,
     the blob or model file against the scene's robot (the spec has validated itself)."""
-    from ..core import modulation as modes
-
-    if spec.avoid and spec.modulation is not None and modes.is_known(spec.modulation) \
-            and modes.get(spec.modulation).training_input == "state":
-        # the node's tick fails while obstacles are set (numerics.md §9): the loop would stand still
-        raise ValueError(f"--modulation {spec.modulation} does not run with the avoidance stage yet: "
-                         "give --avoid off")
     _check_network(spec)
     check_sim_inputs(spec.blob, spec.model, spec.robot, node_bin=spec.node_bin, sim_bin=spec.sim_bin,
                      with_sim=spec.with_sim)
