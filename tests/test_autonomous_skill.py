@@ -235,10 +235,10 @@ def test_a_switch_to_an_autonomous_skill_runs_on_its_field(node_bin: Path, blobs
 
 
 def test_dsmod_sim_sequence_on_an_autonomous_skill(loop_binaries: None, blobs: Path, tmp_path: Path) -> None:
-    """``dsmod sim --skill auto=AUTO.bin --sequence auto@HANDLE:at_goal...`` (the avoidance stage off: it does
-    not compose with the field yet): the node runs the step on the autonomous skill, the hand reaches the
-    handle as the joint server measures it, and the step ends by its condition well before its timeout (the
-    node's hand error is the autonomous tick's own FK)."""
+    """``dsmod sim --skill auto=AUTO.bin --sequence auto@HANDLE:at_goal...`` (the avoidance stage off: the
+    field's straight approach is what is checked here): the node runs the step on the autonomous skill, the
+    hand reaches the handle as the joint server measures it, and the step ends by its condition well before its
+    timeout (the node's hand error is the autonomous tick's own FK)."""
     out = tmp_path / "r.json"
     env = {**os.environ, "DSMOD_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(REPO / "host_tools")}
     seq = "auto@{:.2f},{:.2f},{:.2f}:at_goal=0.005:600".format(*HANDLE)
