@@ -13,6 +13,7 @@ Screenshots are kept in out/view/ as artefacts.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -23,6 +24,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -404,42 +406,81 @@ def hold_live(page: Any, state: Path, png: Path) -> dict[str, Any]:
     return vb.wait_state(state, lambda s: s["frame"] == f and not s["follow"] and vb.has_camera(s))
 
 
-SWITCH_TARGETS = ("0.10,0.12,-0.03", "0.10,0.18,-0.03", "0.13,0.12,-0.03")  # 3 cm or more apart, each in reach
-SWITCH_EVERY = 800  # ticks: the hand reaches each target before the next switch
+TARGET_A = (0.10, 0.12, -0.03)  # the live test's targets: 6 cm apart along y, each where the hand comes to rest
+TARGET_B = (0.10, 0.18, -0.03)
 LIVE_RUN_TICKS = 90_000  # 15 min of real time: the hang guard of the live run (the test ends it sooner)
+GOAL = '''
+import sys, time
+from dsmod.loop import lcmbus
+from dsmod.msg import goal_t
+
+g = goal_t()
+g.utime = int(time.time() * 1e6)
+g.goal_id = int(sys.argv[2])
+g.has_x, g.num_x = 1, 3
+g.x = [float(v) for v in sys.argv[1].split(",")] + [0.0] * 3
+g.start = 0  # a target switch of the running movement, as the orchestrator sends one
+lc = lcmbus.LCM("")
+for _ in range(3):  # the same goal three times: a datagram lost on the way changes nothing
+    lc.publish("DSM_GOAL", g.encode())
+    time.sleep(0.05)
+lc.close()
+'''
 
 
-def live_switches(ticks: int) -> list[str]:
-    """--switch arguments cycling through SWITCH_TARGETS every SWITCH_EVERY ticks up to ``ticks``: the run never
-    comes to rest before its tick limit, and after any moment the hand moves 2.5 cm or more (wherever it is, one
-    of the three targets, pairwise 3 cm or more apart, is farther than that)."""
-    out = []
-    for k, tick in enumerate(range(SWITCH_EVERY, ticks, SWITCH_EVERY)):
-        out += ["--switch", f"{tick}:{SWITCH_TARGETS[k % len(SWITCH_TARGETS)]}"]
-    return out
+def orchestrator_pid(report: Path) -> int:
+    """The run's orchestrator, from its first report line (``orchestrator PID``, passed on by the view to the file
+    ``$DSMOD_SIM_REPORT`` names); its network namespace is the loop's."""
+    import view_browser as vb
+
+    t_end = time.monotonic() + vb.TIMEOUT_S  # a hang guard
+    while True:
+        with contextlib.suppress(OSError):
+            for line in report.read_text().splitlines():
+                parts = line.split()
+                if len(parts) == 2 and parts[0] == "orchestrator":
+                    return int(parts[1])
+        assert time.monotonic() < t_end, "the run never reported its orchestrator"
+        time.sleep(0.05)
+
+
+def move_target(pid: int, x: tuple[float, ...], goal_id: int) -> None:
+    """Send the running movement a target switch to ``x`` on the loop's bus (in its network namespace)."""
+    subprocess.run(["nsenter", "-t", str(pid), "-U", "-n", "--preserve-credentials", "--", sys.executable, "-c", GOAL,
+                    ",".join(f"{v:g}" for v in x), str(goal_id)], check=True, timeout=120, env=_env())
+
+
+def at(x: tuple[float, ...]) -> Any:
+    """A condition on the view's state: live, following, the hand drawn within 2 mm of ``x``."""
+    return lambda s: (s["live"] and s["follow"]
+                      and float(np.linalg.norm(np.array(s["hands"][0]) - np.array(x))) < 0.002)
 
 
 def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None, bucket_model: Path,
                                               tmp_path: Path) -> None:
-    """A real-time run that lasts until the test stops it (its target switches every 8 s up to a tick limit of
-    15 min, the hang guard), its view in the browser: the page shows live frames; "Follow live" unticked holds
-    one (the run goes on) and the screenshot has the hand marker where FK of the joint state the view names for
-    that draw (its utime, looked up in the run's own log) projects; ticked again, the view follows the run until
-    the hand drawn has moved 2.5 cm, and a second hold shows the marker there, away from the first place; ticked
-    again, the view follows the run 500 frames past the first live one. Every hand the view drew live is FK of
-    the log's joint state with the utime the view names for that draw, in the run's order. Then SIGTERM stops the
-    run: the command says so (``stopped by SIGTERM at tick K``) and exits with 1, its log closed. Every wait is
-    on what the page or the view reports; how fast the browser draws decides only how long the test takes."""
+    """A real-time run that lasts until the test stops it (it cannot come to rest before its last target switch,
+    near its tick limit of 15 min, the hang guard) and whose target the test moves (target switches it publishes
+    on the loop's bus), its view in the browser: the page shows live frames; once the hand drawn is at target A,
+    "Follow live" unticked holds a frame (the run goes on) and the screenshot has the hand marker where FK of
+    the joint state the view names for that draw (its utime, looked up in the run's own log) projects; ticked
+    again, target B, 6 cm away: the view follows the hand there and a second hold shows the marker there, away
+    from the first place; ticked again, the view follows the run 500 frames past the first live one. Every hand
+    the view drew live is FK of the log's joint state with the utime the view names for that draw, in the run's
+    order. Then SIGTERM stops the run: the command says so (``stopped by SIGTERM at tick K``) and exits with 1,
+    its log closed. Every wait is on what the page or the view reports; how fast the browser draws decides only
+    how long the test takes."""
     import view_browser as vb
 
     port = _free_port()
     state = tmp_path / "state.json"
     log = tmp_path / "live.lcmlog"
+    report = tmp_path / "report.txt"
     proc = subprocess.Popen([sys.executable, "-m", "dsmod.cli", "sim", "--view", str(port), "--no-open", "--realtime",
                              "--model", str(bucket_model), "--log", str(log), "--max-ticks", str(LIVE_RUN_TICKS),
-                             *live_switches(LIVE_RUN_TICKS)],
+                             "--switch", f"{LIVE_RUN_TICKS - 1000}:{','.join(f'{v:g}' for v in TARGET_A)}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=_env(DSMOD_VIEW_STATE=str(state)), start_new_session=True)
+                            env=_env(DSMOD_VIEW_STATE=str(state), DSMOD_SIM_REPORT=str(report)),
+                            start_new_session=True)
     try:
         assert proc.stdout is not None
         assert proc.stdout.readline().strip() == f"serving on http://127.0.0.1:{port}/"
@@ -462,13 +503,12 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
             page = vb.Page(ctx, f"http://127.0.0.1:{port}/")
             page.page.set_viewport_size(LIVE_VIEWPORT)
             first = page.wait_frame("live", 50)
-            held.append(hold_live(page, state, tmp_path / "live0.png"))
-            set_follow(page, True)  # follow the run again until the hand drawn is 2.5 cm from the first hold's
-            h0, f0 = np.array(held[0]["hands"][0]), held[0]["frame"]
-            vb.wait_state(state, lambda s: s["live"] and s["follow"] and s["frame"] > f0
-                          and float(np.linalg.norm(np.array(s["hands"][0]) - h0)) > 0.025)
-            held.append(hold_live(page, state, tmp_path / "live1.png"))
-            set_follow(page, True)
+            pid = orchestrator_pid(report)
+            for k, target in enumerate((TARGET_A, TARGET_B)):
+                move_target(pid, target, 1000 + k)
+                vb.wait_state(state, at(target))  # the hand stays there until the test moves the target again
+                held.append(hold_live(page, state, tmp_path / f"live{k}.png"))
+                set_follow(page, True)
             f1 = held[1]["frame"]
             vb.wait_state(state, lambda s: s["live"] and s["follow"] and s["frame"] > max(f1, first + 500))
             console = page.console
@@ -508,18 +548,21 @@ def test_sim_view_updates_while_the_run_runs(chromium: None, loop_binaries: None
     # the held frames on the screen: the marker at FK of the log's state with the draw's utime, not elsewhere
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     imgs, uvs = [], []
-    for k, s in enumerate(held):
+    for k, (s, target) in enumerate(zip(held, (TARGET_A, TARGET_B), strict=True)):
         assert s["live"] and not s["follow"], f"hold {k}: {s}"
-        assert s["utime"] in by_utime, f"hold {k}: frame {s['frame']} is not in the run's log"
+        th = by_utime.get(s["utime"])
+        assert th is not None, f"hold {k}: frame {s['frame']} is not in the run's log"
+        hand = hand_fk(th)
+        assert float(np.linalg.norm(hand - np.array(target))) < 0.002, f"hold {k}: the hand is not at its target"
         shutil.copy(tmp_path / f"live{k}.png", ARTEFACTS / f"live{k}.png")
         imgs.append(load_png(tmp_path / f"live{k}.png"))
-        uvs.append({cid: project(cam, hand_fk(by_utime[s["utime"]])) for cid, cam in s["clients"].items()})
+        uvs.append({cid: project(cam, hand) for cid, cam in s["clients"].items()})
         for cid, cam in s["clients"].items():
             assert marker_near(imgs[k], cam, uvs[k][cid]) >= 30, f"hold {k}: no hand marker at {uvs[k][cid]}"
         assert magenta(imgs[k]).sum() < 4000
     assert held[1]["frame"] > held[0]["frame"]
     for cid, cam in held[0]["clients"].items():
-        assert math.dist(uvs[0][cid], uvs[1][cid]) > 20  # 2.5 cm apart in the world, apart on the screen
+        assert math.dist(uvs[0][cid], uvs[1][cid]) > 40  # 6 cm apart in the world, apart on the screen
         assert marker_near(imgs[0], cam, uvs[1][cid], radius=3.0) == 0, "the first hold has the marker of the second"
     canvas = slice(0, imgs[0].shape[1] * 2 // 3)
     assert np.mean(np.abs(imgs[0][:, canvas] - imgs[1][:, canvas]) > 30) > 0.001  # the picture moved
