@@ -227,14 +227,16 @@ def _khansari(u: np.ndarray, n: np.ndarray, delta: float, influence: float) -> n
     return E @ D @ np.linalg.inv(E) @ u
 
 
-def _funnel(u: np.ndarray, p: np.ndarray, g: np.ndarray, radius: float, angle: float) -> np.ndarray:
+def _funnel(u: np.ndarray, p: np.ndarray, g: np.ndarray, radius: float, angle: float,
+            contact: float = 0.0) -> np.ndarray:
     """The approach funnel (docs/numerics.md §8) in spherical coordinates about the goal: the angle θ from +z
     by arccos, ν = s·q with s = 1 beyond θ_a + 15°, ((θ-side fade of cos θ) … 0 at θ_a), q = 1 within R and
-    (1 − (ℓ − R)/(0.4 R))² up to 1.4 R; the radial component towards g scaled by 1 − ν, ν·|radial| added
-    along the polar direction towards +z."""
+    (1 − (ℓ − R)/(0.4 R))² up to 1.4 R, times ((ℓ − ℓ_c/2)/(ℓ_c/2))² within the contact distance ℓ_c (none
+    within ℓ_c/2); the radial component towards g scaled by 1 − ν, ν·|radial| added along the polar direction
+    towards +z."""
     e = p - g
     ell = float(np.linalg.norm(e))
-    if ell == 0.0 or ell >= 1.4 * radius:
+    if ell == 0.0 or ell >= 1.4 * radius or ell <= 0.5 * contact:
         return u
     theta = math.acos(max(-1.0, min(1.0, e[2] / ell)))
     if theta <= angle:
@@ -242,6 +244,8 @@ def _funnel(u: np.ndarray, p: np.ndarray, g: np.ndarray, radius: float, angle: f
     c, c0, c1 = math.cos(theta), math.cos(angle), math.cos(angle + math.radians(15.0))
     s = 1.0 if theta >= angle + math.radians(15.0) else (1.0 - (c - c1) / (c0 - c1)) ** 2
     q = 1.0 if ell <= radius else (1.0 - (ell - radius) / (0.4 * radius)) ** 2
+    if ell < contact:
+        q *= ((ell - 0.5 * contact) / (0.5 * contact)) ** 2
     phi = math.atan2(e[1], e[0])
     radial = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)])
     polar_up = -np.array([math.cos(theta) * math.cos(phi), math.cos(theta) * math.sin(phi), -math.sin(theta)])
@@ -268,6 +272,7 @@ def test_obstacle_field_is_khansaris_matrix_around_the_bucket(tmp_path) -> None:
     h = res.data["handle"]
     r, margin, d_inf = DEFAULT_HAND_RADIUS, DEFAULT_AVOID_MARGIN, DEFAULT_AVOID_INFLUENCE
     delta_goal = _cylinder(h, h)[0] - r - margin  # the handle's own clearance (the goal-aware influence)
+    contact = r + 0.004  # the goal on the axis of hoap2_sim's 4 mm bar: the hand sphere touches it within r + 4 mm
     assert 0.0 < delta_goal < d_inf
     xs, zs, u, um = res.data["x"], res.data["z"], res.data["u"], res.data["u_mod"]
     checked = approached = 0
@@ -283,7 +288,7 @@ def test_obstacle_field_is_khansaris_matrix_around_the_bucket(tmp_path) -> None:
             assert res.data["delta"][i, j] == pytest.approx(delta, abs=1e-12)
             rho = min(float(np.linalg.norm(p - h)) / d_inf, 1.0)
             influence = delta_goal + (d_inf - delta_goal) * rho  # shrinks to the goal's clearance at the goal
-            uf = _funnel(u[i, j], p, h, DEFAULT_APPROACH_RADIUS, DEFAULT_APPROACH_ANGLE)
+            uf = _funnel(u[i, j], p, h, DEFAULT_APPROACH_RADIUS, DEFAULT_APPROACH_ANGLE, contact)
             np.testing.assert_allclose(um[i, j], _khansari(uf, n, delta, influence), rtol=1e-9, atol=1e-15)
             checked += 1
             if n @ uf < 0.0 and delta <= 0.0:  # on or in the inflated body: no velocity into it
