@@ -336,10 +336,11 @@ dsm_status dsm_field_guard(const dsm_field *f, const dsm_real *theta_rel, const 
     return DSM_OK;
 }
 
-/* Steps 1-6a with x = FK(θ) (m values) and J(θ) (m x n) stored in the caller's x and jac. */
+/* Steps 1-6a with x = FK(θ) (m values) and J(θ) (m x n) stored in the caller's x and jac; the joint frames too
+ * when org and axes are not NULL (both or neither: for the avoidance stage). */
 static dsm_status step_at(const dsm_field *f, const dsm_model *md, const dsm_real *theta, const dsm_real *g2,
-                          dsm_real *x, dsm_real *jac, dsm_real *xi_dot_d, dsm_real *w, dsm_real *dtheta,
-                          dsm_real *lambda)
+                          dsm_real *x, dsm_real *jac, dsm_real (*org)[3], dsm_real (*axes)[3], dsm_real *xi_dot_d,
+                          dsm_real *w, dsm_real *dtheta, dsm_real *lambda)
 {
     if (f->loaded != DSM_FIELD_LOADED || md->loaded != DSM_MODEL_LOADED) {
         return DSM_E_NOT_INIT;
@@ -351,7 +352,7 @@ static dsm_status step_at(const dsm_field *f, const dsm_model *md, const dsm_rea
     dsm_real rel[DSM_MAX_OUT], var[DSM_MAX_OUT];
     dsm_status st = DSM_OK;
     if (m > 0) {
-        st = dsm_fk_jacobian(md, theta, x, jac);
+        st = dsm_fk_all(md, theta, x, jac, org, axes);
         if (st != DSM_OK) {
             return st;
         }
@@ -400,24 +401,16 @@ dsm_status dsm_field_step(const dsm_field *f, const dsm_model *md, const dsm_rea
         return DSM_E_ARG;
     }
     dsm_real x[DSM_MAX_TASK], jac[DSM_MAX_TASK * DSM_MAX_JOINTS];
-    return step_at(f, md, theta, g2, x, jac, xi_dot_d, w, dtheta, lambda);
+    return step_at(f, md, theta, g2, x, jac, NULL, NULL, xi_dot_d, w, dtheta, lambda);
 }
 
 /* Step 6b of the autonomous tick (numerics.md §9, step 5): the avoidance stage on the field's θ̇⁰. When the guard
  * changed the step (λ < 1), ξ̇^d is taken as [J θ̇⁰; θ̇⁰], whose Eq. 21 solution is θ̇⁰, so that with no active
- * control point the stage returns the guarded step. The stage needs the frames of every joint: FK again with
- * them. */
-static dsm_status field_avoid(struct dsm_controller *c, const dsm_real *theta)
+ * control point the stage returns the guarded step. The joint frames the stage needs come from the field step's
+ * FK (field_tick). */
+static dsm_status field_avoid(struct dsm_controller *c)
 {
-    const dsm_model *md = c->model;
-    const int32_t m = md->m, n = md->n;
-    dsm_status st = dsm_fk_all(md, theta, c->xi_meas, c->jac, c->org, c->axes);
-    if (st != DSM_OK) {
-        return st;
-    }
-    for (int32_t i = 0; i < n; ++i) {
-        c->xi_meas[m + i] = theta[i];
-    }
+    const int32_t m = c->model->m, n = c->model->n;
     if (c->field_lambda < DSM_R(1.0)) {
         const dsm_real *th0 = c->dtheta_raw;
         for (int32_t r = 0; r < m; ++r) {
@@ -439,15 +432,16 @@ static dsm_status field_avoid(struct dsm_controller *c, const dsm_real *theta)
  * the avoidance stage while obstacles are set. */
 static dsm_status field_tick(struct dsm_controller *c, const dsm_real *theta)
 {
-    dsm_status st = step_at(c->field, c->model, theta, c->g2, c->xi_meas, c->jac, c->xi_dot_d, c->w, c->dtheta_raw,
-                            &c->field_lambda);
-    if (st == DSM_OK && c->avoid_run && c->avoid_stage != NULL) {
+    const int avoid = c->avoid_run && c->avoid_stage != NULL;
+    dsm_status st = step_at(c->field, c->model, theta, c->g2, c->xi_meas, c->jac, avoid ? c->org : NULL,
+                            avoid ? c->axes : NULL, c->xi_dot_d, c->w, c->dtheta_raw, &c->field_lambda);
+    if (st == DSM_OK && avoid) {
         for (int32_t i = 0; i < c->model->n; ++i) {
             if (!DSM_ISFINITE(c->dtheta_raw[i])) {
                 return DSM_E_NONFINITE;
             }
         }
-        st = field_avoid(c, theta);
+        st = field_avoid(c);
     }
     return st;
 }
