@@ -532,6 +532,23 @@ DSM_INLINE void safety_sized(dsm_controller *c, const dsm_real *theta_measured, 
     }
 }
 
+/* The end of every committed tick: the command and step out (where asked), the tick counter (saturating) and the
+ * phase s + Δs of the next tick. */
+DSM_INLINE dsm_status tick_done(dsm_controller *c, dsm_real *theta_cmd, dsm_real *dtheta, const int32_t n,
+                                const int32_t k, const dsm_real phase_next)
+{
+    if (theta_cmd != NULL) {
+        copy_r(theta_cmd, c->theta_cmd, n);
+    }
+    if (dtheta != NULL) {
+        copy_r(dtheta, c->dtheta, n);
+    }
+    c->k = k < INT32_MAX ? k + 1 : k;
+    c->phase = phase_next;
+    c->last_status = DSM_OK;
+    return DSM_OK;
+}
+
 /* The tick of a mode on the state (autonomous, numerics.md §9): its field_tick for steps 1-6b (the avoidance
  * stage while obstacles are set: dsm_field.c), then step 7 as every mode; no mode state to advance. */
 static DSM_NOINLINE dsm_status tick_field(dsm_controller *c, const dsm_modulation_mode *mode,
@@ -554,16 +571,7 @@ static DSM_NOINLINE dsm_status tick_field(dsm_controller *c, const dsm_modulatio
         phase_lag_learn(c, theta_measured, ds, n);
     }
     safety_sized(c, theta_measured, n, NULL, NULL);
-    if (theta_cmd != NULL) {
-        copy_r(theta_cmd, c->theta_cmd, n);
-    }
-    if (dtheta != NULL) {
-        copy_r(dtheta, c->dtheta, n);
-    }
-    c->k = k < INT32_MAX ? k + 1 : k;
-    c->phase = s + ds;
-    c->last_status = DSM_OK;
-    return DSM_OK;
+    return tick_done(c, theta_cmd, dtheta, n, k, s + ds);
 }
 
 /* Steps 1.-7. of a tick whose arguments are checked, for n joints and m task coordinates: instantiated for
@@ -651,16 +659,7 @@ DSM_INLINE dsm_status tick_sized(dsm_controller *c, const dsm_real *theta_measur
     } else {
         safety_sized(c, theta_measured, n, NULL, NULL);
     }
-    if (theta_cmd != NULL) {
-        copy_r(theta_cmd, c->theta_cmd, n);
-    }
-    if (dtheta != NULL) {
-        copy_r(dtheta, c->dtheta, n);
-    }
-    c->k = k < INT32_MAX ? k + 1 : k;
-    c->phase = s + ds;
-    c->last_status = DSM_OK;
-    return DSM_OK;
+    return tick_done(c, theta_cmd, dtheta, n, k, s + ds);
 }
 
 /* The instances, each out of line: one frame each, neither adds to the others'. Where speed counts the shipped
