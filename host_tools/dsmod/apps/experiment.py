@@ -1301,12 +1301,16 @@ def _md_rows(runs: dict[str, list[RunOutcome]], meta: dict[str, Any], avoids: Se
     return L
 
 
+def _sub_design(meta: dict[str, Any]) -> str:
+    """'N position(s) × S new starts' of the sub-grid parts (sweep, obstruction, push, clutter)."""
+    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
+    return f"{n_sub} position{'s' if n_sub != 1 else ''} × {meta['n_starts']} new starts"
+
+
 def _md_sweep(sw: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]:
     """The γ0 sweep's table."""
-    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
-    ns = meta["n_starts"]
     L: list[str] = []
-    L += ["", f"### γ0 sweep ({n_sub} position{'s' if n_sub != 1 else ''} × {ns} new starts, time-anchored "
+    L += ["", f"### γ0 sweep ({_sub_design(meta)}, time-anchored "
           "clock; γ0 does not enter acceleration mode)", "",
           "| γ0 | velocity: feasible | velocity: all | acceleration: feasible | acceleration: all |",
           "|---|---|---|---|---|"]
@@ -1322,13 +1326,9 @@ def _md_sweep(sw: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]:
 def _md_obstruction(ob: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]:
     """The obstruction part's table: each hold's grasp rate and the fraction of the unobstructed one kept."""
     clocks = meta["clocks"]
-    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
-    ns = meta["n_starts"]
     L: list[str] = []
     holds = sorted({r.perturb for r in ob if r.perturb}, key=lambda p: (int(p.split(":")[0]), p))
-    L += ["", f"### Obstruction: the arm held (feasible pairs of {n_sub} position{'s' if n_sub != 1 else ''} × "
-          f"{ns} new starts, "
-          f"γ0 = {DEFAULT_GAMMA0:g})", "",
+    L += ["", f"### Obstruction: the arm held (feasible pairs of {_sub_design(meta)}, γ0 = {DEFAULT_GAMMA0:g})", "",
           "| mode | clock | unobstructed | " + " | ".join(
               f"hold {p.split('@')[1]} s at tick {p.split(':')[0]}" for p in holds) + " |",
           "|---|---|---|" + "---|" * len(holds)]
@@ -1348,11 +1348,9 @@ def _md_obstruction(ob: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]
 def _md_push(pu: Sequence[RunOutcome], meta: dict[str, Any]) -> list[str]:
     """The push part's table."""
     clocks = meta["clocks"]
-    n_sub = meta["sub_grid"][0] * meta["sub_grid"][1]
-    ns = meta["n_starts"]
     L: list[str] = []
     L += ["", f"### Push: {PUSH_RAD:g} rad on joint {PUSH_JOINT} at {100 * PUSH_AT:g} % of T (feasible pairs "
-          f"of {n_sub} position{'s' if n_sub != 1 else ''} × {ns} new starts, γ0 = {DEFAULT_GAMMA0:g})", "",
+          f"of {_sub_design(meta)}, γ0 = {DEFAULT_GAMMA0:g})", "",
           "| mode | clock | unpushed | pushed |", "|---|---|---|---|"]
     for m in MODES:
         for c in clocks:
